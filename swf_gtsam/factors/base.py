@@ -1,0 +1,230 @@
+"""The planar factor interface shared by every factor of the package.
+
+A factor has two faces:
+
+- a ``gtsam.CustomFactor`` (:meth:`PlanarFactor.as_gtsam`) for users' graphs and optimizers,
+  with Jacobians in GTSAM's local increment coordinates at the values it is given;
+- vectorized numpy math (:meth:`PlanarFactor.evaluate`): all factors of one type at once, the
+  residual at the current estimate ``x_hat`` and the Jacobians in the paper's **global additive**
+  error state at the linearization points ``x*`` chosen by a policy (design page sections 5-6).
+  The window's inner loop calls this directly (a CustomFactor calls Python per factor, ~25x slower
+  to linearize than a native factor).
+"""
+
+from __future__ import annotations
+
+import weakref
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from enum import Enum
+from typing import Any, ClassVar
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import NonFiniteError, ValueTypeError
+from swf_gtsam.geometry import global_D_local
+from swf_gtsam.noise import Noise, as_noise
+
+__all__ = [
+    "StateKind",
+    "PlanarFactor",
+    "key_name",
+    "stack_parameters",
+    "state_from_value",
+    "planar_factor_of",
+]
+
+#: ``CustomFactor`` -> the ``PlanarFactor`` it wraps, so that our factors pushed into a
+#: ``gtsam.NonlinearFactorGraph`` are recognised when they come back (pybind keeps the identity).
+_WRAPPED: weakref.WeakKeyDictionary[gtsam.CustomFactor, PlanarFactor] = weakref.WeakKeyDictionary()
+
+
+def planar_factor_of(factor: Any) -> PlanarFactor | None:
+    """The package factor behind a ``CustomFactor`` made by :meth:`PlanarFactor.as_gtsam`."""
+    if isinstance(factor, PlanarFactor):
+        return factor
+    try:
+        return _WRAPPED.get(factor)
+    except TypeError:
+        return None
+
+
+class StateKind(str, Enum):
+    """The two kinds of planar SLAM state."""
+
+    POSE = "pose"
+    POINT = "point"
+
+    @property
+    def dim(self) -> int:
+        """Tangent dimension: 3 for a pose ``[x, y, phi]``, 2 for a point."""
+        return 3 if self is StateKind.POSE else 2
+
+
+def key_name(key: int) -> str:
+    """A readable key: GTSAM's symbol form (``x12``) where the key is a symbol."""
+    return str(gtsam.DefaultKeyFormatter(int(key)))
+
+
+def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
+    """``[x, y, phi]`` or ``[x, y]`` from a ``gtsam.Pose2`` / ``gtsam.Point2`` / array.
+
+    Raises:
+        ValueTypeError: the value does not fit the kind of state.
+        NonFiniteError: the value has NaN or infinite entries.
+    """
+    if isinstance(value, gtsam.Pose2):
+        if kind is not StateKind.POSE:
+            raise ValueTypeError(f"key {key_name(key)}: expected a Point2, got a Pose2")
+        arr = np.array([value.x(), value.y(), value.theta()])
+    else:
+        try:
+            arr = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ValueTypeError(
+                f"key {key_name(key)}: cannot read {type(value).__name__} as a {kind.value}"
+            ) from exc
+        if kind is StateKind.POSE or arr.shape != (2,):
+            want = "Pose2" if kind is StateKind.POSE else "Point2 (2-vector)"
+            raise ValueTypeError(
+                f"key {key_name(key)}: expected a {want}, got {type(value).__name__} "
+                f"of shape {arr.shape}"
+            )
+    if not np.all(np.isfinite(arr)):
+        raise NonFiniteError(f"key {key_name(key)}: value is not finite: {arr.tolist()}")
+    return arr
+
+
+def stack_parameters(factors: Sequence[PlanarFactor]) -> dict[str, np.ndarray]:
+    """Stack the measurement parameters of same-type factors along a new first axis."""
+    per_factor = [f.parameters() for f in factors]
+    return {name: np.stack([p[name] for p in per_factor]) for name in per_factor[0]}
+
+
+class PlanarFactor(ABC):
+    """A factor on planar poses / points with analytic Jacobians in the global error state.
+
+    Subclasses set :attr:`state_kinds` and implement :meth:`parameters`, :meth:`evaluate`.
+    """
+
+    #: Kind of each state the factor connects, in key order.
+    state_kinds: ClassVar[tuple[StateKind, ...]]
+
+    def __init__(self, keys: Sequence[int], noise_model: Any, dim: int) -> None:
+        self.keys: tuple[int, ...] = tuple(int(k) for k in keys)
+        if len(self.keys) != len(self.state_kinds):
+            raise ValueTypeError(
+                f"{type(self).__name__} takes {len(self.state_kinds)} keys, got {len(self.keys)}"
+            )
+        self.dim = dim
+        self.noise: Noise = as_noise(noise_model, dim, self.describe())
+        self._gtsam_factor: gtsam.CustomFactor | None = None
+
+    def describe(self) -> str:
+        """``Name(x1, l3)``: the factor type and its keys, for messages."""
+        return f"{type(self).__name__}({', '.join(key_name(k) for k in self.keys)})"
+
+    def __repr__(self) -> str:
+        return self.describe()
+
+    @property
+    def signature(self) -> tuple[type, int]:
+        """Factors with equal signatures are stacked and evaluated together."""
+        return (type(self), self.dim)
+
+    @abstractmethod
+    def parameters(self) -> dict[str, np.ndarray]:
+        """The measurement and constants of this factor, one array per name."""
+
+    @classmethod
+    @abstractmethod
+    def evaluate(
+        cls,
+        params: dict[str, np.ndarray],
+        states_hat: Sequence[np.ndarray],
+        states_star: Sequence[np.ndarray] | None,
+        keys: np.ndarray,
+    ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """Residuals at ``states_hat`` and global-error-state Jacobians at ``states_star``.
+
+        Args:
+            params: stacked :meth:`parameters` of N factors.
+            states_hat: per key slot, the ``(N, dim)`` current estimates (residual point).
+            states_star: per key slot, the ``(N, dim)`` linearization points, or None for no
+                Jacobians.
+            keys: ``(N, n_keys)`` keys, for error messages.
+
+        Returns:
+            ``r`` of shape ``(N, d)`` (unwhitened) and, per key slot, ``error_D_state`` of
+            shape ``(N, d, dim)``.
+        """
+
+    # -- single-factor convenience -------------------------------------------------------
+
+    def _evaluate_one(
+        self, states_hat: Sequence[np.ndarray], states_star: Sequence[np.ndarray] | None
+    ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        params = {k: v[None] for k, v in self.parameters().items()}
+        hat = [np.asarray(s, dtype=float)[None] for s in states_hat]
+        star = None if states_star is None else [np.asarray(s, dtype=float)[None] for s in states_star]
+        r, jac = self.evaluate(params, hat, star, np.array([self.keys]))
+        return r[0], None if jac is None else [j[0] for j in jac]
+
+    def residual(self, *states: np.ndarray) -> np.ndarray:
+        """Unwhitened residual at the given states (one array per key)."""
+        return self._evaluate_one(states, None)[0]
+
+    def jacobians_global(self, *states: np.ndarray) -> list[np.ndarray]:
+        """``error_D_state`` in the paper's global additive error state at the given point."""
+        jac = self._evaluate_one(states, states)[1]
+        assert jac is not None
+        return jac
+
+    def linearize_global(
+        self, states_hat: Sequence[np.ndarray], states_star: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Residual at ``states_hat`` and global Jacobians at the linearization point."""
+        r, jac = self._evaluate_one(states_hat, states_star)
+        assert jac is not None
+        return r, jac
+
+    def jacobians_local(self, *states: np.ndarray) -> list[np.ndarray]:
+        """Jacobians for GTSAM's local increments at ``states``: ``H_global @ global_D_local``."""
+        return [
+            j @ global_D_local(s[2]) if kind is StateKind.POSE else j
+            for j, s, kind in zip(self.jacobians_global(*states), states, self.state_kinds, strict=True)
+        ]
+
+    # -- GTSAM face ----------------------------------------------------------------------
+
+    def states_from_values(self, values: gtsam.Values) -> list[np.ndarray]:
+        """Read this factor's states from a ``gtsam.Values``."""
+        out = []
+        for key, kind in zip(self.keys, self.state_kinds, strict=True):
+            value = values.atPose2(key) if kind is StateKind.POSE else values.atPoint2(key)
+            out.append(state_from_value(value, kind, key))
+        return out
+
+    def as_gtsam(self) -> gtsam.CustomFactor:
+        """This factor as a ``gtsam.CustomFactor`` (same residual, same noise model)."""
+        if self._gtsam_factor is None:
+            self._gtsam_factor = gtsam.CustomFactor(
+                self.noise.model, list(self.keys), self._gtsam_error
+            )
+            _WRAPPED[self._gtsam_factor] = self
+        return self._gtsam_factor
+
+    def _gtsam_error(self, _: gtsam.CustomFactor, values: gtsam.Values, H: Any) -> np.ndarray:
+        states = self.states_from_values(values)
+        if H is None:
+            return self.residual(*states)
+        r, jac = self._evaluate_one(states, states)
+        assert jac is not None
+        for i, (j, s, kind) in enumerate(zip(jac, states, self.state_kinds, strict=True)):
+            H[i] = j @ global_D_local(s[2]) if kind is StateKind.POSE else j
+        return r
+
+    def error(self, values: gtsam.Values) -> float:
+        """GTSAM's ``error(values)``: 0.5 |R r|^2, or the robust loss of |R r|."""
+        return float(self.as_gtsam().error(values))

@@ -1,0 +1,87 @@
+"""Planar geometry in the paper's notation, vectorized over leading axes.
+
+``C(phi)`` is the 2x2 rotation and ``J = [[0, -1], [1, 0]]`` so that ``dC/dphi = J C``
+(design page section 1). Poses are ``[x, y, phi]`` arrays in the global frame.
+
+Two tangent spaces meet in this package:
+
+- the paper's **global additive** error state ``dx = [dp; dphi]`` (all Jacobians are written
+  in it, at a linearization point);
+- GTSAM's **local** increment of ``Pose2.retract(v) = compose(Expmap(v))`` at the current
+  estimate, in which the solver steps and covariances are reported.
+
+To first order ``dp = C(phi_hat) v_xy`` and ``dphi = v_phi``, so a global Jacobian becomes the
+Jacobian for the increment as ``H_global @ global_D_local(phi_hat)`` (design page section 6).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "J",
+    "wrap_angle",
+    "rotation",
+    "global_D_local",
+    "pose_retract",
+    "pose_local_coordinates",
+]
+
+#: ``J = C(pi/2)``: the derivative of a rotation, ``dC/dphi = J C``.
+J = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap angles to ``[-pi, pi)``."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def rotation(phi: np.ndarray | float) -> np.ndarray:
+    """``C(phi)`` for every entry of ``phi``: shape ``phi.shape + (2, 2)``."""
+    phi = np.asarray(phi, dtype=float)
+    c, s = np.cos(phi), np.sin(phi)
+    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+
+
+def global_D_local(phi: np.ndarray | float) -> np.ndarray:
+    """``blockdiag(C(phi), 1)``: global additive error of a pose per GTSAM local increment.
+
+    Exact at a zero increment: ``d/dv [p, phi] o Expmap(v) |_(v=0)``.
+    """
+    phi = np.asarray(phi, dtype=float)
+    out = np.zeros(phi.shape + (3, 3))
+    out[..., :2, :2] = rotation(phi)
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def _se2_v_matrix(theta: np.ndarray) -> np.ndarray:
+    """``V(theta)`` of the SE(2) exponential: translation part is ``V(theta) v_xy``."""
+    theta = np.asarray(theta, dtype=float)
+    small = np.abs(theta) < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, theta / 2.0, (1.0 - np.cos(safe)) / safe)
+    return np.stack([np.stack([a, -b], -1), np.stack([b, a], -1)], -2)
+
+
+def pose_retract(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """GTSAM's ``Pose2.retract(v) = pose.compose(Expmap(v))``, vectorized."""
+    pose = np.asarray(pose, dtype=float)
+    v = np.asarray(v, dtype=float)
+    t_local = np.einsum("...ij,...j->...i", _se2_v_matrix(v[..., 2]), v[..., :2])
+    p = pose[..., :2] + np.einsum("...ij,...j->...i", rotation(pose[..., 2]), t_local)
+    phi = wrap_angle(pose[..., 2] + v[..., 2])
+    return np.concatenate([p, phi[..., None]], axis=-1)
+
+
+def pose_local_coordinates(pose: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """GTSAM's ``pose.localCoordinates(other) = Logmap(pose.between(other))``, vectorized."""
+    pose = np.asarray(pose, dtype=float)
+    other = np.asarray(other, dtype=float)
+    theta = wrap_angle(other[..., 2] - pose[..., 2])
+    t = np.einsum(
+        "...ji,...j->...i", rotation(pose[..., 2]), other[..., :2] - pose[..., :2]
+    )
+    v_xy = np.linalg.solve(_se2_v_matrix(theta), t[..., None])[..., 0]
+    return np.concatenate([v_xy, theta[..., None]], axis=-1)
