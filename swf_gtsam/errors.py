@@ -19,6 +19,7 @@ __all__ = [
     "TimestampError",
     "ValueTypeError",
     "UnsupportedFactorError",
+    "FactorIndexError",
     "ConfigurationError",
     "SolverError",
     "DataFormatError",
@@ -68,6 +69,10 @@ class ValueTypeError(SwfError):
 
 class UnsupportedFactorError(SwfError):
     """A factor type that the package cannot convert or handle."""
+
+
+class FactorIndexError(SwfError):
+    """A factor index (``factorsToRemove``) that names no active factor."""
 
 
 class ConfigurationError(SwfError):

@@ -1,0 +1,114 @@
+"""The marginal prior: the Schur complement of the dropped states, with its two points.
+
+At step k_o the states ``x_M`` that leave, every factor touching them and the previous prior are
+linearised (residuals at the current estimate, Jacobians at the policy's points, in the paper's
+global additive error state) into ``[[A_MM, A_MR], [A_RM, A_RR]]``, ``[b_M; b_R]``, and kept as
+(design page section 3, paper eq. 21-23)
+
+    A_p = A_RR - A_RM A_MM^-1 A_MR,      b_p = b_R - A_RM A_MM^-1 b_M.
+
+Two points belong to a prior and are kept apart:
+
+- the **expansion point** ``x_lin`` (current estimate at k_o): later its gradient is
+  ``b_p + A_p (x_hat - x_lin)``, a plain difference in the global error state (heading wrapped),
+  so its chart does not depend on the estimate (unlike ``gtsam.LinearContainerFactor`` for a
+  ``Pose2``, design page section 6);
+- the **prior estimates** ``x_breve`` of its states, which PL and OC use as Jacobian points.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from swf_gtsam.factors.base import StateKind
+from swf_gtsam.geometry import global_D_local, wrap_angle
+
+__all__ = ["MarginalPrior", "schur_complement", "global_difference"]
+
+
+def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.ndarray:
+    """``x - x_lin`` in the global additive error state (heading wrapped)."""
+    d = np.asarray(x, dtype=float) - np.asarray(x_lin, dtype=float)
+    if kind is StateKind.POSE:
+        d[2] = wrap_angle(d[2])
+    return d
+
+
+def schur_complement(
+    H: np.ndarray, g: np.ndarray, keep: np.ndarray, drop: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Marginalize the ``drop`` columns of the quadratic ``0.5 x^T H x + g^T x``.
+
+    Returns ``(A_p, b_p, dc)`` with ``dc = -0.5 g_M^T A_MM^-1 g_M`` the change of the constant.
+    ``A_MM`` is factored by Cholesky; if it is only positive semi-definite (a direction that no
+    dropped term constrains) its pseudo-inverse is used, which is exact because ``A_MR`` and
+    ``b_M`` lie in its range (both are ``J_M^T`` times something).
+    """
+    H_mm = H[np.ix_(drop, drop)]
+    H_mr = H[np.ix_(drop, keep)]
+    rhs = np.column_stack([H_mr, g[drop]])
+    try:
+        sol = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H_mm), rhs)
+    except np.linalg.LinAlgError:
+        sol = np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
+    A_p = H[np.ix_(keep, keep)] - H_mr.T @ sol[:, :-1]
+    b_p = g[keep] - H_mr.T @ sol[:, -1]
+    dc = -0.5 * float(g[drop] @ sol[:, -1])
+    return 0.5 * (A_p + A_p.T), b_p, dc
+
+
+@dataclass(frozen=True)
+class MarginalPrior:
+    """A Gaussian prior ``c + b_p^T dx + 0.5 dx^T A_p dx`` with ``dx = x - x_lin`` (global)."""
+
+    keys: tuple[int, ...]
+    kinds: tuple[StateKind, ...]
+    information: np.ndarray
+    gradient: np.ndarray
+    expansion_point: Mapping[int, np.ndarray]
+    prior_estimates: Mapping[int, np.ndarray]
+    constant: float = 0.0
+
+    @property
+    def dims(self) -> list[int]:
+        """Tangent dimension of each state."""
+        return [k.dim for k in self.kinds]
+
+    def delta(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
+        """``x_hat - x_lin`` stacked over the prior's states (global error state)."""
+        if not self.keys:
+            return np.zeros(0)
+        return np.concatenate(
+            [
+                global_difference(estimate[k], self.expansion_point[k], kind)
+                for k, kind in zip(self.keys, self.kinds, strict=True)
+            ]
+        )
+
+    def linearize(
+        self, estimate: Mapping[int, np.ndarray], *, local: bool
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(A, gradient, cost)`` at the estimate; ``local`` converts to GTSAM's increments.
+
+        The gradient at ``x_hat`` is ``b_p + A_p (x_hat - x_lin)``; in local increments both are
+        transformed by ``T = blockdiag(C(phi_hat), 1, ..., I2, ...)``: ``T^T A T``, ``T^T grad``.
+        """
+        dx = self.delta(estimate)
+        grad = self.gradient + self.information @ dx
+        cost = self.constant + float(self.gradient @ dx) + 0.5 * float(dx @ self.information @ dx)
+        if not local:
+            return self.information, grad, cost
+        T = self.global_D_local(estimate)
+        return T.T @ self.information @ T, T.T @ grad, cost
+
+    def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
+        """Block-diagonal ``T`` of the prior's states at the estimate."""
+        blocks = [
+            global_D_local(estimate[k][2]) if kind is StateKind.POSE else np.eye(2)
+            for k, kind in zip(self.keys, self.kinds, strict=True)
+        ]
+        return scipy.linalg.block_diag(*blocks) if blocks else np.zeros((0, 0))

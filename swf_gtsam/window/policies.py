@@ -1,0 +1,105 @@
+"""Linearization policies: where the Jacobians of the active terms are evaluated.
+
+All three policies share the window, the marginalization decisions and the data; residuals are
+always evaluated at the current estimate ``x_hat``, only the Jacobian points move (design page
+section 5):
+
+- ``std``: ``x* = x_hat`` (relinearize everything; the window Hessian loses the rotation
+  direction of its nullspace [25-26]);
+- ``pl`` (prior linearization, first estimates): ``x* = x_breve``, the prior estimate for states
+  of the marginal prior and the current estimate for all others;
+- ``oc`` (the paper): positions ``p*`` closest to ``p_hat`` subject to
+  ``p*_a - p*_b = p_breve_a - p_breve_b`` for every active two-state factor [27-33], headings at
+  their current estimates [42]. With ``B`` the edge-node incidence matrix the Lagrange conditions
+  are ``p* = p_hat - B^T lambda / 2`` and ``(B B^T) lambda = 2 B (p_hat - p_breve)`` [34-44];
+  ``B B^T`` is singular whenever the graph has a cycle, and the minimum-norm solution is
+  ``p_breve`` plus, per connected component of the constraint graph, the mean of
+  ``p_hat - p_breve`` (:func:`oc_positions`, linear time). :func:`oc_positions_lagrange` keeps
+  the general multiplier solve for tests.
+"""
+
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+import scipy.sparse
+from scipy.sparse.csgraph import connected_components
+
+from swf_gtsam.errors import ConfigurationError
+
+__all__ = [
+    "Linearization",
+    "parse_linearization",
+    "constraint_components",
+    "oc_positions",
+    "oc_positions_lagrange",
+]
+
+
+class Linearization(str, Enum):
+    """The linearization policy of the window's active terms."""
+
+    STD = "std"
+    PL = "pl"
+    OC = "oc"
+
+
+def parse_linearization(value: Linearization | str) -> Linearization:
+    """A :class:`Linearization` from its name; ``ConfigurationError`` naming a bad one."""
+    try:
+        return Linearization(value)
+    except ValueError as exc:
+        names = ", ".join(repr(p.value) for p in Linearization)
+        raise ConfigurationError(f"unknown linearization policy {value!r}; use one of {names}") from exc
+
+
+def constraint_components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
+    """Connected-component label of every node of the constraint graph.
+
+    ``edges`` is ``(m, 2)`` node indices, one row per active two-state factor.
+    """
+    if edges.size == 0:
+        return np.arange(n_nodes)
+    graph = scipy.sparse.coo_matrix(
+        (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes)
+    )
+    _, labels = connected_components(graph, directed=False)
+    return np.asarray(labels)
+
+
+def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """OC linearization positions in closed form: ``p_breve + mean_component(p_hat - p_breve)``.
+
+    This is the minimum-norm solution of the Lagrange system [34-44]: the constraints fix all
+    differences inside a component, so ``p*`` is ``p_breve`` shifted rigidly per component, and
+    the shift closest to ``p_hat`` is the component mean of ``p_hat - p_breve``.
+    """
+    diff = p_hat - p_breve
+    n_comp = int(labels.max()) + 1 if labels.size else 0
+    counts = np.bincount(labels, minlength=n_comp).astype(float)
+    shift = np.stack(
+        [np.bincount(labels, weights=diff[:, c], minlength=n_comp) for c in range(diff.shape[1])],
+        axis=1,
+    ) / counts[:, None]
+    return p_breve + shift[labels]
+
+
+def oc_positions_lagrange(p_hat: np.ndarray, p_breve: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """The general Lagrange-multiplier solve of the OC problem (paper eq. 34-44).
+
+    ``minimise sum |p*_n - p_hat_n|^2  s.t.  B p* = B p_breve``; stationarity gives
+    ``p* = p_hat - B^T lambda / 2`` and the constraints ``(B B^T) lambda = 2 B (p_hat - p_breve)``,
+    solved in the least-squares / minimum-norm sense (``B B^T`` is singular on cycles). Cubic in
+    the number of constraints: for tests and small problems.
+    """
+    n = p_hat.shape[0]
+    if edges.size == 0:
+        return p_hat.copy()
+    incidence = np.zeros((len(edges), n))
+    rows = np.arange(len(edges))
+    incidence[rows, edges[:, 0]] += 1.0
+    incidence[rows, edges[:, 1]] -= 1.0
+    gram = incidence @ incidence.T
+    lam, *_ = np.linalg.lstsq(gram, 2.0 * incidence @ (p_hat - p_breve), rcond=None)
+    return p_hat - 0.5 * incidence.T @ lam

@@ -1,0 +1,904 @@
+"""The sliding-window smoother: a drop-in for ``gtsam.BatchFixedLagSmoother``.
+
+Each :meth:`SlidingWindowSmoother.update` (design page sections 3-6):
+
+1. validates everything it is given (nothing changes if anything is wrong);
+2. adds the factors and values; a landmark whose measurements do not yet fix it (e.g. one
+   bearing) is held out of the solve until they do;
+3. runs Gauss-Newton (or Levenberg-Marquardt, from the GTSAM params) over the window: marginal
+   prior + active factors, residuals at the current estimate, Jacobians at the points the
+   linearization policy picks before every iteration (:mod:`swf_gtsam.window.policies`);
+4. marginalizes what leaves the window (:mod:`swf_gtsam.window.selection`) into a new
+   Schur-complement prior (:mod:`swf_gtsam.window.marginal_prior`) whose dropped terms are
+   linearised at the policy's points, recording ``x_breve`` as the prior estimates.
+
+If anything raises after the state was touched, the update is rolled back: the smoother is
+exactly as it was before the call.
+
+Marginalized landmarks close no loops: a factor on a marginalized landmark key comes with a new
+value for that key and re-admits it as a new state (a new *track*); its old information stays in
+the prior, nothing is double counted, and the link between the two tracks is lost.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+import scipy.linalg
+
+from swf_gtsam.errors import (
+    ConfigurationError,
+    DuplicateKeyError,
+    FactorIndexError,
+    MarginalizedKeyError,
+    NonFiniteError,
+    SolverError,
+    TimestampError,
+    UnknownKeyError,
+    ValueTypeError,
+)
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
+from swf_gtsam.factors.convert import from_gtsam
+from swf_gtsam.factors.measurement import MeasurementFactor
+from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.geometry import pose_retract
+from swf_gtsam.window.linear_system import FactorGroup, StateLayout, accumulate, group_factors
+from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
+from swf_gtsam.window.policies import (
+    Linearization,
+    constraint_components,
+    oc_positions,
+    parse_linearization,
+)
+from swf_gtsam.window.selection import (
+    OldLandmarkRule,
+    expired_by_lag,
+    landmarks_over_count,
+    parse_old_landmark_rule,
+    poses_over_count,
+)
+
+__all__ = ["SlidingWindowSmoother", "UpdateResult"]
+
+#: A landmark is held out of the solve while its measurement information is this close to
+#: singular (smallest / largest eigenvalue of its 2x2 block): one bearing gives exactly 0.
+UNDERCONSTRAINED_RATIO = 1e-8
+
+
+@dataclass
+class UpdateResult:
+    """What one update did, with the accessors of ``gtsam.FixedLagSmootherResult``."""
+
+    iterations: int = 0
+    error: float = 0.0
+    nonlinear_variables: int = 0
+    intermediate_steps: int = 0
+    marginalized_keys: tuple[int, ...] = ()
+    held_out_keys: tuple[int, ...] = ()
+
+    def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
+        """Gauss-Newton / LM iterations."""
+        return self.iterations
+
+    def getError(self) -> float:  # noqa: N802
+        """Total error (active factors + marginal prior) at the new estimate."""
+        return self.error
+
+    def getNonlinearVariables(self) -> int:  # noqa: N802
+        """Number of states in the solve."""
+        return self.nonlinear_variables
+
+    def getLinearVariables(self) -> int:  # noqa: N802
+        """Always 0: every state is relinearized (GTSAM's meaning)."""
+        return 0
+
+    def getIntermediateSteps(self) -> int:  # noqa: N802
+        """Linear solves, LM retries included."""
+        return self.intermediate_steps
+
+
+@dataclass
+class _State:
+    """Everything an update may change; copied for the transaction."""
+
+    estimate: dict[int, np.ndarray] = field(default_factory=dict)
+    kinds: dict[int, StateKind] = field(default_factory=dict)
+    timestamps: dict[int, float] = field(default_factory=dict)
+    factors: dict[int, PlanarFactor] = field(default_factory=dict)
+    next_slot: int = 0
+    prior: MarginalPrior | None = None
+    prior_free: MarginalPrior | None = None
+    marginalized: dict[int, StateKind] = field(default_factory=dict)
+    tracks: dict[int, int] = field(default_factory=dict)
+    held_out: set[int] = field(default_factory=set)
+    last_seen: dict[int, int] = field(default_factory=dict)
+    entry_order: dict[int, int] = field(default_factory=dict)
+    pose_order: dict[int, tuple[float, int]] = field(default_factory=dict)
+    sequence: int = 0
+    delta: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def copy(self) -> _State:
+        return _State(
+            estimate=dict(self.estimate),
+            kinds=dict(self.kinds),
+            timestamps=dict(self.timestamps),
+            factors=dict(self.factors),
+            next_slot=self.next_slot,
+            prior=self.prior,
+            prior_free=self.prior_free,
+            marginalized=dict(self.marginalized),
+            tracks=dict(self.tracks),
+            held_out=set(self.held_out),
+            last_seen=dict(self.last_seen),
+            entry_order=dict(self.entry_order),
+            pose_order=dict(self.pose_order),
+            sequence=self.sequence,
+            delta=dict(self.delta),
+        )
+
+
+class SlidingWindowSmoother:
+    """Fixed-lag smoother for planar SLAM with std / PL / OC linearization.
+
+    Args:
+        lag: time window (GTSAM's rule: states older than newest timestamp - lag leave).
+        params: ``gtsam.GaussNewtonParams`` or ``gtsam.LevenbergMarquardtParams``; iteration
+            limit and tolerances are taken from it. Default: Gauss-Newton, 100 iterations.
+        max_poses: count window (the paper): keep the newest ``max_poses`` poses.
+        max_landmarks: keep at most this many active landmarks (least recently seen leave).
+        min_old_landmarks: old landmarks that stay when landmarks must go (section 8).
+        old_landmark_rule: ``"with_prior"`` or ``"earliest"`` (see ``window.selection``).
+        linearization: ``"std"``, ``"pl"`` or ``"oc"`` (or a ``Linearization``).
+        max_step: if set, no position moves more than this (m) in one iteration, and no
+            heading more than ``max_step`` rad (a step limit that keeps the filters stable).
+
+    With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
+    """
+
+    def __init__(
+        self,
+        lag: float | None = None,
+        params: gtsam.LevenbergMarquardtParams | gtsam.GaussNewtonParams | None = None,
+        *,
+        max_poses: int | None = None,
+        max_landmarks: int | None = None,
+        min_old_landmarks: int = 2,
+        old_landmark_rule: OldLandmarkRule | str = "with_prior",
+        linearization: Linearization | str = "oc",
+        max_step: float | None = None,
+    ) -> None:
+        if lag is None and max_poses is None:
+            raise ConfigurationError("give a time lag, max_poses, or both")
+        if lag is not None and not (np.isfinite(lag) and lag >= 0.0):
+            raise ConfigurationError(f"lag must be finite and >= 0, got {lag!r}")
+        if max_poses is not None and (int(max_poses) != max_poses or max_poses < 2):
+            raise ConfigurationError(f"max_poses must be an integer >= 2, got {max_poses!r}")
+        if max_landmarks is not None and (int(max_landmarks) != max_landmarks or max_landmarks < 0):
+            raise ConfigurationError(f"max_landmarks must be an integer >= 0, got {max_landmarks!r}")
+        if int(min_old_landmarks) != min_old_landmarks or min_old_landmarks < 0:
+            raise ConfigurationError(f"min_old_landmarks must be >= 0, got {min_old_landmarks!r}")
+        if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
+            raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
+        if params is None:
+            params = gtsam.GaussNewtonParams()
+        if not isinstance(params, gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams):
+            raise ConfigurationError(
+                f"params must be GaussNewtonParams or LevenbergMarquardtParams, got "
+                f"{type(params).__name__}"
+            )
+        self._lag = None if lag is None else float(lag)
+        self._params = params
+        self.max_poses = None if max_poses is None else int(max_poses)
+        self.max_landmarks = None if max_landmarks is None else int(max_landmarks)
+        self.min_old_landmarks = int(min_old_landmarks)
+        self.old_landmark_rule = parse_old_landmark_rule(old_landmark_rule)
+        self.linearization = parse_linearization(linearization)
+        self.max_step = max_step
+        self._state = _State()
+        self._cache: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ update
+
+    def update(
+        self,
+        newFactors: Any = None,  # noqa: N803 - GTSAM's argument names
+        newTheta: Any = None,  # noqa: N803
+        timestamps: Mapping[int, float] | Any = None,
+        factorsToRemove: Sequence[int] = (),  # noqa: N803
+    ) -> UpdateResult:
+        """Add factors, values and timestamps, solve, marginalize what leaves the window.
+
+        Either applies completely or raises a :class:`~swf_gtsam.SwfError` and leaves the
+        smoother exactly as before.
+        """
+        factors = self._parse_factors(newFactors)
+        values = self._parse_values(newTheta)
+        stamps = self._parse_timestamps(timestamps)
+        saved = self._state
+        work = saved.copy()
+        try:
+            self._state = work
+            self._insert(work, factors, values, stamps, list(factorsToRemove))
+            result = self._optimize(work)
+            result.marginalized_keys = tuple(self._marginalize(work))
+            result.held_out_keys = tuple(sorted(work.held_out))
+        except BaseException:
+            self._state = saved
+            raise
+        self._cache = {}
+        return result
+
+    # -- input parsing (no state change) ----------------------------------------------
+
+    @staticmethod
+    def _parse_factors(new_factors: Any) -> list[PlanarFactor]:
+        if new_factors is None:
+            return []
+        if isinstance(new_factors, gtsam.NonlinearFactorGraph):
+            items = [new_factors.at(i) for i in range(new_factors.size())]
+        elif isinstance(new_factors, PlanarFactor):
+            items = [new_factors]
+        else:
+            items = list(new_factors)
+        return [from_gtsam(f) for f in items if f is not None]
+
+    @staticmethod
+    def _parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
+        out: dict[int, tuple[StateKind, np.ndarray]] = {}
+        if new_theta is None:
+            return out
+        if isinstance(new_theta, gtsam.Values):
+            for key in new_theta.keys():
+                out[int(key)] = _read_gtsam_value(new_theta, int(key))
+            return out
+        for key, value in dict(new_theta).items():
+            kind = StateKind.POSE if isinstance(value, gtsam.Pose2) or np.size(value) == 3 else (
+                StateKind.POINT
+            )
+            out[int(key)] = (kind, state_from_value(value, kind, int(key)))
+        return out
+
+    @staticmethod
+    def _parse_timestamps(timestamps: Any) -> dict[int, float]:
+        if timestamps is None:
+            return {}
+        items = timestamps.items() if hasattr(timestamps, "items") else timestamps
+        out = {}
+        for key, t in items:
+            t = float(t)
+            if not np.isfinite(t):
+                raise TimestampError(f"key {key_name(int(key))}: timestamp is not finite ({t})")
+            out[int(key)] = t
+        return out
+
+    # -- insertion ----------------------------------------------------------------------
+
+    def _insert(
+        self,
+        st: _State,
+        factors: list[PlanarFactor],
+        values: dict[int, tuple[StateKind, np.ndarray]],
+        stamps: dict[int, float],
+        remove: list[int],
+    ) -> None:
+        st.sequence += 1
+        seq = st.sequence
+        newest_pose_time = max(
+            (st.timestamps[k] for k in st.kinds if st.kinds[k] is StateKind.POSE and k in st.timestamps),
+            default=-np.inf,
+        )
+        for key, (kind, x) in values.items():
+            if key in st.kinds:
+                raise DuplicateKeyError(f"key {key_name(key)} already has a value in the window")
+            if key in st.marginalized and (kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE):
+                raise MarginalizedKeyError(
+                    f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
+                )
+            if self._lag is not None and key not in stamps:
+                raise TimestampError(f"key {key_name(key)}: timestamp missing (time-based window)")
+            if kind is StateKind.POSE and key in stamps and stamps[key] < newest_pose_time:
+                raise TimestampError(
+                    f"key {key_name(key)}: timestamp {stamps[key]} goes backwards (newest pose "
+                    f"at {newest_pose_time})"
+                )
+        for key, t in stamps.items():
+            if key not in values and key not in st.kinds:
+                raise UnknownKeyError(f"timestamp for key {key_name(key)}, which has no value")
+            if key in st.timestamps and t < st.timestamps[key]:
+                raise TimestampError(
+                    f"key {key_name(key)}: timestamp {t} goes backwards from {st.timestamps[key]}"
+                )
+        for slot in remove:
+            if int(slot) not in st.factors:
+                raise FactorIndexError(f"factorsToRemove: no active factor with index {slot}")
+        for f in factors:
+            for key, kind in zip(f.keys, f.state_kinds, strict=True):
+                have = values[key][0] if key in values else st.kinds.get(key)
+                if have is None:
+                    if key in st.marginalized:
+                        raise MarginalizedKeyError(
+                            f"{f.describe()}: key {key_name(key)} was marginalized"
+                            + (" (give a new value to re-admit the landmark as a new track)"
+                               if st.marginalized[key] is StateKind.POINT else "")
+                        )
+                    raise UnknownKeyError(f"{f.describe()}: key {key_name(key)} has no value")
+                if have is not kind:
+                    raise ValueTypeError(
+                        f"{f.describe()}: key {key_name(key)} is a {have.value}, the factor "
+                        f"expects a {kind.value}"
+                    )
+        # -- all checks passed: apply
+        for slot in remove:
+            del st.factors[int(slot)]
+        for key, (kind, x) in values.items():
+            if key in st.marginalized:
+                del st.marginalized[key]
+                st.tracks[key] = st.tracks.get(key, 0) + 1
+            else:
+                st.tracks.setdefault(key, 0)
+            st.estimate[key] = x
+            st.kinds[key] = kind
+            t = stamps.get(key)
+            if t is not None:
+                st.timestamps[key] = t
+            if kind is StateKind.POSE:
+                st.pose_order[key] = (seq if t is None else t, seq)
+            else:
+                st.entry_order[key] = seq
+                st.last_seen[key] = seq
+                st.held_out.add(key)
+        for key, t in stamps.items():
+            if key not in values:
+                st.timestamps[key] = t
+                if st.kinds[key] is StateKind.POSE:
+                    st.pose_order[key] = (t, st.pose_order[key][1])
+        for f in factors:
+            st.factors[st.next_slot] = f
+            st.next_slot += 1
+            for key, kind in zip(f.keys, f.state_kinds, strict=True):
+                if kind is StateKind.POINT:
+                    st.last_seen[key] = seq
+                    if not isinstance(f, MeasurementFactor | PriorFactor):
+                        continue
+                    if key not in st.held_out and st.prior is not None:
+                        pass
+        self._update_held_out(st)
+
+    def _update_held_out(self, st: _State) -> None:
+        """Hold out landmarks whose measurements do not fix them (checked at the estimate)."""
+        if not st.held_out:
+            return
+        in_prior = set(st.prior.keys) if st.prior is not None else set()
+        info = {k: np.zeros((2, 2)) for k in st.held_out}
+        for f in st.factors.values():
+            touched = [k for k in f.keys if k in info]
+            if not touched:
+                continue
+            states = [st.estimate[k] for k in f.keys]
+            _, jacs = f.linearize_global(states, states)
+            R = f.noise.sqrt_information
+            for key, jac in zip(f.keys, jacs, strict=True):
+                if key in info:
+                    jw = R @ jac
+                    info[key] += jw.T @ jw
+        for key, block in info.items():
+            eig = np.linalg.eigvalsh(block)
+            if key in in_prior or (eig[-1] > 0 and eig[0] > UNDERCONSTRAINED_RATIO * eig[-1]):
+                st.held_out.discard(key)
+
+    # ------------------------------------------------------------------ solve
+
+    def _solve_keys(self, st: _State) -> StateLayout:
+        poses = sorted(
+            (k for k, kind in st.kinds.items() if kind is StateKind.POSE),
+            key=lambda k: (st.pose_order[k], k),
+        )
+        points = sorted(k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.held_out)
+        keys = tuple(poses + points)
+        return StateLayout(keys, tuple(st.kinds[k] for k in keys))
+
+    def _solve_factors(self, st: _State) -> list[PlanarFactor]:
+        return [f for f in st.factors.values() if not any(k in st.held_out for k in f.keys)]
+
+    def _jacobian_points(
+        self, st: _State, layout: StateLayout, x_hat: np.ndarray, labels: np.ndarray | None
+    ) -> np.ndarray:
+        """``x*`` for every state of the layout under the smoother's policy."""
+        if self.linearization is Linearization.STD or st.prior is None:
+            return x_hat
+        x_breve = x_hat.copy()
+        for key, x in st.prior.prior_estimates.items():
+            i = layout.index.get(key)
+            if i is not None:
+                x_breve[i, : x.shape[0]] = x
+        if self.linearization is Linearization.PL:
+            return x_breve
+        assert labels is not None
+        x_star = x_hat.copy()
+        x_star[:, :2] = oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
+        return x_star
+
+    @staticmethod
+    def _components(layout: StateLayout, factors: Sequence[PlanarFactor]) -> np.ndarray:
+        edges = np.array(
+            [[layout.index[f.keys[0]], layout.index[f.keys[1]]] for f in factors if len(f.keys) == 2],
+            dtype=np.int64,
+        ).reshape(-1, 2)
+        return constraint_components(len(layout.keys), edges)
+
+    def _system(
+        self,
+        st: _State,
+        layout: StateLayout,
+        groups: Sequence[FactorGroup],
+        labels: np.ndarray,
+        x_hat: np.ndarray,
+        *,
+        anchor: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """Window ``H``, ``g`` (local increments), error and the Jacobian points used."""
+        x_star = self._jacobian_points(st, layout, x_hat, labels)
+        H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
+        prior = st.prior if anchor else st.prior_free
+        if prior is not None and prior.keys:
+            estimate = {k: x_hat[layout.index[k], : kind.dim] for k, kind in zip(prior.keys, prior.kinds, strict=True)}
+            A, grad, cost = prior.linearize(estimate, local=True)
+            cols = np.concatenate([np.arange(layout.columns(k).start, layout.columns(k).stop) for k in prior.keys])
+            H[np.ix_(cols, cols)] += A
+            g[cols] += grad
+            error += cost
+        return H, g, error, x_star
+
+    def _error_at(
+        self, st: _State, layout: StateLayout, groups: Sequence[FactorGroup], x_hat: np.ndarray
+    ) -> float:
+        error = 0.0
+        from swf_gtsam.window.linear_system import evaluate_whitened
+
+        for group in groups:
+            error += float(evaluate_whitened(group, x_hat, x_hat, local=False)[2].sum())
+        if st.prior is not None and st.prior.keys:
+            estimate = {k: x_hat[layout.index[k], : kind.dim] for k, kind in zip(st.prior.keys, st.prior.kinds, strict=True)}
+            error += st.prior.linearize(estimate, local=False)[2]
+        return error
+
+    def _optimize(self, st: _State) -> UpdateResult:
+        layout = self._solve_keys(st)
+        factors = self._solve_factors(st)
+        result = UpdateResult(nonlinear_variables=len(layout.keys))
+        if not layout.keys:
+            return result
+        groups = group_factors(factors, layout)
+        labels = self._components(layout, factors)
+        x_hat = layout.stack(st.estimate)
+        is_lm = isinstance(self._params, gtsam.LevenbergMarquardtParams)
+        max_iter = int(self._params.getMaxIterations())
+        rel_tol = float(self._params.getRelativeErrorTol())
+        abs_tol = float(self._params.getAbsoluteErrorTol())
+        lam = float(self._params.getlambdaInitial()) if is_lm else 0.0
+        lam_factor = float(self._params.getlambdaFactor()) if is_lm else 1.0
+        lam_max = float(self._params.getlambdaUpperBound()) if is_lm else 0.0
+        H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
+        dx = np.zeros(layout.size)
+        for _ in range(max_iter):
+            result.iterations += 1
+            while True:
+                result.intermediate_steps += 1
+                dx = self._solve_step(layout, H + lam * np.eye(layout.size) if is_lm else H, g)
+                x_new = self._retract(layout, x_hat, dx)
+                new_error = self._error_at(st, layout, groups, x_new)
+                if not np.isfinite(new_error):
+                    raise SolverError(f"error became non-finite after a step; {self._worst_key(layout, dx)}")
+                if not is_lm or new_error <= error or lam >= lam_max:
+                    break
+                lam *= lam_factor
+            if is_lm and new_error > error:
+                break
+            if is_lm:
+                lam = max(lam / lam_factor, 1e-12)
+            x_hat = x_new
+            decrease = error - new_error
+            error = new_error
+            H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
+            if np.max(np.abs(dx)) < 1e-10 or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300) or error <= abs_tol:
+                break
+        for i, key in enumerate(layout.keys):
+            st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
+        st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
+        result.error = error
+        return result
+
+    def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
+        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+            bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
+            raise SolverError(f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}")
+        try:
+            dx = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), -g)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            eig, vec = np.linalg.eigh(H)
+            col = int(np.argmax(np.abs(vec[:, 0])))
+            raise SolverError(
+                f"indeterminate system (smallest eigenvalue {eig[0]:.3g}): "
+                f"{self._key_of_column(layout, col)} is not constrained"
+            ) from exc
+        if not np.all(np.isfinite(dx)):
+            raise SolverError(f"step is not finite; {self._worst_key(layout, dx)}")
+        if self.max_step is not None:
+            worst = np.max(np.abs(dx)) if dx.size else 0.0
+            if worst > self.max_step:
+                dx = dx * (self.max_step / worst)
+        return dx
+
+    @staticmethod
+    def _key_of_column(layout: StateLayout, col: int) -> str:
+        i = int(np.searchsorted(layout.offsets, col, side="right") - 1)
+        return f"key {key_name(layout.keys[i])}"
+
+    def _worst_key(self, layout: StateLayout, dx: np.ndarray) -> str:
+        bad = np.where(np.isfinite(dx), np.abs(dx), np.inf)
+        return f"largest step at {self._key_of_column(layout, int(np.argmax(bad)))}"
+
+    @staticmethod
+    def _retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+        out = x.copy()
+        cols = [dx[layout.columns(k)] for k in layout.keys]
+        poses = np.flatnonzero(layout.is_pose)
+        points = np.flatnonzero(~layout.is_pose)
+        if poses.size:
+            out[poses] = pose_retract(x[poses], np.stack([cols[i] for i in poses]))
+        if points.size:
+            out[points, :2] += np.stack([cols[i] for i in points])
+        return out
+
+    # ------------------------------------------------------------------ marginalization
+
+    def _leaving(self, st: _State) -> tuple[list[int], list[int]]:
+        poses = sorted(
+            (k for k, kind in st.kinds.items() if kind is StateKind.POSE),
+            key=lambda k: (st.pose_order[k], k),
+        )
+        landmarks = [k for k, kind in st.kinds.items() if kind is StateKind.POINT]
+        leave: set[int] = set()
+        if self._lag is not None:
+            leave.update(expired_by_lag(st.timestamps, self._lag))
+        if self.max_poses is not None:
+            leave.update(poses_over_count(poses, self.max_poses))
+        if self.max_landmarks is not None:
+            candidates = [k for k in landmarks if k not in st.held_out]
+            with_prior = set(st.prior.keys) if st.prior is not None else set()
+            leave.update(
+                landmarks_over_count(
+                    candidates,
+                    st.last_seen,
+                    st.entry_order,
+                    with_prior,
+                    leave,
+                    self.max_landmarks,
+                    self.min_old_landmarks,
+                    self.old_landmark_rule,
+                )
+            )
+        leaving_poses = [k for k in poses if k in leave]
+        leaving_points = sorted(k for k in landmarks if k in leave)
+        # a held-out landmark whose observing pose leaves leaves with it
+        for f in st.factors.values():
+            if any(k in leave for k in f.keys):
+                for k in f.keys:
+                    if k in st.held_out and k not in leave:
+                        leave.add(k)
+                        leaving_points.append(k)
+        return leaving_poses, leaving_points
+
+    def _marginalize(self, st: _State) -> list[int]:
+        leaving_poses, leaving_points = self._leaving(st)
+        x_m = leaving_poses + leaving_points
+        if not x_m:
+            return []
+        drop = set(x_m)
+        dropped_slots = [s for s, f in st.factors.items() if any(k in drop for k in f.keys)]
+        dropped = [st.factors[s] for s in dropped_slots]
+        # Jacobian points of the policy over the whole active window at the final estimate
+        layout_all = self._solve_keys(st)
+        active_factors = self._solve_factors(st)
+        labels = self._components(layout_all, active_factors)
+        x_hat_all = layout_all.stack(st.estimate)
+        x_star_all = self._jacobian_points(st, layout_all, x_hat_all, labels)
+        points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
+        for k in st.held_out:
+            points[k] = st.estimate[k]
+        new_prior = self._fold(st, st.prior, dropped, x_m, points, st.prior)
+        free_prior = self._fold(
+            st, st.prior_free, [f for f in dropped if not isinstance(f, PriorFactor)], x_m, points, st.prior
+        )
+        for s in dropped_slots:
+            del st.factors[s]
+        for k in x_m:
+            st.marginalized[k] = st.kinds.pop(k)
+            st.estimate.pop(k)
+            st.timestamps.pop(k, None)
+            st.pose_order.pop(k, None)
+            st.last_seen.pop(k, None)
+            st.entry_order.pop(k, None)
+            st.held_out.discard(k)
+            st.delta.pop(k, None)
+        st.prior = new_prior
+        st.prior_free = free_prior
+        return x_m
+
+    def _fold(
+        self,
+        st: _State,
+        old: MarginalPrior | None,
+        dropped: Sequence[PlanarFactor],
+        x_m: Sequence[int],
+        points: Mapping[int, np.ndarray],
+        estimates_from: MarginalPrior | None,
+    ) -> MarginalPrior | None:
+        """The Schur complement of ``x_m`` from the dropped factors and the old prior."""
+        drop = set(x_m)
+        involved = [k for f in dropped for k in f.keys]
+        if old is not None:
+            involved += list(old.keys)
+        x_r: list[int] = []
+        for k in involved:
+            if k not in drop and k not in x_r:
+                x_r.append(k)
+        x_m_here = [k for k in x_m if k in set(involved)]
+        keys = tuple(x_m_here + x_r)
+        layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+        x_hat = layout.stack(st.estimate)
+        x_star = layout.stack(points)
+        groups = group_factors(list(dropped), layout)
+        H, g, error = accumulate(groups, layout, x_hat, x_star, local=False)
+        if old is not None and old.keys:
+            A, grad, cost = old.linearize(st.estimate, local=False)
+            cols = np.concatenate([np.arange(layout.columns(k).start, layout.columns(k).stop) for k in old.keys])
+            H[np.ix_(cols, cols)] += A
+            g[cols] += grad
+            error += cost
+        n_m = int(sum(layout.dims[: len(x_m_here)]))
+        A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
+        prior_estimates = {}
+        for k in x_r:
+            if estimates_from is not None and k in estimates_from.prior_estimates:
+                prior_estimates[k] = estimates_from.prior_estimates[k]
+            else:
+                prior_estimates[k] = st.estimate[k].copy()
+        return MarginalPrior(
+            keys=tuple(x_r),
+            kinds=tuple(st.kinds[k] for k in x_r),
+            information=A_p,
+            gradient=b_p,
+            expansion_point={k: st.estimate[k].copy() for k in x_r},
+            prior_estimates=prior_estimates,
+            constant=error + dc,
+        )
+
+    # ------------------------------------------------------------------ estimates
+
+    def calculateEstimate(self, keys: Iterable[int] | None = None) -> gtsam.Values:  # noqa: N802
+        """The current estimate of all active states (or of the given keys)."""
+        st = self._state
+        out = gtsam.Values()
+        for key in st.kinds if keys is None else [int(k) for k in keys]:
+            _insert_value(out, key, st.kinds[self._require(key)], st.estimate[key])
+        return out
+
+    def _require(self, key: int) -> int:
+        key = int(key)
+        if key not in self._state.kinds:
+            if key in self._state.marginalized:
+                raise MarginalizedKeyError(f"key {key_name(key)} was marginalized")
+            raise UnknownKeyError(f"key {key_name(key)} is not in the window")
+        return key
+
+    def calculateEstimatePose2(self, key: int) -> gtsam.Pose2:  # noqa: N802
+        """The current estimate of a pose."""
+        key = self._require(key)
+        if self._state.kinds[key] is not StateKind.POSE:
+            raise ValueTypeError(f"key {key_name(key)} is a point, not a Pose2")
+        return gtsam.Pose2(*self._state.estimate[key])
+
+    def calculateEstimatePoint2(self, key: int) -> np.ndarray:  # noqa: N802
+        """The current estimate of a landmark."""
+        key = self._require(key)
+        if self._state.kinds[key] is not StateKind.POINT:
+            raise ValueTypeError(f"key {key_name(key)} is a pose, not a Point2")
+        return self._state.estimate[key].copy()
+
+    def calculateEstimateVector(self, key: int) -> np.ndarray:  # noqa: N802
+        """The current estimate as a vector (``[x, y, theta]`` or ``[x, y]``)."""
+        return self._state.estimate[self._require(key)].copy()
+
+    def getLinearizationPoint(self) -> gtsam.Values:  # noqa: N802
+        """The point residuals are evaluated at: the current estimate."""
+        return self.calculateEstimate()
+
+    def jacobian_points(self) -> dict[int, np.ndarray]:
+        """The policy's Jacobian points ``x*`` of the active states at the current estimate."""
+        layout, _, _, x_star = self._window_system(anchor=True)
+        return {k: x_star[i, : layout.kinds[i].dim].copy() for i, k in enumerate(layout.keys)}
+
+    def prior_estimates(self) -> dict[int, np.ndarray]:
+        """The prior estimates ``x_breve`` recorded in the marginal prior."""
+        prior = self._state.prior
+        return {} if prior is None else {k: v.copy() for k, v in prior.prior_estimates.items()}
+
+    def marginal_prior(self) -> MarginalPrior | None:
+        """The current marginal prior (read only)."""
+        return self._state.prior
+
+    def getFactors(self) -> gtsam.NonlinearFactorGraph:  # noqa: N802
+        """The active factors (as CustomFactors), in the order of their indices."""
+        graph = gtsam.NonlinearFactorGraph()
+        for slot in sorted(self._state.factors):
+            graph.push_back(self._state.factors[slot].as_gtsam())
+        return graph
+
+    def factor_indices(self) -> list[int]:
+        """Indices (for ``factorsToRemove``) of the active factors, as in :meth:`getFactors`."""
+        return sorted(self._state.factors)
+
+    def getOrdering(self) -> gtsam.Ordering:  # noqa: N802
+        """The order of the states in the solve (poses oldest first, then landmarks)."""
+        ordering = gtsam.Ordering()
+        for key in self._solve_keys(self._state).keys:
+            ordering.push_back(key)
+        return ordering
+
+    def getDelta(self) -> gtsam.VectorValues:  # noqa: N802
+        """The last Gauss-Newton step (local increments)."""
+        out = gtsam.VectorValues()
+        for key, d in self._state.delta.items():
+            out.insert(key, d)
+        return out
+
+    def timestamps(self) -> dict[int, float]:
+        """Timestamps of the active states."""
+        return dict(self._state.timestamps)
+
+    def smootherLag(self) -> float:  # noqa: N802
+        """The time lag (``inf`` for a count-only window)."""
+        return float("inf") if self._lag is None else self._lag
+
+    def setSmootherLag(self, lag: float) -> None:  # noqa: N802
+        """Change the time lag (takes effect at the next update)."""
+        if not (np.isfinite(lag) and lag >= 0.0):
+            raise ConfigurationError(f"lag must be finite and >= 0, got {lag!r}")
+        self._lag = float(lag)
+
+    def params(self) -> gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams:
+        """The optimizer parameters."""
+        return self._params
+
+    def print(self, s: str = "") -> None:  # noqa: A003 - GTSAM's name
+        """Print a summary of the window."""
+        print(self.summary(s))
+
+    def summary(self, s: str = "") -> str:
+        """A one-paragraph description of the window."""
+        st = self._state
+        n_pose = sum(1 for k in st.kinds.values() if k is StateKind.POSE)
+        return (
+            f"{s}SlidingWindowSmoother({self.linearization.value}): {n_pose} poses, "
+            f"{len(st.kinds) - n_pose} landmarks ({len(st.held_out)} held out), "
+            f"{len(st.factors)} factors, prior on {0 if st.prior is None else len(st.prior.keys)} "
+            f"states, {len(st.marginalized)} marginalized"
+        )
+
+    def equals(self, other: Any, tol: float = 1e-9) -> bool:
+        """Same configuration, same active keys and estimates within ``tol``."""
+        if not isinstance(other, SlidingWindowSmoother):
+            return False
+        a, b = self._state, other._state
+        if (self.linearization, self._lag, self.max_poses, self.max_landmarks) != (
+            other.linearization, other._lag, other.max_poses, other.max_landmarks
+        ):
+            return False
+        if a.kinds != b.kinds or sorted(a.factors) != sorted(b.factors):
+            return False
+        return all(np.allclose(a.estimate[k], b.estimate[k], atol=tol, rtol=0) for k in a.estimate)
+
+    def track(self, key: int) -> int:
+        """How many times the landmark key was re-admitted after marginalization (0 at first)."""
+        return self._state.tracks.get(int(key), 0)
+
+    def held_out_keys(self) -> list[int]:
+        """Landmarks waiting for enough measurements to enter the solve."""
+        return sorted(self._state.held_out)
+
+    def is_marginalized(self, key: int) -> bool:
+        """Whether the key's state left the window (and was not re-admitted)."""
+        return int(key) in self._state.marginalized
+
+    # ------------------------------------------------------------------ covariance, diagnostics
+
+    def _window_system(self, *, anchor: bool) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:
+        cache_key = f"system_{anchor}"
+        if cache_key not in self._cache:
+            st = self._state
+            layout = self._solve_keys(st)
+            factors = self._solve_factors(st)
+            if not anchor:
+                factors = [f for f in factors if not isinstance(f, PriorFactor)]
+            groups = group_factors(factors, layout)
+            labels = self._components(layout, self._solve_factors(st))
+            x_hat = layout.stack(st.estimate)
+            H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
+            self._cache[cache_key] = (layout, H, g, x_star)
+        return self._cache[cache_key]  # type: ignore[no-any-return]
+
+    def window_hessian(self, anchor: bool = True) -> tuple[np.ndarray, list[int]]:
+        """The Gauss-Newton Hessian of all active states, prior included, and its key order.
+
+        In the solver's local increment coordinates, at the current estimate with the policy's
+        Jacobian points. ``anchor=False`` uses the anchor-free copy of the prior chain and leaves
+        out active ``PriorFactor`` s (design page section 3), so the nullspace can be measured.
+        """
+        layout, H, _, _ = self._window_system(anchor=anchor)
+        return H.copy(), list(layout.keys)
+
+    def nullspace_dimension(self, tol: float = 1e-10, anchor: bool = False) -> int:
+        """Eigenvalues of the diagonally scaled window Hessian below ``tol`` times the largest."""
+        eig = self.scaled_spectrum(anchor=anchor)
+        return int(np.sum(eig < tol * eig[-1])) if eig.size else 0
+
+    def scaled_spectrum(self, anchor: bool = False) -> np.ndarray:
+        """Ascending eigenvalues of ``D^-1/2 H D^-1/2`` (``D = diag(H)``) of :meth:`window_hessian`."""
+        H, _ = self.window_hessian(anchor=anchor)
+        d = np.sqrt(np.clip(np.diag(H), 1e-300, None))
+        return np.linalg.eigvalsh(H / d[:, None] / d[None, :])
+
+    def marginalCovariance(self, key: int) -> np.ndarray:  # noqa: N802
+        """Marginal covariance of an active state in its tangent space at the current estimate.
+
+        As ``gtsam.Marginals``: GTSAM's local frame for a ``Pose2``. The inverse of the window
+        Hessian (prior + active terms, policy Jacobians), the basis of NEES.
+        """
+        key = self._require(key)
+        if key in self._state.held_out:
+            raise UnknownKeyError(f"key {key_name(key)} is held out of the solve (not yet constrained)")
+        if "covariance" not in self._cache:
+            layout, H, _, _ = self._window_system(anchor=True)
+            try:
+                cov = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), np.eye(layout.size))
+            except np.linalg.LinAlgError as exc:
+                raise SolverError("window Hessian is singular: covariance undefined") from exc
+            self._cache["covariance"] = (layout, 0.5 * (cov + cov.T))
+        layout, cov = self._cache["covariance"]
+        cols = layout.columns(key)
+        return cov[cols, cols].copy()  # type: ignore[no-any-return]
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> SlidingWindowSmoother:
+        other = copy.copy(self)
+        other._state = self._state.copy()
+        other._cache = {}
+        return other
+
+
+def _read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
+    try:
+        return StateKind.POSE, state_from_value(values.atPose2(key), StateKind.POSE, key)
+    except RuntimeError:
+        pass
+    try:
+        return StateKind.POINT, state_from_value(values.atPoint2(key), StateKind.POINT, key)
+    except RuntimeError as exc:
+        raise ValueTypeError(f"key {key_name(key)}: value is neither a Pose2 nor a Point2") from exc
+
+
+def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
+    if kind is StateKind.POSE:
+        values.insert(key, gtsam.Pose2(*x))
+    else:
+        values.insert(key, np.asarray(x, dtype=float))
+
+
+def _assert_finite(x: np.ndarray, what: str) -> None:
+    if not np.all(np.isfinite(x)):
+        raise NonFiniteError(f"{what} is not finite")
