@@ -15,12 +15,20 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import scipy.sparse
 
 from swf_gtsam.factors.base import PlanarFactor, StateKind, stack_parameters
 from swf_gtsam.geometry import global_D_local
 from swf_gtsam.noise import robust_sqrt_weights
 
-__all__ = ["StateLayout", "FactorGroup", "group_factors", "accumulate"]
+__all__ = [
+    "StateLayout",
+    "FactorGroup",
+    "group_factors",
+    "evaluate_whitened",
+    "accumulate",
+    "accumulate_sparse",
+]
 
 
 @dataclass(frozen=True)
@@ -135,6 +143,31 @@ def evaluate_whitened(
     return e, jw, errors
 
 
+def _normal_blocks(
+    groups: Sequence[FactorGroup],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    local: bool,
+) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray, float]:
+    """``(rows, cols, blocks)`` of ``H = sum J^T J``, the dense ``g = sum J^T e`` and the error."""
+    g = np.zeros(layout.size)
+    error = 0.0
+    terms = []
+    for group in groups:
+        e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
+        cols = group.columns(layout)
+        error += float(errors.sum())
+        for a, (ca, ja) in enumerate(zip(cols, jw, strict=True)):
+            np.add.at(g, ca, np.einsum("nda,nd->na", ja, e))
+            for b in range(a, len(cols)):
+                block = np.einsum("nda,ndb->nab", ja, jw[b])
+                terms.append((ca, cols[b], block))
+                if b != a:
+                    terms.append((cols[b], ca, np.swapaxes(block, 1, 2)))
+    return terms, g, error
+
+
 def accumulate(
     groups: Sequence[FactorGroup],
     layout: StateLayout,
@@ -152,19 +185,27 @@ def accumulate(
         x_star: ``(n, 3)`` Jacobian points.
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
-    n = layout.size
-    H = np.zeros((n, n))
-    g = np.zeros(n)
-    error = 0.0
-    for group in groups:
-        e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-        cols = group.columns(layout)
-        error += float(errors.sum())
-        for a, (ca, ja) in enumerate(zip(cols, jw, strict=True)):
-            np.add.at(g, ca, np.einsum("nda,nd->na", ja, e))
-            for b in range(a, len(cols)):
-                block = np.einsum("nda,ndb->nab", ja, jw[b])
-                np.add.at(H, (ca[:, :, None], cols[b][:, None, :]), block)
-                if b != a:
-                    np.add.at(H, (cols[b][:, :, None], ca[:, None, :]), np.swapaxes(block, 1, 2))
+    terms, g, error = _normal_blocks(groups, layout, x_hat, x_star, local)
+    H = np.zeros((layout.size, layout.size))
+    for rows, cols, block in terms:
+        np.add.at(H, (rows[:, :, None], cols[:, None, :]), block)
+    return H, g, error
+
+
+def accumulate_sparse(
+    groups: Sequence[FactorGroup],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    *,
+    local: bool,
+) -> tuple[scipy.sparse.csc_matrix, np.ndarray, float]:
+    """As :func:`accumulate` with a sparse ``H`` (the batch reference over a whole run)."""
+    terms, g, error = _normal_blocks(groups, layout, x_hat, x_star, local)
+    if not terms:
+        return scipy.sparse.csc_matrix((layout.size, layout.size)), g, error
+    rows = np.concatenate([np.broadcast_to(r[:, :, None], b.shape).ravel() for r, _, b in terms])
+    cols = np.concatenate([np.broadcast_to(c[:, None, :], b.shape).ravel() for _, c, b in terms])
+    vals = np.concatenate([b.ravel() for _, _, b in terms])
+    H = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(layout.size, layout.size)).tocsc()
     return H, g, error

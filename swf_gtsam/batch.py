@@ -1,0 +1,126 @@
+"""Batch MAP reference: all data, Gauss-Newton to convergence, marginal covariances.
+
+Minimises the sum of the prior, odometry and measurement terms [12-20] with the same factors as
+the window (all Jacobians at the current estimate), on a sparse normal system
+``A dx = -b`` (``A = sum H^T R^-1 H + ...``). Marginal covariances are columns of ``A^-1``
+from the sparse factorization, in GTSAM's local tangent space (as ``gtsam.Marginals``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import scipy.sparse.linalg
+
+from swf_gtsam.errors import ConfigurationError, DuplicateKeyError, SolverError, UnknownKeyError
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
+from swf_gtsam.window.linear_system import (
+    FactorGroup,
+    StateLayout,
+    accumulate_sparse,
+    evaluate_whitened,
+    group_factors,
+)
+from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+__all__ = ["BatchMap"]
+
+
+class BatchMap:
+    """Full-smoothing batch MAP over every state and factor added so far.
+
+    Args:
+        max_iterations: Gauss-Newton iterations per :meth:`optimize`.
+        tolerance: stop when no increment component exceeds this.
+        max_step: optional step limit (largest increment component per iteration).
+    """
+
+    def __init__(
+        self, max_iterations: int = 50, tolerance: float = 1e-9, max_step: float | None = None
+    ) -> None:
+        if max_iterations < 1:
+            raise ConfigurationError(f"max_iterations must be >= 1, got {max_iterations}")
+        self.max_iterations = max_iterations
+        self.tolerance = tolerance
+        self.max_step = max_step
+        self.estimate: dict[int, np.ndarray] = {}
+        self.kinds: dict[int, StateKind] = {}
+        self.factors: list[PlanarFactor] = []
+        self._groups: tuple[StateLayout, list[FactorGroup]] | None = None
+        self._factor: scipy.sparse.linalg.SuperLU | None = None
+
+    def add(
+        self, factors: Sequence[PlanarFactor], values: Iterable[tuple[int, StateKind, np.ndarray]]
+    ) -> None:
+        """Add factors and initial values (a key may be given a value once)."""
+        new = list(values)
+        for key, _, _ in new:
+            if key in self.kinds:
+                raise DuplicateKeyError(f"key {key_name(key)} already has a value")
+        known = set(self.kinds) | {k for k, _, _ in new}
+        for f in factors:
+            for k in f.keys:
+                if k not in known:
+                    raise UnknownKeyError(f"{f.describe()}: key {key_name(k)} has no value")
+        for key, kind, x in new:
+            self.kinds[key] = kind
+            self.estimate[key] = np.asarray(x, dtype=float).copy()
+        self.factors.extend(factors)
+        self._groups = None
+        self._factor = None
+
+    def _layout_groups(self) -> tuple[StateLayout, list[FactorGroup]]:
+        if self._groups is None:
+            keys = tuple(self.kinds)
+            layout = StateLayout(keys, tuple(self.kinds[k] for k in keys))
+            self._groups = (layout, group_factors(self.factors, layout))
+        return self._groups
+
+    def error(self) -> float:
+        """Total error at the current estimate."""
+        layout, groups = self._layout_groups()
+        x = layout.stack(self.estimate)
+        return float(sum(evaluate_whitened(g, x, x, local=False)[2].sum() for g in groups))
+
+    def optimize(self) -> int:
+        """Gauss-Newton from the current estimate; returns the iterations used."""
+        layout, groups = self._layout_groups()
+        x = layout.stack(self.estimate)
+        it = 0
+        for it in range(1, self.max_iterations + 1):  # noqa: B007
+            H, g, _ = accumulate_sparse(groups, layout, x, x, local=True)
+            try:
+                lu = scipy.sparse.linalg.splu(H)
+                dx = lu.solve(-g)
+            except RuntimeError as exc:
+                raise SolverError(f"batch system is singular: {exc}") from exc
+            if not np.all(np.isfinite(dx)):
+                raise SolverError("batch step is not finite")
+            worst = float(np.max(np.abs(dx))) if dx.size else 0.0
+            if self.max_step is not None and worst > self.max_step:
+                dx *= self.max_step / worst
+            x = SlidingWindowSmoother._retract(layout, x, dx)
+            if worst < self.tolerance:
+                break
+        for i, key in enumerate(layout.keys):
+            self.estimate[key] = x[i, : layout.kinds[i].dim].copy()
+        self._factor = None
+        return it
+
+    def marginal_covariances(self, keys: Sequence[int]) -> dict[int, np.ndarray]:
+        """Marginal covariance blocks of ``keys`` at the current estimate (local tangent space)."""
+        layout, groups = self._layout_groups()
+        if self._factor is None:
+            x = layout.stack(self.estimate)
+            H, _, _ = accumulate_sparse(groups, layout, x, x, local=True)
+            self._factor = scipy.sparse.linalg.splu(H)
+        out = {}
+        for key in keys:
+            cols = layout.columns(key)
+            rhs = np.zeros((layout.size, cols.stop - cols.start))
+            rhs[cols, :] = np.eye(cols.stop - cols.start)
+            sol = self._factor.solve(rhs)
+            block = sol[cols, :]
+            out[key] = 0.5 * (block + block.T)
+        return out
