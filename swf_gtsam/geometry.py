@@ -40,7 +40,12 @@ def rotation(phi: np.ndarray | float) -> np.ndarray:
     """``C(phi)`` for every entry of ``phi``: shape ``phi.shape + (2, 2)``."""
     phi = np.asarray(phi, dtype=float)
     c, s = np.cos(phi), np.sin(phi)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+    out = np.empty(phi.shape + (2, 2))
+    out[..., 0, 0] = c
+    out[..., 0, 1] = -s
+    out[..., 1, 0] = s
+    out[..., 1, 1] = c
+    return out
 
 
 def global_D_local(phi: np.ndarray | float) -> np.ndarray:
@@ -61,8 +66,14 @@ def _se2_v_matrix(theta: np.ndarray) -> np.ndarray:
     small = np.abs(theta) < 1e-8
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, theta / 2.0, (1.0 - np.cos(safe)) / safe)
-    return np.stack([np.stack([a, -b], -1), np.stack([b, a], -1)], -2)
+    # 1 - cos(t) = 2 sin^2(t/2): the plain form cancels (b = 0 at t ~ 1e-8, 2% off at 1e-7).
+    b = np.where(small, theta / 2.0, 2.0 * np.sin(0.5 * safe) ** 2 / safe)
+    out = np.empty(theta.shape + (2, 2))
+    out[..., 0, 0] = a
+    out[..., 0, 1] = -b
+    out[..., 1, 0] = b
+    out[..., 1, 1] = a
+    return out
 
 
 def pose_retract(pose: np.ndarray, v: np.ndarray) -> np.ndarray:

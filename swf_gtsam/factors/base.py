@@ -7,8 +7,9 @@ A factor has two faces:
 - vectorized numpy math (:meth:`PlanarFactor.evaluate`): all factors of one type at once, the
   residual at the current estimate ``x_hat`` and the Jacobians in the paper's **global additive**
   error state at the linearization points ``x*`` chosen by a policy (design page sections 5-6).
-  The window's inner loop calls this directly (a CustomFactor calls Python per factor, ~25x slower
-  to linearize than a native factor).
+  The window's inner loop calls this directly: a CustomFactor calls Python per factor and
+  linearizes ~200x slower than a native factor; the vectorized path is within ~2x of native
+  (``benchmarks/bench_factors.py``, 200 bearing factors).
 """
 
 from __future__ import annotations
@@ -17,12 +18,12 @@ import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from enum import Enum
-from typing import Any, ClassVar
+from typing import Any
 
 import gtsam
 import numpy as np
 
-from swf_gtsam.errors import NonFiniteError, ValueTypeError
+from swf_gtsam.errors import NonFiniteError, UnknownKeyError, ValueTypeError
 from swf_gtsam.geometry import global_D_local
 from swf_gtsam.noise import Noise, as_noise
 
@@ -70,6 +71,8 @@ def key_name(key: int) -> str:
 def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
     """``[x, y, phi]`` or ``[x, y]`` from a ``gtsam.Pose2`` / ``gtsam.Point2`` / array.
 
+    A pose given as an array ``[x, y, phi]`` is accepted as it is (heading not wrapped).
+
     Raises:
         ValueTypeError: the value does not fit the kind of state.
         NonFiniteError: the value has NaN or infinite entries.
@@ -85,8 +88,8 @@ def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
             raise ValueTypeError(
                 f"key {key_name(key)}: cannot read {type(value).__name__} as a {kind.value}"
             ) from exc
-        if kind is StateKind.POSE or arr.shape != (2,):
-            want = "Pose2" if kind is StateKind.POSE else "Point2 (2-vector)"
+        if arr.shape != (kind.dim,):
+            want = "Pose2 ([x, y, phi])" if kind is StateKind.POSE else "Point2 (2-vector)"
             raise ValueTypeError(
                 f"key {key_name(key)}: expected a {want}, got {type(value).__name__} "
                 f"of shape {arr.shape}"
@@ -108,8 +111,9 @@ class PlanarFactor(ABC):
     Subclasses set :attr:`state_kinds` and implement :meth:`parameters`, :meth:`evaluate`.
     """
 
-    #: Kind of each state the factor connects, in key order.
-    state_kinds: ClassVar[tuple[StateKind, ...]]
+    #: Kind of each state the factor connects, in key order (a class attribute, except for
+    #: :class:`PriorFactor` which sets it per instance).
+    state_kinds: tuple[StateKind, ...]
 
     def __init__(self, keys: Sequence[int], noise_model: Any, dim: int) -> None:
         self.keys: tuple[int, ...] = tuple(int(k) for k in keys)
@@ -167,7 +171,11 @@ class PlanarFactor(ABC):
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
         params = {k: v[None] for k, v in self.parameters().items()}
         hat = [np.asarray(s, dtype=float)[None] for s in states_hat]
-        star = None if states_star is None else [np.asarray(s, dtype=float)[None] for s in states_star]
+        star = (
+            None
+            if states_star is None
+            else [np.asarray(s, dtype=float)[None] for s in states_star]
+        )
         r, jac = self.evaluate(params, hat, star, np.array([self.keys]))
         return r[0], None if jac is None else [j[0] for j in jac]
 
@@ -191,23 +199,42 @@ class PlanarFactor(ABC):
 
     def jacobians_local(self, *states: np.ndarray) -> list[np.ndarray]:
         """Jacobians for GTSAM's local increments at ``states``: ``H_global @ global_D_local``."""
+        jac = self.jacobians_global(*states)
         return [
             j @ global_D_local(s[2]) if kind is StateKind.POSE else j
-            for j, s, kind in zip(self.jacobians_global(*states), states, self.state_kinds, strict=True)
+            for j, s, kind in zip(jac, states, self.state_kinds, strict=True)
         ]
 
     # -- GTSAM face ----------------------------------------------------------------------
 
     def states_from_values(self, values: gtsam.Values) -> list[np.ndarray]:
-        """Read this factor's states from a ``gtsam.Values``."""
+        """Read this factor's states from a ``gtsam.Values``.
+
+        Raises:
+            UnknownKeyError: a key has no value.
+            ValueTypeError: a value has the wrong type (e.g. a Point2 for a pose key).
+        """
         out = []
         for key, kind in zip(self.keys, self.state_kinds, strict=True):
-            value = values.atPose2(key) if kind is StateKind.POSE else values.atPoint2(key)
+            if not values.exists(key):
+                raise UnknownKeyError(f"{self.describe()}: no value for key {key_name(key)}")
+            try:
+                value = values.atPose2(key) if kind is StateKind.POSE else values.atPoint2(key)
+            except RuntimeError as exc:
+                want = "Pose2" if kind is StateKind.POSE else "Point2"
+                raise ValueTypeError(
+                    f"{self.describe()}: key {key_name(key)} does not hold a {want}"
+                ) from exc
             out.append(state_from_value(value, kind, key))
         return out
 
     def as_gtsam(self) -> gtsam.CustomFactor:
-        """This factor as a ``gtsam.CustomFactor`` (same residual, same noise model)."""
+        """The factor as a ``gtsam.CustomFactor`` (same residual, same noise model).
+
+        The ``CustomFactor`` is made once and cached; it keeps this factor alive (its callback
+        refers to it), so the pair lives as long as either is referenced, by Python or by a
+        GTSAM graph.
+        """
         if self._gtsam_factor is None:
             self._gtsam_factor = gtsam.CustomFactor(
                 self.noise.model, list(self.keys), self._gtsam_error

@@ -51,8 +51,8 @@ def from_gtsam(factor: Any) -> PlanarFactor:
         return OdometryFactor(k[0], k[1], [m.x(), m.y(), m.theta()], factor.noiseModel())
     if isinstance(factor, gtsam.BearingRangeFactor2D):
         k = factor.keys()
-        m = factor.measured()
-        z = [m.bearing().theta(), m.range()]
+        br: Any = factor.measured()
+        z = [br.bearing().theta(), br.range()]
         return BearingRangeFactor(k[0], k[1], z, factor.noiseModel())
     if isinstance(factor, gtsam.BearingFactor2D):
         k = factor.keys()

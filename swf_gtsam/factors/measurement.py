@@ -210,7 +210,8 @@ class RelativePositionFactor(MeasurementFactor):
 
 
 _BY_KIND: dict[MeasurementKind, type[MeasurementFactor]] = {
-    cls.kind: cls for cls in (BearingFactor, RangeFactor, BearingRangeFactor, RelativePositionFactor)
+    cls.kind: cls
+    for cls in (BearingFactor, RangeFactor, BearingRangeFactor, RelativePositionFactor)
 }
 
 
@@ -223,4 +224,5 @@ def measurement_factor(
     sensor_offset: Any = None,
 ) -> MeasurementFactor:
     """The measurement factor of the given kind (e.g. from a stream ``Observation``)."""
-    return _BY_KIND[MeasurementKind(kind)](pose_key, landmark_key, measured, noise_model, sensor_offset)
+    cls = _BY_KIND[MeasurementKind(kind)]
+    return cls(pose_key, landmark_key, measured, noise_model, sensor_offset)

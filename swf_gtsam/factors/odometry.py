@@ -47,14 +47,17 @@ def unicycle_increment(v: float, omega: float, dt: float) -> tuple[np.ndarray, n
     heading. Returns ``u`` and ``u_D_(v, omega)`` (3x2), small-turn safe.
     """
     th = omega * dt
-    if abs(th) < 1e-6:
-        a = dt * (1.0 - th**2 / 6.0)  # sin(th)/omega
-        b = dt * (th / 2.0)  # (1 - cos(th))/omega
-        a_D_w = dt * dt * (-th / 3.0)
-        b_D_w = dt * dt * (0.5 - th**2 / 24.0)
+    if abs(th) < 1e-2:
+        # Taylor series (truncation < 1e-16 relative): the closed forms below cancel for small
+        # turns (their derivatives lose ~eps/th^2 relative accuracy).
+        t2 = th * th
+        a = dt * (1.0 - t2 / 6.0 * (1.0 - t2 / 20.0 * (1.0 - t2 / 42.0)))  # sin(th)/omega
+        b = dt * th * (0.5 - t2 / 24.0 * (1.0 - t2 / 30.0 * (1.0 - t2 / 56.0)))  # (1-cos)/omega
+        a_D_w = dt * dt * th * (-1.0 / 3.0 + t2 / 30.0 * (1.0 - t2 / 28.0))
+        b_D_w = dt * dt * (0.5 - t2 / 8.0 * (1.0 - t2 / 18.0 * (1.0 - t2 / 40.0)))
     else:
         a = np.sin(th) / omega
-        b = (1.0 - np.cos(th)) / omega
+        b = 2.0 * np.sin(0.5 * th) ** 2 / omega  # (1 - cos(th))/omega without cancellation
         a_D_w = (dt * np.cos(th) - a) / omega
         b_D_w = (dt * np.sin(th) - b) / omega
     u = np.array([v * a, v * b, th])

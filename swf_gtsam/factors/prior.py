@@ -28,7 +28,8 @@ class PriorFactor(PlanarFactor):
     state_kinds: tuple[StateKind, ...] = (StateKind.POSE,)
 
     def __init__(self, key: int, mean: Any, noise_model: Any) -> None:
-        kind = StateKind.POSE if isinstance(mean, gtsam.Pose2) or np.size(mean) == 3 else StateKind.POINT
+        is_pose = isinstance(mean, gtsam.Pose2) or np.size(mean) == 3
+        kind = StateKind.POSE if is_pose else StateKind.POINT
         self.state_kinds = (kind,)
         self.mean = state_from_value(mean, kind, key)
         super().__init__((key,), noise_model, kind.dim)

@@ -1,0 +1,124 @@
+"""Planar geometry vs GTSAM's Pose2 and the paper's conventions."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+
+from swf_gtsam.geometry import (
+    J,
+    global_D_local,
+    pose_local_coordinates,
+    pose_retract,
+    rotation,
+    wrap_angle,
+)
+
+
+def random_poses(rng: np.random.Generator, n: int) -> np.ndarray:
+    return np.column_stack([rng.uniform(-5, 5, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+
+
+def as_array(p: gtsam.Pose2) -> np.ndarray:
+    return np.array([p.x(), p.y(), p.theta()])
+
+
+def assert_pose_close(a: np.ndarray, b: np.ndarray, atol: float) -> None:
+    np.testing.assert_allclose(a[..., :2], b[..., :2], atol=atol)
+    np.testing.assert_allclose(wrap_angle(a[..., 2] - b[..., 2]), 0.0, atol=atol)
+
+
+def test_wrap_angle_range_and_identity() -> None:
+    x = np.linspace(-20, 20, 10001)
+    w = wrap_angle(x)
+    assert np.all(w >= -np.pi) and np.all(w < np.pi)
+    np.testing.assert_allclose(np.sin(w), np.sin(x), atol=1e-12)
+    np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)
+    assert float(wrap_angle(np.pi - 1e-3 - (-np.pi + 1e-3))) == pytest.approx(-2e-3, abs=1e-12)
+
+
+def test_rotation_and_J() -> None:
+    rng = np.random.default_rng(30)
+    phi = rng.uniform(-np.pi, np.pi, 50)
+    c = rotation(phi)
+    assert c.shape == (50, 2, 2)
+    np.testing.assert_allclose(
+        c @ np.swapaxes(c, 1, 2), np.broadcast_to(np.eye(2), c.shape), atol=1e-15
+    )
+    for p, ci in zip(phi, c, strict=True):
+        np.testing.assert_allclose(ci, gtsam.Rot2(p).matrix(), atol=1e-15)
+        d = (rotation(p + 1e-6) - rotation(p - 1e-6)) / 2e-6
+        np.testing.assert_allclose(d, J @ ci, atol=1e-9)
+    np.testing.assert_allclose(J, rotation(np.pi / 2), atol=1e-15)
+
+
+def _hard_increments(rng: np.random.Generator, n: int) -> np.ndarray:
+    v = rng.normal(size=(n, 3))
+    v[: n // 4, 2] *= 1e-9  # the small-angle branch
+    v[n // 4 : n // 2, 2] = rng.choice([-1, 1], n // 4) * (np.pi - 1e-6)
+    v[n // 2 : 3 * n // 4] *= 1e-7
+    return v
+
+
+def exact_expmap(v: np.ndarray) -> np.ndarray:
+    """SE(2) exponential by its Taylor series (for small angles, to full precision)."""
+    t = v[2]
+    a = 1 - t**2 / 6 + t**4 / 120
+    b = t / 2 - t**3 / 24 + t**5 / 720
+    return np.array([a * v[0] - b * v[1], b * v[0] + a * v[1], t])
+
+
+def test_pose_retract_matches_gtsam() -> None:
+    rng = np.random.default_rng(31)
+    poses = random_poses(rng, 200)
+    poses[:20, 2] = np.pi - 1e-9
+    vs = _hard_increments(rng, 200)
+    ours = pose_retract(poses, vs)
+    for p, v, o in zip(poses, vs, ours, strict=True):
+        # GTSAM 4.3's Pose2::Expmap loses up to ~1e-7 for turns of 1e-10..1e-8 (see below)
+        tol = 1e-12 if abs(v[2]) > 1e-5 or abs(v[2]) < 1e-12 else 1e-6
+        assert_pose_close(o, as_array(gtsam.Pose2(*p).retract(v)), tol)
+    assert np.all(ours[:, 2] >= -np.pi) and np.all(ours[:, 2] < np.pi)
+
+
+@pytest.mark.parametrize("turn", [0.0, 1e-12, 3e-10, 1e-9, 1e-8, 1.02e-8, 1e-7, 1e-6, 1e-4])
+def test_pose_retract_small_turns_exact(turn: float) -> None:
+    """Small turns to full precision (GTSAM 4.3's own Expmap is off by up to ~1e-7 here)."""
+    v = np.array([1.3, -0.7, turn])
+    np.testing.assert_allclose(pose_retract(np.zeros(3), v), exact_expmap(v), rtol=0, atol=1e-15)
+    p = np.array([0.3, -2.0, 0.4])
+    np.testing.assert_allclose(pose_local_coordinates(p, pose_retract(p, v)), v, atol=1e-14)
+
+
+def test_pose_local_coordinates_matches_gtsam_and_inverts_retract() -> None:
+    rng = np.random.default_rng(32)
+    a = random_poses(rng, 200)
+    b = random_poses(rng, 200)
+    b[:40] = pose_retract(a[:40], _hard_increments(rng, 40))
+    ours = pose_local_coordinates(a, b)
+    for p, q, o in zip(a, b, ours, strict=True):
+        theirs = gtsam.Pose2(*p).localCoordinates(gtsam.Pose2(*q))
+        tol = 1e-9 if abs(theirs[2]) > 1e-5 or abs(theirs[2]) < 1e-12 else 1e-5
+        if abs(abs(theirs[2]) - np.pi) > 1e-6:
+            np.testing.assert_allclose(o, theirs, atol=tol)
+    v = _hard_increments(rng, 200)
+    v[:, 2] = np.clip(v[:, 2], -np.pi + 1e-3, np.pi - 1e-3)
+    np.testing.assert_allclose(pose_local_coordinates(a, pose_retract(a, v)), v, atol=1e-9)
+
+
+def test_global_D_local_is_derivative_of_retract_at_zero() -> None:
+    rng = np.random.default_rng(33)
+    poses = random_poses(rng, 100)
+    poses[:10, 2] = np.pi - 1e-12
+    eps = 1e-6
+    for p in poses:
+        cols = []
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = eps
+            d = pose_retract(p, e) - pose_retract(p, -e)
+            d[2] = wrap_angle(d[2])
+            cols.append(d / (2 * eps))
+        np.testing.assert_allclose(np.stack(cols, axis=1), global_D_local(p[2]), atol=1e-9)
+    assert global_D_local(poses[:, 2]).shape == (100, 3, 3)
