@@ -174,7 +174,7 @@ class SlidingWindowSmoother:
     ) -> None:
         if lag is None and max_poses is None:
             raise ConfigurationError("give a time lag, max_poses, or both")
-        if lag is not None and not (np.isfinite(lag) and lag >= 0.0):
+        if lag is not None and not _is_nonnegative_number(lag):
             raise ConfigurationError(f"lag must be finite and >= 0, got {lag!r}")
         if max_poses is not None and (int(max_poses) != max_poses or max_poses < 2):
             raise ConfigurationError(f"max_poses must be an integer >= 2, got {max_poses!r}")
@@ -768,7 +768,7 @@ class SlidingWindowSmoother:
 
     def setSmootherLag(self, lag: float) -> None:  # noqa: N802
         """Change the time lag (takes effect at the next update)."""
-        if not (np.isfinite(lag) and lag >= 0.0):
+        if not _is_nonnegative_number(lag):
             raise ConfigurationError(f"lag must be finite and >= 0, got {lag!r}")
         self._lag = float(lag)
 
@@ -897,6 +897,13 @@ def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray
         values.insert(key, gtsam.Pose2(*x))
     else:
         values.insert(key, np.asarray(x, dtype=float))
+
+
+def _is_nonnegative_number(x: Any) -> bool:
+    """A finite real number >= 0 (not a bool, not a params object)."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        return False
+    return bool(np.isfinite(x) and x >= 0.0)
 
 
 def _assert_finite(x: np.ndarray, what: str) -> None:
