@@ -127,9 +127,10 @@ class Driver:
 
 
 def make_smoother(policy: str, **kw: Any) -> SlidingWindowSmoother:
-    """The paper's window: 20 poses, 10 landmarks."""
+    """The paper's window: 20 poses, 10 landmarks, 1 m step limit."""
     kw.setdefault("max_poses", 20)
     kw.setdefault("max_landmarks", 10)
+    kw.setdefault("max_step", 1.0)  # design page section 8: a step limit keeps the filters stable
     return SlidingWindowSmoother(linearization=policy, **kw)
 
 
