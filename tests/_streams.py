@@ -111,12 +111,17 @@ class Driver:
         factors, values, stamps = self.inputs(step)
         result = self.smoother.update(factors, values, stamps)
         for key in result.marginalized_keys:
-            if is_landmark(key) and int(gtsam.Symbol(key).index()) in self.front_end.active_landmarks:
+            if (
+                is_landmark(key)
+                and int(gtsam.Symbol(key).index()) in self.front_end.active_landmarks
+            ):
                 self.front_end.landmark_marginalized(int(gtsam.Symbol(key).index()))
         self.results.append(result)
         return result
 
-    def run(self, n: int | None = None, callback: Callable[[int, UpdateResult], None] | None = None) -> None:
+    def run(
+        self, n: int | None = None, callback: Callable[[int, UpdateResult], None] | None = None
+    ) -> None:
         """Feed the next n steps (all by default)."""
         steps = self.stream.steps[self.k :] if n is None else self.stream.steps[self.k : self.k + n]
         for step in steps:
@@ -151,7 +156,9 @@ def snapshot(smoother: SlidingWindowSmoother) -> dict[str, Any]:
         "n_factors": smoother.getFactors().size(),
         "indices": list(smoother.factor_indices()),
         "held_out": list(smoother.held_out_keys()),
-        "prior": None if prior is None else (tuple(prior.keys), prior.information.copy(), prior.gradient.copy()),
+        "prior": None
+        if prior is None
+        else (tuple(prior.keys), prior.information.copy(), prior.gradient.copy()),
         "state": copy.deepcopy(smoother)._state,
     }
 
@@ -176,5 +183,13 @@ def assert_same_snapshot(a: dict[str, Any], b: dict[str, Any]) -> None:
     assert sa.next_slot == sb.next_slot and sa.sequence == sb.sequence
 
 
-__all__ = ["X", "L", "Driver", "make_smoother", "small_stream", "snapshot", "assert_same_snapshot",
-           "StateKind"]
+__all__ = [
+    "X",
+    "L",
+    "Driver",
+    "make_smoother",
+    "small_stream",
+    "snapshot",
+    "assert_same_snapshot",
+    "StateKind",
+]

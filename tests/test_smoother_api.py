@@ -8,8 +8,8 @@ from contextlib import redirect_stdout
 import gtsam
 import numpy as np
 import pytest
+from _streams import Driver, L, X, make_smoother, small_stream
 
-from _streams import L, X, Driver, make_smoother, small_stream
 from swf_gtsam.errors import MarginalizedKeyError
 from swf_gtsam.factors import BearingRangeFactor, OdometryFactor, PriorFactor
 from swf_gtsam.window import SlidingWindowSmoother
@@ -49,12 +49,22 @@ def test_fixed_lag_smoother_example() -> None:
         current_key = int(1000 * time)
         new_timestamps[current_key] = time
         new_values.insert(current_key, gtsam.Pose2(time * 2, 0, 0))
-        new_factors.push_back(gtsam.BetweenFactorPose2(
-            previous_key, current_key, gtsam.Pose2(0.61, -0.08, 0.02),
-            gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1, 0.1, 0.05]))))
-        new_factors.push_back(gtsam.BetweenFactorPose2(
-            previous_key, current_key, gtsam.Pose2(0.47, 0.03, 0.01),
-            gtsam.noiseModel.Diagonal.Sigmas(np.array([0.05, 0.05, 0.05]))))
+        new_factors.push_back(
+            gtsam.BetweenFactorPose2(
+                previous_key,
+                current_key,
+                gtsam.Pose2(0.61, -0.08, 0.02),
+                gtsam.noiseModel.Diagonal.Sigmas(np.array([0.1, 0.1, 0.05])),
+            )
+        )
+        new_factors.push_back(
+            gtsam.BetweenFactorPose2(
+                previous_key,
+                current_key,
+                gtsam.Pose2(0.47, 0.03, 0.01),
+                gtsam.noiseModel.Diagonal.Sigmas(np.array([0.05, 0.05, 0.05])),
+            )
+        )
         if time >= 0.50:
             smoother_batch.update(new_factors, new_values, new_timestamps)
             estimate = smoother_batch.calculateEstimatePose2(current_key)
@@ -83,14 +93,18 @@ def _landmark_problem(n: int = 12) -> list[tuple[gtsam.NonlinearFactorGraph, gts
             graph.push_back(gtsam.PriorFactorPose2(X(0), truth[0], odo_noise))
         else:
             odo = truth[k - 1].between(truth[k])
-            noisy = gtsam.Pose2(odo.x() + 0.01 * rng.normal(), odo.y() + 0.01 * rng.normal(), odo.theta())
+            noisy = gtsam.Pose2(
+                odo.x() + 0.01 * rng.normal(), odo.y() + 0.01 * rng.normal(), odo.theta()
+            )
             graph.push_back(gtsam.BetweenFactorPose2(X(k - 1), X(k), noisy, odo_noise))
         values.insert(X(k), gtsam.Pose2(truth[k].x() + 0.05, truth[k].y() - 0.05, truth[k].theta()))
         for i, p in lms.items():
             rel = truth[k].transformTo(p)
             if np.linalg.norm(rel) < 5.0:
                 bearing = gtsam.Rot2(np.arctan2(rel[1], rel[0]) + 0.005 * rng.normal())
-                graph.push_back(gtsam.BearingRangeFactor2D(X(k), L(i), bearing, np.linalg.norm(rel), br_noise))
+                graph.push_back(
+                    gtsam.BearingRangeFactor2D(X(k), L(i), bearing, np.linalg.norm(rel), br_noise)
+                )
                 stamps[L(i)] = float(k)  # refreshed on every observation
                 if L(i) not in seen:
                     seen.add(L(i))
@@ -117,10 +131,13 @@ def test_matches_gtsam_batch_fixed_lag_smoother_with_landmarks() -> None:
         for key in est.keys():
             ref = est.atPose2(key) if chr(gtsam.Symbol(key).chr()) == "x" else None
             if ref is not None:
-                np.testing.assert_allclose(ours.calculateEstimateVector(key),
-                                           [ref.x(), ref.y(), ref.theta()], atol=1e-4)
+                np.testing.assert_allclose(
+                    ours.calculateEstimateVector(key), [ref.x(), ref.y(), ref.theta()], atol=1e-4
+                )
             else:
-                np.testing.assert_allclose(ours.calculateEstimatePoint2(key), est.atPoint2(key), atol=1e-4)
+                np.testing.assert_allclose(
+                    ours.calculateEstimatePoint2(key), est.atPoint2(key), atol=1e-4
+                )
 
 
 def test_accessors() -> None:
@@ -176,7 +193,9 @@ def test_marginal_covariance_equals_gtsam_marginals() -> None:
     marginals = gtsam.Marginals(graph, smoother.calculateEstimate())
     for key in smoother.calculateEstimate().keys():
         ref = marginals.marginalCovariance(key)
-        np.testing.assert_allclose(smoother.marginalCovariance(key), ref, atol=1e-8 * np.abs(ref).max() + 1e-14)
+        np.testing.assert_allclose(
+            smoother.marginalCovariance(key), ref, atol=1e-8 * np.abs(ref).max() + 1e-14
+        )
 
 
 def test_reobservation_readmits_landmark_as_new_track() -> None:
@@ -214,7 +233,9 @@ def test_reobservation_readmits_landmark_as_new_track() -> None:
 def test_small_problem_without_marginalization_matches_gtsam() -> None:
     smoother = SlidingWindowSmoother(None, max_poses=100)
     factors = [PriorFactor(X(0), [0, 0, 0], [0.1, 0.1, 0.05])]
-    factors += [OdometryFactor(X(k), X(k + 1), [1.0, 0.0, 0.1], [0.05, 0.05, 0.02]) for k in range(3)]
+    factors += [
+        OdometryFactor(X(k), X(k + 1), [1.0, 0.0, 0.1], [0.05, 0.05, 0.02]) for k in range(3)
+    ]
     values = {X(k): gtsam.Pose2(k * 1.1, 0.1, 0.08 * k) for k in range(4)}
     smoother.update(factors, values, {X(k): float(k) for k in range(4)})
     init = gtsam.Values()

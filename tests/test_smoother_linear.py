@@ -5,8 +5,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
+from _streams import Driver, L, X, make_smoother, small_stream
 
-from _streams import L, X, Driver, make_smoother, small_stream
 from swf_gtsam.factors import (
     BearingRangeFactor,
     OdometryFactor,
@@ -33,9 +33,10 @@ def test_schur_complement_of_a_linear_gaussian_problem() -> None:
     np.testing.assert_allclose(
         np.linalg.inv(A_p), np.linalg.inv(H)[np.ix_(keep, keep)], atol=1e-10, rtol=0
     )
-    ref = H[np.ix_(keep, keep)] - H[np.ix_(keep, drop)] @ np.linalg.inv(H[np.ix_(drop, drop)]) @ H[
-        np.ix_(drop, keep)
-    ]
+    ref = (
+        H[np.ix_(keep, keep)]
+        - H[np.ix_(keep, drop)] @ np.linalg.inv(H[np.ix_(drop, drop)]) @ H[np.ix_(drop, keep)]
+    )
     np.testing.assert_allclose(A_p, ref, atol=1e-10, rtol=0)
     # the constant: min over x_M of the quadratic
     x_m = np.linalg.solve(H[np.ix_(drop, drop)], -g[drop])
@@ -114,7 +115,9 @@ def policy_points(rec: dict, policy: str) -> dict[int, np.ndarray]:
     return out
 
 
-def dense_prior(rec: dict, policy: str, *, anchored: bool) -> tuple[list[int], np.ndarray, np.ndarray]:
+def dense_prior(
+    rec: dict, policy: str, *, anchored: bool
+) -> tuple[list[int], np.ndarray, np.ndarray]:
     """The Schur complement in plain numpy, factor by factor, in the global error state."""
     est, kinds = rec["estimate"], rec["kinds"]
     drop = set(rec["marginalized"])
@@ -163,7 +166,9 @@ def dense_prior(rec: dict, policy: str, *, anchored: bool) -> tuple[list[int], n
 
 def reorder(prior: MarginalPrior, keys: list[int]) -> tuple[np.ndarray, np.ndarray]:
     """The prior's information and gradient in the given key order."""
-    off = dict(zip(prior.keys, np.concatenate([[0], np.cumsum(prior.dims)[:-1]]).astype(int), strict=True))
+    off = dict(
+        zip(prior.keys, np.concatenate([[0], np.cumsum(prior.dims)[:-1]]).astype(int), strict=True)
+    )
     dim = dict(zip(prior.keys, prior.dims, strict=True))
     cols = np.concatenate([np.arange(off[k], off[k] + dim[k]) for k in keys])
     return prior.information[np.ix_(cols, cols)], prior.gradient[cols]
@@ -184,7 +189,9 @@ def test_marginal_prior_equals_dense_schur_complement(policy: str) -> None:
             A, b = reorder(new, keys)
             scale = max(1.0, np.abs(A_ref).max())
             np.testing.assert_allclose(A, A_ref, rtol=0, atol=1e-10 * scale)
-            np.testing.assert_allclose(b, b_ref, rtol=0, atol=1e-10 * max(scale, np.abs(b_ref).max()))
+            np.testing.assert_allclose(
+                b, b_ref, rtol=0, atol=1e-10 * max(scale, np.abs(b_ref).max())
+            )
         # the prior's two points: expansion point = current estimate, prior estimates = x_breve
         new, old = rec["new_prior"], rec["prior"]
         for k in new.keys:
@@ -224,7 +231,10 @@ def _problem(seed: int = 0, n: int = 12, noise: bool = True) -> tuple[list, dict
                 if noise:
                     z = z + rng.normal(size=2) * r_sig
                 factors.append(BearingRangeFactor(X(k), L(i), z, r_sig))
-    values: dict = {X(k): gtsam.Pose2(*(poses[k] + (0.05 * rng.normal(size=3) if noise else 0))) for k in range(n)}
+    values: dict = {
+        X(k): gtsam.Pose2(*(poses[k] + (0.05 * rng.normal(size=3) if noise else 0)))
+        for k in range(n)
+    }
     values.update({L(i): p + (0.05 * rng.normal(size=2) if noise else 0) for i, p in lms.items()})
     used = {k for f in factors for k in f.keys}
     values = {k: v for k, v in values.items() if k in used}
@@ -274,21 +284,27 @@ def test_window_plus_prior_reproduces_batch_solution_and_covariance(policy: str)
     same point (the batch optimum), so the window Hessian is the Schur complement of the batch
     Hessian. After further data it holds only to first order (relinearization)."""
     factors, values, stamps = _problem(seed=4)
-    smoother = SlidingWindowSmoother(None, _tight(), max_poses=5, max_landmarks=4, linearization=policy)
+    smoother = SlidingWindowSmoother(
+        None, _tight(), max_poses=5, max_landmarks=4, linearization=policy
+    )
     result = smoother.update(factors, values, stamps)
     assert len(result.marginalized_keys) > 5
     smoother.update()  # a second solve with the prior in place: nothing may move
     batch, marginals = _batch(factors, values)
     keys = list(smoother.window_hessian()[1])
     for k in keys:
-        np.testing.assert_allclose(smoother.calculateEstimateVector(k), _vec(batch, k), atol=1e-10, rtol=0)
+        np.testing.assert_allclose(
+            smoother.calculateEstimateVector(k), _vec(batch, k), atol=1e-10, rtol=0
+        )
     H, order = smoother.window_hessian()
     cov = np.linalg.inv(H)
     ref = marginals.jointMarginalCovariance(gtsam.KeyVector(order)).fullMatrix()
     np.testing.assert_allclose(cov, ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
     for k in keys:
         np.testing.assert_allclose(
-            smoother.marginalCovariance(k), marginals.marginalCovariance(k), atol=1e-10 * np.abs(ref).max()
+            smoother.marginalCovariance(k),
+            marginals.marginalCovariance(k),
+            atol=1e-10 * np.abs(ref).max(),
         )
 
 
@@ -303,7 +319,9 @@ def test_noise_free_stream_window_covariance_equals_batch(policy: str) -> None:
     Landmarks seen again after marginalization are re-admitted (new track): in the batch they
     are a new state (marginalized landmarks close no loops), and nothing is double counted."""
     factors, values, _ = _problem(seed=5, n=14, noise=False)
-    smoother = SlidingWindowSmoother(None, _tight(), max_poses=4, max_landmarks=3, linearization=policy)
+    smoother = SlidingWindowSmoother(
+        None, _tight(), max_poses=4, max_landmarks=3, linearization=policy
+    )
     alias: dict[int, int] = {}
     batch_factors: list = []
     batch_values: dict = {}
@@ -319,13 +337,17 @@ def test_noise_free_stream_window_covariance_equals_batch(policy: str) -> None:
                     new_values[key] = values[key]
                     batch_values[alias[key]] = values[key]
             if isinstance(f, BearingRangeFactor):
-                batch_factors.append(BearingRangeFactor(f.keys[0], alias[f.keys[1]], f.measured, f.noise.model))
+                batch_factors.append(
+                    BearingRangeFactor(f.keys[0], alias[f.keys[1]], f.measured, f.noise.model)
+                )
             else:
                 batch_factors.append(f)
         n_marg += len(smoother.update(new, new_values, {X(k): float(k)}).marginalized_keys)
         _, marginals = _batch(batch_factors, batch_values)
         H, order = smoother.window_hessian()
-        ref = marginals.jointMarginalCovariance(gtsam.KeyVector([alias.get(q, q) for q in order])).fullMatrix()
+        ref = marginals.jointMarginalCovariance(
+            gtsam.KeyVector([alias.get(q, q) for q in order])
+        ).fullMatrix()
         np.testing.assert_allclose(np.linalg.inv(H), ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
     assert n_marg > 8 and n_readmitted > 0
 

@@ -10,8 +10,8 @@ import copy
 import gtsam
 import numpy as np
 import pytest
-
 from _streams import Driver, make_smoother, small_stream
+
 from swf_gtsam.factors import MeasurementFactor, OdometryFactor
 from swf_gtsam.window import SlidingWindowSmoother
 from swf_gtsam.window.policies import Linearization
@@ -57,11 +57,16 @@ def lockstep() -> dict[str, list[tuple[int, np.ndarray, int]]]:
 @pytest.mark.parametrize("policy,expected", [("std", 2), ("pl", 3), ("oc", 3), ("batch", 3)])
 def test_nullspace_dimension(lockstep: dict, policy: str, expected: int) -> None:
     exceptions = []
-    print(f"\n{policy}: smallest 4 scaled eigenvalues (relative to the largest), expected nullity {expected}")
+    print(
+        f"\n{policy}: smallest 4 scaled eigenvalues (relative to the largest), "
+        f"expected nullity {expected}"
+    )
     for step, eig, n in lockstep[policy]:
         k = nullity(eig)
-        print(f"  step {step:3d} (dim {n}): {np.array2string(eig[:4], precision=2)} nullity {k}, "
-              f"gap {gap(eig, expected):.1e}")
+        print(
+            f"  step {step:3d} (dim {n}): {np.array2string(eig[:4], precision=2)} nullity {k}, "
+            f"gap {gap(eig, expected):.1e}"
+        )
         if k != expected:
             exceptions.append((step, eig[:4]))
     # every checked step; a std exception would be printed above (spurious eigenvalue below 1e-13)

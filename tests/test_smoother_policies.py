@@ -6,9 +6,9 @@ import gtsam
 import numpy as np
 import pytest
 import scipy.linalg
+from _streams import Driver, L, X, is_landmark, make_smoother, small_stream
 from scipy.sparse.csgraph import connected_components
 
-from _streams import Driver, L, X, is_landmark, make_smoother, small_stream
 from swf_gtsam.factors import BearingFactor
 from swf_gtsam.window import SlidingWindowSmoother, oc_positions, oc_positions_lagrange
 from swf_gtsam.window.policies import constraint_components
@@ -97,8 +97,13 @@ def test_oc_points_on_the_smoothers_window() -> None:
                 breve[k] = v
         keys = list(est)
         index = {k: i for i, k in enumerate(keys)}
-        edges = np.array([[index[f.keys[0]], index[f.keys[1]]] for f in sm._state.factors.values()
-                          if len(f.keys) == 2 and all(k in index for k in f.keys)])
+        edges = np.array(
+            [
+                [index[f.keys[0]], index[f.keys[1]]]
+                for f in sm._state.factors.values()
+                if len(f.keys) == 2 and all(k in index for k in f.keys)
+            ]
+        )
         p_hat = np.array([est[k][:2] for k in keys])
         p_breve = np.array([breve[k][:2] for k in keys])
         p_star = np.array([x_star[k][:2] for k in keys])
@@ -114,7 +119,9 @@ def test_oc_points_on_the_smoothers_window() -> None:
     assert checked >= 4
 
 
-def _decisions(rule: str, n: int = 75, seed: int = 3, **kw: object) -> dict[str, list[tuple[int, ...]]]:
+def _decisions(
+    rule: str, n: int = 75, seed: int = 3, **kw: object
+) -> dict[str, list[tuple[int, ...]]]:
     stream = small_stream(n, seed=seed)
     out = {}
     for policy in ("std", "pl", "oc"):
@@ -170,7 +177,9 @@ def test_all_policies_equal_batch_without_marginalization() -> None:
     params.setAbsoluteErrorTol(0.0)
     smoothers = {}
     for policy in ("std", "pl", "oc"):
-        d = Driver(stream, SlidingWindowSmoother(None, params, max_poses=1000, linearization=policy))
+        d = Driver(
+            stream, SlidingWindowSmoother(None, params, max_poses=1000, linearization=policy)
+        )
         d.run()
         assert all(r.marginalized_keys == () for r in d.results)
         smoothers[policy] = d.smoother
@@ -196,7 +205,9 @@ def test_robust_noise_accepted_in_every_policy(policy: str) -> None:
     stream = small_stream(40, seed=6)
     d = Driver(stream, make_smoother(policy))
     huber = gtsam.noiseModel.mEstimator.Huber.Create(1.345)
-    noise = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Isotropic.Sigma(1, np.deg2rad(10)))
+    noise = gtsam.noiseModel.Robust.Create(
+        huber, gtsam.noiseModel.Isotropic.Sigma(1, np.deg2rad(10))
+    )
     n_robust = 0
     orig = d.inputs
 

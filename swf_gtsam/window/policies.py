@@ -51,7 +51,9 @@ def parse_linearization(value: Linearization | str) -> Linearization:
         return Linearization(value)
     except ValueError as exc:
         names = ", ".join(repr(p.value) for p in Linearization)
-        raise ConfigurationError(f"unknown linearization policy {value!r}; use one of {names}") from exc
+        raise ConfigurationError(
+            f"unknown linearization policy {value!r}; use one of {names}"
+        ) from exc
 
 
 def constraint_components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
@@ -78,10 +80,16 @@ def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> 
     diff = p_hat - p_breve
     n_comp = int(labels.max()) + 1 if labels.size else 0
     counts = np.bincount(labels, minlength=n_comp).astype(float)
-    shift = np.stack(
-        [np.bincount(labels, weights=diff[:, c], minlength=n_comp) for c in range(diff.shape[1])],
-        axis=1,
-    ) / counts[:, None]
+    shift = (
+        np.stack(
+            [
+                np.bincount(labels, weights=diff[:, c], minlength=n_comp)
+                for c in range(diff.shape[1])
+            ],
+            axis=1,
+        )
+        / counts[:, None]
+    )
     return p_breve + shift[labels]
 
 

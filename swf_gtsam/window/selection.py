@@ -21,8 +21,13 @@ from enum import Enum
 
 from swf_gtsam.errors import ConfigurationError
 
-__all__ = ["OldLandmarkRule", "parse_old_landmark_rule", "expired_by_lag", "poses_over_count",
-           "landmarks_over_count"]
+__all__ = [
+    "OldLandmarkRule",
+    "parse_old_landmark_rule",
+    "expired_by_lag",
+    "poses_over_count",
+    "landmarks_over_count",
+]
 
 
 class OldLandmarkRule(str, Enum):
@@ -86,7 +91,7 @@ def landmarks_over_count(
     if rule is OldLandmarkRule.EARLIEST:
         protected = set(sorted(staying, key=lambda k: (entry_order[k], k))[:min_old_landmarks])
     prior_left = sum(1 for k in staying if k in with_prior)
-    out = []
+    out: list[int] = []
     for k in sorted(staying, key=lambda k: (last_seen[k], k)):
         if len(out) == excess:
             break

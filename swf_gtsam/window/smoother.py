@@ -44,7 +44,6 @@ from swf_gtsam.errors import (
 )
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
 from swf_gtsam.factors.convert import from_gtsam
-from swf_gtsam.factors.measurement import MeasurementFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.geometry import pose_retract
 from swf_gtsam.window.linear_system import FactorGroup, StateLayout, accumulate, group_factors
@@ -179,7 +178,9 @@ class SlidingWindowSmoother:
         if max_poses is not None and (int(max_poses) != max_poses or max_poses < 2):
             raise ConfigurationError(f"max_poses must be an integer >= 2, got {max_poses!r}")
         if max_landmarks is not None and (int(max_landmarks) != max_landmarks or max_landmarks < 0):
-            raise ConfigurationError(f"max_landmarks must be an integer >= 0, got {max_landmarks!r}")
+            raise ConfigurationError(
+                f"max_landmarks must be an integer >= 0, got {max_landmarks!r}"
+            )
         if int(min_old_landmarks) != min_old_landmarks or min_old_landmarks < 0:
             raise ConfigurationError(f"min_old_landmarks must be >= 0, got {min_old_landmarks!r}")
         if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
@@ -239,6 +240,7 @@ class SlidingWindowSmoother:
     def _parse_factors(new_factors: Any) -> list[PlanarFactor]:
         if new_factors is None:
             return []
+        items: list[Any]
         if isinstance(new_factors, gtsam.NonlinearFactorGraph):
             items = [new_factors.at(i) for i in range(new_factors.size())]
         elif isinstance(new_factors, PlanarFactor):
@@ -257,8 +259,10 @@ class SlidingWindowSmoother:
                 out[int(key)] = _read_gtsam_value(new_theta, int(key))
             return out
         for key, value in dict(new_theta).items():
-            kind = StateKind.POSE if isinstance(value, gtsam.Pose2) or np.size(value) == 3 else (
-                StateKind.POINT
+            kind = (
+                StateKind.POSE
+                if isinstance(value, gtsam.Pose2) or np.size(value) == 3
+                else (StateKind.POINT)
             )
             out[int(key)] = (kind, state_from_value(value, kind, int(key)))
         return out
@@ -289,13 +293,19 @@ class SlidingWindowSmoother:
         st.sequence += 1
         seq = st.sequence
         newest_pose_time = max(
-            (st.timestamps[k] for k in st.kinds if st.kinds[k] is StateKind.POSE and k in st.timestamps),
+            (
+                st.timestamps[k]
+                for k in st.kinds
+                if st.kinds[k] is StateKind.POSE and k in st.timestamps
+            ),
             default=-np.inf,
         )
-        for key, (kind, x) in values.items():
+        for key, (kind, _x) in values.items():
             if key in st.kinds:
                 raise DuplicateKeyError(f"key {key_name(key)} already has a value in the window")
-            if key in st.marginalized and (kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE):
+            if key in st.marginalized and (
+                kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE
+            ):
                 raise MarginalizedKeyError(
                     f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
                 )
@@ -323,8 +333,11 @@ class SlidingWindowSmoother:
                     if key in st.marginalized:
                         raise MarginalizedKeyError(
                             f"{f.describe()}: key {key_name(key)} was marginalized"
-                            + (" (give a new value to re-admit the landmark as a new track)"
-                               if st.marginalized[key] is StateKind.POINT else "")
+                            + (
+                                " (give a new value to re-admit the landmark as a new track)"
+                                if st.marginalized[key] is StateKind.POINT
+                                else ""
+                            )
                         )
                     raise UnknownKeyError(f"{f.describe()}: key {key_name(key)} has no value")
                 if have is not kind:
@@ -343,11 +356,11 @@ class SlidingWindowSmoother:
                 st.tracks.setdefault(key, 0)
             st.estimate[key] = x
             st.kinds[key] = kind
-            t = stamps.get(key)
-            if t is not None:
-                st.timestamps[key] = t
+            stamp = stamps.get(key)
+            if stamp is not None:
+                st.timestamps[key] = stamp
             if kind is StateKind.POSE:
-                st.pose_order[key] = (seq if t is None else t, seq)
+                st.pose_order[key] = (seq if stamp is None else stamp, seq)
             else:
                 st.entry_order[key] = seq
                 st.last_seen[key] = seq
@@ -363,10 +376,6 @@ class SlidingWindowSmoother:
             for key, kind in zip(f.keys, f.state_kinds, strict=True):
                 if kind is StateKind.POINT:
                     st.last_seen[key] = seq
-                    if not isinstance(f, MeasurementFactor | PriorFactor):
-                        continue
-                    if key not in st.held_out and st.prior is not None:
-                        pass
         self._update_held_out(st)
 
     def _update_held_out(self, st: _State) -> None:
@@ -398,7 +407,9 @@ class SlidingWindowSmoother:
             (k for k, kind in st.kinds.items() if kind is StateKind.POSE),
             key=lambda k: (st.pose_order[k], k),
         )
-        points = sorted(k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.held_out)
+        points = sorted(
+            k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.held_out
+        )
         keys = tuple(poses + points)
         return StateLayout(keys, tuple(st.kinds[k] for k in keys))
 
@@ -426,7 +437,11 @@ class SlidingWindowSmoother:
     @staticmethod
     def _components(layout: StateLayout, factors: Sequence[PlanarFactor]) -> np.ndarray:
         edges = np.array(
-            [[layout.index[f.keys[0]], layout.index[f.keys[1]]] for f in factors if len(f.keys) == 2],
+            [
+                [layout.index[f.keys[0]], layout.index[f.keys[1]]]
+                for f in factors
+                if len(f.keys) == 2
+            ],
             dtype=np.int64,
         ).reshape(-1, 2)
         return constraint_components(len(layout.keys), edges)
@@ -446,9 +461,14 @@ class SlidingWindowSmoother:
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
         prior = st.prior if anchor else st.prior_free
         if prior is not None and prior.keys:
-            estimate = {k: x_hat[layout.index[k], : kind.dim] for k, kind in zip(prior.keys, prior.kinds, strict=True)}
+            estimate = {
+                k: x_hat[layout.index[k], : kind.dim]
+                for k, kind in zip(prior.keys, prior.kinds, strict=True)
+            }
             A, grad, cost = prior.linearize(estimate, local=True)
-            cols = np.concatenate([np.arange(layout.columns(k).start, layout.columns(k).stop) for k in prior.keys])
+            cols = np.concatenate(
+                [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in prior.keys]
+            )
             H[np.ix_(cols, cols)] += A
             g[cols] += grad
             error += cost
@@ -463,7 +483,10 @@ class SlidingWindowSmoother:
         for group in groups:
             error += float(evaluate_whitened(group, x_hat, x_hat, local=False)[2].sum())
         if st.prior is not None and st.prior.keys:
-            estimate = {k: x_hat[layout.index[k], : kind.dim] for k, kind in zip(st.prior.keys, st.prior.kinds, strict=True)}
+            estimate = {
+                k: x_hat[layout.index[k], : kind.dim]
+                for k, kind in zip(st.prior.keys, st.prior.kinds, strict=True)
+            }
             error += st.prior.linearize(estimate, local=False)[2]
         return error
 
@@ -480,9 +503,10 @@ class SlidingWindowSmoother:
         max_iter = int(self._params.getMaxIterations())
         rel_tol = float(self._params.getRelativeErrorTol())
         abs_tol = float(self._params.getAbsoluteErrorTol())
-        lam = float(self._params.getlambdaInitial()) if is_lm else 0.0
-        lam_factor = float(self._params.getlambdaFactor()) if is_lm else 1.0
-        lam_max = float(self._params.getlambdaUpperBound()) if is_lm else 0.0
+        lm: Any = self._params
+        lam = float(lm.getlambdaInitial()) if is_lm else 0.0
+        lam_factor = float(lm.getlambdaFactor()) if is_lm else 1.0
+        lam_max = float(lm.getlambdaUpperBound()) if is_lm else 0.0
         H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
         dx = np.zeros(layout.size)
         for _ in range(max_iter):
@@ -493,7 +517,9 @@ class SlidingWindowSmoother:
                 x_new = self._retract(layout, x_hat, dx)
                 new_error = self._error_at(st, layout, groups, x_new)
                 if not np.isfinite(new_error):
-                    raise SolverError(f"error became non-finite after a step; {self._worst_key(layout, dx)}")
+                    raise SolverError(
+                        f"error became non-finite after a step; {self._worst_key(layout, dx)}"
+                    )
                 if not is_lm or new_error <= error or lam >= lam_max:
                     break
                 lam *= lam_factor
@@ -505,7 +531,11 @@ class SlidingWindowSmoother:
             decrease = error - new_error
             error = new_error
             H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
-            if np.max(np.abs(dx)) < 1e-10 or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300) or error <= abs_tol:
+            if (
+                np.max(np.abs(dx)) < 1e-10
+                or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300)
+                or error <= abs_tol
+            ):
                 break
         for i, key in enumerate(layout.keys):
             st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
@@ -516,7 +546,9 @@ class SlidingWindowSmoother:
     def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
             bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
-            raise SolverError(f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}")
+            raise SolverError(
+                f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}"
+            )
         try:
             dx = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), -g)
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -608,12 +640,19 @@ class SlidingWindowSmoother:
         labels = self._components(layout_all, active_factors)
         x_hat_all = layout_all.stack(st.estimate)
         x_star_all = self._jacobian_points(st, layout_all, x_hat_all, labels)
-        points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
+        points = {
+            k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
+        }
         for k in st.held_out:
             points[k] = st.estimate[k]
         new_prior = self._fold(st, st.prior, dropped, x_m, points, st.prior)
         free_prior = self._fold(
-            st, st.prior_free, [f for f in dropped if not isinstance(f, PriorFactor)], x_m, points, st.prior
+            st,
+            st.prior_free,
+            [f for f in dropped if not isinstance(f, PriorFactor)],
+            x_m,
+            points,
+            st.prior,
         )
         for s in dropped_slots:
             del st.factors[s]
@@ -657,7 +696,9 @@ class SlidingWindowSmoother:
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=False)
         if old is not None and old.keys:
             A, grad, cost = old.linearize(st.estimate, local=False)
-            cols = np.concatenate([np.arange(layout.columns(k).start, layout.columns(k).stop) for k in old.keys])
+            cols = np.concatenate(
+                [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in old.keys]
+            )
             H[np.ix_(cols, cols)] += A
             g[cols] += grad
             error += cost
@@ -797,7 +838,10 @@ class SlidingWindowSmoother:
             return False
         a, b = self._state, other._state
         if (self.linearization, self._lag, self.max_poses, self.max_landmarks) != (
-            other.linearization, other._lag, other.max_poses, other.max_landmarks
+            other.linearization,
+            other._lag,
+            other.max_poses,
+            other.max_landmarks,
         ):
             return False
         if a.kinds != b.kinds or sorted(a.factors) != sorted(b.factors):
@@ -818,7 +862,9 @@ class SlidingWindowSmoother:
 
     # ------------------------------------------------------------------ covariance, diagnostics
 
-    def _window_system(self, *, anchor: bool) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:
+    def _window_system(
+        self, *, anchor: bool
+    ) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:
         cache_key = f"system_{anchor}"
         if cache_key not in self._cache:
             st = self._state
@@ -849,7 +895,7 @@ class SlidingWindowSmoother:
         return int(np.sum(eig < tol * eig[-1])) if eig.size else 0
 
     def scaled_spectrum(self, anchor: bool = False) -> np.ndarray:
-        """Ascending eigenvalues of ``D^-1/2 H D^-1/2`` (``D = diag(H)``) of :meth:`window_hessian`."""
+        """Ascending eigenvalues of ``D^-1/2 H D^-1/2`` (``D = diag(H)``) of the window Hessian."""
         H, _ = self.window_hessian(anchor=anchor)
         d = np.sqrt(np.clip(np.diag(H), 1e-300, None))
         return np.linalg.eigvalsh(H / d[:, None] / d[None, :])
@@ -862,7 +908,9 @@ class SlidingWindowSmoother:
         """
         key = self._require(key)
         if key in self._state.held_out:
-            raise UnknownKeyError(f"key {key_name(key)} is held out of the solve (not yet constrained)")
+            raise UnknownKeyError(
+                f"key {key_name(key)} is held out of the solve (not yet constrained)"
+            )
         if "covariance" not in self._cache:
             layout, H, _, _ = self._window_system(anchor=True)
             try:

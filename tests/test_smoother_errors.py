@@ -1,0 +1,283 @@
+"""Bad input: named errors naming the key; the smoother's state is unchanged."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from _streams import Driver, L, X, assert_same_snapshot, make_smoother, small_stream, snapshot
+
+from swf_gtsam import SwfError
+from swf_gtsam.errors import (
+    ConfigurationError,
+    DuplicateKeyError,
+    FactorIndexError,
+    MarginalizedKeyError,
+    NonFiniteError,
+    TimestampError,
+    UnknownKeyError,
+    UnsupportedFactorError,
+    ValueTypeError,
+)
+from swf_gtsam.factors import BearingFactor, BearingRangeFactor, OdometryFactor, PriorFactor
+from swf_gtsam.window import SlidingWindowSmoother
+
+ODO = np.array([0.05, 0.05, 0.02])
+BR = np.array([0.02, 0.1])
+
+
+@pytest.fixture(scope="module")
+def running() -> SlidingWindowSmoother:
+    d = Driver(small_stream(40, seed=2), make_smoother("oc"))
+    d.run()
+    assert d.smoother.marginal_prior() is not None
+    return d.smoother
+
+
+def _newest(sm: SlidingWindowSmoother) -> int:
+    return max(
+        (k for k in sm.calculateEstimate().keys() if chr(gtsam.Symbol(k).chr()) == "x"),
+        key=lambda k: gtsam.Symbol(k).index(),
+    )
+
+
+def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict]]:
+    newest = _newest(sm)
+    k = int(gtsam.Symbol(newest).index())
+    active_l = next(q for q in sm.calculateEstimate().keys() if chr(gtsam.Symbol(q).chr()) == "l")
+    gone_pose = X(0)
+    p = sm.calculateEstimatePose2(newest)
+    nxt = X(k + 1)
+    good_value = gtsam.Pose2(p.x() + 0.5, p.y(), p.theta())
+    odo = OdometryFactor(newest, nxt, [0.5, 0, 0], ODO)
+    return [
+        (
+            "unknown key",
+            UnknownKeyError,
+            gtsam.DefaultKeyFormatter(L(999)),
+            dict(newFactors=[BearingFactor(newest, L(999), 0.1, [0.1])]),
+        ),
+        (
+            "value for an active key",
+            DuplicateKeyError,
+            gtsam.DefaultKeyFormatter(newest),
+            dict(newFactors=[], newTheta={newest: p}, timestamps={newest: 1e6}),
+        ),
+        (
+            "factor on a marginalized pose",
+            MarginalizedKeyError,
+            gtsam.DefaultKeyFormatter(gone_pose),
+            dict(newFactors=[OdometryFactor(gone_pose, newest, [1, 0, 0], ODO)]),
+        ),
+        (
+            "marginalized pose re-given",
+            MarginalizedKeyError,
+            gtsam.DefaultKeyFormatter(gone_pose),
+            dict(
+                newFactors=[OdometryFactor(gone_pose, newest, [1, 0, 0], ODO)],
+                newTheta={gone_pose: good_value},
+                timestamps={gone_pose: 1e6},
+            ),
+        ),
+        (
+            "timestamp backwards",
+            TimestampError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(newFactors=[odo], newTheta={nxt: good_value}, timestamps={nxt: -5.0}),
+        ),
+        (
+            "timestamp of an active key backwards",
+            TimestampError,
+            gtsam.DefaultKeyFormatter(newest),
+            dict(newFactors=[], timestamps={newest: -5.0}),
+        ),
+        (
+            "wrong value type (Point2 for a pose)",
+            ValueTypeError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(newFactors=[odo], newTheta={nxt: np.array([1.0, 2.0])}, timestamps={nxt: 1e6}),
+        ),
+        (
+            "wrong value type (string)",
+            ValueTypeError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(newFactors=[odo], newTheta={nxt: "pose"}, timestamps={nxt: 1e6}),
+        ),
+        (
+            "pose value for a landmark factor slot",
+            ValueTypeError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(
+                newFactors=[odo, BearingRangeFactor(newest, nxt, [0.1, 2.0], BR)],
+                newTheta={nxt: good_value},
+                timestamps={nxt: 1e6},
+            ),
+        ),
+        (
+            "non-finite value",
+            NonFiniteError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(
+                newFactors=[odo],
+                newTheta={nxt: np.array([np.nan, 0.0, 0.0])},
+                timestamps={nxt: 1e6},
+            ),
+        ),
+        (
+            "non-finite gtsam value",
+            NonFiniteError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(
+                newFactors=[odo],
+                newTheta=_values(nxt, gtsam.Pose2(np.inf, 0, 0)),
+                timestamps={nxt: 1e6},
+            ),
+        ),
+        (
+            "non-finite timestamp",
+            TimestampError,
+            gtsam.DefaultKeyFormatter(nxt),
+            dict(newFactors=[odo], newTheta={nxt: good_value}, timestamps={nxt: np.nan}),
+        ),
+        (
+            "unknown factor type",
+            UnsupportedFactorError,
+            "BetweenFactorPose3",
+            dict(
+                newFactors=_graph(
+                    gtsam.BetweenFactorPose3(
+                        newest, nxt, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
+                    )
+                )
+            ),
+        ),
+        (
+            "bad factorsToRemove index",
+            FactorIndexError,
+            "123456",
+            dict(newFactors=[], factorsToRemove=[123456]),
+        ),
+        (
+            "good factors then a bad one",
+            UnknownKeyError,
+            gtsam.DefaultKeyFormatter(L(998)),
+            dict(
+                newFactors=[
+                    odo,
+                    BearingFactor(nxt, active_l, 0.1, [0.1]),
+                    BearingFactor(nxt, L(998), 0.1, [0.1]),
+                ],
+                newTheta={nxt: good_value},
+                timestamps={nxt: 1e6},
+            ),
+        ),
+    ]
+
+
+def _values(key: int, value: object) -> gtsam.Values:
+    v = gtsam.Values()
+    v.insert(key, value)
+    return v
+
+
+def _graph(factor: object) -> gtsam.NonlinearFactorGraph:
+    g = gtsam.NonlinearFactorGraph()
+    g.push_back(factor)
+    return g
+
+
+def test_bad_inputs_raise_named_errors_and_change_nothing(running: SlidingWindowSmoother) -> None:
+    sm = running
+    before = snapshot(sm)
+    cov_before = sm.marginalCovariance(_newest(sm))
+    failures = []
+    for name, exc, needle, kwargs in _cases(sm):
+        with pytest.raises(exc) as info:
+            sm.update(**kwargs)
+        assert isinstance(info.value, SwfError) and isinstance(info.value, ValueError)
+        if needle not in str(info.value):
+            failures.append((name, str(info.value)))
+        assert_same_snapshot(before, snapshot(sm))
+    assert failures == [], failures
+    np.testing.assert_array_equal(sm.marginalCovariance(_newest(sm)), cov_before)
+
+
+def test_timestamp_missing_in_time_mode() -> None:
+    sm = SlidingWindowSmoother(5.0)
+    sm.update([PriorFactor(X(0), [0, 0, 0], [1e-3] * 3)], {X(0): gtsam.Pose2()}, {X(0): 0.0})
+    before = snapshot(sm)
+    with pytest.raises(TimestampError, match="x1"):
+        sm.update([OdometryFactor(X(0), X(1), [1, 0, 0], ODO)], {X(1): gtsam.Pose2(1, 0, 0)}, {})
+    assert_same_snapshot(before, snapshot(sm))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(max_poses=1),
+        dict(max_poses=0),
+        dict(max_poses=2.5),
+        dict(linearization="fej"),
+        dict(max_poses=10, old_landmark_rule="oldest"),
+        dict(),  # lag and max_poses both None
+        dict(lag=-1.0),
+        dict(lag=float("nan")),
+        dict(max_poses=10, max_landmarks=-1),
+        dict(max_poses=10, params="fast"),
+    ],
+)
+def test_bad_configuration(kwargs: dict) -> None:
+    with pytest.raises(ConfigurationError):
+        SlidingWindowSmoother(**kwargs)
+
+
+def test_unconstrained_pose_is_a_solver_error_and_rolled_back() -> None:
+    from swf_gtsam.errors import SolverError
+
+    sm = SlidingWindowSmoother(None, max_poses=10)
+    before = snapshot(sm)
+    with pytest.raises(SolverError, match="x0"):
+        sm.update([], {X(0): gtsam.Pose2()}, {X(0): 0.0})
+    assert_same_snapshot(before, snapshot(sm))
+
+
+def test_unknown_policy_name_is_named() -> None:
+    with pytest.raises(ConfigurationError, match="fej"):
+        SlidingWindowSmoother(max_poses=5, linearization="fej")
+
+
+def test_accessor_errors_name_the_key(running: SlidingWindowSmoother) -> None:
+    with pytest.raises(UnknownKeyError, match="l999"):
+        running.calculateEstimatePoint2(L(999))
+    with pytest.raises(MarginalizedKeyError, match="x0"):
+        running.marginalCovariance(X(0))
+    with pytest.raises(ValueTypeError, match="x"):
+        running.calculateEstimatePoint2(_newest(running))
+
+
+def test_underconstrained_landmark_is_held_out_until_parallax() -> None:
+    sm = SlidingWindowSmoother(None, max_poses=10)
+    sm.update([PriorFactor(X(0), [0, 0, 0], [1e-3] * 3)], {X(0): gtsam.Pose2()}, {X(0): 0.0})
+    target = np.array([5.0, 5.0])
+    bearing = np.arctan2(5.0, 5.0)
+    r = sm.update([BearingFactor(X(0), L(0), bearing, [0.05])], {L(0): target + 0.3}, {})
+    assert L(0) in r.held_out_keys and sm.held_out_keys() == [L(0)]
+    # a second bearing from the same place: still no parallax
+    r = sm.update([BearingFactor(X(0), L(0), bearing, [0.05])], {}, {})
+    assert L(0) in r.held_out_keys
+    np.testing.assert_allclose(sm.calculateEstimatePoint2(L(0)), target + 0.3)
+    with pytest.raises(UnknownKeyError, match="l0"):
+        sm.marginalCovariance(L(0))
+    # a bearing from a pose 4 m away: enters and is solved
+    pose1 = np.array([4.0, 0.0, 0.0])
+    r = sm.update(
+        [
+            OdometryFactor(X(0), X(1), pose1, ODO),
+            BearingFactor(X(1), L(0), np.arctan2(5.0, 1.0), [0.05]),
+        ],
+        {X(1): gtsam.Pose2(*pose1)},
+        {X(1): 1.0},
+    )
+    assert r.held_out_keys == () and sm.held_out_keys() == []
+    np.testing.assert_allclose(sm.calculateEstimatePoint2(L(0)), target, atol=1e-3)
+    assert np.all(np.isfinite(sm.marginalCovariance(L(0))))
