@@ -78,10 +78,17 @@ def estimator_label(name: str) -> str:
 
 
 def _series(values: ArrayLike, n: int, name: str) -> np.ndarray:
-    v = np.asarray(values, dtype=float).reshape(-1)
+    v = np.asarray([np.nan if x is None else x for x in np.asarray(values, dtype=object).reshape(-1)],
+                   dtype=float)
     if v.size != n:
         raise ConfigurationError(f"series {name!r} has {v.size} values for {n} steps")
     return v
+
+
+def _scored(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Only the scored (finite) points: batch MAP is scored every K steps, drawn joined."""
+    keep = np.isfinite(y)
+    return x[keep], y[keep]
 
 
 def plot_nees_series(
@@ -104,8 +111,7 @@ def plot_nees_series(
     ax.axhline(dof, color="0.4", linestyle="--", linewidth=0.8, label=f"expected ({dof})")
     for name, values in series_by_estimator.items():
         ax.plot(
-            x,
-            _series(values, x.size, name),
+            *_scored(x, _series(values, x.size, name)),
             color=estimator_color(name),
             label=estimator_label(name),
             linewidth=1.0,
@@ -130,8 +136,7 @@ def plot_rmse_series(
     x = np.asarray(steps, dtype=float).reshape(-1)
     for name, values in series_by_estimator.items():
         ax.plot(
-            x,
-            _series(values, x.size, name),
+            *_scored(x, _series(values, x.size, name)),
             color=estimator_color(name),
             label=estimator_label(name),
             linewidth=1.0,
@@ -188,8 +193,7 @@ def plot_error_series(
     x = np.asarray(steps, dtype=float).reshape(-1)
     for name, values in errors_by_estimator.items():
         ax.plot(
-            x,
-            _series(values, x.size, name),
+            *_scored(x, _series(values, x.size, name)),
             color=estimator_color(name),
             label=estimator_label(name),
             linewidth=1.0,

@@ -1,0 +1,245 @@
+"""The paper's Monte Carlo simulation study (Table I, Fig. 1) as a Python API.
+
+Run ``i`` simulates with seed ``seed + i``; every estimator (batch MAP, std, PL, OC) sees the same
+stream and the same front end, so the windows are identical. Runs are independent and can go to
+``jobs`` processes (BLAS pinned to one thread each) with results identical to ``jobs=1``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_batch, run_smoother
+from swf_gtsam.metrics import (
+    bootstrap_mean_diff_ci,
+    chi2_bounds,
+    landmark_error,
+    pose_error_local,
+    summarize_landmark_tracks,
+    summarize_pose_runs,
+)
+from swf_gtsam.report import results_entry
+from swf_gtsam.simulation import SimulationConfig, simulate
+
+__all__ = ["ExperimentConfig", "RunScores", "score_run", "simulate_and_score", "run_monte_carlo"]
+
+ESTIMATORS = ("batch", "std", "pl", "oc")
+_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """A Monte Carlo study: runs, seeds, the scenario and the window."""
+
+    runs: int = 50
+    seed: int = 0
+    estimators: tuple[str, ...] = ESTIMATORS
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    window: WindowConfig = field(default_factory=WindowConfig)
+    divergence_threshold: float = 15.0
+
+    def __post_init__(self) -> None:
+        if self.runs < 1:
+            raise ConfigurationError(f"runs must be >= 1, got {self.runs}")
+        bad = [e for e in self.estimators if e not in ESTIMATORS]
+        if bad:
+            raise ConfigurationError(f"unknown estimators {bad}; choose from {list(ESTIMATORS)}")
+
+    def as_dict(self) -> dict[str, Any]:
+        """All parameters as plain data."""
+        return {
+            "runs": self.runs,
+            "seed": self.seed,
+            "estimators": list(self.estimators),
+            "divergence_threshold": self.divergence_threshold,
+            "simulation": self.simulation.as_dict(),
+            "window": self.window.as_dict(),
+        }
+
+
+@dataclass
+class RunScores:
+    """The scored errors of one estimator on one run."""
+
+    pose_errors: np.ndarray
+    pose_covariances: np.ndarray
+    position_errors: np.ndarray
+    landmark_errors: list[np.ndarray]
+    landmark_covariances: list[np.ndarray]
+    wall_time_s: float
+    median_step_s: float
+    marginalized: list[tuple[int, ...]]
+
+
+def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) -> RunScores:
+    """Errors in the estimator's own coordinates (local frame), per step and per track."""
+    errors = pose_error_local(record.pose_estimates, true_poses)
+    position = true_poses[:, :2] - record.pose_estimates[:, :2]
+    lm_e = [landmark_error(est, true_landmarks[lid]) for (lid, _), (est, _) in record.tracks.items()]
+    lm_c = [cov for _, cov in record.tracks.values()]
+    return RunScores(
+        errors,
+        record.pose_covariances,
+        position,
+        lm_e,
+        lm_c,
+        record.wall_time_s,
+        float(np.median(record.step_times)),
+        record.marginalized,
+    )
+
+
+def simulate_and_score(
+    run: int, config: ExperimentConfig
+) -> tuple[int, dict[str, RunScores], dict[str, Any]]:
+    """Run ``run``: simulate with ``seed + run`` and score every estimator on it."""
+    sim = dataclasses.replace(config.simulation, seed=config.seed + run)
+    stream = simulate(sim)
+    true_poses = stream.true_poses()
+    out = {}
+    for name in config.estimators:
+        record = run_batch(stream, config.window) if name == "batch" else run_smoother(
+            stream, name, config.window
+        )
+        out[name] = score_run(record, true_poses, stream.true_landmarks)
+    return run, out, {"mean_visible": stream.metadata.get("mean_visible")}
+
+
+def _worker_init() -> None:
+    for name in _BLAS_ENV:
+        os.environ[name] = "1"
+
+
+def _task(args: tuple[int, ExperimentConfig]) -> tuple[int, dict[str, RunScores], dict[str, Any]]:
+    return simulate_and_score(*args)
+
+
+def run_monte_carlo(
+    config: ExperimentConfig, *, jobs: int = 1, progress: bool = False
+) -> dict[str, Any]:
+    """Run the study; returns the ``results.json`` content (see the README for the schema)."""
+    if jobs < 1:
+        raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
+    tasks = [(i, config) for i in range(config.runs)]
+    start = time.perf_counter()
+    results: list[tuple[int, dict[str, RunScores], dict[str, Any]]] = []
+    bar = _progress(config.runs, progress)
+    if jobs == 1:
+        for task in tasks:
+            results.append(_task(task))
+            bar.update(1)
+    else:
+        saved = {name: os.environ.get(name) for name in _BLAS_ENV}
+        _worker_init()  # spawned children read the environment before importing numpy
+        try:
+            with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
+                for item in pool.imap_unordered(_task, tasks):
+                    results.append(item)
+                    bar.update(1)
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
+    bar.close()
+    results.sort(key=lambda item: item[0])
+    return aggregate(config, [r[1] for r in results], [r[2] for r in results],
+                     time.perf_counter() - start, jobs)
+
+
+class _NoBar:
+    def update(self, n: int) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _progress(total: int, enabled: bool) -> Any:
+    if not enabled:
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc="Monte Carlo runs", unit="run")
+
+
+def aggregate(
+    config: ExperimentConfig,
+    runs: Sequence[dict[str, RunScores]],
+    run_meta: Sequence[dict[str, Any]],
+    wall_time_s: float,
+    jobs: int,
+) -> dict[str, Any]:
+    """Metrics over runs (design page section 7) in the ``results.json`` schema."""
+    estimators: dict[str, Any] = {}
+    per_run_nees: dict[str, np.ndarray] = {}
+    per_run_lm_nees: dict[str, np.ndarray] = {}
+    n_tracks = {}
+    for name in config.estimators:
+        scores = [r[name] for r in runs]
+        pose = summarize_pose_runs(
+            np.stack([s.pose_errors for s in scores]),
+            np.stack([s.pose_covariances for s in scores]),
+            position_errors=np.stack([s.position_errors for s in scores]),
+            divergence_threshold=config.divergence_threshold,
+        )
+        tracks = [(e, c) for s in scores for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)]
+        lms = summarize_landmark_tracks(tracks)
+        entry = results_entry(pose, lms, float(sum(s.wall_time_s for s in scores)))
+        entry["pose_nees_series"] = _json_series(pose.nees)
+        entry["pose_position_rmse_series"] = _json_series(pose.position_rmse)
+        entry["pose_heading_rmse_series"] = _json_series(pose.heading_rmse)
+        entry["pose_position_rmse_median"] = pose.position_rmse_median
+        entry["step_median_s"] = float(np.median([s.median_step_s for s in scores]))
+        estimators[name] = entry
+        per_run_nees[name] = pose.run_nees
+        per_run_lm_nees[name] = np.array([
+            np.mean(lm) if len(lm) else np.nan
+            for lm in (_track_nees(s) for s in scores)
+        ])
+        n_tracks[name] = lms.n_tracks
+    comparisons = {}
+    for a, b in (("std", "pl"), ("std", "oc"), ("pl", "oc")):
+        if a in estimators and b in estimators:
+            for metric, per_run in (("pose_nees", per_run_nees), ("landmark_nees", per_run_lm_nees)):
+                ci = bootstrap_mean_diff_ci(per_run[a], per_run[b], seed=config.seed)
+                comparisons[f"{metric}:{a}-{b}"] = {
+                    "mean_diff": ci.mean_diff, "lo": ci.lo, "hi": ci.hi, "n_pairs": ci.n_pairs,
+                }
+    window_names = [e for e in config.estimators if e != "batch"]
+    identical = all(
+        r[window_names[0]].marginalized == r[e].marginalized for r in runs for e in window_names
+    ) if window_names else True
+    any_tracks = max(n_tracks.values()) if n_tracks else 0
+    cfg = config.as_dict()
+    cfg["jobs"] = jobs
+    return {
+        "config": cfg,
+        "estimators": estimators,
+        "nees_bounds": {
+            "pose": list(chi2_bounds(3, config.runs)),
+            "landmark": list(chi2_bounds(2, max(any_tracks, 1))),
+        },
+        "comparisons": comparisons,
+        "identical_windows": identical,
+        "mean_visible": float(np.mean([m["mean_visible"] for m in run_meta])),
+        "wall_time_s": wall_time_s,
+    }
+
+
+def _track_nees(s: RunScores) -> list[float]:
+    return [float(e @ np.linalg.solve(c, e)) for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)]
+
+
+def _json_series(x: np.ndarray) -> list[float | None]:
+    return [None if not np.isfinite(v) else float(v) for v in np.asarray(x, dtype=float)]

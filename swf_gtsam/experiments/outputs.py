@@ -1,0 +1,66 @@
+"""Write a study's files: ``results.json``, ``table1.md`` and the figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swf_gtsam.plotting import save_fig1
+from swf_gtsam.report import PAPER_TABLE1, table1_markdown
+
+__all__ = ["write_json", "write_simulation_outputs"]
+
+
+def write_json(data: dict[str, Any], path: Path) -> Path:
+    """``data`` as indented JSON (NaN written as null)."""
+
+    def clean(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {str(k): clean(v) for k, v in x.items()}
+        if isinstance(x, list | tuple):
+            return [clean(v) for v in x]
+        if isinstance(x, np.generic):
+            x = x.item()
+        if isinstance(x, float) and not np.isfinite(x):
+            return None
+        return x
+
+    path.write_text(json.dumps(clean(data), indent=1) + "\n")
+    return path
+
+
+def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> list[Path]:
+    """``results.json``, ``table1.md``, ``fig1_nees.png``, ``fig1_rmse.png`` in ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [write_json(results, out / "results.json")]
+    est = results["estimators"]
+    cfg = results["config"]
+    header = (
+        f"# Table I: {cfg['runs']} runs, seed {cfg['seed']}, "
+        f"old-landmark rule `{cfg['window']['old_landmark_rule']}`\n\n"
+        f"Mean visible landmarks per step: {results['mean_visible']:.2f}. "
+        f"Identical windows across policies: {results['identical_windows']}. "
+        f"Wall time: {results['wall_time_s']:.1f} s.\n\n"
+    )
+    comps = results.get("comparisons", {})
+    lines = ["", "Paired bootstrap 95% intervals of per-run mean differences:", "",
+             "| difference | mean | 95% CI |", "|---|---|---|"]
+    for name, c in comps.items():
+        lines.append(f"| {name} | {c['mean_diff']:.4g} | [{c['lo']:.4g}, {c['hi']:.4g}] |")
+    table = table1_markdown(est, PAPER_TABLE1, n_runs=int(cfg["runs"]))
+    (out / "table1.md").write_text(header + table + "\n".join(lines) + "\n")
+    paths.append(out / "table1.md")
+    any_series = next(iter(est.values()))["pose_nees_series"]
+    fig = {
+        "steps": np.arange(len(any_series)),
+        "pose_nees": {k: v["pose_nees_series"] for k, v in est.items()},
+        "pose_position_rmse": {k: v["pose_position_rmse_series"] for k, v in est.items()},
+        "pose_heading_rmse": {k: v["pose_heading_rmse_series"] for k, v in est.items()},
+        "nees_bounds": results["nees_bounds"]["pose"],
+    }
+    paths.extend(save_fig1(fig, out))
+    return paths
