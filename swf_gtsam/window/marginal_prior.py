@@ -107,8 +107,12 @@ class MarginalPrior:
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""
-        blocks = [
-            global_D_local(estimate[k][2]) if kind is StateKind.POSE else np.eye(2)
-            for k, kind in zip(self.keys, self.kinds, strict=True)
-        ]
-        return scipy.linalg.block_diag(*blocks) if blocks else np.zeros((0, 0))
+        dims = self.dims
+        n = int(sum(dims))
+        T = np.eye(n)
+        offset = 0
+        for k, kind, d in zip(self.keys, self.kinds, dims, strict=True):
+            if kind is StateKind.POSE:
+                T[offset : offset + 3, offset : offset + 3] = global_D_local(estimate[k][2])
+            offset += d
+        return T
