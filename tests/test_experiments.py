@@ -1,0 +1,102 @@
+"""The Monte Carlo study: API, --jobs determinism, CLI files, identical windows."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from swf_gtsam.cli import main
+from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
+from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_smoother
+from swf_gtsam.simulation import SimulationConfig, simulate
+
+SMALL = SimulationConfig(n_steps=60, seed=3)
+WINDOW = WindowConfig(batch_every=10)
+RESULT_KEYS = {
+    "landmark_rmse", "landmark_nees", "pose_position_rmse", "pose_heading_rmse", "pose_nees",
+    "pose_nees_series", "pose_position_rmse_series", "diverged_runs", "pose_nees_median",
+    "landmark_nees_median", "landmark_tracks", "wall_time_s",
+}
+
+
+def _strip_times(results: dict) -> dict:
+    out = json.loads(json.dumps(results))
+    out.pop("wall_time_s")
+    out["config"].pop("jobs")
+    for entry in out["estimators"].values():
+        entry.pop("wall_time_s")
+        entry.pop("step_median_s")
+    return out
+
+
+@pytest.fixture(scope="module")
+def study() -> ExperimentConfig:
+    return ExperimentConfig(runs=2, seed=5, simulation=SMALL, window=WINDOW)
+
+
+def test_jobs_one_and_two_give_identical_results(study: ExperimentConfig) -> None:
+    one = run_monte_carlo(study, jobs=1)
+    two = run_monte_carlo(study, jobs=2)
+    assert _strip_times(one) == _strip_times(two)
+    assert set(one["estimators"]) == {"batch", "std", "pl", "oc"}
+    for entry in one["estimators"].values():
+        assert RESULT_KEYS <= set(entry)
+        assert len(entry["pose_nees_series"]) == SMALL.n_steps
+    assert one["identical_windows"] is True
+    lo, hi = one["nees_bounds"]["pose"]
+    assert lo < 3.0 < hi
+
+
+def test_windows_identical_across_policies_and_scored_steps() -> None:
+    stream = simulate(SMALL)
+    records = {p: run_smoother(stream, p, WINDOW) for p in ("std", "pl", "oc")}
+    assert records["std"].marginalized == records["pl"].marginalized == records["oc"].marginalized
+    assert any(records["std"].marginalized)  # the window did marginalize
+    for rec in records.values():
+        assert np.all(np.isfinite(rec.pose_estimates))
+        cov = rec.pose_covariances
+        assert np.allclose(cov, np.swapaxes(cov, 1, 2))
+        assert np.all(np.linalg.eigvalsh(cov) > 0)
+        assert set(rec.tracks) == set(records["std"].tracks)
+    batch = run_batch(stream, WINDOW)
+    scored = np.flatnonzero(np.isfinite(batch.pose_estimates[:, 0]))
+    assert list(scored) == list(range(WINDOW.batch_every - 1, SMALL.n_steps, WINDOW.batch_every))
+
+
+def test_same_seed_reproduces_bit_for_bit() -> None:
+    stream = simulate(SMALL)
+    a = run_smoother(stream, "oc", WINDOW)
+    b = run_smoother(simulate(SMALL), "oc", WINDOW)
+    assert np.array_equal(a.pose_estimates, b.pose_estimates)
+    assert np.array_equal(a.pose_covariances, b.pose_covariances)
+
+
+def test_bad_experiment_config() -> None:
+    with pytest.raises(ConfigurationError, match="runs"):
+        ExperimentConfig(runs=0)
+    with pytest.raises(ConfigurationError, match="kalman"):
+        ExperimentConfig(estimators=("kalman",))
+
+
+def test_cli_smoke_writes_all_files(tmp_path) -> None:
+    out = tmp_path / "sim"
+    code = main(["simulate", "--runs", "2", "--jobs", "1", "--steps", "40", "--out", str(out),
+                 "--quiet"])
+    assert code == 0
+    for name in ("results.json", "table1.md", "fig1_nees.png", "fig1_rmse.png"):
+        assert (out / name).stat().st_size > 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["config"]["runs"] == 2
+    assert results["config"]["window"]["old_landmark_rule"] == "with_prior"
+    table = (out / "table1.md").read_text()
+    assert "42.1306" in table  # the paper's std NEES beside ours
+
+
+def test_cli_reports_known_errors_in_one_line(tmp_path, capsys) -> None:
+    code = main(["simulate", "--runs", "0", "--out", str(tmp_path), "--quiet"])
+    assert code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ConfigurationError" in err[0]
