@@ -74,13 +74,16 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
     sim.add_argument("--steps", type=int, default=1000, help="time steps per run (paper: ~1000)")
     sim.add_argument("--landmarks", type=int, default=50)
-    sim.add_argument("--measurement", default="bearing",
-                     choices=["bearing", "range", "bearing_range"])
+    sim.add_argument(
+        "--measurement", default="bearing", choices=["bearing", "range", "bearing_range"]
+    )
     sim.add_argument("--bearing-sigma-deg", type=float, default=10.0)
     sim.add_argument("--range-sigma", type=float, default=0.1)
     sim.add_argument("--window-poses", type=int, default=20)
     sim.add_argument("--window-landmarks", type=int, default=10)
-    sim.add_argument("--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"])
+    sim.add_argument(
+        "--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"]
+    )
     sim.add_argument("--estimators", default="batch,std,pl,oc")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)

@@ -78,8 +78,10 @@ def estimator_label(name: str) -> str:
 
 
 def _series(values: ArrayLike, n: int, name: str) -> np.ndarray:
-    v = np.asarray([np.nan if x is None else x for x in np.asarray(values, dtype=object).reshape(-1)],
-                   dtype=float)
+    v = np.asarray(
+        [np.nan if x is None else x for x in np.asarray(values, dtype=object).reshape(-1)],
+        dtype=float,
+    )
     if v.size != n:
         raise ConfigurationError(f"series {name!r} has {v.size} values for {n} steps")
     return v

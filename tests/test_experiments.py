@@ -16,9 +16,18 @@ from swf_gtsam.simulation import SimulationConfig, simulate
 SMALL = SimulationConfig(n_steps=60, seed=3)
 WINDOW = WindowConfig(batch_every=10)
 RESULT_KEYS = {
-    "landmark_rmse", "landmark_nees", "pose_position_rmse", "pose_heading_rmse", "pose_nees",
-    "pose_nees_series", "pose_position_rmse_series", "diverged_runs", "pose_nees_median",
-    "landmark_nees_median", "landmark_tracks", "wall_time_s",
+    "landmark_rmse",
+    "landmark_nees",
+    "pose_position_rmse",
+    "pose_heading_rmse",
+    "pose_nees",
+    "pose_nees_series",
+    "pose_position_rmse_series",
+    "diverged_runs",
+    "pose_nees_median",
+    "landmark_nees_median",
+    "landmark_tracks",
+    "wall_time_s",
 }
 
 
@@ -83,8 +92,9 @@ def test_bad_experiment_config() -> None:
 
 def test_cli_smoke_writes_all_files(tmp_path) -> None:
     out = tmp_path / "sim"
-    code = main(["simulate", "--runs", "2", "--jobs", "1", "--steps", "40", "--out", str(out),
-                 "--quiet"])
+    code = main(
+        ["simulate", "--runs", "2", "--jobs", "1", "--steps", "40", "--out", str(out), "--quiet"]
+    )
     assert code == 0
     for name in ("results.json", "table1.md", "fig1_nees.png", "fig1_rmse.png"):
         assert (out / name).stat().st_size > 0

@@ -84,7 +84,9 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
     """Errors in the estimator's own coordinates (local frame), per step and per track."""
     errors = pose_error_local(record.pose_estimates, true_poses)
     position = true_poses[:, :2] - record.pose_estimates[:, :2]
-    lm_e = [landmark_error(est, true_landmarks[lid]) for (lid, _), (est, _) in record.tracks.items()]
+    lm_e = [
+        landmark_error(est, true_landmarks[lid]) for (lid, _), (est, _) in record.tracks.items()
+    ]
     lm_c = [cov for _, cov in record.tracks.values()]
     return RunScores(
         errors,
@@ -107,8 +109,10 @@ def simulate_and_score(
     true_poses = stream.true_poses()
     out = {}
     for name in config.estimators:
-        record = run_batch(stream, config.window) if name == "batch" else run_smoother(
-            stream, name, config.window
+        record = (
+            run_batch(stream, config.window)
+            if name == "batch"
+            else run_smoother(stream, name, config.window)
         )
         out[name] = score_run(record, true_poses, stream.true_landmarks)
     return run, out, {"mean_visible": stream.metadata.get("mean_visible")}
@@ -153,8 +157,9 @@ def run_monte_carlo(
                     os.environ[name] = value
     bar.close()
     results.sort(key=lambda item: item[0])
-    return aggregate(config, [r[1] for r in results], [r[2] for r in results],
-                     time.perf_counter() - start, jobs)
+    return aggregate(
+        config, [r[1] for r in results], [r[2] for r in results], time.perf_counter() - start, jobs
+    )
 
 
 class _NoBar:
@@ -193,7 +198,11 @@ def aggregate(
             position_errors=np.stack([s.position_errors for s in scores]),
             divergence_threshold=config.divergence_threshold,
         )
-        tracks = [(e, c) for s in scores for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)]
+        tracks = [
+            (e, c)
+            for s in scores
+            for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)
+        ]
         lms = summarize_landmark_tracks(tracks)
         entry = results_entry(pose, lms, float(sum(s.wall_time_s for s in scores)))
         entry["pose_nees_series"] = _json_series(pose.nees)
@@ -203,23 +212,32 @@ def aggregate(
         entry["step_median_s"] = float(np.median([s.median_step_s for s in scores]))
         estimators[name] = entry
         per_run_nees[name] = pose.run_nees
-        per_run_lm_nees[name] = np.array([
-            np.mean(lm) if len(lm) else np.nan
-            for lm in (_track_nees(s) for s in scores)
-        ])
+        per_run_lm_nees[name] = np.array(
+            [np.mean(lm) if len(lm) else np.nan for lm in (_track_nees(s) for s in scores)]
+        )
         n_tracks[name] = lms.n_tracks
     comparisons = {}
     for a, b in (("std", "pl"), ("std", "oc"), ("pl", "oc")):
         if a in estimators and b in estimators:
-            for metric, per_run in (("pose_nees", per_run_nees), ("landmark_nees", per_run_lm_nees)):
+            for metric, per_run in (
+                ("pose_nees", per_run_nees),
+                ("landmark_nees", per_run_lm_nees),
+            ):
                 ci = bootstrap_mean_diff_ci(per_run[a], per_run[b], seed=config.seed)
                 comparisons[f"{metric}:{a}-{b}"] = {
-                    "mean_diff": ci.mean_diff, "lo": ci.lo, "hi": ci.hi, "n_pairs": ci.n_pairs,
+                    "mean_diff": ci.mean_diff,
+                    "lo": ci.lo,
+                    "hi": ci.hi,
+                    "n_pairs": ci.n_pairs,
                 }
     window_names = [e for e in config.estimators if e != "batch"]
-    identical = all(
-        r[window_names[0]].marginalized == r[e].marginalized for r in runs for e in window_names
-    ) if window_names else True
+    identical = (
+        all(
+            r[window_names[0]].marginalized == r[e].marginalized for r in runs for e in window_names
+        )
+        if window_names
+        else True
+    )
     any_tracks = max(n_tracks.values()) if n_tracks else 0
     cfg = config.as_dict()
     cfg["jobs"] = jobs
@@ -238,7 +256,10 @@ def aggregate(
 
 
 def _track_nees(s: RunScores) -> list[float]:
-    return [float(e @ np.linalg.solve(c, e)) for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)]
+    return [
+        float(e @ np.linalg.solve(c, e))
+        for e, c in zip(s.landmark_errors, s.landmark_covariances, strict=True)
+    ]
 
 
 def _json_series(x: np.ndarray) -> list[float | None]:

@@ -47,8 +47,13 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
         f"Wall time: {results['wall_time_s']:.1f} s.\n\n"
     )
     comps = results.get("comparisons", {})
-    lines = ["", "Paired bootstrap 95% intervals of per-run mean differences:", "",
-             "| difference | mean | 95% CI |", "|---|---|---|"]
+    lines = [
+        "",
+        "Paired bootstrap 95% intervals of per-run mean differences:",
+        "",
+        "| difference | mean | 95% CI |",
+        "|---|---|---|",
+    ]
     for name, c in comps.items():
         lines.append(f"| {name} | {c['mean_diff']:.4g} | [{c['lo']:.4g}, {c['hi']:.4g}] |")
     table = table1_markdown(est, PAPER_TABLE1, n_runs=int(cfg["runs"]))

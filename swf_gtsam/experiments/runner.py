@@ -12,6 +12,7 @@ update time; per landmark track: the estimate and covariance of the last window 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,14 +20,27 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.batch import BatchMap
-from swf_gtsam.factors import OdometryFactor, PlanarFactor, PriorFactor, StateKind, measurement_factor
+from swf_gtsam.factors import (
+    OdometryFactor,
+    PlanarFactor,
+    PriorFactor,
+    StateKind,
+    measurement_factor,
+)
 from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import Observation, Stream
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
-__all__ = ["WindowConfig", "RunRecord", "pose_key", "landmark_key", "run_smoother", "run_batch",
-           "make_smoother"]
+__all__ = [
+    "WindowConfig",
+    "RunRecord",
+    "pose_key",
+    "landmark_key",
+    "run_smoother",
+    "run_batch",
+    "make_smoother",
+]
 
 
 def pose_key(k: int) -> int:
@@ -74,7 +88,9 @@ class RunRecord:
 
     ``pose_estimates``/``pose_covariances`` are NaN at steps that were not scored (batch MAP is
     scored only where it re-solved). ``tracks`` maps ``(landmark id, track)`` to the estimate and
-    covariance of the last window the track was in.
+    covariance of the last window the track was in. ``final_poses`` (batch MAP only) is the
+    final solution for every pose, ``(n, 3)``, after ``final_iterations`` Gauss-Newton
+    iterations of the last solve.
     """
 
     name: str
@@ -84,6 +100,8 @@ class RunRecord:
     tracks: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     marginalized: list[tuple[int, ...]] = field(default_factory=list)
     wall_time_s: float = 0.0
+    final_poses: np.ndarray | None = None
+    final_iterations: int = 0
 
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
@@ -127,7 +145,9 @@ def _step_inputs(
     else:
         assert step.odometry is not None
         pose = apply_odometry(poses[k - 1], step.odometry.u)
-        factors.append(OdometryFactor(pose_key(k - 1), pose_key(k), step.odometry.u, step.odometry.Q))
+        factors.append(
+            OdometryFactor(pose_key(k - 1), pose_key(k), step.odometry.u, step.odometry.Q)
+        )
     values.append((pose_key(k), StateKind.POSE, pose))
     poses[k] = pose
     for entering in fe.entering:
@@ -139,15 +159,19 @@ def _step_inputs(
     return factors, values
 
 
-def run_smoother(stream: Stream, policy: str, config: WindowConfig | None = None) -> RunRecord:
-    """Run one sliding-window policy over the stream."""
+def run_smoother(
+    stream: Stream,
+    policy: str,
+    config: WindowConfig | None = None,
+    *,
+    progress: Callable[[int], None] | None = None,
+) -> RunRecord:
+    """Run one sliding-window policy over the stream; ``progress(k)`` after each step."""
     config = config or WindowConfig()
     smoother = make_smoother(policy, config)
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
     n = len(stream)
-    record = RunRecord(
-        policy, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n)
-    )
+    record = RunRecord(policy, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n))
     poses: dict[int, np.ndarray] = {}
     active_tracks: dict[int, int] = {}
     start = time.perf_counter()
@@ -183,12 +207,26 @@ def run_smoother(stream: Stream, policy: str, config: WindowConfig | None = None
                     smoother.calculateEstimateVector(key),
                     smoother.marginalCovariance(key),
                 )
+        if progress is not None:
+            progress(k)
     record.wall_time_s = time.perf_counter() - start
     return record
 
 
-def run_batch(stream: Stream, config: WindowConfig | None = None) -> RunRecord:
-    """Batch MAP over the data so far, re-solved every ``batch_every`` steps and at the end."""
+def run_batch(
+    stream: Stream,
+    config: WindowConfig | None = None,
+    *,
+    final_iterations: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> RunRecord:
+    """Batch MAP over the data so far, re-solved every ``batch_every`` steps and at the end.
+
+    With ``final_iterations`` the last solve runs up to that many Gauss-Newton iterations
+    (instead of ``batch_iterations``), e.g. to converge a reference solution.
+    ``record.final_poses`` holds the final solution of every pose; ``progress(k)`` is called
+    after each step.
+    """
     config = config or WindowConfig()
     batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
@@ -204,12 +242,17 @@ def run_batch(stream: Stream, config: WindowConfig | None = None) -> RunRecord:
         t0 = time.perf_counter()
         batch.add(factors, values)
         if (k + 1) % config.batch_every == 0 or k == n - 1:
-            batch.optimize()
+            if k == n - 1 and final_iterations is not None:
+                batch.max_iterations = final_iterations
+            record.final_iterations = batch.optimize()
             for i in poses:
                 poses[i] = batch.estimate[pose_key(i)]
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
+        if progress is not None:
+            progress(k)
+    record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
     covs = batch.marginal_covariances([landmark_key(i) for i in sorted(landmarks)])
     for lid in sorted(landmarks):
         key = landmark_key(lid)
