@@ -93,6 +93,25 @@ def _scored(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x[keep], y[keep]
 
 
+def _plot_lines(
+    ax: Axes, steps: ArrayLike, series_by_estimator: Mapping[str, ArrayLike], ylabel: str
+) -> Axes:
+    """One line per estimator over the time steps (only scored points), labelled axes."""
+    x = np.asarray(steps, dtype=float).reshape(-1)
+    for name, values in series_by_estimator.items():
+        ax.plot(
+            *_scored(x, _series(values, x.size, name)),
+            color=estimator_color(name),
+            label=estimator_label(name),
+            linewidth=1.0,
+        )
+    ax.set_xlabel("time step")
+    ax.set_ylabel(ylabel)
+    ax.legend(loc="best", fontsize="small")
+    ax.grid(True, alpha=0.3)
+    return ax
+
+
 def plot_nees_series(
     ax: Axes,
     steps: ArrayLike,
@@ -107,24 +126,12 @@ def plot_nees_series(
     ``bounds`` is usually ``chi2_bounds(dof, n_runs)`` (N = runs); the expected value ``dof``
     is drawn as a dashed line. A log y-axis (default) keeps a diverging estimator readable.
     """
-    x = np.asarray(steps, dtype=float).reshape(-1)
     if bounds is not None:
         ax.axhspan(bounds[0], bounds[1], color="0.85", zorder=0, label="95% bounds")
     ax.axhline(dof, color="0.4", linestyle="--", linewidth=0.8, label=f"expected ({dof})")
-    for name, values in series_by_estimator.items():
-        ax.plot(
-            *_scored(x, _series(values, x.size, name)),
-            color=estimator_color(name),
-            label=estimator_label(name),
-            linewidth=1.0,
-        )
     if log_scale:
         ax.set_yscale("log")
-    ax.set_xlabel("time step")
-    ax.set_ylabel("NEES")
-    ax.legend(loc="best", fontsize="small")
-    ax.grid(True, alpha=0.3)
-    return ax
+    return _plot_lines(ax, steps, series_by_estimator, "NEES")
 
 
 def plot_rmse_series(
@@ -135,19 +142,7 @@ def plot_rmse_series(
     ylabel: str = "position RMSE (m)",
 ) -> Axes:
     """RMSE over time per estimator (e.g. latest-pose position RMSE over Monte Carlo runs)."""
-    x = np.asarray(steps, dtype=float).reshape(-1)
-    for name, values in series_by_estimator.items():
-        ax.plot(
-            *_scored(x, _series(values, x.size, name)),
-            color=estimator_color(name),
-            label=estimator_label(name),
-            linewidth=1.0,
-        )
-    ax.set_xlabel("time step")
-    ax.set_ylabel(ylabel)
-    ax.legend(loc="best", fontsize="small")
-    ax.grid(True, alpha=0.3)
-    return ax
+    return _plot_lines(ax, steps, series_by_estimator, ylabel)
 
 
 def plot_trajectories(
@@ -192,19 +187,7 @@ def plot_error_series(
     ylabel: str = "position error (m)",
 ) -> Axes:
     """Error of one run over time per estimator (Fig. 2: robot position error vs reference)."""
-    x = np.asarray(steps, dtype=float).reshape(-1)
-    for name, values in errors_by_estimator.items():
-        ax.plot(
-            *_scored(x, _series(values, x.size, name)),
-            color=estimator_color(name),
-            label=estimator_label(name),
-            linewidth=1.0,
-        )
-    ax.set_xlabel("time step")
-    ax.set_ylabel(ylabel)
-    ax.legend(loc="best", fontsize="small")
-    ax.grid(True, alpha=0.3)
-    return ax
+    return _plot_lines(ax, steps, errors_by_estimator, ylabel)
 
 
 def plot_step_times(
