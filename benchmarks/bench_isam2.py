@@ -1,0 +1,497 @@
+"""Our sliding-window smoother against iSAM2 and GTSAM's fixed-lag smoothers, on one stream.
+
+Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|utias --out DIR [--steps N]``.
+
+Every estimator sees the **same stream**, step by step, with the same landmark front end
+(:class:`~swf_gtsam.initialization.LandmarkFrontEnd`, window = our pose window), and computes
+the initial values of new poses (odometry) and entering landmarks (triangulation) from its own
+estimates, as :mod:`swf_gtsam.experiments.runner` does:
+
+- ``isam2``: ``gtsam.ISAM2`` (default parameters), full smoothing: nothing is marginalized, so
+  each landmark enters once and every later observation is a factor on it;
+- ``gtsam_batch_fls`` / ``gtsam_incremental_fls``: ``gtsam.BatchFixedLagSmoother`` (LM, at
+  most the same iterations and relative tolerance as ours) and
+  ``gtsam.IncrementalFixedLagSmoother``, one time unit per step, lag ``max_poses - 1`` so that
+  they hold the same ``max_poses`` poses as our window (GTSAM drops keys with
+  ``t < t_newest - lag``); a landmark's timestamp is the last step it was observed at; no
+  landmark cap;
+- ``std`` / ``pl`` / ``oc``: our :class:`~swf_gtsam.SlidingWindowSmoother` through
+  :func:`~swf_gtsam.experiments.runner.run_smoother` (default :class:`WindowConfig`: 20 poses,
+  10 landmarks);
+- ``batch``: the batch MAP reference, solved once at the end (``batch_every = steps``).
+
+GTSAM's estimators get native factors: ``PriorFactorPose2`` on the first pose,
+``BetweenFactorPose2`` from the odometry ``u`` and covariance ``Q``, ``BearingFactor2D`` /
+``BearingRangeFactor2D`` / ``RangeFactor2D``. A sensor offset (UTIAS) is folded into the
+measurement: the bearing-range of the landmark seen from the robot origin, covariance
+propagated to first order (native GTSAM factors have no sensor offset).
+
+**Re-observed marginalized landmarks.** GTSAM's fixed-lag smoothers raise on a factor that
+touches a marginalized key. They get what our smoother does: the front end of that estimator is
+told which landmarks it marginalized; a later observation starts a new *track*, initialized
+anew by the front end, and enters under a new key (``l`` with index ``track * 10^6 + id``) with
+a fresh initial value from the estimator's own poses. The old track's information stays in the
+marginal factor, no loop is closed, nothing is double counted: the same data and the same
+information structure as our smoother's new tracks.
+
+Timing: each estimator runs in its own spawned subprocess (BLAS pinned to 1 thread, as the Monte
+Carlo study does), first on a warm-up prefix of the stream with a fresh instance, then timed on
+the whole stream; only the ``update`` call is timed (for ours, what
+:func:`run_smoother` records). Peak memory is the subprocess' ``ru_maxrss``. Accuracy is the RMSE
+of the newest pose's position at every step against the ground truth, or against the final
+batch MAP trajectory where there is none (Victoria Park).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import resource
+import sys
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.experiments.runner import WindowConfig, landmark_key, pose_key, run_smoother
+from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
+from swf_gtsam.simulation.motion import apply_odometry
+from swf_gtsam.stream import MeasurementKind, Observation, Stream
+
+ESTIMATORS = ("isam2", "gtsam_batch_fls", "gtsam_incremental_fls", "std", "pl", "oc", "batch")
+WARMUP_STEPS = 60
+_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+#: Index offset per landmark track for the re-keyed tracks of GTSAM's fixed-lag smoothers.
+TRACK_STRIDE = 1_000_000
+
+
+# ---------------------------------------------------------------------------------- data
+
+
+def load_stream(data: str, steps: int | None) -> Stream:
+    """The benchmark stream: the paper's simulation, Victoria Park first half, or UTIAS."""
+    if data == "sim":
+        from swf_gtsam.simulation import SimulationConfig, simulate
+
+        return simulate(SimulationConfig(n_steps=steps or 1000, seed=0))
+    if data == "victoria-park":
+        from swf_gtsam.datasets import load_victoria_park
+
+        return load_victoria_park(half=True, max_steps=steps)
+    if data == "utias":
+        from swf_gtsam.datasets.utias import load_utias, resolve_utias_path
+
+        try:
+            path = resolve_utias_path(None)
+        except Exception:  # noqa: BLE001 - fall back to the slice shipped with the tests
+            path = Path(__file__).resolve().parents[1] / "tests" / "data" / "utias_slice.mat"
+        stream = load_utias(path)
+        if steps is not None:
+            stream = _truncate(stream, steps)
+        return stream
+    raise SystemExit(f"unknown --data {data!r}; use sim, victoria-park or utias")
+
+
+def _truncate(stream: Stream, steps: int) -> Stream:
+    from dataclasses import replace
+
+    return replace(stream, steps=stream.steps[:steps])
+
+
+# ---------------------------------------------------------------------------------- GTSAM
+
+
+def _gtsam_landmark_key(landmark_id: int, track: int) -> int:
+    return int(gtsam.symbol("l", track * TRACK_STRIDE + landmark_id))
+
+
+def _noise(cov: np.ndarray) -> gtsam.noiseModel.Base:
+    return gtsam.noiseModel.Gaussian.Covariance(np.atleast_2d(np.asarray(cov, dtype=float)))
+
+
+def native_measurement(pose: int, point: int, obs: Observation) -> gtsam.NonlinearFactor:
+    """The native GTSAM factor of one observation (sensor offset folded into the measurement)."""
+    z = np.asarray(obs.z, dtype=float)
+    R = np.atleast_2d(np.asarray(obs.R, dtype=float))
+    d = np.asarray(obs.sensor_offset, dtype=float)
+    kind = MeasurementKind(obs.kind)
+    if np.any(d != 0.0):
+        if kind is not MeasurementKind.BEARING_RANGE:
+            raise NotImplementedError(f"sensor offset with {kind.value} measurements")
+        b, r = z
+        p = d + r * np.array([np.cos(b), np.sin(b)])
+        q = float(p @ p)
+        p_D_z = np.array([[-r * np.sin(b), np.cos(b)], [r * np.cos(b), np.sin(b)]])
+        z_D_p = np.array([[-p[1] / q, p[0] / q], p / np.sqrt(q)])
+        jac = z_D_p @ p_D_z
+        z = np.array([np.arctan2(p[1], p[0]), np.sqrt(q)])
+        R = jac @ R @ jac.T
+    if kind is MeasurementKind.BEARING:
+        return gtsam.BearingFactor2D(pose, point, gtsam.Rot2.fromAngle(float(z[0])), _noise(R))
+    if kind is MeasurementKind.BEARING_RANGE:
+        return gtsam.BearingRangeFactor2D(
+            pose, point, gtsam.Rot2.fromAngle(float(z[0])), float(z[1]), _noise(R)
+        )
+    if kind is MeasurementKind.RANGE:
+        return gtsam.RangeFactor2D(pose, point, float(z[0]), _noise(R))
+    raise NotImplementedError(f"no native GTSAM factor for {kind.value}")
+
+
+class GtsamEstimator:
+    """A GTSAM estimator fed step by step (iSAM2 or one of the fixed-lag smoothers)."""
+
+    def __init__(self, name: str, config: WindowConfig) -> None:
+        self.name = name
+        self.lag = float(config.max_poses - 1)
+        if name == "isam2":
+            self.engine: Any = gtsam.ISAM2(gtsam.ISAM2Params())
+        elif name == "gtsam_batch_fls":
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(config.iterations)
+            params.setRelativeErrorTol(1e-6)
+            params.setAbsoluteErrorTol(0.0)
+            self.engine = gtsam.BatchFixedLagSmoother(self.lag, params)
+        elif name == "gtsam_incremental_fls":
+            self.engine = gtsam.IncrementalFixedLagSmoother(self.lag, gtsam.ISAM2Params())
+        else:
+            raise ValueError(name)
+        self.fixed_lag = name != "isam2"
+        self.active: set[int] = set()
+
+    def update(
+        self,
+        graph: gtsam.NonlinearFactorGraph,
+        values: gtsam.Values,
+        stamps: Mapping[int, float],
+    ) -> None:
+        """One update (the timed call)."""
+        if self.fixed_lag:
+            ts = gtsam.FixedLagSmootherKeyTimestampMap()
+            for key, t in stamps.items():
+                ts.insert((key, t))
+            self.engine.update(graph, values, ts)
+        else:
+            self.engine.update(graph, values)
+
+    def estimate(self) -> gtsam.Values:
+        """The current estimate (window or full)."""
+        return self.engine.calculateEstimate()
+
+
+def run_gtsam(stream: Stream, name: str, config: WindowConfig) -> dict[str, Any]:
+    """Feed the stream to a GTSAM estimator; per-step times and newest-pose estimates."""
+    est = GtsamEstimator(name, config)
+    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
+    n = len(stream)
+    times = np.zeros(n)
+    latest = np.full((n, 3), np.nan)
+    poses: dict[int, np.ndarray] = {}
+    keys: dict[int, int] = {}  # landmark id -> key of its current track
+    start = time.perf_counter()
+    for k, step in enumerate(stream.steps):
+        fe = front_end.process(step)
+        graph = gtsam.NonlinearFactorGraph()
+        values = gtsam.Values()
+        stamps: dict[int, float] = {pose_key(k): float(k)}
+        if k == 0:
+            pose = np.asarray(stream.initial_pose, dtype=float)
+            graph.add(
+                gtsam.PriorFactorPose2(
+                    pose_key(0),
+                    gtsam.Pose2(*pose),
+                    gtsam.noiseModel.Diagonal.Sigmas(np.asarray(stream.initial_pose_sigma)),
+                )
+            )
+        else:
+            assert step.odometry is not None
+            pose = apply_odometry(poses[k - 1], step.odometry.u)
+            graph.add(
+                gtsam.BetweenFactorPose2(
+                    pose_key(k - 1),
+                    pose_key(k),
+                    gtsam.Pose2(*np.asarray(step.odometry.u, dtype=float)),
+                    _noise(step.odometry.Q),
+                )
+            )
+        values.insert(pose_key(k), gtsam.Pose2(*pose))
+        poses[k] = pose
+        entering: list[EnteringLandmark] = list(fe.entering)
+        for e in entering:
+            key = (
+                _gtsam_landmark_key(e.landmark_id, e.track)
+                if est.fixed_lag
+                else landmark_key(e.landmark_id)
+            )
+            keys[e.landmark_id] = key
+            x = e.initial_value({i: poses[i] for i, _ in e.observations if i in poses})
+            values.insert(key, np.asarray(x, dtype=float))
+            for i, obs in e.earlier:
+                if i in poses:
+                    graph.add(native_measurement(pose_key(i), key, obs))
+                    stamps[key] = float(i)
+        for obs in fe.observations:
+            key = keys[obs.landmark_id]
+            graph.add(native_measurement(pose_key(k), key, obs))
+            stamps[key] = float(k)
+        t0 = time.perf_counter()
+        est.update(graph, values, stamps)
+        times[k] = time.perf_counter() - t0
+        estimate = est.estimate()
+        if est.fixed_lag:
+            for i in list(poses):
+                if estimate.exists(pose_key(i)):
+                    p = estimate.atPose2(pose_key(i))
+                    poses[i] = np.array([p.x(), p.y(), p.theta()])
+                else:
+                    del poses[i]
+            for lid, key in list(keys.items()):
+                if not estimate.exists(key):
+                    front_end.landmark_marginalized(lid)
+                    del keys[lid]
+        else:
+            for i in range(max(0, k - config.max_poses), k + 1):
+                p = estimate.atPose2(pose_key(i))
+                poses[i] = np.array([p.x(), p.y(), p.theta()])
+            poses.pop(k - config.max_poses - 1, None)
+        latest[k] = poses[k]
+    wall = time.perf_counter() - start
+    return {"step_times": times, "latest": latest, "wall_s": wall}
+
+
+# ---------------------------------------------------------------------------------- ours
+
+
+def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any]:
+    """Our smoother through the runner (update times as the runner records them)."""
+    start = time.perf_counter()
+    record = run_smoother(stream, policy, config)
+    return {
+        "step_times": record.step_times,
+        "latest": record.pose_estimates,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def run_batch_once(stream: Stream, config: WindowConfig) -> dict[str, Any]:
+    """Batch MAP: add every step's factors, one solve at the end (the last step's time)."""
+    from swf_gtsam.batch import BatchMap
+    from swf_gtsam.experiments.runner import _step_inputs
+
+    batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
+    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
+    n = len(stream)
+    times = np.zeros(n)
+    poses: dict[int, np.ndarray] = {}
+    start = time.perf_counter()
+    for k, step in enumerate(stream.steps):
+        fe = front_end.process(step)
+        factors, values = _step_inputs(stream, k, fe, poses, lambda i: True)
+        t0 = time.perf_counter()
+        batch.add(factors, values)
+        if k == n - 1:
+            batch.optimize()
+        times[k] = time.perf_counter() - t0
+    trajectory = np.array([batch.estimate[pose_key(k)] for k in range(n)])
+    return {
+        "step_times": times,
+        "latest": trajectory,
+        "trajectory": trajectory,
+        "wall_s": time.perf_counter() - start,
+    }
+
+
+def _runner(name: str) -> Callable[[Stream, WindowConfig], dict[str, Any]]:
+    if name == "batch":
+        return run_batch_once
+    if name in ("std", "pl", "oc"):
+        return lambda s, c: run_ours(s, name, c)
+    return lambda s, c: run_gtsam(s, name, c)
+
+
+def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
+    """One estimator in its own process: warm-up on a prefix, then the timed run."""
+    try:
+        stream = load_stream(data, steps)
+        config = WindowConfig()
+        run = _runner(name)
+        run(_truncate(stream, min(WARMUP_STEPS, len(stream))), config)
+        out = run(stream, config)
+        out["peak_mem_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        out["error"] = None
+        return out
+    except Exception:  # noqa: BLE001 - reported in the table, the other estimators go on
+        return {"error": traceback.format_exc()}
+
+
+# ---------------------------------------------------------------------------------- report
+
+
+@dataclass
+class Scores:
+    """The bench.json entry of one estimator."""
+
+    step_median_s: float
+    step_p95_s: float
+    step_max_s: float
+    total_s: float
+    first10_median_s: float
+    last10_median_s: float
+    peak_mem_mb: float
+    position_rmse: float
+
+
+def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
+    """Timing statistics and the position RMSE of the newest-pose estimates."""
+    t = np.asarray(out["step_times"], dtype=float)
+    tenth = max(1, len(t) // 10)
+    latest = np.asarray(out["latest"], dtype=float)
+    err = latest[:, :2] - reference[:, :2]
+    ok = np.all(np.isfinite(err), axis=1)
+    return Scores(
+        step_median_s=float(np.median(t)),
+        step_p95_s=float(np.percentile(t, 95)),
+        step_max_s=float(np.max(t)),
+        total_s=float(np.sum(t)),
+        first10_median_s=float(np.median(t[:tenth])),
+        last10_median_s=float(np.median(t[-tenth:])),
+        peak_mem_mb=float(out["peak_mem_mb"]),
+        position_rmse=float(np.sqrt(np.mean(np.sum(err[ok] ** 2, axis=1)))) if ok.any() else
+        float("nan"),
+    )
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 else float("nan")
+
+
+def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
+    """The bench.md table and the ratios of the issue's targets."""
+    est = result["estimators"]
+    ref = "ground truth" if result["reference"] == "truth" else "batch MAP"
+    lines = [
+        f"# Benchmark: {result['data']} ({result['steps']} steps)",
+        "",
+        f"Window: {result['window']['max_poses']} poses, {result['window']['max_landmarks']} "
+        f"landmarks (ours); GTSAM fixed-lag smoothers: lag {result['gtsam_lag']} "
+        "(same pose count), no landmark cap. Times per `update`, ms; RMSE of the newest "
+        f"pose's position vs {ref}, m.",
+        "",
+        "| estimator | median | p95 | max | total (s) | first 10% | last 10% | last/first "
+        "| peak MB | RMSE |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in ESTIMATORS:
+        if name not in est:
+            lines.append(f"| {name} | failed | | | | | | | | |")
+            continue
+        s = est[name]
+        lines.append(
+            f"| {name} | {1e3 * s['step_median_s']:.3f} | {1e3 * s['step_p95_s']:.3f} | "
+            f"{1e3 * s['step_max_s']:.2f} | {s['total_s']:.2f} | "
+            f"{1e3 * s['first10_median_s']:.3f} | {1e3 * s['last10_median_s']:.3f} | "
+            f"{_ratio(s['last10_median_s'], s['first10_median_s']):.2f} | "
+            f"{s['peak_mem_mb']:.0f} | {s['position_rmse']:.3f} |"
+        )
+    lines += ["", "| ratio (per-step medians) | value | target |", "|---|---|---|"]
+    for label, value, target in result["ratios"]:
+        lines.append(f"| {label} | {value:.2f} | {target} |")
+    if errors:
+        lines += ["", "Failed estimators:", ""]
+        for name, tb in errors.items():
+            last = tb.strip().splitlines()[-1] if tb.strip() else "?"
+            lines.append(f"- `{name}`: {last}")
+    return "\n".join(lines) + "\n"
+
+
+def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
+    """The issue's target ratios (NaN where an estimator failed)."""
+
+    def get(name: str, field: str) -> float:
+        return float(est[name][field]) if name in est else float("nan")
+
+    out = [
+        ("oc / gtsam_batch_fls", _ratio(get("oc", "step_median_s"),
+                                        get("gtsam_batch_fls", "step_median_s")), "<= 3"),
+        ("oc / std", _ratio(get("oc", "step_median_s"), get("std", "step_median_s")), "<= 1.10"),
+    ]
+    for name in ("std", "pl", "oc", "isam2", "gtsam_batch_fls", "gtsam_incremental_fls"):
+        target = "<= 1.2" if name in ("std", "pl", "oc") else "(growth, reported)"
+        out.append(
+            (f"{name} last10 / first10", _ratio(get(name, "last10_median_s"),
+                                                get(name, "first10_median_s")), target)
+        )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", choices=("sim", "victoria-park", "utias"), default="sim")
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--steps", type=int, default=None, help="use the first N steps")
+    parser.add_argument(
+        "--estimators", default=",".join(ESTIMATORS), help="comma-separated subset"
+    )
+    args = parser.parse_args(argv)
+    names = [n for n in args.estimators.split(",") if n]
+    for name in names:
+        if name not in ESTIMATORS:
+            parser.error(f"unknown estimator {name!r}")
+    if "batch" not in names:
+        names.append("batch")
+    args.out.mkdir(parents=True, exist_ok=True)
+    stream = load_stream(args.data, args.steps)
+    config = WindowConfig()
+    for var in _BLAS_ENV:  # spawned children read it before importing numpy
+        os.environ[var] = "1"
+    outputs: dict[str, dict[str, Any]] = {}
+    ctx = mp.get_context("spawn")
+    for name in ["batch"] + [n for n in names if n != "batch"]:
+        print(f"[bench] {name} ...", file=sys.stderr, flush=True)
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+            outputs[name] = pool.submit(child, name, args.data, args.steps).result()
+        if outputs[name]["error"]:
+            print(outputs[name]["error"], file=sys.stderr)
+    errors = {n: o["error"] for n, o in outputs.items() if o["error"]}
+    if stream.has_ground_truth:
+        reference, ref_name = stream.true_poses(), "truth"
+    elif "batch" not in errors:
+        reference, ref_name = outputs["batch"]["trajectory"], "batch"
+    else:
+        reference, ref_name = np.full((len(stream), 3), np.nan), "none"
+    estimators = {
+        n: score(o, reference).__dict__ for n, o in outputs.items() if not o["error"]
+    }
+    result: dict[str, Any] = {
+        "data": args.data,
+        "steps": len(stream),
+        "window": config.as_dict(),
+        "gtsam_lag": config.max_poses - 1,
+        "reference": ref_name,
+        "estimators": {n: estimators[n] for n in ESTIMATORS if n in estimators},
+        "wall_s": {n: float(o["wall_s"]) for n, o in outputs.items() if not o["error"]},
+        "errors": errors,
+    }
+    result["ratios"] = ratios(result["estimators"])
+    (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
+    (args.out / "bench.md").write_text(markdown(result, errors))
+    from swf_gtsam.plotting import save_step_times
+
+    save_step_times(
+        {n: outputs[n]["step_times"] for n in ESTIMATORS if n in estimators and n != "batch"},
+        args.out,
+        "step_time.png",
+    )
+    print((args.out / "bench.md").read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
