@@ -11,7 +11,7 @@ estimate, ``J_local = J_global(x*) blockdiag(C(phi_hat), 1)`` (design page secti
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,8 +24,10 @@ from swf_gtsam.noise import robust_sqrt_weights
 __all__ = [
     "StateLayout",
     "FactorGroup",
+    "GroupCache",
     "group_factors",
     "evaluate_whitened",
+    "whitened_errors",
     "accumulate",
     "accumulate_sparse",
 ]
@@ -70,7 +72,12 @@ class StateLayout:
 
 @dataclass
 class FactorGroup:
-    """All factors of one signature, stacked for vectorized evaluation."""
+    """All factors of one signature, stacked for vectorized evaluation.
+
+    ``node`` holds the layout indices of the keys, so a group belongs to the layout it was
+    built for; the scatter indices of its normal-equation blocks are computed once per group
+    (:meth:`scatter`) and reused by every iteration.
+    """
 
     cls: type[PlanarFactor]
     factors: list[PlanarFactor]
@@ -80,6 +87,9 @@ class FactorGroup:
     node: np.ndarray
     sqrt_information: np.ndarray
     robust: list[Any]
+    _scatter: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -88,29 +98,160 @@ class FactorGroup:
             for j, kind in enumerate(self.kinds)
         ]
 
+    def scatter(self, layout: StateLayout) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """Flat indices into ``g`` per slot and into ``H.ravel()`` per block ``(a, b >= a)``.
 
-def group_factors(factors: Sequence[PlanarFactor], layout: StateLayout) -> list[FactorGroup]:
-    """Stack factors by signature (type and residual dimension)."""
+        Block ``(a, b)`` of factor ``i`` goes to ``H[cols_a[i], cols_b[i]]``; for ``b != a``
+        the second index array of the pair is its transpose ``H[cols_b[i], cols_a[i]]``.
+        Order: for ``a``, for ``b >= a``: ``(a, b)`` then, if ``b != a``, ``(b, a)``.
+        """
+        n = layout.size
+        cached = self._scatter.get(n)
+        if cached is None:
+            cols = self.columns(layout)
+            g_idx = [c.ravel() for c in cols]
+            h_idx = []
+            for a, ca in enumerate(cols):
+                for b in range(a, len(cols)):
+                    h_idx.append((ca[:, :, None] * n + cols[b][:, None, :]).ravel())
+                    if b != a:
+                        h_idx.append((cols[b][:, :, None] * n + ca[:, None, :]).ravel())
+            cached = (g_idx, h_idx)
+            self._scatter[n] = cached
+        return cached
+
+
+class GroupCache:
+    """Stacked parameters of factors kept across calls of :func:`group_factors`.
+
+    A window changes by a few factors per update; the stacked measurement parameters, square-root
+    informations and robust models of the factors that stay are reused (rows gathered from the
+    previous stack by factor identity), only the new factors are stacked. Holds strong
+    references to the factors it has stacked, so identities are not reused while cached.
+    """
+
+    def __init__(self) -> None:
+        self._stacks: dict[tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor],
+                                                  dict[str, np.ndarray], np.ndarray,
+                                                  list[Any]]] = {}
+
+    def clear(self) -> None:
+        """Forget everything."""
+        self._stacks.clear()
+
+    def stacked(
+        self, sig: tuple[Any, ...], members: list[PlanarFactor]
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, list[Any]]:
+        """``(params, sqrt_information, robust)`` of ``members``, reusing the previous stack."""
+        old = self._stacks.get(sig)
+        if old is not None and old[1] == members:
+            return old[2], old[3], old[4]
+        rows: list[int] = []
+        fresh: list[PlanarFactor] = []
+        if old is not None:
+            where = old[0]
+            for f in members:
+                i = where.get(id(f), -1)
+                if i < 0 or old[1][i] is not f:
+                    fresh.append(f)
+                rows.append(i)
+        if old is None or len(fresh) == len(members):
+            params = stack_parameters(members)
+            sqrt_info = np.stack([f.noise.sqrt_information for f in members])
+            robust = [f.noise.robust for f in members]
+        else:
+            idx = np.array(rows)
+            new_rows = idx < 0
+            params = {}
+            if fresh:
+                fresh_params = stack_parameters(fresh)
+                fresh_info = np.stack([f.noise.sqrt_information for f in fresh])
+            for name, arr in old[2].items():
+                out = np.empty((len(members),) + arr.shape[1:])
+                out[~new_rows] = arr[idx[~new_rows]]
+                if fresh:
+                    out[new_rows] = fresh_params[name]
+                params[name] = out
+            sqrt_info = np.empty((len(members),) + old[3].shape[1:])
+            sqrt_info[~new_rows] = old[3][idx[~new_rows]]
+            if fresh:
+                sqrt_info[new_rows] = fresh_info
+            robust = [f.noise.robust for f in members]
+        self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), params,
+                             sqrt_info, robust)
+        return params, sqrt_info, robust
+
+
+def group_factors(
+    factors: Sequence[PlanarFactor], layout: StateLayout, cache: GroupCache | None = None
+) -> list[FactorGroup]:
+    """Stack factors by signature (type and residual dimension).
+
+    With a :class:`GroupCache`, the stacked parameters of factors seen in the previous call
+    are reused (same values, less work).
+    """
     by_sig: dict[tuple[type, int, tuple[StateKind, ...]], list[PlanarFactor]] = {}
     for f in factors:
         by_sig.setdefault((*f.signature, f.state_kinds), []).append(f)
     groups = []
-    for (cls, _, kinds), members in by_sig.items():
-        keys = np.array([f.keys for f in members], dtype=np.int64)
-        node = np.vectorize(layout.index.__getitem__, otypes=[np.int64])(keys)
+    index = layout.index
+    for sig, members in by_sig.items():
+        cls, _, kinds = sig
+        keys = np.array([f.keys for f in members], dtype=np.int64).reshape(len(members), -1)
+        node = np.array([[index[k] for k in f.keys] for f in members], dtype=np.int64).reshape(
+            keys.shape
+        )
+        if cache is None:
+            params = stack_parameters(members)
+            sqrt_info = np.stack([f.noise.sqrt_information for f in members])
+            robust = [f.noise.robust for f in members]
+        else:
+            params, sqrt_info, robust = cache.stacked(sig, members)
         groups.append(
             FactorGroup(
                 cls=cls,
                 factors=members,
                 kinds=kinds,
-                params=stack_parameters(members),
+                params=params,
                 keys=keys,
-                node=node.reshape(keys.shape),
-                sqrt_information=np.stack([f.noise.sqrt_information for f in members]),
-                robust=[f.noise.robust for f in members],
+                node=node,
+                sqrt_information=sqrt_info,
+                robust=robust,
             )
         )
     return groups
+
+
+def _whiten(sqrt_information: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``R_i x_i`` for stacked ``R`` ``(N, d, d)`` and ``x`` ``(N, d)`` or ``(N, d, k)``."""
+    if sqrt_information.shape[1] == 1:  # scalar measurements (bearings): a plain product
+        s = sqrt_information[:, 0, 0]
+        return x * (s[:, None] if x.ndim == 2 else s[:, None, None])
+    if x.ndim == 2:
+        return np.matmul(sqrt_information, x[:, :, None])[:, :, 0]
+    return np.matmul(sqrt_information, x)
+
+
+def _errors(group: FactorGroup, e: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Per-factor errors of whitened residuals, and the robust ``sqrt(w)`` (None if Gaussian)."""
+    sqrt_w = robust_sqrt_weights(group.robust, e)
+    if sqrt_w is None:
+        return 0.5 * np.einsum("ni,ni->n", e, e), None
+    norms = np.linalg.norm(e, axis=1)
+    errors = np.array(
+        [
+            0.5 * norms[i] ** 2 if rob is None else float(rob.loss(float(norms[i])))
+            for i, rob in enumerate(group.robust)
+        ]
+    )
+    return errors, sqrt_w
+
+
+def whitened_errors(group: FactorGroup, x_hat: np.ndarray) -> np.ndarray:
+    """Per-factor errors ``(N,)`` at ``x_hat`` (residuals only, no Jacobians)."""
+    hat = [x_hat[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+    r, _ = group.cls.evaluate(group.params, hat, None, group.keys)
+    return _errors(group, _whiten(group.sqrt_information, r))[0]
 
 
 def evaluate_whitened(
@@ -118,26 +259,21 @@ def evaluate_whitened(
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Whitened residuals ``(N, d)``, Jacobians per slot, and per-factor errors ``(N,)``."""
     hat = [x_hat[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
-    star = [x_star[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+    star = (
+        hat
+        if x_star is x_hat
+        else [x_star[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+    )
     r, jacs = group.cls.evaluate(group.params, hat, star, group.keys)
     assert jacs is not None
-    e = np.einsum("nij,nj->ni", group.sqrt_information, r)
-    jw = [np.einsum("nij,njk->nik", group.sqrt_information, jac) for jac in jacs]
+    e = _whiten(group.sqrt_information, r)
+    jw = [_whiten(group.sqrt_information, jac) for jac in jacs]
     if local:
         for j, kind in enumerate(group.kinds):
             if kind is StateKind.POSE:
                 jw[j] = jw[j] @ global_D_local(hat[j][:, 2])
-    sqrt_w = robust_sqrt_weights(group.robust, e)
-    if sqrt_w is None:
-        errors = 0.5 * np.einsum("ni,ni->n", e, e)
-    else:
-        norms = np.linalg.norm(e, axis=1)
-        errors = np.array(
-            [
-                0.5 * norms[i] ** 2 if rob is None else float(rob.loss(float(norms[i])))
-                for i, rob in enumerate(group.robust)
-            ]
-        )
+    errors, sqrt_w = _errors(group, e)
+    if sqrt_w is not None:
         e = e * sqrt_w[:, None]
         jw = [j * sqrt_w[:, None, None] for j in jw]
     return e, jw, errors
@@ -178,6 +314,9 @@ def accumulate(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Dense ``H``, ``g`` and the total error of the groups.
 
+    The per-factor blocks ``J_a^T J_b`` and ``J_a^T e`` are summed into ``H`` and ``g`` with one
+    ``np.bincount`` each over scatter indices cached on the groups (:meth:`FactorGroup.scatter`).
+
     Args:
         groups: stacked factors.
         layout: the states and their columns.
@@ -185,11 +324,31 @@ def accumulate(
         x_star: ``(n, 3)`` Jacobian points.
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
-    terms, g, error = _normal_blocks(groups, layout, x_hat, x_star, local)
-    H = np.zeros((layout.size, layout.size))
-    for rows, cols, block in terms:
-        np.add.at(H, (rows[:, :, None], cols[:, None, :]), block)
-    return H, g, error
+    n = layout.size
+    error = 0.0
+    g_idx: list[np.ndarray] = []
+    g_val: list[np.ndarray] = []
+    h_idx: list[np.ndarray] = []
+    h_val: list[np.ndarray] = []
+    for group in groups:
+        e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
+        error += float(errors.sum())
+        gi, hi = group.scatter(layout)
+        g_idx += gi
+        h_idx += hi
+        for a, ja in enumerate(jw):
+            g_val.append(np.matmul(e[:, None, :], ja).ravel())
+            ja_t = np.swapaxes(ja, 1, 2)
+            for b in range(a, len(jw)):
+                block = np.matmul(ja_t, jw[b])
+                h_val.append(block.ravel())
+                if b != a:
+                    h_val.append(np.swapaxes(block, 1, 2).ravel())
+    if not h_idx:
+        return np.zeros((n, n)), np.zeros(n), error
+    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
+    H = np.bincount(np.concatenate(h_idx), np.concatenate(h_val), minlength=n * n)
+    return H.reshape(n, n), g, error
 
 
 def accumulate_sparse(

@@ -46,11 +46,17 @@ from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from
 from swf_gtsam.factors.convert import from_gtsam
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.geometry import pose_retract
-from swf_gtsam.window.linear_system import FactorGroup, StateLayout, accumulate, group_factors
+from swf_gtsam.window.linear_system import (
+    FactorGroup,
+    GroupCache,
+    StateLayout,
+    accumulate,
+    group_factors,
+    whitened_errors,
+)
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import (
     Linearization,
-    constraint_components,
     oc_positions,
     parse_linearization,
 )
@@ -202,6 +208,8 @@ class SlidingWindowSmoother:
         self.max_step = max_step
         self._state = _State()
         self._cache: dict[str, Any] = {}
+        # stacked factor parameters reused across updates (derived data, keyed by identity)
+        self._groups = GroupCache()
 
     # ------------------------------------------------------------------ update
 
@@ -414,7 +422,10 @@ class SlidingWindowSmoother:
         return StateLayout(keys, tuple(st.kinds[k] for k in keys))
 
     def _solve_factors(self, st: _State) -> list[PlanarFactor]:
-        return [f for f in st.factors.values() if not any(k in st.held_out for k in f.keys)]
+        if not st.held_out:
+            return list(st.factors.values())
+        held = st.held_out
+        return [f for f in st.factors.values() if held.isdisjoint(f.keys)]
 
     def _jacobian_points(
         self, st: _State, layout: StateLayout, x_hat: np.ndarray, labels: np.ndarray | None
@@ -434,17 +445,18 @@ class SlidingWindowSmoother:
         x_star[:, :2] = oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
         return x_star
 
-    @staticmethod
-    def _components(layout: StateLayout, factors: Sequence[PlanarFactor]) -> np.ndarray:
+    def _components(
+        self, layout: StateLayout, factors: Sequence[PlanarFactor]
+    ) -> np.ndarray | None:
+        """Constraint-graph components (OC only: the other policies do not use them)."""
+        if self.linearization is not Linearization.OC:
+            return None
+        index = layout.index
         edges = np.array(
-            [
-                [layout.index[f.keys[0]], layout.index[f.keys[1]]]
-                for f in factors
-                if len(f.keys) == 2
-            ],
+            [[index[f.keys[0]], index[f.keys[1]]] for f in factors if len(f.keys) == 2],
             dtype=np.int64,
         ).reshape(-1, 2)
-        return constraint_components(len(layout.keys), edges)
+        return _component_labels(len(layout.keys), edges)
 
     def _system(
         self,
@@ -478,10 +490,8 @@ class SlidingWindowSmoother:
         self, st: _State, layout: StateLayout, groups: Sequence[FactorGroup], x_hat: np.ndarray
     ) -> float:
         error = 0.0
-        from swf_gtsam.window.linear_system import evaluate_whitened
-
         for group in groups:
-            error += float(evaluate_whitened(group, x_hat, x_hat, local=False)[2].sum())
+            error += float(whitened_errors(group, x_hat).sum())
         if st.prior is not None and st.prior.keys:
             estimate = {
                 k: x_hat[layout.index[k], : kind.dim]
@@ -496,7 +506,7 @@ class SlidingWindowSmoother:
         result = UpdateResult(nonlinear_variables=len(layout.keys))
         if not layout.keys:
             return result
-        groups = group_factors(factors, layout)
+        groups = group_factors(factors, layout, self._groups)
         labels = self._components(layout, factors)
         x_hat = layout.stack(st.estimate)
         is_lm = isinstance(self._params, gtsam.LevenbergMarquardtParams)
@@ -872,7 +882,7 @@ class SlidingWindowSmoother:
             factors = self._solve_factors(st)
             if not anchor:
                 factors = [f for f in factors if not isinstance(f, PriorFactor)]
-            groups = group_factors(factors, layout)
+            groups = group_factors(factors, layout, self._groups if anchor else None)
             labels = self._components(layout, self._solve_factors(st))
             x_hat = layout.stack(st.estimate)
             H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
@@ -926,6 +936,7 @@ class SlidingWindowSmoother:
         other = copy.copy(self)
         other._state = self._state.copy()
         other._cache = {}
+        other._groups = GroupCache()
         return other
 
 
@@ -945,6 +956,33 @@ def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray
         values.insert(key, gtsam.Pose2(*x))
     else:
         values.insert(key, np.asarray(x, dtype=float))
+
+
+def _component_labels(n_nodes: int, edges: np.ndarray) -> np.ndarray:
+    """Connected-component labels (as ``constraint_components``, numbered by lowest node).
+
+    Vectorized min-label propagation with pointer jumping: a few numpy passes instead of a
+    scipy sparse graph per call (the window's constraint graph has ~30 nodes, ~250 edges).
+    """
+    if edges.size == 0:
+        return np.arange(n_nodes)
+    a, b = edges[:, 0], edges[:, 1]
+    lab = np.arange(n_nodes)
+    while True:
+        la, lb = lab[a], lab[b]
+        low = np.minimum(la, lb)
+        new = lab.copy()
+        np.minimum.at(new, la, low)
+        np.minimum.at(new, lb, low)
+        while True:
+            jumped = new[new]
+            if np.array_equal(jumped, new):
+                break
+            new = jumped
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return np.unique(lab, return_inverse=True)[1].reshape(-1)
 
 
 def _is_nonnegative_number(x: Any) -> bool:

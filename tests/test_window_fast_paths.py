@@ -1,0 +1,56 @@
+"""The window's fast paths give the same numbers as the plain ones they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from swf_gtsam.experiments.runner import run_smoother
+from swf_gtsam.simulation import SimulationConfig, simulate
+from swf_gtsam.window.linear_system import GroupCache, StateLayout, accumulate, group_factors
+from swf_gtsam.window.policies import constraint_components
+from swf_gtsam.window.smoother import _component_labels
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_component_labels_match_scipy(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 40))
+    m = int(rng.integers(0, 60))
+    edges = rng.integers(0, n, size=(m, 2))
+    ours = _component_labels(n, edges)
+    ref = constraint_components(n, edges)
+    # same partition, numbered by lowest node as scipy does
+    assert np.array_equal(ours, ref)
+
+
+def test_group_cache_reuses_rows_exactly() -> None:
+    stream = simulate(SimulationConfig(n_steps=60, seed=3))
+    record = run_smoother(stream, "oc")
+    assert np.all(np.isfinite(record.pose_estimates))
+    # a cached regroup of a changed factor set equals a fresh one
+    from swf_gtsam.factors import BearingFactor, OdometryFactor
+
+    keys = list(range(10))
+    factors = [OdometryFactor(k, k + 1, [1.0, 0.0, 0.1], np.diag([0.1, 0.1, 0.01]))
+               for k in range(5)]
+    factors += [BearingFactor(k, 6 + k % 4, [0.1 * k], [0.2]) for k in range(6)]
+    from swf_gtsam.factors.base import StateKind
+
+    kinds = tuple(StateKind.POSE if k < 6 else StateKind.POINT for k in keys)
+    layout = StateLayout(tuple(keys), kinds)
+    cache = GroupCache()
+    group_factors(factors[:8], layout, cache)
+    changed = factors[2:]
+    cached = group_factors(changed, layout, cache)
+    fresh = group_factors(changed, layout)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(len(keys), 3))
+    for a, b in zip(cached, fresh, strict=True):
+        assert a.factors == b.factors
+        for name in a.params:
+            assert np.array_equal(a.params[name], b.params[name])
+        assert np.array_equal(a.sqrt_information, b.sqrt_information)
+    Ha, ga, ea = accumulate(cached, layout, x, x, local=True)
+    Hb, gb, eb = accumulate(fresh, layout, x, x, local=True)
+    assert np.array_equal(Ha, Hb) and np.array_equal(ga, gb) and ea == eb
