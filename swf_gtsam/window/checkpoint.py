@@ -1,0 +1,589 @@
+"""Checkpoint / restore of a :class:`~swf_gtsam.window.smoother.SlidingWindowSmoother`.
+
+A checkpoint is **one ``.npz`` file** (``numpy.savez``, uncompressed, no pickled objects; read
+with ``np.load(allow_pickle=False)``) that holds everything the smoother needs to continue
+bit-identically: its configuration and the whole ``_State`` (estimates, factors, marginal priors,
+window bookkeeping). Nothing in it is executable.
+
+Format (version :data:`FORMAT_VERSION` = 1)
+-------------------------------------------
+
+``header`` (``uint8``)
+    UTF-8 JSON object::
+
+        {"format": "swf_gtsam.checkpoint", "version": 1, "swf_gtsam": "0.1.0",
+         "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
+                    "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
+                    "linearization": "std" | "pl" | "oc", "max_step": float | null,
+                    "params": {"type": "GaussNewton" | "LevenbergMarquardt",
+                               "max_iterations": int, "relative_error_tol": float,
+                               "absolute_error_tol": float, "error_tol": float,
+                               # LM only:
+                               "lambda_initial", "lambda_factor", "lambda_upper_bound",
+                               "lambda_lower_bound": float, "diagonal_damping": bool,
+                               "use_fixed_lambda_factor": bool}},
+         "state": {"next_slot": int, "sequence": int, "has_prior": bool,
+                   "has_prior_free": bool},
+         "factors": [{"slot": int, "type": "OdometryFactor" | "BearingFactor" | "RangeFactor"
+                              | "BearingRangeFactor" | "RelativePositionFactor" | "PriorFactor",
+                      "keys": [int, ...],
+                      "parameters": {name: [offset, shape]},   # into factors.parameters
+                      "noise": {"model": "Unit" | "Isotropic" | "Diagonal" | "Gaussian",
+                                "dim": int, "data": [offset, size],   # into factors.noise
+                                "robust": null | {"type": "Huber" | "Cauchy" | ...,
+                                                  "parameter": float | null,
+                                                  "reweight": "Block" | "Scalar"}}}]}
+
+    The JSON floats are written with Python's ``repr`` (exact round trip). Noise data: nothing
+    (``Unit``), ``sigma`` (``Isotropic``), the sigmas (``Diagonal``) or the row-major
+    square-root information ``R`` (``Gaussian``).
+
+Arrays (keys are ``uint64``; kinds ``uint8``, 0 = pose, 1 = point; every map is stored in its
+insertion order, which the smoother's summation order depends on)
+    ``factors.parameters``, ``factors.noise`` (``float64``): the concatenated data above;
+    ``estimate.*``, ``delta.*``: vector maps as ``.keys``, ``.sizes`` (``int64``), ``.data``;
+    ``kinds.*``, ``marginalized.*``: ``.keys``, ``.values`` (``uint8``);
+    ``timestamps.*``: ``.keys``, ``.values`` (``float64``);
+    ``tracks.*``, ``last_seen.*``, ``entry_order.*``: ``.keys``, ``.values`` (``int64``);
+    ``pose_order.*``: ``.keys``, ``.time`` (``float64``), ``.seq`` (``int64``);
+    ``held_out.keys``;
+    ``prior.*`` and ``prior_free.*`` (if present): ``.keys``, ``.kinds``, ``.information``,
+    ``.gradient``, ``.constant`` (shape ``(1,)``), and the vector maps
+    ``.expansion_point.*``, ``.prior_estimates.*``.
+
+Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
+read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
+``Type.Create(parameter, reweight)`` and its ``serialize()`` compared with the original. If they
+differ (an estimator with more than one free parameter, a custom one), :meth:`save` raises
+:class:`~swf_gtsam.errors.CheckpointError` instead of writing a checkpoint that loses it. Every
+Gaussian part is checked the same way (rebuilt, ``R`` compared bit for bit).
+
+A file that is not an ``.npz`` (random bytes, truncated, garbled), an ``.npz`` without this
+header (foreign), or a header with a newer ``version`` raises ``CheckpointError``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import CheckpointError, SwfError
+from swf_gtsam.factors.base import PlanarFactor, StateKind
+from swf_gtsam.factors.measurement import (
+    BearingFactor,
+    BearingRangeFactor,
+    MeasurementFactor,
+    RangeFactor,
+    RelativePositionFactor,
+)
+from swf_gtsam.factors.odometry import OdometryFactor
+from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.window.marginal_prior import MarginalPrior
+
+if TYPE_CHECKING:
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "save_smoother", "load_smoother"]
+
+#: The ``format`` field of the header.
+FORMAT = "swf_gtsam.checkpoint"
+#: The newest format version this module reads and the one it writes.
+FORMAT_VERSION = 1
+
+_KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
+_CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
+_MEASUREMENT_TYPES: dict[str, type[MeasurementFactor]] = {
+    cls.__name__: cls
+    for cls in (BearingFactor, RangeFactor, BearingRangeFactor, RelativePositionFactor)
+}
+_FACTOR_TYPES = {"OdometryFactor", "PriorFactor", *_MEASUREMENT_TYPES}
+_MEST = gtsam.noiseModel.mEstimator
+
+
+# ----------------------------------------------------------------------------- writing
+
+
+class _Writer:
+    """Collects arrays and the JSON header."""
+
+    def __init__(self) -> None:
+        self.arrays: dict[str, np.ndarray] = {}
+        self.params: list[np.ndarray] = []
+        self.params_size = 0
+        self.noise: list[np.ndarray] = []
+        self.noise_size = 0
+
+    def add_params(self, x: np.ndarray) -> list[Any]:
+        x = np.asarray(x, dtype=np.float64)
+        entry = [self.params_size, list(x.shape)]
+        self.params.append(x.reshape(-1))
+        self.params_size += x.size
+        return entry
+
+    def add_noise(self, x: np.ndarray) -> list[int]:
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        entry = [self.noise_size, int(x.size)]
+        self.noise.append(x)
+        self.noise_size += x.size
+        return entry
+
+    def vector_map(self, name: str, m: Mapping[int, np.ndarray]) -> None:
+        keys = list(m)
+        self.arrays[f"{name}.keys"] = np.array(keys, dtype=np.uint64)
+        vals = [np.asarray(m[k], dtype=np.float64).reshape(-1) for k in keys]
+        self.arrays[f"{name}.sizes"] = np.array([v.size for v in vals], dtype=np.int64)
+        self.arrays[f"{name}.data"] = np.concatenate(vals) if vals else np.zeros(0)
+
+    def scalar_map(self, name: str, m: Mapping[int, Any], dtype: Any) -> None:
+        keys = list(m)
+        self.arrays[f"{name}.keys"] = np.array(keys, dtype=np.uint64)
+        if dtype is np.uint8:
+            vals: list[Any] = [_KIND_CODE[m[k]] for k in keys]
+        else:
+            vals = [m[k] for k in keys]
+        self.arrays[f"{name}.values"] = np.array(vals, dtype=dtype)
+
+
+def _params_json(params: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "type": "LevenbergMarquardt"
+        if isinstance(params, gtsam.LevenbergMarquardtParams)
+        else "GaussNewton",
+        "max_iterations": int(params.getMaxIterations()),
+        "relative_error_tol": float(params.getRelativeErrorTol()),
+        "absolute_error_tol": float(params.getAbsoluteErrorTol()),
+        "error_tol": float(params.getErrorTol()),
+    }
+    if isinstance(params, gtsam.LevenbergMarquardtParams):
+        out.update(
+            lambda_initial=float(params.getlambdaInitial()),
+            lambda_factor=float(params.getlambdaFactor()),
+            lambda_upper_bound=float(params.getlambdaUpperBound()),
+            lambda_lower_bound=float(params.getlambdaLowerBound()),
+            diagonal_damping=bool(params.getDiagonalDamping()),
+            use_fixed_lambda_factor=bool(params.getUseFixedLambdaFactor()),
+        )
+    return out
+
+
+def _robust_json(robust: Any, what: str) -> dict[str, Any]:
+    """Type, parameter and reweight scheme of an M-estimator, verified by rebuilding it."""
+    name = type(robust).__name__
+    cls = getattr(_MEST, name, None)
+    try:
+        text = str(robust.serialize())
+    except (RuntimeError, AttributeError) as exc:
+        raise CheckpointError(f"{what}: cannot read the {name} robust estimator") from exc
+    tokens = text.split("\n", 1)[1].split() if "\n" in text else []
+    # "<class ids 0 0 0> <reweight> <parameter> [derived fields]"
+    parameter: float | None = None
+    reweight = "Block"
+    try:
+        reweight = "Block" if int(tokens[3]) == 1 else "Scalar"
+        if len(tokens) > 4:
+            parameter = float(tokens[4])
+    except (IndexError, ValueError):
+        cls = None
+    entry = {"type": name, "parameter": parameter, "reweight": reweight}
+    if cls is None or (parameter is not None and not math.isfinite(parameter)):
+        raise CheckpointError(
+            f"{what}: the parameter of the {name} robust estimator cannot be read from the "
+            "gtsam Python API; refusing to write a checkpoint that would lose it"
+        )
+    try:
+        rebuilt = _robust_from_json(entry)
+        same = str(rebuilt.serialize()) == text
+    except (SwfError, RuntimeError, TypeError, ValueError):
+        same = False
+    if not same:
+        raise CheckpointError(
+            f"{what}: the {name} robust estimator has parameters beyond the one the checkpoint "
+            "can carry (rebuilt estimator differs); refusing to lose them"
+        )
+    return entry
+
+
+def _noise_json(w: _Writer, factor: PlanarFactor) -> dict[str, Any]:
+    what = factor.describe()
+    model = factor.noise.model
+    base = model.noise() if isinstance(model, gtsam.noiseModel.Robust) else model
+    robust = factor.noise.robust
+    if isinstance(base, gtsam.noiseModel.Unit):
+        kind, data = "Unit", np.zeros(0)
+    elif isinstance(base, gtsam.noiseModel.Isotropic):
+        kind, data = "Isotropic", np.asarray(base.sigmas(), dtype=float)[:1]
+    elif isinstance(base, gtsam.noiseModel.Diagonal):
+        kind, data = "Diagonal", np.asarray(base.sigmas(), dtype=float)
+    elif type(base) is gtsam.noiseModel.Gaussian:
+        kind, data = "Gaussian", np.asarray(base.R(), dtype=float)
+    else:
+        raise CheckpointError(f"{what}: noise model {type(base).__name__} cannot be saved")
+    entry: dict[str, Any] = {"model": kind, "dim": int(base.dim()), "data": None, "robust": None}
+    rebuilt = _base_noise(kind, int(base.dim()), data)
+    if type(rebuilt) is not type(base) or not np.array_equal(
+        np.asarray(rebuilt.R()), np.asarray(base.R())
+    ):
+        raise CheckpointError(f"{what}: the {kind} noise model does not rebuild exactly")
+    entry["data"] = w.add_noise(data)
+    if robust is not None:
+        entry["robust"] = _robust_json(robust, what)
+    return entry
+
+
+def _factor_json(w: _Writer, slot: int, factor: PlanarFactor) -> dict[str, Any]:
+    name = type(factor).__name__
+    if name not in _FACTOR_TYPES or type(factor).__module__.split(".")[0] != "swf_gtsam":
+        raise CheckpointError(f"{factor.describe()}: factor type {name} cannot be saved")
+    return {
+        "slot": int(slot),
+        "type": name,
+        "keys": [int(k) for k in factor.keys],
+        "parameters": {k: w.add_params(v) for k, v in factor.parameters().items()},
+        "noise": _noise_json(w, factor),
+    }
+
+
+def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
+    w.arrays[f"{name}.keys"] = np.array(prior.keys, dtype=np.uint64)
+    w.arrays[f"{name}.kinds"] = np.array([_KIND_CODE[k] for k in prior.kinds], dtype=np.uint8)
+    w.arrays[f"{name}.information"] = np.asarray(prior.information, dtype=np.float64)
+    w.arrays[f"{name}.gradient"] = np.asarray(prior.gradient, dtype=np.float64)
+    w.arrays[f"{name}.constant"] = np.array([prior.constant], dtype=np.float64)
+    w.vector_map(f"{name}.expansion_point", prior.expansion_point)
+    w.vector_map(f"{name}.prior_estimates", prior.prior_estimates)
+
+
+def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str]) -> Path:
+    """Write the smoother to ``path`` (see the module docstring); returns the path written.
+
+    The file is written to a temporary name and renamed, so an interrupted save never leaves
+    a half-written checkpoint under ``path``.
+
+    Raises:
+        CheckpointError: a factor or noise model that cannot be saved exactly.
+    """
+    from swf_gtsam import __version__
+
+    st = smoother._state
+    w = _Writer()
+    factors = [_factor_json(w, slot, f) for slot, f in st.factors.items()]
+    w.arrays["factors.parameters"] = (
+        np.concatenate(w.params) if w.params else np.zeros(0, dtype=np.float64)
+    )
+    w.arrays["factors.noise"] = np.concatenate(w.noise) if w.noise else np.zeros(0)
+    w.vector_map("estimate", st.estimate)
+    w.vector_map("delta", st.delta)
+    w.scalar_map("kinds", st.kinds, np.uint8)
+    w.scalar_map("marginalized", st.marginalized, np.uint8)
+    w.scalar_map("timestamps", st.timestamps, np.float64)
+    w.scalar_map("tracks", st.tracks, np.int64)
+    w.scalar_map("last_seen", st.last_seen, np.int64)
+    w.scalar_map("entry_order", st.entry_order, np.int64)
+    w.arrays["pose_order.keys"] = np.array(list(st.pose_order), dtype=np.uint64)
+    w.arrays["pose_order.time"] = np.array(
+        [float(v[0]) for v in st.pose_order.values()], dtype=np.float64
+    )
+    w.arrays["pose_order.seq"] = np.array([v[1] for v in st.pose_order.values()], dtype=np.int64)
+    w.arrays["held_out.keys"] = np.array(list(st.held_out), dtype=np.uint64)
+    if st.prior is not None:
+        _write_prior(w, "prior", st.prior)
+    if st.prior_free is not None:
+        _write_prior(w, "prior_free", st.prior_free)
+    header = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "swf_gtsam": __version__,
+        "config": {
+            "lag": smoother._lag,
+            "max_poses": smoother.max_poses,
+            "max_landmarks": smoother.max_landmarks,
+            "min_old_landmarks": smoother.min_old_landmarks,
+            "old_landmark_rule": smoother.old_landmark_rule.value,
+            "linearization": smoother.linearization.value,
+            "max_step": None if smoother.max_step is None else float(smoother.max_step),
+            "params": _params_json(smoother._params),
+        },
+        "state": {
+            "next_slot": int(st.next_slot),
+            "sequence": int(st.sequence),
+            "has_prior": st.prior is not None,
+            "has_prior_free": st.prior_free is not None,
+        },
+        "factors": factors,
+    }
+    text = json.dumps(header, allow_nan=False)
+    w.arrays["header"] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **w.arrays)  # type: ignore[arg-type]
+    os.replace(tmp, path)
+    return path
+
+
+# ----------------------------------------------------------------------------- reading
+
+
+def _base_noise(kind: str, dim: int, data: np.ndarray) -> Any:
+    if kind == "Unit":
+        return gtsam.noiseModel.Unit.Create(dim)
+    if kind == "Isotropic":
+        return gtsam.noiseModel.Isotropic.Sigma(dim, float(data[0]))
+    if kind == "Diagonal":
+        return gtsam.noiseModel.Diagonal.Sigmas(np.asarray(data, dtype=float), False)
+    if kind == "Gaussian":
+        return gtsam.noiseModel.Gaussian.SqrtInformation(
+            np.asarray(data, dtype=float).reshape(dim, dim), False
+        )
+    raise CheckpointError(f"unknown noise model {kind!r}")
+
+
+def _robust_from_json(entry: Mapping[str, Any]) -> Any:
+    name = str(entry["type"])
+    cls = getattr(_MEST, name, None)
+    if cls is None or not hasattr(cls, "Create"):
+        raise CheckpointError(f"unknown robust estimator {name!r}")
+    scheme = cls.ReweightScheme.Block if entry["reweight"] == "Block" else cls.ReweightScheme.Scalar
+    if entry["parameter"] is None:
+        return cls.Create()
+    return cls.Create(float(entry["parameter"]), scheme)
+
+
+def _noise_from_json(entry: Mapping[str, Any], noise: np.ndarray) -> Any:
+    offset, size = entry["data"]
+    data = noise[int(offset) : int(offset) + int(size)]
+    if data.size != int(size):
+        raise CheckpointError("noise data out of range")
+    base = _base_noise(str(entry["model"]), int(entry["dim"]), data)
+    if entry["robust"] is None:
+        return base
+    return gtsam.noiseModel.Robust.Create(_robust_from_json(entry["robust"]), base)
+
+
+def _factor_from_json(entry: Mapping[str, Any], params: np.ndarray, noise: np.ndarray) -> Any:
+    p: dict[str, np.ndarray] = {}
+    for name, (offset, shape) in entry["parameters"].items():
+        size = int(np.prod(shape)) if shape else 1
+        chunk = params[int(offset) : int(offset) + size]
+        if chunk.size != size:
+            raise CheckpointError("factor parameters out of range")
+        p[str(name)] = chunk.reshape(shape).copy()
+    model = _noise_from_json(entry["noise"], noise)
+    keys = [int(k) for k in entry["keys"]]
+    kind = str(entry["type"])
+    if kind == "OdometryFactor":
+        return OdometryFactor(keys[0], keys[1], p["u"], model)
+    if kind == "PriorFactor":
+        return PriorFactor(keys[0], p["mean"], model)
+    if kind in _MEASUREMENT_TYPES:
+        return _MEASUREMENT_TYPES[kind](keys[0], keys[1], p["z"], model, p["offset"])
+    raise CheckpointError(f"unknown factor type {kind!r}")
+
+
+class _Reader:
+    def __init__(self, data: Mapping[str, np.ndarray]) -> None:
+        self.data = data
+
+    def get(self, name: str) -> np.ndarray:
+        if name not in self.data:
+            raise CheckpointError(f"array {name!r} missing")
+        return self.data[name]
+
+    def keys(self, name: str) -> list[int]:
+        return [int(k) for k in self.get(f"{name}.keys").astype(np.uint64)]
+
+    def vector_map(self, name: str) -> dict[int, np.ndarray]:
+        keys = self.keys(name)
+        sizes = self.get(f"{name}.sizes")
+        data = self.get(f"{name}.data")
+        if len(sizes) != len(keys) or int(np.sum(sizes)) != data.size:
+            raise CheckpointError(f"{name}: sizes do not match the data")
+        out: dict[int, np.ndarray] = {}
+        offset = 0
+        for k, n in zip(keys, sizes, strict=True):
+            out[k] = data[offset : offset + int(n)].astype(np.float64).copy()
+            offset += int(n)
+        return out
+
+    def scalar_map(self, name: str) -> list[tuple[int, Any]]:
+        keys = self.keys(name)
+        values = self.get(f"{name}.values")
+        if len(values) != len(keys):
+            raise CheckpointError(f"{name}: keys and values differ in length")
+        return list(zip(keys, values.tolist(), strict=True))
+
+    def kind_map(self, name: str) -> dict[int, StateKind]:
+        return {k: _CODE_KIND[int(v)] for k, v in self.scalar_map(name)}
+
+    def prior(self, name: str) -> MarginalPrior:
+        keys = tuple(self.keys(name))
+        kinds = tuple(_CODE_KIND[int(c)] for c in self.get(f"{name}.kinds"))
+        info = self.get(f"{name}.information").astype(np.float64)
+        grad = self.get(f"{name}.gradient").astype(np.float64)
+        n = sum(k.dim for k in kinds)
+        if len(kinds) != len(keys) or info.shape != (n, n) or grad.shape != (n,):
+            raise CheckpointError(f"{name}: shapes do not match its keys")
+        return MarginalPrior(
+            keys=keys,
+            kinds=kinds,
+            information=info.copy(),
+            gradient=grad.copy(),
+            expansion_point=self.vector_map(f"{name}.expansion_point"),
+            prior_estimates=self.vector_map(f"{name}.prior_estimates"),
+            constant=float(self.get(f"{name}.constant")[0]),
+        )
+
+
+def _make_params(p: Mapping[str, Any]) -> Any:
+    if p["type"] == "LevenbergMarquardt":
+        params: Any = gtsam.LevenbergMarquardtParams()
+        params.setlambdaInitial(float(p["lambda_initial"]))
+        params.setlambdaFactor(float(p["lambda_factor"]))
+        params.setlambdaUpperBound(float(p["lambda_upper_bound"]))
+        params.setlambdaLowerBound(float(p["lambda_lower_bound"]))
+        params.setDiagonalDamping(bool(p["diagonal_damping"]))
+        params.setUseFixedLambdaFactor(bool(p["use_fixed_lambda_factor"]))
+    elif p["type"] == "GaussNewton":
+        params = gtsam.GaussNewtonParams()
+    else:
+        raise CheckpointError(f"unknown optimizer params type {p['type']!r}")
+    params.setMaxIterations(int(p["max_iterations"]))
+    params.setRelativeErrorTol(float(p["relative_error_tol"]))
+    params.setAbsoluteErrorTol(float(p["absolute_error_tol"]))
+    params.setErrorTol(float(p["error_tol"]))
+    return params
+
+
+def _read_npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read checkpoint ({exc})") from exc
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+            return {name: npz[name] for name in npz.files}
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        KeyError,
+        zipfile.BadZipFile,
+        zipfile.LargeZipFile,
+        UnicodeDecodeError,
+    ) as exc:
+        raise CheckpointError(
+            f"{path}: not a swf_gtsam checkpoint (not a readable .npz: {exc})"
+        ) from exc
+
+
+def _header(path: Path, data: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    raw = data.get("header")
+    if raw is None or raw.dtype != np.uint8 or raw.ndim != 1:
+        raise CheckpointError(f"{path}: not a swf_gtsam checkpoint (no header)")
+    try:
+        header = json.loads(raw.tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path}: checkpoint header is garbled ({exc})") from exc
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a swf_gtsam checkpoint (foreign header)")
+    version = header.get("version")
+    if not isinstance(version, int) or version < 1:
+        raise CheckpointError(f"{path}: checkpoint version {version!r} is invalid")
+    if version > FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path}: checkpoint format version {version} is newer than this swf_gtsam reads "
+            f"(<= {FORMAT_VERSION}); upgrade swf_gtsam"
+        )
+    return header
+
+
+def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]) -> Any:
+    """Read a smoother written by :func:`save_smoother`.
+
+    Raises:
+        CheckpointError: the file is unreadable, truncated, garbled, foreign, of a newer
+            version, or inconsistent.
+    """
+    from swf_gtsam.window.smoother import _State
+
+    path = Path(path)
+    data = _read_npz(path)
+    header = _header(path, data)
+    try:
+        cfg = header["config"]
+        smoother = cls(
+            cfg["lag"],
+            _make_params(cfg["params"]),
+            max_poses=cfg["max_poses"],
+            max_landmarks=cfg["max_landmarks"],
+            min_old_landmarks=cfg["min_old_landmarks"],
+            old_landmark_rule=cfg["old_landmark_rule"],
+            linearization=cfg["linearization"],
+            max_step=cfg["max_step"],
+        )
+        r = _Reader(data)
+        params = r.get("factors.parameters").astype(np.float64)
+        noise = r.get("factors.noise").astype(np.float64)
+        meta = header["state"]
+        st = _State()
+        st.factors = {
+            int(e["slot"]): _factor_from_json(e, params, noise) for e in header["factors"]
+        }
+        st.estimate = r.vector_map("estimate")
+        st.delta = r.vector_map("delta")
+        st.kinds = r.kind_map("kinds")
+        st.marginalized = r.kind_map("marginalized")
+        st.timestamps = {k: float(v) for k, v in r.scalar_map("timestamps")}
+        st.tracks = {k: int(v) for k, v in r.scalar_map("tracks")}
+        st.last_seen = {k: int(v) for k, v in r.scalar_map("last_seen")}
+        st.entry_order = {k: int(v) for k, v in r.scalar_map("entry_order")}
+        keys = r.keys("pose_order")
+        times = r.get("pose_order.time").tolist()
+        seqs = r.get("pose_order.seq").tolist()
+        if not len(keys) == len(times) == len(seqs):
+            raise CheckpointError("pose_order: lengths differ")
+        st.pose_order = {k: (float(t), int(s)) for k, t, s in zip(keys, times, seqs, strict=True)}
+        st.held_out = set(r.keys("held_out"))
+        st.next_slot = int(meta["next_slot"])
+        st.sequence = int(meta["sequence"])
+        st.prior = r.prior("prior") if meta["has_prior"] else None
+        st.prior_free = r.prior("prior_free") if meta["has_prior_free"] else None
+        _check_consistent(st)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{path}: corrupted checkpoint: {exc}") from exc
+    except (SwfError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise CheckpointError(
+            f"{path}: corrupted checkpoint ({type(exc).__name__}: {exc})"
+        ) from exc
+    smoother._state = st
+    smoother._cache = {}
+    return smoother
+
+
+def _check_consistent(st: Any) -> None:
+    """Cross-checks that catch a garbled file which still parses."""
+    if set(st.estimate) != set(st.kinds):
+        raise CheckpointError("estimate and kinds name different keys")
+    for k, x in st.estimate.items():
+        if x.shape != (st.kinds[k].dim,) or not np.all(np.isfinite(x)):
+            raise CheckpointError(f"estimate of key {k} has a bad shape or is not finite")
+    for f in st.factors.values():
+        for k, kind in zip(f.keys, f.state_kinds, strict=True):
+            if st.kinds.get(k) is not kind:
+                raise CheckpointError(f"{f.describe()} refers to a key not in the window")
+    if not set(st.pose_order) <= set(st.kinds) or not st.held_out <= set(st.kinds):
+        raise CheckpointError("window bookkeeping names keys not in the window")
+    if any(s >= st.next_slot for s in st.factors):
+        raise CheckpointError("factor slot beyond next_slot")
+    for prior in (st.prior, st.prior_free):
+        if prior is not None and not set(prior.keys) <= set(st.kinds):
+            raise CheckpointError("marginal prior on keys not in the window")

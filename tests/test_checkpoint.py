@@ -1,0 +1,220 @@
+"""Checkpoint / restore: bit-identical continuation, named errors for bad files."""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import zipfile
+from pathlib import Path
+
+import gtsam
+import numpy as np
+import pytest
+from _streams import Driver, L, X, make_smoother, small_stream
+
+from swf_gtsam.errors import CheckpointError
+from swf_gtsam.factors import BearingRangeFactor, OdometryFactor, PriorFactor
+from swf_gtsam.window import SlidingWindowSmoother
+from swf_gtsam.window.checkpoint import FORMAT_VERSION
+
+
+def _picture(sm: SlidingWindowSmoother) -> dict:
+    st = sm._state
+    out: dict = {"estimate": {k: v.tolist() for k, v in st.estimate.items()}}
+    out["cov"] = {k: sm.marginalCovariance(k).tolist() for k in st.kinds if k not in st.held_out}
+    out["timestamps"] = dict(st.timestamps)
+    out["slots"] = list(st.factors)
+    p = st.prior
+    out["prior"] = (
+        None
+        if p is None
+        else (
+            p.keys,
+            p.information.tolist(),
+            p.gradient.tolist(),
+            p.constant,
+            {k: v.tolist() for k, v in p.expansion_point.items()},
+            {k: v.tolist() for k, v in p.prior_estimates.items()},
+        )
+    )
+    out["book"] = (
+        dict(st.kinds),
+        dict(st.marginalized),
+        dict(st.tracks),
+        sorted(st.held_out),
+        dict(st.last_seen),
+        dict(st.entry_order),
+        dict(st.pose_order),
+        st.sequence,
+        st.next_slot,
+        {k: v.tolist() for k, v in st.delta.items()},
+    )
+    return out
+
+
+@pytest.mark.parametrize("policy", ["oc", "pl", "std"])
+def test_restored_smoother_continues_bit_identically(policy: str, tmp_path: Path) -> None:
+    stream = small_stream(60, seed=3)
+    a = Driver(stream, make_smoother(policy))
+    a.run(30)
+    path = a.smoother.save(tmp_path / "ckpt.npz")
+    b = copy.copy(a)
+    b.front_end = copy.deepcopy(a.front_end)
+    b.results = []
+    b.smoother = SlidingWindowSmoother.load(path)
+    assert _picture(b.smoother) == _picture(a.smoother)
+    for _ in range(30):
+        a.run(1)
+        b.run(1)
+        assert _picture(b.smoother) == _picture(a.smoother)  # exact ==, not allclose
+    assert a.smoother.marginal_prior() is not None
+    assert b.smoother.summary() == a.smoother.summary()
+
+
+def _lm_huber_smoother() -> SlidingWindowSmoother:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(7)
+    params.setlambdaInitial(1e-3)
+    params.setlambdaFactor(3.0)
+    sm = SlidingWindowSmoother(3.0, params, max_poses=4, linearization="pl", max_step=0.5)
+    huber = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(1.345),
+        gtsam.noiseModel.Diagonal.Sigmas([0.1, 0.2]),
+    )
+    cauchy = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Cauchy.Create(
+            0.8, gtsam.noiseModel.mEstimator.Cauchy.ReweightScheme.Scalar
+        ),
+        gtsam.noiseModel.Gaussian.Covariance(np.array([[0.01, 0.002], [0.002, 0.04]])),
+    )
+    sm.update(
+        [PriorFactor(X(0), [0, 0, 0], gtsam.noiseModel.Isotropic.Sigma(3, 1e-3))],
+        {X(0): gtsam.Pose2()},
+        {X(0): 0.0},
+    )
+    for k in range(1, 8):
+        odo = OdometryFactor(X(k - 1), X(k), [1.0, 0, 0.1], gtsam.noiseModel.Unit.Create(3))
+        lm = L(k % 3)
+        fs = [odo, BearingRangeFactor(X(k), lm, [0.3, 4.0], huber if k % 2 else cauchy)]
+        values: dict = {X(k): gtsam.Pose2(k, 0.1 * k, 0.1 * k)}
+        stamps = {X(k): float(k), lm: float(k)}
+        if k <= 3:
+            values[lm] = np.array([k + 3.0, 2.0])
+        sm.update(fs, values, stamps)
+    return sm
+
+
+def test_lm_params_robust_models_and_time_window_round_trip(tmp_path: Path) -> None:
+    sm = _lm_huber_smoother()
+    path = sm.save(tmp_path / "lm.npz")
+    back = SlidingWindowSmoother.load(path)
+    p, q = sm.params(), back.params()
+    assert isinstance(q, gtsam.LevenbergMarquardtParams)
+    assert q.getMaxIterations() == 7 and q.getlambdaFactor() == p.getlambdaFactor()
+    assert back.smootherLag() == 3.0 and back.max_step == 0.5 and back.max_poses == 4
+    assert _picture(back) == _picture(sm)
+    for f, g in zip(sm._state.factors.values(), back._state.factors.values(), strict=True):
+        assert type(f) is type(g) and f.keys == g.keys
+        assert type(f.noise.model) is type(g.noise.model)
+        np.testing.assert_array_equal(f.noise.sqrt_information, g.noise.sqrt_information)
+        if f.noise.robust is not None:
+            assert f.noise.robust.serialize() == g.noise.robust.serialize()
+    for k in range(8, 12):
+        for s in (sm, back):
+            s.update(
+                [
+                    OdometryFactor(X(k - 1), X(k), [1.0, 0, 0.1], [0.1] * 3),
+                    BearingRangeFactor(X(k), L(k % 3), [0.2, 3.0], [0.1, 0.2]),
+                ],
+                {X(k): gtsam.Pose2(k, 0.1 * k, 0.1 * k)},
+                {X(k): float(k), L(k % 3): float(k)},
+            )
+        assert _picture(back) == _picture(sm)
+
+
+def test_robust_model_whose_parameter_cannot_be_read_is_refused(tmp_path: Path) -> None:
+    sm = SlidingWindowSmoother(max_poses=5)
+    mest = gtsam.noiseModel.mEstimator.GemanMcClure
+    grad = list(mest.GradScheme.__members__.values())[-1]
+    assert int(grad) != 0  # not the default scheme: a second parameter serialize() shows
+    weird = gtsam.noiseModel.Robust.Create(
+        mest.Create(2.0, grad), gtsam.noiseModel.Isotropic.Sigma(3, 1e-3)
+    )
+    sm.update([PriorFactor(X(0), [0, 0, 0], weird)], {X(0): gtsam.Pose2()}, {X(0): 0.0})
+    with pytest.raises(CheckpointError, match="robust estimator"):
+        sm.save(tmp_path / "w.npz")
+    assert not (tmp_path / "w.npz").exists()
+
+
+@pytest.fixture(scope="module")
+def good_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = Driver(small_stream(30, seed=1), make_smoother("oc"))
+    d.run()
+    return d.smoother.save(tmp_path_factory.mktemp("ck") / "good.npz")
+
+
+def _rewrite(src: Path, dst: Path, edit) -> Path:  # type: ignore[no-untyped-def]
+    with np.load(src, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    edit(arrays)
+    np.savez(dst, **arrays)
+    return dst
+
+
+def _with_header(arrays: dict, **changes: object) -> None:
+    h = json.loads(arrays["header"].tobytes().decode())
+    h.update(changes)
+    arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
+
+
+def test_bad_files_raise_checkpoint_error(good_file: Path, tmp_path: Path) -> None:
+    raw = good_file.read_bytes()
+    rng = np.random.default_rng(0)
+    cases: dict[str, Path] = {}
+    for n in (0, 10, len(raw) // 2, len(raw) - 5):
+        p = tmp_path / f"trunc{n}.npz"
+        p.write_bytes(raw[:n])
+        cases[f"truncated at {n}"] = p
+    garbled = bytearray(raw)
+    for i in rng.integers(100, len(raw) - 100, size=50):
+        garbled[int(i)] ^= 0xFF
+    (tmp_path / "garbled.npz").write_bytes(bytes(garbled))
+    cases["garbled"] = tmp_path / "garbled.npz"
+    (tmp_path / "random.bin").write_bytes(rng.bytes(4096))
+    cases["random file"] = tmp_path / "random.bin"
+    np.savez(tmp_path / "foreign.npz", a=np.arange(3))
+    cases["foreign npz"] = tmp_path / "foreign.npz"
+    cases["newer version"] = _rewrite(
+        good_file, tmp_path / "newer.npz", lambda a: _with_header(a, version=FORMAT_VERSION + 1)
+    )
+    cases["other format"] = _rewrite(
+        good_file, tmp_path / "other.npz", lambda a: _with_header(a, format="something")
+    )
+    cases["missing array"] = _rewrite(
+        good_file, tmp_path / "missing.npz", lambda a: a.pop("estimate.data")
+    )
+    cases["short array"] = _rewrite(
+        good_file,
+        tmp_path / "short.npz",
+        lambda a: a.__setitem__("prior.information", a["prior.information"][:-1]),
+    )
+    cases["pickled object array"] = tmp_path / "pickled.npz"
+    buf = io.BytesIO()
+    np.save(buf, np.array([{"x": 1}], dtype=object), allow_pickle=True)
+    with zipfile.ZipFile(cases["pickled object array"], "w") as z:
+        z.writestr("header.npy", buf.getvalue())
+    (tmp_path / "dir.npz").mkdir()
+    cases["a directory"] = tmp_path / "dir.npz"
+    cases["no such file"] = tmp_path / "nope.npz"
+    for name, path in cases.items():
+        with pytest.raises(CheckpointError):
+            SlidingWindowSmoother.load(path)
+        # (name kept for the failure message)
+        assert name
+
+
+def test_newer_version_message(good_file: Path, tmp_path: Path) -> None:
+    p = _rewrite(good_file, tmp_path / "n.npz", lambda a: _with_header(a, version=99))
+    with pytest.raises(CheckpointError, match="version 99 is newer"):
+        SlidingWindowSmoother.load(p)
