@@ -14,7 +14,9 @@ estimates, as :mod:`swf_gtsam.experiments.runner` does:
   ``gtsam.IncrementalFixedLagSmoother``, one time unit per step, lag ``max_poses - 1`` so that
   they hold the same ``max_poses`` poses as our window (GTSAM drops keys with
   ``t < t_newest - lag``); a landmark's timestamp is the last step it was observed at; no
-  landmark cap;
+  landmark cap. Both use GTSAM's default Cholesky; if it raises (``IndeterminantLinearSystem``
+  on the simulated stream's poorly conditioned 10-degree-bearing windows) the run is repeated
+  with QR, and ``bench.md`` says which was used;
 - ``std`` / ``pl`` / ``oc``: our :class:`~swf_gtsam.SlidingWindowSmoother` through
   :func:`~swf_gtsam.experiments.runner.run_smoother` (default :class:`WindowConfig`: 20 poses,
   10 landmarks);
@@ -148,19 +150,22 @@ def native_measurement(pose: int, point: int, obs: Observation) -> gtsam.Nonline
 class GtsamEstimator:
     """A GTSAM estimator fed step by step (iSAM2 or one of the fixed-lag smoothers)."""
 
-    def __init__(self, name: str, config: WindowConfig) -> None:
+    def __init__(self, name: str, config: WindowConfig, factorization: str = "CHOLESKY") -> None:
         self.name = name
         self.lag = float(config.max_poses - 1)
+        isam_params = gtsam.ISAM2Params()
+        isam_params.setFactorization(factorization)
         if name == "isam2":
-            self.engine: Any = gtsam.ISAM2(gtsam.ISAM2Params())
+            self.engine: Any = gtsam.ISAM2(isam_params)
         elif name == "gtsam_batch_fls":
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(config.iterations)
             params.setRelativeErrorTol(1e-6)
             params.setAbsoluteErrorTol(0.0)
+            params.setLinearSolverType(f"MULTIFRONTAL_{factorization}")
             self.engine = gtsam.BatchFixedLagSmoother(self.lag, params)
         elif name == "gtsam_incremental_fls":
-            self.engine = gtsam.IncrementalFixedLagSmoother(self.lag, gtsam.ISAM2Params())
+            self.engine = gtsam.IncrementalFixedLagSmoother(self.lag, isam_params)
         else:
             raise ValueError(name)
         self.fixed_lag = name != "isam2"
@@ -186,9 +191,11 @@ class GtsamEstimator:
         return self.engine.calculateEstimate()
 
 
-def run_gtsam(stream: Stream, name: str, config: WindowConfig) -> dict[str, Any]:
+def run_gtsam(
+    stream: Stream, name: str, config: WindowConfig, factorization: str = "CHOLESKY"
+) -> dict[str, Any]:
     """Feed the stream to a GTSAM estimator; per-step times and newest-pose estimates."""
-    est = GtsamEstimator(name, config)
+    est = GtsamEstimator(name, config, factorization)
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
     n = len(stream)
     times = np.zeros(n)
@@ -242,7 +249,10 @@ def run_gtsam(stream: Stream, name: str, config: WindowConfig) -> dict[str, Any]
             graph.add(native_measurement(pose_key(k), key, obs))
             stamps[key] = float(k)
         t0 = time.perf_counter()
-        est.update(graph, values, stamps)
+        try:
+            est.update(graph, values, stamps)
+        except RuntimeError as exc:
+            raise StepError(k, str(exc).strip().splitlines()[0]) from exc
         times[k] = time.perf_counter() - t0
         estimate = est.estimate()
         if est.fixed_lag:
@@ -264,6 +274,26 @@ def run_gtsam(stream: Stream, name: str, config: WindowConfig) -> dict[str, Any]
         latest[k] = poses[k]
     wall = time.perf_counter() - start
     return {"step_times": times, "latest": latest, "wall_s": wall}
+
+
+class StepError(RuntimeError):
+    """A GTSAM estimator raised at a step."""
+
+    def __init__(self, step: int, message: str) -> None:
+        super().__init__(f"step {step}: {message}")
+        self.step = step
+
+
+def run_gtsam_robust(stream: Stream, name: str, config: WindowConfig) -> dict[str, Any]:
+    """Cholesky (GTSAM's default); if it raises (e.g. ``IndeterminantLinearSystem`` on a
+    poorly conditioned window), the whole run again with QR, and the note says so."""
+    try:
+        out = run_gtsam(stream, name, config, "CHOLESKY")
+        out["note"] = "Cholesky"
+    except StepError as exc:
+        out = run_gtsam(stream, name, config, "QR")
+        out["note"] = f"QR (Cholesky raised at {exc})"
+    return out
 
 
 # ---------------------------------------------------------------------------------- ours
@@ -313,7 +343,7 @@ def _runner(name: str) -> Callable[[Stream, WindowConfig], dict[str, Any]]:
         return run_batch_once
     if name in ("std", "pl", "oc"):
         return lambda s, c: run_ours(s, name, c)
-    return lambda s, c: run_gtsam(s, name, c)
+    return lambda s, c: run_gtsam_robust(s, name, c)
 
 
 def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
@@ -403,11 +433,14 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
     lines += ["", "| ratio (per-step medians) | value | target |", "|---|---|---|"]
     for label, value, target in result["ratios"]:
         lines.append(f"| {label} | {value:.2f} | {target} |")
+    if result.get("notes"):
+        lines += ["", "GTSAM linear solver:", ""]
+        lines += [f"- `{name}`: {note}" for name, note in result["notes"].items()]
     if errors:
         lines += ["", "Failed estimators:", ""]
         for name, tb in errors.items():
-            last = tb.strip().splitlines()[-1] if tb.strip() else "?"
-            lines.append(f"- `{name}`: {last}")
+            last = [ln for ln in tb.strip().splitlines() if "Error" in ln] or ["?"]
+            lines.append(f"- `{name}`: {last[-1]}")
     return "\n".join(lines) + "\n"
 
 
@@ -477,6 +510,7 @@ def main(argv: list[str] | None = None) -> int:
         "reference": ref_name,
         "estimators": {n: estimators[n] for n in ESTIMATORS if n in estimators},
         "wall_s": {n: float(o["wall_s"]) for n, o in outputs.items() if not o["error"]},
+        "notes": {n: o["note"] for n, o in outputs.items() if o.get("note")},
         "errors": errors,
     }
     result["ratios"] = ratios(result["estimators"])

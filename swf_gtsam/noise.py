@@ -74,13 +74,42 @@ def covariance_noise(covariance: Any, dim: int, what: str) -> gtsam.noiseModel.G
     return gtsam.noiseModel.Gaussian.Covariance(cov)
 
 
+#: Validated noise models by input (array bytes, or the GTSAM model object itself), so that the
+#: many factors built from the same covariance share one validated ``Noise`` (a stream repeats a
+#: few covariances thousands of times). Bounded; ``Noise`` is immutable, sharing is safe.
+_NOISE_CACHE: dict[Any, tuple[Any, Noise]] = {}
+_NOISE_CACHE_SIZE = 1024
+
+
 def as_noise(model: Any, dim: int, what: str) -> Noise:
     """Validate a GTSAM noise model, a covariance matrix or a sigma vector.
 
-    A 1-D array is read as standard deviations, a 2-D array as a covariance.
+    A 1-D array is read as standard deviations, a 2-D array as a covariance. Inputs that were
+    validated before (same array contents, or the same GTSAM model object) return the cached
+    result; invalid inputs are never cached, so they raise every time.
     """
     if isinstance(model, Noise):
         model = model.model
+    if isinstance(model, gtsam.noiseModel.Base):
+        key: Any = ("model", id(model), dim)
+    else:
+        try:
+            arr = np.asarray(model, dtype=float)
+        except (TypeError, ValueError):
+            return _validate_noise(model, dim, what)  # raises as it always did
+        key = ("array", arr.shape, arr.tobytes(), dim)
+    hit = _NOISE_CACHE.get(key)
+    if hit is not None and (key[0] == "array" or hit[0] is model):
+        return hit[1]
+    noise = _validate_noise(model, dim, what)
+    if len(_NOISE_CACHE) >= _NOISE_CACHE_SIZE:
+        _NOISE_CACHE.clear()
+    _NOISE_CACHE[key] = (model, noise)  # the model is kept alive: its id is not reused
+    return noise
+
+
+def _validate_noise(model: Any, dim: int, what: str) -> Noise:
+    """The validation of :func:`as_noise`, uncached."""
     if not isinstance(model, gtsam.noiseModel.Base):
         arr = np.asarray(model, dtype=float)
         if arr.ndim == 0:
