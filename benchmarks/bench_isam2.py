@@ -300,13 +300,33 @@ def run_gtsam_robust(stream: Stream, name: str, config: WindowConfig) -> dict[st
 
 
 def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any]:
-    """Our smoother through the runner (update times as the runner records them)."""
-    start = time.perf_counter()
-    record = run_smoother(stream, policy, config)
+    """Our smoother through the runner (update times as the runner records them).
+
+    Also records the Gauss-Newton iterations of every update (by wrapping ``update`` in this
+    benchmark process), so that a growing step time can be told from a growing iteration count.
+    """
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    iterations: list[int] = []
+    plain = SlidingWindowSmoother.update
+
+    def counted(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
+        result = plain(self, *args, **kwargs)
+        iterations.append(result.iterations)
+        return result
+
+    SlidingWindowSmoother.update = counted  # type: ignore[method-assign]
+    try:
+        start = time.perf_counter()
+        record = run_smoother(stream, policy, config)
+        wall = time.perf_counter() - start
+    finally:
+        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
     return {
         "step_times": record.step_times,
         "latest": record.pose_estimates,
-        "wall_s": time.perf_counter() - start,
+        "wall_s": wall,
+        "iterations": np.asarray(iterations, dtype=float),
     }
 
 
@@ -366,7 +386,7 @@ def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
 
 @dataclass
 class Scores:
-    """The bench.json entry of one estimator."""
+    """The bench.json entry of one estimator (iteration fields: ours only, else NaN)."""
 
     step_median_s: float
     step_p95_s: float
@@ -376,6 +396,10 @@ class Scores:
     last10_median_s: float
     peak_mem_mb: float
     position_rmse: float
+    first10_iterations_mean: float = float("nan")
+    last10_iterations_mean: float = float("nan")
+    first10_median_s_per_iteration: float = float("nan")
+    last10_median_s_per_iteration: float = float("nan")
 
 
 def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
@@ -385,6 +409,15 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
     latest = np.asarray(out["latest"], dtype=float)
     err = latest[:, :2] - reference[:, :2]
     ok = np.all(np.isfinite(err), axis=1)
+    extra: dict[str, float] = {}
+    if "iterations" in out and len(out["iterations"]) == len(t):
+        it = np.maximum(np.asarray(out["iterations"], dtype=float), 1.0)
+        extra = {
+            "first10_iterations_mean": float(np.mean(it[:tenth])),
+            "last10_iterations_mean": float(np.mean(it[-tenth:])),
+            "first10_median_s_per_iteration": float(np.median(t[:tenth] / it[:tenth])),
+            "last10_median_s_per_iteration": float(np.median(t[-tenth:] / it[-tenth:])),
+        }
     return Scores(
         step_median_s=float(np.median(t)),
         step_p95_s=float(np.percentile(t, 95)),
@@ -395,6 +428,7 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
         peak_mem_mb=float(out["peak_mem_mb"]),
         position_rmse=float(np.sqrt(np.mean(np.sum(err[ok] ** 2, axis=1)))) if ok.any() else
         float("nan"),
+        **extra,
     )
 
 
@@ -460,6 +494,12 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
         out.append(
             (f"{name} last10 / first10", _ratio(get(name, "last10_median_s"),
                                                 get(name, "first10_median_s")), target)
+        )
+    for name in ("std", "pl", "oc"):
+        out.append(
+            (f"{name} last10 / first10 per GN iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
+             _ratio(get(name, "last10_median_s_per_iteration"),
+                    get(name, "first10_median_s_per_iteration")), "(cost per iteration)")
         )
     return out
 

@@ -46,16 +46,18 @@ class StateLayout:
         object.__setattr__(self, "offsets", np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int))
         object.__setattr__(self, "index", {k: i for i, k in enumerate(self.keys)})
         object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
+        object.__setattr__(self, "_size", int(dims.sum()))
 
     dims: np.ndarray = None  # type: ignore[assignment]
     offsets: np.ndarray = None  # type: ignore[assignment]
     index: Mapping[int, int] = None  # type: ignore[assignment]
     is_pose: np.ndarray = None  # type: ignore[assignment]
+    _size: int = 0
 
     @property
     def size(self) -> int:
         """Total tangent dimension."""
-        return int(self.dims.sum())
+        return self._size
 
     def columns(self, key: int) -> slice:
         """Columns of one state."""
@@ -90,6 +92,11 @@ class FactorGroup:
     _scatter: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = field(
         default_factory=dict, repr=False, compare=False
     )
+    #: No robust model in the group (plain Gaussian errors).
+    gaussian: bool = field(init=False, default=True, repr=False)
+
+    def __post_init__(self) -> None:
+        self.gaussian = all(r is None for r in self.robust)
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -234,6 +241,8 @@ def _whiten(sqrt_information: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def _errors(group: FactorGroup, e: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """Per-factor errors of whitened residuals, and the robust ``sqrt(w)`` (None if Gaussian)."""
+    if group.gaussian:
+        return 0.5 * np.einsum("ni,ni->n", e, e), None
     sqrt_w = robust_sqrt_weights(group.robust, e)
     if sqrt_w is None:
         return 0.5 * np.einsum("ni,ni->n", e, e), None
