@@ -23,6 +23,8 @@ the prior, nothing is double counted, and the link between the two tracks is los
 from __future__ import annotations
 
 import copy
+import os
+import pathlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -931,6 +933,28 @@ class SlidingWindowSmoother:
         layout, cov = self._cache["covariance"]
         cols = layout.columns(key)
         return cov[cols, cols].copy()  # type: ignore[no-any-return]
+
+    # ------------------------------------------------------------------ checkpoint
+
+    def save(self, path: str | os.PathLike[str]) -> pathlib.Path:
+        """Write the whole smoother to a versioned ``.npz`` + JSON checkpoint (no pickle).
+
+        See :mod:`swf_gtsam.window.checkpoint` for the format. Raises ``CheckpointError`` if a
+        factor or noise model cannot be saved exactly.
+        """
+        from swf_gtsam.window.checkpoint import save_smoother
+
+        return save_smoother(self, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> SlidingWindowSmoother:
+        """A smoother from :meth:`save`; it continues bit-identically.
+
+        Raises ``CheckpointError`` for a corrupted, foreign or newer-version file.
+        """
+        from swf_gtsam.window.checkpoint import load_smoother
+
+        return load_smoother(cls, path)  # type: ignore[no-any-return]
 
     def __deepcopy__(self, memo: dict[int, Any]) -> SlidingWindowSmoother:
         other = copy.copy(self)
