@@ -38,10 +38,12 @@ from swf_gtsam.errors import (
     DuplicateKeyError,
     FactorIndexError,
     MarginalizedKeyError,
+    NoiseModelError,
     NonFiniteError,
     SolverError,
     TimestampError,
     UnknownKeyError,
+    UnsupportedFactorError,
     ValueTypeError,
 )
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
@@ -230,14 +232,22 @@ class SlidingWindowSmoother:
         factors = self._parse_factors(newFactors)
         values = self._parse_values(newTheta)
         stamps = self._parse_timestamps(timestamps)
+        remove = _parse_factor_indices(factorsToRemove)
         saved = self._state
         work = saved.copy()
         try:
             self._state = work
-            self._insert(work, factors, values, stamps, list(factorsToRemove))
+            self._insert(work, factors, values, stamps, remove)
             result = self._optimize(work)
+            _check_finite_state(work, "after the solve")
             result.marginalized_keys = tuple(self._marginalize(work))
+            _check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
+        except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+            self._state = saved
+            raise SolverError(
+                f"numerical failure in the solve ({type(exc).__name__}: {exc}); update rolled back"
+            ) from exc
         except BaseException:
             self._state = saved
             raise
@@ -256,8 +266,17 @@ class SlidingWindowSmoother:
         elif isinstance(new_factors, PlanarFactor):
             items = [new_factors]
         else:
-            items = list(new_factors)
-        return [from_gtsam(f) for f in items if f is not None]
+            try:
+                items = list(new_factors)
+            except TypeError as exc:
+                raise UnsupportedFactorError(
+                    f"newFactors must be a NonlinearFactorGraph or an iterable of factors, got "
+                    f"{type(new_factors).__name__}"
+                ) from exc
+        out = [from_gtsam(f) for f in items if f is not None]
+        for f in out:
+            _check_factor(f)
+        return out
 
     @staticmethod
     def _parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
@@ -268,13 +287,19 @@ class SlidingWindowSmoother:
             for key in new_theta.keys():
                 out[int(key)] = _read_gtsam_value(new_theta, int(key))
             return out
-        for key, value in dict(new_theta).items():
+        if not isinstance(new_theta, Mapping):
+            raise ValueTypeError(
+                f"newTheta must be a gtsam.Values or a mapping key -> value, got "
+                f"{type(new_theta).__name__}"
+            )
+        for raw_key, value in new_theta.items():
+            key = _parse_key(raw_key, "newTheta")
             kind = (
                 StateKind.POSE
                 if isinstance(value, gtsam.Pose2) or np.size(value) == 3
                 else (StateKind.POINT)
             )
-            out[int(key)] = (kind, state_from_value(value, kind, int(key)))
+            out[key] = (kind, state_from_value(value, kind, key))
         return out
 
     @staticmethod
@@ -283,11 +308,24 @@ class SlidingWindowSmoother:
             return {}
         items = timestamps.items() if hasattr(timestamps, "items") else timestamps
         out = {}
-        for key, t in items:
-            t = float(t)
+        try:
+            pairs = [(k, t) for k, t in items]
+        except (TypeError, ValueError) as exc:
+            raise TimestampError(
+                f"timestamps must be a mapping key -> time, got {type(timestamps).__name__}"
+            ) from exc
+        for raw_key, raw_t in pairs:
+            key = _parse_key(raw_key, "timestamps")
+            if isinstance(raw_t, bool) or not isinstance(
+                raw_t, int | float | np.integer | np.floating
+            ):
+                raise TimestampError(
+                    f"key {key_name(key)}: timestamp must be a number, got {raw_t!r}"
+                )
+            t = float(raw_t)
             if not np.isfinite(t):
-                raise TimestampError(f"key {key_name(int(key))}: timestamp is not finite ({t})")
-            out[int(key)] = t
+                raise TimestampError(f"key {key_name(key)}: timestamp is not finite ({t})")
+            out[key] = t
         return out
 
     # -- insertion ----------------------------------------------------------------------
@@ -1019,3 +1057,66 @@ def _is_nonnegative_number(x: Any) -> bool:
 def _assert_finite(x: np.ndarray, what: str) -> None:
     if not np.all(np.isfinite(x)):
         raise NonFiniteError(f"{what} is not finite")
+
+
+_MAX_KEY = 2**64
+
+
+def _parse_key(key: Any, where: str) -> int:
+    """A GTSAM key: an integer in ``[0, 2^64)`` (not a bool, not a float)."""
+    if (
+        isinstance(key, bool)
+        or not isinstance(key, int | np.integer)
+        or not (0 <= int(key) < _MAX_KEY)
+    ):
+        raise ValueTypeError(f"{where}: {key!r} is not a GTSAM key (an integer in [0, 2^64))")
+    return int(key)
+
+
+def _parse_factor_indices(indices: Any) -> list[int]:
+    """``factorsToRemove`` as integers; ``FactorIndexError`` naming a bad entry."""
+    try:
+        items = list(indices)
+    except TypeError as exc:
+        raise FactorIndexError(
+            f"factorsToRemove must be a sequence of indices, got {indices!r}"
+        ) from exc
+    out = []
+    for i in items:
+        if isinstance(i, bool) or not isinstance(i, int | np.integer):
+            raise FactorIndexError(f"factorsToRemove: {i!r} is not a factor index")
+        out.append(int(i))
+    return out
+
+
+def _check_factor(f: PlanarFactor) -> None:
+    """A factor's measurement and noise are finite and well-shaped (also if mutated later)."""
+    for name, value in f.parameters().items():
+        if not np.all(np.isfinite(value)):
+            raise NonFiniteError(
+                f"{f.describe()}: {name} is not finite: {np.asarray(value).tolist()}"
+            )
+    R = f.noise.sqrt_information
+    if R.shape != (f.dim, f.dim) or not np.all(np.isfinite(R)):
+        raise NoiseModelError(
+            f"{f.describe()}: square-root information must be finite {f.dim}x{f.dim}, got "
+            f"{np.asarray(R).tolist()}"
+        )
+    for key in f.keys:
+        _parse_key(key, f.describe())
+
+
+def _check_finite_state(st: _State, when: str) -> None:
+    """Divergence guard: every estimate and the marginal prior are finite."""
+    for key, x in st.estimate.items():
+        if not np.all(np.isfinite(x)):
+            raise SolverError(f"estimate of key {key_name(key)} is not finite {when} (diverged)")
+    for prior in (st.prior, st.prior_free):
+        if prior is not None and not (
+            np.all(np.isfinite(prior.information)) and np.all(np.isfinite(prior.gradient))
+        ):
+            bad = next(
+                (k for k in prior.keys if not np.all(np.isfinite(prior.expansion_point[k]))),
+                prior.keys[0] if prior.keys else 0,
+            )
+            raise SolverError(f"marginal prior is not finite {when} (near key {key_name(bad)})")
