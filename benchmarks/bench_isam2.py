@@ -199,6 +199,7 @@ def run_gtsam(
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
     n = len(stream)
     times = np.zeros(n)
+    cpu = np.zeros(n)
     latest = np.full((n, 3), np.nan)
     poses: dict[int, np.ndarray] = {}
     keys: dict[int, int] = {}  # landmark id -> key of its current track
@@ -248,12 +249,13 @@ def run_gtsam(
             key = keys[obs.landmark_id]
             graph.add(native_measurement(pose_key(k), key, obs))
             stamps[key] = float(k)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         try:
             est.update(graph, values, stamps)
         except RuntimeError as exc:
             raise StepError(k, str(exc).strip().splitlines()[0]) from exc
         times[k] = time.perf_counter() - t0
+        cpu[k] = time.process_time() - c0
         estimate = est.estimate()
         if est.fixed_lag:
             for i in list(poses):
@@ -273,7 +275,7 @@ def run_gtsam(
             poses.pop(k - config.max_poses - 1, None)
         latest[k] = poses[k]
     wall = time.perf_counter() - start
-    return {"step_times": times, "latest": latest, "wall_s": wall}
+    return {"step_times": times, "cpu_times": cpu, "latest": latest, "wall_s": wall}
 
 
 class StepError(RuntimeError):
@@ -308,10 +310,13 @@ def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any
     from swf_gtsam.window.smoother import SlidingWindowSmoother
 
     iterations: list[int] = []
+    cpu: list[float] = []
     plain = SlidingWindowSmoother.update
 
     def counted(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
+        c0 = time.process_time()
         result = plain(self, *args, **kwargs)
+        cpu.append(time.process_time() - c0)
         iterations.append(result.iterations)
         return result
 
@@ -327,6 +332,7 @@ def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any
         "latest": record.pose_estimates,
         "wall_s": wall,
         "iterations": np.asarray(iterations, dtype=float),
+        "cpu_times": np.asarray(cpu),
     }
 
 
@@ -339,19 +345,22 @@ def run_batch_once(stream: Stream, config: WindowConfig) -> dict[str, Any]:
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
     n = len(stream)
     times = np.zeros(n)
+    cpu = np.zeros(n)
     poses: dict[int, np.ndarray] = {}
     start = time.perf_counter()
     for k, step in enumerate(stream.steps):
         fe = front_end.process(step)
         factors, values = _step_inputs(stream, k, fe, poses, lambda i: True)
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         batch.add(factors, values)
         if k == n - 1:
             batch.optimize()
         times[k] = time.perf_counter() - t0
+        cpu[k] = time.process_time() - c0
     trajectory = np.array([batch.estimate[pose_key(k)] for k in range(n)])
     return {
         "step_times": times,
+        "cpu_times": cpu,
         "latest": trajectory,
         "trajectory": trajectory,
         "wall_s": time.perf_counter() - start,
@@ -400,6 +409,9 @@ class Scores:
     last10_iterations_mean: float = float("nan")
     first10_median_s_per_iteration: float = float("nan")
     last10_median_s_per_iteration: float = float("nan")
+    cpu_step_median_s: float = float("nan")
+    cpu_first10_median_s: float = float("nan")
+    cpu_last10_median_s: float = float("nan")
 
 
 def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
@@ -410,9 +422,16 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
     err = latest[:, :2] - reference[:, :2]
     ok = np.all(np.isfinite(err), axis=1)
     extra: dict[str, float] = {}
+    if "cpu_times" in out and len(out["cpu_times"]) == len(t):
+        c = np.asarray(out["cpu_times"], dtype=float)
+        extra.update(
+            cpu_step_median_s=float(np.median(c)),
+            cpu_first10_median_s=float(np.median(c[:tenth])),
+            cpu_last10_median_s=float(np.median(c[-tenth:])),
+        )
     if "iterations" in out and len(out["iterations"]) == len(t):
         it = np.maximum(np.asarray(out["iterations"], dtype=float), 1.0)
-        extra = {
+        extra |= {
             "first10_iterations_mean": float(np.mean(it[:tenth])),
             "last10_iterations_mean": float(np.mean(it[-tenth:])),
             "first10_median_s_per_iteration": float(np.median(t[:tenth] / it[:tenth])),
@@ -445,7 +464,8 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
         "",
         f"Window: {result['window']['max_poses']} poses, {result['window']['max_landmarks']} "
         f"landmarks (ours); GTSAM fixed-lag smoothers: lag {result['gtsam_lag']} "
-        "(same pose count), no landmark cap. Times per `update`, ms; RMSE of the newest "
+        "(same pose count), no landmark cap. Wall times per `update`, ms (the table); ratios "
+        "also on the process CPU time per update (`CPU:` rows); RMSE of the newest "
         f"pose's position vs {ref}, m.",
         "",
         "| estimator | median | p95 | max | total (s) | first 10% | last 10% | last/first "
@@ -500,6 +520,20 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
             (f"{name} last10 / first10 per GN iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
              _ratio(get(name, "last10_median_s_per_iteration"),
                     get(name, "first10_median_s_per_iteration")), "(cost per iteration)")
+        )
+    # CPU time of the process per update (time.process_time): far less sensitive than wall
+    # time to other jobs sharing the cores
+    out += [
+        ("CPU: oc / gtsam_batch_fls", _ratio(get("oc", "cpu_step_median_s"),
+                                             get("gtsam_batch_fls", "cpu_step_median_s")),
+         "<= 3"),
+        ("CPU: oc / std", _ratio(get("oc", "cpu_step_median_s"), get("std", "cpu_step_median_s")),
+         "<= 1.10"),
+    ]
+    for name in ("std", "pl", "oc"):
+        out.append(
+            (f"CPU: {name} last10 / first10", _ratio(get(name, "cpu_last10_median_s"),
+                                                     get(name, "cpu_first10_median_s")), "<= 1.2")
         )
     return out
 

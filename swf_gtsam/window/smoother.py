@@ -559,7 +559,7 @@ class SlidingWindowSmoother:
         lam_max = float(lm.getlambdaUpperBound()) if is_lm else 0.0
         H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
         dx = np.zeros(layout.size)
-        for _ in range(max_iter):
+        for it in range(max_iter):
             result.iterations += 1
             while True:
                 result.intermediate_steps += 1
@@ -579,14 +579,17 @@ class SlidingWindowSmoother:
                 lam = max(lam / lam_factor, 1e-12)
             x_hat = x_new
             decrease = error - new_error
+            # new_error is bitwise the error the system at x_hat would report (same residuals,
+            # same sums), so convergence is decided before building a system that would go unused
             error = new_error
-            H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
             if (
                 np.max(np.abs(dx)) < 1e-10
                 or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300)
                 or error <= abs_tol
+                or it == max_iter - 1
             ):
                 break
+            H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
         for i, key in enumerate(layout.keys):
             st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
         st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
