@@ -603,7 +603,7 @@ class SlidingWindowSmoother:
                 f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}"
             )
         try:
-            dx = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), -g)
+            dx = _cholesky_solve(H, -g)
         except (np.linalg.LinAlgError, ValueError) as exc:
             eig, vec = np.linalg.eigh(H)
             col = int(np.argmax(np.abs(vec[:, 0])))
@@ -967,7 +967,7 @@ class SlidingWindowSmoother:
         if "covariance" not in self._cache:
             layout, H, _, _ = self._window_system(anchor=True)
             try:
-                cov = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), np.eye(layout.size))
+                cov = _cholesky_solve(H, np.eye(layout.size))
             except np.linalg.LinAlgError as exc:
                 raise SolverError("window Hessian is singular: covariance undefined") from exc
             self._cache["covariance"] = (layout, 0.5 * (cov + cov.T))
@@ -1021,6 +1021,29 @@ def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray
         values.insert(key, gtsam.Pose2(*x))
     else:
         values.insert(key, np.asarray(x, dtype=float))
+
+
+def _cholesky_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), rhs)`` by the same LAPACK calls.
+
+    ``dpotrf`` (upper) then ``dpotrs``, as ``cho_factor``/``cho_solve`` do (bitwise the same
+    result) without their wrappers' per-call overhead, which dominated on small windows.
+
+    Raises:
+        ValueError: ``H`` or ``rhs`` is not finite (as ``cho_factor``'s ``check_finite``).
+        numpy.linalg.LinAlgError: ``H`` is not positive definite.
+    """
+    if not (np.isfinite(H).all() and np.isfinite(rhs).all()):
+        raise ValueError("array must not contain infs or NaNs")
+    c, info = scipy.linalg.lapack.dpotrf(H, lower=False, clean=False)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor not positive definite")
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of dpotrf")
+    x, info = scipy.linalg.lapack.dpotrs(c, rhs, lower=False)
+    if info != 0:
+        raise ValueError(f"illegal value in argument {-info} of dpotrs")
+    return np.asarray(x)
 
 
 def _component_labels(n_nodes: int, edges: np.ndarray) -> np.ndarray:
