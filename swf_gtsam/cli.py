@@ -2,6 +2,7 @@
 
     swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
+    swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR
 
 Every command is a parser, a ``run(args)`` calling one API function, and one error funnel:
 known errors (``SwfError``) print one line and exit 1.
@@ -60,6 +61,34 @@ def _dataset(args: argparse.Namespace) -> int:
     return run_dataset_command(args)
 
 
+def _longrun(args: argparse.Namespace) -> int:
+    from swf_gtsam.experiments.long_runs import run_many
+    from swf_gtsam.experiments.runner import WindowConfig
+    from swf_gtsam.simulation import SimulationConfig
+
+    def progress(done: int, total: int) -> None:
+        if not args.quiet:
+            print(f"longrun: {done}/{total} runs", file=sys.stderr, flush=True)
+
+    summary = run_many(
+        args.runs,
+        args.seed,
+        args.out,
+        tuple(args.policies.split(",")),
+        simulation=SimulationConfig(n_steps=args.steps),
+        window=WindowConfig(),
+        jobs=args.jobs,
+        progress=progress,
+    )
+    print(args.out / "summary.json")
+    for policy, entry in summary["policies"].items():
+        print(
+            f"{policy}: {entry['runs']} runs, {entry['failures']} failures "
+            f"{entry['failures_by_type']}, {entry['diverged']} diverged"
+        )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all commands."""
     from pathlib import Path
@@ -98,6 +127,16 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--subsample", type=int, default=None, help="UTIAS: keep every k-th step")
     ds.add_argument("--quiet", action="store_true")
     ds.set_defaults(func=_dataset)
+
+    lr = sub.add_parser("longrun", help="many seeded simulated runs, resumable, failure counts")
+    lr.add_argument("--runs", type=int, default=1000, help="runs in the study")
+    lr.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
+    lr.add_argument("--jobs", type=int, default=2, help="worker processes")
+    lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")
+    lr.add_argument("--steps", type=int, default=1000, help="time steps per run")
+    lr.add_argument("--policies", default="std,pl,oc")
+    lr.add_argument("--quiet", action="store_true")
+    lr.set_defaults(func=_longrun)
     return parser
 
 

@@ -1,0 +1,284 @@
+"""Long runs: many seeded simulated runs of the window policies, resumable, counting failures.
+
+Run ``i`` simulates the paper's scenario with seed ``seed + i`` and feeds it to every policy
+(:func:`~swf_gtsam.experiments.runner.run_smoother`). Each finished run writes one small JSON
+file ``run_<i>.json`` into the output directory (atomically: temporary name, then rename), so
+an interrupted study resumes where it stopped: runs whose file exists are skipped. The study's
+configuration is kept in ``config.json``; resuming with a different configuration is refused.
+
+Per policy a run records ``status`` (``"ok"`` or ``"error"``), the exception type and message
+if the smoother raised, the final and worst position error (m), the mean pose NEES, whether the
+run *diverged* (worst position error above ``divergence_threshold``) and the wall time.
+``summary.json`` counts, per policy, the runs done, failures by exception type and diverged
+runs, and the rate (runs per hour).
+
+Command line: ``swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import multiprocessing as mp
+import os
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swf_gtsam.errors import ConfigurationError, SwfError
+from swf_gtsam.experiments.runner import WindowConfig, run_smoother
+from swf_gtsam.metrics import pose_error_local
+from swf_gtsam.simulation import SimulationConfig, simulate
+
+__all__ = ["run_one", "run_many", "summarize", "POLICIES"]
+
+POLICIES = ("std", "pl", "oc")
+_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _config_dict(
+    seed: int,
+    policies: Sequence[str],
+    simulation: SimulationConfig,
+    window: WindowConfig,
+    divergence_threshold: float,
+) -> dict[str, Any]:
+    return {
+        "seed": int(seed),
+        "policies": list(policies),
+        "simulation": simulation.as_dict(),
+        "window": window.as_dict(),
+        "divergence_threshold": float(divergence_threshold),
+    }
+
+
+def run_one(
+    run: int,
+    seed: int,
+    policies: Sequence[str] = POLICIES,
+    simulation: SimulationConfig | None = None,
+    window: WindowConfig | None = None,
+    divergence_threshold: float = 15.0,
+) -> dict[str, Any]:
+    """Run ``run`` (seed ``seed + run``) with every policy; the content of ``run_<i>.json``.
+
+    A smoother that raises is recorded, not propagated: ``SwfError`` subclasses by name, any
+    other exception as ``"unexpected:<type>"`` with its traceback's last line.
+    """
+    sim = dataclasses.replace(simulation or SimulationConfig(), seed=int(seed) + int(run))
+    window = window or WindowConfig()
+    stream = simulate(sim)
+    truth = stream.true_poses()
+    out: dict[str, Any] = {"run": int(run), "seed": sim.seed, "policies": {}}
+    for policy in policies:
+        start = time.perf_counter()
+        entry: dict[str, Any] = {"status": "ok", "error_type": None, "error": None}
+        try:
+            record = run_smoother(stream, policy, window)
+        except SwfError as exc:
+            entry.update(status="error", error_type=type(exc).__name__, error=str(exc)[:500])
+        except Exception as exc:  # noqa: BLE001 - a long run counts every failure by type
+            entry.update(
+                status="error",
+                error_type=f"unexpected:{type(exc).__name__}",
+                error=(str(exc) + " | " + traceback.format_exc().strip().splitlines()[-1])[:500],
+            )
+        else:
+            pos = np.linalg.norm(record.pose_estimates[:, :2] - truth[:, :2], axis=1)
+            err = pose_error_local(record.pose_estimates, truth)
+            nees = np.einsum(
+                "ni,ni->n", err, np.linalg.solve(record.pose_covariances, err[:, :, None])[..., 0]
+            )
+            finite = bool(np.all(np.isfinite(record.pose_estimates)))
+            entry.update(
+                final_position_error=float(pos[-1]),
+                max_position_error=float(np.max(pos)),
+                mean_pose_nees=float(np.mean(nees)),
+                finite=finite,
+                diverged=bool(not finite or np.max(pos) > divergence_threshold),
+            )
+        entry["wall_time_s"] = time.perf_counter() - start
+        out["policies"][policy] = entry
+    return out
+
+
+def _run_path(out_dir: Path, run: int) -> Path:
+    return out_dir / f"run_{run:05d}.json"
+
+
+def _done(out_dir: Path, run: int) -> bool:
+    path = _run_path(out_dir, run)
+    if not path.exists():
+        return False
+    try:
+        json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False  # a damaged file is redone
+    return True
+
+
+def _write_json(path: Path, content: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(content, indent=1, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def _task(
+    args: tuple[int, int, tuple[str, ...], SimulationConfig, WindowConfig, float, str],
+) -> int:
+    run, seed, policies, sim, window, threshold, out_dir = args
+    result = run_one(run, seed, policies, sim, window, threshold)
+    _write_json(_run_path(Path(out_dir), run), _json_safe(result))
+    return run
+
+
+def _json_safe(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def _worker_init() -> None:
+    for name in _BLAS_ENV:
+        os.environ[name] = "1"
+
+
+def run_many(
+    n_runs: int,
+    seed: int,
+    out_dir: str | os.PathLike[str],
+    policies: Sequence[str] = POLICIES,
+    *,
+    simulation: SimulationConfig | None = None,
+    window: WindowConfig | None = None,
+    divergence_threshold: float = 15.0,
+    jobs: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run runs ``0 .. n_runs-1`` that are not done yet; returns (and writes) the summary.
+
+    Args:
+        n_runs: total runs of the study (already finished ones are skipped).
+        seed: run ``i`` simulates with ``seed + i``.
+        out_dir: one ``run_<i>.json`` per run, ``config.json``, ``summary.json``.
+        policies: window policies to run on every stream.
+        simulation: scenario settings (default: the paper's).
+        window: window settings (default: the paper's).
+        divergence_threshold: worst position error (m) above which a run counts as diverged.
+        jobs: worker processes (BLAS pinned to one thread each).
+        progress: called with ``(finished this call, to do this call)`` after each run.
+
+    Raises:
+        ConfigurationError: bad arguments, or ``out_dir`` holds a study with another
+            configuration.
+    """
+    if int(n_runs) != n_runs or n_runs < 1:
+        raise ConfigurationError(f"n_runs must be an integer >= 1, got {n_runs!r}")
+    if jobs < 1:
+        raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
+    bad = [p for p in policies if p not in POLICIES]
+    if bad or not policies:
+        raise ConfigurationError(f"unknown policies {bad}; choose from {list(POLICIES)}")
+    sim = simulation or SimulationConfig()
+    window = window or WindowConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    config = _config_dict(seed, policies, sim, window, divergence_threshold)
+    config_path = out / "config.json"
+    if config_path.exists():
+        try:
+            old = json.loads(config_path.read_text())
+        except ValueError as exc:
+            raise ConfigurationError(f"{config_path}: unreadable study configuration") from exc
+        if old != json.loads(json.dumps(config)):
+            raise ConfigurationError(
+                f"{out} holds a long-run study with another configuration; use a new --out"
+            )
+    else:
+        _write_json(config_path, config)
+    todo = [i for i in range(int(n_runs)) if not _done(out, i)]
+    tasks = [
+        (i, int(seed), tuple(policies), sim, window, float(divergence_threshold), str(out))
+        for i in todo
+    ]
+    start = time.perf_counter()
+    finished = 0
+    if jobs == 1 or len(tasks) <= 1:
+        for task in tasks:
+            _task(task)
+            finished += 1
+            if progress is not None:
+                progress(finished, len(tasks))
+    else:
+        saved = {name: os.environ.get(name) for name in _BLAS_ENV}
+        _worker_init()
+        try:
+            with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
+                for _ in pool.imap_unordered(_task, tasks):
+                    finished += 1
+                    if progress is not None:
+                        progress(finished, len(tasks))
+        finally:
+            for name, value in saved.items():
+                if value is None:
+                    os.environ.pop(name, None)
+                else:
+                    os.environ[name] = value
+    elapsed = time.perf_counter() - start
+    summary = summarize(out, n_runs, policies)
+    summary["this_call"] = {
+        "runs": finished,
+        "skipped": int(n_runs) - len(todo),
+        "wall_time_s": elapsed,
+        "jobs": jobs,
+        "runs_per_hour": 3600.0 * finished / elapsed if finished and elapsed > 0 else None,
+    }
+    _write_json(out / "summary.json", summary)
+    return summary
+
+
+def summarize(
+    out_dir: str | os.PathLike[str], n_runs: int, policies: Sequence[str] = POLICIES
+) -> dict[str, Any]:
+    """Counts over the ``run_<i>.json`` files of runs ``0 .. n_runs-1`` found in ``out_dir``."""
+    out = Path(out_dir)
+    runs = []
+    for i in range(int(n_runs)):
+        path = _run_path(out, i)
+        if path.exists():
+            try:
+                runs.append(json.loads(path.read_text()))
+            except ValueError:
+                continue
+    per_policy: dict[str, Any] = {}
+    for policy in policies:
+        entries = [r["policies"][policy] for r in runs if policy in r.get("policies", {})]
+        failures: dict[str, int] = {}
+        for e in entries:
+            if e["status"] != "ok":
+                failures[e["error_type"]] = failures.get(e["error_type"], 0) + 1
+        ok = [e for e in entries if e["status"] == "ok"]
+        cpu = sum(float(e.get("wall_time_s", 0.0)) for e in entries)
+        per_policy[policy] = {
+            "runs": len(entries),
+            "ok": len(ok),
+            "failures": sum(failures.values()),
+            "failures_by_type": dict(sorted(failures.items())),
+            "diverged": sum(1 for e in ok if e.get("diverged")),
+            "median_max_position_error": float(np.median([e["max_position_error"] for e in ok]))
+            if ok
+            else None,
+            "seconds_per_run": cpu / len(entries) if entries else None,
+            "failed_runs": [
+                r["run"] for r in runs if r["policies"].get(policy, {}).get("status") == "error"
+            ][:50],
+        }
+    return {"runs_requested": int(n_runs), "runs_done": len(runs), "policies": per_policy}

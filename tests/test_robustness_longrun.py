@@ -1,0 +1,58 @@
+"""The long-run command: one JSON per run, resumable, refuses a changed configuration."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from swf_gtsam.cli import main
+from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.experiments.long_runs import run_many
+from swf_gtsam.simulation import SimulationConfig
+
+TINY = SimulationConfig(n_steps=12)
+
+
+def test_run_many_writes_one_file_per_run_and_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "lr"
+    first = run_many(2, 7, out, ("oc",), simulation=TINY)
+    assert first["runs_done"] == 2 and first["this_call"]["runs"] == 2
+    assert sorted(p.name for p in out.glob("run_*.json")) == ["run_00000.json", "run_00001.json"]
+    run0 = json.loads((out / "run_00000.json").read_text())
+    assert run0["seed"] == 7 and run0["policies"]["oc"]["status"] == "ok"
+    stamp = (out / "run_00000.json").stat().st_mtime_ns
+    (out / "run_00001.json").write_text("{ damaged")  # an interrupted write is redone
+    again = run_many(3, 7, out, ("oc",), simulation=TINY)
+    assert again["this_call"] == again["this_call"] | {"runs": 2, "skipped": 1}
+    assert (out / "run_00000.json").stat().st_mtime_ns == stamp
+    assert again["runs_done"] == 3
+    oc = again["policies"]["oc"]
+    assert oc["runs"] == 3 and oc["failures"] == 0 and oc["failures_by_type"] == {}
+    assert json.loads((out / "summary.json").read_text())["runs_done"] == 3
+    with pytest.raises(ConfigurationError, match="another configuration"):
+        run_many(3, 8, out, ("oc",), simulation=TINY)
+
+
+def test_longrun_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cli"
+    code = main(
+        [
+            "longrun",
+            "--runs",
+            "1",
+            "--steps",
+            "10",
+            "--jobs",
+            "1",
+            "--out",
+            str(out),
+            "--policies",
+            "std",
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    assert "std: 1 runs, 0 failures" in capsys.readouterr().out
+    assert main(["longrun", "--runs", "1", "--policies", "fej", "--out", str(out)]) == 1
