@@ -582,3 +582,29 @@ def test_gtsam_issue_1956_stationary_robot() -> None:
         _invariants(sm)
     assert sm.held_out_keys() == [] and sm.track(L(0)) >= tracks
     np.testing.assert_allclose(sm.calculateEstimatePoint2(L(0)), [4.0, 3.0], atol=0.05)
+
+
+def test_missing_timestamp_in_a_time_window_loses_nothing() -> None:
+    sm = _anchored(3.0)
+    for k in range(1, 6):
+        _odo_step(sm, k, float(k))
+    before = full_state(sm)
+    assert sm._state.prior is not None
+    cases = [
+        dict(
+            newFactors=[OdometryFactor(X(5), X(6), [1, 0, 0], ODO)],
+            newTheta={X(6): gtsam.Pose2(6, 0, 0)},
+        ),
+        dict(
+            newFactors=[
+                OdometryFactor(X(5), X(6), [1, 0, 0], ODO),
+                BearingRangeFactor(X(6), L(1), [0.1, 2.0], [0.05, 0.1]),
+            ],
+            newTheta={X(6): gtsam.Pose2(6, 0, 0), L(1): np.array([8.0, 0.2])},
+            timestamps={X(6): 6.0},
+        ),
+    ]
+    for kwargs, missing in zip(cases, ("x6", "l1"), strict=True):
+        with pytest.raises(TimestampError, match=f"{missing}: timestamp missing"):
+            sm.update(**kwargs)
+        assert full_state(sm) == before
