@@ -130,7 +130,9 @@ def _validate_noise(model: Any, dim: int, what: str) -> Noise:
         raise NoiseModelError(f"{what}: noise model has dimension {base.dim()}, expected {dim}")
     if isinstance(base, gtsam.noiseModel.Constrained):
         raise NoiseModelError(f"{what}: constrained (zero-sigma) noise models are not supported")
-    sqrt_info = np.asarray(base.R(), dtype=float)
+    # C order: GTSAM returns a column-major R, and a mixed-layout stack changes the last bit of
+    # the whitened sums (results would depend on which factors were stacked together before).
+    sqrt_info = np.ascontiguousarray(base.R(), dtype=float)
     if not np.all(np.isfinite(sqrt_info)):
         raise NoiseModelError(f"{what}: noise model has non-finite information")
     if abs(np.linalg.det(sqrt_info)) <= 0.0:

@@ -351,21 +351,11 @@ def test_every_listed_error_is_named_and_loses_nothing(running: Driver) -> None:
     twin = copy.copy(running)
     twin.front_end = copy.deepcopy(running.front_end)
     twin.smoother = reference
-    # the factor-stack cache (derived data, not state) was touched by the failed updates;
-    # it changes the last bit of the gradient (see test_results_do_not_depend_on_the_cache)
-    running.smoother._groups.clear()
-    reference._groups.clear()
     running.run()
     twin.run()
     assert full_state(running.smoother, False) == full_state(reference, False)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="GroupCache.stacked gathers sqrt-informations into a C-ordered stack while a fresh "
-    "np.stack keeps GTSAM's column-major R: the gradient differs in the last bit, so results "
-    "depend on the cache's history (fix: np.ascontiguousarray in both branches)",
-)
 def test_results_do_not_depend_on_the_cache() -> None:
     d = Driver(small_stream(60, seed=3), make_smoother("oc"))
     d.run(30)
