@@ -1080,11 +1080,6 @@ def _is_nonnegative_number(x: Any) -> bool:
     return bool(np.isfinite(x) and x >= 0.0)
 
 
-def _assert_finite(x: np.ndarray, what: str) -> None:
-    if not np.all(np.isfinite(x)):
-        raise NonFiniteError(f"{what} is not finite")
-
-
 _MAX_KEY = 2**64
 
 
