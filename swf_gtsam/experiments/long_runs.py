@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import multiprocessing as mp
 import os
 import time
 import traceback
@@ -30,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError, SwfError
+from swf_gtsam.experiments.parallel import map_unordered
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
 from swf_gtsam.metrics import pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
@@ -37,7 +37,6 @@ from swf_gtsam.simulation import SimulationConfig, simulate
 __all__ = ["run_one", "run_many", "summarize", "POLICIES"]
 
 POLICIES = ("std", "pl", "oc")
-_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _config_dict(
@@ -146,11 +145,6 @@ def _json_safe(x: Any) -> Any:
     return x
 
 
-def _worker_init() -> None:
-    for name in _BLAS_ENV:
-        os.environ[name] = "1"
-
-
 def run_many(
     n_runs: int,
     seed: int,
@@ -211,27 +205,10 @@ def run_many(
     ]
     start = time.perf_counter()
     finished = 0
-    if jobs == 1 or len(tasks) <= 1:
-        for task in tasks:
-            _task(task)
-            finished += 1
-            if progress is not None:
-                progress(finished, len(tasks))
-    else:
-        saved = {name: os.environ.get(name) for name in _BLAS_ENV}
-        _worker_init()
-        try:
-            with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
-                for _ in pool.imap_unordered(_task, tasks):
-                    finished += 1
-                    if progress is not None:
-                        progress(finished, len(tasks))
-        finally:
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
+    for _ in map_unordered(_task, tasks, jobs):
+        finished += 1
+        if progress is not None:
+            progress(finished, len(tasks))
     elapsed = time.perf_counter() - start
     summary = summarize(out, n_runs, policies)
     summary["this_call"] = {

@@ -8,8 +8,6 @@ stream and the same front end, so the windows are identical. Runs are independen
 from __future__ import annotations
 
 import dataclasses
-import multiprocessing as mp
-import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -18,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.experiments.parallel import map_unordered
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_batch, run_smoother
 from swf_gtsam.metrics import (
     bootstrap_mean_diff_ci,
@@ -33,7 +32,6 @@ from swf_gtsam.simulation import SimulationConfig, simulate
 __all__ = ["ExperimentConfig", "RunScores", "score_run", "simulate_and_score", "run_monte_carlo"]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
-_BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @dataclass(frozen=True)
@@ -118,11 +116,6 @@ def simulate_and_score(
     return run, out, {"mean_visible": stream.metadata.get("mean_visible")}
 
 
-def _worker_init() -> None:
-    for name in _BLAS_ENV:
-        os.environ[name] = "1"
-
-
 def _task(args: tuple[int, ExperimentConfig]) -> tuple[int, dict[str, RunScores], dict[str, Any]]:
     return simulate_and_score(*args)
 
@@ -137,24 +130,9 @@ def run_monte_carlo(
     start = time.perf_counter()
     results: list[tuple[int, dict[str, RunScores], dict[str, Any]]] = []
     bar = _progress(config.runs, progress)
-    if jobs == 1:
-        for task in tasks:
-            results.append(_task(task))
-            bar.update(1)
-    else:
-        saved = {name: os.environ.get(name) for name in _BLAS_ENV}
-        _worker_init()  # spawned children read the environment before importing numpy
-        try:
-            with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
-                for item in pool.imap_unordered(_task, tasks):
-                    results.append(item)
-                    bar.update(1)
-        finally:
-            for name, value in saved.items():
-                if value is None:
-                    os.environ.pop(name, None)
-                else:
-                    os.environ[name] = value
+    for item in map_unordered(_task, tasks, jobs):
+        results.append(item)
+        bar.update(1)
     bar.close()
     results.sort(key=lambda item: item[0])
     return aggregate(
