@@ -39,6 +39,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_poses=args.window_poses,
         max_landmarks=args.window_landmarks,
         old_landmark_rule=args.old_landmark_rule,
+        solver=args.solver,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -112,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--window-landmarks", type=int, default=10)
     sim.add_argument(
         "--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"]
+    )
+    sim.add_argument(
+        "--solver", default="gn", choices=["gn", "lm"], help="window solver (default: Gauss-Newton)"
     )
     sim.add_argument("--estimators", default="batch,std,pl,oc")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")

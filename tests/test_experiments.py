@@ -110,3 +110,11 @@ def test_cli_reports_known_errors_in_one_line(tmp_path, capsys) -> None:
     assert code == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "ConfigurationError" in err[0]
+
+
+def test_window_solver_option() -> None:
+    stream = simulate(SimulationConfig(n_steps=30, seed=1))
+    lm = run_smoother(stream, "oc", WindowConfig(solver="lm"))
+    assert np.all(np.isfinite(lm.pose_estimates))
+    with pytest.raises(ConfigurationError, match="solver"):
+        run_smoother(stream, "oc", WindowConfig(solver="dogleg"))

@@ -20,6 +20,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.batch import BatchMap
+from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import (
     OdometryFactor,
     PlanarFactor,
@@ -64,6 +65,8 @@ class WindowConfig:
         old_landmark_rule: ``"with_prior"`` (default) or ``"earliest"``.
         iterations: Gauss-Newton iterations per step at most.
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
+        solver: ``"gn"`` (Gauss-Newton, the design page's choice) or ``"lm"``
+            (Levenberg-Marquardt: a step is kept only if it lowers the error).
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
     """
@@ -74,6 +77,7 @@ class WindowConfig:
     old_landmark_rule: str = "with_prior"
     iterations: int = 10
     max_step: float | None = 1.0
+    solver: str = "gn"
     batch_every: int = 25
     batch_iterations: int = 20
 
@@ -106,7 +110,11 @@ class RunRecord:
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
     """The window smoother of a policy with the shared settings."""
-    params = gtsam.GaussNewtonParams()
+    if config.solver not in ("gn", "lm"):
+        raise ConfigurationError(f"solver must be 'gn' or 'lm', got {config.solver!r}")
+    params = (
+        gtsam.GaussNewtonParams() if config.solver == "gn" else gtsam.LevenbergMarquardtParams()
+    )
     params.setMaxIterations(config.iterations)
     params.setRelativeErrorTol(1e-6)
     params.setAbsoluteErrorTol(0.0)
