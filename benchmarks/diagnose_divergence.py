@@ -1,9 +1,9 @@
-"""Trace one simulated run: latest-pose error vs dead reckoning, and where the solver struggles.
+"""Trace one simulated run: the latest pose's error beside dead reckoning's.
 
     python benchmarks/diagnose_divergence.py --seed 0 --policy oc [--solver gn|lm] [--iterations 10]
 
 Prints, every 50 steps, the window's position and heading error beside dead reckoning's and the
-window's 1-sigma position uncertainty, then the worst error and the steps at the iteration cap.
+window's 1-sigma position uncertainty, then the worst error of both.
 """
 
 from __future__ import annotations
