@@ -26,6 +26,7 @@ import scipy.linalg
 
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import global_D_local, wrap_angle
+from swf_gtsam.window.linear_system import StateLayout
 
 __all__ = ["MarginalPrior", "schur_complement", "global_difference"]
 
@@ -104,6 +105,26 @@ class MarginalPrior:
             return self.information, grad, cost
         T = self.global_D_local(estimate)
         return T.T @ self.information @ T, T.T @ grad, cost
+
+    def add_to(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        layout: StateLayout,
+        estimate: Mapping[int, np.ndarray],
+        *,
+        local: bool,
+    ) -> float:
+        """Add this prior's ``A`` and gradient into the system of ``layout``; return its cost."""
+        if not self.keys:
+            return 0.0
+        A, grad, cost = self.linearize(estimate, local=local)
+        cols = np.concatenate(
+            [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in self.keys]
+        )
+        H[np.ix_(cols, cols)] += A
+        g[cols] += grad
+        return cost
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""

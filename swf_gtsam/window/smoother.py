@@ -512,18 +512,8 @@ class SlidingWindowSmoother:
         x_star = self._jacobian_points(st, layout, x_hat, labels)
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
         prior = st.prior if anchor else st.prior_free
-        if prior is not None and prior.keys:
-            estimate = {
-                k: x_hat[layout.index[k], : kind.dim]
-                for k, kind in zip(prior.keys, prior.kinds, strict=True)
-            }
-            A, grad, cost = prior.linearize(estimate, local=True)
-            cols = np.concatenate(
-                [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in prior.keys]
-            )
-            H[np.ix_(cols, cols)] += A
-            g[cols] += grad
-            error += cost
+        if prior is not None:
+            error += prior.add_to(H, g, layout, _states_of(prior, layout, x_hat), local=True)
         return H, g, error, x_star
 
     def _error_at(
@@ -533,11 +523,7 @@ class SlidingWindowSmoother:
         for group in groups:
             error += float(whitened_errors(group, x_hat).sum())
         if st.prior is not None and st.prior.keys:
-            estimate = {
-                k: x_hat[layout.index[k], : kind.dim]
-                for k, kind in zip(st.prior.keys, st.prior.kinds, strict=True)
-            }
-            error += st.prior.linearize(estimate, local=False)[2]
+            error += st.prior.linearize(_states_of(st.prior, layout, x_hat), local=False)[2]
         return error
 
     def _optimize(self, st: _State) -> UpdateResult:
@@ -747,14 +733,8 @@ class SlidingWindowSmoother:
         x_star = layout.stack(points)
         groups = group_factors(list(dropped), layout)
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=False)
-        if old is not None and old.keys:
-            A, grad, cost = old.linearize(st.estimate, local=False)
-            cols = np.concatenate(
-                [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in old.keys]
-            )
-            H[np.ix_(cols, cols)] += A
-            g[cols] += grad
-            error += cost
+        if old is not None:
+            error += old.add_to(H, g, layout, st.estimate, local=False)
         n_m = int(sum(layout.dims[: len(x_m_here)]))
         A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
         prior_estimates = {}
@@ -1003,6 +983,14 @@ class SlidingWindowSmoother:
         other._cache = {}
         other._groups = GroupCache()
         return other
+
+
+def _states_of(
+    prior: MarginalPrior, layout: StateLayout, x: np.ndarray
+) -> dict[int, np.ndarray]:
+    """The prior's states read from the ``(n, 3)`` stacked estimate of ``layout``."""
+    pairs = zip(prior.keys, prior.kinds, strict=True)
+    return {k: x[layout.index[k], : kind.dim] for k, kind in pairs}
 
 
 def _read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
