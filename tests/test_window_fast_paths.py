@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse
+from scipy.sparse.csgraph import connected_components
 
 from swf_gtsam.experiments.runner import run_smoother
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.window.linear_system import GroupCache, StateLayout, accumulate, group_factors
 from swf_gtsam.window.policies import constraint_components
-from swf_gtsam.window.smoother import _component_labels
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -18,8 +19,9 @@ def test_component_labels_match_scipy(seed: int) -> None:
     n = int(rng.integers(1, 40))
     m = int(rng.integers(0, 60))
     edges = rng.integers(0, n, size=(m, 2))
-    ours = _component_labels(n, edges)
-    ref = constraint_components(n, edges)
+    ours = constraint_components(n, edges)
+    graph = scipy.sparse.coo_matrix((np.ones(m), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    ref = connected_components(graph, directed=False)[1] if m else np.arange(n)
     # same partition, numbered by lowest node as scipy does
     assert np.array_equal(ours, ref)
 

@@ -23,8 +23,6 @@ from __future__ import annotations
 from enum import Enum
 
 import numpy as np
-import scipy.sparse
-from scipy.sparse.csgraph import connected_components
 
 from swf_gtsam.errors import ConfigurationError
 
@@ -57,17 +55,32 @@ def parse_linearization(value: Linearization | str) -> Linearization:
 
 
 def constraint_components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
-    """Connected-component label of every node of the constraint graph.
+    """Connected-component label of every node of the constraint graph (lowest node first).
 
-    ``edges`` is ``(m, 2)`` node indices, one row per active two-state factor.
+    ``edges`` is ``(m, 2)`` node indices, one row per active two-state factor. Vectorized
+    min-label propagation with pointer jumping: a few numpy passes, cheaper per call than a
+    scipy sparse graph on the window's ~30 nodes and ~250 edges (tested against scipy's
+    ``connected_components``).
     """
     if edges.size == 0:
         return np.arange(n_nodes)
-    graph = scipy.sparse.coo_matrix(
-        (np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes)
-    )
-    _, labels = connected_components(graph, directed=False)
-    return np.asarray(labels)
+    a, b = edges[:, 0], edges[:, 1]
+    lab = np.arange(n_nodes)
+    while True:
+        la, lb = lab[a], lab[b]
+        low = np.minimum(la, lb)
+        new = lab.copy()
+        np.minimum.at(new, la, low)
+        np.minimum.at(new, lb, low)
+        while True:
+            jumped = new[new]
+            if np.array_equal(jumped, new):
+                break
+            new = jumped
+        if np.array_equal(new, lab):
+            break
+        lab = new
+    return np.unique(lab, return_inverse=True)[1].reshape(-1)
 
 
 def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> np.ndarray:

@@ -61,6 +61,7 @@ from swf_gtsam.window.linear_system import (
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import (
     Linearization,
+    constraint_components,
     oc_positions,
     parse_linearization,
 )
@@ -496,7 +497,7 @@ class SlidingWindowSmoother:
             [[index[f.keys[0]], index[f.keys[1]]] for f in factors if len(f.keys) == 2],
             dtype=np.int64,
         ).reshape(-1, 2)
-        return _component_labels(len(layout.keys), edges)
+        return constraint_components(len(layout.keys), edges)
 
     def _system(
         self,
@@ -1032,33 +1033,6 @@ def _cholesky_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     if info != 0:
         raise ValueError(f"illegal value in argument {-info} of dpotrs")
     return np.asarray(x)
-
-
-def _component_labels(n_nodes: int, edges: np.ndarray) -> np.ndarray:
-    """Connected-component labels (as ``constraint_components``, numbered by lowest node).
-
-    Vectorized min-label propagation with pointer jumping: a few numpy passes instead of a
-    scipy sparse graph per call (the window's constraint graph has ~30 nodes, ~250 edges).
-    """
-    if edges.size == 0:
-        return np.arange(n_nodes)
-    a, b = edges[:, 0], edges[:, 1]
-    lab = np.arange(n_nodes)
-    while True:
-        la, lb = lab[a], lab[b]
-        low = np.minimum(la, lb)
-        new = lab.copy()
-        np.minimum.at(new, la, low)
-        np.minimum.at(new, lb, low)
-        while True:
-            jumped = new[new]
-            if np.array_equal(jumped, new):
-                break
-            new = jumped
-        if np.array_equal(new, lab):
-            break
-        lab = new
-    return np.unique(lab, return_inverse=True)[1].reshape(-1)
 
 
 def _is_nonnegative_number(x: Any) -> bool:
