@@ -56,3 +56,42 @@ def test_group_cache_reuses_rows_exactly() -> None:
     Ha, ga, ea = accumulate(cached, layout, x, x, local=True)
     Hb, gb, eb = accumulate(fresh, layout, x, x, local=True)
     assert np.array_equal(Ha, Hb) and np.array_equal(ga, gb) and ea == eb
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
+    """The cached CSC pattern sums the same entries as the dense bincount (reordered sums)."""
+    from swf_gtsam.batch import BatchMap
+    from swf_gtsam.experiments.runner import run_batch
+    from swf_gtsam.window.linear_system import SparsePattern, accumulate_sparse
+
+    stream = simulate(SimulationConfig(n_steps=40, seed=seed))
+    captured: list[BatchMap] = []
+    original = BatchMap.optimize
+
+    def spy(self: BatchMap) -> int:
+        captured.append(self)
+        return original(self)
+
+    BatchMap.optimize = spy  # type: ignore[method-assign]
+    try:
+        run_batch(stream)
+    finally:
+        BatchMap.optimize = original  # type: ignore[method-assign]
+    layout, groups, _ = captured[-1]._layout_groups()
+    rng = np.random.default_rng(seed)
+    x = layout.stack(captured[-1].estimate) + 0.01 * rng.normal(size=(len(layout.keys), 3))
+    H_dense, g_dense, e_dense = accumulate(groups, layout, x, x, local=True)
+    pattern = SparsePattern(groups, layout)
+    H_sparse, g_sparse, e_sparse = accumulate_sparse(
+        groups, layout, x, x, local=True, pattern=pattern
+    )
+    assert H_sparse.has_sorted_indices
+    np.testing.assert_allclose(H_sparse.toarray(), H_dense, rtol=1e-13, atol=1e-9)
+    assert np.array_equal(g_sparse, g_dense) and e_sparse == e_dense
+    # the structure is exactly the nonzero blocks: no explicit entries outside them
+    assert H_sparse.nnz == np.count_nonzero(H_dense)
+    # reusing the pattern at another point gives the matrix a fresh pattern gives
+    H_again, _, _ = accumulate_sparse(groups, layout, 2 * x, 2 * x, local=True, pattern=pattern)
+    H_fresh, _, _ = accumulate_sparse(groups, layout, 2 * x, 2 * x, local=True)
+    assert np.array_equal(H_again.toarray(), H_fresh.toarray())

@@ -30,6 +30,7 @@ __all__ = [
     "whitened_errors",
     "accumulate",
     "accumulate_sparse",
+    "SparsePattern",
 ]
 
 
@@ -288,29 +289,42 @@ def evaluate_whitened(
     return e, jw, errors
 
 
-def _normal_blocks(
+def _scattered_blocks(
     groups: Sequence[FactorGroup],
     layout: StateLayout,
     x_hat: np.ndarray,
     x_star: np.ndarray,
     local: bool,
-) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], np.ndarray, float]:
-    """``(rows, cols, blocks)`` of ``H = sum J^T J``, the dense ``g = sum J^T e`` and the error."""
-    g = np.zeros(layout.size)
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], float]:
+    """``g`` (dense), the flat ``H`` indices and values per block, and the total error.
+
+    The values of block ``(a, b)`` of a group are ``J_a^T J_b`` per factor, in the order of the
+    group's :meth:`FactorGroup.scatter` indices.
+    """
+    n = layout.size
     error = 0.0
-    terms = []
+    g_idx: list[np.ndarray] = []
+    g_val: list[np.ndarray] = []
+    h_idx: list[np.ndarray] = []
+    h_val: list[np.ndarray] = []
     for group in groups:
         e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-        cols = group.columns(layout)
         error += float(errors.sum())
-        for a, (ca, ja) in enumerate(zip(cols, jw, strict=True)):
-            np.add.at(g, ca, np.einsum("nda,nd->na", ja, e))
-            for b in range(a, len(cols)):
-                block = np.einsum("nda,ndb->nab", ja, jw[b])
-                terms.append((ca, cols[b], block))
+        gi, hi = group.scatter(layout)
+        g_idx += gi
+        h_idx += hi
+        for a, ja in enumerate(jw):
+            g_val.append(np.matmul(e[:, None, :], ja).ravel())
+            ja_t = np.swapaxes(ja, 1, 2)
+            for b in range(a, len(jw)):
+                block = np.matmul(ja_t, jw[b])
+                h_val.append(block.ravel())
                 if b != a:
-                    terms.append((cols[b], ca, np.swapaxes(block, 1, 2)))
-    return terms, g, error
+                    h_val.append(np.swapaxes(block, 1, 2).ravel())
+    if not g_idx:
+        return np.zeros(n), [], [], error
+    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
+    return g, h_idx, h_val, error
 
 
 def accumulate(
@@ -334,30 +348,42 @@ def accumulate(
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
     n = layout.size
-    error = 0.0
-    g_idx: list[np.ndarray] = []
-    g_val: list[np.ndarray] = []
-    h_idx: list[np.ndarray] = []
-    h_val: list[np.ndarray] = []
-    for group in groups:
-        e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-        error += float(errors.sum())
-        gi, hi = group.scatter(layout)
-        g_idx += gi
-        h_idx += hi
-        for a, ja in enumerate(jw):
-            g_val.append(np.matmul(e[:, None, :], ja).ravel())
-            ja_t = np.swapaxes(ja, 1, 2)
-            for b in range(a, len(jw)):
-                block = np.matmul(ja_t, jw[b])
-                h_val.append(block.ravel())
-                if b != a:
-                    h_val.append(np.swapaxes(block, 1, 2).ravel())
+    g, h_idx, h_val, error = _scattered_blocks(groups, layout, x_hat, x_star, local)
     if not h_idx:
-        return np.zeros((n, n)), np.zeros(n), error
-    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
+        return np.zeros((n, n)), g, error
     H = np.bincount(np.concatenate(h_idx), np.concatenate(h_val), minlength=n * n)
     return H.reshape(n, n), g, error
+
+
+class SparsePattern:
+    """The CSC structure of ``H`` for fixed groups and layout, computed once and reused.
+
+    The flat indices ``row * n + col`` of every block entry (:meth:`FactorGroup.scatter`) are
+    mapped once to the sorted CSC positions; each iteration then sums its values into
+    ``H.data`` with one ``np.bincount``, without building and sorting a COO matrix.
+    """
+
+    def __init__(self, groups: Sequence[FactorGroup], layout: StateLayout) -> None:
+        n = layout.size
+        flat = [hi for group in groups for hi in group.scatter(layout)[1]]
+        if flat:
+            idx = np.concatenate(flat)
+            csc_order = (idx % n) * n + idx // n
+            unique, self.inverse = np.unique(csc_order, return_inverse=True)
+        else:
+            unique = self.inverse = np.zeros(0, dtype=np.int64)
+        self.indices = (unique % n).astype(np.int32)
+        self.indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int32)
+        self.shape = (n, n)
+
+    def matrix(self, h_val: Sequence[np.ndarray]) -> scipy.sparse.csc_matrix:
+        """``H`` from block values in scatter order."""
+        data = (
+            np.bincount(self.inverse, np.concatenate(h_val), minlength=self.indices.size)
+            if h_val
+            else np.zeros(0)
+        )
+        return scipy.sparse.csc_matrix((data, self.indices, self.indptr), shape=self.shape)
 
 
 def accumulate_sparse(
@@ -367,13 +393,13 @@ def accumulate_sparse(
     x_star: np.ndarray,
     *,
     local: bool,
+    pattern: SparsePattern | None = None,
 ) -> tuple[scipy.sparse.csc_matrix, np.ndarray, float]:
-    """As :func:`accumulate` with a sparse ``H`` (the batch reference over a whole run)."""
-    terms, g, error = _normal_blocks(groups, layout, x_hat, x_star, local)
-    if not terms:
-        return scipy.sparse.csc_matrix((layout.size, layout.size)), g, error
-    rows = np.concatenate([np.broadcast_to(r[:, :, None], b.shape).ravel() for r, _, b in terms])
-    cols = np.concatenate([np.broadcast_to(c[:, None, :], b.shape).ravel() for _, c, b in terms])
-    vals = np.concatenate([b.ravel() for _, _, b in terms])
-    H = scipy.sparse.coo_matrix((vals, (rows, cols)), shape=(layout.size, layout.size)).tocsc()
-    return H, g, error
+    """As :func:`accumulate` with a sparse ``H`` (the batch reference over a whole run).
+
+    ``pattern`` (a :class:`SparsePattern` of the same groups and layout) skips recomputing the
+    sparsity structure.
+    """
+    g, _, h_val, error = _scattered_blocks(groups, layout, x_hat, x_star, local)
+    pattern = pattern or SparsePattern(groups, layout)
+    return pattern.matrix(h_val), g, error

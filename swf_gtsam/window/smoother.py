@@ -618,13 +618,13 @@ class SlidingWindowSmoother:
     @staticmethod
     def _retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         out = x.copy()
-        cols = [dx[layout.columns(k)] for k in layout.keys]
         poses = np.flatnonzero(layout.is_pose)
         points = np.flatnonzero(~layout.is_pose)
         if poses.size:
-            out[poses] = pose_retract(x[poses], np.stack([cols[i] for i in poses]))
+            cols = layout.offsets[poses][:, None] + np.arange(3)
+            out[poses] = pose_retract(x[poses], dx[cols])
         if points.size:
-            out[points, :2] += np.stack([cols[i] for i in points])
+            out[points, :2] += dx[layout.offsets[points][:, None] + np.arange(2)]
         return out
 
     # ------------------------------------------------------------------ marginalization
