@@ -48,17 +48,30 @@ class StateLayout:
         object.__setattr__(self, "index", {k: i for i, k in enumerate(self.keys)})
         object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
         object.__setattr__(self, "_size", int(dims.sum()))
+        key_array = np.array(self.keys, dtype=np.int64)
+        order = np.argsort(key_array, kind="stable")
+        object.__setattr__(self, "_sorted", (key_array[order], order))
 
     dims: np.ndarray = None  # type: ignore[assignment]
     offsets: np.ndarray = None  # type: ignore[assignment]
     index: Mapping[int, int] = None  # type: ignore[assignment]
     is_pose: np.ndarray = None  # type: ignore[assignment]
     _size: int = 0
+    _sorted: tuple[np.ndarray, np.ndarray] = None  # type: ignore[assignment]
 
     @property
     def size(self) -> int:
         """Total tangent dimension."""
         return self._size
+
+    def nodes(self, keys: np.ndarray) -> np.ndarray:
+        """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
+        sorted_keys, order = self._sorted
+        pos = np.minimum(np.searchsorted(sorted_keys, keys), max(len(sorted_keys) - 1, 0))
+        if keys.size and (not sorted_keys.size or np.any(sorted_keys[pos] != keys)):
+            missing = keys[sorted_keys[pos] != keys] if sorted_keys.size else keys.ravel()
+            raise KeyError(int(missing.ravel()[0]))
+        return order[pos] if keys.size else np.zeros(keys.shape, dtype=np.int64)
 
     def columns(self, key: int) -> slice:
         """Columns of one state."""
@@ -129,19 +142,29 @@ class FactorGroup:
         return cached
 
 
+def _stack_group(
+    members: Sequence[PlanarFactor],
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """``(params, sqrt_information, keys)`` of same-signature factors, stacked."""
+    params = stack_parameters(members)
+    sqrt_info = np.stack([f.noise.sqrt_information for f in members])
+    keys = np.array([f.keys for f in members], dtype=np.int64).reshape(len(members), -1)
+    return params, sqrt_info, keys
+
+
 class GroupCache:
     """Stacked parameters of factors kept across calls of :func:`group_factors`.
 
     A window changes by a few factors per update; the stacked measurement parameters, square-root
-    informations and robust models of the factors that stay are reused (rows gathered from the
-    previous stack by factor identity), only the new factors are stacked. Holds strong
+    informations, keys and robust models of the factors that stay are reused (rows gathered from
+    the previous stack by factor identity), only the new factors are stacked. Holds strong
     references to the factors it has stacked, so identities are not reused while cached.
     """
 
     def __init__(self) -> None:
         self._stacks: dict[tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor],
                                                   dict[str, np.ndarray], np.ndarray,
-                                                  list[Any]]] = {}
+                                                  np.ndarray, list[Any]]] = {}
 
     def clear(self) -> None:
         """Forget everything."""
@@ -149,11 +172,11 @@ class GroupCache:
 
     def stacked(
         self, sig: tuple[Any, ...], members: list[PlanarFactor]
-    ) -> tuple[dict[str, np.ndarray], np.ndarray, list[Any]]:
-        """``(params, sqrt_information, robust)`` of ``members``, reusing the previous stack."""
+    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[Any]]:
+        """``(params, sqrt_information, keys, robust)`` of ``members``, reusing the last stack."""
         old = self._stacks.get(sig)
         if old is not None and old[1] == members:
-            return old[2], old[3], old[4]
+            return old[2], old[3], old[4], old[5]
         rows: list[int] = []
         fresh: list[PlanarFactor] = []
         if old is not None:
@@ -164,30 +187,28 @@ class GroupCache:
                     fresh.append(f)
                 rows.append(i)
         if old is None or len(fresh) == len(members):
-            params = stack_parameters(members)
-            sqrt_info = np.stack([f.noise.sqrt_information for f in members])
-            robust = [f.noise.robust for f in members]
+            params, sqrt_info, keys = _stack_group(members)
         else:
             idx = np.array(rows)
             new_rows = idx < 0
-            params = {}
-            if fresh:
-                fresh_params = stack_parameters(fresh)
-                fresh_info = np.stack([f.noise.sqrt_information for f in fresh])
-            for name, arr in old[2].items():
-                out = np.empty((len(members),) + arr.shape[1:])
-                out[~new_rows] = arr[idx[~new_rows]]
-                if fresh:
-                    out[new_rows] = fresh_params[name]
-                params[name] = out
-            sqrt_info = np.empty((len(members),) + old[3].shape[1:])
-            sqrt_info[~new_rows] = old[3][idx[~new_rows]]
-            if fresh:
-                sqrt_info[new_rows] = fresh_info
-            robust = [f.noise.robust for f in members]
+            kept = idx[~new_rows]
+            stacked_fresh = _stack_group(fresh) if fresh else None
+
+            def gather(previous: np.ndarray, j: int, name: str | None = None) -> np.ndarray:
+                out = np.empty((len(members),) + previous.shape[1:], dtype=previous.dtype)
+                out[~new_rows] = previous[kept]
+                if stacked_fresh is not None:
+                    part = stacked_fresh[j]
+                    out[new_rows] = part[name] if isinstance(part, dict) else part
+                return out
+
+            params = {name: gather(arr, 0, name) for name, arr in old[2].items()}
+            sqrt_info = gather(old[3], 1)
+            keys = gather(old[4], 2)
+        robust = [f.noise.robust for f in members]
         self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), params,
-                             sqrt_info, robust)
-        return params, sqrt_info, robust
+                             sqrt_info, keys, robust)
+        return params, sqrt_info, keys, robust
 
 
 def group_factors(
@@ -202,19 +223,14 @@ def group_factors(
     for f in factors:
         by_sig.setdefault((*f.signature, f.state_kinds), []).append(f)
     groups = []
-    index = layout.index
     for sig, members in by_sig.items():
         cls, _, kinds = sig
-        keys = np.array([f.keys for f in members], dtype=np.int64).reshape(len(members), -1)
-        node = np.array([[index[k] for k in f.keys] for f in members], dtype=np.int64).reshape(
-            keys.shape
-        )
         if cache is None:
-            params = stack_parameters(members)
-            sqrt_info = np.stack([f.noise.sqrt_information for f in members])
+            params, sqrt_info, keys = _stack_group(members)
             robust = [f.noise.robust for f in members]
         else:
-            params, sqrt_info, robust = cache.stacked(sig, members)
+            params, sqrt_info, keys, robust = cache.stacked(sig, members)
+        node = layout.nodes(keys)
         groups.append(
             FactorGroup(
                 cls=cls,
