@@ -42,6 +42,11 @@ the whole stream; only the ``update`` call is timed (for ours, what
 :func:`run_smoother` records). Peak memory is the subprocess' ``ru_maxrss``. Accuracy is the RMSE
 of the newest pose's position at every step against the ground truth, or against the final
 batch MAP trajectory where there is none (Victoria Park).
+
+With ``--repeats R`` (default 3) every estimator runs ``R`` times, in an order rotated per round;
+per step the smallest wall and CPU time of the rounds counts (as ``timeit`` takes the minimum):
+on a shared 2-core machine a single round picks up other processes' load, and which estimator
+it hits is luck. The rounds must give identical estimates, else the entry is an error.
 """
 
 from __future__ import annotations
@@ -54,7 +59,7 @@ import resource
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -390,6 +395,28 @@ def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
         return {"error": traceback.format_exc()}
 
 
+def combine_rounds(rounds: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """One estimator's rounds as one run: per step the smallest wall and CPU time.
+
+    The estimates of every round must be identical (the estimators are deterministic); a round
+    that disagrees, or one that failed, makes the whole entry an error.
+    """
+    failed = [r["error"] for r in rounds if r["error"]]
+    if failed:
+        return {"error": failed[0]}
+    first = dict(rounds[0])
+    for other in rounds[1:]:
+        if not np.array_equal(other["latest"], first["latest"], equal_nan=True):
+            return {"error": "estimates differ between benchmark rounds (not deterministic)"}
+    for key in ("step_times", "cpu_times"):
+        if all(key in r for r in rounds):
+            first[key] = np.min(np.stack([np.asarray(r[key]) for r in rounds]), axis=0)
+    first["wall_s"] = min(float(r["wall_s"]) for r in rounds)
+    first["peak_mem_mb"] = max(float(r["peak_mem_mb"]) for r in rounds)
+    first["rounds"] = len(rounds)
+    return first
+
+
 # ---------------------------------------------------------------------------------- report
 
 
@@ -465,7 +492,8 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
         f"Window: {result['window']['max_poses']} poses, {result['window']['max_landmarks']} "
         f"landmarks (ours); GTSAM fixed-lag smoothers: lag {result['gtsam_lag']} "
         "(same pose count), no landmark cap. Wall times per `update`, ms (the table); ratios "
-        "also on the process CPU time per update (`CPU:` rows); RMSE of the newest "
+        "also on the process CPU time per update (`CPU:` rows); per step the smallest time "
+        f"of {result.get('repeats', 1)} rounds; RMSE of the newest "
         f"pose's position vs {ref}, m.",
         "",
         "| estimator | median | p95 | max | total (s) | first 10% | last 10% | last/first "
@@ -546,7 +574,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--estimators", default=",".join(ESTIMATORS), help="comma-separated subset"
     )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds over all estimators; per step the least disturbed (smallest) time counts",
+    )
     args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be >= 1")
     names = [n for n in args.estimators.split(",") if n]
     for name in names:
         if name not in ESTIMATORS:
@@ -558,14 +594,18 @@ def main(argv: list[str] | None = None) -> int:
     config = WindowConfig()
     for var in _BLAS_ENV:  # spawned children read it before importing numpy
         os.environ[var] = "1"
-    outputs: dict[str, dict[str, Any]] = {}
+    runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
     ctx = mp.get_context("spawn")
-    for name in ["batch"] + [n for n in names if n != "batch"]:
-        print(f"[bench] {name} ...", file=sys.stderr, flush=True)
-        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-            outputs[name] = pool.submit(child, name, args.data, args.steps).result()
-        if outputs[name]["error"]:
-            print(outputs[name]["error"], file=sys.stderr)
+    order = ["batch"] + [n for n in names if n != "batch"]
+    for r in range(args.repeats):
+        # rotate the order per round so that no estimator always runs first or last
+        for name in order[r % len(order) :] + order[: r % len(order)]:
+            print(f"[bench] round {r + 1}/{args.repeats}: {name} ...", file=sys.stderr, flush=True)
+            with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+                runs[name].append(pool.submit(child, name, args.data, args.steps).result())
+            if runs[name][-1]["error"]:
+                print(runs[name][-1]["error"], file=sys.stderr)
+    outputs = {n: combine_rounds(runs[n]) for n in order}
     errors = {n: o["error"] for n, o in outputs.items() if o["error"]}
     if stream.has_ground_truth:
         reference, ref_name = stream.true_poses(), "truth"
@@ -581,6 +621,7 @@ def main(argv: list[str] | None = None) -> int:
         "steps": len(stream),
         "window": config.as_dict(),
         "gtsam_lag": config.max_poses - 1,
+        "repeats": args.repeats,
         "reference": ref_name,
         "estimators": {n: estimators[n] for n in ESTIMATORS if n in estimators},
         "wall_s": {n: float(o["wall_s"]) for n, o in outputs.items() if not o["error"]},
