@@ -685,15 +685,7 @@ class SlidingWindowSmoother:
         }
         for k in st.held_out:
             points[k] = st.estimate[k]
-        new_prior = self._fold(st, st.prior, dropped, x_m, points, st.prior)
-        free_prior = self._fold(
-            st,
-            st.prior_free,
-            [f for f in dropped if not isinstance(f, PriorFactor)],
-            x_m,
-            points,
-            st.prior,
-        )
+        new_prior, free_prior = self._fold_both(st, dropped, x_m, points)
         for s in dropped_slots:
             del st.factors[s]
         for k in x_m:
@@ -709,50 +701,90 @@ class SlidingWindowSmoother:
         st.prior_free = free_prior
         return x_m
 
-    def _fold(
+    def _fold_both(
         self,
         st: _State,
-        old: MarginalPrior | None,
         dropped: Sequence[PlanarFactor],
         x_m: Sequence[int],
         points: Mapping[int, np.ndarray],
-        estimates_from: MarginalPrior | None,
-    ) -> MarginalPrior | None:
-        """The Schur complement of ``x_m`` from the dropped factors and the old prior."""
-        drop = set(x_m)
-        involved = [k for f in dropped for k in f.keys]
-        if old is not None:
-            involved += list(old.keys)
-        x_r: list[int] = []
-        for k in involved:
-            if k not in drop and k not in x_r:
-                x_r.append(k)
-        x_m_here = [k for k in x_m if k in set(involved)]
-        keys = tuple(x_m_here + x_r)
-        layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+    ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
+        """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
+
+        Both are Schur complements of ``x_m`` over the same dropped factors; the factors other
+        than ``PriorFactor`` s are linearized once and shared when both priors have the same
+        states (the usual case), else each prior is folded on its own.
+        """
+        anchors = [f for f in dropped if isinstance(f, PriorFactor)]
+        others = [f for f in dropped if not isinstance(f, PriorFactor)]
+        keys_with = _fold_keys(dropped, st.prior, x_m)
+        keys_free = _fold_keys(others, st.prior_free, x_m)
+        if keys_with != keys_free:
+            return (
+                self._fold(st, keys_with, [(dropped, st.prior)], points)[0],
+                self._fold(st, keys_free, [(others, st.prior_free)], points)[0],
+            )
+        return self._fold(
+            st, keys_with, [(others, None), (anchors, st.prior), ([], st.prior_free)], points
+        )
+
+    def _fold(
+        self,
+        st: _State,
+        keys: tuple[tuple[int, ...], tuple[int, ...]],
+        terms: Sequence[tuple[Sequence[PlanarFactor], MarginalPrior | None]],
+        points: Mapping[int, np.ndarray],
+    ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
+        """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
+
+        ``terms``: with one entry ``(factors, old_prior)``, that system is folded; with three,
+        ``(shared, None), (extra, old_a), ([], old_b)``, the shared factors are linearized once
+        and the priors ``shared + extra + old_a`` and ``shared + old_b`` are returned.
+        Prior estimates of kept states come from the anchored chain (``st.prior``) if it has
+        them, else from the current estimate.
+        """
+        x_m_here, x_r = keys
+        layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
         x_hat = layout.stack(st.estimate)
         x_star = layout.stack(points)
-        groups = group_factors(list(dropped), layout)
-        H, g, error = accumulate(groups, layout, x_hat, x_star, local=False)
-        if old is not None:
-            error += old.add_to(H, g, layout, st.estimate, local=False)
+
+        def linearized(factors: Sequence[PlanarFactor]) -> tuple[np.ndarray, np.ndarray, float]:
+            if not factors:
+                return np.zeros((layout.size, layout.size)), np.zeros(layout.size), 0.0
+            return accumulate(group_factors(list(factors), layout), layout, x_hat, x_star,
+                              local=False)
+
+        H0, g0, e0 = linearized(terms[0][0])
+        systems = []
+        if len(terms) == 1:
+            systems.append((H0, g0, e0, terms[0][1]))
+        else:
+            H1, g1, e1 = linearized(terms[1][0])
+            systems.append((H0 + H1, g0 + g1, e0 + e1, terms[1][1]))
+            systems.append((H0.copy(), g0.copy(), e0, terms[2][1]))
         n_m = int(sum(layout.dims[: len(x_m_here)]))
-        A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
         prior_estimates = {}
         for k in x_r:
-            if estimates_from is not None and k in estimates_from.prior_estimates:
-                prior_estimates[k] = estimates_from.prior_estimates[k]
+            if st.prior is not None and k in st.prior.prior_estimates:
+                prior_estimates[k] = st.prior.prior_estimates[k]
             else:
                 prior_estimates[k] = st.estimate[k].copy()
-        return MarginalPrior(
-            keys=tuple(x_r),
-            kinds=tuple(st.kinds[k] for k in x_r),
-            information=A_p,
-            gradient=b_p,
-            expansion_point={k: st.estimate[k].copy() for k in x_r},
-            prior_estimates=prior_estimates,
-            constant=error + dc,
-        )
+        out: list[MarginalPrior | None] = []
+        for H, g, error, old in systems:
+            if old is not None:
+                error += old.add_to(H, g, layout, st.estimate, local=False)
+            A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
+            out.append(
+                MarginalPrior(
+                    keys=x_r,
+                    kinds=tuple(st.kinds[k] for k in x_r),
+                    information=A_p,
+                    gradient=b_p,
+                    expansion_point={k: st.estimate[k].copy() for k in x_r},
+                    prior_estimates=dict(prior_estimates),
+                    constant=error + dc,
+                )
+            )
+        return out[0], out[1] if len(out) > 1 else None
 
     # ------------------------------------------------------------------ estimates
 
@@ -984,6 +1016,19 @@ class SlidingWindowSmoother:
         other._cache = {}
         other._groups = GroupCache()
         return other
+
+
+def _fold_keys(
+    dropped: Sequence[PlanarFactor], old: MarginalPrior | None, x_m: Sequence[int]
+) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The leaving states a fold eliminates and the states it keeps, in first-seen order."""
+    involved = [k for f in dropped for k in f.keys]
+    if old is not None:
+        involved += list(old.keys)
+    drop = set(x_m)
+    present = set(involved)
+    x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
+    return tuple(k for k in x_m if k in present), x_r
 
 
 def _states_of(
