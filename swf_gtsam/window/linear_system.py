@@ -192,19 +192,18 @@ class GroupCache:
             idx = np.array(rows)
             new_rows = idx < 0
             kept = idx[~new_rows]
-            stacked_fresh = _stack_group(fresh) if fresh else None
 
-            def gather(previous: np.ndarray, j: int, name: str | None = None) -> np.ndarray:
+            def gather(previous: np.ndarray, fresh_rows: np.ndarray | None) -> np.ndarray:
                 out = np.empty((len(members),) + previous.shape[1:], dtype=previous.dtype)
                 out[~new_rows] = previous[kept]
-                if stacked_fresh is not None:
-                    part = stacked_fresh[j]
-                    out[new_rows] = part[name] if isinstance(part, dict) else part
+                if fresh_rows is not None:
+                    out[new_rows] = fresh_rows
                 return out
 
-            params = {name: gather(arr, 0, name) for name, arr in old[2].items()}
-            sqrt_info = gather(old[3], 1)
-            keys = gather(old[4], 2)
+            f_params, f_info, f_keys = _stack_group(fresh) if fresh else ({}, None, None)
+            params = {name: gather(arr, f_params.get(name)) for name, arr in old[2].items()}
+            sqrt_info = gather(old[3], f_info)
+            keys = gather(old[4], f_keys)
         robust = [f.noise.robust for f in members]
         self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), params,
                              sqrt_info, keys, robust)
