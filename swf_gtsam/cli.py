@@ -80,6 +80,7 @@ def _longrun(args: argparse.Namespace) -> int:
         window=WindowConfig(),
         jobs=args.jobs,
         progress=progress,
+        start=args.start,
     )
     print(args.out / "summary.json")
     for policy, entry in summary["policies"].items():
@@ -135,6 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     lr = sub.add_parser("longrun", help="many seeded simulated runs, resumable, failure counts")
     lr.add_argument("--runs", type=int, default=1000, help="runs in the study")
     lr.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
+    lr.add_argument(
+        "--start", type=int, default=0, help="first run of this process (split a study)"
+    )
     lr.add_argument("--jobs", type=int, default=2, help="worker processes")
     lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")
     lr.add_argument("--steps", type=int, default=1000, help="time steps per run")

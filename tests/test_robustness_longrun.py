@@ -35,6 +35,22 @@ def test_run_many_writes_one_file_per_run_and_resumes(tmp_path: Path) -> None:
         run_many(3, 8, out, ("oc",), simulation=TINY)
 
 
+def test_run_many_start_splits_a_study(tmp_path: Path) -> None:
+    """Two calls with disjoint ranges fill one directory; the summary counts them all."""
+    out = tmp_path / "split"
+    late = run_many(3, 7, out, ("oc",), simulation=TINY, start=2)
+    assert sorted(p.name for p in out.glob("run_*.json")) == ["run_00002.json"]
+    assert late["this_call"] == late["this_call"] | {"runs": 1, "skipped": 0}
+    assert late["runs_done"] == 1
+    early = run_many(2, 7, out, ("oc",), simulation=TINY)
+    assert early["this_call"]["runs"] == 2
+    assert run_many(3, 7, out, ("oc",), simulation=TINY)["this_call"]["runs"] == 0
+    assert json.loads((out / "run_00002.json").read_text())["seed"] == 9
+    for bad in (-1, 3, 1.5):
+        with pytest.raises(ConfigurationError, match="start"):
+            run_many(3, 7, out, ("oc",), simulation=TINY, start=bad)  # type: ignore[arg-type]
+
+
 def test_longrun_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "cli"
     code = main(

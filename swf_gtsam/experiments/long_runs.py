@@ -156,8 +156,12 @@ def run_many(
     divergence_threshold: float = 15.0,
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    start: int = 0,
 ) -> dict[str, Any]:
-    """Run runs ``0 .. n_runs-1`` that are not done yet; returns (and writes) the summary.
+    """Run runs ``start .. n_runs-1`` that are not done yet; returns (and writes) the summary.
+
+    Several calls with disjoint ``start`` ranges may fill one directory at the same time (e.g.
+    ``--start 500`` in a second process); the summary always counts runs ``0 .. n_runs-1``.
 
     Args:
         n_runs: total runs of the study (already finished ones are skipped).
@@ -169,6 +173,7 @@ def run_many(
         divergence_threshold: worst position error (m) above which a run counts as diverged.
         jobs: worker processes (BLAS pinned to one thread each).
         progress: called with ``(finished this call, to do this call)`` after each run.
+        start: first run of this call.
 
     Raises:
         ConfigurationError: bad arguments, or ``out_dir`` holds a study with another
@@ -178,6 +183,8 @@ def run_many(
         raise ConfigurationError(f"n_runs must be an integer >= 1, got {n_runs!r}")
     if jobs < 1:
         raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
+    if int(start) != start or not 0 <= start < n_runs:
+        raise ConfigurationError(f"start must be an integer in [0, {n_runs}), got {start!r}")
     bad = [p for p in policies if p not in POLICIES]
     if bad or not policies:
         raise ConfigurationError(f"unknown policies {bad}; choose from {list(POLICIES)}")
@@ -198,22 +205,22 @@ def run_many(
             )
     else:
         _write_json(config_path, config)
-    todo = [i for i in range(int(n_runs)) if not _done(out, i)]
+    todo = [i for i in range(int(start), int(n_runs)) if not _done(out, i)]
     tasks = [
         (i, int(seed), tuple(policies), sim, window, float(divergence_threshold), str(out))
         for i in todo
     ]
-    start = time.perf_counter()
+    t_start = time.perf_counter()
     finished = 0
     for _ in map_unordered(_task, tasks, jobs):
         finished += 1
         if progress is not None:
             progress(finished, len(tasks))
-    elapsed = time.perf_counter() - start
+    elapsed = time.perf_counter() - t_start
     summary = summarize(out, n_runs, policies)
     summary["this_call"] = {
         "runs": finished,
-        "skipped": int(n_runs) - len(todo),
+        "skipped": int(n_runs) - int(start) - len(todo),
         "wall_time_s": elapsed,
         "jobs": jobs,
         "runs_per_hour": 3600.0 * finished / elapsed if finished and elapsed > 0 else None,
