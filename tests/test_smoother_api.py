@@ -150,6 +150,7 @@ def test_accessors() -> None:
     lin = smoother.getLinearizationPoint()
     assert est.equals(lin, 1e-12)
     keys = list(est.keys())
+    assert smoother.active_keys() == sorted(keys)
     assert set(smoother.timestamps()) == set(keys)
     assert smoother.timestamps()[X(5)] == 5.0
     ordering = smoother.getOrdering()

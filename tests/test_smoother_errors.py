@@ -262,6 +262,7 @@ def test_underconstrained_landmark_is_held_out_until_parallax() -> None:
     bearing = np.arctan2(5.0, 5.0)
     r = sm.update([BearingFactor(X(0), L(0), bearing, [0.05])], {L(0): target + 0.3}, {})
     assert L(0) in r.held_out_keys and sm.held_out_keys() == [L(0)]
+    assert L(0) in sm.active_keys()  # held out of the solve, still in the window
     # a second bearing from the same place: still no parallax
     r = sm.update([BearingFactor(X(0), L(0), bearing, [0.05])], {}, {})
     assert L(0) in r.held_out_keys

@@ -201,16 +201,15 @@ def run_smoother(
                 active_tracks.pop(int(sym.index()), None)
             else:
                 poses.pop(int(sym.index()), None)
-        estimate = smoother.calculateEstimate()
+        active = set(smoother.active_keys()).difference(smoother.held_out_keys())
         for i in list(poses):
             poses[i] = np.array(smoother.calculateEstimateVector(pose_key(i)))
         x_k = pose_key(k)
         record.pose_estimates[k] = smoother.calculateEstimateVector(x_k)
         record.pose_covariances[k] = smoother.marginalCovariance(x_k)
-        held = set(smoother.held_out_keys())
         for lid, track in active_tracks.items():
             key = landmark_key(lid)
-            if estimate.exists(key) and key not in held:
+            if key in active:
                 record.tracks[(lid, track)] = (
                     smoother.calculateEstimateVector(key),
                     smoother.marginalCovariance(key),

@@ -918,6 +918,10 @@ class SlidingWindowSmoother:
         """How many times the landmark key was re-admitted after marginalization (0 at first)."""
         return self._state.tracks.get(int(key), 0)
 
+    def active_keys(self) -> list[int]:
+        """Keys of the states in the window (held-out landmarks included), ascending."""
+        return sorted(self._state.estimate)
+
     def held_out_keys(self) -> list[int]:
         """Landmarks waiting for enough measurements to enter the solve."""
         return sorted(self._state.held_out)
