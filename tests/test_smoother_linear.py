@@ -67,7 +67,7 @@ class Recording(SlidingWindowSmoother):
         super().__init__(*args, **kw)  # type: ignore[arg-type]
         self.records: list[dict[str, object]] = []
 
-    def _marginalize(self, st):  # type: ignore[no-untyped-def]
+    def _marginalize(self, st, solved=None):  # type: ignore[no-untyped-def]
         record = {
             "estimate": {k: v.copy() for k, v in st.estimate.items()},
             "kinds": dict(st.kinds),
@@ -76,7 +76,7 @@ class Recording(SlidingWindowSmoother):
             "prior_free": st.prior_free,
             "held_out": set(st.held_out),
         }
-        out = super()._marginalize(st)
+        out = super()._marginalize(st, solved)
         record["marginalized"] = list(out)
         record["new_prior"] = st.prior
         record["new_prior_free"] = st.prior_free

@@ -18,14 +18,15 @@ Two points belong to a prior and are kept apart:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from swf_gtsam.factors.base import StateKind
-from swf_gtsam.geometry import global_D_local, wrap_angle
+from swf_gtsam.geometry import wrap_angle
+from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.linear_system import StateLayout
 
 __all__ = ["MarginalPrior", "schur_complement", "global_difference"]
@@ -53,7 +54,7 @@ def schur_complement(
     H_mr = H[np.ix_(drop, keep)]
     rhs = np.column_stack([H_mr, g[drop]])
     try:
-        sol = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H_mm), rhs)
+        sol = cholesky_solve(H_mm, rhs)
     except np.linalg.LinAlgError:
         sol = np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
     A_p = H[np.ix_(keep, keep)] - H_mr.T @ sol[:, :-1]
@@ -79,16 +80,37 @@ class MarginalPrior:
         """Tangent dimension of each state."""
         return [k.dim for k in self.kinds]
 
+    @functools.cached_property
+    def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_lin, heading entries, pose offsets, element -> (state, offset in state))``.
+
+        ``x_lin`` is the expansion point stacked over the states; the last entry is a pair of
+        arrays mapping every tangent entry to its state's position in :attr:`keys` and to its
+        offset within that state.
+        """
+        dims = np.array(self.dims, dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+        is_pose = np.array([k is StateKind.POSE for k in self.kinds], dtype=bool)
+        x_lin = (
+            np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])
+            if self.keys
+            else np.zeros(0)
+        )
+        state = np.repeat(np.arange(len(self.keys)), dims)
+        within = np.arange(int(dims.sum())) - np.repeat(offsets, dims)
+        return x_lin, offsets[is_pose] + 2, offsets[is_pose], np.stack([state, within])
+
+    def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
+        return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
+
     def delta(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """``x_hat - x_lin`` stacked over the prior's states (global error state)."""
         if not self.keys:
             return np.zeros(0)
-        return np.concatenate(
-            [
-                global_difference(estimate[k], self.expansion_point[k], kind)
-                for k, kind in zip(self.keys, self.kinds, strict=True)
-            ]
-        )
+        x_lin, headings, _, _ = self._flat
+        d = self._stacked(estimate) - x_lin
+        d[headings] = wrap_angle(d[headings])
+        return d
 
     def linearize(
         self, estimate: Mapping[int, np.ndarray], *, local: bool
@@ -119,21 +141,23 @@ class MarginalPrior:
         if not self.keys:
             return 0.0
         A, grad, cost = self.linearize(estimate, local=local)
-        cols = np.concatenate(
-            [np.arange(layout.columns(k).start, layout.columns(k).stop) for k in self.keys]
-        )
+        state, within = self._flat[3]
+        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))
+        cols = layout.offsets[nodes][state] + within
         H[np.ix_(cols, cols)] += A
         g[cols] += grad
         return cost
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""
-        dims = self.dims
-        n = int(sum(dims))
+        _, headings, pose_offsets, _ = self._flat
+        n = len(self._flat[0])
         T = np.eye(n)
-        offset = 0
-        for k, kind, d in zip(self.keys, self.kinds, dims, strict=True):
-            if kind is StateKind.POSE:
-                T[offset : offset + 3, offset : offset + 3] = global_D_local(estimate[k][2])
-            offset += d
+        if pose_offsets.size:
+            phi = self._stacked(estimate)[headings]
+            c, s_ = np.cos(phi), np.sin(phi)
+            T[pose_offsets, pose_offsets] = c
+            T[pose_offsets, pose_offsets + 1] = -s_
+            T[pose_offsets + 1, pose_offsets] = s_
+            T[pose_offsets + 1, pose_offsets + 1] = c
         return T

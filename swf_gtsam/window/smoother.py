@@ -27,11 +27,10 @@ import os
 import pathlib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
-import scipy.linalg
 
 from swf_gtsam.errors import (
     ConfigurationError,
@@ -50,6 +49,7 @@ from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from
 from swf_gtsam.factors.convert import from_gtsam
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.geometry import pose_retract
+from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.linear_system import (
     FactorGroup,
     GroupCache,
@@ -110,6 +110,14 @@ class UpdateResult:
     def getIntermediateSteps(self) -> int:  # noqa: N802
         """Linear solves, LM retries included."""
         return self.intermediate_steps
+
+
+class _Solved(NamedTuple):
+    """The window as :meth:`SlidingWindowSmoother._optimize` left it (same keys and factors)."""
+
+    layout: StateLayout
+    labels: np.ndarray | None
+    x_hat: np.ndarray
 
 
 @dataclass
@@ -239,9 +247,9 @@ class SlidingWindowSmoother:
         try:
             self._state = work
             self._insert(work, factors, values, stamps, remove)
-            result = self._optimize(work)
+            result, solved = self._optimize(work)
             _check_finite_state(work, "after the solve")
-            result.marginalized_keys = tuple(self._marginalize(work))
+            result.marginalized_keys = tuple(self._marginalize(work, solved))
             _check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
@@ -527,12 +535,13 @@ class SlidingWindowSmoother:
             error += st.prior.linearize(_states_of(st.prior, layout, x_hat), local=False)[2]
         return error
 
-    def _optimize(self, st: _State) -> UpdateResult:
+    def _optimize(self, st: _State) -> tuple[UpdateResult, _Solved | None]:
+        """Solve the window; also returns its layout, components and final ``(n, 3)`` estimate."""
         layout = self._solve_keys(st)
         factors = self._solve_factors(st)
         result = UpdateResult(nonlinear_variables=len(layout.keys))
         if not layout.keys:
-            return result
+            return result, None
         groups = group_factors(factors, layout, self._groups)
         labels = self._components(layout, factors)
         x_hat = layout.stack(st.estimate)
@@ -581,7 +590,7 @@ class SlidingWindowSmoother:
             st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
         st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
         result.error = error
-        return result
+        return result, _Solved(layout, labels, x_hat)
 
     def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
@@ -590,7 +599,7 @@ class SlidingWindowSmoother:
                 f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}"
             )
         try:
-            dx = _cholesky_solve(H, -g)
+            dx = cholesky_solve(H, -g)
         except (np.linalg.LinAlgError, ValueError) as exc:
             eig, vec = np.linalg.eigh(H)
             col = int(np.argmax(np.abs(vec[:, 0])))
@@ -666,7 +675,8 @@ class SlidingWindowSmoother:
                         leaving_points.append(k)
         return leaving_poses, leaving_points
 
-    def _marginalize(self, st: _State) -> list[int]:
+    def _marginalize(self, st: _State, solved: _Solved | None = None) -> list[int]:
+        """Fold the leaving states into the prior (``solved``: :meth:`_optimize`'s window)."""
         leaving_poses, leaving_points = self._leaving(st)
         x_m = leaving_poses + leaving_points
         if not x_m:
@@ -675,10 +685,12 @@ class SlidingWindowSmoother:
         dropped_slots = [s for s, f in st.factors.items() if any(k in drop for k in f.keys)]
         dropped = [st.factors[s] for s in dropped_slots]
         # Jacobian points of the policy over the whole active window at the final estimate
-        layout_all = self._solve_keys(st)
-        active_factors = self._solve_factors(st)
-        labels = self._components(layout_all, active_factors)
-        x_hat_all = layout_all.stack(st.estimate)
+        if solved is None:
+            layout_all = self._solve_keys(st)
+            labels = self._components(layout_all, self._solve_factors(st))
+            x_hat_all = layout_all.stack(st.estimate)
+        else:
+            layout_all, labels, x_hat_all = solved
         x_star_all = self._jacobian_points(st, layout_all, x_hat_all, labels)
         points = {
             k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
@@ -984,7 +996,7 @@ class SlidingWindowSmoother:
         if "covariance" not in self._cache:
             layout, H, _, _ = self._window_system(anchor=True)
             try:
-                cov = _cholesky_solve(H, np.eye(layout.size))
+                cov = cholesky_solve(H, np.eye(layout.size))
             except np.linalg.LinAlgError as exc:
                 raise SolverError("window Hessian is singular: covariance undefined") from exc
             self._cache["covariance"] = (layout, 0.5 * (cov + cov.T))
@@ -1061,29 +1073,6 @@ def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray
         values.insert(key, np.asarray(x, dtype=float))
 
 
-def _cholesky_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``scipy.linalg.cho_solve(scipy.linalg.cho_factor(H), rhs)`` by the same LAPACK calls.
-
-    ``dpotrf`` (upper) then ``dpotrs``, as ``cho_factor``/``cho_solve`` do (bitwise the same
-    result) without their wrappers' per-call overhead, which dominated on small windows.
-
-    Raises:
-        ValueError: ``H`` or ``rhs`` is not finite (as ``cho_factor``'s ``check_finite``).
-        numpy.linalg.LinAlgError: ``H`` is not positive definite.
-    """
-    if not (np.isfinite(H).all() and np.isfinite(rhs).all()):
-        raise ValueError("array must not contain infs or NaNs")
-    c, info = scipy.linalg.lapack.dpotrf(H, lower=False, clean=False)
-    if info > 0:
-        raise np.linalg.LinAlgError(f"{info}-th leading minor not positive definite")
-    if info < 0:
-        raise ValueError(f"illegal value in argument {-info} of dpotrf")
-    x, info = scipy.linalg.lapack.dpotrs(c, rhs, lower=False)
-    if info != 0:
-        raise ValueError(f"illegal value in argument {-info} of dpotrs")
-    return np.asarray(x)
-
-
 def _is_nonnegative_number(x: Any) -> bool:
     """A finite real number >= 0 (not a bool, not a params object)."""
     if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
@@ -1140,12 +1129,15 @@ def _check_factor(f: PlanarFactor) -> None:
 
 def _check_finite_state(st: _State, when: str) -> None:
     """Divergence guard: every estimate and the marginal prior are finite."""
-    for key, x in st.estimate.items():
-        if not np.all(np.isfinite(x)):
-            raise SolverError(f"estimate of key {key_name(key)} is not finite {when} (diverged)")
+    if st.estimate and not np.isfinite(np.concatenate(list(st.estimate.values()))).all():
+        for key, x in st.estimate.items():
+            if not np.all(np.isfinite(x)):
+                raise SolverError(
+                    f"estimate of key {key_name(key)} is not finite {when} (diverged)"
+                )
     for prior in (st.prior, st.prior_free):
         if prior is not None and not (
-            np.all(np.isfinite(prior.information)) and np.all(np.isfinite(prior.gradient))
+            np.isfinite(prior.information).all() and np.isfinite(prior.gradient).all()
         ):
             bad = next(
                 (k for k in prior.keys if not np.all(np.isfinite(prior.expansion_point[k]))),
