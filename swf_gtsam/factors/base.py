@@ -52,15 +52,19 @@ def planar_factor_of(factor: Any) -> PlanarFactor | None:
 
 
 class StateKind(str, Enum):
-    """The two kinds of planar SLAM state."""
+    """The two kinds of planar SLAM state.
+
+    ``dim`` is the tangent dimension: 3 for a pose ``[x, y, phi]``, 2 for a point (a plain
+    attribute: it is read in the window's inner loop).
+    """
 
     POSE = "pose"
     POINT = "point"
 
-    @property
-    def dim(self) -> int:
-        """Tangent dimension: 3 for a pose ``[x, y, phi]``, 2 for a point."""
-        return 3 if self is StateKind.POSE else 2
+    dim: int
+
+    def __init__(self, value: str) -> None:
+        self.dim = 3 if value == "pose" else 2
 
 
 def key_name(key: int) -> str:
