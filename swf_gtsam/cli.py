@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from swf_gtsam.errors import SwfError
 
@@ -77,7 +78,7 @@ def _longrun(args: argparse.Namespace) -> int:
         args.out,
         tuple(args.policies.split(",")),
         simulation=SimulationConfig(n_steps=args.steps),
-        window=WindowConfig(),
+        window=WindowConfig(solver=args.solver),
         jobs=args.jobs,
         progress=progress,
         start=args.start,
@@ -98,6 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="swf-gtsam", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
 
+    from swf_gtsam.experiments.runner import WindowConfig
+
+    solver_option: dict[str, Any] = {
+        "default": WindowConfig.solver,
+        "choices": ["gn", "lm"],
+        "help": f"window solver: gn (Gauss-Newton) or lm (default: {WindowConfig.solver})",
+    }
     sim = sub.add_parser("simulate", help="the paper's Monte Carlo study (Table I, Fig. 1)")
     sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (paper: 50)")
     sim.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
@@ -115,9 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"]
     )
-    sim.add_argument(
-        "--solver", default="gn", choices=["gn", "lm"], help="window solver (default: Gauss-Newton)"
-    )
+    sim.add_argument("--solver", **solver_option)
     sim.add_argument("--estimators", default="batch,std,pl,oc")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
@@ -143,6 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")
     lr.add_argument("--steps", type=int, default=1000, help="time steps per run")
     lr.add_argument("--policies", default="std,pl,oc")
+    lr.add_argument("--solver", **solver_option)
     lr.add_argument("--quiet", action="store_true")
     lr.set_defaults(func=_longrun)
     return parser

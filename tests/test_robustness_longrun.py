@@ -10,6 +10,7 @@ import pytest
 from swf_gtsam.cli import main
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.long_runs import run_many
+from swf_gtsam.experiments.runner import WindowConfig
 from swf_gtsam.simulation import SimulationConfig
 
 TINY = SimulationConfig(n_steps=12)
@@ -71,4 +72,12 @@ def test_longrun_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None
     )
     assert code == 0
     assert "std: 1 runs, 0 failures" in capsys.readouterr().out
+    config = json.loads((out / "config.json").read_text())
+    assert config["window"]["solver"] == WindowConfig().solver
+    # the other solver is another study: refused in the same directory, fine in a new one
+    other = "lm" if WindowConfig().solver == "gn" else "gn"
+    args = ["longrun", "--runs", "1", "--steps", "10", "--jobs", "1", "--policies", "std"]
+    assert main([*args, "--solver", other, "--out", str(out), "--quiet"]) == 1
+    assert main([*args, "--solver", other, "--out", str(tmp_path / "other"), "--quiet"]) == 0
+    assert json.loads((tmp_path / "other" / "config.json").read_text())["window"]["solver"] == other
     assert main(["longrun", "--runs", "1", "--policies", "fej", "--out", str(out)]) == 1
