@@ -82,6 +82,7 @@ def _longrun(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         progress=progress,
         start=args.start,
+        stop=args.stop,
     )
     print(args.out / "summary.json")
     for policy, entry in summary["policies"].items():
@@ -144,6 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
     lr.add_argument(
         "--start", type=int, default=0, help="first run of this process (split a study)"
+    )
+    lr.add_argument(
+        "--stop", type=int, default=None, help="one past the last run of this process"
     )
     lr.add_argument("--jobs", type=int, default=2, help="worker processes")
     lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")

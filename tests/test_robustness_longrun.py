@@ -47,9 +47,23 @@ def test_run_many_start_splits_a_study(tmp_path: Path) -> None:
     assert early["this_call"]["runs"] == 2
     assert run_many(3, 7, out, ("oc",), simulation=TINY)["this_call"]["runs"] == 0
     assert json.loads((out / "run_00002.json").read_text())["seed"] == 9
-    for bad in (-1, 3, 1.5):
+    for bad in (-1, 3, 1.5, "1", None, True):
         with pytest.raises(ConfigurationError, match="start"):
             run_many(3, 7, out, ("oc",), simulation=TINY, start=bad)  # type: ignore[arg-type]
+    for bad in (0, 4, 1.5, "2"):
+        with pytest.raises(ConfigurationError, match="stop"):
+            run_many(3, 7, out, ("oc",), simulation=TINY, stop=bad)  # type: ignore[arg-type]
+
+
+def test_run_many_stop_bounds_a_process(tmp_path: Path) -> None:
+    """``stop`` ends a process' range; the summary still counts the whole study."""
+    out = tmp_path / "halves"
+    first = run_many(4, 7, out, ("oc",), simulation=TINY, stop=2)
+    assert sorted(p.name for p in out.glob("run_*.json")) == ["run_00000.json", "run_00001.json"]
+    assert first["this_call"]["runs"] == 2 and first["runs_requested"] == 4
+    second = run_many(4, 7, out, ("oc",), simulation=TINY, start=2)
+    assert second["this_call"]["runs"] == 2 and second["runs_done"] == 4
+    assert not list(out.glob("*.tmp"))
 
 
 def test_longrun_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -43,6 +43,36 @@ def test_schur_complement_of_a_linear_gaussian_problem() -> None:
     np.testing.assert_allclose(dc, g[drop] @ x_m + 0.5 * x_m @ H[np.ix_(drop, drop)] @ x_m)
 
 
+def test_marginal_prior_linearization_in_both_charts() -> None:
+    """``linearize`` against a direct evaluation: gradient, cost, and the local-frame T."""
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(2)
+    keys, kinds = (10, 11, 12), (StateKind.POINT, StateKind.POSE, StateKind.POSE)
+    M = rng.normal(size=(8, 8))
+    A, b = M @ M.T + np.eye(8), rng.normal(size=8)
+    x_lin = {10: np.array([1.0, 2.0]), 11: np.array([0.5, -1.0, 3.1]), 12: np.zeros(3)}
+    prior = MarginalPrior(keys, kinds, A, b, x_lin, x_lin, constant=0.7)
+    est = {10: np.array([1.1, 1.9]), 11: np.array([0.4, -1.2, -3.1]), 12: np.array([0, 0, 0.2])}
+    dx = np.concatenate([est[10] - x_lin[10], est[11] - x_lin[11], est[12] - x_lin[12]])
+    dx[4] = wrap_angle(dx[4])  # 3.1 -> -3.1 is a turn of 0.083, not 6.2
+    assert abs(dx[4] - (2 * np.pi - 6.2)) < 1e-12
+    A_g, grad_g, cost = prior.linearize(est, local=False)
+    assert np.array_equal(A_g, A)
+    np.testing.assert_allclose(grad_g, b + A @ dx, rtol=0, atol=1e-12)
+    assert abs(cost - (0.7 + b @ dx + 0.5 * dx @ A @ dx)) < 1e-12
+    T = np.eye(8)
+    for off, key in ((2, 11), (5, 12)):
+        c, s_ = np.cos(est[key][2]), np.sin(est[key][2])
+        T[off : off + 2, off : off + 2] = [[c, -s_], [s_, c]]
+    A_l, grad_l, _ = prior.linearize(est, local=True)
+    np.testing.assert_allclose(A_l, T.T @ A @ T, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(grad_l, T.T @ (b + A @ dx), rtol=0, atol=1e-12)
+    empty = MarginalPrior((), (), np.zeros((0, 0)), np.zeros(0), {}, {}, constant=1.5)
+    A_e, grad_e, cost_e = empty.linearize({}, local=True)
+    assert A_e.shape == (0, 0) and grad_e.shape == (0,) and cost_e == 1.5
+
+
 def test_schur_complement_semidefinite_dropped_block() -> None:
     """A direction no dropped term constrains: pseudo-inverse, still exact on the range."""
     rng = np.random.default_rng(2)

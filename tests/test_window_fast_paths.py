@@ -95,3 +95,31 @@ def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
     H_again, _, _ = accumulate_sparse(groups, layout, 2 * x, 2 * x, local=True, pattern=pattern)
     H_fresh, _, _ = accumulate_sparse(groups, layout, 2 * x, 2 * x, local=True)
     assert np.array_equal(H_again.toarray(), H_fresh.toarray())
+
+
+def test_accumulate_subsets_is_bitwise_accumulate_of_each_subset() -> None:
+    """The fold linearizes the dropped factors once for both priors: no change in any bit."""
+    from swf_gtsam.factors import BearingFactor, OdometryFactor, PriorFactor
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import accumulate_subsets
+
+    rng = np.random.default_rng(4)
+    keys = list(range(9))
+    kinds = tuple(StateKind.POSE if k < 5 else StateKind.POINT for k in keys)
+    layout = StateLayout(tuple(keys), kinds)
+    factors = [PriorFactor(0, [0.0, 0.0, 0.1], [1e-3] * 3)]
+    factors += [OdometryFactor(k, k + 1, [1.0, 0.1, 0.2], np.diag([0.1, 0.2, 0.01]))
+                for k in range(4)]
+    factors += [BearingFactor(k, 5 + k % 4, [0.3 * k], [0.2]) for k in range(5)]
+    groups = group_factors(factors, layout)
+    x_hat = rng.normal(size=(len(keys), 3))
+    x_star = x_hat + 0.05 * rng.normal(size=x_hat.shape)
+    n = len(groups)
+    masks = [[True] * n, [g.cls is not PriorFactor for g in groups], [False] * n]
+    out = accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+    for mask, (H, g, e) in zip(masks, out, strict=True):
+        subset = [grp for grp, keep in zip(groups, mask, strict=True) if keep]
+        H_ref, g_ref, e_ref = accumulate(subset, layout, x_hat, x_star, local=False)
+        assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref) and e == e_ref
+    assert not np.array_equal(out[0][0], out[1][0])  # the anchor is in one subset only
+    assert not out[2][0].any() and out[2][2] == 0.0

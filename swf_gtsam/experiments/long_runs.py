@@ -105,6 +105,10 @@ def run_one(
     return out
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int | np.integer) and not isinstance(x, bool)
+
+
 def _run_path(out_dir: Path, run: int) -> Path:
     return out_dir / f"run_{run:05d}.json"
 
@@ -121,7 +125,8 @@ def _done(out_dir: Path, run: int) -> bool:
 
 
 def _write_json(path: Path, content: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+    # a name of this process' own: processes sharing the directory never write the same file
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(content, indent=1, allow_nan=False))
     os.replace(tmp, path)
 
@@ -130,6 +135,8 @@ def _task(
     args: tuple[int, int, tuple[str, ...], SimulationConfig, WindowConfig, float, str],
 ) -> int:
     run, seed, policies, sim, window, threshold, out_dir = args
+    if _done(Path(out_dir), run):  # finished by another process since the list was made
+        return run
     result = run_one(run, seed, policies, sim, window, threshold)
     _write_json(_run_path(Path(out_dir), run), _json_safe(result))
     return run
@@ -157,11 +164,13 @@ def run_many(
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
     start: int = 0,
+    stop: int | None = None,
 ) -> dict[str, Any]:
-    """Run runs ``start .. n_runs-1`` that are not done yet; returns (and writes) the summary.
+    """Run runs ``start .. stop-1`` that are not done yet; returns (and writes) the summary.
 
-    Several calls with disjoint ``start`` ranges may fill one directory at the same time (e.g.
-    ``--start 500`` in a second process); the summary always counts runs ``0 .. n_runs-1``.
+    Several processes may fill one directory at the same time with disjoint ranges (e.g.
+    ``--stop 500`` in one, ``--start 500`` in another); the summary always counts the runs
+    ``0 .. n_runs-1`` found in the directory, so the last process to finish writes the whole.
 
     Args:
         n_runs: total runs of the study (already finished ones are skipped).
@@ -174,17 +183,21 @@ def run_many(
         jobs: worker processes (BLAS pinned to one thread each).
         progress: called with ``(finished this call, to do this call)`` after each run.
         start: first run of this call.
+        stop: one past the last run of this call (default: ``n_runs``).
 
     Raises:
         ConfigurationError: bad arguments, or ``out_dir`` holds a study with another
             configuration.
     """
-    if int(n_runs) != n_runs or n_runs < 1:
+    if not _is_int(n_runs) or n_runs < 1:
         raise ConfigurationError(f"n_runs must be an integer >= 1, got {n_runs!r}")
     if jobs < 1:
         raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
-    if int(start) != start or not 0 <= start < n_runs:
+    stop = n_runs if stop is None else stop
+    if not _is_int(start) or not 0 <= start < n_runs:
         raise ConfigurationError(f"start must be an integer in [0, {n_runs}), got {start!r}")
+    if not _is_int(stop) or not start < stop <= n_runs:
+        raise ConfigurationError(f"stop must be an integer in ({start}, {n_runs}], got {stop!r}")
     bad = [p for p in policies if p not in POLICIES]
     if bad or not policies:
         raise ConfigurationError(f"unknown policies {bad}; choose from {list(POLICIES)}")
@@ -205,7 +218,7 @@ def run_many(
             )
     else:
         _write_json(config_path, config)
-    todo = [i for i in range(int(start), int(n_runs)) if not _done(out, i)]
+    todo = [i for i in range(int(start), int(stop)) if not _done(out, i)]
     tasks = [
         (i, int(seed), tuple(policies), sim, window, float(divergence_threshold), str(out))
         for i in todo
@@ -220,7 +233,7 @@ def run_many(
     summary = summarize(out, n_runs, policies)
     summary["this_call"] = {
         "runs": finished,
-        "skipped": int(n_runs) - int(start) - len(todo),
+        "skipped": int(stop) - int(start) - len(todo),
         "wall_time_s": elapsed,
         "jobs": jobs,
         "runs_per_hour": 3600.0 * finished / elapsed if finished and elapsed > 0 else None,

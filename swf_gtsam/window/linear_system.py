@@ -30,6 +30,7 @@ __all__ = [
     "whitened_errors",
     "accumulate",
     "accumulate_sparse",
+    "accumulate_subsets",
     "SparsePattern",
 ]
 
@@ -304,6 +305,60 @@ def evaluate_whitened(
     return e, jw, errors
 
 
+@dataclass
+class _Blocks:
+    """One group's scatter indices and values of ``g`` and ``H``, and its error."""
+
+    g_idx: list[np.ndarray]
+    g_val: list[np.ndarray]
+    h_idx: list[np.ndarray]
+    h_val: list[np.ndarray]
+    error: float
+
+
+def _group_blocks(
+    group: FactorGroup, layout: StateLayout, x_hat: np.ndarray, x_star: np.ndarray, local: bool
+) -> _Blocks:
+    """The per-factor ``J_a^T e`` and ``J_a^T J_b`` of one group, in its scatter order.
+
+    The values of block ``(a, b)`` follow the group's :meth:`FactorGroup.scatter` indices.
+    """
+    e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
+    gi, hi = group.scatter(layout)
+    g_val: list[np.ndarray] = []
+    h_val: list[np.ndarray] = []
+    for a, ja in enumerate(jw):
+        g_val.append(np.matmul(e[:, None, :], ja).ravel())
+        ja_t = np.swapaxes(ja, 1, 2)
+        for b in range(a, len(jw)):
+            block = np.matmul(ja_t, jw[b])
+            h_val.append(block.ravel())
+            if b != a:
+                h_val.append(np.swapaxes(block, 1, 2).ravel())
+    return _Blocks(list(gi), g_val, list(hi), h_val, float(errors.sum()))
+
+
+def _summed(
+    blocks: Sequence[_Blocks], n: int
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], float]:
+    """Dense ``g``, the flat ``H`` indices and values, and the error of groups' blocks."""
+    error = 0.0
+    g_idx: list[np.ndarray] = []
+    g_val: list[np.ndarray] = []
+    h_idx: list[np.ndarray] = []
+    h_val: list[np.ndarray] = []
+    for b in blocks:
+        error += b.error
+        g_idx += b.g_idx
+        g_val += b.g_val
+        h_idx += b.h_idx
+        h_val += b.h_val
+    if not g_idx:
+        return np.zeros(n), [], [], error
+    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
+    return g, h_idx, h_val, error
+
+
 def _scattered_blocks(
     groups: Sequence[FactorGroup],
     layout: StateLayout,
@@ -311,35 +366,40 @@ def _scattered_blocks(
     x_star: np.ndarray,
     local: bool,
 ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], float]:
-    """``g`` (dense), the flat ``H`` indices and values per block, and the total error.
+    """``g`` (dense), the flat ``H`` indices and values per block, and the total error."""
+    blocks = [_group_blocks(group, layout, x_hat, x_star, local) for group in groups]
+    return _summed(blocks, layout.size)
 
-    The values of block ``(a, b)`` of a group are ``J_a^T J_b`` per factor, in the order of the
-    group's :meth:`FactorGroup.scatter` indices.
+
+def _dense(
+    g: np.ndarray, h_idx: list[np.ndarray], h_val: list[np.ndarray], error: float, n: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    if not h_idx:
+        return np.zeros((n, n)), g, error
+    H = np.bincount(np.concatenate(h_idx), np.concatenate(h_val), minlength=n * n)
+    return H.reshape(n, n), g, error
+
+
+def accumulate_subsets(
+    groups: Sequence[FactorGroup],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    subsets: Sequence[Sequence[bool]],
+    *,
+    local: bool,
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """:func:`accumulate` of several subsets of the groups, each group evaluated once.
+
+    ``subsets[i][j]`` says whether group ``j`` is in subset ``i``. Each result is bitwise what
+    :func:`accumulate` gives for that subset's groups (same values, same summation order).
     """
+    blocks = [_group_blocks(group, layout, x_hat, x_star, local) for group in groups]
     n = layout.size
-    error = 0.0
-    g_idx: list[np.ndarray] = []
-    g_val: list[np.ndarray] = []
-    h_idx: list[np.ndarray] = []
-    h_val: list[np.ndarray] = []
-    for group in groups:
-        e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-        error += float(errors.sum())
-        gi, hi = group.scatter(layout)
-        g_idx += gi
-        h_idx += hi
-        for a, ja in enumerate(jw):
-            g_val.append(np.matmul(e[:, None, :], ja).ravel())
-            ja_t = np.swapaxes(ja, 1, 2)
-            for b in range(a, len(jw)):
-                block = np.matmul(ja_t, jw[b])
-                h_val.append(block.ravel())
-                if b != a:
-                    h_val.append(np.swapaxes(block, 1, 2).ravel())
-    if not g_idx:
-        return np.zeros(n), [], [], error
-    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
-    return g, h_idx, h_val, error
+    return [
+        _dense(*_summed([b for b, keep in zip(blocks, mask, strict=True) if keep], n), n)
+        for mask in subsets
+    ]
 
 
 def accumulate(
@@ -363,11 +423,7 @@ def accumulate(
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
     n = layout.size
-    g, h_idx, h_val, error = _scattered_blocks(groups, layout, x_hat, x_star, local)
-    if not h_idx:
-        return np.zeros((n, n)), g, error
-    H = np.bincount(np.concatenate(h_idx), np.concatenate(h_val), minlength=n * n)
-    return H.reshape(n, n), g, error
+    return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
 
 
 class SparsePattern:

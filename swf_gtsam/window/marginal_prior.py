@@ -89,7 +89,7 @@ class MarginalPrior:
         offset within that state.
         """
         dims = np.array(self.dims, dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+        offsets = np.concatenate([[0], np.cumsum(dims)])[:-1].astype(np.int64)
         is_pose = np.array([k is StateKind.POSE for k in self.kinds], dtype=bool)
         x_lin = (
             np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])

@@ -55,6 +55,7 @@ from swf_gtsam.window.linear_system import (
     GroupCache,
     StateLayout,
     accumulate,
+    accumulate_subsets,
     group_factors,
     whitened_errors,
 )
@@ -722,57 +723,48 @@ class SlidingWindowSmoother:
     ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
         """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
-        Both are Schur complements of ``x_m`` over the same dropped factors; the factors other
-        than ``PriorFactor`` s are linearized once and shared when both priors have the same
-        states (the usual case), else each prior is folded on its own.
+        Both are Schur complements of ``x_m`` over the same dropped factors. When both priors
+        have the same states (the usual case) every dropped factor is linearized once and each
+        prior sums its own subset (bitwise what two separate folds give).
         """
-        anchors = [f for f in dropped if isinstance(f, PriorFactor)]
         others = [f for f in dropped if not isinstance(f, PriorFactor)]
         keys_with = _fold_keys(dropped, st.prior, x_m)
         keys_free = _fold_keys(others, st.prior_free, x_m)
-        if keys_with != keys_free:
-            return (
-                self._fold(st, keys_with, [(dropped, st.prior)], points)[0],
-                self._fold(st, keys_free, [(others, st.prior_free)], points)[0],
+        if keys_with == keys_free:
+            anchored, free = self._fold(
+                st, keys_with, dropped, points, [(None, st.prior), (PriorFactor, st.prior_free)]
             )
-        return self._fold(
-            st, keys_with, [(others, None), (anchors, st.prior), ([], st.prior_free)], points
+            return anchored, free
+        return (
+            self._fold(st, keys_with, dropped, points, [(None, st.prior)])[0],
+            self._fold(st, keys_free, others, points, [(None, st.prior_free)])[0],
         )
 
     def _fold(
         self,
         st: _State,
         keys: tuple[tuple[int, ...], tuple[int, ...]],
-        terms: Sequence[tuple[Sequence[PlanarFactor], MarginalPrior | None]],
+        dropped: Sequence[PlanarFactor],
         points: Mapping[int, np.ndarray],
-    ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
+        outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
+    ) -> list[MarginalPrior]:
         """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
-        ``terms``: with one entry ``(factors, old_prior)``, that system is folded; with three,
-        ``(shared, None), (extra, old_a), ([], old_b)``, the shared factors are linearized once
-        and the priors ``shared + extra + old_a`` and ``shared + old_b`` are returned.
-        Prior estimates of kept states come from the anchored chain (``st.prior``) if it has
-        them, else from the current estimate.
+        One prior per ``(excluded factor type, old prior)`` of ``outputs``: the dropped factors
+        (less those of the excluded type) and the old prior, linearized with residuals at the
+        estimate and Jacobians at ``points``. Prior estimates of kept states come from the
+        anchored chain (``st.prior``) if it has them, else from the current estimate.
         """
         x_m_here, x_r = keys
         layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
         x_hat = layout.stack(st.estimate)
         x_star = layout.stack(points)
-
-        def linearized(factors: Sequence[PlanarFactor]) -> tuple[np.ndarray, np.ndarray, float]:
-            if not factors:
-                return np.zeros((layout.size, layout.size)), np.zeros(layout.size), 0.0
-            return accumulate(group_factors(list(factors), layout), layout, x_hat, x_star,
-                              local=False)
-
-        H0, g0, e0 = linearized(terms[0][0])
-        systems = []
-        if len(terms) == 1:
-            systems.append((H0, g0, e0, terms[0][1]))
-        else:
-            H1, g1, e1 = linearized(terms[1][0])
-            systems.append((H0 + H1, g0 + g1, e0 + e1, terms[1][1]))
-            systems.append((H0.copy(), g0.copy(), e0, terms[2][1]))
+        groups = group_factors(list(dropped), layout)
+        masks = [
+            [excluded is None or not issubclass(g.cls, excluded) for g in groups]
+            for excluded, _ in outputs
+        ]
+        systems = accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
         n_m = int(sum(layout.dims[: len(x_m_here)]))
         prior_estimates = {}
         for k in x_r:
@@ -780,8 +772,8 @@ class SlidingWindowSmoother:
                 prior_estimates[k] = st.prior.prior_estimates[k]
             else:
                 prior_estimates[k] = st.estimate[k].copy()
-        out: list[MarginalPrior | None] = []
-        for H, g, error, old in systems:
+        out = []
+        for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
             if old is not None:
                 error += old.add_to(H, g, layout, st.estimate, local=False)
             A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
@@ -796,7 +788,7 @@ class SlidingWindowSmoother:
                     constant=error + dc,
                 )
             )
-        return out[0], out[1] if len(out) > 1 else None
+        return out
 
     # ------------------------------------------------------------------ estimates
 
