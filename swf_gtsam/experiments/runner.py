@@ -63,10 +63,12 @@ class WindowConfig:
         max_landmarks: active landmarks at most (paper: 10).
         min_old_landmarks: old landmarks that stay when landmarks must go (paper: 2).
         old_landmark_rule: ``"with_prior"`` (default) or ``"earliest"``.
-        iterations: Gauss-Newton iterations per step at most.
+        iterations: solver iterations per step at most.
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
-        solver: ``"gn"`` (Gauss-Newton, the design page's choice) or ``"lm"``
-            (Levenberg-Marquardt: a step is kept only if it lowers the error).
+        solver: ``"lm"`` (Levenberg-Marquardt, the default: a step is kept only if it lowers
+            the error) or ``"gn"`` (Gauss-Newton, the design page's and the paper's choice).
+            With Gauss-Newton the PL/OC windows stopped at the iteration cap in 16% of the steps
+            (LM: 4%) and their NEES means were several times larger; see the README.
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
     """
@@ -77,7 +79,7 @@ class WindowConfig:
     old_landmark_rule: str = "with_prior"
     iterations: int = 10
     max_step: float | None = 1.0
-    solver: str = "gn"
+    solver: str = "lm"
     batch_every: int = 25
     batch_iterations: int = 20
 
