@@ -23,7 +23,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--policy", default="oc", choices=["std", "pl", "oc"])
-    parser.add_argument("--solver", default="gn", choices=["gn", "lm"])
+    parser.add_argument("--solver", default=WindowConfig.solver, choices=["gn", "lm"])
     parser.add_argument("--iterations", type=int, default=10)
     parser.add_argument("--steps", type=int, default=1000)
     args = parser.parse_args()
