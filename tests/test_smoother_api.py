@@ -248,3 +248,42 @@ def test_small_problem_without_marginalization_matches_gtsam() -> None:
     res = gtsam.LevenbergMarquardtOptimizer(graph, init).optimize()
     for k in values:
         assert smoother.calculateEstimatePose2(k).equals(res.atPose2(k), 1e-6)
+
+
+@pytest.mark.parametrize(("excess", "solves"), [(1e-9, 1), (0.5, 11)])
+def test_lm_lambda_search_stops_as_gtsams(
+    monkeypatch: pytest.MonkeyPatch, excess: float, solves: int
+) -> None:
+    """A rejected LM step ends the lambda search if it changes the error by < relTol * error.
+
+    Every trial error is made ``(1 + excess)`` times the current one: a tiny excess stops after
+    one solve (GTSAM's rule); a large one raises lambda from 1e-5 by 10x up to its bound 1e5,
+    i.e. 11 solves. Either way the estimate stays where it was.
+    """
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-6)
+    smoother = SlidingWindowSmoother(10.0, params, max_poses=50)
+    steps = _landmark_problem(4)
+    for graph, values, stamps in steps[:-1]:
+        smoother.update(graph, values, stamps)
+    before = {k: smoother.calculateEstimateVector(k) for k in smoother.active_keys()}
+    import swf_gtsam.window.smoother as smoother_module
+
+    cls = smoother_module.SlidingWindowSmoother
+    real_system = cls._system
+
+    def system_at(self: SlidingWindowSmoother, *args: object, **kwargs: object) -> object:
+        H, g, error, x_star = real_system(self, *args, **kwargs)  # type: ignore[arg-type]
+        self._test_error = error  # type: ignore[attr-defined]
+        return H, g, error, x_star
+
+    def worse(self: SlidingWindowSmoother, *args: object) -> float:
+        return float(self._test_error) * (1.0 + excess)  # type: ignore[attr-defined]
+
+    monkeypatch.setattr(cls, "_system", system_at)
+    monkeypatch.setattr(cls, "_error_at", worse)
+    graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {X(2): 2.0}
+    result = smoother.update(graph, values, stamps)
+    assert result.getIterations() == 1 and result.getIntermediateSteps() == solves
+    for k, x in before.items():
+        assert np.array_equal(smoother.calculateEstimateVector(k), x)

@@ -569,6 +569,10 @@ class SlidingWindowSmoother:
                     )
                 if not is_lm or new_error <= error or lam >= lam_max:
                     break
+                if abs(error - new_error) < rel_tol * error:
+                    # as GTSAM's LevenbergMarquardtOptimizer: a rejected step that changes the
+                    # error by less than relativeErrorTol * error ends the lambda search
+                    break
                 lam *= lam_factor
             if is_lm and new_error > error:
                 break
