@@ -167,7 +167,9 @@ class SlidingWindowSmoother:
     Args:
         lag: time window (GTSAM's rule: states older than newest timestamp - lag leave).
         params: ``gtsam.GaussNewtonParams`` or ``gtsam.LevenbergMarquardtParams``; iteration
-            limit and tolerances are taken from it. Default: Gauss-Newton, 100 iterations.
+            limit and tolerances are taken from it. Default: ``LevenbergMarquardtParams()``,
+            as ``gtsam.BatchFixedLagSmoother``. With LM the undamped window is still checked
+            once per update, so a state that nothing constrains raises ``SolverError``.
         max_poses: count window (the paper): keep the newest ``max_poses`` poses.
         max_landmarks: keep at most this many active landmarks (least recently seen leave).
         min_old_landmarks: old landmarks that stay when landmarks must go (section 8).
@@ -206,7 +208,7 @@ class SlidingWindowSmoother:
         if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
             raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
         if params is None:
-            params = gtsam.GaussNewtonParams()
+            params = gtsam.LevenbergMarquardtParams()
         if not isinstance(params, gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams):
             raise ConfigurationError(
                 f"params must be GaussNewtonParams or LevenbergMarquardtParams, got "
@@ -555,6 +557,10 @@ class SlidingWindowSmoother:
         lam_factor = float(lm.getlambdaFactor()) if is_lm else 1.0
         lam_max = float(lm.getlambdaUpperBound()) if is_lm else 0.0
         H, g, error, _ = self._system(st, layout, groups, labels, x_hat)
+        if is_lm:
+            # LM's damping would hide a state that nothing constrains: the undamped window
+            # must be positive definite, as Gauss-Newton's first step requires
+            self._solve_step(layout, H, g)
         dx = np.zeros(layout.size)
         for it in range(max_iter):
             result.iterations += 1
