@@ -545,7 +545,7 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
         )
     for name in ("std", "pl", "oc"):
         out.append(
-            (f"{name} last10 / first10 per GN iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
+            (f"{name} last10 / first10 per solver iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
              _ratio(get(name, "last10_median_s_per_iteration"),
                     get(name, "first10_median_s_per_iteration")), "(cost per iteration)")
         )
