@@ -309,7 +309,7 @@ def run_gtsam_robust(stream: Stream, name: str, config: WindowConfig) -> dict[st
 def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any]:
     """Our smoother through the runner (update times as the runner records them).
 
-    Also records the Gauss-Newton iterations of every update (by wrapping ``update`` in this
+    Also records the solver iterations of every update (by wrapping ``update`` in this
     benchmark process), so that a growing step time can be told from a growing iteration count.
     """
     from swf_gtsam.window.smoother import SlidingWindowSmoother

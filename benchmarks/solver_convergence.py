@@ -20,30 +20,12 @@ import time
 from typing import Any
 
 import numpy as np
+from bench_isam2 import run_ours  # this folder's benchmark: iterations counted per update
 
-from swf_gtsam.experiments.runner import WindowConfig, run_smoother
+from swf_gtsam.experiments.runner import WindowConfig
 from swf_gtsam.simulation import SimulationConfig, simulate
-from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 DIVERGED_M = 15.0
-
-
-def counted_run(stream: Any, policy: str, config: WindowConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Iterations per update and the latest-pose estimates of one run."""
-    iterations: list[int] = []
-    plain = SlidingWindowSmoother.update
-
-    def counted(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
-        result = plain(self, *args, **kwargs)
-        iterations.append(result.iterations)
-        return result
-
-    SlidingWindowSmoother.update = counted  # type: ignore[method-assign]
-    try:
-        record = run_smoother(stream, policy, config)
-    finally:
-        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
-    return np.asarray(iterations), record.pose_estimates
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         for solver in ("gn", "lm"):
             config = WindowConfig(solver=solver)
             for policy in policies:
-                its, est = counted_run(stream, policy, config)
+                out = run_ours(stream, policy, config)
+                its, est = out["iterations"].astype(int), out["latest"]
                 err = np.linalg.norm(est[:, :2] - truth[:, :2], axis=1)
                 capped = its >= config.iterations
                 late = np.arange(len(its)) >= 0.8 * len(its)

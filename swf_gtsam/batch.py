@@ -99,10 +99,7 @@ class BatchMap:
         it = 0
         for it in range(1, self.max_iterations + 1):  # noqa: B007
             H, g = self._system(x)
-            try:
-                dx = _factorize(H).solve(-g)
-            except RuntimeError as exc:
-                raise SolverError(f"batch system is singular: {exc}") from exc
+            dx = _factorize(H).solve(-g)
             if not np.all(np.isfinite(dx)):
                 raise SolverError("batch step is not finite")
             worst = float(np.max(np.abs(dx))) if dx.size else 0.0
@@ -120,10 +117,7 @@ class BatchMap:
         """Marginal covariance blocks of ``keys`` at the current estimate (local tangent space)."""
         layout, _, _ = self._layout_groups()
         if self._factor is None:
-            try:
-                self._factor = _factorize(self._system(layout.stack(self.estimate))[0])
-            except RuntimeError as exc:
-                raise SolverError(f"batch system is singular: {exc}") from exc
+            self._factor = _factorize(self._system(layout.stack(self.estimate))[0])
         out = {}
         for key in keys:
             cols = layout.columns(key)
@@ -140,11 +134,15 @@ def _factorize(H: scipy.sparse.csc_matrix) -> scipy.sparse.linalg.SuperLU:
 
     Minimum-degree ordering on ``H + H^T`` and no pivoting (diagonal pivots of an SPD matrix
     are positive): about 4x faster than SuperLU's default COLAMD with partial pivoting on a
-    1000-step run, and as accurate (residual 3e-7 against 1e-6).
+    1000-step run, and as accurate (residual 3e-7 against 1e-6). A singular ``H`` raises
+    ``SolverError``.
     """
-    return scipy.sparse.linalg.splu(
-        H,
-        permc_spec="MMD_AT_PLUS_A",
-        diag_pivot_thresh=0.0,
-        options={"SymmetricMode": True},
-    )
+    try:
+        return scipy.sparse.linalg.splu(
+            H,
+            permc_spec="MMD_AT_PLUS_A",
+            diag_pivot_thresh=0.0,
+            options={"SymmetricMode": True},
+        )
+    except RuntimeError as exc:
+        raise SolverError(f"batch system is singular: {exc}") from exc

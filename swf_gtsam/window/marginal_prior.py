@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swf_gtsam.factors.base import StateKind
-from swf_gtsam.geometry import wrap_angle
+from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.linear_system import StateLayout
 
@@ -81,12 +81,12 @@ class MarginalPrior:
         return [k.dim for k in self.kinds]
 
     @functools.cached_property
-    def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(x_lin, heading entries, pose offsets, element -> (state, offset in state))``.
+    def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x_lin, pose offsets, element -> (state, offset in state))``.
 
-        ``x_lin`` is the expansion point stacked over the states; the last entry is a pair of
-        arrays mapping every tangent entry to its state's position in :attr:`keys` and to its
-        offset within that state.
+        ``x_lin`` is the expansion point stacked over the states (a pose's heading sits at its
+        offset + 2); the last entry is a pair of arrays mapping every tangent entry to its
+        state's position in :attr:`keys` and to its offset within that state.
         """
         dims = np.array(self.dims, dtype=np.int64)
         offsets = np.concatenate([[0], np.cumsum(dims)])[:-1].astype(np.int64)
@@ -98,7 +98,7 @@ class MarginalPrior:
         )
         state = np.repeat(np.arange(len(self.keys)), dims)
         within = np.arange(int(dims.sum())) - np.repeat(offsets, dims)
-        return x_lin, offsets[is_pose] + 2, offsets[is_pose], np.stack([state, within])
+        return x_lin, offsets[is_pose], np.stack([state, within])
 
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
@@ -107,7 +107,8 @@ class MarginalPrior:
         """``x_hat - x_lin`` stacked over the prior's states (global error state)."""
         if not self.keys:
             return np.zeros(0)
-        x_lin, headings, _, _ = self._flat
+        x_lin, pose_offsets, _ = self._flat
+        headings = pose_offsets + 2
         d = self._stacked(estimate) - x_lin
         d[headings] = wrap_angle(d[headings])
         return d
@@ -141,7 +142,7 @@ class MarginalPrior:
         if not self.keys:
             return 0.0
         A, grad, cost = self.linearize(estimate, local=local)
-        state, within = self._flat[3]
+        state, within = self._flat[2]
         nodes = layout.nodes(np.array(self.keys, dtype=np.int64))
         cols = layout.offsets[nodes][state] + within
         H[np.ix_(cols, cols)] += A
@@ -150,14 +151,11 @@ class MarginalPrior:
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""
-        _, headings, pose_offsets, _ = self._flat
-        n = len(self._flat[0])
-        T = np.eye(n)
+        x_lin, pose_offsets, _ = self._flat
+        T = np.eye(len(x_lin))
         if pose_offsets.size:
-            phi = self._stacked(estimate)[headings]
-            c, s_ = np.cos(phi), np.sin(phi)
-            T[pose_offsets, pose_offsets] = c
-            T[pose_offsets, pose_offsets + 1] = -s_
-            T[pose_offsets + 1, pose_offsets] = s_
-            T[pose_offsets + 1, pose_offsets + 1] = c
+            # the C(phi) blocks of geometry.global_D_local, written at every pose's offset
+            cols = pose_offsets[:, None, None] + np.arange(2)  # (N, 1, 2): o + j
+            rows = np.swapaxes(cols, 1, 2)  # (N, 2, 1): o + i
+            T[rows, cols] = rotation(self._stacked(estimate)[pose_offsets + 2])
         return T
