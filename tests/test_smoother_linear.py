@@ -207,7 +207,9 @@ def reorder(prior: MarginalPrior, keys: list[int]) -> tuple[np.ndarray, np.ndarr
 @pytest.mark.parametrize("policy", POLICIES)
 def test_marginal_prior_equals_dense_schur_complement(policy: str) -> None:
     stream = small_stream(45, seed=3)
-    smoother = Recording(linearization=policy, max_poses=20, max_landmarks=10)
+    smoother = Recording(
+        linearization=policy, max_poses=20, max_landmarks=10, anchor_free_prior=True
+    )
     Driver(stream, smoother).run()
     assert len(smoother.records) >= 15
     # the generic multiplier solve of the reference is cubic: every third window for OC

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from _streams import Driver, make_smoother, small_stream
 
+from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import MeasurementFactor, OdometryFactor
 from swf_gtsam.window import SlidingWindowSmoother
 from swf_gtsam.window.policies import Linearization
@@ -35,8 +36,10 @@ def gap(spectrum: np.ndarray, n: int) -> float:
 def lockstep() -> dict[str, list[tuple[int, np.ndarray, int]]]:
     """std / pl / oc / batch on the same simulated stream; spectra at every 5th step."""
     stream = small_stream(100, seed=11)
-    drivers = {p: Driver(stream, make_smoother(p)) for p in ("std", "pl", "oc")}
-    drivers["batch"] = Driver(stream, SlidingWindowSmoother(max_poses=10**6, linearization="std"))
+    drivers = {
+        p: Driver(stream, make_smoother(p, anchor_free_prior=True)) for p in ("std", "pl", "oc")
+    }
+    drivers["batch"] = Driver(stream, SlidingWindowSmoother(max_poses=10**6, linearization="std", anchor_free_prior=True))
     out: dict[str, list[tuple[int, np.ndarray, int]]] = {p: [] for p in drivers}
     n_marg = 0
     for step in stream.steps:
@@ -76,7 +79,7 @@ def test_nullspace_dimension(lockstep: dict, policy: str, expected: int) -> None
 
 def test_nullspace_dimension_api_matches(lockstep: dict) -> None:
     stream = small_stream(30, seed=2)
-    d = Driver(stream, make_smoother("oc"))
+    d = Driver(stream, make_smoother("oc", anchor_free_prior=True))
     d.run()
     assert d.smoother.nullspace_dimension(ZERO) == 3
     H, keys = d.smoother.window_hessian(anchor=False)
@@ -121,7 +124,7 @@ def test_oc_vs_pl_jacobians(offset: tuple[float, float]) -> None:
     current heading (OC) or the frozen prior heading (PL): they differ by that rotation. With a
     sensor offset the measurement Jacobians depend on the heading too. Nullspace 3 for both."""
     stream = small_stream(70, seed=5, sensor_offset=offset)
-    d = Driver(stream, make_smoother("oc"))
+    d = Driver(stream, make_smoother("oc", anchor_free_prior=True))
     worst = {"measurement": 0.0, "odometry": 0.0}
     for step in stream.steps:
         d.step(step)
@@ -138,3 +141,29 @@ def test_oc_vs_pl_jacobians(offset: tuple[float, float]) -> None:
         assert worst["measurement"] > 1e-9
     assert worst["odometry"] > 1e-9  # the frozen headings
     assert worst["odometry"] < 0.5
+
+
+@pytest.mark.parametrize("policy", ["std", "oc"])
+def test_anchor_free_prior_is_optional_and_changes_nothing(policy: str, tmp_path) -> None:
+    """Off (the default) only the anchored chain is kept; estimates and priors are bitwise equal."""
+    stream = small_stream(45, seed=3)
+    on = Driver(stream, make_smoother(policy, anchor_free_prior=True))
+    off = Driver(stream, make_smoother(policy))
+    on.run()
+    off.run()
+    a, b = on.smoother._state, off.smoother._state
+    assert a.prior_free is not None and b.prior_free is None
+    assert a.prior is not None and b.prior is not None
+    np.testing.assert_array_equal(a.prior.information, b.prior.information)
+    np.testing.assert_array_equal(a.prior.gradient, b.prior.gradient)
+    assert a.estimate.keys() == b.estimate.keys()
+    for k in a.estimate:
+        np.testing.assert_array_equal(a.estimate[k], b.estimate[k])
+    with pytest.raises(ConfigurationError, match="anchor_free_prior=True"):
+        off.smoother.nullspace_dimension()
+    assert off.smoother.nullspace_dimension(anchor=True) == 0
+    # the setting survives a checkpoint
+    loaded = SlidingWindowSmoother.load(off.smoother.save(tmp_path / "off.npz"))
+    assert loaded.anchor_free_prior is False
+    with pytest.raises(ConfigurationError, match="anchor_free_prior"):
+        make_smoother(policy, anchor_free_prior="yes")

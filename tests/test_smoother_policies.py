@@ -203,7 +203,7 @@ def test_all_policies_equal_batch_without_marginalization() -> None:
 @pytest.mark.parametrize("policy", ["std", "pl", "oc"])
 def test_robust_noise_accepted_in_every_policy(policy: str) -> None:
     stream = small_stream(40, seed=6)
-    d = Driver(stream, make_smoother(policy))
+    d = Driver(stream, make_smoother(policy, anchor_free_prior=True))
     huber = gtsam.noiseModel.mEstimator.Huber.Create(1.345)
     noise = gtsam.noiseModel.Robust.Create(
         huber, gtsam.noiseModel.Isotropic.Sigma(1, np.deg2rad(10))

@@ -5,16 +5,17 @@ with ``np.load(allow_pickle=False)``) that holds everything the smoother needs t
 bit-identically: its configuration and the whole ``_State`` (estimates, factors, marginal priors,
 window bookkeeping). Nothing in it is executable.
 
-Format (version :data:`FORMAT_VERSION` = 1)
+Format (version :data:`FORMAT_VERSION` = 2)
 -------------------------------------------
 
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 1, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 2, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc", "max_step": float | null,
+                    "anchor_free_prior": bool,   # version 2; version 1 files: true
                     "params": {"type": "GaussNewton" | "LevenbergMarquardt",
                                "max_iterations": int, "relative_error_tol": float,
                                "absolute_error_tol": float, "error_tol": float,
@@ -97,7 +98,7 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "save_smoother", "load_smoother"]
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -310,6 +311,7 @@ def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str])
             "old_landmark_rule": smoother.old_landmark_rule.value,
             "linearization": smoother.linearization.value,
             "max_step": None if smoother.max_step is None else float(smoother.max_step),
+            "anchor_free_prior": smoother.anchor_free_prior,
             "params": _params_json(smoother._params),
         },
         "state": {
@@ -529,6 +531,8 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
             old_landmark_rule=cfg["old_landmark_rule"],
             linearization=cfg["linearization"],
             max_step=cfg["max_step"],
+            # version 1 smoothers always kept the anchor-free prior
+            anchor_free_prior=cfg["anchor_free_prior"] if header["version"] >= 2 else True,
         )
         r = _Reader(data)
         params = r.get("factors.parameters").astype(np.float64)
@@ -557,6 +561,8 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
         st.sequence = int(meta["sequence"])
         st.prior = r.prior("prior") if meta["has_prior"] else None
         st.prior_free = r.prior("prior_free") if meta["has_prior_free"] else None
+        if st.prior_free is not None and not smoother.anchor_free_prior:
+            raise CheckpointError("anchor-free prior stored, but anchor_free_prior is off")
         _check_consistent(st)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: corrupted checkpoint: {exc}") from exc

@@ -177,6 +177,11 @@ class SlidingWindowSmoother:
         linearization: ``"std"``, ``"pl"`` or ``"oc"`` (or a ``Linearization``).
         max_step: if set, no position moves more than this (m) in one iteration, and no
             heading more than ``max_step`` rad (a step limit that keeps the filters stable).
+        anchor_free_prior: also keep the anchor-free copy of the marginal prior (design page
+            section 3: the same chain without ``PriorFactor`` terms), which the nullspace
+            diagnostics need (``window_hessian(anchor=False)``, :meth:`nullspace_dimension`,
+            :meth:`scaled_spectrum`). Off by default: it costs a second Schur complement per
+            marginalization and changes no estimate.
 
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """
@@ -192,6 +197,7 @@ class SlidingWindowSmoother:
         old_landmark_rule: OldLandmarkRule | str = "with_prior",
         linearization: Linearization | str = "oc",
         max_step: float | None = None,
+        anchor_free_prior: bool = False,
     ) -> None:
         if lag is None and max_poses is None:
             raise ConfigurationError("give a time lag, max_poses, or both")
@@ -222,6 +228,11 @@ class SlidingWindowSmoother:
         self.old_landmark_rule = parse_old_landmark_rule(old_landmark_rule)
         self.linearization = parse_linearization(linearization)
         self.max_step = max_step
+        if not isinstance(anchor_free_prior, bool | np.bool_):
+            raise ConfigurationError(
+                f"anchor_free_prior must be True or False, got {anchor_free_prior!r}"
+            )
+        self.anchor_free_prior = bool(anchor_free_prior)
         self._state = _State()
         self._cache: dict[str, Any] = {}
         # stacked factor parameters reused across updates (derived data, keyed by identity)
@@ -735,8 +746,12 @@ class SlidingWindowSmoother:
 
         Both are Schur complements of ``x_m`` over the same dropped factors. When both priors
         have the same states (the usual case) every dropped factor is linearized once and each
-        prior sums its own subset (bitwise what two separate folds give).
+        prior sums its own subset (bitwise what two separate folds give). Without
+        ``anchor_free_prior`` only the anchored prior is built (bitwise the same).
         """
+        if not self.anchor_free_prior:
+            keys = _fold_keys(dropped, st.prior, x_m)
+            return self._fold(st, keys, dropped, points, [(None, st.prior)])[0], None
         others = [f for f in dropped if not isinstance(f, PriorFactor)]
         keys_with = _fold_keys(dropped, st.prior, x_m)
         keys_free = _fold_keys(others, st.prior_free, x_m)
@@ -949,6 +964,11 @@ class SlidingWindowSmoother:
     def _window_system(
         self, *, anchor: bool
     ) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:
+        if not anchor and not self.anchor_free_prior:
+            raise ConfigurationError(
+                "the anchor-free window (anchor=False) needs the anchor-free prior: construct "
+                "the smoother with anchor_free_prior=True"
+            )
         cache_key = f"system_{anchor}"
         if cache_key not in self._cache:
             st = self._state
