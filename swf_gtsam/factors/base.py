@@ -14,6 +14,8 @@ A factor has two faces:
 
 from __future__ import annotations
 
+import functools
+
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -140,6 +142,11 @@ class PlanarFactor(ABC):
     def signature(self) -> tuple[type, int]:
         """Factors with equal signatures are stacked and evaluated together."""
         return (type(self), self.dim)
+
+    @functools.cached_property
+    def group_key(self) -> tuple[Any, ...]:
+        """``(*signature, state_kinds)``: the stacking key (computed once; both are fixed)."""
+        return (*self.signature, self.state_kinds)
 
     @abstractmethod
     def parameters(self) -> dict[str, np.ndarray]:

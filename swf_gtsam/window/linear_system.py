@@ -221,7 +221,7 @@ def group_factors(
     """
     by_sig: dict[tuple[type, int, tuple[StateKind, ...]], list[PlanarFactor]] = {}
     for f in factors:
-        by_sig.setdefault((*f.signature, f.state_kinds), []).append(f)
+        by_sig.setdefault(f.group_key, []).append(f)
     groups = []
     for sig, members in by_sig.items():
         cls, _, kinds = sig

@@ -40,24 +40,31 @@ def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.n
     return d
 
 
+def _block(H: np.ndarray, rows: np.ndarray | slice, cols: np.ndarray | slice) -> np.ndarray:
+    if isinstance(rows, slice) and isinstance(cols, slice):
+        return H[rows, cols]
+    return H[np.ix_(np.arange(H.shape[0])[rows], np.arange(H.shape[1])[cols])]
+
+
 def schur_complement(
-    H: np.ndarray, g: np.ndarray, keep: np.ndarray, drop: np.ndarray
+    H: np.ndarray, g: np.ndarray, keep: np.ndarray | slice, drop: np.ndarray | slice
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Marginalize the ``drop`` columns of the quadratic ``0.5 x^T H x + g^T x``.
 
     Returns ``(A_p, b_p, dc)`` with ``dc = -0.5 g_M^T A_MM^-1 g_M`` the change of the constant.
     ``A_MM`` is factored by Cholesky; if it is only positive semi-definite (a direction that no
     dropped term constrains) its pseudo-inverse is used, which is exact because ``A_MR`` and
-    ``b_M`` lie in its range (both are ``J_M^T`` times something).
+    ``b_M`` lie in its range (both are ``J_M^T`` times something). ``keep`` and ``drop`` are
+    index arrays or slices (the marginalization's contiguous blocks: no copies).
     """
-    H_mm = H[np.ix_(drop, drop)]
-    H_mr = H[np.ix_(drop, keep)]
+    H_mm = _block(H, drop, drop)
+    H_mr = _block(H, drop, keep)
     rhs = np.column_stack([H_mr, g[drop]])
     try:
         sol = cholesky_solve(H_mm, rhs)
     except np.linalg.LinAlgError:
         sol = np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
-    A_p = H[np.ix_(keep, keep)] - H_mr.T @ sol[:, :-1]
+    A_p = _block(H, keep, keep) - H_mr.T @ sol[:, :-1]
     b_p = g[keep] - H_mr.T @ sol[:, -1]
     dc = -0.5 * float(g[drop] @ sol[:, -1])
     return 0.5 * (A_p + A_p.T), b_p, dc

@@ -49,7 +49,7 @@ from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from
 from swf_gtsam.factors.convert import from_gtsam
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.geometry import pose_retract
-from swf_gtsam.window.dense import cholesky_solve
+from swf_gtsam.window.dense import cholesky_factor, cholesky_solve, factored_solve
 from swf_gtsam.window.linear_system import (
     FactorGroup,
     GroupCache,
@@ -508,17 +508,15 @@ class SlidingWindowSmoother:
         x_star[:, :2] = oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
         return x_star
 
-    def _components(
-        self, layout: StateLayout, factors: Sequence[PlanarFactor]
-    ) -> np.ndarray | None:
-        """Constraint-graph components (OC only: the other policies do not use them)."""
+    def _components(self, layout: StateLayout, groups: Sequence[FactorGroup]) -> np.ndarray | None:
+        """Constraint-graph components (OC only: the other policies do not use them).
+
+        The edges are the two-state factors of ``groups`` (grouped for ``layout``).
+        """
         if self.linearization is not Linearization.OC:
             return None
-        index = layout.index
-        edges = np.array(
-            [[index[f.keys[0]], index[f.keys[1]]] for f in factors if len(f.keys) == 2],
-            dtype=np.int64,
-        ).reshape(-1, 2)
+        pairs = [g.node for g in groups if g.node.shape[1] == 2]
+        edges = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
         return constraint_components(len(layout.keys), edges)
 
     def _system(
@@ -557,7 +555,7 @@ class SlidingWindowSmoother:
         if not layout.keys:
             return result, None
         groups = group_factors(factors, layout, self._groups)
-        labels = self._components(layout, factors)
+        labels = self._components(layout, groups)
         x_hat = layout.stack(st.estimate)
         is_lm = isinstance(self._params, gtsam.LevenbergMarquardtParams)
         max_iter = int(self._params.getMaxIterations())
@@ -571,7 +569,8 @@ class SlidingWindowSmoother:
         if is_lm:
             # LM's damping would hide a state that nothing constrains: the undamped window
             # must be positive definite, as Gauss-Newton's first step requires
-            self._solve_step(layout, H, g)
+            self._check_system(layout, H, g)
+            self._factor(layout, H)
         dx = np.zeros(layout.size)
         for it in range(max_iter):
             result.iterations += 1
@@ -614,14 +613,18 @@ class SlidingWindowSmoother:
         result.error = error
         return result, _Solved(layout, labels, x_hat)
 
-    def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
+    def _check_system(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
+        """``SolverError`` naming the first state whose rows of ``H`` or ``g`` are not finite."""
         if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
             bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
             raise SolverError(
                 f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}"
             )
+
+    def _factor(self, layout: StateLayout, H: np.ndarray) -> np.ndarray:
+        """Cholesky factor of a finite ``H``; ``SolverError`` naming an unconstrained state."""
         try:
-            dx = cholesky_solve(H, -g)
+            return cholesky_factor(H)
         except (np.linalg.LinAlgError, ValueError) as exc:
             eig, vec = np.linalg.eigh(H)
             col = int(np.argmax(np.abs(vec[:, 0])))
@@ -629,6 +632,10 @@ class SlidingWindowSmoother:
                 f"indeterminate system (smallest eigenvalue {eig[0]:.3g}): "
                 f"{self._key_of_column(layout, col)} is not constrained"
             ) from exc
+
+    def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
+        self._check_system(layout, H, g)
+        dx = factored_solve(self._factor(layout, H), -g)
         if not np.all(np.isfinite(dx)):
             raise SolverError(f"step is not finite; {self._worst_key(layout, dx)}")
         if self.max_step is not None:
@@ -709,7 +716,8 @@ class SlidingWindowSmoother:
         # Jacobian points of the policy over the whole active window at the final estimate
         if solved is None:
             layout_all = self._solve_keys(st)
-            labels = self._components(layout_all, self._solve_factors(st))
+            groups = group_factors(self._solve_factors(st), layout_all, self._groups)
+            labels = self._components(layout_all, groups)
             x_hat_all = layout_all.stack(st.estimate)
         else:
             layout_all, labels, x_hat_all = solved
@@ -801,7 +809,7 @@ class SlidingWindowSmoother:
         for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
             if old is not None:
                 error += old.add_to(H, g, layout, st.estimate, local=False)
-            A_p, b_p, dc = schur_complement(H, g, np.arange(n_m, layout.size), np.arange(n_m))
+            A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
             out.append(
                 MarginalPrior(
                     keys=x_r,
@@ -977,7 +985,7 @@ class SlidingWindowSmoother:
             if not anchor:
                 factors = [f for f in factors if not isinstance(f, PriorFactor)]
             groups = group_factors(factors, layout, self._groups if anchor else None)
-            labels = self._components(layout, self._solve_factors(st))
+            labels = self._components(layout, groups)
             x_hat = layout.stack(st.estimate)
             H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
             self._cache[cache_key] = (layout, H, g, x_star)
