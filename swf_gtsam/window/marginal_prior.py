@@ -110,15 +110,28 @@ class MarginalPrior:
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
 
+    def _in_layout(self, layout: StateLayout, x_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The layout's columns of every tangent entry, and the entries read from ``x_hat``.
+
+        ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`); the
+        values are those of the estimate mapping it was stacked from.
+        """
+        state, within = self._flat[2]
+        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
+        return layout.offsets[nodes] + within, x_hat[nodes, within]
+
+    def _delta_flat(self, x: np.ndarray) -> np.ndarray:
+        x_lin, pose_offsets, _ = self._flat
+        headings = pose_offsets + 2
+        d = x - x_lin
+        d[headings] = wrap_angle(d[headings])
+        return d
+
     def delta(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """``x_hat - x_lin`` stacked over the prior's states (global error state)."""
         if not self.keys:
             return np.zeros(0)
-        x_lin, pose_offsets, _ = self._flat
-        headings = pose_offsets + 2
-        d = self._stacked(estimate) - x_lin
-        d[headings] = wrap_angle(d[headings])
-        return d
+        return self._delta_flat(self._stacked(estimate))
 
     def linearize(
         self, estimate: Mapping[int, np.ndarray], *, local: bool
@@ -128,41 +141,59 @@ class MarginalPrior:
         The gradient at ``x_hat`` is ``b_p + A_p (x_hat - x_lin)``; in local increments both are
         transformed by ``T = blockdiag(C(phi_hat), 1, ..., I2, ...)``: ``T^T A T``, ``T^T grad``.
         """
-        dx = self.delta(estimate)
+        if not self.keys:
+            return self._linearize_flat(np.zeros(0), local=local)
+        return self._linearize_flat(self._stacked(estimate), local=local)
+
+    def _linearize_flat(self, x: np.ndarray, *, local: bool) -> tuple[np.ndarray, np.ndarray, float]:
+        dx = self._delta_flat(x)
         grad = self.gradient + self.information @ dx
-        cost = self.constant + float(self.gradient @ dx) + 0.5 * float(dx @ self.information @ dx)
+        cost = self._cost(dx)
         if not local:
             return self.information, grad, cost
-        T = self.global_D_local(estimate)
+        T = self._global_D_local_flat(x)
         return T.T @ self.information @ T, T.T @ grad, cost
+
+    def _cost(self, dx: np.ndarray) -> float:
+        return self.constant + float(self.gradient @ dx) + 0.5 * float(dx @ self.information @ dx)
+
+    def cost_at(self, layout: StateLayout, x_hat: np.ndarray) -> float:
+        """The prior's cost at the ``(n, 3)`` stacked estimate ``x_hat`` of ``layout``."""
+        if not self.keys:
+            return self.constant
+        return self._cost(self._delta_flat(self._in_layout(layout, x_hat)[1]))
 
     def add_to(
         self,
         H: np.ndarray,
         g: np.ndarray,
         layout: StateLayout,
-        estimate: Mapping[int, np.ndarray],
+        x_hat: np.ndarray,
         *,
         local: bool,
     ) -> float:
-        """Add this prior's ``A`` and gradient into the system of ``layout``; return its cost."""
+        """Add this prior's ``A`` and gradient into the system of ``layout``; return its cost.
+
+        ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`).
+        """
         if not self.keys:
             return 0.0
-        A, grad, cost = self.linearize(estimate, local=local)
-        state, within = self._flat[2]
-        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))
-        cols = layout.offsets[nodes][state] + within
+        cols, x = self._in_layout(layout, x_hat)
+        A, grad, cost = self._linearize_flat(x, local=local)
         H[np.ix_(cols, cols)] += A
         g[cols] += grad
         return cost
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""
+        return self._global_D_local_flat(self._stacked(estimate))
+
+    def _global_D_local_flat(self, x: np.ndarray) -> np.ndarray:
         x_lin, pose_offsets, _ = self._flat
         T = np.eye(len(x_lin))
         if pose_offsets.size:
             # the C(phi) blocks of geometry.global_D_local, written at every pose's offset
             cols = pose_offsets[:, None, None] + np.arange(2)  # (N, 1, 2): o + j
             rows = np.swapaxes(cols, 1, 2)  # (N, 2, 1): o + i
-            T[rows, cols] = rotation(self._stacked(estimate)[pose_offsets + 2])
+            T[rows, cols] = rotation(x[pose_offsets + 2])
         return T

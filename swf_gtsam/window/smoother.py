@@ -534,7 +534,7 @@ class SlidingWindowSmoother:
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
         prior = st.prior if anchor else st.prior_free
         if prior is not None:
-            error += prior.add_to(H, g, layout, _states_of(prior, layout, x_hat), local=True)
+            error += prior.add_to(H, g, layout, x_hat, local=True)
         return H, g, error, x_star
 
     def _error_at(
@@ -544,7 +544,7 @@ class SlidingWindowSmoother:
         for group in groups:
             error += float(whitened_errors(group, x_hat).sum())
         if st.prior is not None and st.prior.keys:
-            error += st.prior.linearize(_states_of(st.prior, layout, x_hat), local=False)[2]
+            error += st.prior.cost_at(layout, x_hat)
         return error
 
     def _optimize(self, st: _State) -> tuple[UpdateResult, _Solved | None]:
@@ -808,7 +808,7 @@ class SlidingWindowSmoother:
         out = []
         for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
             if old is not None:
-                error += old.add_to(H, g, layout, st.estimate, local=False)
+                error += old.add_to(H, g, layout, x_hat, local=False)
             A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
             out.append(
                 MarginalPrior(
@@ -1075,14 +1075,6 @@ def _fold_keys(
     present = set(involved)
     x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
     return tuple(k for k in x_m if k in present), x_r
-
-
-def _states_of(
-    prior: MarginalPrior, layout: StateLayout, x: np.ndarray
-) -> dict[int, np.ndarray]:
-    """The prior's states read from the ``(n, 3)`` stacked estimate of ``layout``."""
-    pairs = zip(prior.keys, prior.kinds, strict=True)
-    return {k: x[layout.index[k], : kind.dim] for k, kind in pairs}
 
 
 def _read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
