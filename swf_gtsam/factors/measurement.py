@@ -211,10 +211,18 @@ class BearingRangeFactor(MeasurementFactor):
 
     @classmethod
     def h(cls, p_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``[bearing, range]`` and their stacked gradients."""
-        b, b_D = _bearing(p_rel)
-        rng, r_D = _range(p_rel)
-        return np.stack([b, rng], axis=1), np.stack([b_D, r_D], axis=1)
+        """``[bearing, range]`` and their stacked gradients (written in place: no stacking)."""
+        x, y = p_rel[:, 0], p_rel[:, 1]
+        r2 = x * x + y * y
+        rng = np.sqrt(r2)
+        z = np.empty((p_rel.shape[0], 2))
+        z[:, 0] = np.arctan2(y, x)
+        z[:, 1] = rng
+        z_D = np.empty((p_rel.shape[0], 2, 2))
+        z_D[:, 0, 0] = -y / r2
+        z_D[:, 0, 1] = x / r2
+        z_D[:, 1, :] = p_rel / rng[:, None]
+        return z, z_D
 
 
 class RelativePositionFactor(MeasurementFactor):

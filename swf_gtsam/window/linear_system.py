@@ -10,9 +10,11 @@ estimate, ``J_local = J_global(x*) blockdiag(C(phi_hat), 1)`` (design page secti
 
 from __future__ import annotations
 
+import functools
+
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse
@@ -74,6 +76,18 @@ class StateLayout:
             raise KeyError(int(missing.ravel()[0]))
         return order[pos] if keys.size else np.zeros(keys.shape, dtype=np.int64)
 
+    @functools.cached_property
+    def pose_point_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)``."""
+        poses = np.flatnonzero(self.is_pose)
+        points = np.flatnonzero(~self.is_pose)
+        return (
+            poses,
+            self.offsets[poses][:, None] + np.arange(3),
+            points,
+            self.offsets[points][:, None] + np.arange(2),
+        )
+
     def columns(self, key: int) -> slice:
         """Columns of one state."""
         i = self.index[key]
@@ -104,7 +118,7 @@ class FactorGroup:
     node: np.ndarray
     sqrt_information: np.ndarray
     robust: list[Any]
-    _scatter: dict[int, tuple[list[np.ndarray], list[np.ndarray]]] = field(
+    _scatter: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False, compare=False
     )
     #: No robust model in the group (plain Gaussian errors).
@@ -120,27 +134,48 @@ class FactorGroup:
             for j, kind in enumerate(self.kinds)
         ]
 
-    def scatter(self, layout: StateLayout) -> tuple[list[np.ndarray], list[np.ndarray]]:
-        """Flat indices into ``g`` per slot and into ``H.ravel()`` per block ``(a, b >= a)``.
+    def scatter(self, layout: StateLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(g_idx, h_idx, h_perm)``: where the group's blocks go, in summation order.
 
-        Block ``(a, b)`` of factor ``i`` goes to ``H[cols_a[i], cols_b[i]]``; for ``b != a``
-        the second index array of the pair is its transpose ``H[cols_b[i], cols_a[i]]``.
-        Order: for ``a``, for ``b >= a``: ``(a, b)`` then, if ``b != a``, ``(b, a)``.
+        Summation order: for ``g``, per slot ``a``, all factors; for ``H``, per ``a``, per
+        ``b >= a``, block ``(a, b)`` of all factors then, if ``b != a``, its transpose
+        ``(b, a)``. ``g_idx`` / ``h_idx`` are the flat positions in ``g`` and ``H.ravel()`` of
+        the values in that order. Per factor ``i`` the slots' whitened Jacobians side by side
+        form ``J_i`` (``d x D``); ``J_i^T J_i`` is computed for all factors at once and
+        flattened factor-major, and ``h_perm`` reorders it into the summation order. Computed
+        once per layout size.
         """
         n = layout.size
         cached = self._scatter.get(n)
         if cached is None:
-            cols = self.columns(layout)
-            g_idx = [c.ravel() for c in cols]
-            h_idx = []
-            for a, ca in enumerate(cols):
-                for b in range(a, len(cols)):
-                    h_idx.append((ca[:, :, None] * n + cols[b][:, None, :]).ravel())
-                    if b != a:
-                        h_idx.append((cols[b][:, :, None] * n + ca[:, None, :]).ravel())
-            cached = (g_idx, h_idx)
+            cols = np.concatenate(self.columns(layout), axis=1)  # (N, D)
+            g_perm, h_perm = self._order()
+            h_full = cols[:, :, None] * n + cols[:, None, :]
+            cached = (cols.ravel()[g_perm], h_full.ravel()[h_perm], h_perm)
             self._scatter[n] = cached
         return cached
+
+    def _order(self) -> tuple[np.ndarray, np.ndarray]:
+        """Flat positions, in summation order, in the factor-major ``(N, D)`` gradient values
+        and ``(N, D, D)`` Hessian values (layout-independent)."""
+        dims = [kind.dim for kind in self.kinds]
+        offsets = np.concatenate([[0], np.cumsum(dims)]).astype(np.int64)
+        width = int(offsets[-1])
+        rows = np.arange(self.node.shape[0], dtype=np.int64)
+        g_perm = [
+            (rows[:, None] * width + offsets[a] + np.arange(dims[a])).ravel()
+            for a in range(len(dims))
+        ]
+        h_perm = []
+        for a in range(len(dims)):
+            ia = offsets[a] + np.arange(dims[a])
+            for b in range(a, len(dims)):
+                ib = offsets[b] + np.arange(dims[b])
+                base = rows[:, None, None] * width * width
+                h_perm.append((base + ia[None, :, None] * width + ib[None, None, :]).ravel())
+                if b != a:
+                    h_perm.append((base + ib[None, :, None] * width + ia[None, None, :]).ravel())
+        return np.concatenate(g_perm), np.concatenate(h_perm)
 
 
 def _stack_group(
@@ -305,37 +340,31 @@ def evaluate_whitened(
     return e, jw, errors
 
 
-@dataclass
-class _Blocks:
-    """One group's scatter indices and values of ``g`` and ``H``, and its error."""
+class _Blocks(NamedTuple):
+    """One group's scatter indices and values of ``g`` and ``H`` (summation order), its error."""
 
-    g_idx: list[np.ndarray]
-    g_val: list[np.ndarray]
-    h_idx: list[np.ndarray]
-    h_val: list[np.ndarray]
+    g_idx: np.ndarray
+    g_val: np.ndarray
+    h_idx: np.ndarray
+    h_val: np.ndarray
     error: float
 
 
 def _group_blocks(
     group: FactorGroup, layout: StateLayout, x_hat: np.ndarray, x_star: np.ndarray, local: bool
 ) -> _Blocks:
-    """The per-factor ``J_a^T e`` and ``J_a^T J_b`` of one group, in its scatter order.
+    """The per-factor ``J_a^T e`` and ``J_a^T J_b`` of one group, in its summation order.
 
-    The values of block ``(a, b)`` follow the group's :meth:`FactorGroup.scatter` indices.
+    ``J = [J_0 ... J_k]`` per factor; ``J^T J`` in one batched product, reordered by
+    :meth:`FactorGroup.scatter`'s permutation (bitwise the per-block products).
     """
     e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-    gi, hi = group.scatter(layout)
-    g_val: list[np.ndarray] = []
-    h_val: list[np.ndarray] = []
-    for a, ja in enumerate(jw):
-        g_val.append(np.matmul(e[:, None, :], ja).ravel())
-        ja_t = np.swapaxes(ja, 1, 2)
-        for b in range(a, len(jw)):
-            block = np.matmul(ja_t, jw[b])
-            h_val.append(block.ravel())
-            if b != a:
-                h_val.append(np.swapaxes(block, 1, 2).ravel())
-    return _Blocks(list(gi), g_val, list(hi), h_val, float(errors.sum()))
+    g_idx, h_idx, h_perm = group.scatter(layout)
+    jac = jw[0] if len(jw) == 1 else np.concatenate(jw, axis=2)  # (N, d, D)
+    # per slot, as one product over all slots rounds differently (gemv paths)
+    g_val = np.concatenate([np.matmul(e[:, None, :], ja).ravel() for ja in jw])
+    h_val = np.matmul(np.swapaxes(jac, 1, 2), jac).ravel()[h_perm]
+    return _Blocks(g_idx, g_val, h_idx, h_val, float(errors.sum()))
 
 
 def _summed(
@@ -343,20 +372,16 @@ def _summed(
 ) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray], float]:
     """Dense ``g``, the flat ``H`` indices and values, and the error of groups' blocks."""
     error = 0.0
-    g_idx: list[np.ndarray] = []
-    g_val: list[np.ndarray] = []
-    h_idx: list[np.ndarray] = []
-    h_val: list[np.ndarray] = []
     for b in blocks:
         error += b.error
-        g_idx += b.g_idx
-        g_val += b.g_val
-        h_idx += b.h_idx
-        h_val += b.h_val
-    if not g_idx:
+    if not blocks:
         return np.zeros(n), [], [], error
-    g = np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n)
-    return g, h_idx, h_val, error
+    g = np.bincount(
+        np.concatenate([b.g_idx for b in blocks]),
+        np.concatenate([b.g_val for b in blocks]),
+        minlength=n,
+    )
+    return g, [b.h_idx for b in blocks], [b.h_val for b in blocks], error
 
 
 def _scattered_blocks(
@@ -436,7 +461,7 @@ class SparsePattern:
 
     def __init__(self, groups: Sequence[FactorGroup], layout: StateLayout) -> None:
         n = layout.size
-        flat = [hi for group in groups for hi in group.scatter(layout)[1]]
+        flat = [group.scatter(layout)[1] for group in groups]
         if flat:
             idx = np.concatenate(flat)
             csc_order = (idx % n) * n + idx // n

@@ -656,13 +656,11 @@ class SlidingWindowSmoother:
     @staticmethod
     def _retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
         out = x.copy()
-        poses = np.flatnonzero(layout.is_pose)
-        points = np.flatnonzero(~layout.is_pose)
+        poses, pose_cols, points, point_cols = layout.pose_point_columns
         if poses.size:
-            cols = layout.offsets[poses][:, None] + np.arange(3)
-            out[poses] = pose_retract(x[poses], dx[cols])
+            out[poses] = pose_retract(x[poses], dx[pose_cols])
         if points.size:
-            out[points, :2] += dx[layout.offsets[points][:, None] + np.arange(2)]
+            out[points, :2] += dx[point_cols]
         return out
 
     # ------------------------------------------------------------------ marginalization
