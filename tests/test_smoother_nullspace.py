@@ -39,7 +39,9 @@ def lockstep() -> dict[str, list[tuple[int, np.ndarray, int]]]:
     drivers = {
         p: Driver(stream, make_smoother(p, anchor_free_prior=True)) for p in ("std", "pl", "oc")
     }
-    drivers["batch"] = Driver(stream, SlidingWindowSmoother(max_poses=10**6, linearization="std", anchor_free_prior=True))
+    drivers["batch"] = Driver(
+        stream, SlidingWindowSmoother(max_poses=10**6, linearization="std", anchor_free_prior=True)
+    )
     out: dict[str, list[tuple[int, np.ndarray, int]]] = {p: [] for p in drivers}
     n_marg = 0
     for step in stream.steps:

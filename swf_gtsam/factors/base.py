@@ -15,7 +15,6 @@ A factor has two faces:
 from __future__ import annotations
 
 import functools
-
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -147,6 +146,17 @@ class PlanarFactor(ABC):
     def group_key(self) -> tuple[Any, ...]:
         """``(*signature, state_kinds)``: the stacking key (computed once; both are fixed)."""
         return (*self.signature, self.state_kinds)
+
+    @classmethod
+    def kernel_inputs(
+        cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
+    ) -> tuple[int, np.ndarray] | None:
+        """Type code and ``(N, p)`` packed parameters for :mod:`swf_gtsam.factors.kernels`.
+
+        None (the default, e.g. for a user's own factor type): the window evaluates the group
+        with the vectorized :meth:`evaluate`.
+        """
+        return None
 
     @abstractmethod
     def parameters(self) -> dict[str, np.ndarray]:

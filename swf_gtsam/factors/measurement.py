@@ -26,6 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from swf_gtsam.errors import DegenerateGeometryError, NonFiniteError
+from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.geometry import J, rotation, wrap_angle
 from swf_gtsam.stream import MeasurementKind
@@ -40,8 +41,7 @@ __all__ = [
     "p_landmark_in_sensor",
 ]
 
-#: Below this distance (m) between sensor and landmark bearing and range are undefined.
-MIN_SENSOR_DISTANCE = 1e-9
+MIN_SENSOR_DISTANCE = kernels.MIN_SENSOR_DISTANCE
 
 
 def p_landmark_in_sensor(pose: np.ndarray, landmark: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -102,6 +102,14 @@ class MeasurementFactor(PlanarFactor):
     def parameters(self) -> dict[str, np.ndarray]:
         """Measured ``z`` and the sensor offset."""
         return {"z": self.measured, "offset": self.sensor_offset}
+
+    @classmethod
+    def kernel_inputs(
+        cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
+    ) -> tuple[int, np.ndarray] | None:
+        """The kind's code with ``[z, offset]`` per row (:mod:`swf_gtsam.factors.kernels`)."""
+        packed = np.concatenate([params["z"], params["offset"]], axis=1).astype(float)
+        return _KERNEL_CODE[cls.kind], packed
 
     @classmethod
     def evaluate(
@@ -235,6 +243,13 @@ class RelativePositionFactor(MeasurementFactor):
         """``p_rel`` and the identity."""
         return p_rel.copy(), np.broadcast_to(np.eye(2), (p_rel.shape[0], 2, 2))
 
+
+_KERNEL_CODE = {
+    MeasurementKind.BEARING: kernels.BEARING,
+    MeasurementKind.RANGE: kernels.RANGE,
+    MeasurementKind.BEARING_RANGE: kernels.BEARING_RANGE,
+    MeasurementKind.RELATIVE_POSITION: kernels.RELATIVE_POSITION,
+}
 
 _BY_KIND: dict[MeasurementKind, type[MeasurementFactor]] = {
     cls.kind: cls

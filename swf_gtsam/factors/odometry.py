@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam.errors import NonFiniteError
+from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.geometry import J, rotation, wrap_angle
 from swf_gtsam.noise import covariance_noise
@@ -144,6 +145,13 @@ class OdometryFactor(PlanarFactor):
     def parameters(self) -> dict[str, np.ndarray]:
         """The measured ``u``."""
         return {"u": self.u_measured}
+
+    @classmethod
+    def kernel_inputs(
+        cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
+    ) -> tuple[int, np.ndarray] | None:
+        """``ODOMETRY`` with ``u`` (see :mod:`swf_gtsam.factors.kernels`)."""
+        return kernels.ODOMETRY, np.ascontiguousarray(params["u"], dtype=float)
 
     @classmethod
     def evaluate(

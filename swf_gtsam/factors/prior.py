@@ -16,6 +16,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind, state_from_value
 from swf_gtsam.geometry import rotation, wrap_angle
 
@@ -42,6 +43,14 @@ class PriorFactor(PlanarFactor):
     def parameters(self) -> dict[str, np.ndarray]:
         """The prior mean."""
         return {"mean": self.mean}
+
+    @classmethod
+    def kernel_inputs(
+        cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
+    ) -> tuple[int, np.ndarray] | None:
+        """``PRIOR_POSE`` or ``PRIOR_POINT`` with the mean (:mod:`swf_gtsam.factors.kernels`)."""
+        code = kernels.PRIOR_POSE if kinds[0] is StateKind.POSE else kernels.PRIOR_POINT
+        return code, np.ascontiguousarray(params["mean"], dtype=float)
 
     @classmethod
     def evaluate(

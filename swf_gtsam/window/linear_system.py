@@ -11,7 +11,6 @@ estimate, ``J_local = J_global(x*) blockdiag(C(phi_hat), 1)`` (design page secti
 from __future__ import annotations
 
 import functools
-
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -19,6 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.sparse
 
+from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind, stack_parameters
 from swf_gtsam.geometry import global_D_local
 from swf_gtsam.noise import robust_sqrt_weights
@@ -118,14 +118,23 @@ class FactorGroup:
     node: np.ndarray
     sqrt_information: np.ndarray
     robust: list[Any]
-    _scatter: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = field(
+    _scatter: dict[int, tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False, compare=False
     )
     #: No robust model in the group (plain Gaussian errors).
     gaussian: bool = field(init=False, default=True, repr=False)
+    #: Type code and packed parameters for :mod:`swf_gtsam.factors.kernels`, or None.
+    kernel: tuple[int, np.ndarray] | None = field(init=False, default=None, repr=False)
+    #: Column offset in the per-factor ``J`` of each pose slot (-1 for a point).
+    pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
 
     def __post_init__(self) -> None:
         self.gaussian = all(r is None for r in self.robust)
+        self.kernel = self.cls.kernel_inputs(self.params, self.kinds)
+        dims = [kind.dim for kind in self.kinds]
+        offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+        is_pose = np.array([kind is StateKind.POSE for kind in self.kinds])
+        self.pose_columns = np.where(is_pose, offsets, -1).astype(np.int64)
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -134,48 +143,20 @@ class FactorGroup:
             for j, kind in enumerate(self.kinds)
         ]
 
-    def scatter(self, layout: StateLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(g_idx, h_idx, h_perm)``: where the group's blocks go, in summation order.
+    def scatter(self, layout: StateLayout) -> tuple[np.ndarray, np.ndarray]:
+        """``(g_idx, h_idx)``: flat positions in ``g`` and ``H.ravel()`` of the group's blocks.
 
-        Summation order: for ``g``, per slot ``a``, all factors; for ``H``, per ``a``, per
-        ``b >= a``, block ``(a, b)`` of all factors then, if ``b != a``, its transpose
-        ``(b, a)``. ``g_idx`` / ``h_idx`` are the flat positions in ``g`` and ``H.ravel()`` of
-        the values in that order. Per factor ``i`` the slots' whitened Jacobians side by side
-        form ``J_i`` (``d x D``); ``J_i^T J_i`` is computed for all factors at once and
-        flattened factor-major, and ``h_perm`` reorders it into the summation order. Computed
-        once per layout size.
+        Per factor ``i`` the slots' columns side by side (``D`` of them) index its ``J_i^T e_i``
+        (``D``) and ``J_i^T J_i`` (``D x D``), flattened factor-major. Computed once per
+        layout size and reused by every iteration.
         """
         n = layout.size
         cached = self._scatter.get(n)
         if cached is None:
             cols = np.concatenate(self.columns(layout), axis=1)  # (N, D)
-            g_perm, h_perm = self._order()
-            h_full = cols[:, :, None] * n + cols[:, None, :]
-            cached = (cols.ravel()[g_perm], h_full.ravel()[h_perm], h_perm)
+            cached = (cols.ravel(), (cols[:, :, None] * n + cols[:, None, :]).ravel())
             self._scatter[n] = cached
         return cached
-
-    def _order(self) -> tuple[np.ndarray, np.ndarray]:
-        """Flat positions, in summation order, in the factor-major ``(N, D)`` gradient values
-        and ``(N, D, D)`` Hessian values (layout-independent)."""
-        dims = [kind.dim for kind in self.kinds]
-        offsets = np.concatenate([[0], np.cumsum(dims)]).astype(np.int64)
-        width = int(offsets[-1])
-        rows = np.arange(self.node.shape[0], dtype=np.int64)
-        g_perm = [
-            (rows[:, None] * width + offsets[a] + np.arange(dims[a])).ravel()
-            for a in range(len(dims))
-        ]
-        h_perm = []
-        for a in range(len(dims)):
-            ia = offsets[a] + np.arange(dims[a])
-            for b in range(a, len(dims)):
-                ib = offsets[b] + np.arange(dims[b])
-                base = rows[:, None, None] * width * width
-                h_perm.append((base + ia[None, :, None] * width + ib[None, None, :]).ravel())
-                if b != a:
-                    h_perm.append((base + ib[None, :, None] * width + ia[None, None, :]).ravel())
-        return np.concatenate(g_perm), np.concatenate(h_perm)
 
 
 def _stack_group(
@@ -310,6 +291,14 @@ def _errors(group: FactorGroup, e: np.ndarray) -> tuple[np.ndarray, np.ndarray |
 
 def whitened_errors(group: FactorGroup, x_hat: np.ndarray) -> np.ndarray:
     """Per-factor errors ``(N,)`` at ``x_hat`` (residuals only, no Jacobians)."""
+    if group.kernel is not None:
+        code, packed = group.kernel
+        e, errors, bad = kernels.group_errors(
+            code, packed, group.node, group.sqrt_information, x_hat
+        )
+        if bad < 0:
+            return errors if group.gaussian else _errors(group, e)[0]
+        # degenerate geometry: the reference evaluation raises the named error
     hat = [x_hat[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
     r, _ = group.cls.evaluate(group.params, hat, None, group.keys)
     return _errors(group, _whiten(group.sqrt_information, r))[0]
@@ -341,7 +330,7 @@ def evaluate_whitened(
 
 
 class _Blocks(NamedTuple):
-    """One group's scatter indices and values of ``g`` and ``H`` (summation order), its error."""
+    """One group's scatter indices and values of ``g`` and ``H`` (factor-major), its error."""
 
     g_idx: np.ndarray
     g_val: np.ndarray
@@ -353,18 +342,32 @@ class _Blocks(NamedTuple):
 def _group_blocks(
     group: FactorGroup, layout: StateLayout, x_hat: np.ndarray, x_star: np.ndarray, local: bool
 ) -> _Blocks:
-    """The per-factor ``J_a^T e`` and ``J_a^T J_b`` of one group, in its summation order.
+    """The per-factor ``J^T e`` and ``J^T J`` of one group (``J = [J_0 ... J_k]`` per factor).
 
-    ``J = [J_0 ... J_k]`` per factor; ``J^T J`` in one batched product, reordered by
-    :meth:`FactorGroup.scatter`'s permutation (bitwise the per-block products).
+    The package's factor types go through the compiled :func:`kernels.group_blocks`; other
+    types (and a degenerate geometry, so that the named error is raised) through the
+    vectorized :func:`evaluate_whitened`.
     """
+    g_idx, h_idx = group.scatter(layout)
+    if group.kernel is not None:
+        code, packed = group.kernel
+        e, g_val, h_val, errors, bad = kernels.group_blocks(
+            code, packed, group.node, group.sqrt_information, x_hat, x_star,
+            group.pose_columns, local,
+        )
+        if bad < 0:
+            if not group.gaussian:
+                errors, sqrt_w = _errors(group, e)
+                if sqrt_w is not None:
+                    w = sqrt_w * sqrt_w
+                    g_val *= w[:, None]
+                    h_val *= w[:, None, None]
+            return _Blocks(g_idx, g_val.ravel(), h_idx, h_val.ravel(), float(errors.sum()))
     e, jw, errors = evaluate_whitened(group, x_hat, x_star, local=local)
-    g_idx, h_idx, h_perm = group.scatter(layout)
     jac = jw[0] if len(jw) == 1 else np.concatenate(jw, axis=2)  # (N, d, D)
-    # per slot, as one product over all slots rounds differently (gemv paths)
-    g_val = np.concatenate([np.matmul(e[:, None, :], ja).ravel() for ja in jw])
-    h_val = np.matmul(np.swapaxes(jac, 1, 2), jac).ravel()[h_perm]
-    return _Blocks(g_idx, g_val, h_idx, h_val, float(errors.sum()))
+    g_val = np.matmul(e[:, None, :], jac)
+    h_val = np.matmul(np.swapaxes(jac, 1, 2), jac)
+    return _Blocks(g_idx, g_val.ravel(), h_idx, h_val.ravel(), float(errors.sum()))
 
 
 def _summed(

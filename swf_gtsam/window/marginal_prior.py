@@ -145,7 +145,9 @@ class MarginalPrior:
             return self._linearize_flat(np.zeros(0), local=local)
         return self._linearize_flat(self._stacked(estimate), local=local)
 
-    def _linearize_flat(self, x: np.ndarray, *, local: bool) -> tuple[np.ndarray, np.ndarray, float]:
+    def _linearize_flat(
+        self, x: np.ndarray, *, local: bool
+    ) -> tuple[np.ndarray, np.ndarray, float]:
         dx = self._delta_flat(x)
         grad = self.gradient + self.information @ dx
         cost = self._cost(dx)

@@ -1,0 +1,301 @@
+"""Compiled (numba) linearization of the package's factor types, one group per call.
+
+The window and the batch re-linearize every factor several times per update. The vectorized
+``evaluate`` of each factor class is the reference (readable, documented, numerically
+checked); this module computes the same residuals and Jacobians factor by factor in compiled
+loops, whitens them, converts pose columns to GTSAM's local increments and forms the
+per-factor normal-equation blocks in one call per factor group, which removes the ~100 small
+numpy calls per group that dominated the update time. ``tests/test_kernels.py`` checks every
+type against ``evaluate`` to 1e-12.
+
+Per factor ``i`` with slots ``a`` (column offset ``o_a`` in ``J_i``):
+
+    e_i = R_i r_i(x_hat),     Jw_i = R_i [r_D_x_a(x*)  T_a],      T_a = blockdiag(C(phi_hat_a), 1)
+
+(``T_a`` only with ``local`` and for poses; design page section 6), and the outputs are
+``e_i``, ``g_i = Jw_i^T e_i`` (``D``), ``h_i = Jw_i^T Jw_i`` (``D x D``) and
+``err_i = 0.5 |e_i|^2``. Robust reweighting is left to the caller (it needs GTSAM's
+M-estimators): ``sqrt(w)`` scales ``e`` and ``Jw``, so ``w`` scales ``g`` and ``h``.
+
+Type codes and packed parameters (one row per factor):
+
+- ``ODOMETRY``: ``u`` (3); slots pose, pose.
+- ``BEARING``, ``RANGE``, ``BEARING_RANGE``, ``RELATIVE_POSITION``: ``z`` (d), sensor offset
+  (2); slots pose, point.
+- ``PRIOR_POSE``: mean (3); ``PRIOR_POINT``: mean (2); one slot.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = [
+    "ODOMETRY",
+    "BEARING",
+    "RANGE",
+    "BEARING_RANGE",
+    "RELATIVE_POSITION",
+    "PRIOR_POSE",
+    "PRIOR_POINT",
+    "MIN_SENSOR_DISTANCE",
+    "group_blocks",
+    "group_errors",
+]
+
+ODOMETRY = 0
+BEARING = 1
+RANGE = 2
+BEARING_RANGE = 3
+RELATIVE_POSITION = 4
+PRIOR_POSE = 5
+PRIOR_POINT = 6
+
+#: Below this distance (m) between sensor and landmark bearing and range are undefined.
+MIN_SENSOR_DISTANCE = 1e-9
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _wrap(a: float) -> float:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@_jit
+def _p_rel(pose: np.ndarray, landmark: np.ndarray, p: np.ndarray, d: int) -> tuple[float, float]:
+    """``C(phi)^T (p_L - p_R) - offset``; the offset follows the ``d`` entries of ``z``."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    dx, dy = landmark[0] - pose[0], landmark[1] - pose[1]
+    return c * dx + s * dy - p[d], -s * dx + c * dy - p[d + 1]
+
+
+@_jit
+def _h(kind: int, x: float, y: float, out: np.ndarray) -> None:
+    """Predicted measurement of ``p_rel = (x, y)`` into ``out``."""
+    if kind == BEARING:
+        out[0] = np.arctan2(y, x)
+    elif kind == RANGE:
+        out[0] = np.sqrt(x * x + y * y)
+    elif kind == BEARING_RANGE:
+        out[0] = np.arctan2(y, x)
+        out[1] = np.sqrt(x * x + y * y)
+    else:
+        out[0] = x
+        out[1] = y
+
+
+@_jit
+def _h_D_p_rel(kind: int, x: float, y: float, out: np.ndarray) -> None:
+    """``h_D_p_rel`` (``d x 2``) at ``p_rel = (x, y)`` into ``out``."""
+    r2 = x * x + y * y
+    if kind == BEARING or kind == BEARING_RANGE:
+        out[0, 0] = -y / r2
+        out[0, 1] = x / r2
+    if kind == RANGE or kind == BEARING_RANGE:
+        row = 0 if kind == RANGE else 1
+        rng = np.sqrt(r2)
+        out[row, 0] = x / rng
+        out[row, 1] = y / rng
+    if kind == RELATIVE_POSITION:
+        out[0, 0] = 1.0
+        out[0, 1] = 0.0
+        out[1, 0] = 0.0
+        out[1, 1] = 1.0
+
+
+@_jit
+def _residual(
+    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, r: np.ndarray
+) -> bool:
+    """Residual of one factor at the stacked states ``xs``; False if the geometry is degenerate."""
+    if kind == ODOMETRY:
+        a, b = xs[node[0]], xs[node[1]]
+        c, s = np.cos(a[2]), np.sin(a[2])
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        r[0] = c * dx + s * dy - p[0]
+        r[1] = -s * dx + c * dy - p[1]
+        r[2] = _wrap(b[2] - a[2] - p[2])
+        return True
+    if kind == PRIOR_POSE:
+        x = xs[node[0]]
+        c, s = np.cos(p[2]), np.sin(p[2])
+        dx, dy = x[0] - p[0], x[1] - p[1]
+        r[0] = c * dx + s * dy
+        r[1] = -s * dx + c * dy
+        r[2] = _wrap(x[2] - p[2])
+        return True
+    if kind == PRIOR_POINT:
+        x = xs[node[0]]
+        r[0] = x[0] - p[0]
+        r[1] = x[1] - p[1]
+        return True
+    d = r.shape[0]
+    x, y = _p_rel(xs[node[0]], xs[node[1]], p, d)
+    if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
+        return False
+    _h(kind, x, y, r)
+    for k in range(d):
+        r[k] -= p[k]
+    if kind == BEARING or kind == BEARING_RANGE:
+        r[0] = _wrap(r[0])
+    return True
+
+
+@_jit
+def _jacobian(
+    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, jac: np.ndarray, h_D: np.ndarray
+) -> bool:
+    """Global-error-state Jacobian ``d x D`` of one factor at ``xs``; False if degenerate."""
+    jac[:] = 0.0
+    if kind == ODOMETRY:
+        a, b = xs[node[0]], xs[node[1]]
+        c, s = np.cos(a[2]), np.sin(a[2])
+        vx, vy = b[0] - a[0], b[1] - a[1]
+        # r_D_from = [[-C^T, -C^T J v], [0, 0, -1]], r_D_to = [[C^T, 0], [0, 0, 1]], J v = (-vy, vx)
+        jac[0, 0], jac[0, 1] = -c, -s
+        jac[1, 0], jac[1, 1] = s, -c
+        jac[0, 2] = -(c * -vy + s * vx)
+        jac[1, 2] = -(-s * -vy + c * vx)
+        jac[2, 2] = -1.0
+        jac[0, 3], jac[0, 4] = c, s
+        jac[1, 3], jac[1, 4] = -s, c
+        jac[2, 5] = 1.0
+        return True
+    if kind == PRIOR_POSE:
+        c, s = np.cos(p[2]), np.sin(p[2])
+        jac[0, 0], jac[0, 1] = c, s
+        jac[1, 0], jac[1, 1] = -s, c
+        jac[2, 2] = 1.0
+        return True
+    if kind == PRIOR_POINT:
+        jac[0, 0] = 1.0
+        jac[1, 1] = 1.0
+        return True
+    d = jac.shape[0]
+    pose, landmark = xs[node[0]], xs[node[1]]
+    x, y = _p_rel(pose, landmark, p, d)
+    if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
+        return False
+    _h_D_p_rel(kind, x, y, h_D)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    vx, vy = landmark[0] - pose[0], landmark[1] - pose[1]
+    # p_rel_D_pose = C^T [-I2, -J v], p_rel_D_landmark = C^T, with C^T = [[c, s], [-s, c]]
+    m00, m01, m10, m11 = c, s, -s, c
+    t0 = -(m00 * -vy + m01 * vx)
+    t1 = -(m10 * -vy + m11 * vx)
+    for k in range(d):
+        hx, hy = h_D[k, 0], h_D[k, 1]
+        jac[k, 0] = -(hx * m00 + hy * m10)
+        jac[k, 1] = -(hx * m01 + hy * m11)
+        jac[k, 2] = hx * t0 + hy * t1
+        jac[k, 3] = hx * m00 + hy * m10
+        jac[k, 4] = hx * m01 + hy * m11
+    return True
+
+
+@_jit
+def group_blocks(
+    kind: int,
+    params: np.ndarray,
+    node: np.ndarray,
+    sqrt_info: np.ndarray,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    pose_columns: np.ndarray,
+    local: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """``(e, g, h, err, bad)`` of one factor group (module docstring).
+
+    Args:
+        kind: the type code.
+        params: ``(N, p)`` packed parameters.
+        node: ``(N, k)`` layout rows of the factors' states.
+        sqrt_info: ``(N, d, d)`` square-root informations ``R_i``.
+        x_hat: ``(n, 3)`` estimates (residuals; the local increments' base point).
+        x_star: ``(n, 3)`` Jacobian points.
+        pose_columns: ``(k,)`` column offset in ``J_i`` of each pose slot, -1 for a point.
+        local: Jacobians for GTSAM's local increments.
+
+    Returns:
+        ``e`` ``(N, d)``, ``g`` ``(N, D)``, ``h`` ``(N, D, D)``, ``err`` ``(N,)`` and ``bad``:
+        the first factor whose sensor and landmark coincide, or -1.
+    """
+    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
+    width = 0
+    for j in range(node.shape[1]):
+        width += 3 if pose_columns[j] >= 0 else 2
+    e = np.zeros((n_f, d))
+    g = np.zeros((n_f, width))
+    h = np.zeros((n_f, width, width))
+    err = np.zeros(n_f)
+    r = np.zeros(d)
+    jac = np.zeros((d, width))
+    h_D = np.zeros((2, 2))
+    jw = np.zeros((d, width))
+    for i in range(n_f):
+        if not _residual(kind, params[i], x_hat, node[i], r):
+            return e, g, h, err, i
+        if not _jacobian(kind, params[i], x_star, node[i], jac, h_D):
+            return e, g, h, err, i
+        if local:
+            for j in range(node.shape[1]):
+                o = pose_columns[j]
+                if o >= 0:
+                    phi = x_hat[node[i, j], 2]
+                    c, s = np.cos(phi), np.sin(phi)
+                    for k in range(d):
+                        j0, j1 = jac[k, o], jac[k, o + 1]
+                        jac[k, o] = j0 * c + j1 * s
+                        jac[k, o + 1] = -j0 * s + j1 * c
+        R = sqrt_info[i]
+        for k in range(d):
+            acc = 0.0
+            for m in range(d):
+                acc += R[k, m] * r[m]
+            e[i, k] = acc
+            for col in range(width):
+                acc = 0.0
+                for m in range(d):
+                    acc += R[k, m] * jac[m, col]
+                jw[k, col] = acc
+        sq = 0.0
+        for k in range(d):
+            sq += e[i, k] * e[i, k]
+        err[i] = 0.5 * sq
+        for a in range(width):
+            acc = 0.0
+            for k in range(d):
+                acc += jw[k, a] * e[i, k]
+            g[i, a] = acc
+            for b in range(a, width):
+                acc = 0.0
+                for k in range(d):
+                    acc += jw[k, a] * jw[k, b]
+                h[i, a, b] = acc
+                h[i, b, a] = acc
+    return e, g, h, err, -1
+
+
+@_jit
+def group_errors(
+    kind: int, params: np.ndarray, node: np.ndarray, sqrt_info: np.ndarray, x_hat: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(e, err, bad)`` of one factor group: whitened residuals and errors only."""
+    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
+    e = np.zeros((n_f, d))
+    err = np.zeros(n_f)
+    r = np.zeros(d)
+    for i in range(n_f):
+        if not _residual(kind, params[i], x_hat, node[i], r):
+            return e, err, i
+        R = sqrt_info[i]
+        sq = 0.0
+        for k in range(d):
+            acc = 0.0
+            for m in range(d):
+                acc += R[k, m] * r[m]
+            e[i, k] = acc
+            sq += acc * acc
+        err[i] = 0.5 * sq
+    return e, err, -1
