@@ -123,18 +123,15 @@ class FactorGroup:
     )
     #: No robust model in the group (plain Gaussian errors).
     gaussian: bool = field(init=False, default=True, repr=False)
-    #: Type code and packed parameters for :mod:`swf_gtsam.factors.kernels`, or None.
-    kernel: tuple[int, np.ndarray] | None = field(init=False, default=None, repr=False)
+    #: Type code and packed parameters for :mod:`swf_gtsam.factors.kernels`, or None
+    #: (:meth:`PlanarFactor.kernel_inputs`).
+    kernel: tuple[int, np.ndarray] | None = field(default=None, repr=False)
     #: Column offset in the per-factor ``J`` of each pose slot (-1 for a point).
     pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
 
     def __post_init__(self) -> None:
         self.gaussian = all(r is None for r in self.robust)
-        self.kernel = self.cls.kernel_inputs(self.params, self.kinds)
-        dims = [kind.dim for kind in self.kinds]
-        offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
-        is_pose = np.array([kind is StateKind.POSE for kind in self.kinds])
-        self.pose_columns = np.where(is_pose, offsets, -1).astype(np.int64)
+        self.pose_columns = _pose_columns(self.kinds)
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -159,6 +156,26 @@ class FactorGroup:
         return cached
 
 
+@functools.cache
+def _pose_columns(kinds: tuple[StateKind, ...]) -> np.ndarray:
+    dims = [kind.dim for kind in kinds]
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+    is_pose = np.array([kind is StateKind.POSE for kind in kinds])
+    out = np.where(is_pose, offsets, -1).astype(np.int64)
+    out.setflags(write=False)
+    return out
+
+
+class _Stack(NamedTuple):
+    """Stacked data of same-signature factors (:func:`group_factors`)."""
+
+    params: dict[str, np.ndarray]
+    sqrt_information: np.ndarray
+    keys: np.ndarray
+    robust: list[Any]
+    kernel: tuple[int, np.ndarray] | None
+
+
 def _stack_group(
     members: Sequence[PlanarFactor],
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
@@ -167,6 +184,18 @@ def _stack_group(
     sqrt_info = np.stack([f.noise.sqrt_information for f in members])
     keys = np.array([f.keys for f in members], dtype=np.int64).reshape(len(members), -1)
     return params, sqrt_info, keys
+
+
+def _finish_stack(
+    sig: tuple[Any, ...],
+    members: Sequence[PlanarFactor],
+    params: dict[str, np.ndarray],
+    sqrt_info: np.ndarray,
+    keys: np.ndarray,
+) -> _Stack:
+    cls, _, kinds = sig
+    robust = [f.noise.robust for f in members]
+    return _Stack(params, sqrt_info, keys, robust, cls.kernel_inputs(params, kinds))
 
 
 class GroupCache:
@@ -179,21 +208,19 @@ class GroupCache:
     """
 
     def __init__(self) -> None:
-        self._stacks: dict[tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor],
-                                                  dict[str, np.ndarray], np.ndarray,
-                                                  np.ndarray, list[Any]]] = {}
+        self._stacks: dict[
+            tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor], _Stack]
+        ] = {}
 
     def clear(self) -> None:
         """Forget everything."""
         self._stacks.clear()
 
-    def stacked(
-        self, sig: tuple[Any, ...], members: list[PlanarFactor]
-    ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, list[Any]]:
-        """``(params, sqrt_information, keys, robust)`` of ``members``, reusing the last stack."""
+    def stacked(self, sig: tuple[Any, ...], members: list[PlanarFactor]) -> _Stack:
+        """The stacked data of ``members``, reusing the last stack's rows."""
         old = self._stacks.get(sig)
         if old is not None and old[1] == members:
-            return old[2], old[3], old[4], old[5]
+            return old[2]
         rows: list[int] = []
         fresh: list[PlanarFactor] = []
         if old is not None:
@@ -217,14 +244,14 @@ class GroupCache:
                     out[new_rows] = fresh_rows
                 return out
 
+            prev = old[2]
             f_params, f_info, f_keys = _stack_group(fresh) if fresh else ({}, None, None)
-            params = {name: gather(arr, f_params.get(name)) for name, arr in old[2].items()}
-            sqrt_info = gather(old[3], f_info)
-            keys = gather(old[4], f_keys)
-        robust = [f.noise.robust for f in members]
-        self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), params,
-                             sqrt_info, keys, robust)
-        return params, sqrt_info, keys, robust
+            params = {name: gather(arr, f_params.get(name)) for name, arr in prev.params.items()}
+            sqrt_info = gather(prev.sqrt_information, f_info)
+            keys = gather(prev.keys, f_keys)
+        stack = _finish_stack(sig, members, params, sqrt_info, keys)
+        self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), stack)
+        return stack
 
 
 def group_factors(
@@ -241,22 +268,22 @@ def group_factors(
     groups = []
     for sig, members in by_sig.items():
         cls, _, kinds = sig
-        if cache is None:
-            params, sqrt_info, keys = _stack_group(members)
-            robust = [f.noise.robust for f in members]
-        else:
-            params, sqrt_info, keys, robust = cache.stacked(sig, members)
-        node = layout.nodes(keys)
+        stack = (
+            _finish_stack(sig, members, *_stack_group(members))
+            if cache is None
+            else cache.stacked(sig, members)
+        )
         groups.append(
             FactorGroup(
                 cls=cls,
                 factors=members,
                 kinds=kinds,
-                params=params,
-                keys=keys,
-                node=node,
-                sqrt_information=sqrt_info,
-                robust=robust,
+                params=stack.params,
+                keys=stack.keys,
+                node=layout.nodes(stack.keys),
+                sqrt_information=stack.sqrt_information,
+                robust=stack.robust,
+                kernel=stack.kernel,
             )
         )
     return groups

@@ -116,9 +116,15 @@ class MarginalPrior:
         ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`); the
         values are those of the estimate mapping it was stacked from.
         """
-        state, within = self._flat[2]
-        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
-        return layout.offsets[nodes] + within, x_hat[nodes, within]
+        cached = self.__dict__.get("_layout_rows")
+        if cached is None or cached[0] is not layout:
+            # the same layout serves every iteration of an update: look its rows up once
+            state, within = self._flat[2]
+            nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
+            cached = (layout, layout.offsets[nodes] + within, nodes, within)
+            self.__dict__["_layout_rows"] = cached  # derived data on a frozen dataclass
+        _, cols, nodes, within = cached
+        return cols, x_hat[nodes, within]
 
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
         x_lin, pose_offsets, _ = self._flat

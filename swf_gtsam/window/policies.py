@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from enum import Enum
 
+import numba
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
@@ -57,30 +58,40 @@ def parse_linearization(value: Linearization | str) -> Linearization:
 def constraint_components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
     """Connected-component label of every node of the constraint graph (lowest node first).
 
-    ``edges`` is ``(m, 2)`` node indices, one row per active two-state factor. Vectorized
-    min-label propagation with pointer jumping: a few numpy passes, cheaper per call than a
-    scipy sparse graph on the window's ~30 nodes and ~250 edges (tested against scipy's
-    ``connected_components``).
+    ``edges`` is ``(m, 2)`` node indices, one row per active two-state factor. Union-find in a
+    compiled loop (tested against scipy's ``connected_components``); labels are numbered in
+    the order of each component's lowest node.
     """
-    if edges.size == 0:
-        return np.arange(n_nodes)
-    a, b = edges[:, 0], edges[:, 1]
-    lab = np.arange(n_nodes)
-    while True:
-        la, lb = lab[a], lab[b]
-        low = np.minimum(la, lb)
-        new = lab.copy()
-        np.minimum.at(new, la, low)
-        np.minimum.at(new, lb, low)
-        while True:
-            jumped = new[new]
-            if np.array_equal(jumped, new):
-                break
-            new = jumped
-        if np.array_equal(new, lab):
-            break
-        lab = new
-    return np.unique(lab, return_inverse=True)[1].reshape(-1)
+    return _components(n_nodes, np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2))
+
+
+@numba.njit(cache=True, nogil=True)
+def _components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
+    parent = np.arange(n_nodes)
+    for k in range(edges.shape[0]):
+        a, b = edges[k, 0], edges[k, 1]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a < b:
+            parent[b] = a
+        elif b < a:
+            parent[a] = b
+    labels = np.empty(n_nodes, dtype=np.int64)
+    next_label = 0
+    for i in range(n_nodes):  # roots are the lowest node of their component
+        root = i
+        while parent[root] != root:
+            root = parent[root]
+        if root == i:
+            labels[i] = next_label
+            next_label += 1
+        else:
+            labels[i] = labels[root]
+    return labels
 
 
 def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> np.ndarray:
