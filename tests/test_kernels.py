@@ -153,7 +153,9 @@ def test_window_system_same_with_and_without_kernels(robust: bool) -> None:
         np.testing.assert_allclose(H, H_p, rtol=0, atol=1e-10 * np.abs(H).max())
         np.testing.assert_allclose(g, g_p, rtol=0, atol=1e-10 * np.abs(g).max())
         assert err == pytest.approx(err_p, rel=1e-12)
-    for a, b in zip(fast_groups, plain_groups, strict=True):
+    plain_by_type = {(g.cls.__mro__[1], g.kinds): g for g in plain_groups}
+    for a in fast_groups:
+        b = plain_by_type[(a.cls, a.kinds)]
         np.testing.assert_allclose(
             whitened_errors(a, x_hat), whitened_errors(b, x_hat), rtol=1e-12, atol=1e-14
         )

@@ -123,3 +123,62 @@ def test_accumulate_subsets_is_bitwise_accumulate_of_each_subset() -> None:
         assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref) and e == e_ref
     assert not np.array_equal(out[0][0], out[1][0])  # the anchor is in one subset only
     assert not out[2][0].any() and out[2][2] == 0.0
+
+
+def test_group_subset_is_the_grouping_of_the_subset() -> None:
+    """FactorGroup.subset gives bitwise the group that group_factors builds from the rows."""
+    from swf_gtsam.factors import BearingRangeFactor, OdometryFactor, PriorFactor
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(4)
+    keys = tuple(range(12))
+    kinds = tuple(StateKind.POSE if k < 7 else StateKind.POINT for k in keys)
+    layout = StateLayout(keys, kinds)
+    factors: list = [PriorFactor(0, [0.0, 0.0, 0.1], [0.1, 0.1, 0.01])]
+    for k in range(6):
+        factors.append(BearingRangeFactor(k, 7 + k % 5, [0.2, 3.0], [0.05, 0.2]))
+        factors.append(OdometryFactor(k, k + 1, rng.normal(size=3), [0.1, 0.1, 0.02]))
+    groups = group_factors(factors, layout)
+    assert [g.cls for g in groups] == sorted((g.cls for g in groups), key=lambda c: c.__name__)
+    sub_keys = tuple(k for k in keys if k not in (0, 7))
+    sub_layout = StateLayout(sub_keys, tuple(kinds[k] for k in sub_keys))
+    keep = [f for f in factors if 0 not in f.keys and 7 not in f.keys]
+    fresh = group_factors(keep, sub_layout)
+    derived = []
+    for g in groups:
+        rows = np.array([f in keep for f in g.factors])
+        if rows.any():
+            derived.append(g.subset(rows, sub_layout))
+    assert len(fresh) == len(derived)
+    for a, b in zip(fresh, derived, strict=True):
+        assert a.cls is b.cls and a.factors == b.factors
+        assert a.params.keys() == b.params.keys()
+        for name in a.params:
+            assert np.array_equal(a.params[name], b.params[name])
+        for field_name in ("keys", "node", "sqrt_information"):
+            assert np.array_equal(getattr(a, field_name), getattr(b, field_name))
+        assert a.kernel is not None and b.kernel is not None
+        assert a.kernel[0] == b.kernel[0] and np.array_equal(a.kernel[1], b.kernel[1])
+
+
+@pytest.mark.parametrize("policy", ["std", "oc"])
+def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> None:
+    """After an update the covariance reuses the solve's factor rows; bitwise a fresh build."""
+    from _streams import Driver, make_smoother, small_stream
+
+    stream = small_stream(40, seed=2)
+    d = Driver(stream, make_smoother(policy))
+    checked = 0
+    for step in stream.steps:
+        d.step(step)
+        sm = d.smoother
+        keys = [k for k in sm.active_keys() if k not in sm.held_out_keys()]
+        if "kept" not in sm._cache or not keys:
+            continue
+        reused = [sm.marginalCovariance(k) for k in keys]
+        sm._cache.clear()
+        fresh = [sm.marginalCovariance(k) for k in keys]
+        for a, b in zip(reused, fresh, strict=True):
+            assert np.array_equal(a, b)
+        checked += 1
+    assert checked >= 30

@@ -133,6 +133,25 @@ class FactorGroup:
         self.gaussian = all(r is None for r in self.robust)
         self.pose_columns = _pose_columns(self.kinds)
 
+    def subset(self, rows: np.ndarray, layout: StateLayout) -> FactorGroup:
+        """The factors selected by the boolean mask ``rows``, in order, for ``layout``.
+
+        The same group (same stacked values) that :func:`group_factors` builds from them.
+        """
+        idx = np.flatnonzero(rows)
+        keys = self.keys[idx]
+        return FactorGroup(
+            cls=self.cls,
+            factors=[self.factors[i] for i in idx],
+            kinds=self.kinds,
+            params={name: arr[idx] for name, arr in self.params.items()},
+            keys=keys,
+            node=layout.nodes(keys),
+            sqrt_information=self.sqrt_information[idx],
+            robust=[self.robust[i] for i in idx],
+            kernel=None if self.kernel is None else (self.kernel[0], self.kernel[1][idx]),
+        )
+
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
         return [
@@ -224,12 +243,10 @@ class GroupCache:
         rows: list[int] = []
         fresh: list[PlanarFactor] = []
         if old is not None:
+            # the cache holds its members, so a live member's id is never another factor's
             where = old[0]
-            for f in members:
-                i = where.get(id(f), -1)
-                if i < 0 or old[1][i] is not f:
-                    fresh.append(f)
-                rows.append(i)
+            rows = [where.get(id(f), -1) for f in members]
+            fresh = [f for f, i in zip(members, rows, strict=True) if i < 0]
         if old is None or len(fresh) == len(members):
             params, sqrt_info, keys = _stack_group(members)
         else:
@@ -250,23 +267,31 @@ class GroupCache:
             sqrt_info = gather(prev.sqrt_information, f_info)
             keys = gather(prev.keys, f_keys)
         stack = _finish_stack(sig, members, params, sqrt_info, keys)
-        self._stacks[sig] = ({id(f): i for i, f in enumerate(members)}, list(members), stack)
+        self._stacks[sig] = (dict(zip(map(id, members), range(len(members)))), list(members), stack)
         return stack
+
+
+def _signature_order(sig: tuple[Any, ...]) -> tuple[str, str, int, tuple[str, ...]]:
+    cls, dim, kinds = sig
+    return (cls.__module__, cls.__qualname__, dim, tuple(k.value for k in kinds))
 
 
 def group_factors(
     factors: Sequence[PlanarFactor], layout: StateLayout, cache: GroupCache | None = None
 ) -> list[FactorGroup]:
-    """Stack factors by signature (type and residual dimension).
+    """Stack factors by signature (type, residual dimension and state kinds).
 
-    With a :class:`GroupCache`, the stacked parameters of factors seen in the previous call
-    are reused (same values, less work).
+    Groups come in a canonical order (by type name and signature) and keep the order of
+    ``factors`` within, so any subset of factors groups the same way as
+    :meth:`FactorGroup.subset` of the whole. With a :class:`GroupCache`, the stacked
+    parameters of factors seen in the previous call are reused (same values, less work).
     """
     by_sig: dict[tuple[type, int, tuple[StateKind, ...]], list[PlanarFactor]] = {}
     for f in factors:
         by_sig.setdefault(f.group_key, []).append(f)
     groups = []
-    for sig, members in by_sig.items():
+    for sig in sorted(by_sig, key=_signature_order):
+        members = by_sig[sig]
         cls, _, kinds = sig
         stack = (
             _finish_stack(sig, members, *_stack_group(members))

@@ -119,6 +119,7 @@ class _Solved(NamedTuple):
     layout: StateLayout
     labels: np.ndarray | None
     x_hat: np.ndarray
+    groups: list[FactorGroup]
 
 
 @dataclass
@@ -258,6 +259,9 @@ class SlidingWindowSmoother:
         remove = _parse_factor_indices(factorsToRemove)
         saved = self._state
         work = saved.copy()
+        # derived data (self._cache) describes the work state from here on; marginalization
+        # leaves the active factors' rows of the solve's groups there ("kept")
+        self._cache = {}
         try:
             self._state = work
             self._insert(work, factors, values, stamps, remove)
@@ -268,13 +272,14 @@ class SlidingWindowSmoother:
             result.held_out_keys = tuple(sorted(work.held_out))
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
             self._state = saved
+            self._cache = {}
             raise SolverError(
                 f"numerical failure in the solve ({type(exc).__name__}: {exc}); update rolled back"
             ) from exc
         except BaseException:
             self._state = saved
+            self._cache = {}
             raise
-        self._cache = {}
         return result
 
     # -- input parsing (no state change) ----------------------------------------------
@@ -450,26 +455,28 @@ class SlidingWindowSmoother:
         self._update_held_out(st)
 
     def _update_held_out(self, st: _State) -> None:
-        """Hold out landmarks whose measurements do not fix them (checked at the estimate)."""
+        """Hold out landmarks whose measurements do not fix them (checked at the estimate).
+
+        A held-out landmark's information is the 2x2 diagonal block of the Gauss-Newton
+        Hessian of the factors on it (global error state, at the estimate).
+        """
         if not st.held_out:
             return
         in_prior = set(st.prior.keys) if st.prior is not None else set()
-        info = {k: np.zeros((2, 2)) for k in st.held_out}
-        for f in st.factors.values():
-            touched = [k for k in f.keys if k in info]
-            if not touched:
-                continue
-            states = [st.estimate[k] for k in f.keys]
-            _, jacs = f.linearize_global(states, states)
-            R = f.noise.sqrt_information
-            for key, jac in zip(f.keys, jacs, strict=True):
-                if key in info:
-                    jw = R @ jac
-                    info[key] += jw.T @ jw
-        for key, block in info.items():
-            eig = np.linalg.eigvalsh(block)
+        held = st.held_out
+        touching = [f for f in st.factors.values() if not held.isdisjoint(f.keys)]
+        keys = tuple(dict.fromkeys(k for f in touching for k in f.keys))
+        layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+        x = layout.stack(st.estimate)
+        H = accumulate(group_factors(touching, layout), layout, x, x, local=False)[0]
+        for key in list(held):
+            if key in layout.index:
+                cols = layout.columns(key)
+                eig = np.linalg.eigvalsh(H[cols, cols])
+            else:
+                eig = np.zeros(2)
             if key in in_prior or (eig[-1] > 0 and eig[0] > UNDERCONSTRAINED_RATIO * eig[-1]):
-                st.held_out.discard(key)
+                held.discard(key)
 
     # ------------------------------------------------------------------ solve
 
@@ -611,7 +618,7 @@ class SlidingWindowSmoother:
             st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
         st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
         result.error = error
-        return result, _Solved(layout, labels, x_hat)
+        return result, _Solved(layout, labels, x_hat, groups)
 
     def _check_system(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
         """``SolverError`` naming the first state whose rows of ``H`` or ``g`` are not finite."""
@@ -694,7 +701,7 @@ class SlidingWindowSmoother:
         leaving_poses = [k for k in poses if k in leave]
         leaving_points = sorted(k for k in landmarks if k in leave)
         # a held-out landmark whose observing pose leaves leaves with it
-        for f in st.factors.values():
+        for f in st.factors.values() if st.held_out else ():
             if any(k in leave for k in f.keys):
                 for k in f.keys:
                     if k in st.held_out and k not in leave:
@@ -707,9 +714,13 @@ class SlidingWindowSmoother:
         leaving_poses, leaving_points = self._leaving(st)
         x_m = leaving_poses + leaving_points
         if not x_m:
+            if solved is not None:
+                self._cache["kept"] = [
+                    (g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups
+                ]
             return []
         drop = set(x_m)
-        dropped_slots = [s for s, f in st.factors.items() if any(k in drop for k in f.keys)]
+        dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
         dropped = [st.factors[s] for s in dropped_slots]
         # Jacobian points of the policy over the whole active window at the final estimate
         if solved is None:
@@ -718,14 +729,23 @@ class SlidingWindowSmoother:
             labels = self._components(layout_all, groups)
             x_hat_all = layout_all.stack(st.estimate)
         else:
-            layout_all, labels, x_hat_all = solved
+            layout_all, labels, x_hat_all, groups = solved
+        # the dropped factors as rows of the solve's groups, if they are all there (a factor
+        # on a held-out landmark is not)
+        rows = np.array([layout_all.index[k] for k in x_m if k in layout_all.index], dtype=int)
+        dropped_rows: list[np.ndarray] = [np.isin(g.node, rows).any(axis=1) for g in groups]
+        from_groups = list(zip(groups, dropped_rows, strict=True))
+        if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
+            from_groups = []
         x_star_all = self._jacobian_points(st, layout_all, x_hat_all, labels)
         points = {
             k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
         }
         for k in st.held_out:
             points[k] = st.estimate[k]
-        new_prior, free_prior = self._fold_both(st, dropped, x_m, points)
+        new_prior, free_prior = self._fold_both(st, dropped, x_m, points, from_groups)
+        if from_groups:
+            self._cache["kept"] = [(g, ~m) for g, m in from_groups if not m.all()]
         for s in dropped_slots:
             del st.factors[s]
         for k in x_m:
@@ -747,6 +767,7 @@ class SlidingWindowSmoother:
         dropped: Sequence[PlanarFactor],
         x_m: Sequence[int],
         points: Mapping[int, np.ndarray],
+        from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
         """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
@@ -754,16 +775,22 @@ class SlidingWindowSmoother:
         have the same states (the usual case) every dropped factor is linearized once and each
         prior sums its own subset (bitwise what two separate folds give). Without
         ``anchor_free_prior`` only the anchored prior is built (bitwise the same).
+        ``from_groups``: the dropped factors as rows of the solve's groups (optional).
         """
-        if not self.anchor_free_prior:
-            keys = _fold_keys(dropped, st.prior, x_m)
-            return self._fold(st, keys, dropped, points, [(None, st.prior)])[0], None
-        others = [f for f in dropped if not isinstance(f, PriorFactor)]
         keys_with = _fold_keys(dropped, st.prior, x_m)
+        if not self.anchor_free_prior:
+            folded = self._fold(st, keys_with, dropped, points, [(None, st.prior)], from_groups)
+            return folded[0], None
+        others = [f for f in dropped if not isinstance(f, PriorFactor)]
         keys_free = _fold_keys(others, st.prior_free, x_m)
         if keys_with == keys_free:
             anchored, free = self._fold(
-                st, keys_with, dropped, points, [(None, st.prior), (PriorFactor, st.prior_free)]
+                st,
+                keys_with,
+                dropped,
+                points,
+                [(None, st.prior), (PriorFactor, st.prior_free)],
+                from_groups,
             )
             return anchored, free
         return (
@@ -778,6 +805,7 @@ class SlidingWindowSmoother:
         dropped: Sequence[PlanarFactor],
         points: Mapping[int, np.ndarray],
         outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
+        from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     ) -> list[MarginalPrior]:
         """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -790,7 +818,11 @@ class SlidingWindowSmoother:
         layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
         x_hat = layout.stack(st.estimate)
         x_star = layout.stack(points)
-        groups = group_factors(list(dropped), layout)
+        groups = (
+            [g.subset(rows, layout) for g, rows in from_groups if rows.any()]
+            if from_groups
+            else group_factors(list(dropped), layout)
+        )
         masks = [
             [excluded is None or not issubclass(g.cls, excluded) for g in groups]
             for excluded, _ in outputs
@@ -979,10 +1011,14 @@ class SlidingWindowSmoother:
         if cache_key not in self._cache:
             st = self._state
             layout = self._solve_keys(st)
-            factors = self._solve_factors(st)
-            if not anchor:
-                factors = [f for f in factors if not isinstance(f, PriorFactor)]
-            groups = group_factors(factors, layout, self._groups if anchor else None)
+            kept = self._cache.get("kept")
+            if anchor and kept is not None:
+                groups = [g.subset(rows, layout) for g, rows in kept]
+            else:
+                factors = self._solve_factors(st)
+                if not anchor:
+                    factors = [f for f in factors if not isinstance(f, PriorFactor)]
+                groups = group_factors(factors, layout, self._groups if anchor else None)
             labels = self._components(layout, groups)
             x_hat = layout.stack(st.estimate)
             H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
