@@ -26,7 +26,10 @@ from swf_gtsam.window.linear_system import (
 )
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
-__all__ = ["BatchMap"]
+__all__ = ["BatchMap", "CHORD_BELOW"]
+
+#: Largest step (m / rad) after which the batch solve keeps its factorization (chord steps).
+CHORD_BELOW = 1e-3
 
 
 class BatchMap:
@@ -93,21 +96,42 @@ class BatchMap:
         return float(sum(evaluate_whitened(g, x, x, local=False)[2].sum() for g in groups))
 
     def optimize(self) -> int:
-        """Gauss-Newton from the current estimate; returns the iterations used."""
+        """Gauss-Newton from the current estimate; returns the iterations used.
+
+        Once a step is below :data:`CHORD_BELOW`, the factorization of ``H`` is kept for the
+        following iterations (chord iterations: ``H_k0 dx = -g(x_k)``) while they contract by
+        at least half per iteration; else ``H`` is factored again. The gradient is exact at
+        every iterate, so the solution (``max |dx| < tolerance``) is the same; only the
+        sparse factorizations of the tail of a solve are saved.
+        """
         layout, _, _ = self._layout_groups()
         x = layout.stack(self.estimate)
         it = 0
+        lu: scipy.sparse.linalg.SuperLU | None = None
+        stale = False  # lu was factored at an earlier iterate
+        previous = np.inf
         for it in range(1, self.max_iterations + 1):  # noqa: B007
             H, g = self._system(x)
-            dx = _factorize(H).solve(-g)
+            if lu is None:
+                lu, stale = _factorize(H), False
+            dx = lu.solve(-g)
+            worst = float(np.max(np.abs(dx))) if dx.size else 0.0
+            if stale and not worst <= 0.5 * previous:
+                lu, stale = _factorize(H), False
+                dx = lu.solve(-g)
+                worst = float(np.max(np.abs(dx))) if dx.size else 0.0
             if not np.all(np.isfinite(dx)):
                 raise SolverError("batch step is not finite")
-            worst = float(np.max(np.abs(dx))) if dx.size else 0.0
             if self.max_step is not None and worst > self.max_step:
                 dx *= self.max_step / worst
             x = SlidingWindowSmoother._retract(layout, x, dx)
             if worst < self.tolerance:
                 break
+            if worst < CHORD_BELOW:
+                stale = True
+            else:
+                lu = None
+            previous = worst
         for i, key in enumerate(layout.keys):
             self.estimate[key] = x[i, : layout.kinds[i].dim].copy()
         self._factor = None

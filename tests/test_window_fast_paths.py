@@ -182,3 +182,28 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
             assert np.array_equal(a, b)
         checked += 1
     assert checked >= 30
+
+
+def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Keeping the factorization in the tail of a solve changes the solution by < 1e-9."""
+    import swf_gtsam.batch as batch_module
+    from swf_gtsam.experiments.runner import run_batch
+
+    stream = simulate(SimulationConfig(n_steps=120, seed=5))
+    factorizations = {"n": 0}
+    real = batch_module._factorize
+
+    def counting(H):  # type: ignore[no-untyped-def]
+        factorizations["n"] += 1
+        return real(H)
+
+    monkeypatch.setattr(batch_module, "_factorize", counting)
+    chord = run_batch(stream)
+    n_chord = factorizations["n"]
+    factorizations["n"] = 0
+    monkeypatch.setattr(batch_module, "CHORD_BELOW", 0.0)  # plain Gauss-Newton
+    plain = run_batch(stream)
+    assert factorizations["n"] > n_chord
+    diff = chord.final_poses - plain.final_poses
+    diff[:, 2] = (diff[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(diff).max() < 1e-9
