@@ -207,3 +207,31 @@ def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.Monk
     diff = chord.final_poses - plain.final_poses
     diff[:, 2] = (diff[:, 2] + np.pi) % (2 * np.pi) - np.pi
     assert np.abs(diff).max() < 1e-9
+
+
+def test_prior_local_transform_equals_the_dense_product() -> None:
+    """The marginal prior's rotation of pose rows/columns is T^T A T with the dense T."""
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.dense import scatter_add
+    from swf_gtsam.window.marginal_prior import MarginalPrior
+
+    rng = np.random.default_rng(9)
+    kinds = (StateKind.POSE, StateKind.POINT, StateKind.POSE, StateKind.POSE, StateKind.POINT)
+    keys = tuple(range(10, 15))
+    m = sum(k.dim for k in kinds)
+    a = rng.normal(size=(m, m))
+    x_lin = {k: rng.normal(size=kind.dim) for k, kind in zip(keys, kinds, strict=True)}
+    prior = MarginalPrior(keys, kinds, a @ a.T, rng.normal(size=m), x_lin, x_lin, constant=0.3)
+    est = {k: v + rng.normal(scale=0.1, size=v.shape) for k, v in x_lin.items()}
+    A_l, g_l, _ = prior.linearize(est, local=True)
+    A_g, g_g, _ = prior.linearize(est, local=False)
+    T = prior.global_D_local(est)
+    np.testing.assert_allclose(A_l, T.T @ A_g @ T, rtol=0, atol=1e-12 * np.abs(A_g).max())
+    np.testing.assert_allclose(g_l, T.T @ g_g, rtol=0, atol=1e-12 * np.abs(g_g).max())
+    H, g = np.zeros((20, 20)), np.zeros(20)
+    cols = rng.permutation(20)[:m]
+    scatter_add(H, g, cols, A_l, g_l)
+    H_ref, g_ref = np.zeros((20, 20)), np.zeros(20)
+    H_ref[np.ix_(cols, cols)] += A_l
+    g_ref[cols] += g_l
+    assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref)

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.linalg
 
-__all__ = ["cholesky_factor", "cholesky_solve", "factored_solve"]
+__all__ = ["cholesky_factor", "cholesky_solve", "factored_solve", "to_local", "scatter_add"]
 
 
 def cholesky_factor(H: np.ndarray) -> np.ndarray:
@@ -46,3 +47,49 @@ def factored_solve(c: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     if info != 0:
         raise ValueError(f"illegal value in argument {-info} of dpotrs")
     return np.asarray(x)
+
+
+@numba.njit(cache=True, nogil=True)
+def to_local(
+    A: np.ndarray, grad: np.ndarray, pose_offsets: np.ndarray, phis: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(T^T A T, T^T grad)`` for ``T = blockdiag(..., C(phi_p), 1, ..., I, ...)``.
+
+    ``C(phi_p)`` sits at rows/columns ``o_p, o_p + 1`` of every pose ``p`` (``pose_offsets``);
+    ``T`` is the identity elsewhere. The rotations are applied to the row and column pairs
+    directly (``O(m)`` per pose instead of two dense products).
+    """
+    out = A.copy()
+    g = grad.copy()
+    m = out.shape[0]
+    for p in range(pose_offsets.shape[0]):
+        o = pose_offsets[p]
+        c, s = np.cos(phis[p]), np.sin(phis[p])
+        # rows: (T^T X)[o:o+2] = C^T X[o:o+2]
+        for j in range(m):
+            a, b = out[o, j], out[o + 1, j]
+            out[o, j] = c * a + s * b
+            out[o + 1, j] = -s * a + c * b
+        a, b = g[o], g[o + 1]
+        g[o] = c * a + s * b
+        g[o + 1] = -s * a + c * b
+    for p in range(pose_offsets.shape[0]):
+        o = pose_offsets[p]
+        c, s = np.cos(phis[p]), np.sin(phis[p])
+        # columns: (X T)[:, o:o+2] = X[:, o:o+2] C
+        for i in range(m):
+            a, b = out[i, o], out[i, o + 1]
+            out[i, o] = a * c + b * s
+            out[i, o + 1] = -a * s + b * c
+    return out, g
+
+
+@numba.njit(cache=True, nogil=True)
+def scatter_add(
+    H: np.ndarray, g: np.ndarray, cols: np.ndarray, A: np.ndarray, b: np.ndarray
+) -> None:
+    """``H[cols, cols] += A`` and ``g[cols] += b`` in place."""
+    for i in range(cols.shape[0]):
+        g[cols[i]] += b[i]
+        for j in range(cols.shape[0]):
+            H[cols[i], cols[j]] += A[i, j]

@@ -267,7 +267,8 @@ class GroupCache:
             sqrt_info = gather(prev.sqrt_information, f_info)
             keys = gather(prev.keys, f_keys)
         stack = _finish_stack(sig, members, params, sqrt_info, keys)
-        self._stacks[sig] = (dict(zip(map(id, members), range(len(members)))), list(members), stack)
+        where = dict(zip(map(id, members), range(len(members)), strict=True))
+        self._stacks[sig] = (where, list(members), stack)
         return stack
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.window.dense import cholesky_solve
+from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
 from swf_gtsam.window.linear_system import StateLayout
 
 __all__ = ["MarginalPrior", "schur_complement", "global_difference"]
@@ -159,8 +159,9 @@ class MarginalPrior:
         cost = self._cost(dx)
         if not local:
             return self.information, grad, cost
-        T = self._global_D_local_flat(x)
-        return T.T @ self.information @ T, T.T @ grad, cost
+        pose_offsets = self._flat[1]
+        A_local, grad_local = to_local(self.information, grad, pose_offsets, x[pose_offsets + 2])
+        return A_local, grad_local, cost
 
     def _cost(self, dx: np.ndarray) -> float:
         return self.constant + float(self.gradient @ dx) + 0.5 * float(dx @ self.information @ dx)
@@ -188,8 +189,7 @@ class MarginalPrior:
             return 0.0
         cols, x = self._in_layout(layout, x_hat)
         A, grad, cost = self._linearize_flat(x, local=local)
-        H[np.ix_(cols, cols)] += A
-        g[cols] += grad
+        scatter_add(H, g, cols, A, grad)
         return cost
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:

@@ -733,7 +733,7 @@ class SlidingWindowSmoother:
         # the dropped factors as rows of the solve's groups, if they are all there (a factor
         # on a held-out landmark is not)
         rows = np.array([layout_all.index[k] for k in x_m if k in layout_all.index], dtype=int)
-        dropped_rows: list[np.ndarray] = [np.isin(g.node, rows).any(axis=1) for g in groups]
+        dropped_rows = [np.asarray(np.isin(g.node, rows).any(axis=1)) for g in groups]
         from_groups = list(zip(groups, dropped_rows, strict=True))
         if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
             from_groups = []
