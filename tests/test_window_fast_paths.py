@@ -88,7 +88,10 @@ def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
     )
     assert H_sparse.has_sorted_indices
     np.testing.assert_allclose(H_sparse.toarray(), H_dense, rtol=1e-13, atol=1e-9)
-    assert np.array_equal(g_sparse, g_dense) and e_sparse == e_dense
+    # g is summed in the same order by both; the error factor by factor (dense, compiled) vs
+    # per group with numpy's pairwise sum (blocks): equal to rounding
+    assert np.array_equal(g_sparse, g_dense)
+    assert e_sparse == pytest.approx(e_dense, rel=1e-13, abs=0)
     # the structure is exactly the nonzero blocks: no explicit entries outside them
     assert H_sparse.nnz == np.count_nonzero(H_dense)
     # reusing the pattern at another point gives the matrix a fresh pattern gives

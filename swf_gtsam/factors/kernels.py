@@ -39,6 +39,7 @@ __all__ = [
     "PRIOR_POSE",
     "PRIOR_POINT",
     "MIN_SENSOR_DISTANCE",
+    "group_accumulate",
     "group_blocks",
     "group_errors",
 ]
@@ -195,6 +196,59 @@ def _jacobian(
 
 
 @_jit
+def _whitened(
+    kind: int,
+    p: np.ndarray,
+    node: np.ndarray,
+    R: np.ndarray,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    pose_columns: np.ndarray,
+    local: bool,
+    r: np.ndarray,
+    jac: np.ndarray,
+    h_D: np.ndarray,
+    e: np.ndarray,
+    jw: np.ndarray,
+) -> bool:
+    """``e = R r(x_hat)`` and ``jw = R J(x*) [T]`` of one factor; False if degenerate."""
+    if not _residual(kind, p, x_hat, node, r):
+        return False
+    if not _jacobian(kind, p, x_star, node, jac, h_D):
+        return False
+    d, width = jac.shape
+    if local:
+        for j in range(node.shape[0]):
+            o = pose_columns[j]
+            if o >= 0:
+                phi = x_hat[node[j], 2]
+                c, s = np.cos(phi), np.sin(phi)
+                for k in range(d):
+                    j0, j1 = jac[k, o], jac[k, o + 1]
+                    jac[k, o] = j0 * c + j1 * s
+                    jac[k, o + 1] = -j0 * s + j1 * c
+    for k in range(d):
+        acc = 0.0
+        for m in range(d):
+            acc += R[k, m] * r[m]
+        e[k] = acc
+        for col in range(width):
+            acc = 0.0
+            for m in range(d):
+                acc += R[k, m] * jac[m, col]
+            jw[k, col] = acc
+    return True
+
+
+@_jit
+def _width(node: np.ndarray, pose_columns: np.ndarray) -> int:
+    width = 0
+    for j in range(node.shape[1]):
+        width += 3 if pose_columns[j] >= 0 else 2
+    return width
+
+
+@_jit
 def group_blocks(
     kind: int,
     params: np.ndarray,
@@ -222,9 +276,7 @@ def group_blocks(
         the first factor whose sensor and landmark coincide, or -1.
     """
     n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
-    width = 0
-    for j in range(node.shape[1]):
-        width += 3 if pose_columns[j] >= 0 else 2
+    width = _width(node, pose_columns)
     e = np.zeros((n_f, d))
     g = np.zeros((n_f, width))
     h = np.zeros((n_f, width, width))
@@ -234,31 +286,12 @@ def group_blocks(
     h_D = np.zeros((2, 2))
     jw = np.zeros((d, width))
     for i in range(n_f):
-        if not _residual(kind, params[i], x_hat, node[i], r):
+        ok = _whitened(
+            kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
+            r, jac, h_D, e[i], jw,
+        )
+        if not ok:
             return e, g, h, err, i
-        if not _jacobian(kind, params[i], x_star, node[i], jac, h_D):
-            return e, g, h, err, i
-        if local:
-            for j in range(node.shape[1]):
-                o = pose_columns[j]
-                if o >= 0:
-                    phi = x_hat[node[i, j], 2]
-                    c, s = np.cos(phi), np.sin(phi)
-                    for k in range(d):
-                        j0, j1 = jac[k, o], jac[k, o + 1]
-                        jac[k, o] = j0 * c + j1 * s
-                        jac[k, o + 1] = -j0 * s + j1 * c
-        R = sqrt_info[i]
-        for k in range(d):
-            acc = 0.0
-            for m in range(d):
-                acc += R[k, m] * r[m]
-            e[i, k] = acc
-            for col in range(width):
-                acc = 0.0
-                for m in range(d):
-                    acc += R[k, m] * jac[m, col]
-                jw[k, col] = acc
         sq = 0.0
         for k in range(d):
             sq += e[i, k] * e[i, k]
@@ -275,6 +308,60 @@ def group_blocks(
                 h[i, a, b] = acc
                 h[i, b, a] = acc
     return e, g, h, err, -1
+
+
+@_jit
+def group_accumulate(
+    kind: int,
+    params: np.ndarray,
+    node: np.ndarray,
+    sqrt_info: np.ndarray,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    pose_columns: np.ndarray,
+    local: bool,
+    cols: np.ndarray,
+    H: np.ndarray,
+    g: np.ndarray,
+) -> tuple[float, int]:
+    """:func:`group_blocks` of a Gaussian group summed straight into a dense ``H``, ``g``.
+
+    ``cols`` ``(N, D)`` are the layout columns of each factor's ``J`` columns. Returns the
+    group's error and ``bad`` (as :func:`group_blocks`; ``H``, ``g`` are then incomplete).
+    """
+    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
+    width = _width(node, pose_columns)
+    r = np.zeros(d)
+    jac = np.zeros((d, width))
+    h_D = np.zeros((2, 2))
+    jw = np.zeros((d, width))
+    e = np.zeros(d)
+    error = 0.0
+    for i in range(n_f):
+        ok = _whitened(
+            kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
+            r, jac, h_D, e, jw,
+        )
+        if not ok:
+            return error, i
+        sq = 0.0
+        for k in range(d):
+            sq += e[k] * e[k]
+        error += 0.5 * sq
+        ci = cols[i]
+        for a in range(width):
+            acc = 0.0
+            for k in range(d):
+                acc += jw[k, a] * e[k]
+            g[ci[a]] += acc
+            for b in range(a, width):
+                acc = 0.0
+                for k in range(d):
+                    acc += jw[k, a] * jw[k, b]
+                H[ci[a], ci[b]] += acc
+                if b != a:
+                    H[ci[b], ci[a]] += acc
+    return error, -1
 
 
 @_jit

@@ -121,6 +121,7 @@ class FactorGroup:
     _scatter: dict[int, tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False, compare=False
     )
+    _columns: dict[int, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
     #: No robust model in the group (plain Gaussian errors).
     gaussian: bool = field(init=False, default=True, repr=False)
     #: Type code and packed parameters for :mod:`swf_gtsam.factors.kernels`, or None
@@ -159,6 +160,14 @@ class FactorGroup:
             for j, kind in enumerate(self.kinds)
         ]
 
+    def column_block(self, layout: StateLayout) -> np.ndarray:
+        """``(N, D)``: the layout columns of each factor's slots side by side (cached)."""
+        cached = self._columns.get(layout.size)
+        if cached is None:
+            cached = np.ascontiguousarray(np.concatenate(self.columns(layout), axis=1))
+            self._columns[layout.size] = cached
+        return cached
+
     def scatter(self, layout: StateLayout) -> tuple[np.ndarray, np.ndarray]:
         """``(g_idx, h_idx)``: flat positions in ``g`` and ``H.ravel()`` of the group's blocks.
 
@@ -169,7 +178,7 @@ class FactorGroup:
         n = layout.size
         cached = self._scatter.get(n)
         if cached is None:
-            cols = np.concatenate(self.columns(layout), axis=1)  # (N, D)
+            cols = self.column_block(layout)  # (N, D)
             cached = (cols.ravel(), (cols[:, :, None] * n + cols[:, None, :]).ravel())
             self._scatter[n] = cached
         return cached
@@ -504,7 +513,23 @@ def accumulate(
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
     n = layout.size
-    return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
+    if not all(g.kernel is not None and g.gaussian for g in groups):
+        return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
+    # every group compiled and Gaussian: summed straight into the dense system
+    H = np.zeros((n, n))
+    g_vec = np.zeros(n)
+    error = 0.0
+    for i, group in enumerate(groups):
+        assert group.kernel is not None
+        code, packed = group.kernel
+        err, bad = kernels.group_accumulate(
+            code, packed, group.node, group.sqrt_information, x_hat, x_star,
+            group.pose_columns, local, group.column_block(layout), H, g_vec,
+        )
+        if bad >= 0:  # the reference path raises the named error
+            return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
+        error += err
+    return H, g_vec, error
 
 
 class SparsePattern:
