@@ -519,7 +519,7 @@ def accumulate(
     H = np.zeros((n, n))
     g_vec = np.zeros(n)
     error = 0.0
-    for i, group in enumerate(groups):
+    for group in groups:
         assert group.kernel is not None
         code, packed = group.kernel
         err, bad = kernels.group_accumulate(
