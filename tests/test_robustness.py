@@ -406,8 +406,8 @@ def test_non_finite_solution_is_a_solver_error(monkeypatch: pytest.MonkeyPatch) 
     before = full_state(sm)
     real = smoother_module.SlidingWindowSmoother._optimize
 
-    def diverging(self: SlidingWindowSmoother, st: Any) -> Any:
-        result = real(self, st)
+    def diverging(self: SlidingWindowSmoother, st: Any, *args: Any) -> Any:
+        result = real(self, st, *args)
         st.estimate[X(1)] = np.array([np.inf, 0.0, 0.0])  # a solve that ran away
         return result
 

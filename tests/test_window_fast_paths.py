@@ -238,3 +238,34 @@ def test_prior_local_transform_equals_the_dense_product() -> None:
     H_ref[np.ix_(cols, cols)] += A_l
     g_ref[cols] += g_l
     assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref)
+
+
+@pytest.mark.parametrize("policy", ["std", "oc"])
+def test_regrouping_from_the_last_solve_is_bitwise_a_fresh_grouping(policy: str) -> None:
+    """Updates that extend the last solve's groups give bitwise what fresh groupings give."""
+    from _streams import Driver, make_smoother, small_stream
+
+    from swf_gtsam.window import smoother as smoother_module
+
+    stream = small_stream(45, seed=8)
+    fast, fresh = Driver(stream, make_smoother(policy)), Driver(stream, make_smoother(policy))
+    extended = {"n": 0}
+    real = smoother_module.extend_groups
+
+    def counting(*args):  # type: ignore[no-untyped-def]
+        extended["n"] += 1
+        return real(*args)
+
+    smoother_module.extend_groups = counting  # type: ignore[assignment]
+    try:
+        for step in stream.steps:
+            fast.step(step)
+            fresh.smoother._cache.clear()  # no rows of the last solve: group from scratch
+            fresh.step(step)
+            a, b = fast.smoother._state, fresh.smoother._state
+            assert a.estimate.keys() == b.estimate.keys()
+            for k in a.estimate:
+                assert np.array_equal(a.estimate[k], b.estimate[k])
+    finally:
+        smoother_module.extend_groups = real  # type: ignore[assignment]
+    assert extended["n"] >= 35

@@ -28,6 +28,7 @@ __all__ = [
     "FactorGroup",
     "GroupCache",
     "group_factors",
+    "extend_groups",
     "evaluate_whitened",
     "whitened_errors",
     "accumulate",
@@ -133,6 +134,11 @@ class FactorGroup:
     def __post_init__(self) -> None:
         self.gaussian = all(r is None for r in self.robust)
         self.pose_columns = _pose_columns(self.kinds)
+
+    @property
+    def signature(self) -> tuple[Any, ...]:
+        """``(type, residual dimension, state kinds)``: the stacking key of its factors."""
+        return (self.cls, int(self.sqrt_information.shape[1]), self.kinds)
 
     def subset(self, rows: np.ndarray, layout: StateLayout) -> FactorGroup:
         """The factors selected by the boolean mask ``rows``, in order, for ``layout``.
@@ -322,6 +328,62 @@ def group_factors(
             )
         )
     return groups
+
+
+def extend_groups(
+    kept: Sequence[tuple[FactorGroup, np.ndarray]],
+    new: Sequence[PlanarFactor],
+    layout: StateLayout,
+) -> list[FactorGroup]:
+    """:func:`group_factors` of the ``kept`` rows of earlier groups followed by ``new``.
+
+    ``kept`` pairs groups (one per signature, as :func:`group_factors` made them) with boolean
+    row masks. Bitwise the groups that :func:`group_factors` builds from those factors in that
+    order, without stacking the kept factors again.
+    """
+    parts: dict[tuple[Any, ...], list[tuple[FactorGroup, np.ndarray | None]]] = {}
+    for group, rows in kept:
+        if rows.any():
+            parts.setdefault(group.signature, []).append((group, rows))
+    for group in group_factors(new, layout):
+        parts.setdefault(group.signature, []).append((group, None))
+    out = []
+    for sig in sorted(parts, key=_signature_order):
+        items = parts[sig]
+        if len(items) == 1:
+            only, only_rows = items[0]
+            out.append(only if only_rows is None else only.subset(only_rows, layout))
+            continue
+        picks = [
+            (g, np.arange(len(g.factors)) if rows is None else np.flatnonzero(rows))
+            for g, rows in items
+        ]
+        first = items[0][0]
+        keys = np.concatenate([g.keys[i] for g, i in picks])
+        kernels_ = [g.kernel for g, _ in picks]
+        kernel = None
+        if all(k is not None for k in kernels_):
+            kernel = (
+                first.kernel[0],  # type: ignore[index]
+                np.concatenate([k[1][i] for k, (_, i) in zip(kernels_, picks, strict=True)]),  # type: ignore[index]
+            )
+        out.append(
+            FactorGroup(
+                cls=first.cls,
+                factors=[g.factors[j] for g, i in picks for j in i],
+                kinds=first.kinds,
+                params={
+                    name: np.concatenate([g.params[name][i] for g, i in picks])
+                    for name in first.params
+                },
+                keys=keys,
+                node=layout.nodes(keys),
+                sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
+                robust=[g.robust[j] for g, i in picks for j in i],
+                kernel=kernel,
+            )
+        )
+    return out
 
 
 def _whiten(sqrt_information: np.ndarray, x: np.ndarray) -> np.ndarray:

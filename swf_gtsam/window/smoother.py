@@ -56,6 +56,7 @@ from swf_gtsam.window.linear_system import (
     StateLayout,
     accumulate,
     accumulate_subsets,
+    extend_groups,
     group_factors,
     whitened_errors,
 )
@@ -259,13 +260,15 @@ class SlidingWindowSmoother:
         remove = _parse_factor_indices(factorsToRemove)
         saved = self._state
         work = saved.copy()
+        # the active factors as rows of the last solve's groups (left by the last update)
+        kept = None if remove else self._cache.get("kept")
         # derived data (self._cache) describes the work state from here on; marginalization
         # leaves the active factors' rows of the solve's groups there ("kept")
         self._cache = {}
         try:
             self._state = work
             self._insert(work, factors, values, stamps, remove)
-            result, solved = self._optimize(work)
+            result, solved = self._optimize(work, kept, factors)
             _check_finite_state(work, "after the solve")
             result.marginalized_keys = tuple(self._marginalize(work, solved))
             _check_finite_state(work, "after marginalization")
@@ -554,14 +557,31 @@ class SlidingWindowSmoother:
             error += st.prior.cost_at(layout, x_hat)
         return error
 
-    def _optimize(self, st: _State) -> tuple[UpdateResult, _Solved | None]:
-        """Solve the window; also returns its layout, components and final ``(n, 3)`` estimate."""
+    def _optimize(
+        self,
+        st: _State,
+        kept: Sequence[tuple[FactorGroup, np.ndarray]] | None = None,
+        new: Sequence[PlanarFactor] = (),
+    ) -> tuple[UpdateResult, _Solved | None]:
+        """Solve the window; also returns its layout, components and final ``(n, 3)`` estimate.
+
+        ``kept``: the factors before this update's ``new`` ones, as rows of the last solve's
+        groups; used to group the window without stacking them again when the solve's factors
+        are exactly those followed by the new ones (no landmark left the held-out set).
+        """
         layout = self._solve_keys(st)
         factors = self._solve_factors(st)
         result = UpdateResult(nonlinear_variables=len(layout.keys))
         if not layout.keys:
             return result, None
-        groups = group_factors(factors, layout, self._groups)
+        groups = None
+        if kept is not None:
+            new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
+            n_kept = sum(int(rows.sum()) for _, rows in kept)
+            if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
+                groups = extend_groups(kept, new_solve, layout)
+        if groups is None:
+            groups = group_factors(factors, layout, self._groups)
         labels = self._components(layout, groups)
         x_hat = layout.stack(st.estimate)
         is_lm = isinstance(self._params, gtsam.LevenbergMarquardtParams)
