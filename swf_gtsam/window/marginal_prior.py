@@ -126,6 +126,41 @@ class MarginalPrior:
         _, cols, nodes, within = cached
         return cols, x_hat[nodes, within]
 
+    def estimates_in(
+        self, layout: StateLayout
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(pose rows, (P, 3) prior estimates, point rows, (Q, 2) prior estimates)``.
+
+        The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
+        (cached for the last layout: every iteration of an update asks for the same).
+        """
+        cached = self.__dict__.get("_estimate_rows")
+        if cached is None or cached[0] is not layout:
+            poses: list[int] = []
+            points: list[int] = []
+            pose_x: list[np.ndarray] = []
+            point_x: list[np.ndarray] = []
+            for key, kind in zip(self.keys, self.kinds, strict=True):
+                i = layout.index.get(key)
+                if i is None:
+                    continue
+                x = np.asarray(self.prior_estimates[key], dtype=float)
+                if kind is StateKind.POSE:
+                    poses.append(i)
+                    pose_x.append(x)
+                else:
+                    points.append(i)
+                    point_x.append(x)
+            cached = (
+                layout,
+                np.array(poses, dtype=np.int64),
+                np.array(pose_x).reshape(-1, 3),
+                np.array(points, dtype=np.int64),
+                np.array(point_x).reshape(-1, 2),
+            )
+            self.__dict__["_estimate_rows"] = cached  # derived data on a frozen dataclass
+        return cached[1], cached[2], cached[3], cached[4]
+
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
         x_lin, pose_offsets, _ = self._flat
         headings = pose_offsets + 2

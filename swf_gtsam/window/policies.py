@@ -101,20 +101,27 @@ def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> 
     differences inside a component, so ``p*`` is ``p_breve`` shifted rigidly per component, and
     the shift closest to ``p_hat`` is the component mean of ``p_hat - p_breve``.
     """
-    diff = p_hat - p_breve
-    n_comp = int(labels.max()) + 1 if labels.size else 0
-    counts = np.bincount(labels, minlength=n_comp).astype(float)
-    shift = (
-        np.stack(
-            [
-                np.bincount(labels, weights=diff[:, c], minlength=n_comp)
-                for c in range(diff.shape[1])
-            ],
-            axis=1,
-        )
-        / counts[:, None]
-    )
-    return p_breve + shift[labels]
+    diff = np.ascontiguousarray(p_hat - p_breve, dtype=float)
+    return p_breve + _component_mean(diff, np.ascontiguousarray(labels, dtype=np.int64))
+
+
+@numba.njit(cache=True, nogil=True)
+def _component_mean(diff: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Per row, the mean of ``diff`` over the rows of its component (summed in row order)."""
+    n_comp = 0
+    for i in range(labels.shape[0]):
+        n_comp = max(n_comp, labels[i] + 1)
+    sums = np.zeros((n_comp, diff.shape[1]))
+    counts = np.zeros(n_comp)
+    for i in range(labels.shape[0]):
+        counts[labels[i]] += 1.0
+        for c in range(diff.shape[1]):
+            sums[labels[i], c] += diff[i, c]
+    out = np.empty_like(diff)
+    for i in range(labels.shape[0]):
+        for c in range(diff.shape[1]):
+            out[i, c] = sums[labels[i], c] / counts[labels[i]]
+    return out
 
 
 def oc_positions_lagrange(p_hat: np.ndarray, p_breve: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -507,10 +507,9 @@ class SlidingWindowSmoother:
         if self.linearization is Linearization.STD or st.prior is None:
             return x_hat
         x_breve = x_hat.copy()
-        for key, x in st.prior.prior_estimates.items():
-            i = layout.index.get(key)
-            if i is not None:
-                x_breve[i, : x.shape[0]] = x
+        pose_rows, pose_x, point_rows, point_x = st.prior.estimates_in(layout)
+        x_breve[pose_rows] = pose_x
+        x_breve[point_rows, :2] = point_x
         if self.linearization is Linearization.PL:
             return x_breve
         assert labels is not None
