@@ -20,6 +20,7 @@ from swf_gtsam.window.linear_system import (
     GroupCache,
     SparsePattern,
     StateLayout,
+    accumulate_gradient,
     accumulate_sparse,
     evaluate_whitened,
     group_factors,
@@ -89,6 +90,10 @@ class BatchMap:
         H, g, _ = accumulate_sparse(groups, layout, x, x, local=True, pattern=pattern)
         return H, g
 
+    def _gradient(self, x: np.ndarray) -> np.ndarray:
+        layout, groups, _ = self._layout_groups()
+        return accumulate_gradient(groups, layout, x, local=True)[0]
+
     def error(self) -> float:
         """Total error at the current estimate."""
         layout, groups, _ = self._layout_groups()
@@ -111,12 +116,15 @@ class BatchMap:
         stale = False  # lu was factored at an earlier iterate
         previous = np.inf
         for it in range(1, self.max_iterations + 1):  # noqa: B007
-            H, g = self._system(x)
             if lu is None:
+                H, g = self._system(x)
                 lu, stale = _factorize(H), False
+            else:  # a chord step needs only the gradient
+                g = self._gradient(x)
             dx = lu.solve(-g)
             worst = float(np.max(np.abs(dx))) if dx.size else 0.0
             if stale and not worst <= 0.5 * previous:
+                H, g = self._system(x)
                 lu, stale = _factorize(H), False
                 dx = lu.solve(-g)
                 worst = float(np.max(np.abs(dx))) if dx.size else 0.0

@@ -42,6 +42,7 @@ __all__ = [
     "group_accumulate",
     "group_blocks",
     "group_errors",
+    "group_gradient",
 ]
 
 ODOMETRY = 0
@@ -64,9 +65,10 @@ def _wrap(a: float) -> float:
 
 
 @_jit
-def _p_rel(pose: np.ndarray, landmark: np.ndarray, p: np.ndarray, d: int) -> tuple[float, float]:
-    """``C(phi)^T (p_L - p_R) - offset``; the offset follows the ``d`` entries of ``z``."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
+def _p_rel(
+    pose: np.ndarray, landmark: np.ndarray, p: np.ndarray, d: int, c: float, s: float
+) -> tuple[float, float]:
+    """``C(phi)^T (p_L - p_R) - offset`` (``c, s = cos, sin phi``); the offset follows ``z``."""
     dx, dy = landmark[0] - pose[0], landmark[1] - pose[1]
     return c * dx + s * dy - p[d], -s * dx + c * dy - p[d + 1]
 
@@ -107,12 +109,14 @@ def _h_D_p_rel(kind: int, x: float, y: float, out: np.ndarray) -> None:
 
 @_jit
 def _residual(
-    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, r: np.ndarray
+    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, r: np.ndarray, c: float, s: float
 ) -> bool:
-    """Residual of one factor at the stacked states ``xs``; False if the geometry is degenerate."""
+    """Residual of one factor at the stacked states ``xs``; False if the geometry is degenerate.
+
+    ``c, s``: cosine and sine of the heading of the factor's first pose in ``xs``.
+    """
     if kind == ODOMETRY:
         a, b = xs[node[0]], xs[node[1]]
-        c, s = np.cos(a[2]), np.sin(a[2])
         dx, dy = b[0] - a[0], b[1] - a[1]
         r[0] = c * dx + s * dy - p[0]
         r[1] = -s * dx + c * dy - p[1]
@@ -132,7 +136,7 @@ def _residual(
         r[1] = x[1] - p[1]
         return True
     d = r.shape[0]
-    x, y = _p_rel(xs[node[0]], xs[node[1]], p, d)
+    x, y = _p_rel(xs[node[0]], xs[node[1]], p, d, c, s)
     if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
         return False
     _h(kind, x, y, r)
@@ -145,13 +149,22 @@ def _residual(
 
 @_jit
 def _jacobian(
-    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, jac: np.ndarray, h_D: np.ndarray
+    kind: int,
+    p: np.ndarray,
+    xs: np.ndarray,
+    node: np.ndarray,
+    jac: np.ndarray,
+    h_D: np.ndarray,
+    c: float,
+    s: float,
 ) -> bool:
-    """Global-error-state Jacobian ``d x D`` of one factor at ``xs``; False if degenerate."""
+    """Global-error-state Jacobian ``d x D`` of one factor at ``xs``; False if degenerate.
+
+    ``c, s``: cosine and sine of the heading of the factor's first pose in ``xs``.
+    """
     jac[:] = 0.0
     if kind == ODOMETRY:
         a, b = xs[node[0]], xs[node[1]]
-        c, s = np.cos(a[2]), np.sin(a[2])
         vx, vy = b[0] - a[0], b[1] - a[1]
         # r_D_from = [[-C^T, -C^T J v], [0, 0, -1]], r_D_to = [[C^T, 0], [0, 0, 1]], J v = (-vy, vx)
         jac[0, 0], jac[0, 1] = -c, -s
@@ -175,11 +188,10 @@ def _jacobian(
         return True
     d = jac.shape[0]
     pose, landmark = xs[node[0]], xs[node[1]]
-    x, y = _p_rel(pose, landmark, p, d)
+    x, y = _p_rel(pose, landmark, p, d, c, s)
     if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
         return False
     _h_D_p_rel(kind, x, y, h_D)
-    c, s = np.cos(pose[2]), np.sin(pose[2])
     vx, vy = landmark[0] - pose[0], landmark[1] - pose[1]
     # p_rel_D_pose = C^T [-I2, -J v], p_rel_D_landmark = C^T, with C^T = [[c, s], [-s, c]]
     m00, m01, m10, m11 = c, s, -s, c
@@ -205,24 +217,39 @@ def _whitened(
     x_star: np.ndarray,
     pose_columns: np.ndarray,
     local: bool,
+    same: bool,
     r: np.ndarray,
     jac: np.ndarray,
     h_D: np.ndarray,
     e: np.ndarray,
     jw: np.ndarray,
 ) -> bool:
-    """``e = R r(x_hat)`` and ``jw = R J(x*) [T]`` of one factor; False if degenerate."""
-    if not _residual(kind, p, x_hat, node, r):
+    """``e = R r(x_hat)`` and ``jw = R J(x*) [T]`` of one factor; False if degenerate.
+
+    ``same``: ``x_star`` is ``x_hat`` (the first pose's cosine and sine are computed once).
+    """
+    c_hat, s_hat = 1.0, 0.0
+    if pose_columns[0] >= 0:
+        phi = x_hat[node[0], 2]
+        c_hat, s_hat = np.cos(phi), np.sin(phi)
+    if not _residual(kind, p, x_hat, node, r, c_hat, s_hat):
         return False
-    if not _jacobian(kind, p, x_star, node, jac, h_D):
+    c_star, s_star = c_hat, s_hat
+    if not same and pose_columns[0] >= 0:
+        phi = x_star[node[0], 2]
+        c_star, s_star = np.cos(phi), np.sin(phi)
+    if not _jacobian(kind, p, x_star, node, jac, h_D, c_star, s_star):
         return False
     d, width = jac.shape
     if local:
         for j in range(node.shape[0]):
             o = pose_columns[j]
             if o >= 0:
-                phi = x_hat[node[j], 2]
-                c, s = np.cos(phi), np.sin(phi)
+                if j == 0:
+                    c, s = c_hat, s_hat
+                else:
+                    phi = x_hat[node[j], 2]
+                    c, s = np.cos(phi), np.sin(phi)
                 for k in range(d):
                     j0, j1 = jac[k, o], jac[k, o + 1]
                     jac[k, o] = j0 * c + j1 * s
@@ -277,6 +304,7 @@ def group_blocks(
     """
     n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
     width = _width(node, pose_columns)
+    same = x_star is x_hat
     e = np.zeros((n_f, d))
     g = np.zeros((n_f, width))
     h = np.zeros((n_f, width, width))
@@ -288,7 +316,7 @@ def group_blocks(
     for i in range(n_f):
         ok = _whitened(
             kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
-            r, jac, h_D, e[i], jw,
+            same, r, jac, h_D, e[i], jw,
         )
         if not ok:
             return e, g, h, err, i
@@ -308,6 +336,45 @@ def group_blocks(
                 h[i, a, b] = acc
                 h[i, b, a] = acc
     return e, g, h, err, -1
+
+
+@_jit
+def group_gradient(
+    kind: int,
+    params: np.ndarray,
+    node: np.ndarray,
+    sqrt_info: np.ndarray,
+    x_hat: np.ndarray,
+    pose_columns: np.ndarray,
+    local: bool,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """``(e, g, err, bad)`` of :func:`group_blocks` at ``x* = x_hat``, without ``h``."""
+    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
+    width = _width(node, pose_columns)
+    e = np.zeros((n_f, d))
+    g = np.zeros((n_f, width))
+    err = np.zeros(n_f)
+    r = np.zeros(d)
+    jac = np.zeros((d, width))
+    h_D = np.zeros((2, 2))
+    jw = np.zeros((d, width))
+    for i in range(n_f):
+        ok = _whitened(
+            kind, params[i], node[i], sqrt_info[i], x_hat, x_hat, pose_columns, local,
+            True, r, jac, h_D, e[i], jw,
+        )
+        if not ok:
+            return e, g, err, i
+        sq = 0.0
+        for k in range(d):
+            sq += e[i, k] * e[i, k]
+        err[i] = 0.5 * sq
+        for a in range(width):
+            acc = 0.0
+            for k in range(d):
+                acc += jw[k, a] * e[i, k]
+            g[i, a] = acc
+    return e, g, err, -1
 
 
 @_jit
@@ -331,6 +398,7 @@ def group_accumulate(
     """
     n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
     width = _width(node, pose_columns)
+    same = x_star is x_hat
     r = np.zeros(d)
     jac = np.zeros((d, width))
     h_D = np.zeros((2, 2))
@@ -340,7 +408,7 @@ def group_accumulate(
     for i in range(n_f):
         ok = _whitened(
             kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
-            r, jac, h_D, e, jw,
+            same, r, jac, h_D, e, jw,
         )
         if not ok:
             return error, i
@@ -374,7 +442,11 @@ def group_errors(
     err = np.zeros(n_f)
     r = np.zeros(d)
     for i in range(n_f):
-        if not _residual(kind, params[i], x_hat, node[i], r):
+        c, s = 1.0, 0.0
+        if kind != PRIOR_POINT:
+            phi = x_hat[node[i, 0], 2]
+            c, s = np.cos(phi), np.sin(phi)
+        if not _residual(kind, params[i], x_hat, node[i], r, c, s):
             return e, err, i
         R = sqrt_info[i]
         sq = 0.0

@@ -33,6 +33,7 @@ __all__ = [
     "whitened_errors",
     "accumulate",
     "accumulate_sparse",
+    "accumulate_gradient",
     "accumulate_subsets",
     "SparsePattern",
 ]
@@ -530,6 +531,45 @@ def _dense(
         return np.zeros((n, n)), g, error
     H = np.bincount(np.concatenate(h_idx), np.concatenate(h_val), minlength=n * n)
     return H.reshape(n, n), g, error
+
+
+def accumulate_gradient(
+    groups: Sequence[FactorGroup], layout: StateLayout, x_hat: np.ndarray, *, local: bool
+) -> tuple[np.ndarray, float]:
+    """The gradient ``g`` and the error of :func:`accumulate` at ``x* = x_hat``, without ``H``.
+
+    ``g`` is bitwise the one :func:`accumulate_sparse` gives (same values, same order).
+    """
+    g_idx: list[np.ndarray] = []
+    g_val: list[np.ndarray] = []
+    error = 0.0
+    for group in groups:
+        gi, _ = group.scatter(layout)
+        vals: np.ndarray | None = None
+        if group.kernel is not None:
+            code, packed = group.kernel
+            e, vals, errors, bad = kernels.group_gradient(
+                code, packed, group.node, group.sqrt_information, x_hat, group.pose_columns,
+                local,
+            )
+            if bad >= 0:
+                vals = None  # the reference path raises the named error
+            elif not group.gaussian:
+                errors, sqrt_w = _errors(group, e)
+                if sqrt_w is not None:
+                    vals = vals * (sqrt_w * sqrt_w)[:, None]
+        if vals is None:
+            blocks = _group_blocks(group, layout, x_hat, x_hat, local)
+            vals, err = blocks.g_val, blocks.error
+        else:
+            err = float(errors.sum())
+        g_idx.append(gi)
+        g_val.append(vals.ravel())
+        error += err
+    n = layout.size
+    if not g_idx:
+        return np.zeros(n), error
+    return np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n), error
 
 
 def accumulate_subsets(
