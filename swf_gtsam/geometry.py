@@ -16,6 +16,7 @@ Jacobian for the increment as ``H_global @ global_D_local(phi_hat)`` (design pag
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 __all__ = [
@@ -84,6 +85,42 @@ def pose_retract(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
     p = pose[..., :2] + np.einsum("...ij,...j->...i", rotation(pose[..., 2]), t_local)
     phi = wrap_angle(pose[..., 2] + v[..., 2])
     return np.concatenate([p, phi[..., None]], axis=-1)
+
+
+@numba.njit(cache=True, nogil=True)
+def retract_rows(
+    x: np.ndarray,
+    dx: np.ndarray,
+    pose_rows: np.ndarray,
+    pose_cols: np.ndarray,
+    point_rows: np.ndarray,
+    point_cols: np.ndarray,
+) -> np.ndarray:
+    """The window's retract of stacked states, in one compiled loop (a new ``(n, 3)`` array).
+
+    Rows ``pose_rows`` of ``x`` are :func:`pose_retract` ed by ``dx[pose_cols]`` (the same
+    formulas, small-turn series below ``1e-8`` rad); rows ``point_rows`` get
+    ``x[point_rows, :2] + dx[point_cols]``.
+    """
+    out = x.copy()
+    for k in range(pose_rows.shape[0]):
+        i = pose_rows[k]
+        vx, vy, vt = dx[pose_cols[k, 0]], dx[pose_cols[k, 1]], dx[pose_cols[k, 2]]
+        if abs(vt) < 1e-8:
+            a, b = 1.0 - vt * vt / 6.0, vt / 2.0
+        else:
+            a = np.sin(vt) / vt
+            b = 2.0 * np.sin(0.5 * vt) ** 2 / vt
+        tx, ty = a * vx - b * vy, b * vx + a * vy
+        c, s = np.cos(x[i, 2]), np.sin(x[i, 2])
+        out[i, 0] = x[i, 0] + (c * tx - s * ty)
+        out[i, 1] = x[i, 1] + (s * tx + c * ty)
+        out[i, 2] = (x[i, 2] + vt + np.pi) % (2.0 * np.pi) - np.pi
+    for k in range(point_rows.shape[0]):
+        i = point_rows[k]
+        out[i, 0] = x[i, 0] + dx[point_cols[k, 0]]
+        out[i, 1] = x[i, 1] + dx[point_cols[k, 1]]
+    return out
 
 
 def pose_local_coordinates(pose: np.ndarray, other: np.ndarray) -> np.ndarray:

@@ -122,3 +122,28 @@ def test_global_D_local_is_derivative_of_retract_at_zero() -> None:
             cols.append(d / (2 * eps))
         np.testing.assert_allclose(np.stack(cols, axis=1), global_D_local(p[2]), atol=1e-9)
     assert global_D_local(poses[:, 2]).shape == (100, 3, 3)
+
+
+def test_compiled_retract_rows_equal_pose_retract() -> None:
+    """The window's compiled retract is pose_retract on poses and a sum on points."""
+    from swf_gtsam.geometry import retract_rows
+
+    rng = np.random.default_rng(12)
+    x = rng.normal(size=(9, 3))
+    x[:, 2] = rng.uniform(-np.pi, np.pi, 9)
+    is_pose = np.array([True, False, True, True, False, True, False, True, True])
+    x[~is_pose, 2] = 0.0
+    dims = np.where(is_pose, 3, 2)
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]])
+    dx = rng.normal(scale=0.5, size=int(dims.sum()))
+    dx[offsets[0] + 2] = 3e-9  # the small-turn branch
+    poses, points = np.flatnonzero(is_pose), np.flatnonzero(~is_pose)
+    pose_cols = offsets[poses][:, None] + np.arange(3)
+    point_cols = offsets[points][:, None] + np.arange(2)
+    out = retract_rows(x, dx, poses, pose_cols, points, point_cols)
+    np.testing.assert_allclose(
+        out[poses], pose_retract(x[poses], dx[pose_cols]), rtol=0, atol=1e-14
+    )
+    np.testing.assert_array_equal(out[points, :2], x[points, :2] + dx[point_cols])
+    assert np.all(out[points, 2] == 0.0)
+    assert np.all(np.abs(out[:, 2]) <= np.pi)

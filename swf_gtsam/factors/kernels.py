@@ -42,7 +42,6 @@ __all__ = [
     "group_accumulate",
     "group_blocks",
     "group_errors",
-    "group_gradient",
 ]
 
 ODOMETRY = 0
@@ -285,6 +284,7 @@ def group_blocks(
     x_star: np.ndarray,
     pose_columns: np.ndarray,
     local: bool,
+    with_h: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """``(e, g, h, err, bad)`` of one factor group (module docstring).
 
@@ -297,6 +297,7 @@ def group_blocks(
         x_star: ``(n, 3)`` Jacobian points.
         pose_columns: ``(k,)`` column offset in ``J_i`` of each pose slot, -1 for a point.
         local: Jacobians for GTSAM's local increments.
+        with_h: False for the gradient only (``h`` is then empty, ``(N, 0, 0)``).
 
     Returns:
         ``e`` ``(N, d)``, ``g`` ``(N, D)``, ``h`` ``(N, D, D)``, ``err`` ``(N,)`` and ``bad``:
@@ -307,7 +308,7 @@ def group_blocks(
     same = x_star is x_hat
     e = np.zeros((n_f, d))
     g = np.zeros((n_f, width))
-    h = np.zeros((n_f, width, width))
+    h = np.zeros((n_f, width, width)) if with_h else np.zeros((n_f, 0, 0))
     err = np.zeros(n_f)
     r = np.zeros(d)
     jac = np.zeros((d, width))
@@ -329,6 +330,8 @@ def group_blocks(
             for k in range(d):
                 acc += jw[k, a] * e[i, k]
             g[i, a] = acc
+            if not with_h:
+                continue
             for b in range(a, width):
                 acc = 0.0
                 for k in range(d):
@@ -336,45 +339,6 @@ def group_blocks(
                 h[i, a, b] = acc
                 h[i, b, a] = acc
     return e, g, h, err, -1
-
-
-@_jit
-def group_gradient(
-    kind: int,
-    params: np.ndarray,
-    node: np.ndarray,
-    sqrt_info: np.ndarray,
-    x_hat: np.ndarray,
-    pose_columns: np.ndarray,
-    local: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """``(e, g, err, bad)`` of :func:`group_blocks` at ``x* = x_hat``, without ``h``."""
-    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
-    width = _width(node, pose_columns)
-    e = np.zeros((n_f, d))
-    g = np.zeros((n_f, width))
-    err = np.zeros(n_f)
-    r = np.zeros(d)
-    jac = np.zeros((d, width))
-    h_D = np.zeros((2, 2))
-    jw = np.zeros((d, width))
-    for i in range(n_f):
-        ok = _whitened(
-            kind, params[i], node[i], sqrt_info[i], x_hat, x_hat, pose_columns, local,
-            True, r, jac, h_D, e[i], jw,
-        )
-        if not ok:
-            return e, g, err, i
-        sq = 0.0
-        for k in range(d):
-            sq += e[i, k] * e[i, k]
-        err[i] = 0.5 * sq
-        for a in range(width):
-            acc = 0.0
-            for k in range(d):
-                acc += jw[k, a] * e[i, k]
-            g[i, a] = acc
-    return e, g, err, -1
 
 
 @_jit

@@ -9,14 +9,15 @@ import scipy.linalg
 __all__ = ["cholesky_factor", "cholesky_solve", "factored_solve", "to_local", "scatter_add"]
 
 
-def cholesky_factor(H: np.ndarray) -> np.ndarray:
+def cholesky_factor(H: np.ndarray, *, check_finite: bool = True) -> np.ndarray:
     """Upper Cholesky factor of ``H`` by ``dpotrf`` (lower triangle left as it was).
 
     Raises:
-        ValueError: ``H`` is not finite (as ``cho_factor``'s ``check_finite``).
+        ValueError: ``H`` is not finite (as ``cho_factor``'s ``check_finite``; skipped with
+            ``check_finite=False`` for a caller that checked).
         numpy.linalg.LinAlgError: ``H`` is not positive definite.
     """
-    if not np.isfinite(H).all():
+    if check_finite and not np.isfinite(H).all():
         raise ValueError("array must not contain infs or NaNs")
     c, info = scipy.linalg.lapack.dpotrf(H, lower=False, clean=False)
     if info > 0:

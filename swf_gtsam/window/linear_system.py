@@ -548,9 +548,9 @@ def accumulate_gradient(
         vals: np.ndarray | None = None
         if group.kernel is not None:
             code, packed = group.kernel
-            e, vals, errors, bad = kernels.group_gradient(
-                code, packed, group.node, group.sqrt_information, x_hat, group.pose_columns,
-                local,
+            e, vals, _, errors, bad = kernels.group_blocks(
+                code, packed, group.node, group.sqrt_information, x_hat, x_hat,
+                group.pose_columns, local, False,
             )
             if bad >= 0:
                 vals = None  # the reference path raises the named error

@@ -48,7 +48,7 @@ from swf_gtsam.errors import (
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
 from swf_gtsam.factors.convert import from_gtsam
 from swf_gtsam.factors.prior import PriorFactor
-from swf_gtsam.geometry import pose_retract
+from swf_gtsam.geometry import retract_rows
 from swf_gtsam.window.dense import cholesky_factor, cholesky_solve, factored_solve
 from swf_gtsam.window.linear_system import (
     FactorGroup,
@@ -602,7 +602,7 @@ class SlidingWindowSmoother:
             result.iterations += 1
             while True:
                 result.intermediate_steps += 1
-                dx = self._solve_step(layout, H + lam * np.eye(layout.size) if is_lm else H, g)
+                dx = self._solve_step(layout, _damped(H, lam) if is_lm else H, g)
                 x_new = self._retract(layout, x_hat, dx)
                 new_error = self._error_at(st, layout, groups, x_new)
                 if not np.isfinite(new_error):
@@ -650,7 +650,7 @@ class SlidingWindowSmoother:
     def _factor(self, layout: StateLayout, H: np.ndarray) -> np.ndarray:
         """Cholesky factor of a finite ``H``; ``SolverError`` naming an unconstrained state."""
         try:
-            return cholesky_factor(H)
+            return cholesky_factor(H, check_finite=False)
         except (np.linalg.LinAlgError, ValueError) as exc:
             eig, vec = np.linalg.eigh(H)
             col = int(np.argmax(np.abs(vec[:, 0])))
@@ -681,13 +681,8 @@ class SlidingWindowSmoother:
 
     @staticmethod
     def _retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        out = x.copy()
         poses, pose_cols, points, point_cols = layout.pose_point_columns
-        if poses.size:
-            out[poses] = pose_retract(x[poses], dx[pose_cols])
-        if points.size:
-            out[points, :2] += dx[point_cols]
-        return out
+        return retract_rows(x, dx, poses, pose_cols, points, point_cols)
 
     # ------------------------------------------------------------------ marginalization
 
@@ -1128,6 +1123,13 @@ def _fold_keys(
     present = set(involved)
     x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
     return tuple(k for k in x_m if k in present), x_r
+
+
+def _damped(H: np.ndarray, lam: float) -> np.ndarray:
+    """``H + lam I`` (Levenberg-Marquardt's damping, as GTSAM's without diagonal damping)."""
+    out = H.copy()
+    out.flat[:: H.shape[0] + 1] += lam
+    return out
 
 
 def _read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
