@@ -16,8 +16,9 @@ Jacobian for the increment as ``H_global @ global_D_local(phi_hat)`` (design pag
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from swf_gtsam.compiled import compiled
 
 __all__ = [
     "J",
@@ -87,7 +88,7 @@ def pose_retract(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.concatenate([p, phi[..., None]], axis=-1)
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def retract_rows(
     x: np.ndarray,
     dx: np.ndarray,

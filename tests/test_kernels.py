@@ -171,3 +171,51 @@ def test_kernel_path_raises_the_named_degenerate_geometry_error() -> None:
         accumulate([group], layout, x, x, local=True)
     with pytest.raises(DegenerateGeometryError, match="coincides"):
         whitened_errors(group, x)
+
+
+class _ShiftedBearing(BearingFactor):
+    """A user's subclass with its own measurement model: the kernel must not stand in for it."""
+
+    @classmethod
+    def h(cls, p_rel):  # type: ignore[no-untyped-def]
+        z, z_D = super().h(p_rel)
+        return z + 0.25, z_D
+
+
+def test_subclasses_with_their_own_maths_are_not_compiled() -> None:
+    rng = np.random.default_rng(3)
+    layout = _layout()
+    x_hat, x_star = _states(rng)
+    ours = _ShiftedBearing(0, N_POSES, [0.1], [0.05])
+    plain = BearingFactor(0, N_POSES, [0.1], [0.05])
+    (g_ours,) = group_factors([ours], layout)
+    (g_plain,) = group_factors([plain], layout)
+    assert g_ours.kernel is None and g_plain.kernel is not None
+    e_ours = whitened_errors(g_ours, x_hat)
+    r = ours.residual(x_hat[0], x_hat[N_POSES, :2])
+    assert e_ours[0] == pytest.approx(0.5 * (r[0] / 0.05) ** 2, rel=1e-12)
+    assert e_ours[0] != pytest.approx(whitened_errors(g_plain, x_hat)[0], rel=1e-3)
+
+
+def test_compiled_falls_back_to_no_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where numba finds no writable cache location it raises; the loop is compiled uncached."""
+    import numba
+
+    from swf_gtsam import compiled as compiled_module
+
+    real = numba.njit
+    seen = []
+
+    def njit(**options):  # type: ignore[no-untyped-def]
+        seen.append(options["cache"])
+        if options["cache"]:
+            raise RuntimeError("cannot cache function 'f': no locator available for file")
+        return real(**options)
+
+    monkeypatch.setattr(compiled_module.numba, "njit", njit)
+
+    def twice(x: float) -> float:
+        return 2.0 * x
+
+    fast = compiled_module.compiled(twice)
+    assert fast(1.5) == 3.0 and seen == [True, False]

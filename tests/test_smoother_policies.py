@@ -231,3 +231,23 @@ def test_robust_noise_accepted_in_every_policy(policy: str) -> None:
         assert np.all(np.isfinite(d.smoother.calculateEstimateVector(key)))
     assert d.smoother.nullspace_dimension(1e-13) == (2 if policy == "std" else 3)
     assert L(0) != X(0)
+
+
+def test_held_out_rule_ignores_robust_weights() -> None:
+    """Two bearings with parallax fix a landmark, also when a robust model down-weights one."""
+    from swf_gtsam.factors import OdometryFactor, PriorFactor
+
+    cauchy = gtsam.noiseModel.mEstimator.Cauchy.Create(1e-4)
+    robust = gtsam.noiseModel.Robust.Create(cauchy, gtsam.noiseModel.Isotropic.Sigma(1, 0.01))
+    sm = SlidingWindowSmoother(max_poses=10, linearization="std")
+    landmark = np.array([1.0, 2.0])
+    factors = [
+        PriorFactor(X(0), [0.0, 0.0, 0.0], [0.01, 0.01, 0.01]),
+        OdometryFactor(X(0), X(1), [2.0, 0.0, 0.0], np.diag([1e-4, 1e-4, 1e-4])),
+        BearingFactor(X(0), L(0), [np.arctan2(2.0, 1.0)], [0.01]),
+        # a gross outlier (0.5 rad at sigma 0.01, Cauchy k = 1e-4): its weight is ~4e-12
+        BearingFactor(X(1), L(0), [np.arctan2(2.0, -1.0) + 0.5], robust),
+    ]
+    values = {X(0): gtsam.Pose2(), X(1): gtsam.Pose2(2.0, 0.0, 0.0), L(0): landmark}
+    sm.update(factors, values)
+    assert sm.held_out_keys() == []

@@ -27,8 +27,9 @@ Type codes and packed parameters (one row per factor):
 
 from __future__ import annotations
 
-import numba
 import numpy as np
+
+from swf_gtsam.compiled import compiled
 
 __all__ = [
     "ODOMETRY",
@@ -55,7 +56,7 @@ PRIOR_POINT = 6
 #: Below this distance (m) between sensor and landmark bearing and range are undefined.
 MIN_SENSOR_DISTANCE = 1e-9
 
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_jit = compiled
 
 
 @_jit

@@ -107,7 +107,17 @@ class MeasurementFactor(PlanarFactor):
     def kernel_inputs(
         cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
     ) -> tuple[int, np.ndarray] | None:
-        """The kind's code with ``[z, offset]`` per row (:mod:`swf_gtsam.factors.kernels`)."""
+        """The kind's code with ``[z, offset]`` per row (:mod:`swf_gtsam.factors.kernels`).
+
+        None for a subclass with its own :meth:`evaluate` or ``h``: the kernel computes the
+        package's four measurement models only.
+        """
+        own = _BY_KIND[cls.kind]
+        if (
+            cls.evaluate.__func__ is not MeasurementFactor.evaluate.__func__  # type: ignore[attr-defined]
+            or cls.h.__func__ is not own.h.__func__  # type: ignore[attr-defined]
+        ):
+            return None
         packed = np.concatenate([params["z"], params["offset"]], axis=1).astype(float)
         return _KERNEL_CODE[cls.kind], packed
 

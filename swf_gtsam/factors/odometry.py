@@ -150,7 +150,12 @@ class OdometryFactor(PlanarFactor):
     def kernel_inputs(
         cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
     ) -> tuple[int, np.ndarray] | None:
-        """``ODOMETRY`` with ``u`` (see :mod:`swf_gtsam.factors.kernels`)."""
+        """``ODOMETRY`` with ``u`` (see :mod:`swf_gtsam.factors.kernels`).
+
+        None for a subclass with its own :meth:`evaluate`: the kernel computes this class's.
+        """
+        if cls.evaluate.__func__ is not OdometryFactor.evaluate.__func__:  # type: ignore[attr-defined]
+            return None
         return kernels.ODOMETRY, np.ascontiguousarray(params["u"], dtype=float)
 
     @classmethod

@@ -48,7 +48,12 @@ class PriorFactor(PlanarFactor):
     def kernel_inputs(
         cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
     ) -> tuple[int, np.ndarray] | None:
-        """``PRIOR_POSE`` or ``PRIOR_POINT`` with the mean (:mod:`swf_gtsam.factors.kernels`)."""
+        """``PRIOR_POSE`` or ``PRIOR_POINT`` with the mean (:mod:`swf_gtsam.factors.kernels`).
+
+        None for a subclass with its own :meth:`evaluate`: the kernel computes this class's.
+        """
+        if cls.evaluate.__func__ is not PriorFactor.evaluate.__func__:  # type: ignore[attr-defined]
+            return None
         code = kernels.PRIOR_POSE if kinds[0] is StateKind.POSE else kernels.PRIOR_POINT
         return code, np.ascontiguousarray(params["mean"], dtype=float)
 

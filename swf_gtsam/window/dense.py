@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import scipy.linalg
+
+from swf_gtsam.compiled import compiled
 
 __all__ = ["cholesky_factor", "cholesky_solve", "factored_solve", "to_local", "scatter_add"]
 
@@ -50,7 +51,7 @@ def factored_solve(c: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.asarray(x)
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def to_local(
     A: np.ndarray, grad: np.ndarray, pose_offsets: np.ndarray, phis: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +86,7 @@ def to_local(
     return out, g
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def scatter_add(
     H: np.ndarray, g: np.ndarray, cols: np.ndarray, A: np.ndarray, b: np.ndarray
 ) -> None:

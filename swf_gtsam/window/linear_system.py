@@ -129,6 +129,8 @@ class FactorGroup:
     #: Type code and packed parameters for :mod:`swf_gtsam.factors.kernels`, or None
     #: (:meth:`PlanarFactor.kernel_inputs`).
     kernel: tuple[int, np.ndarray] | None = field(default=None, repr=False)
+    #: The factors' stacking key (``PlanarFactor.group_key``); None: derived from the group.
+    sig: tuple[Any, ...] | None = field(default=None, repr=False)
     #: Column offset in the per-factor ``J`` of each pose slot (-1 for a point).
     pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
 
@@ -138,7 +140,9 @@ class FactorGroup:
 
     @property
     def signature(self) -> tuple[Any, ...]:
-        """``(type, residual dimension, state kinds)``: the stacking key of its factors."""
+        """The stacking key of its factors (``PlanarFactor.group_key``)."""
+        if self.sig is not None:
+            return self.sig
         return (self.cls, int(self.sqrt_information.shape[1]), self.kinds)
 
     def subset(self, rows: np.ndarray, layout: StateLayout) -> FactorGroup:
@@ -158,6 +162,7 @@ class FactorGroup:
             sqrt_information=self.sqrt_information[idx],
             robust=[self.robust[i] for i in idx],
             kernel=None if self.kernel is None else (self.kernel[0], self.kernel[1][idx]),
+            sig=self.sig,
         )
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
@@ -326,6 +331,7 @@ def group_factors(
                 sqrt_information=stack.sqrt_information,
                 robust=stack.robust,
                 kernel=stack.kernel,
+                sig=sig,
             )
         )
     return groups
@@ -382,6 +388,7 @@ def extend_groups(
                 sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
                 robust=[g.robust[j] for g, i in picks for j in i],
                 kernel=kernel,
+                sig=first.sig,
             )
         )
     return out

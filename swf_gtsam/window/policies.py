@@ -22,9 +22,9 @@ from __future__ import annotations
 
 from enum import Enum
 
-import numba
 import numpy as np
 
+from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import ConfigurationError
 
 __all__ = [
@@ -65,7 +65,7 @@ def constraint_components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
     return _components(n_nodes, np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2))
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def _components(n_nodes: int, edges: np.ndarray) -> np.ndarray:
     parent = np.arange(n_nodes)
     for k in range(edges.shape[0]):
@@ -105,7 +105,7 @@ def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> 
     return p_breve + _component_mean(diff, np.ascontiguousarray(labels, dtype=np.int64))
 
 
-@numba.njit(cache=True, nogil=True)
+@compiled
 def _component_mean(diff: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """Per row, the mean of ``diff`` over the rows of its component (summed in row order)."""
     n_comp = 0

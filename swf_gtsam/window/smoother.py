@@ -23,6 +23,7 @@ the prior, nothing is double counted, and the link between the two tracks is los
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import pathlib
 from collections.abc import Iterable, Mapping, Sequence
@@ -461,7 +462,8 @@ class SlidingWindowSmoother:
         """Hold out landmarks whose measurements do not fix them (checked at the estimate).
 
         A held-out landmark's information is the 2x2 diagonal block of the Gauss-Newton
-        Hessian of the factors on it (global error state, at the estimate).
+        Hessian of the factors on it (global error state, at the estimate), without robust
+        reweighting: whether measurements fix a landmark does not depend on their residuals.
         """
         if not st.held_out:
             return
@@ -471,7 +473,11 @@ class SlidingWindowSmoother:
         keys = tuple(dict.fromkeys(k for f in touching for k in f.keys))
         layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
         x = layout.stack(st.estimate)
-        H = accumulate(group_factors(touching, layout), layout, x, x, local=False)[0]
+        groups = [
+            dataclasses.replace(g, robust=[None] * len(g.factors))
+            for g in group_factors(touching, layout)
+        ]
+        H = accumulate(groups, layout, x, x, local=False)[0]
         for key in list(held):
             if key in layout.index:
                 cols = layout.columns(key)
