@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import (
     ConfigurationError,
     DataFormatError,
@@ -178,33 +179,98 @@ def triangulate_bearings(
         raise NonFiniteError("bearings must be finite")
     if b.size < settings.min_observations:
         return None
-    theta = pose_arr[:, 2] + b
-    rays = np.column_stack([np.cos(theta), np.sin(theta)])
-    normals = np.column_stack([-rays[:, 1], rays[:, 0]])
-    parallax = np.arccos(np.clip(rays @ rays.T, -1.0, 1.0)).max()
-    if parallax < math.radians(settings.min_parallax_deg):
-        return None
-    normal_matrix = normals.T @ normals
-    if not _well_conditioned(normal_matrix):
-        return None
-    point = np.linalg.solve(normal_matrix, normals.T @ np.sum(normals * sensors, axis=1))
+    point = np.zeros(2)
+    ok = _triangulate_rays(
+        pose_arr[:, 2] + b,
+        sensors,
+        math.radians(settings.min_parallax_deg),
+        settings.max_range,
+        settings.gauss_newton_steps,
+        point,
+    )
+    return point if ok else None
 
-    def acceptable(p: FloatArray) -> bool:
-        depth = np.sum(rays * (p - sensors), axis=1)
-        return bool(np.all(depth > 0.0)) and _within_range(p, sensors, settings.max_range)
 
-    if not acceptable(point):
-        return None
-    for _ in range(settings.gauss_newton_steps):
-        delta = point - sensors
-        dist2 = np.sum(delta * delta, axis=1)
-        residual = _wrap(theta - np.arctan2(delta[:, 1], delta[:, 0]))
-        jac = np.column_stack([-delta[:, 1], delta[:, 0]]) / dist2[:, None]
-        step = np.linalg.lstsq(jac, residual, rcond=None)[0]
-        point = point + step
-        if not np.all(np.isfinite(point)) or np.linalg.norm(step) < 1e-12:
+@compiled
+def _triangulate_rays(
+    theta: np.ndarray,
+    sensors: np.ndarray,
+    min_parallax: float,
+    max_range: float,
+    gauss_newton_steps: int,
+    point: np.ndarray,
+) -> bool:
+    """The computation of :func:`triangulate_bearings` on rays ``theta`` from ``sensors``.
+
+    Writes the point into ``point``; returns whether it passes the acceptance rule. The 2x2
+    normal equations (of the linear estimate and of every Gauss-Newton step) are solved in
+    closed form; the conditioning test uses the closed-form eigenvalues of the symmetric 2x2.
+    """
+    n = theta.shape[0]
+    ux, uy = np.cos(theta), np.sin(theta)
+    # parallax: the largest angle between two rays (arccos is decreasing)
+    smallest = 1.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            smallest = min(smallest, ux[i] * ux[j] + uy[i] * uy[j])
+    if np.arccos(max(-1.0, min(1.0, smallest))) < min_parallax:
+        return False
+    # linear estimate: (sum n n^T) p = sum n n^T s with n = (-uy, ux)
+    a = b = c = r0 = r1 = 0.0
+    for i in range(n):
+        nx, ny = -uy[i], ux[i]
+        a += nx * nx
+        b += nx * ny
+        c += ny * ny
+        ns = nx * sensors[i, 0] + ny * sensors[i, 1]
+        r0 += nx * ns
+        r1 += ny * ns
+    half_trace, half_diff = 0.5 * (a + c), 0.5 * (a - c)
+    radius = np.sqrt(half_diff * half_diff + b * b)
+    largest = half_trace + radius
+    if not (largest > 0.0 and half_trace - radius > _MIN_CONDITION * largest):
+        return False
+    det = a * c - b * b
+    point[0] = (c * r0 - b * r1) / det
+    point[1] = (a * r1 - b * r0) / det
+    if not _acceptable(point, ux, uy, sensors, max_range):
+        return False
+    for _ in range(gauss_newton_steps):
+        # J^T J step = J^T r with J_i = [-dy, dx] / |d|^2, r_i = wrap(theta_i - atan2(d))
+        a = b = c = r0 = r1 = 0.0
+        for i in range(n):
+            dx, dy = point[0] - sensors[i, 0], point[1] - sensors[i, 1]
+            d2 = dx * dx + dy * dy
+            jx, jy = -dy / d2, dx / d2
+            res = (theta[i] - np.arctan2(dy, dx) + np.pi) % (2.0 * np.pi) - np.pi
+            a += jx * jx
+            b += jx * jy
+            c += jy * jy
+            r0 += jx * res
+            r1 += jy * res
+        det = a * c - b * b
+        if not det > 0.0:
             break
-    return point if acceptable(point) else None
+        s0, s1 = (c * r0 - b * r1) / det, (a * r1 - b * r0) / det
+        point[0] += s0
+        point[1] += s1
+        if not (np.isfinite(point[0]) and np.isfinite(point[1])) or np.hypot(s0, s1) < 1e-12:
+            break
+    return _acceptable(point, ux, uy, sensors, max_range)
+
+
+@compiled
+def _acceptable(
+    point: np.ndarray, ux: np.ndarray, uy: np.ndarray, sensors: np.ndarray, max_range: float
+) -> bool:
+    """Finite, positive depth along every ray and within ``max_range`` of every sensor."""
+    if not (np.isfinite(point[0]) and np.isfinite(point[1])):
+        return False
+    for i in range(ux.shape[0]):
+        dx, dy = point[0] - sensors[i, 0], point[1] - sensors[i, 1]
+        if not ux[i] * dx + uy[i] * dy > 0.0 or np.hypot(dx, dy) > max_range:
+            return False
+    return True
 
 
 def multilaterate_ranges(

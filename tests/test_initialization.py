@@ -371,3 +371,63 @@ def test_front_end_errors(stream: Stream) -> None:
     front_end.process(stream.steps[0])
     with pytest.raises(DataFormatError, match="odometry"):
         front_end.process(dataclasses.replace(stream.steps[1], odometry=None))
+
+
+def _reference_triangulation(poses, bearings, offsets, settings):  # type: ignore[no-untyped-def]
+    """The vectorized numpy formulation (lstsq Gauss-Newton) the compiled loop replaced."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    sensors = poses[:, :2] + np.column_stack(
+        [c * offsets[:, 0] - s * offsets[:, 1], s * offsets[:, 0] + c * offsets[:, 1]]
+    )
+    theta = poses[:, 2] + bearings
+    rays = np.column_stack([np.cos(theta), np.sin(theta)])
+    normals = np.column_stack([-rays[:, 1], rays[:, 0]])
+    if np.arccos(np.clip(rays @ rays.T, -1, 1)).max() < np.radians(settings.min_parallax_deg):
+        return None
+    normal = normals.T @ normals
+    eig = np.linalg.eigvalsh(normal)
+    if not (eig[-1] > 0 and eig[0] > 1e-9 * eig[-1]):
+        return None
+    point = np.linalg.solve(normal, normals.T @ np.sum(normals * sensors, axis=1))
+
+    def ok(p):  # type: ignore[no-untyped-def]
+        depth = np.sum(rays * (p - sensors), axis=1)
+        dist = np.hypot(*(p - sensors).T)
+        return bool(np.all(depth > 0) and np.all(dist <= settings.max_range))
+
+    if not ok(point):
+        return None
+    for _ in range(settings.gauss_newton_steps):
+        d = point - sensors
+        r = (theta - np.arctan2(d[:, 1], d[:, 0]) + np.pi) % (2 * np.pi) - np.pi
+        jac = np.column_stack([-d[:, 1], d[:, 0]]) / np.sum(d * d, axis=1)[:, None]
+        step = np.linalg.lstsq(jac, r, rcond=None)[0]
+        point = point + step
+        if np.linalg.norm(step) < 1e-12:
+            break
+    return point if ok(point) else None
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_compiled_triangulation_equals_the_numpy_formulation(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    settings = InitializationSettings()
+    n = int(rng.integers(3, 8))
+    # some seeds fail on purpose: a tight cluster of poses (no parallax), a far landmark
+    spread = 0.5 if seed % 3 == 0 else 8.0
+    landmark = rng.uniform(-5, 5, size=2) * (4.0 if seed % 4 == 1 else 1.0)
+    poses = np.column_stack(
+        [rng.uniform(-spread, spread, size=(n, 2)), rng.uniform(-np.pi, np.pi, n)]
+    )
+    offsets = rng.normal(scale=0.2, size=(n, 2))
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    sensors = poses[:, :2] + np.column_stack(
+        [c * offsets[:, 0] - s * offsets[:, 1], s * offsets[:, 0] + c * offsets[:, 1]]
+    )
+    d = landmark - sensors
+    bearings = np.arctan2(d[:, 1], d[:, 0]) - poses[:, 2] + rng.normal(scale=0.02, size=n)
+    ours = triangulate_bearings(poses, bearings, offsets)
+    ref = _reference_triangulation(poses, bearings, offsets, settings)
+    assert (ours is None) == (ref is None)
+    if ours is not None:
+        np.testing.assert_allclose(ours, ref, rtol=0, atol=1e-9)
