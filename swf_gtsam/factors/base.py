@@ -148,6 +148,11 @@ class PlanarFactor(ABC):
         return (*self.signature, self.state_kinds)
 
     @classmethod
+    def inherits(cls, owner: type, name: str) -> bool:
+        """Whether ``cls`` uses ``owner``'s classmethod ``name`` unchanged (no override)."""
+        return getattr(cls, name).__func__ is getattr(owner, name).__func__  # type: ignore[no-any-return]
+
+    @classmethod
     def kernel_inputs(
         cls, params: dict[str, np.ndarray], kinds: tuple[StateKind, ...]
     ) -> tuple[int, np.ndarray] | None:

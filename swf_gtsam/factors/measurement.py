@@ -112,11 +112,8 @@ class MeasurementFactor(PlanarFactor):
         None for a subclass with its own :meth:`evaluate` or ``h``: the kernel computes the
         package's four measurement models only.
         """
-        own = _BY_KIND[cls.kind]
-        if (
-            cls.evaluate.__func__ is not MeasurementFactor.evaluate.__func__  # type: ignore[attr-defined]
-            or cls.h.__func__ is not own.h.__func__  # type: ignore[attr-defined]
-        ):
+        own = cls.inherits(MeasurementFactor, "evaluate") and cls.inherits(_BY_KIND[cls.kind], "h")
+        if not own:
             return None
         packed = np.concatenate([params["z"], params["offset"]], axis=1).astype(float)
         return _KERNEL_CODE[cls.kind], packed

@@ -154,7 +154,7 @@ class OdometryFactor(PlanarFactor):
 
         None for a subclass with its own :meth:`evaluate`: the kernel computes this class's.
         """
-        if cls.evaluate.__func__ is not OdometryFactor.evaluate.__func__:  # type: ignore[attr-defined]
+        if not cls.inherits(OdometryFactor, "evaluate"):
             return None
         return kernels.ODOMETRY, np.ascontiguousarray(params["u"], dtype=float)
 

@@ -52,7 +52,7 @@ class PriorFactor(PlanarFactor):
 
         None for a subclass with its own :meth:`evaluate`: the kernel computes this class's.
         """
-        if cls.evaluate.__func__ is not PriorFactor.evaluate.__func__:  # type: ignore[attr-defined]
+        if not cls.inherits(PriorFactor, "evaluate"):
             return None
         code = kernels.PRIOR_POSE if kinds[0] is StateKind.POSE else kernels.PRIOR_POINT
         return code, np.ascontiguousarray(params["mean"], dtype=float)
