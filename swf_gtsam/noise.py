@@ -9,6 +9,7 @@ are applied as GTSAM does: the whitened residual ``e = R r`` and Jacobian are sc
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,17 +77,20 @@ def covariance_noise(covariance: Any, dim: int, what: str) -> gtsam.noiseModel.G
 
 #: Validated noise models by input (array bytes, or the GTSAM model object itself), so that the
 #: many factors built from the same covariance share one validated ``Noise`` (a stream repeats a
-#: few covariances thousands of times). Bounded; ``Noise`` is immutable, sharing is safe.
+#: few covariances thousands of times). Bounded; ``Noise`` is immutable, sharing is safe. The
+#: bound holds the ~1000 odometry covariances of a 1000-step simulated run several times over:
+#: the four estimators of a Monte Carlo run build their factors from the same stream.
 _NOISE_CACHE: dict[Any, tuple[Any, Noise]] = {}
-_NOISE_CACHE_SIZE = 1024
+_NOISE_CACHE_SIZE = 8192
 
 
-def as_noise(model: Any, dim: int, what: str) -> Noise:
+def as_noise(model: Any, dim: int, what: str | Callable[[], str]) -> Noise:
     """Validate a GTSAM noise model, a covariance matrix or a sigma vector.
 
     A 1-D array is read as standard deviations, a 2-D array as a covariance. Inputs that were
     validated before (same array contents, or the same GTSAM model object) return the cached
-    result; invalid inputs are never cached, so they raise every time.
+    result; invalid inputs are never cached, so they raise every time. ``what`` names the owner
+    in error messages (a callable is only called for a model that is validated).
     """
     if isinstance(model, Noise):
         model = model.model
@@ -96,16 +100,20 @@ def as_noise(model: Any, dim: int, what: str) -> Noise:
         try:
             arr = np.asarray(model, dtype=float)
         except (TypeError, ValueError):
-            return _validate_noise(model, dim, what)  # raises as it always did
+            return _validate_noise(model, dim, _name(what))  # raises as it always did
         key = ("array", arr.shape, arr.tobytes(), dim)
     hit = _NOISE_CACHE.get(key)
     if hit is not None and (key[0] == "array" or hit[0] is model):
         return hit[1]
-    noise = _validate_noise(model, dim, what)
+    noise = _validate_noise(model, dim, _name(what))
     if len(_NOISE_CACHE) >= _NOISE_CACHE_SIZE:
         _NOISE_CACHE.clear()
     _NOISE_CACHE[key] = (model, noise)  # the model is kept alive: its id is not reused
     return noise
+
+
+def _name(what: str | Callable[[], str]) -> str:
+    return what if isinstance(what, str) else what()
 
 
 def _validate_noise(model: Any, dim: int, what: str) -> Noise:

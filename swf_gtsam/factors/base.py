@@ -127,7 +127,7 @@ class PlanarFactor(ABC):
                 f"{type(self).__name__} takes {len(self.state_kinds)} keys, got {len(self.keys)}"
             )
         self.dim = dim
-        self.noise: Noise = as_noise(noise_model, dim, self.describe())
+        self.noise: Noise = as_noise(noise_model, dim, self.describe)
         self._gtsam_factor: gtsam.CustomFactor | None = None
 
     def describe(self) -> str:

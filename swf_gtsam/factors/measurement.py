@@ -20,7 +20,7 @@ range Jacobians do not depend on the heading; with one (UTIAS: ``d = [0.219, 0]`
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -72,27 +72,29 @@ class MeasurementFactor(PlanarFactor):
         noise_model: Any,
         sensor_offset: Any = None,
     ) -> None:
-        what = f"{type(self).__name__}({key_name(pose_key)}, {key_name(landmark_key)})"
+        def what() -> str:  # the factor's name, built only for an error message
+            return f"{type(self).__name__}({key_name(pose_key)}, {key_name(landmark_key)})"
+
         z = np.asarray(measured, dtype=float).reshape(-1)
         if z.shape != (self.kind.dim,) or not np.all(np.isfinite(z)):
             raise NonFiniteError(
-                f"{what}: measurement must be {self.kind.dim} finite numbers, got {z.tolist()}"
+                f"{what()}: measurement must be {self.kind.dim} finite numbers, got {z.tolist()}"
             )
         self._check_measurement(z, what)
         offset = np.zeros(2) if sensor_offset is None else np.asarray(sensor_offset, dtype=float)
         if offset.shape != (2,) or not np.all(np.isfinite(offset)):
-            raise NonFiniteError(f"{what}: sensor offset must be 2 finite numbers, got {offset}")
+            raise NonFiniteError(f"{what()}: sensor offset must be 2 finite numbers, got {offset}")
         self.measured = z
         self.sensor_offset = offset
         super().__init__((pose_key, landmark_key), noise_model, self.kind.dim)
 
-    def _check_measurement(self, z: np.ndarray, what: str) -> None:
-        """Reject physically impossible measurements (ranges <= 0)."""
+    def _check_measurement(self, z: np.ndarray, what: Callable[[], str]) -> None:
+        """Reject physically impossible measurements (ranges <= 0); ``what()`` names the factor."""
 
     @staticmethod
-    def _range_check(r: float, what: str) -> None:
+    def _range_check(r: float, what: Callable[[], str]) -> None:
         if r <= 0.0:
-            raise DegenerateGeometryError(f"{what}: measured range must be > 0, got {r}")
+            raise DegenerateGeometryError(f"{what()}: measured range must be > 0, got {r}")
 
     @classmethod
     def h(cls, p_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -205,7 +207,7 @@ class RangeFactor(MeasurementFactor):
 
     kind = MeasurementKind.RANGE
 
-    def _check_measurement(self, z: np.ndarray, what: str) -> None:
+    def _check_measurement(self, z: np.ndarray, what: Callable[[], str]) -> None:
         self._range_check(float(z[0]), what)
 
     @classmethod
@@ -221,7 +223,7 @@ class BearingRangeFactor(MeasurementFactor):
     kind = MeasurementKind.BEARING_RANGE
     angle_rows = (0,)
 
-    def _check_measurement(self, z: np.ndarray, what: str) -> None:
+    def _check_measurement(self, z: np.ndarray, what: Callable[[], str]) -> None:
         self._range_check(float(z[1]), what)
 
     @classmethod
