@@ -26,6 +26,7 @@ __all__ = [
     "rotation",
     "global_D_local",
     "pose_retract",
+    "retract_rows",
     "pose_local_coordinates",
 ]
 

@@ -1,11 +1,15 @@
-"""Vectorized Gauss-Newton system of a set of factors at policy-chosen Jacobian points.
+"""Gauss-Newton system of a set of factors at policy-chosen Jacobian points.
 
 The window's inner loop: factors are grouped by type (:class:`FactorGroup`), each group is
-evaluated in one numpy call with residuals at ``x_hat`` and Jacobians at ``x*`` (global error
+evaluated in one call with residuals at ``x_hat`` and Jacobians at ``x*`` (global error
 state), whitened (``e = R r``, robust models reweighted by ``sqrt(w(|e|))``) and accumulated
 into the dense normal equations ``H = sum J^T J``, ``g = sum J^T e`` (design page section 2).
 With ``local=True`` the pose Jacobians are converted to GTSAM's increment at the current
 estimate, ``J_local = J_global(x*) blockdiag(C(phi_hat), 1)`` (design page section 6).
+
+The package's factor types are evaluated by the compiled kernels of
+:mod:`swf_gtsam.factors.kernels`; other types (a user's own) by their vectorized ``evaluate``
+(:func:`evaluate_whitened`), which is also the reference the kernels are tested against.
 """
 
 from __future__ import annotations
