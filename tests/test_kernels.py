@@ -111,7 +111,7 @@ def test_kernel_blocks_equal_the_vectorized_evaluation(seed: int, local: bool) -
         np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-11 * scale**2)
         assert np.array_equal(h, np.swapaxes(h, 1, 2))  # exactly symmetric
         e_only, err_only, bad = kernels.group_errors(
-            code, packed, group.node, group.sqrt_information, x_hat
+            code, packed, group.node, group.sqrt_information, x_hat, group.pose_columns
         )
         assert bad == -1
         assert np.array_equal(e_only, e) and np.array_equal(err_only, err)

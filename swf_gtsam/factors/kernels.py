@@ -228,11 +228,8 @@ def _whitened(
 
     ``same``: ``x_star`` is ``x_hat`` (the first pose's cosine and sine are computed once).
     """
-    c_hat, s_hat = 1.0, 0.0
-    if pose_columns[0] >= 0:
-        phi = x_hat[node[0], 2]
-        c_hat, s_hat = np.cos(phi), np.sin(phi)
-    if not _residual(kind, p, x_hat, node, r, c_hat, s_hat):
+    ok, c_hat, s_hat = _whitened_residual(kind, p, node, R, x_hat, pose_columns, r, e)
+    if not ok:
         return False
     c_star, s_star = c_hat, s_hat
     if not same and pose_columns[0] >= 0:
@@ -255,16 +252,64 @@ def _whitened(
                     jac[k, o] = j0 * c + j1 * s
                     jac[k, o + 1] = -j0 * s + j1 * c
     for k in range(d):
-        acc = 0.0
-        for m in range(d):
-            acc += R[k, m] * r[m]
-        e[k] = acc
         for col in range(width):
             acc = 0.0
             for m in range(d):
                 acc += R[k, m] * jac[m, col]
             jw[k, col] = acc
     return True
+
+
+@_jit
+def _whitened_residual(
+    kind: int,
+    p: np.ndarray,
+    node: np.ndarray,
+    R: np.ndarray,
+    x_hat: np.ndarray,
+    pose_columns: np.ndarray,
+    r: np.ndarray,
+    e: np.ndarray,
+) -> tuple[bool, float, float]:
+    """``e = R r(x_hat)`` of one factor; ``(ok, cos, sin)`` of its first pose's heading."""
+    c, s = 1.0, 0.0
+    if pose_columns[0] >= 0:
+        phi = x_hat[node[0], 2]
+        c, s = np.cos(phi), np.sin(phi)
+    if not _residual(kind, p, x_hat, node, r, c, s):
+        return False, c, s
+    d = r.shape[0]
+    for k in range(d):
+        acc = 0.0
+        for m in range(d):
+            acc += R[k, m] * r[m]
+        e[k] = acc
+    return True, c, s
+
+
+@_jit
+def _normal_terms(
+    jw: np.ndarray, e: np.ndarray, g: np.ndarray, h: np.ndarray, with_h: bool
+) -> float:
+    """``g = jw^T e``, ``h = jw^T jw`` (if ``with_h``) of one factor; returns ``0.5 |e|^2``."""
+    d, width = jw.shape
+    sq = 0.0
+    for k in range(d):
+        sq += e[k] * e[k]
+    for a in range(width):
+        acc = 0.0
+        for k in range(d):
+            acc += jw[k, a] * e[k]
+        g[a] = acc
+        if not with_h:
+            continue
+        for b in range(a, width):
+            acc = 0.0
+            for k in range(d):
+                acc += jw[k, a] * jw[k, b]
+            h[a, b] = acc
+            h[b, a] = acc
+    return 0.5 * sq
 
 
 @_jit
@@ -322,23 +367,7 @@ def group_blocks(
         )
         if not ok:
             return e, g, h, err, i
-        sq = 0.0
-        for k in range(d):
-            sq += e[i, k] * e[i, k]
-        err[i] = 0.5 * sq
-        for a in range(width):
-            acc = 0.0
-            for k in range(d):
-                acc += jw[k, a] * e[i, k]
-            g[i, a] = acc
-            if not with_h:
-                continue
-            for b in range(a, width):
-                acc = 0.0
-                for k in range(d):
-                    acc += jw[k, a] * jw[k, b]
-                h[i, a, b] = acc
-                h[i, b, a] = acc
+        err[i] = _normal_terms(jw, e[i], g[i], h[i], with_h)
     return e, g, h, err, -1
 
 
@@ -369,6 +398,8 @@ def group_accumulate(
     h_D = np.zeros((2, 2))
     jw = np.zeros((d, width))
     e = np.zeros(d)
+    g_i = np.zeros(width)
+    h_i = np.zeros((width, width))
     error = 0.0
     for i in range(n_f):
         ok = _whitened(
@@ -377,29 +408,25 @@ def group_accumulate(
         )
         if not ok:
             return error, i
-        sq = 0.0
-        for k in range(d):
-            sq += e[k] * e[k]
-        error += 0.5 * sq
+        error += _normal_terms(jw, e, g_i, h_i, True)
         ci = cols[i]
         for a in range(width):
-            acc = 0.0
-            for k in range(d):
-                acc += jw[k, a] * e[k]
-            g[ci[a]] += acc
+            g[ci[a]] += g_i[a]
             for b in range(a, width):
-                acc = 0.0
-                for k in range(d):
-                    acc += jw[k, a] * jw[k, b]
-                H[ci[a], ci[b]] += acc
+                H[ci[a], ci[b]] += h_i[a, b]
                 if b != a:
-                    H[ci[b], ci[a]] += acc
+                    H[ci[b], ci[a]] += h_i[a, b]
     return error, -1
 
 
 @_jit
 def group_errors(
-    kind: int, params: np.ndarray, node: np.ndarray, sqrt_info: np.ndarray, x_hat: np.ndarray
+    kind: int,
+    params: np.ndarray,
+    node: np.ndarray,
+    sqrt_info: np.ndarray,
+    x_hat: np.ndarray,
+    pose_columns: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """``(e, err, bad)`` of one factor group: whitened residuals and errors only."""
     n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
@@ -407,19 +434,13 @@ def group_errors(
     err = np.zeros(n_f)
     r = np.zeros(d)
     for i in range(n_f):
-        c, s = 1.0, 0.0
-        if kind != PRIOR_POINT:
-            phi = x_hat[node[i, 0], 2]
-            c, s = np.cos(phi), np.sin(phi)
-        if not _residual(kind, params[i], x_hat, node[i], r, c, s):
+        ok, _, _ = _whitened_residual(
+            kind, params[i], node[i], sqrt_info[i], x_hat, pose_columns, r, e[i]
+        )
+        if not ok:
             return e, err, i
-        R = sqrt_info[i]
         sq = 0.0
         for k in range(d):
-            acc = 0.0
-            for m in range(d):
-                acc += R[k, m] * r[m]
-            e[i, k] = acc
-            sq += acc * acc
+            sq += e[i, k] * e[i, k]
         err[i] = 0.5 * sq
     return e, err, -1

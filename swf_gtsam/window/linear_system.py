@@ -430,7 +430,7 @@ def whitened_errors(group: FactorGroup, x_hat: np.ndarray) -> np.ndarray:
     if group.kernel is not None:
         code, packed = group.kernel
         e, errors, bad = kernels.group_errors(
-            code, packed, group.node, group.sqrt_information, x_hat
+            code, packed, group.node, group.sqrt_information, x_hat, group.pose_columns
         )
         if bad < 0:
             return errors if group.gaussian else _errors(group, e)[0]
