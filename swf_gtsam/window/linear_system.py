@@ -154,20 +154,7 @@ class FactorGroup:
 
         The same group (same stacked values) that :func:`group_factors` builds from them.
         """
-        idx = np.flatnonzero(rows)
-        keys = self.keys[idx]
-        return FactorGroup(
-            cls=self.cls,
-            factors=[self.factors[i] for i in idx],
-            kinds=self.kinds,
-            params={name: arr[idx] for name, arr in self.params.items()},
-            keys=keys,
-            node=layout.nodes(keys),
-            sqrt_information=self.sqrt_information[idx],
-            robust=[self.robust[i] for i in idx],
-            kernel=None if self.kernel is None else (self.kernel[0], self.kernel[1][idx]),
-            sig=self.sig,
-        )
+        return _rows_of([(self, np.flatnonzero(rows))], layout)
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -369,33 +356,32 @@ def extend_groups(
             (g, np.arange(len(g.factors)) if rows is None else np.flatnonzero(rows))
             for g, rows in items
         ]
-        first = items[0][0]
-        keys = np.concatenate([g.keys[i] for g, i in picks])
-        kernels_ = [g.kernel for g, _ in picks]
-        kernel = None
-        if all(k is not None for k in kernels_):
-            kernel = (
-                first.kernel[0],  # type: ignore[index]
-                np.concatenate([k[1][i] for k, (_, i) in zip(kernels_, picks, strict=True)]),  # type: ignore[index]
-            )
-        out.append(
-            FactorGroup(
-                cls=first.cls,
-                factors=[g.factors[j] for g, i in picks for j in i],
-                kinds=first.kinds,
-                params={
-                    name: np.concatenate([g.params[name][i] for g, i in picks])
-                    for name in first.params
-                },
-                keys=keys,
-                node=layout.nodes(keys),
-                sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
-                robust=[g.robust[j] for g, i in picks for j in i],
-                kernel=kernel,
-                sig=first.sig,
-            )
-        )
+        out.append(_rows_of(picks, layout))
     return out
+
+
+def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayout) -> FactorGroup:
+    """The rows ``i`` of each ``(group, i)`` (same signature), in order, as one group."""
+    first = picks[0][0]
+    keys = np.concatenate([g.keys[i] for g, i in picks])
+    kernel = None
+    if all(g.kernel is not None for g, _ in picks):
+        packed = np.concatenate([g.kernel[1][i] for g, i in picks])  # type: ignore[index]
+        kernel = (first.kernel[0], packed)  # type: ignore[index]
+    return FactorGroup(
+        cls=first.cls,
+        factors=[g.factors[j] for g, i in picks for j in i],
+        kinds=first.kinds,
+        params={
+            name: np.concatenate([g.params[name][i] for g, i in picks]) for name in first.params
+        },
+        keys=keys,
+        node=layout.nodes(keys),
+        sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
+        robust=[g.robust[j] for g, i in picks for j in i],
+        kernel=kernel,
+        sig=first.sig,
+    )
 
 
 def _whiten(sqrt_information: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -476,20 +462,26 @@ class _Blocks(NamedTuple):
 
 
 def _group_blocks(
-    group: FactorGroup, layout: StateLayout, x_hat: np.ndarray, x_star: np.ndarray, local: bool
+    group: FactorGroup,
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    local: bool,
+    with_h: bool = True,
 ) -> _Blocks:
     """The per-factor ``J^T e`` and ``J^T J`` of one group (``J = [J_0 ... J_k]`` per factor).
 
     The package's factor types go through the compiled :func:`kernels.group_blocks`; other
     types (and a degenerate geometry, so that the named error is raised) through the
-    vectorized :func:`evaluate_whitened`.
+    vectorized :func:`evaluate_whitened`. ``with_h=False``: the compiled path leaves ``J^T J``
+    out (``h_val`` empty).
     """
     g_idx, h_idx = group.scatter(layout)
     if group.kernel is not None:
         code, packed = group.kernel
         e, g_val, h_val, errors, bad = kernels.group_blocks(
             code, packed, group.node, group.sqrt_information, x_hat, x_star,
-            group.pose_columns, local,
+            group.pose_columns, local, with_h,
         )
         if bad < 0:
             if not group.gaussian:
@@ -551,36 +543,9 @@ def accumulate_gradient(
 
     ``g`` is bitwise the one :func:`accumulate_sparse` gives (same values, same order).
     """
-    g_idx: list[np.ndarray] = []
-    g_val: list[np.ndarray] = []
-    error = 0.0
-    for group in groups:
-        gi, _ = group.scatter(layout)
-        vals: np.ndarray | None = None
-        if group.kernel is not None:
-            code, packed = group.kernel
-            e, vals, _, errors, bad = kernels.group_blocks(
-                code, packed, group.node, group.sqrt_information, x_hat, x_hat,
-                group.pose_columns, local, False,
-            )
-            if bad >= 0:
-                vals = None  # the reference path raises the named error
-            elif not group.gaussian:
-                errors, sqrt_w = _errors(group, e)
-                if sqrt_w is not None:
-                    vals = vals * (sqrt_w * sqrt_w)[:, None]
-        if vals is None:
-            blocks = _group_blocks(group, layout, x_hat, x_hat, local)
-            vals, err = blocks.g_val, blocks.error
-        else:
-            err = float(errors.sum())
-        g_idx.append(gi)
-        g_val.append(vals.ravel())
-        error += err
-    n = layout.size
-    if not g_idx:
-        return np.zeros(n), error
-    return np.bincount(np.concatenate(g_idx), np.concatenate(g_val), minlength=n), error
+    blocks = [_group_blocks(group, layout, x_hat, x_hat, local, False) for group in groups]
+    g, _, _, error = _summed(blocks, layout.size)
+    return g, error
 
 
 def accumulate_subsets(
