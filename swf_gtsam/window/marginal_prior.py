@@ -19,8 +19,9 @@ Two points belong to a prior and are kept apart:
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -116,15 +117,25 @@ class MarginalPrior:
         ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`); the
         values are those of the estimate mapping it was stacked from.
         """
-        cached = self.__dict__.get("_layout_rows")
-        if cached is None or cached[0] is not layout:
-            # the same layout serves every iteration of an update: look its rows up once
+        def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             state, within = self._flat[2]
             nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
-            cached = (layout, layout.offsets[nodes] + within, nodes, within)
-            self.__dict__["_layout_rows"] = cached  # derived data on a frozen dataclass
-        _, cols, nodes, within = cached
+            return layout.offsets[nodes] + within, nodes, within
+
+        cols, nodes, within = self._for_layout("_layout_rows", layout, rows)
         return cols, x_hat[nodes, within]
+
+    def _for_layout(self, name: str, layout: StateLayout, build: Callable[[], Any]) -> Any:
+        """``build()`` for ``layout``, kept for the last layout asked.
+
+        Derived data on a frozen dataclass: every iteration of an update asks with the same
+        layout, so its rows are looked up once per update.
+        """
+        cached = self.__dict__.get(name)
+        if cached is None or cached[0] is not layout:
+            cached = (layout, build())
+            self.__dict__[name] = cached
+        return cached[1]
 
     def estimates_in(
         self, layout: StateLayout
@@ -132,10 +143,9 @@ class MarginalPrior:
         """``(pose rows, (P, 3) prior estimates, point rows, (Q, 2) prior estimates)``.
 
         The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
-        (cached for the last layout: every iteration of an update asks for the same).
+        (kept for the last layout).
         """
-        cached = self.__dict__.get("_estimate_rows")
-        if cached is None or cached[0] is not layout:
+        def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             poses: list[int] = []
             points: list[int] = []
             pose_x: list[np.ndarray] = []
@@ -151,15 +161,14 @@ class MarginalPrior:
                 else:
                     points.append(i)
                     point_x.append(x)
-            cached = (
-                layout,
+            return (
                 np.array(poses, dtype=np.int64),
                 np.array(pose_x).reshape(-1, 3),
                 np.array(points, dtype=np.int64),
                 np.array(point_x).reshape(-1, 2),
             )
-            self.__dict__["_estimate_rows"] = cached  # derived data on a frozen dataclass
-        return cached[1], cached[2], cached[3], cached[4]
+
+        return self._for_layout("_estimate_rows", layout, rows)  # type: ignore[no-any-return]
 
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
         x_lin, pose_offsets, _ = self._flat
