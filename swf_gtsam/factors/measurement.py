@@ -46,14 +46,7 @@ MIN_SENSOR_DISTANCE = kernels.MIN_SENSOR_DISTANCE
 
 def p_landmark_in_sensor(pose: np.ndarray, landmark: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """``p_rel = C(phi)^T (p_L - p_R) - d`` for ``(N, 3)`` poses and ``(N, 2)`` landmarks."""
-    return _p_rel(rotation(pose[:, 2]), pose, landmark, offset)
-
-
-def _p_rel(
-    C: np.ndarray, pose: np.ndarray, landmark: np.ndarray, offset: np.ndarray
-) -> np.ndarray:
-    """:func:`p_landmark_in_sensor` with ``C = C(phi)`` given."""
-    return np.einsum("nji,nj->ni", C, landmark - pose[:, :2]) - offset
+    return np.einsum("nji,nj->ni", rotation(pose[:, 2]), landmark - pose[:, :2]) - offset
 
 
 class MeasurementFactor(PlanarFactor):
@@ -128,29 +121,22 @@ class MeasurementFactor(PlanarFactor):
         states_star: Sequence[np.ndarray] | None,
         keys: np.ndarray,
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
-        """Residual ``h(p_rel) - z`` at ``x_hat``; Jacobians [10-11] at ``x*``.
-
-        When ``states_star`` is ``states_hat`` (the same list: Jacobians at the estimate),
-        ``p_rel`` and ``h`` are computed once.
-        """
+        """Residual ``h(p_rel) - z`` at ``x_hat``; Jacobians [10-11] at ``x*``."""
         pose, landmark = states_hat
         offset = params["offset"]
-        C = rotation(pose[:, 2])
-        p_rel = _p_rel(C, pose, landmark, offset)
+        p_rel = p_landmark_in_sensor(pose, landmark, offset)
         cls._check_distance(p_rel, keys)
-        z_pred, h_D_p_rel = cls.h(p_rel)
+        z_pred, _ = cls.h(p_rel)
         r = z_pred - params["z"]
         for row in cls.angle_rows:
             r[:, row] = wrap_angle(r[:, row])
         if states_star is None:
             return r, None
         pose_s, landmark_s = states_star
-        if states_star is not states_hat:
-            C = rotation(pose_s[:, 2])
-            p_rel_s = _p_rel(C, pose_s, landmark_s, offset)
-            cls._check_distance(p_rel_s, keys)
-            _, h_D_p_rel = cls.h(p_rel_s)
-        c_t = np.swapaxes(C, 1, 2)
+        p_rel_s = p_landmark_in_sensor(pose_s, landmark_s, offset)
+        cls._check_distance(p_rel_s, keys)
+        _, h_D_p_rel = cls.h(p_rel_s)
+        c_t = np.swapaxes(rotation(pose_s[:, 2]), 1, 2)
         n = pose.shape[0]
         p_rel_D_pose = np.empty((n, 2, 3))
         p_rel_D_pose[:, :, :2] = -c_t
@@ -163,11 +149,6 @@ class MeasurementFactor(PlanarFactor):
 
     @classmethod
     def _check_distance(cls, p_rel: np.ndarray, keys: np.ndarray) -> None:
-        if cls.kind is MeasurementKind.RELATIVE_POSITION:
-            return
-        sq = p_rel[:, 0] * p_rel[:, 0] + p_rel[:, 1] * p_rel[:, 1]
-        if bool((sq > (2.0 * MIN_SENSOR_DISTANCE) ** 2).all()):  # clear of the threshold
-            return
         dist = np.linalg.norm(p_rel, axis=1)
         bad = np.flatnonzero(~(dist > MIN_SENSOR_DISTANCE))
         if cls.kind is not MeasurementKind.RELATIVE_POSITION and bad.size:

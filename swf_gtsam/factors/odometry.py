@@ -35,14 +35,7 @@ def odometry_residual(
     pose_from: np.ndarray, pose_to: np.ndarray, u: np.ndarray
 ) -> np.ndarray:
     """``[C(phi_from)^T (p_to - p_from) - u_p, wrap(phi_to - phi_from - u_phi)]``, vectorized."""
-    return _residual(rotation(pose_from[:, 2]), pose_from, pose_to, u)
-
-
-def _residual(
-    C_from: np.ndarray, pose_from: np.ndarray, pose_to: np.ndarray, u: np.ndarray
-) -> np.ndarray:
-    """:func:`odometry_residual` with ``C_from = C(phi_from)`` given."""
-    r_p = np.einsum("nji,nj->ni", C_from, pose_to[:, :2] - pose_from[:, :2])
+    r_p = np.einsum("nji,nj->ni", rotation(pose_from[:, 2]), pose_to[:, :2] - pose_from[:, :2])
     r_p -= u[:, :2]
     r_phi = wrap_angle(pose_to[:, 2] - pose_from[:, 2] - u[:, 2])
     return np.concatenate([r_p, r_phi[:, None]], axis=1)
@@ -166,17 +159,13 @@ class OdometryFactor(PlanarFactor):
         states_star: Sequence[np.ndarray] | None,
         keys: np.ndarray,
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
-        """Residual (design page section 1) and the Jacobians of the module docstring.
-
-        When ``states_star`` is ``states_hat`` the rotation is computed once.
-        """
-        C = rotation(states_hat[0][:, 2])
-        r = _residual(C, states_hat[0], states_hat[1], params["u"])
+        """Residual (design page section 1) and the Jacobians of the module docstring."""
+        r = odometry_residual(states_hat[0], states_hat[1], params["u"])
         if states_star is None:
             return r, None
         a, b = states_star
         n = a.shape[0]
-        c_t = np.swapaxes(C if states_star is states_hat else rotation(a[:, 2]), 1, 2)
+        c_t = np.swapaxes(rotation(a[:, 2]), 1, 2)
         r_D_from = np.zeros((n, 3, 3))
         r_D_to = np.zeros((n, 3, 3))
         r_D_from[:, :2, :2] = -c_t
