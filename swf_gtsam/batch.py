@@ -121,13 +121,11 @@ class BatchMap:
                 lu, stale = _factorize(H), False
             else:  # a chord step needs only the gradient
                 g = self._gradient(x)
-            dx = lu.solve(-g)
-            worst = float(np.max(np.abs(dx))) if dx.size else 0.0
+            dx, worst = _step(lu, g)
             if stale and not worst <= 0.5 * previous:
                 H, g = self._system(x)
                 lu, stale = _factorize(H), False
-                dx = lu.solve(-g)
-                worst = float(np.max(np.abs(dx))) if dx.size else 0.0
+                dx, worst = _step(lu, g)
             if not np.all(np.isfinite(dx)):
                 raise SolverError("batch step is not finite")
             if self.max_step is not None and worst > self.max_step:
@@ -159,6 +157,12 @@ class BatchMap:
             block = sol[cols, :]
             out[key] = 0.5 * (block + block.T)
         return out
+
+
+def _step(lu: scipy.sparse.linalg.SuperLU, g: np.ndarray) -> tuple[np.ndarray, float]:
+    """The Gauss-Newton step ``-H^-1 g`` from a factorization, and its largest component."""
+    dx = lu.solve(-g)
+    return dx, float(np.max(np.abs(dx))) if dx.size else 0.0
 
 
 def _factorize(H: scipy.sparse.csc_matrix) -> scipy.sparse.linalg.SuperLU:
