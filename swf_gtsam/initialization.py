@@ -53,11 +53,6 @@ FloatArray = NDArray[np.float64]
 _MIN_CONDITION = 1e-9
 
 
-def _wrap(angle: ArrayLike) -> FloatArray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 @dataclass(frozen=True)
 class InitializationSettings:
     """Acceptance rule of :func:`triangulate_bearings` / :func:`initialize_landmark`.
