@@ -17,7 +17,7 @@ import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.parallel import map_unordered
-from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_batch, run_smoother
+from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
 from swf_gtsam.metrics import (
     bootstrap_mean_diff_ci,
     chi2_bounds,
@@ -105,14 +105,11 @@ def simulate_and_score(
     sim = dataclasses.replace(config.simulation, seed=config.seed + run)
     stream = simulate(sim)
     true_poses = stream.true_poses()
-    out = {}
-    for name in config.estimators:
-        record = (
-            run_batch(stream, config.window)
-            if name == "batch"
-            else run_smoother(stream, name, config.window)
-        )
-        out[name] = score_run(record, true_poses, stream.true_landmarks)
+    records = run_estimators(stream, list(config.estimators), config.window)
+    out = {
+        name: score_run(records[name], true_poses, stream.true_landmarks)
+        for name in config.estimators
+    }
     return run, out, {"mean_visible": stream.metadata.get("mean_visible")}
 
 

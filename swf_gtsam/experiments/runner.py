@@ -11,8 +11,9 @@ update time; per landmark track: the estimate and covariance of the last window 
 
 from __future__ import annotations
 
+import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +41,7 @@ __all__ = [
     "landmark_key",
     "run_smoother",
     "run_batch",
+    "run_estimators",
     "make_smoother",
 ]
 
@@ -132,41 +134,233 @@ def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
     )
 
 
-def _observation_factor(pose_k: int, obs: Observation) -> PlanarFactor:
-    return measurement_factor(
-        obs.kind, pose_key(pose_k), landmark_key(obs.landmark_id), obs.z, obs.R, obs.sensor_offset
-    )
+class _SharedFactors:
+    """The stream's factors, built once per run and shared by every estimator of the run.
+
+    The factors of a measurement are the same for every estimator (only the initial values
+    differ), so each is built (and its noise model validated) once. Factors of steps that left
+    the front end's window are forgotten: no later entering landmark can use them.
+    """
+
+    def __init__(self, stream: Stream, window: int) -> None:
+        self.stream = stream
+        self._window = window
+        self._motion: dict[int, PlanarFactor] = {}
+        self._observations: dict[int, dict[int, PlanarFactor]] = {}
+
+    def motion(self, k: int) -> PlanarFactor:
+        """The prior on pose 0 (``k == 0``) or the odometry factor from pose ``k-1`` to ``k``."""
+        if k not in self._motion:
+            stream, step = self.stream, self.stream.steps[k]
+            if k == 0:
+                self._motion[k] = PriorFactor(
+                    pose_key(0),
+                    np.asarray(stream.initial_pose, dtype=float),
+                    np.asarray(stream.initial_pose_sigma),
+                )
+            else:
+                assert step.odometry is not None
+                self._motion[k] = OdometryFactor(
+                    pose_key(k - 1), pose_key(k), step.odometry.u, step.odometry.Q
+                )
+        return self._motion[k]
+
+    def observation(self, pose_k: int, obs: Observation) -> PlanarFactor:
+        """The factor of observation ``obs`` (of step ``pose_k``'s stream data)."""
+        at_step = self._observations.setdefault(pose_k, {})
+        factor = at_step.get(id(obs))  # the stream holds obs alive, so its id is stable
+        if factor is None:
+            factor = at_step[id(obs)] = measurement_factor(
+                obs.kind,
+                pose_key(pose_k),
+                landmark_key(obs.landmark_id),
+                obs.z,
+                obs.R,
+                obs.sensor_offset,
+            )
+        return factor
+
+    def step_done(self, k: int) -> None:
+        """Every estimator has taken step ``k``: forget what no later step can use."""
+        self._motion.pop(k, None)
+        for i in [i for i in self._observations if i <= k - self._window]:
+            del self._observations[i]
 
 
 def _step_inputs(
-    stream: Stream,
+    shared: _SharedFactors,
     k: int,
     fe: FrontEndStep,
     poses: dict[int, np.ndarray],
-    has_pose: Any,
+    has_pose: Callable[[int], bool],
 ) -> tuple[list[PlanarFactor], list[tuple[int, StateKind, np.ndarray]]]:
-    """Factors and values of step ``k``; ``poses`` holds the estimator's pose estimates."""
-    step = stream.steps[k]
-    factors: list[PlanarFactor] = []
-    values: list[tuple[int, StateKind, np.ndarray]] = []
+    """Factors and initial values of step ``k``; ``poses`` holds the estimator's pose estimates."""
+    factors: list[PlanarFactor] = [shared.motion(k)]
     if k == 0:
-        pose = np.asarray(stream.initial_pose, dtype=float)
-        factors.append(PriorFactor(pose_key(0), pose, np.asarray(stream.initial_pose_sigma)))
+        pose = np.asarray(shared.stream.initial_pose, dtype=float)
     else:
-        assert step.odometry is not None
-        pose = apply_odometry(poses[k - 1], step.odometry.u)
-        factors.append(
-            OdometryFactor(pose_key(k - 1), pose_key(k), step.odometry.u, step.odometry.Q)
-        )
-    values.append((pose_key(k), StateKind.POSE, pose))
+        odometry = shared.stream.steps[k].odometry
+        assert odometry is not None
+        pose = apply_odometry(poses[k - 1], odometry.u)
+    values = [(pose_key(k), StateKind.POSE, pose)]
     poses[k] = pose
     for entering in fe.entering:
         usable = [(i, obs) for i, obs in entering.earlier if i == k or has_pose(i)]
         x = entering.initial_value({i: poses[i] for i, _ in entering.observations if i in poses})
         values.append((landmark_key(entering.landmark_id), StateKind.POINT, x))
-        factors.extend(_observation_factor(i, obs) for i, obs in usable)
-    factors.extend(_observation_factor(k, obs) for obs in fe.observations)
+        factors.extend(shared.observation(i, obs) for i, obs in usable)
+    factors.extend(shared.observation(k, obs) for obs in fe.observations)
     return factors, values
+
+
+class _Run:
+    """One estimator's part of a run: its record, its pose estimates, its time."""
+
+    def __init__(self, name: str, n: int) -> None:
+        self.record = RunRecord(name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan),
+                                np.zeros(n))
+        self.poses: dict[int, np.ndarray] = {}
+
+    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+        """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
+        raise NotImplementedError
+
+    def finish(self) -> None:
+        """After the last step."""
+
+
+class _WindowRun(_Run):
+    def __init__(self, policy: str, n: int, config: WindowConfig) -> None:
+        super().__init__(policy, n)
+        self.smoother = make_smoother(policy, config)
+        self.active_tracks: dict[int, int] = {}
+
+    def _has_pose(self, i: int) -> bool:
+        return not self.smoother.is_marginalized(pose_key(i))
+
+    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+        smoother, record, poses = self.smoother, self.record, self.poses
+        for entering in fe.entering:
+            self.active_tracks[entering.landmark_id] = entering.track
+        factors, values = _step_inputs(shared, k, fe, poses, self._has_pose)
+        t0 = time.perf_counter()
+        result = smoother.update(factors, {key: x for key, _, x in values})
+        record.step_times[k] = time.perf_counter() - t0
+        record.marginalized.append(result.marginalized_keys)
+        ended = []
+        for key in result.marginalized_keys:
+            sym = gtsam.Symbol(key)
+            if chr(sym.chr()) == "l":
+                ended.append(int(sym.index()))
+                self.active_tracks.pop(int(sym.index()), None)
+            else:
+                poses.pop(int(sym.index()), None)
+        active = set(smoother.active_keys()).difference(smoother.held_out_keys())
+        for i in list(poses):
+            poses[i] = np.array(smoother.calculateEstimateVector(pose_key(i)))
+        x_k = pose_key(k)
+        record.pose_estimates[k] = smoother.calculateEstimateVector(x_k)
+        record.pose_covariances[k] = smoother.marginalCovariance(x_k)
+        for lid, track in self.active_tracks.items():
+            key = landmark_key(lid)
+            if key in active:
+                record.tracks[(lid, track)] = (
+                    smoother.calculateEstimateVector(key),
+                    smoother.marginalCovariance(key),
+                )
+        return tuple(sorted(ended))
+
+
+class _BatchRun(_Run):
+    def __init__(self, n: int, config: WindowConfig, final_iterations: int | None) -> None:
+        super().__init__("batch", n)
+        self.batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
+        self.every = config.batch_every
+        self.final_iterations = final_iterations
+        self.n = n
+        self.landmarks: set[int] = set()
+
+    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+        batch, record, poses = self.batch, self.record, self.poses
+        self.landmarks.update(e.landmark_id for e in fe.entering)
+        factors, values = _step_inputs(shared, k, fe, poses, lambda i: True)
+        t0 = time.perf_counter()
+        batch.add(factors, values)
+        if (k + 1) % self.every == 0 or k == self.n - 1:
+            if k == self.n - 1 and self.final_iterations is not None:
+                batch.max_iterations = self.final_iterations
+            record.final_iterations = batch.optimize()
+            for i in poses:
+                poses[i] = batch.estimate[pose_key(i)]
+            record.pose_estimates[k] = batch.estimate[pose_key(k)]
+            record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
+        record.step_times[k] = time.perf_counter() - t0
+        return ()
+
+    def finish(self) -> None:
+        batch, record, n = self.batch, self.record, self.n
+        record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(
+            n, 3
+        )
+        covs = batch.marginal_covariances([landmark_key(i) for i in sorted(self.landmarks)])
+        for lid in sorted(self.landmarks):
+            key = landmark_key(lid)
+            record.tracks[(lid, 0)] = (batch.estimate[key].copy(), covs[key])
+
+
+def run_estimators(
+    stream: Stream,
+    names: Sequence[str],
+    config: WindowConfig | None = None,
+    *,
+    final_iterations: int | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, RunRecord]:
+    """Run several estimators over the stream in lockstep, one step of each at a time.
+
+    ``names`` are window policies (``"std"``, ``"pl"``, ``"oc"``) and ``"batch"``
+    (:func:`run_batch`'s batch MAP; ``final_iterations`` is for it). The records are exactly
+    those of running each one alone: the factors of a measurement are built once for all, and
+    estimators whose tracks ended at the same steps share one front end. When their reports
+    differ (the batch MAP never marginalizes), the front end is copied and each group goes on
+    with its own. ``record.wall_time_s`` is an estimator's own time plus its front end's.
+    ``progress(k)`` is called after each step.
+    """
+    config = config or WindowConfig()
+    if len(set(names)) != len(names):
+        raise ConfigurationError(f"estimator names repeat: {list(names)}")
+    n = len(stream)
+    runs: list[_Run] = [
+        _BatchRun(n, config, final_iterations) if name == "batch"
+        else _WindowRun(name, n, config)
+        for name in names
+    ]
+    shared = _SharedFactors(stream, config.max_poses)
+    groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
+    for k, step in enumerate(stream.steps):
+        next_groups = []
+        for front_end, members in groups:
+            t0 = time.perf_counter()
+            fe = front_end.process(step)
+            shared_time = time.perf_counter() - t0
+            by_report: dict[tuple[int, ...], list[_Run]] = {}
+            for run in members:
+                t1 = time.perf_counter()
+                by_report.setdefault(run.step(k, fe, shared), []).append(run)
+                run.record.wall_time_s += time.perf_counter() - t1 + shared_time
+            # Copy before any report is applied: every group continues from the same state.
+            ends = [front_end] + [copy.deepcopy(front_end) for _ in range(len(by_report) - 1)]
+            for own, (ended, same) in zip(ends, by_report.items(), strict=True):
+                for landmark_id in ended:
+                    own.landmark_marginalized(landmark_id)
+                next_groups.append((own, same))
+        groups = next_groups
+        shared.step_done(k)
+        if progress is not None:
+            progress(k)
+    for run in runs:
+        run.finish()
+    return {run.record.name: run.record for run in runs}
 
 
 def run_smoother(
@@ -177,49 +371,7 @@ def run_smoother(
     progress: Callable[[int], None] | None = None,
 ) -> RunRecord:
     """Run one sliding-window policy over the stream; ``progress(k)`` after each step."""
-    config = config or WindowConfig()
-    smoother = make_smoother(policy, config)
-    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
-    n = len(stream)
-    record = RunRecord(policy, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n))
-    poses: dict[int, np.ndarray] = {}
-    active_tracks: dict[int, int] = {}
-    start = time.perf_counter()
-    for k, step in enumerate(stream.steps):
-        fe = front_end.process(step)
-        for entering in fe.entering:
-            active_tracks[entering.landmark_id] = entering.track
-        factors, values = _step_inputs(
-            stream, k, fe, poses, lambda i: not smoother.is_marginalized(pose_key(i))
-        )
-        t0 = time.perf_counter()
-        result = smoother.update(factors, {key: x for key, _, x in values})
-        record.step_times[k] = time.perf_counter() - t0
-        record.marginalized.append(result.marginalized_keys)
-        for key in result.marginalized_keys:
-            sym = gtsam.Symbol(key)
-            if chr(sym.chr()) == "l":
-                front_end.landmark_marginalized(int(sym.index()))
-                active_tracks.pop(int(sym.index()), None)
-            else:
-                poses.pop(int(sym.index()), None)
-        active = set(smoother.active_keys()).difference(smoother.held_out_keys())
-        for i in list(poses):
-            poses[i] = np.array(smoother.calculateEstimateVector(pose_key(i)))
-        x_k = pose_key(k)
-        record.pose_estimates[k] = smoother.calculateEstimateVector(x_k)
-        record.pose_covariances[k] = smoother.marginalCovariance(x_k)
-        for lid, track in active_tracks.items():
-            key = landmark_key(lid)
-            if key in active:
-                record.tracks[(lid, track)] = (
-                    smoother.calculateEstimateVector(key),
-                    smoother.marginalCovariance(key),
-                )
-        if progress is not None:
-            progress(k)
-    record.wall_time_s = time.perf_counter() - start
-    return record
+    return run_estimators(stream, [policy], config, progress=progress)[policy]
 
 
 def run_batch(
@@ -236,35 +388,6 @@ def run_batch(
     ``record.final_poses`` holds the final solution of every pose; ``progress(k)`` is called
     after each step.
     """
-    config = config or WindowConfig()
-    batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
-    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
-    n = len(stream)
-    record = RunRecord("batch", np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n))
-    poses: dict[int, np.ndarray] = {}
-    landmarks: set[int] = set()
-    start = time.perf_counter()
-    for k, step in enumerate(stream.steps):
-        fe = front_end.process(step)
-        landmarks.update(e.landmark_id for e in fe.entering)
-        factors, values = _step_inputs(stream, k, fe, poses, lambda i: True)
-        t0 = time.perf_counter()
-        batch.add(factors, values)
-        if (k + 1) % config.batch_every == 0 or k == n - 1:
-            if k == n - 1 and final_iterations is not None:
-                batch.max_iterations = final_iterations
-            record.final_iterations = batch.optimize()
-            for i in poses:
-                poses[i] = batch.estimate[pose_key(i)]
-            record.pose_estimates[k] = batch.estimate[pose_key(k)]
-            record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
-        record.step_times[k] = time.perf_counter() - t0
-        if progress is not None:
-            progress(k)
-    record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
-    covs = batch.marginal_covariances([landmark_key(i) for i in sorted(landmarks)])
-    for lid in sorted(landmarks):
-        key = landmark_key(lid)
-        record.tracks[(lid, 0)] = (batch.estimate[key].copy(), covs[key])
-    record.wall_time_s = time.perf_counter() - start
-    return record
+    return run_estimators(
+        stream, ["batch"], config, final_iterations=final_iterations, progress=progress
+    )["batch"]
