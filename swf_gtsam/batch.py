@@ -126,7 +126,7 @@ class BatchMap:
                 H, g = self._system(x)
                 lu, stale = _factorize(H), False
                 dx, worst = _step(lu, g)
-            if not np.all(np.isfinite(dx)):
+            if not np.isfinite(dx).all():
                 raise SolverError("batch step is not finite")
             if self.max_step is not None and worst > self.max_step:
                 dx *= self.max_step / worst

@@ -103,7 +103,7 @@ def _sensor_positions(
             raise ConfigurationError(
                 f"sensor_offsets must have shape ({n}, 2), got {offsets.shape}"
             )
-    if not (np.all(np.isfinite(pose_arr)) and np.all(np.isfinite(offsets))):
+    if not (np.isfinite(pose_arr).all() and np.isfinite(offsets).all()):
         raise NonFiniteError("poses and sensor offsets must be finite")
     cos_phi, sin_phi = np.cos(pose_arr[:, 2]), np.sin(pose_arr[:, 2])
     s = pose_arr[:, :2] + np.column_stack(
@@ -120,7 +120,7 @@ def _well_conditioned(normal: FloatArray) -> bool:
 
 def _within_range(point: FloatArray, sensors: FloatArray, max_range: float) -> bool:
     dist = np.hypot(point[0] - sensors[:, 0], point[1] - sensors[:, 1])
-    return bool(np.all(np.isfinite(point)) and np.all(dist <= max_range))
+    return bool(np.isfinite(point).all() and np.all(dist <= max_range))
 
 
 def triangulate_bearings(
@@ -170,7 +170,7 @@ def triangulate_bearings(
     b = np.asarray(bearings, dtype=float)
     if b.shape != (pose_arr.shape[0],):
         raise ConfigurationError(f"bearings must have shape ({pose_arr.shape[0]},), got {b.shape}")
-    if not np.all(np.isfinite(b)):
+    if not np.isfinite(b).all():
         raise NonFiniteError("bearings must be finite")
     if b.size < settings.min_observations:
         return None
@@ -290,7 +290,7 @@ def multilaterate_ranges(
     r = np.asarray(ranges, dtype=float)
     if r.shape != (pose_arr.shape[0],):
         raise ConfigurationError(f"ranges must have shape ({pose_arr.shape[0]},), got {r.shape}")
-    if not np.all(np.isfinite(r)):
+    if not np.isfinite(r).all():
         raise NonFiniteError("ranges must be finite")
     if r.size < max(min_observations, 3):
         return None
@@ -307,7 +307,7 @@ def multilaterate_ranges(
             return None
         step = np.linalg.lstsq(delta / dist[:, None], r - dist, rcond=None)[0]
         point = point + step
-        if not np.all(np.isfinite(point)) or np.linalg.norm(step) < 1e-12:
+        if not np.isfinite(point).all() or np.linalg.norm(step) < 1e-12:
             break
     return point if _within_range(point, sensors, max_range) else None
 
@@ -473,7 +473,7 @@ class LandmarkFrontEnd:
         if not (isinstance(window, int) and window >= 1):
             raise ConfigurationError(f"window must be an integer >= 1, got {window!r}")
         pose = np.asarray(initial_pose, dtype=float)
-        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        if pose.shape != (3,) or not np.isfinite(pose).all():
             raise ConfigurationError(f"initial_pose must be 3 finite numbers, got {pose}")
         self.window = window
         self.settings = settings or InitializationSettings()

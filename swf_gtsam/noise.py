@@ -60,7 +60,7 @@ def covariance_noise(covariance: Any, dim: int, what: str) -> gtsam.noiseModel.G
         cov = np.diag(cov)
     if cov.shape != (dim, dim):
         raise NoiseModelError(f"{what}: covariance must be {dim}x{dim}, got shape {cov.shape}")
-    if not np.all(np.isfinite(cov)):
+    if not np.isfinite(cov).all():
         raise NoiseModelError(f"{what}: covariance has non-finite entries: {cov.tolist()}")
     if not np.allclose(cov, cov.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(cov).max()))):
         raise NoiseModelError(f"{what}: covariance is not symmetric: {cov.tolist()}")
@@ -125,7 +125,7 @@ def _validate_noise(model: Any, dim: int, what: str) -> Noise:
         if arr.ndim == 1:
             if arr.shape != (dim,):
                 raise NoiseModelError(f"{what}: expected {dim} sigmas, got shape {arr.shape}")
-            if not np.all(np.isfinite(arr)) or np.any(arr <= 0.0):
+            if not np.isfinite(arr).all() or np.any(arr <= 0.0):
                 raise NoiseModelError(f"{what}: sigmas must be finite and > 0, got {arr.tolist()}")
             arr = np.diag(arr**2)
         model = covariance_noise(arr, dim, what)
@@ -141,13 +141,13 @@ def _validate_noise(model: Any, dim: int, what: str) -> Noise:
     # C order: GTSAM returns a column-major R, and a mixed-layout stack changes the last bit of
     # the whitened sums (results would depend on which factors were stacked together before).
     sqrt_info = np.ascontiguousarray(base.R(), dtype=float)
-    if not np.all(np.isfinite(sqrt_info)):
+    if not np.isfinite(sqrt_info).all():
         raise NoiseModelError(f"{what}: noise model has non-finite information")
     if abs(np.linalg.det(sqrt_info)) <= 0.0:
         raise SingularNoiseError(f"{what}: noise model has singular information")
     if isinstance(base, gtsam.noiseModel.Diagonal):
         sigmas = np.asarray(base.sigmas(), dtype=float)
-        if not np.all(np.isfinite(sigmas)) or np.any(sigmas <= 0.0):
+        if not np.isfinite(sigmas).all() or np.any(sigmas <= 0.0):
             raise NoiseModelError(f"{what}: sigmas must be finite and > 0, got {sigmas.tolist()}")
     return Noise(model=model, sqrt_information=sqrt_info, robust=robust)
 
@@ -165,6 +165,6 @@ def robust_sqrt_weights(robusts: list[Any], whitened: np.ndarray) -> np.ndarray 
     for i, rob in enumerate(robusts):
         if rob is not None:
             weights[i] = rob.weight(float(norms[i]))
-    if not np.all(np.isfinite(weights)):
+    if not np.isfinite(weights).all():
         raise NonFiniteError("robust weight is not finite")
     return np.sqrt(weights)

@@ -242,7 +242,7 @@ def _read_mat(file: Path) -> dict[str, Any]:
             value = np.asarray(raw[name], dtype=float)
         except (TypeError, ValueError) as exc:
             raise DataFormatError(f"{file}: field {name!r} is not numeric") from exc
-        if not np.all(np.isfinite(value)):
+        if not np.isfinite(value).all():
             raise DataFormatError(f"{file}: field {name!r} has non-finite values")
         return value
 

@@ -194,6 +194,6 @@ def _covariance(file: Path, factor: gtsam.NoiseModelFactor, dim: int) -> np.ndar
         raise DataFormatError(
             f"{file}: factor on {list(factor.keys())} has a non-Gaussian noise model"
         ) from exc
-    if cov.shape != (dim, dim) or not np.all(np.isfinite(cov)):
+    if cov.shape != (dim, dim) or not np.isfinite(cov).all():
         raise DataFormatError(f"{file}: factor on {list(factor.keys())} has a bad covariance")
     return cov

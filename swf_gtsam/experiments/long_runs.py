@@ -92,7 +92,7 @@ def run_one(
             nees = np.einsum(
                 "ni,ni->n", err, np.linalg.solve(record.pose_covariances, err[:, :, None])[..., 0]
             )
-            finite = bool(np.all(np.isfinite(record.pose_estimates)))
+            finite = bool(np.isfinite(record.pose_estimates).all())
             entry.update(
                 final_position_error=float(pos[-1]),
                 max_position_error=float(np.max(pos)),

@@ -99,7 +99,7 @@ def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
                 f"key {key_name(key)}: expected a {want}, got {type(value).__name__} "
                 f"of shape {arr.shape}"
             )
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise NonFiniteError(f"key {key_name(key)}: value is not finite: {arr.tolist()}")
     return arr
 

@@ -69,13 +69,13 @@ class MeasurementFactor(PlanarFactor):
             return f"{type(self).__name__}({key_name(pose_key)}, {key_name(landmark_key)})"
 
         z = np.asarray(measured, dtype=float).reshape(-1)
-        if z.shape != (self.kind.dim,) or not np.all(np.isfinite(z)):
+        if z.shape != (self.kind.dim,) or not np.isfinite(z).all():
             raise NonFiniteError(
                 f"{what()}: measurement must be {self.kind.dim} finite numbers, got {z.tolist()}"
             )
         self._check_measurement(z, what)
         offset = np.zeros(2) if sensor_offset is None else np.asarray(sensor_offset, dtype=float)
-        if offset.shape != (2,) or not np.all(np.isfinite(offset)):
+        if offset.shape != (2,) or not np.isfinite(offset).all():
             raise NonFiniteError(f"{what()}: sensor offset must be 2 finite numbers, got {offset}")
         self.measured = z
         self.sensor_offset = offset

@@ -73,7 +73,7 @@ class OdometryFactor(PlanarFactor):
 
     def __init__(self, key_from: int, key_to: int, u_measured: Any, Q: Any) -> None:
         u = np.asarray(u_measured, dtype=float).reshape(-1)
-        if u.shape != (3,) or not np.all(np.isfinite(u)):
+        if u.shape != (3,) or not np.isfinite(u).all():
             raise NonFiniteError(
                 f"OdometryFactor({key_name(key_from)}, {key_name(key_to)}): measurement must be "
                 f"3 finite numbers, got {u.tolist()}"

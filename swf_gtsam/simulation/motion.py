@@ -168,7 +168,7 @@ def unicycle_odometry(
     if not lateral_sigma > 0.0:
         raise ConfigurationError(f"lateral_sigma must be positive, got {lateral_sigma!r}")
     sigma_vw = np.array([[var_v, cov_v_omega], [cov_v_omega, var_omega]], dtype=float)
-    if not np.all(np.isfinite(sigma_vw)) or var_v < 0.0 or var_omega < 0.0:
+    if not np.isfinite(sigma_vw).all() or var_v < 0.0 or var_omega < 0.0:
         raise NoiseModelError(
             f"(v, omega) covariance must be finite with non-negative variances, got {sigma_vw}"
         )

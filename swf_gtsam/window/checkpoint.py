@@ -580,7 +580,7 @@ def _check_consistent(st: Any) -> None:
     if set(st.estimate) != set(st.kinds):
         raise CheckpointError("estimate and kinds name different keys")
     for k, x in st.estimate.items():
-        if x.shape != (st.kinds[k].dim,) or not np.all(np.isfinite(x)):
+        if x.shape != (st.kinds[k].dim,) or not np.isfinite(x).all():
             raise CheckpointError(f"estimate of key {k} has a bad shape or is not finite")
     for f in st.factors.values():
         for k, kind in zip(f.keys, f.state_kinds, strict=True):

@@ -77,7 +77,7 @@ class StateLayout:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
         sorted_keys, order = self._sorted
         pos = np.minimum(np.searchsorted(sorted_keys, keys), max(len(sorted_keys) - 1, 0))
-        if keys.size and (not sorted_keys.size or np.any(sorted_keys[pos] != keys)):
+        if keys.size and (not sorted_keys.size or (sorted_keys[pos] != keys).any()):
             missing = keys[sorted_keys[pos] != keys] if sorted_keys.size else keys.ravel()
             raise KeyError(int(missing.ravel()[0]))
         return order[pos] if keys.size else np.zeros(keys.shape, dtype=np.int64)

@@ -647,7 +647,7 @@ class SlidingWindowSmoother:
 
     def _check_system(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
         """``SolverError`` naming the first state whose rows of ``H`` or ``g`` are not finite."""
-        if not (np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+        if not (np.isfinite(H).all() and np.isfinite(g).all()):
             bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
             raise SolverError(
                 f"linear system is not finite at {self._key_of_column(layout, int(bad[0]))}"
@@ -668,7 +668,7 @@ class SlidingWindowSmoother:
     def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
         self._check_system(layout, H, g)
         dx = factored_solve(self._factor(layout, H), -g)
-        if not np.all(np.isfinite(dx)):
+        if not np.isfinite(dx).all():
             raise SolverError(f"step is not finite; {self._worst_key(layout, dx)}")
         if self.max_step is not None:
             worst = np.max(np.abs(dx)) if dx.size else 0.0
@@ -1196,12 +1196,12 @@ def _parse_factor_indices(indices: Any) -> list[int]:
 def _check_factor(f: PlanarFactor) -> None:
     """A factor's measurement and noise are finite and well-shaped (also if mutated later)."""
     for name, value in f.parameters().items():
-        if not np.all(np.isfinite(value)):
+        if not np.isfinite(value).all():
             raise NonFiniteError(
                 f"{f.describe()}: {name} is not finite: {np.asarray(value).tolist()}"
             )
     R = f.noise.sqrt_information
-    if R.shape != (f.dim, f.dim) or not np.all(np.isfinite(R)):
+    if R.shape != (f.dim, f.dim) or not np.isfinite(R).all():
         raise NoiseModelError(
             f"{f.describe()}: square-root information must be finite {f.dim}x{f.dim}, got "
             f"{np.asarray(R).tolist()}"
@@ -1214,7 +1214,7 @@ def _check_finite_state(st: _State, when: str) -> None:
     """Divergence guard: every estimate and the marginal prior are finite."""
     if st.estimate and not np.isfinite(np.concatenate(list(st.estimate.values()))).all():
         for key, x in st.estimate.items():
-            if not np.all(np.isfinite(x)):
+            if not np.isfinite(x).all():
                 raise SolverError(
                     f"estimate of key {key_name(key)} is not finite {when} (diverged)"
                 )
@@ -1223,7 +1223,7 @@ def _check_finite_state(st: _State, when: str) -> None:
             np.isfinite(prior.information).all() and np.isfinite(prior.gradient).all()
         ):
             bad = next(
-                (k for k in prior.keys if not np.all(np.isfinite(prior.expansion_point[k]))),
+                (k for k in prior.keys if not np.isfinite(prior.expansion_point[k]).all()),
                 prior.keys[0] if prior.keys else 0,
             )
             raise SolverError(f"marginal prior is not finite {when} (near key {key_name(bad)})")
