@@ -10,7 +10,7 @@ import pytest
 from swf_gtsam.cli import main
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
-from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_smoother
+from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_estimators, run_smoother
 from swf_gtsam.simulation import SimulationConfig, simulate
 
 SMALL = SimulationConfig(n_steps=60, seed=3)
@@ -73,6 +73,38 @@ def test_windows_identical_across_policies_and_scored_steps() -> None:
     batch = run_batch(stream, WINDOW)
     scored = np.flatnonzero(np.isfinite(batch.pose_estimates[:, 0]))
     assert list(scored) == list(range(WINDOW.batch_every - 1, SMALL.n_steps, WINDOW.batch_every))
+
+
+def _assert_same_record(a, b) -> None:
+    assert np.array_equal(a.pose_estimates, b.pose_estimates, equal_nan=True)
+    assert np.array_equal(a.pose_covariances, b.pose_covariances, equal_nan=True)
+    assert a.marginalized == b.marginalized
+    assert a.tracks.keys() == b.tracks.keys()
+    for key, (x, P) in a.tracks.items():
+        assert np.array_equal(x, b.tracks[key][0]) and np.array_equal(P, b.tracks[key][1])
+    if a.final_poses is not None or b.final_poses is not None:
+        assert np.array_equal(a.final_poses, b.final_poses)
+        assert a.final_iterations == b.final_iterations
+
+
+def test_lockstep_run_equals_each_estimator_alone() -> None:
+    # 120 steps: windows marginalize landmarks (so the batch MAP, which never does, needs its
+    # own copy of the front end) and re-admit some of them as new tracks
+    stream = simulate(SimulationConfig(n_steps=120, seed=2))
+    together = run_estimators(stream, ["batch", "std", "oc"], WINDOW)
+    alone = {"batch": run_batch(stream, WINDOW)}
+    alone.update({p: run_smoother(stream, p, WINDOW) for p in ("std", "oc")})
+    ended = [k for step in alone["std"].marginalized for k in step if chr(k >> 56) == "l"]
+    assert ended, "no landmark track ended: the front ends never differ"
+    assert any(track > 0 for _, track in alone["std"].tracks)
+    for name in ("batch", "std", "oc"):
+        _assert_same_record(together[name], alone[name])
+        assert together[name].wall_time_s > 0
+
+
+def test_lockstep_names_must_not_repeat() -> None:
+    with pytest.raises(ConfigurationError, match="repeat"):
+        run_estimators(simulate(SMALL), ["oc", "oc"], WINDOW)
 
 
 def test_same_seed_reproduces_bit_for_bit() -> None:

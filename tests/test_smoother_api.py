@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import io
 from contextlib import redirect_stdout
 
@@ -197,6 +198,23 @@ def test_marginal_covariance_equals_gtsam_marginals() -> None:
         np.testing.assert_allclose(
             smoother.marginalCovariance(key), ref, atol=1e-8 * np.abs(ref).max() + 1e-14
         )
+
+
+def test_marginal_covariances_are_the_single_key_blocks() -> None:
+    stream = small_stream(40, seed=2)
+    d = Driver(stream, make_smoother("oc"))
+    d.run()
+    sm = d.smoother
+    keys = [k for k in sm.active_keys() if k not in sm.held_out_keys()]
+    picked = [keys[-1], keys[0], keys[len(keys) // 2]]
+    joint = copy.deepcopy(sm).marginal_covariances(picked)  # no whole inverse cached yet
+    assert list(joint) == picked
+    for key in picked:
+        np.testing.assert_array_equal(joint[key], sm.marginalCovariance(key))
+        assert np.array_equal(joint[key], joint[key].T)
+    assert sm.marginal_covariances([]) == {}
+    with pytest.raises(MarginalizedKeyError):
+        sm.marginal_covariances([picked[0], next(iter(sm._state.marginalized))])
 
 
 def test_reobservation_readmits_landmark_as_new_track() -> None:

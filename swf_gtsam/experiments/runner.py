@@ -259,15 +259,16 @@ class _WindowRun(_Run):
         for i in list(poses):
             poses[i] = np.array(smoother.calculateEstimateVector(pose_key(i)))
         x_k = pose_key(k)
+        tracked = [(lid, track) for lid, track in self.active_tracks.items()
+                   if landmark_key(lid) in active]
+        covariances = smoother.marginal_covariances(
+            [x_k] + [landmark_key(lid) for lid, _ in tracked]
+        )
         record.pose_estimates[k] = smoother.calculateEstimateVector(x_k)
-        record.pose_covariances[k] = smoother.marginalCovariance(x_k)
-        for lid, track in self.active_tracks.items():
+        record.pose_covariances[k] = covariances[x_k]
+        for lid, track in tracked:
             key = landmark_key(lid)
-            if key in active:
-                record.tracks[(lid, track)] = (
-                    smoother.calculateEstimateVector(key),
-                    smoother.marginalCovariance(key),
-                )
+            record.tracks[(lid, track)] = (smoother.calculateEstimateVector(key), covariances[key])
         return tuple(sorted(ended))
 
 

@@ -15,6 +15,7 @@ The package's factor types are evaluated by the compiled kernels of
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -51,12 +52,13 @@ class StateLayout:
     kinds: tuple[StateKind, ...]
 
     def __post_init__(self) -> None:
-        dims = np.array([k.dim for k in self.kinds], dtype=int)
-        object.__setattr__(self, "dims", dims)
-        object.__setattr__(self, "offsets", np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int))
+        dim_list = [k.dim for k in self.kinds]
+        offsets = list(itertools.accumulate(dim_list, initial=0))
+        object.__setattr__(self, "dims", np.array(dim_list, dtype=int))
+        object.__setattr__(self, "offsets", np.array(offsets[:-1], dtype=int))
         object.__setattr__(self, "index", {k: i for i, k in enumerate(self.keys)})
         object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
-        object.__setattr__(self, "_size", int(dims.sum()))
+        object.__setattr__(self, "_size", offsets[-1])
         key_array = np.array(self.keys, dtype=np.int64)
         order = np.argsort(key_array, kind="stable")
         object.__setattr__(self, "_sorted", (key_array[order], order))
@@ -370,7 +372,7 @@ def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayou
         kernel = (first.kernel[0], packed)  # type: ignore[index]
     return FactorGroup(
         cls=first.cls,
-        factors=[g.factors[j] for g, i in picks for j in i],
+        factors=[g.factors[j] for g, i in picks for j in i.tolist()],
         kinds=first.kinds,
         params={
             name: np.concatenate([g.params[name][i] for g, i in picks]) for name in first.params
@@ -378,7 +380,7 @@ def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayou
         keys=keys,
         node=layout.nodes(keys),
         sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
-        robust=[g.robust[j] for g, i in picks for j in i],
+        robust=[g.robust[j] for g, i in picks for j in i.tolist()],
         kernel=kernel,
         sig=first.sig,
     )

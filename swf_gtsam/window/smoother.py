@@ -752,8 +752,9 @@ class SlidingWindowSmoother:
             layout_all, labels, x_hat_all, groups = solved
         # the dropped factors as rows of the solve's groups, if they are all there (a factor
         # on a held-out landmark is not)
-        rows = np.array([layout_all.index[k] for k in x_m if k in layout_all.index], dtype=int)
-        dropped_rows = [np.asarray(np.isin(g.node, rows).any(axis=1)) for g in groups]
+        leaving = np.zeros(len(layout_all.keys), dtype=bool)
+        leaving[[layout_all.index[k] for k in x_m if k in layout_all.index]] = True
+        dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
         from_groups = list(zip(groups, dropped_rows, strict=True))
         if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
             from_groups = []
@@ -1087,6 +1088,37 @@ class SlidingWindowSmoother:
         layout, cov = self._cache["covariance"]
         cols = layout.columns(key)
         return cov[cols, cols].copy()  # type: ignore[no-any-return]
+
+    def marginal_covariances(self, keys: Iterable[int]) -> dict[int, np.ndarray]:
+        """:meth:`marginalCovariance` of several states at once.
+
+        The same blocks of ``H^-1``, solved for the columns of ``keys`` only (not for the whole
+        window) unless the whole inverse is already at hand.
+        """
+        wanted = [self._require(k) for k in keys]
+        for key in wanted:
+            if key in self._state.held_out:
+                raise UnknownKeyError(
+                    f"key {key_name(key)} is held out of the solve (not yet constrained)"
+                )
+        if "covariance" in self._cache or not wanted:
+            return {key: self.marginalCovariance(key) for key in wanted}
+        layout, H, _, _ = self._window_system(anchor=True)
+        cols = [layout.columns(key) for key in wanted]
+        picked = np.concatenate([np.arange(c.start, c.stop) for c in cols])
+        rhs = np.zeros((layout.size, picked.size))
+        rhs[picked, np.arange(picked.size)] = 1.0
+        try:
+            sol = cholesky_solve(H, rhs)[picked]
+        except np.linalg.LinAlgError as exc:
+            raise SolverError("window Hessian is singular: covariance undefined") from exc
+        out = {}
+        start = 0
+        for key, c in zip(wanted, cols, strict=True):
+            block = sol[start : start + c.stop - c.start, start : start + c.stop - c.start]
+            out[key] = 0.5 * (block + block.T)
+            start += c.stop - c.start
+        return out
 
     # ------------------------------------------------------------------ checkpoint
 
