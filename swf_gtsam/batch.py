@@ -17,12 +17,12 @@ from swf_gtsam.errors import ConfigurationError, DuplicateKeyError, SolverError,
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.window.linear_system import (
     FactorGroup,
-    GroupCache,
     SparsePattern,
     StateLayout,
     accumulate_gradient,
     accumulate_sparse,
     evaluate_whitened,
+    extend_groups,
     group_factors,
 )
 from swf_gtsam.window.smoother import SlidingWindowSmoother
@@ -55,7 +55,7 @@ class BatchMap:
         self.factors: list[PlanarFactor] = []
         self._groups: tuple[StateLayout, list[FactorGroup], SparsePattern] | None = None
         self._factor: scipy.sparse.linalg.SuperLU | None = None
-        self._stacks = GroupCache()
+        self._pending: list[PlanarFactor] = []  # factors added since the groups were built
 
     def add(
         self, factors: Sequence[PlanarFactor], values: Iterable[tuple[int, StateKind, np.ndarray]]
@@ -74,15 +74,29 @@ class BatchMap:
             self.kinds[key] = kind
             self.estimate[key] = np.asarray(x, dtype=float).copy()
         self.factors.extend(factors)
-        self._groups = None
+        self._pending.extend(factors)
         self._factor = None
 
     def _layout_groups(self) -> tuple[StateLayout, list[FactorGroup], SparsePattern]:
-        if self._groups is None:
+        """Layout, factor groups and sparsity pattern of everything added so far.
+
+        States and factors only ever get appended, so after the first solve the groups are
+        extended by the factors added since (:func:`extend_groups`) and the pattern by their
+        entries (:meth:`SparsePattern.extended`): bitwise what building them anew gives.
+        """
+        if self._groups is None or self._pending or len(self._groups[0].keys) != len(self.kinds):
             keys = tuple(self.kinds)
             layout = StateLayout(keys, tuple(self.kinds[k] for k in keys))
-            groups = group_factors(self.factors, layout, self._stacks)
-            self._groups = (layout, groups, SparsePattern(groups, layout))
+            if self._groups is None:
+                groups = group_factors(self.factors, layout)
+                pattern = SparsePattern(groups, layout)
+            else:
+                _, known, known_pattern = self._groups
+                kept = [(g, np.ones(len(g.factors), dtype=bool)) for g in known]
+                groups = extend_groups(kept, self._pending, layout)
+                pattern = known_pattern.extended(groups, layout)
+            self._groups = (layout, groups, pattern)
+            self._pending = []
         return self._groups
 
     def _system(self, x: np.ndarray) -> tuple[scipy.sparse.csc_matrix, np.ndarray]:

@@ -187,6 +187,45 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
     assert checked >= 30
 
 
+def test_batch_extends_its_groups_and_pattern_bitwise_as_built_anew() -> None:
+    """Each re-solve extends the last groups and pattern; they equal a fresh build exactly."""
+    from swf_gtsam.batch import BatchMap
+    from swf_gtsam.experiments.runner import run_batch
+    from swf_gtsam.window.linear_system import SparsePattern, StateLayout, group_factors
+
+    stream = simulate(SimulationConfig(n_steps=120, seed=2))
+    checked = {"n": 0}
+    last: dict[str, tuple] = {}
+    original = BatchMap.optimize
+
+    def spy(self: BatchMap) -> int:
+        layout, groups, pattern = self._layout_groups()
+        fresh = group_factors(self.factors, layout)
+        assert [g.signature for g in groups] == [g.signature for g in fresh]
+        for a, b in zip(groups, fresh, strict=True):
+            assert a.factors == b.factors
+            assert np.array_equal(a.node, b.node) and np.array_equal(a.kernel[1], b.kernel[1])
+            assert np.array_equal(a.sqrt_information, b.sqrt_information)
+        anew = SparsePattern(fresh, layout)
+        for name in ("inverse", "indices", "indptr"):
+            assert np.array_equal(getattr(pattern, name), getattr(anew, name)), name
+        checked["n"] += 1
+        last["system"] = (layout, groups, pattern)
+        return original(self)
+
+    BatchMap.optimize = spy  # type: ignore[method-assign]
+    try:
+        run_batch(stream)
+    finally:
+        BatchMap.optimize = original  # type: ignore[method-assign]
+    assert checked["n"] >= 4
+    # a layout that does not start with the pattern's states is refused
+    layout, groups, pattern = last["system"]
+    reordered = StateLayout(layout.keys[::-1], layout.kinds[::-1])
+    with pytest.raises(ValueError, match="does not extend"):
+        pattern.extended(groups, reordered)
+
+
 def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.MonkeyPatch) -> None:
     """Keeping the factorization in the tail of a solve changes the solution by < 1e-9."""
     import swf_gtsam.batch as batch_module

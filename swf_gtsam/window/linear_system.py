@@ -612,26 +612,90 @@ def accumulate(
     return H, g_vec, error
 
 
+#: CSC keys of ``H`` entries are ``column * _KEY_BASE + row``, whatever the layout's size.
+_KEY_BASE = 1 << 32
+
+
+def _csc_keys(h_idx: np.ndarray, n: int) -> np.ndarray:
+    """CSC keys of flat ``row * n + col`` positions (:meth:`FactorGroup.scatter`)."""
+    return (h_idx % n) * _KEY_BASE + h_idx // n  # type: ignore[no-any-return]
+
+
 class SparsePattern:
     """The CSC structure of ``H`` for fixed groups and layout, computed once and reused.
 
     The flat indices ``row * n + col`` of every block entry (:meth:`FactorGroup.scatter`) are
     mapped once to the sorted CSC positions; each iteration then sums its values into
     ``H.data`` with one ``np.bincount``, without building and sorting a COO matrix.
+    :meth:`extended` gives the pattern after factors and states were appended, sorting only
+    the new entries.
     """
 
     def __init__(self, groups: Sequence[FactorGroup], layout: StateLayout) -> None:
         n = layout.size
-        flat = [group.scatter(layout)[1] for group in groups]
-        if flat:
-            idx = np.concatenate(flat)
-            csc_order = (idx % n) * n + idx // n
-            unique, self.inverse = np.unique(csc_order, return_inverse=True)
+        keys = [_csc_keys(group.scatter(layout)[1], n) for group in groups]
+        if keys:
+            unique, inverse = np.unique(np.concatenate(keys), return_inverse=True)
         else:
-            unique = self.inverse = np.zeros(0, dtype=np.int64)
-        self.indices = (unique % n).astype(np.int32)
-        self.indptr = np.searchsorted(unique // n, np.arange(n + 1)).astype(np.int32)
+            unique = inverse = np.zeros(0, dtype=np.int64)
+        self._set(unique, inverse, groups, layout)
+
+    def _set(
+        self,
+        unique: np.ndarray,
+        inverse: np.ndarray,
+        groups: Sequence[FactorGroup],
+        layout: StateLayout,
+    ) -> None:
+        n = layout.size
+        self._unique = unique
+        self.inverse = inverse
+        self.indices = (unique % _KEY_BASE).astype(np.int32)
+        self.indptr = np.searchsorted(unique // _KEY_BASE, np.arange(n + 1)).astype(np.int32)
         self.shape = (n, n)
+        self._keys = layout.keys
+        self._rows = {g.signature: len(g.factors) for g in groups}
+        sizes = [g.scatter(layout)[1].size for g in groups]
+        bounds = np.cumsum([0] + sizes)
+        self._segments = {
+            g.signature: inverse[bounds[i] : bounds[i + 1]] for i, g in enumerate(groups)
+        }
+
+    def extended(self, groups: Sequence[FactorGroup], layout: StateLayout) -> SparsePattern:
+        """The pattern of ``groups`` on ``layout``: this one's with factors and states appended.
+
+        ``layout`` starts with this pattern's states in their order; every group holds this
+        pattern's factors of its signature (if any) first, new factors after them. Bitwise the
+        pattern that ``SparsePattern(groups, layout)`` builds; only the new entries are sorted
+        and merged into the known ones.
+        """
+        if layout.keys[: len(self._keys)] != self._keys:
+            raise ValueError("the layout does not extend the pattern's layout")
+        n = layout.size
+        tails = []
+        for g in groups:
+            h_idx = g.scatter(layout)[1]
+            known_rows = self._rows.get(g.signature, 0)
+            tails.append(_csc_keys(h_idx[known_rows * (h_idx.size // len(g.factors)) :], n))
+        fresh = np.unique(np.concatenate(tails)) if tails else np.zeros(0, dtype=np.int64)
+        pos = np.searchsorted(self._unique, fresh)
+        known = pos < self._unique.size
+        known[known] = self._unique[pos[known]] == fresh[known]
+        at = pos[~known]
+        unique = np.insert(self._unique, at, fresh[~known])
+        # an old entry moves down by the number of new entries inserted before it
+        old_bins = np.arange(self._unique.size)
+        moved = old_bins + np.searchsorted(at, old_bins, side="right")
+        parts = []
+        for g, tail in zip(groups, tails, strict=True):
+            old = self._segments.get(g.signature)
+            if old is not None:
+                parts.append(moved[old])
+            parts.append(np.searchsorted(unique, tail))
+        inverse = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        out = SparsePattern.__new__(SparsePattern)
+        out._set(unique, inverse, groups, layout)
+        return out
 
     def matrix(self, h_val: Sequence[np.ndarray]) -> scipy.sparse.csc_matrix:
         """``H`` from block values in scatter order."""
