@@ -191,22 +191,30 @@ def _step_inputs(
     shared: _SharedFactors,
     k: int,
     fe: FrontEndStep,
-    poses: dict[int, np.ndarray],
+    estimate: Callable[[int], np.ndarray],
     has_pose: Callable[[int], bool],
 ) -> tuple[list[PlanarFactor], list[tuple[int, StateKind, np.ndarray]]]:
-    """Factors and initial values of step ``k``; ``poses`` holds the estimator's pose estimates."""
+    """Factors and initial values of step ``k``.
+
+    ``estimate(i)`` is the estimator's current estimate of pose ``i < k`` and ``has_pose(i)``
+    whether it still has one (pose ``i`` was not marginalized).
+    """
     factors: list[PlanarFactor] = [shared.motion(k)]
     if k == 0:
         pose = np.asarray(shared.stream.initial_pose, dtype=float)
     else:
         odometry = shared.stream.steps[k].odometry
         assert odometry is not None
-        pose = apply_odometry(poses[k - 1], odometry.u)
+        pose = apply_odometry(estimate(k - 1), odometry.u)
     values = [(pose_key(k), StateKind.POSE, pose)]
-    poses[k] = pose
     for entering in fe.entering:
         usable = [(i, obs) for i, obs in entering.earlier if i == k or has_pose(i)]
-        x = entering.initial_value({i: poses[i] for i, _ in entering.observations if i in poses})
+        poses = {
+            i: pose if i == k else estimate(i)
+            for i, _ in entering.observations
+            if i == k or has_pose(i)
+        }
+        x = entering.initial_value(poses)
         values.append((landmark_key(entering.landmark_id), StateKind.POINT, x))
         factors.extend(shared.observation(i, obs) for i, obs in usable)
     factors.extend(shared.observation(k, obs) for obs in fe.observations)
@@ -214,12 +222,11 @@ def _step_inputs(
 
 
 class _Run:
-    """One estimator's part of a run: its record, its pose estimates, its time."""
+    """One estimator's part of a run: its estimator and its record."""
 
     def __init__(self, name: str, n: int) -> None:
         self.record = RunRecord(name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan),
                                 np.zeros(n))
-        self.poses: dict[int, np.ndarray] = {}
 
     def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
         """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
@@ -238,11 +245,14 @@ class _WindowRun(_Run):
     def _has_pose(self, i: int) -> bool:
         return not self.smoother.is_marginalized(pose_key(i))
 
+    def _pose(self, i: int) -> np.ndarray:
+        return self.smoother.calculateEstimateVector(pose_key(i))
+
     def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
-        smoother, record, poses = self.smoother, self.record, self.poses
+        smoother, record = self.smoother, self.record
         for entering in fe.entering:
             self.active_tracks[entering.landmark_id] = entering.track
-        factors, values = _step_inputs(shared, k, fe, poses, self._has_pose)
+        factors, values = _step_inputs(shared, k, fe, self._pose, self._has_pose)
         t0 = time.perf_counter()
         result = smoother.update(factors, {key: x for key, _, x in values})
         record.step_times[k] = time.perf_counter() - t0
@@ -253,11 +263,7 @@ class _WindowRun(_Run):
             if chr(sym.chr()) == "l":
                 ended.append(int(sym.index()))
                 self.active_tracks.pop(int(sym.index()), None)
-            else:
-                poses.pop(int(sym.index()), None)
         active = set(smoother.active_keys()).difference(smoother.held_out_keys())
-        for i in list(poses):
-            poses[i] = np.array(smoother.calculateEstimateVector(pose_key(i)))
         x_k = pose_key(k)
         tracked = [(lid, track) for lid, track in self.active_tracks.items()
                    if landmark_key(lid) in active]
@@ -281,18 +287,19 @@ class _BatchRun(_Run):
         self.n = n
         self.landmarks: set[int] = set()
 
+    def _pose(self, i: int) -> np.ndarray:
+        return self.batch.estimate[pose_key(i)]
+
     def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
-        batch, record, poses = self.batch, self.record, self.poses
+        batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
-        factors, values = _step_inputs(shared, k, fe, poses, lambda i: True)
+        factors, values = _step_inputs(shared, k, fe, self._pose, lambda i: True)
         t0 = time.perf_counter()
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
             if k == self.n - 1 and self.final_iterations is not None:
                 batch.max_iterations = self.final_iterations
             record.final_iterations = batch.optimize()
-            for i in poses:
-                poses[i] = batch.estimate[pose_key(i)]
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
