@@ -219,3 +219,6 @@ def test_compiled_falls_back_to_no_cache(monkeypatch: pytest.MonkeyPatch) -> Non
 
     fast = compiled_module.compiled(twice)
     assert fast(1.5) == 3.0 and seen == [True, False]
+    seen.clear()
+    inlined = compiled_module.compiled(inline=True)(twice)
+    assert inlined(1.5) == 3.0 and seen == [True, False]

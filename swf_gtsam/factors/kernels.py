@@ -57,14 +57,15 @@ PRIOR_POINT = 6
 MIN_SENSOR_DISTANCE = 1e-9
 
 _jit = compiled
+_inline = compiled(inline=True)
 
 
-@_jit
+@_inline
 def _wrap(a: float) -> float:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@_jit
+@_inline
 def _p_rel(
     pose: np.ndarray, landmark: np.ndarray, p: np.ndarray, d: int, c: float, s: float
 ) -> tuple[float, float]:
@@ -73,7 +74,7 @@ def _p_rel(
     return c * dx + s * dy - p[d], -s * dx + c * dy - p[d + 1]
 
 
-@_jit
+@_inline
 def _h(kind: int, x: float, y: float, out: np.ndarray) -> None:
     """Predicted measurement of ``p_rel = (x, y)`` into ``out``."""
     if kind == BEARING:
@@ -88,7 +89,7 @@ def _h(kind: int, x: float, y: float, out: np.ndarray) -> None:
         out[1] = y
 
 
-@_jit
+@_inline
 def _h_D_p_rel(kind: int, x: float, y: float, out: np.ndarray) -> None:
     """``h_D_p_rel`` (``d x 2``) at ``p_rel = (x, y)`` into ``out``."""
     r2 = x * x + y * y
@@ -107,7 +108,7 @@ def _h_D_p_rel(kind: int, x: float, y: float, out: np.ndarray) -> None:
         out[1, 1] = 1.0
 
 
-@_jit
+@_inline
 def _residual(
     kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, r: np.ndarray, c: float, s: float
 ) -> bool:
@@ -147,7 +148,7 @@ def _residual(
     return True
 
 
-@_jit
+@_inline
 def _jacobian(
     kind: int,
     p: np.ndarray,
@@ -207,7 +208,7 @@ def _jacobian(
     return True
 
 
-@_jit
+@_inline
 def _whitened(
     kind: int,
     p: np.ndarray,
@@ -260,7 +261,7 @@ def _whitened(
     return True
 
 
-@_jit
+@_inline
 def _whitened_residual(
     kind: int,
     p: np.ndarray,
@@ -287,7 +288,7 @@ def _whitened_residual(
     return True, c, s
 
 
-@_jit
+@_inline
 def _normal_terms(
     jw: np.ndarray, e: np.ndarray, g: np.ndarray, h: np.ndarray, with_h: bool
 ) -> float:
@@ -312,7 +313,7 @@ def _normal_terms(
     return 0.5 * sq
 
 
-@_jit
+@_inline
 def _width(node: np.ndarray, pose_columns: np.ndarray) -> int:
     width = 0
     for j in range(node.shape[1]):
