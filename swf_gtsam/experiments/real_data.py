@@ -63,7 +63,7 @@ from swf_gtsam.datasets import (
 )
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.outputs import write_json
-from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_batch, run_smoother
+from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
 from swf_gtsam.metrics import (
     DIVERGENCE_THRESHOLD_M,
     landmark_error,
@@ -340,13 +340,14 @@ def run_dataset_with_records(
     )
     n = len(stream)
     start = time.perf_counter()
-    runs: dict[str, RunRecord] = {}
-    with _bar(n, f"{canonical} batch", progress) as cb:
-        runs["batch"] = run_batch(stream, config, final_iterations=REFERENCE_ITERATIONS,
-                                  progress=cb)
-    for policy in chosen:
-        with _bar(n, f"{canonical} {policy}", progress) as cb:
-            runs[policy] = run_smoother(stream, policy, config, progress=cb)
+    with _bar(n, f"{canonical} batch, {', '.join(chosen)}", progress) as cb:
+        runs: dict[str, RunRecord] = run_estimators(
+            stream,
+            ["batch", *chosen],
+            config,
+            final_iterations=REFERENCE_ITERATIONS,
+            progress=cb,
+        )
     wall = time.perf_counter() - start
 
     if canonical == "victoria-park":
