@@ -9,8 +9,10 @@ from the sparse factorization, in GTSAM's local tangent space (as ``gtsam.Margin
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
+import scipy.sparse
 import scipy.sparse.linalg
 
 from swf_gtsam.errors import ConfigurationError, DuplicateKeyError, SolverError, UnknownKeyError
@@ -54,7 +56,8 @@ class BatchMap:
         self.kinds: dict[int, StateKind] = {}
         self.factors: list[PlanarFactor] = []
         self._groups: tuple[StateLayout, list[FactorGroup], SparsePattern] | None = None
-        self._factor: scipy.sparse.linalg.SuperLU | None = None
+        self._factor: _Factor | None = None
+        self._ordering: tuple[SparsePattern, _Ordering] | None = None
         self._pending: list[PlanarFactor] = []  # factors added since the groups were built
 
     def add(
@@ -126,19 +129,19 @@ class BatchMap:
         layout, _, _ = self._layout_groups()
         x = layout.stack(self.estimate)
         it = 0
-        lu: scipy.sparse.linalg.SuperLU | None = None
+        lu: _Factor | None = None
         stale = False  # lu was factored at an earlier iterate
         previous = np.inf
         for it in range(1, self.max_iterations + 1):  # noqa: B007
             if lu is None:
                 H, g = self._system(x)
-                lu, stale = _factorize(H), False
+                lu, stale = self._factorize(H), False
             else:  # a chord step needs only the gradient
                 g = self._gradient(x)
             dx, worst = _step(lu, g)
             if stale and not worst <= 0.5 * previous:
                 H, g = self._system(x)
-                lu, stale = _factorize(H), False
+                lu, stale = self._factorize(H), False
                 dx, worst = _step(lu, g)
             if not np.isfinite(dx).all():
                 raise SolverError("batch step is not finite")
@@ -157,11 +160,20 @@ class BatchMap:
         self._factor = None
         return it
 
+    def _factorize(self, H: scipy.sparse.csc_matrix) -> _Factor:
+        """:func:`_factorize`, reusing the fill-reducing order of the current pattern."""
+        pattern = self._layout_groups()[2]
+        if self._ordering is not None and self._ordering[0] is pattern:
+            return _factorize(H, self._ordering[1])
+        factor = _factorize(H)
+        self._ordering = (pattern, _ordering_of(H, factor))
+        return factor
+
     def marginal_covariances(self, keys: Sequence[int]) -> dict[int, np.ndarray]:
         """Marginal covariance blocks of ``keys`` at the current estimate (local tangent space)."""
         layout, _, _ = self._layout_groups()
         if self._factor is None:
-            self._factor = _factorize(self._system(layout.stack(self.estimate))[0])
+            self._factor = self._factorize(self._system(layout.stack(self.estimate))[0])
         out = {}
         for key in keys:
             cols = layout.columns(key)
@@ -173,26 +185,76 @@ class BatchMap:
         return out
 
 
-def _step(lu: scipy.sparse.linalg.SuperLU, g: np.ndarray) -> tuple[np.ndarray, float]:
+class _Ordering(NamedTuple):
+    """A fill-reducing symmetric order of one sparsity pattern of ``H``.
+
+    ``H[perm][:, perm]`` is what gets factored; its CSC structure is ``(indices, indptr)`` and
+    its values are ``H.data[gather]``.
+    """
+
+    perm: np.ndarray
+    gather: np.ndarray
+    indices: np.ndarray
+    indptr: np.ndarray
+
+
+class _Factor:
+    """A sparse LU of ``H``, of ``H`` permuted by an :class:`_Ordering` if it has one."""
+
+    def __init__(self, lu: scipy.sparse.linalg.SuperLU, perm: np.ndarray | None) -> None:
+        self.lu = lu
+        self.perm = perm
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``H^-1 rhs`` (``rhs`` a vector or a matrix of columns)."""
+        if self.perm is None:
+            return np.asarray(self.lu.solve(rhs))
+        # H[p][:, p] y = rhs[p] with y = x[p]
+        out = np.empty_like(rhs)
+        out[self.perm] = self.lu.solve(rhs[self.perm])
+        return out
+
+
+def _step(lu: _Factor, g: np.ndarray) -> tuple[np.ndarray, float]:
     """The Gauss-Newton step ``-H^-1 g`` from a factorization, and its largest component."""
     dx = lu.solve(-g)
     return dx, float(np.max(np.abs(dx))) if dx.size else 0.0
 
 
-def _factorize(H: scipy.sparse.csc_matrix) -> scipy.sparse.linalg.SuperLU:
+_SPLU_OPTIONS: dict[str, Any] = {"diag_pivot_thresh": 0.0, "options": {"SymmetricMode": True}}
+
+
+def _factorize(H: scipy.sparse.csc_matrix, ordering: _Ordering | None = None) -> _Factor:
     """Sparse LU of the symmetric positive (semi-)definite ``H`` in symmetric mode.
 
     Minimum-degree ordering on ``H + H^T`` and no pivoting (diagonal pivots of an SPD matrix
     are positive): about 4x faster than SuperLU's default COLAMD with partial pivoting on a
-    1000-step run, and as accurate (residual 3e-7 against 1e-6). A singular ``H`` raises
-    ``SolverError``.
+    1000-step run, and as accurate (residual 3e-7 against 1e-6). With the ``ordering`` of an
+    earlier factorization of the same pattern (:func:`_ordering_of`) the minimum-degree order
+    is not computed again: ``H`` permuted by it is factored in its natural order, with the same
+    fill in about 60% of the time (solutions agree to about 1e-10 relative; ``H`` is
+    ill-conditioned). A singular ``H`` raises ``SolverError``.
     """
     try:
-        return scipy.sparse.linalg.splu(
-            H,
-            permc_spec="MMD_AT_PLUS_A",
-            diag_pivot_thresh=0.0,
-            options={"SymmetricMode": True},
+        if ordering is None:
+            lu = scipy.sparse.linalg.splu(H, permc_spec="MMD_AT_PLUS_A", **_SPLU_OPTIONS)
+            return _Factor(lu, None)
+        permuted = scipy.sparse.csc_matrix(
+            (H.data[ordering.gather], ordering.indices, ordering.indptr), shape=H.shape
         )
+        lu = scipy.sparse.linalg.splu(permuted, permc_spec="NATURAL", **_SPLU_OPTIONS)
+        return _Factor(lu, ordering.perm)
     except RuntimeError as exc:
         raise SolverError(f"batch system is singular: {exc}") from exc
+
+
+def _ordering_of(H: scipy.sparse.csc_matrix, factor: _Factor) -> _Ordering:
+    """The symmetric order SuperLU chose for ``H`` (``perm_c``), ready for :func:`_factorize`."""
+    perm = np.argsort(factor.lu.perm_c)
+    # permute a matrix of entry numbers to find where each entry of H lands
+    marker = scipy.sparse.csc_matrix(
+        (np.arange(1, H.nnz + 1, dtype=float), H.indices, H.indptr), shape=H.shape
+    )
+    permuted = marker[perm][:, perm].tocsc()
+    permuted.sort_indices()
+    return _Ordering(perm, permuted.data.astype(np.int64) - 1, permuted.indices, permuted.indptr)

@@ -34,8 +34,9 @@ def test_group_cache_reuses_rows_exactly() -> None:
     from swf_gtsam.factors import BearingFactor, OdometryFactor
 
     keys = list(range(10))
-    factors = [OdometryFactor(k, k + 1, [1.0, 0.0, 0.1], np.diag([0.1, 0.1, 0.01]))
-               for k in range(5)]
+    factors = [
+        OdometryFactor(k, k + 1, [1.0, 0.0, 0.1], np.diag([0.1, 0.1, 0.01])) for k in range(5)
+    ]
     factors += [BearingFactor(k, 6 + k % 4, [0.1 * k], [0.2]) for k in range(6)]
     from swf_gtsam.factors.base import StateKind
 
@@ -111,8 +112,9 @@ def test_accumulate_subsets_is_bitwise_accumulate_of_each_subset() -> None:
     kinds = tuple(StateKind.POSE if k < 5 else StateKind.POINT for k in keys)
     layout = StateLayout(tuple(keys), kinds)
     factors = [PriorFactor(0, [0.0, 0.0, 0.1], [1e-3] * 3)]
-    factors += [OdometryFactor(k, k + 1, [1.0, 0.1, 0.2], np.diag([0.1, 0.2, 0.01]))
-                for k in range(4)]
+    factors += [
+        OdometryFactor(k, k + 1, [1.0, 0.1, 0.2], np.diag([0.1, 0.2, 0.01])) for k in range(4)
+    ]
     factors += [BearingFactor(k, 5 + k % 4, [0.3 * k], [0.2]) for k in range(5)]
     groups = group_factors(factors, layout)
     x_hat = rng.normal(size=(len(keys), 3))
@@ -235,9 +237,9 @@ def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.Monk
     factorizations = {"n": 0}
     real = batch_module._factorize
 
-    def counting(H):  # type: ignore[no-untyped-def]
+    def counting(H, ordering=None):  # type: ignore[no-untyped-def]
         factorizations["n"] += 1
-        return real(H)
+        return real(H, ordering)
 
     monkeypatch.setattr(batch_module, "_factorize", counting)
     chord = run_batch(stream)
@@ -249,6 +251,48 @@ def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.Monk
     diff = chord.final_poses - plain.final_poses
     diff[:, 2] = (diff[:, 2] + np.pi) % (2 * np.pi) - np.pi
     assert np.abs(diff).max() < 1e-9
+
+
+def test_batch_reuses_the_fill_reducing_order_of_a_pattern(monkeypatch: pytest.MonkeyPatch) -> None:
+    """One minimum-degree ordering per sparsity pattern; the others refactor in that order."""
+    import scipy.sparse.linalg
+
+    import swf_gtsam.batch as batch_module
+    from swf_gtsam.experiments.runner import run_batch
+
+    stream = simulate(SimulationConfig(n_steps=120, seed=5))
+    orders: list[str] = []
+    real_splu = scipy.sparse.linalg.splu
+
+    def splu(A, permc_spec, **kw):  # type: ignore[no-untyped-def]
+        orders.append(permc_spec)
+        return real_splu(A, permc_spec=permc_spec, **kw)
+
+    monkeypatch.setattr(batch_module.scipy.sparse.linalg, "splu", splu)
+    reused = run_batch(stream)
+    solves = int(np.isfinite(reused.pose_estimates[:, 0]).sum())
+    # the first factorization of each re-solve's pattern orders it; all others reuse that
+    assert orders.count("MMD_AT_PLUS_A") == solves
+    assert orders.count("NATURAL") > solves
+    # every factorization ordered anew: the same solution
+    monkeypatch.setattr(
+        batch_module.BatchMap, "_factorize", lambda self, H: batch_module._factorize(H)
+    )
+    fresh = run_batch(stream)
+    diff = reused.final_poses - fresh.final_poses
+    diff[:, 2] = (diff[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(diff).max() < 1e-9
+    np.testing.assert_allclose(
+        reused.pose_covariances, fresh.pose_covariances, rtol=1e-7, atol=1e-12
+    )
+    # the permuted factor solves H x = b
+    H = scipy.sparse.random(30, 30, density=0.2, random_state=1)
+    H = (H @ H.T + scipy.sparse.identity(30)).tocsc()
+    H.sort_indices()
+    first = batch_module._factorize(H)
+    again = batch_module._factorize(2.0 * H, batch_module._ordering_of(H, first))
+    b = np.random.default_rng(2).normal(size=(30, 2))
+    np.testing.assert_allclose((2.0 * H) @ again.solve(b), b, atol=1e-12)
 
 
 def test_prior_local_transform_equals_the_dense_product() -> None:
