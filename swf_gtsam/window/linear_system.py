@@ -60,7 +60,7 @@ class StateLayout:
         object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
         object.__setattr__(self, "_size", offsets[-1])
         key_array = np.array(self.keys, dtype=np.int64)
-        order = np.argsort(key_array, kind="stable")
+        order = key_array.argsort(kind="stable")
         object.__setattr__(self, "_sorted", (key_array[order], order))
 
     dims: np.ndarray = None  # type: ignore[assignment]
@@ -78,7 +78,7 @@ class StateLayout:
     def nodes(self, keys: np.ndarray) -> np.ndarray:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
         sorted_keys, order = self._sorted
-        pos = np.minimum(np.searchsorted(sorted_keys, keys), max(len(sorted_keys) - 1, 0))
+        pos = np.minimum(sorted_keys.searchsorted(keys), max(len(sorted_keys) - 1, 0))
         if keys.size and (not sorted_keys.size or (sorted_keys[pos] != keys).any()):
             missing = keys[sorted_keys[pos] != keys] if sorted_keys.size else keys.ravel()
             raise KeyError(int(missing.ravel()[0]))
@@ -370,9 +370,15 @@ def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayou
     if all(g.kernel is not None for g, _ in picks):
         packed = np.concatenate([g.kernel[1][i] for g, i in picks])  # type: ignore[index]
         kernel = (first.kernel[0], packed)  # type: ignore[index]
+    rows = [(g, i.tolist()) for g, i in picks]
+    factors = [g.factors[j] for g, r in rows for j in r]
+    if all(g.gaussian for g, _ in picks):
+        robust: list[Any] = [None] * len(factors)
+    else:
+        robust = [g.robust[j] for g, r in rows for j in r]
     return FactorGroup(
         cls=first.cls,
-        factors=[g.factors[j] for g, i in picks for j in i.tolist()],
+        factors=factors,
         kinds=first.kinds,
         params={
             name: np.concatenate([g.params[name][i] for g, i in picks]) for name in first.params
@@ -380,7 +386,7 @@ def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayou
         keys=keys,
         node=layout.nodes(keys),
         sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
-        robust=[g.robust[j] for g, i in picks for j in i.tolist()],
+        robust=robust,
         kernel=kernel,
         sig=first.sig,
     )
