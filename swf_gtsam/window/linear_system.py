@@ -40,6 +40,7 @@ __all__ = [
     "accumulate_sparse",
     "accumulate_gradient",
     "accumulate_subsets",
+    "accumulate_rows",
     "SparsePattern",
 ]
 
@@ -614,6 +615,40 @@ def accumulate(
         )
         if bad >= 0:  # the reference path raises the named error
             return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
+        error += err
+    return H, g_vec, error
+
+
+def accumulate_rows(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    *,
+    local: bool,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """:func:`accumulate` of the rows ``mask`` of each ``(group, mask)``, on the groups' layout.
+
+    Bitwise what :func:`accumulate` gives for ``[group.subset(mask, layout) ...]``, without
+    building those groups. None if a group is not compiled and Gaussian, or its geometry is
+    degenerate: the caller then takes the general path (which names the error).
+    """
+    if not all(g.kernel is not None and g.gaussian for g, _ in picks):
+        return None
+    n = layout.size
+    H = np.zeros((n, n))
+    g_vec = np.zeros(n)
+    error = 0.0
+    for group, mask in picks:
+        assert group.kernel is not None
+        code, packed = group.kernel
+        rows = np.flatnonzero(mask)
+        err, bad = kernels.group_accumulate(
+            code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
+            group.pose_columns, local, group.column_block(layout)[rows], H, g_vec,
+        )
+        if bad >= 0:
+            return None
         error += err
     return H, g_vec, error
 

@@ -56,6 +56,7 @@ from swf_gtsam.window.linear_system import (
     GroupCache,
     StateLayout,
     accumulate,
+    accumulate_rows,
     accumulate_subsets,
     extend_groups,
     group_factors,
@@ -528,9 +529,13 @@ class SlidingWindowSmoother:
 
         The edges are the two-state factors of ``groups`` (grouped for ``layout``).
         """
+        return self._components_of(layout, [g.node for g in groups])
+
+    def _components_of(self, layout: StateLayout, nodes: Sequence[np.ndarray]) -> np.ndarray | None:
+        """:meth:`_components` from the groups' ``node`` arrays (rows in ``layout``)."""
         if self.linearization is not Linearization.OC:
             return None
-        pairs = [g.node for g in groups if g.node.shape[1] == 2]
+        pairs = [node for node in nodes if node.shape[1] == 2]
         edges = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
         return constraint_components(len(layout.keys), edges)
 
@@ -738,6 +743,7 @@ class SlidingWindowSmoother:
                 self._cache["kept"] = [
                     (g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups
                 ]
+                self._cache["kept_layout"] = solved.layout
             return []
         drop = set(x_m)
         dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
@@ -767,6 +773,7 @@ class SlidingWindowSmoother:
         new_prior, free_prior = self._fold_both(st, dropped, x_m, points, from_groups)
         if from_groups:
             self._cache["kept"] = [(g, ~m) for g, m in from_groups if not m.all()]
+            self._cache["kept_layout"] = layout_all
         for s in dropped_slots:
             del st.factors[s]
         for k in x_m:
@@ -1029,6 +1036,10 @@ class SlidingWindowSmoother:
                 "the smoother with anchor_free_prior=True"
             )
         cache_key = f"system_{anchor}"
+        if cache_key not in self._cache and anchor:
+            kept_system = self._kept_system()
+            if kept_system is not None:
+                self._cache[cache_key] = kept_system
         if cache_key not in self._cache:
             st = self._state
             layout = self._solve_keys(st)
@@ -1045,6 +1056,43 @@ class SlidingWindowSmoother:
             H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
             self._cache[cache_key] = (layout, H, g, x_star)
         return self._cache[cache_key]  # type: ignore[no-any-return]
+
+    def _kept_system(self) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The anchored window system from the last solve's kept rows, without regrouping them.
+
+        The kept factors touch no marginalized state, so they are linearized on the solve's
+        layout (:func:`accumulate_rows`) and the window's rows and columns taken out; the same
+        sums in the same order as linearizing ``kept`` regrouped for the window (bitwise).
+        None where that does not apply (no solve to start from, robust or non-compiled groups).
+        """
+        kept = self._cache.get("kept")
+        solve_layout = self._cache.get("kept_layout")
+        if kept is None or solve_layout is None:
+            return None
+        st = self._state
+        layout = self._solve_keys(st)
+        in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
+        to_window = np.full(len(solve_layout.keys), -1, dtype=np.int64)
+        to_window[in_solve] = np.arange(len(layout.keys))
+        labels = self._components_of(layout, [to_window[g.node[rows]] for g, rows in kept])
+        x_hat = layout.stack(st.estimate)
+        x_star = self._jacobian_points(st, layout, x_hat, labels)
+        solve_hat = np.zeros((len(solve_layout.keys), 3))
+        solve_hat[in_solve] = x_hat
+        solve_star = solve_hat
+        if x_star is not x_hat:
+            solve_star = np.zeros_like(solve_hat)
+            solve_star[in_solve] = x_star
+        summed = accumulate_rows(kept, solve_layout, solve_hat, solve_star, local=True)
+        if summed is None:
+            return None
+        H_solve, g_solve, _ = summed
+        spans = [solve_layout.columns(k) for k in layout.keys]
+        cols = np.array([c for span in spans for c in range(span.start, span.stop)], dtype=np.int64)
+        H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
+        if st.prior is not None:
+            st.prior.add_to(H, g, layout, x_hat, local=True)
+        return layout, H, g, x_star
 
     def window_hessian(self, anchor: bool = True) -> tuple[np.ndarray, list[int]]:
         """The Gauss-Newton Hessian of all active states, prior included, and its key order.
