@@ -492,6 +492,16 @@ class LandmarkFrontEnd:
         front_end = cls(stream.initial_pose, window=window, settings=settings)
         return [front_end.process(step) for step in stream]
 
+    def fork(self) -> LandmarkFrontEnd:
+        """An independent copy in the same state, sharing the (immutable) observations."""
+        other = LandmarkFrontEnd(self._initial_pose, window=self.window, settings=self.settings)
+        other._poses = dict(self._poses)
+        other._window_indices = deque(self._window_indices, maxlen=self.window)
+        other._buffer = {k: list(v) for k, v in self._buffer.items()}
+        other._active = set(self._active)
+        other._tracks = dict(self._tracks)
+        return other
+
     @property
     def active_landmarks(self) -> frozenset[int]:
         """Landmarks whose current track is active."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ from swf_gtsam.cli import main
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
 from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_estimators, run_smoother
+from swf_gtsam.initialization import LandmarkFrontEnd
 from swf_gtsam.simulation import SimulationConfig, simulate
 
 SMALL = SimulationConfig(n_steps=60, seed=3)
@@ -100,6 +102,53 @@ def test_lockstep_run_equals_each_estimator_alone() -> None:
     for name in ("batch", "std", "oc"):
         _assert_same_record(together[name], alone[name])
         assert together[name].wall_time_s > 0
+
+
+def test_lockstep_forks_the_front_end_for_windows_that_differ(monkeypatch) -> None:
+    # PL with a smaller landmark cap ends other tracks than std and OC: the windows' front end
+    # forks again after the batch MAP's fork; records still equal those of each run alone
+    import swf_gtsam.experiments.runner as runner
+
+    real = runner.make_smoother
+
+    def make(policy: str, config: WindowConfig):  # type: ignore[no-untyped-def]
+        if policy == "pl":
+            config = dataclasses.replace(config, max_landmarks=6)
+        return real(policy, config)
+
+    monkeypatch.setattr(runner, "make_smoother", make)
+    forks = []
+    real_fork = runner.LandmarkFrontEnd.fork
+
+    def counting_fork(self):  # type: ignore[no-untyped-def]
+        forks.append(1)
+        return real_fork(self)
+
+    monkeypatch.setattr(runner.LandmarkFrontEnd, "fork", counting_fork)
+    stream = simulate(SimulationConfig(n_steps=120, seed=2))
+    together = run_estimators(stream, ["batch", "std", "pl", "oc"], WINDOW)
+    assert len(forks) >= 2
+    assert together["pl"].marginalized != together["std"].marginalized
+    for name in ("batch", "std", "pl", "oc"):
+        alone = run_batch(stream, WINDOW) if name == "batch" else run_smoother(stream, name, WINDOW)
+        _assert_same_record(together[name], alone)
+
+
+def test_front_end_fork_is_independent() -> None:
+    stream = simulate(SMALL)
+    a = LandmarkFrontEnd(stream.initial_pose)
+    steps = [a.process(step) for step in stream.steps[:20]]
+    entered = [e.landmark_id for fe in steps for e in fe.entering]
+    b = a.fork()
+    a.landmark_marginalized(entered[0])
+    assert entered[0] in b.active_landmarks and entered[0] not in a.active_landmarks
+    rest_a = [a.process(step) for step in stream.steps[20:40]]
+    b.landmark_marginalized(entered[0])
+    rest_b = [b.process(step) for step in stream.steps[20:40]]
+    assert [fe.observations for fe in rest_a] == [fe.observations for fe in rest_b]
+    assert [[e.landmark_id for e in fe.entering] for fe in rest_a] == [
+        [e.landmark_id for e in fe.entering] for fe in rest_b
+    ]
 
 
 def test_lockstep_names_must_not_repeat() -> None:

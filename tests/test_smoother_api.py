@@ -210,7 +210,10 @@ def test_marginal_covariances_are_the_single_key_blocks() -> None:
     joint = copy.deepcopy(sm).marginal_covariances(picked)  # no whole inverse cached yet
     assert list(joint) == picked
     for key in picked:
-        np.testing.assert_array_equal(joint[key], sm.marginalCovariance(key))
+        # the same blocks of H^-1, from fewer right-hand sides (bitwise equal with this BLAS;
+        # a BLAS whose kernels depend on the number of columns may differ in the last bit)
+        ref = sm.marginalCovariance(key)
+        np.testing.assert_allclose(joint[key], ref, rtol=1e-12, atol=1e-15 * np.abs(ref).max())
         assert np.array_equal(joint[key], joint[key].T)
     assert sm.marginal_covariances([]) == {}
     with pytest.raises(MarginalizedKeyError):

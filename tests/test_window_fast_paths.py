@@ -242,6 +242,8 @@ def test_batch_extends_its_groups_and_pattern_bitwise_as_built_anew() -> None:
     reordered = StateLayout(layout.keys[::-1], layout.kinds[::-1])
     with pytest.raises(ValueError, match="does not extend"):
         pattern.extended(groups, reordered)
+    with pytest.raises(ValueError, match="groups do not extend"):
+        pattern.extended(groups[1:], layout)
 
 
 def test_batch_chord_iterations_reach_the_same_solution(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -7,11 +7,16 @@ prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
 
 Recorded per step: the latest pose's estimate and marginal covariance (GTSAM's local frame), the
 update time; per landmark track: the estimate and covariance of the last window it was in.
+
+:func:`run_estimators` runs several estimators over one stream in lockstep, as the Monte Carlo
+study and the real-data runs do: each measurement's factor is built once and shared (factors are
+never modified by an estimator), and estimators whose landmark tracks ended at the same steps
+share one front end. The records are bitwise those of running each estimator alone
+(:func:`run_smoother`, :func:`run_batch`).
 """
 
 from __future__ import annotations
 
-import copy
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -146,7 +151,14 @@ class _SharedFactors:
         self.stream = stream
         self._window = window
         self._motion: dict[int, PlanarFactor] = {}
-        self._observations: dict[int, dict[int, PlanarFactor]] = {}
+        # per step: id(obs) -> (obs, its factor); holding obs keeps its id from being reused
+        self._observations: dict[int, dict[int, tuple[Observation, PlanarFactor]]] = {}
+
+    def prepare(self, k: int) -> None:
+        """Build the factors of step ``k``: its motion factor and one per observation."""
+        self.motion(k)
+        for obs in self.stream.steps[k].observations:
+            self.observation(k, obs)
 
     def motion(self, k: int) -> PlanarFactor:
         """The prior on pose 0 (``k == 0``) or the odometry factor from pose ``k-1`` to ``k``."""
@@ -168,16 +180,18 @@ class _SharedFactors:
     def observation(self, pose_k: int, obs: Observation) -> PlanarFactor:
         """The factor of observation ``obs`` (of step ``pose_k``'s stream data)."""
         at_step = self._observations.setdefault(pose_k, {})
-        factor = at_step.get(id(obs))  # the stream holds obs alive, so its id is stable
-        if factor is None:
-            factor = at_step[id(obs)] = measurement_factor(
-                obs.kind,
-                pose_key(pose_k),
-                landmark_key(obs.landmark_id),
-                obs.z,
-                obs.R,
-                obs.sensor_offset,
-            )
+        cached = at_step.get(id(obs))
+        if cached is not None and cached[0] is obs:
+            return cached[1]
+        factor = measurement_factor(
+            obs.kind,
+            pose_key(pose_k),
+            landmark_key(obs.landmark_id),
+            obs.z,
+            obs.R,
+            obs.sensor_offset,
+        )
+        at_step[id(obs)] = (obs, factor)
         return factor
 
     def step_done(self, k: int) -> None:
@@ -330,8 +344,10 @@ def run_estimators(
     (:func:`run_batch`'s batch MAP; ``final_iterations`` is for it). The records are exactly
     those of running each one alone: the factors of a measurement are built once for all, and
     estimators whose tracks ended at the same steps share one front end. When their reports
-    differ (the batch MAP never marginalizes), the front end is copied and each group goes on
-    with its own. ``record.wall_time_s`` is an estimator's own time plus its front end's.
+    differ (the batch MAP never marginalizes), the front end is forked
+    (:meth:`LandmarkFrontEnd.fork`) and each group goes on with its own.
+    ``record.wall_time_s`` is what the estimator would take alone: its own time plus the shared
+    work it uses (each step's factors, its front end and its forks), charged to every user.
     ``progress(k)`` is called after each step.
     """
     config = config or WindowConfig()
@@ -346,28 +362,36 @@ def run_estimators(
     shared = _SharedFactors(stream, config.max_poses)
     groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
     for k, step in enumerate(stream.steps):
+        t0 = time.perf_counter()
+        shared.prepare(k)
+        factor_time = time.perf_counter() - t0
         next_groups = []
         for front_end, members in groups:
             t0 = time.perf_counter()
             fe = front_end.process(step)
-            shared_time = time.perf_counter() - t0
+            shared_time = factor_time + time.perf_counter() - t0
             by_report: dict[tuple[int, ...], list[_Run]] = {}
             for run in members:
                 t1 = time.perf_counter()
                 by_report.setdefault(run.step(k, fe, shared), []).append(run)
                 run.record.wall_time_s += time.perf_counter() - t1 + shared_time
-            # Copy before any report is applied: every group continues from the same state.
-            ends = [front_end] + [copy.deepcopy(front_end) for _ in range(len(by_report) - 1)]
+            # Fork before any report is applied: every group continues from the same state.
+            t0 = time.perf_counter()
+            ends = [front_end] + [front_end.fork() for _ in range(len(by_report) - 1)]
             for own, (ended, same) in zip(ends, by_report.items(), strict=True):
                 for landmark_id in ended:
                     own.landmark_marginalized(landmark_id)
                 next_groups.append((own, same))
+            for run in members:
+                run.record.wall_time_s += time.perf_counter() - t0
         groups = next_groups
         shared.step_done(k)
         if progress is not None:
             progress(k)
     for run in runs:
+        t0 = time.perf_counter()
         run.finish()
+        run.record.wall_time_s += time.perf_counter() - t0
     return {run.record.name: run.record for run in runs}
 
 

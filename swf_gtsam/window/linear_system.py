@@ -712,6 +712,11 @@ class SparsePattern:
         """
         if layout.keys[: len(self._keys)] != self._keys:
             raise ValueError("the layout does not extend the pattern's layout")
+        rows = {g.signature: len(g.factors) for g in groups}
+        for sig, n_known in self._rows.items():
+            if rows.get(sig, 0) < n_known:
+                name = sig[0].__name__
+                raise ValueError(f"the groups do not extend the pattern's groups ({name})")
         n = layout.size
         tails = []
         for g in groups:
