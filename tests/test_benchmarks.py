@@ -1,0 +1,53 @@
+"""The benchmark scripts run against the current package (they import some of its internals)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from swf_gtsam.experiments.runner import WindowConfig
+
+BENCHMARKS = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _load(name: str):  # type: ignore[no-untyped-def]
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def bench():  # type: ignore[no-untyped-def]
+    return _load("bench_isam2")
+
+
+@pytest.mark.parametrize("name", ["batch", "oc", "isam2", "gtsam_batch_fls"])
+def test_bench_estimators_run_in_process(bench, name: str) -> None:  # type: ignore[no-untyped-def]
+    stream = bench.load_stream("sim", 40)
+    out = bench._runner(name)(stream, WindowConfig())
+    assert out["step_times"].shape == (40,) and np.all(out["step_times"] >= 0)
+    latest = np.asarray(out["latest"], dtype=float)
+    assert latest.shape[0] == 40 and np.isfinite(latest[-1]).all()
+
+
+def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # as documented: the script itself (its estimators run in spawned subprocesses)
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_isam2.py"), "--data", "sim", "--steps", "30",
+         "--repeats", "1", "--estimators", "oc,batch", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "bench.json").read_text())
+    assert set(result["estimators"]) == {"oc", "batch"}
+    assert result["estimators"]["oc"]["step_median_s"] > 0
+    assert (tmp_path / "bench.md").exists() and (tmp_path / "step_time.png").exists()
