@@ -59,19 +59,15 @@ def test_group_cache_reuses_rows_exactly() -> None:
     assert np.array_equal(Ha, Hb) and np.array_equal(ga, gb) and ea == eb
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
-    """The cached CSC pattern sums the same entries as the dense bincount (reordered sums)."""
+def _run_batch_seeing(stream, see) -> None:  # type: ignore[no-untyped-def]
+    """``run_batch(stream)``, calling ``see(batch)`` at the start of every re-solve."""
     from swf_gtsam.batch import BatchMap
     from swf_gtsam.experiments.runner import run_batch
-    from swf_gtsam.window.linear_system import SparsePattern, accumulate_sparse
 
-    stream = simulate(SimulationConfig(n_steps=40, seed=seed))
-    captured: list[BatchMap] = []
     original = BatchMap.optimize
 
     def spy(self: BatchMap) -> int:
-        captured.append(self)
+        see(self)
         return original(self)
 
     BatchMap.optimize = spy  # type: ignore[method-assign]
@@ -79,6 +75,17 @@ def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
         run_batch(stream)
     finally:
         BatchMap.optimize = original  # type: ignore[method-assign]
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_sparse_pattern_assembles_the_dense_system(seed: int) -> None:
+    """The cached CSC pattern sums the same entries as the dense bincount (reordered sums)."""
+    from swf_gtsam.batch import BatchMap
+    from swf_gtsam.window.linear_system import SparsePattern, accumulate_sparse
+
+    stream = simulate(SimulationConfig(n_steps=40, seed=seed))
+    captured: list[BatchMap] = []
+    _run_batch_seeing(stream, captured.append)
     layout, groups, _ = captured[-1]._layout_groups()
     rng = np.random.default_rng(seed)
     x = layout.stack(captured[-1].estimate) + 0.01 * rng.normal(size=(len(layout.keys), 3))
@@ -208,15 +215,13 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
 def test_batch_extends_its_groups_and_pattern_bitwise_as_built_anew() -> None:
     """Each re-solve extends the last groups and pattern; they equal a fresh build exactly."""
     from swf_gtsam.batch import BatchMap
-    from swf_gtsam.experiments.runner import run_batch
     from swf_gtsam.window.linear_system import SparsePattern, StateLayout, group_factors
 
     stream = simulate(SimulationConfig(n_steps=120, seed=2))
     checked = {"n": 0}
     last: dict[str, tuple] = {}
-    original = BatchMap.optimize
 
-    def spy(self: BatchMap) -> int:
+    def check(self: BatchMap) -> None:
         layout, groups, pattern = self._layout_groups()
         fresh = group_factors(self.factors, layout)
         assert [g.signature for g in groups] == [g.signature for g in fresh]
@@ -229,13 +234,8 @@ def test_batch_extends_its_groups_and_pattern_bitwise_as_built_anew() -> None:
             assert np.array_equal(getattr(pattern, name), getattr(anew, name)), name
         checked["n"] += 1
         last["system"] = (layout, groups, pattern)
-        return original(self)
 
-    BatchMap.optimize = spy  # type: ignore[method-assign]
-    try:
-        run_batch(stream)
-    finally:
-        BatchMap.optimize = original  # type: ignore[method-assign]
+    _run_batch_seeing(stream, check)
     assert checked["n"] >= 4
     # a layout that does not start with the pattern's states is refused
     layout, groups, pattern = last["system"]
