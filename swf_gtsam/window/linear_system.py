@@ -599,24 +599,10 @@ def accumulate(
         x_star: ``(n, 3)`` Jacobian points.
         local: Jacobians for GTSAM's local increments (True) or in the global error state.
     """
-    n = layout.size
-    if not all(g.kernel is not None and g.gaussian for g in groups):
-        return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
-    # every group compiled and Gaussian: summed straight into the dense system
-    H = np.zeros((n, n))
-    g_vec = np.zeros(n)
-    error = 0.0
-    for group in groups:
-        assert group.kernel is not None
-        code, packed = group.kernel
-        err, bad = kernels.group_accumulate(
-            code, packed, group.node, group.sqrt_information, x_hat, x_star,
-            group.pose_columns, local, group.column_block(layout), H, g_vec,
-        )
-        if bad >= 0:  # the reference path raises the named error
-            return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), n)
-        error += err
-    return H, g_vec, error
+    summed = _compiled_dense([(g, None) for g in groups], layout, x_hat, x_star, local)
+    if summed is None:  # the reference path (it raises the named error of a degenerate case)
+        return _dense(*_scattered_blocks(groups, layout, x_hat, x_star, local), layout.size)
+    return summed
 
 
 def accumulate_rows(
@@ -633,19 +619,36 @@ def accumulate_rows(
     building those groups. None if a group is not compiled and Gaussian, or its geometry is
     degenerate: the caller then takes the general path (which names the error).
     """
+    rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
+    return _compiled_dense(rows, layout, x_hat, x_star, local)
+
+
+def _compiled_dense(
+    picks: Sequence[tuple[FactorGroup, np.ndarray | None]],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    local: bool,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """Rows ``i`` of each ``(group, i)`` (None: all) summed straight into a dense ``H``, ``g``.
+
+    By the compiled kernel, group after group. None if a group is not compiled and Gaussian, or
+    its geometry is degenerate.
+    """
     if not all(g.kernel is not None and g.gaussian for g, _ in picks):
         return None
     n = layout.size
     H = np.zeros((n, n))
     g_vec = np.zeros(n)
     error = 0.0
-    for group, mask in picks:
+    for group, rows in picks:
         assert group.kernel is not None
         code, packed = group.kernel
-        rows = np.flatnonzero(mask)
+        node, sqrt_info, cols = group.node, group.sqrt_information, group.column_block(layout)
+        if rows is not None:
+            packed, node, sqrt_info, cols = packed[rows], node[rows], sqrt_info[rows], cols[rows]
         err, bad = kernels.group_accumulate(
-            code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
-            group.pose_columns, local, group.column_block(layout)[rows], H, g_vec,
+            code, packed, node, sqrt_info, x_hat, x_star, group.pose_columns, local, cols, H, g_vec
         )
         if bad >= 0:
             return None
