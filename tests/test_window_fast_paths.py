@@ -177,8 +177,8 @@ def test_group_subset_is_the_grouping_of_the_subset() -> None:
 def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> None:
     """After an update the covariance reuses the solve's factor rows; bitwise a fresh build.
 
-    Three ways to the window system: the kept rows linearized on the solve's layout
-    (``_kept_system``), the kept rows regrouped for the window, and everything grouped anew.
+    Two ways to the window system: the kept rows linearized on the solve's layout
+    (``_kept_system``), and everything grouped anew.
     """
     from _streams import Driver, make_smoother, small_stream
 
@@ -196,18 +196,15 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
         sm._cache = dict(cache)
         systems = [sm._window_system(anchor=True)]
         reused = [sm.marginalCovariance(k) for k in keys]
-        sm._cache = {"kept": cache["kept"]}  # regrouped
-        systems.append(sm._window_system(anchor=True))
-        regrouped = [sm.marginalCovariance(k) for k in keys]
         sm._cache.clear()
         systems.append(sm._window_system(anchor=True))
         fresh = [sm.marginalCovariance(k) for k in keys]
-        for (layout, H, g, x_star) in systems[1:]:
-            assert layout.keys == systems[0][0].keys
-            assert np.array_equal(H, systems[0][1]) and np.array_equal(g, systems[0][2])
-            assert np.array_equal(x_star, systems[0][3])
-        for a, b, c in zip(reused, regrouped, fresh, strict=True):
-            assert np.array_equal(a, b) and np.array_equal(a, c)
+        (layout, H, g, x_star) = systems[1]
+        assert layout.keys == systems[0][0].keys
+        assert np.array_equal(H, systems[0][1]) and np.array_equal(g, systems[0][2])
+        assert np.array_equal(x_star, systems[0][3])
+        for a, c in zip(reused, fresh, strict=True):
+            assert np.array_equal(a, c)
         checked += 1
     assert checked >= 30
 

@@ -97,6 +97,11 @@ class StateLayout:
             self.offsets[points][:, None] + np.arange(2),
         )
 
+    def column_indices(self, keys: Sequence[int]) -> np.ndarray:
+        """The columns of the states ``keys``, one after the other."""
+        spans = [self.columns(k) for k in keys]
+        return np.array([c for span in spans for c in range(span.start, span.stop)], dtype=np.int64)
+
     def columns(self, key: int) -> slice:
         """Columns of one state."""
         i = self.index[key]

@@ -891,6 +891,15 @@ class SlidingWindowSmoother:
             _insert_value(out, key, st.kinds[self._require(key)], st.estimate[key])
         return out
 
+    def _require_solved(self, key: int) -> int:
+        """:meth:`_require`, and the state is in the solve (not held out)."""
+        key = self._require(key)
+        if key in self._state.held_out:
+            raise UnknownKeyError(
+                f"key {key_name(key)} is held out of the solve (not yet constrained)"
+            )
+        return key
+
     def _require(self, key: int) -> int:
         key = int(key)
         if key not in self._state.kinds:
@@ -1043,14 +1052,10 @@ class SlidingWindowSmoother:
         if cache_key not in self._cache:
             st = self._state
             layout = self._solve_keys(st)
-            kept = self._cache.get("kept")
-            if anchor and kept is not None:
-                groups = [g.subset(rows, layout) for g, rows in kept]
-            else:
-                factors = self._solve_factors(st)
-                if not anchor:
-                    factors = [f for f in factors if not isinstance(f, PriorFactor)]
-                groups = group_factors(factors, layout, self._groups if anchor else None)
+            factors = self._solve_factors(st)
+            if not anchor:
+                factors = [f for f in factors if not isinstance(f, PriorFactor)]
+            groups = group_factors(factors, layout, self._groups if anchor else None)
             labels = self._components(layout, groups)
             x_hat = layout.stack(st.estimate)
             H, g, _, x_star = self._system(st, layout, groups, labels, x_hat, anchor=anchor)
@@ -1063,7 +1068,8 @@ class SlidingWindowSmoother:
         The kept factors touch no marginalized state, so they are linearized on the solve's
         layout (:func:`accumulate_rows`) and the window's rows and columns taken out; the same
         sums in the same order as linearizing ``kept`` regrouped for the window (bitwise).
-        None where that does not apply (no solve to start from, robust or non-compiled groups).
+        None where that does not apply (no solve to start from, robust or non-compiled groups,
+        a degenerate geometry): the window is then grouped anew.
         """
         kept = self._cache.get("kept")
         solve_layout = self._cache.get("kept_layout")
@@ -1087,8 +1093,7 @@ class SlidingWindowSmoother:
         if summed is None:
             return None
         H_solve, g_solve, _ = summed
-        spans = [solve_layout.columns(k) for k in layout.keys]
-        cols = np.array([c for span in spans for c in range(span.start, span.stop)], dtype=np.int64)
+        cols = solve_layout.column_indices(layout.keys)
         H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
         if st.prior is not None:
             st.prior.add_to(H, g, layout, x_hat, local=True)
@@ -1121,17 +1126,10 @@ class SlidingWindowSmoother:
         As ``gtsam.Marginals``: GTSAM's local frame for a ``Pose2``. The inverse of the window
         Hessian (prior + active terms, policy Jacobians), the basis of NEES.
         """
-        key = self._require(key)
-        if key in self._state.held_out:
-            raise UnknownKeyError(
-                f"key {key_name(key)} is held out of the solve (not yet constrained)"
-            )
+        key = self._require_solved(key)
         if "covariance" not in self._cache:
             layout, H, _, _ = self._window_system(anchor=True)
-            try:
-                cov = cholesky_solve(H, np.eye(layout.size))
-            except np.linalg.LinAlgError as exc:
-                raise SolverError("window Hessian is singular: covariance undefined") from exc
+            cov = _inverse_columns(H, np.eye(layout.size))
             self._cache["covariance"] = (layout, 0.5 * (cov + cov.T))
         layout, cov = self._cache["covariance"]
         cols = layout.columns(key)
@@ -1143,29 +1141,21 @@ class SlidingWindowSmoother:
         The same blocks of ``H^-1``, solved for the columns of ``keys`` only (not for the whole
         window) unless the whole inverse is already at hand.
         """
-        wanted = [self._require(k) for k in keys]
-        for key in wanted:
-            if key in self._state.held_out:
-                raise UnknownKeyError(
-                    f"key {key_name(key)} is held out of the solve (not yet constrained)"
-                )
+        wanted = [self._require_solved(k) for k in keys]
         if "covariance" in self._cache or not wanted:
             return {key: self.marginalCovariance(key) for key in wanted}
         layout, H, _, _ = self._window_system(anchor=True)
-        cols = [layout.columns(key) for key in wanted]
-        picked = np.concatenate([np.arange(c.start, c.stop) for c in cols])
+        picked = layout.column_indices(wanted)
         rhs = np.zeros((layout.size, picked.size))
         rhs[picked, np.arange(picked.size)] = 1.0
-        try:
-            sol = cholesky_solve(H, rhs)[picked]
-        except np.linalg.LinAlgError as exc:
-            raise SolverError("window Hessian is singular: covariance undefined") from exc
+        sol = _inverse_columns(H, rhs)[picked]
         out = {}
         start = 0
-        for key, c in zip(wanted, cols, strict=True):
-            block = sol[start : start + c.stop - c.start, start : start + c.stop - c.start]
+        for key in wanted:
+            dim = self._state.kinds[key].dim
+            block = sol[start : start + dim, start : start + dim]
             out[key] = 0.5 * (block + block.T)
-            start += c.stop - c.start
+            start += dim
         return out
 
     # ------------------------------------------------------------------ checkpoint
@@ -1209,6 +1199,14 @@ def _fold_keys(
     present = set(involved)
     x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
     return tuple(k for k in x_m if k in present), x_r
+
+
+def _inverse_columns(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``H^-1 rhs`` for the window's covariance; ``SolverError`` if ``H`` is singular."""
+    try:
+        return cholesky_solve(H, rhs)
+    except np.linalg.LinAlgError as exc:
+        raise SolverError("window Hessian is singular: covariance undefined") from exc
 
 
 def _damped(H: np.ndarray, lam: float) -> np.ndarray:
