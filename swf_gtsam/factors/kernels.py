@@ -27,6 +27,8 @@ Type codes and packed parameters (one row per factor):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from swf_gtsam.compiled import compiled
@@ -59,6 +61,13 @@ MIN_SENSOR_DISTANCE = 1e-9
 _jit = compiled
 _inline = compiled(inline=True)
 
+# Every kernel runs its factor loop once per type, with the type's residual and Jacobian
+# functions and its type code as compile-time constants (the ``if kind == ...`` chains of the
+# entry points): they are inlined, the loops over the residual dimension ``d`` and the
+# Jacobian width ``D`` (:func:`_dims`) have constant bounds and are unrolled, and the state and
+# parameter rows are read by index (no array views, whose reference counting is costly). About
+# 3x faster than one loop that tests every factor's code, bit for bit the same arithmetic.
+
 
 @_inline
 def _wrap(a: float) -> float:
@@ -66,12 +75,155 @@ def _wrap(a: float) -> float:
 
 
 @_inline
+def _dims(kind: int) -> tuple[int, int]:
+    """``(d, D)``: residual dimension and Jacobian width of a type."""
+    if kind == ODOMETRY:
+        return 3, 6
+    if kind == BEARING or kind == RANGE:
+        return 1, 5
+    if kind == BEARING_RANGE or kind == RELATIVE_POSITION:
+        return 2, 5
+    if kind == PRIOR_POSE:
+        return 3, 3
+    return 2, 2
+
+
+# -- residuals ``r`` and global-error-state Jacobians ``d x D`` of factor ``i`` at the stacked
+# states ``xs``, per type. ``c, s``: cosine and sine of the heading of the factor's first pose
+# in ``xs``. Each returns False if the geometry is degenerate; all take the type code.
+
+
+@_inline
+def _odometry_residual(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    r: np.ndarray,
+) -> bool:
+    a, b = node[i, 0], node[i, 1]
+    dx, dy = xs[b, 0] - xs[a, 0], xs[b, 1] - xs[a, 1]
+    r[0] = c * dx + s * dy - p[i, 0]
+    r[1] = -s * dx + c * dy - p[i, 1]
+    r[2] = _wrap(xs[b, 2] - xs[a, 2] - p[i, 2])
+    return True
+
+
+@_inline
+def _odometry_jacobian(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    jac: np.ndarray,
+    h_D: np.ndarray,
+) -> bool:
+    a, b = node[i, 0], node[i, 1]
+    vx, vy = xs[b, 0] - xs[a, 0], xs[b, 1] - xs[a, 1]
+    # r_D_from = [[-C^T, -C^T J v], [0, 0, -1]], r_D_to = [[C^T, 0], [0, 0, 1]], J v = (-vy, vx)
+    jac[:] = 0.0
+    jac[0, 0], jac[0, 1] = -c, -s
+    jac[1, 0], jac[1, 1] = s, -c
+    jac[0, 2] = -(c * -vy + s * vx)
+    jac[1, 2] = -(-s * -vy + c * vx)
+    jac[2, 2] = -1.0
+    jac[0, 3], jac[0, 4] = c, s
+    jac[1, 3], jac[1, 4] = -s, c
+    jac[2, 5] = 1.0
+    return True
+
+
+@_inline
+def _prior_pose_residual(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    r: np.ndarray,
+) -> bool:
+    a = node[i, 0]
+    c, s = np.cos(p[i, 2]), np.sin(p[i, 2])
+    dx, dy = xs[a, 0] - p[i, 0], xs[a, 1] - p[i, 1]
+    r[0] = c * dx + s * dy
+    r[1] = -s * dx + c * dy
+    r[2] = _wrap(xs[a, 2] - p[i, 2])
+    return True
+
+
+@_inline
+def _prior_pose_jacobian(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    jac: np.ndarray,
+    h_D: np.ndarray,
+) -> bool:
+    c, s = np.cos(p[i, 2]), np.sin(p[i, 2])
+    jac[:] = 0.0
+    jac[0, 0], jac[0, 1] = c, s
+    jac[1, 0], jac[1, 1] = -s, c
+    jac[2, 2] = 1.0
+    return True
+
+
+@_inline
+def _prior_point_residual(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    r: np.ndarray,
+) -> bool:
+    a = node[i, 0]
+    r[0] = xs[a, 0] - p[i, 0]
+    r[1] = xs[a, 1] - p[i, 1]
+    return True
+
+
+@_inline
+def _prior_point_jacobian(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    jac: np.ndarray,
+    h_D: np.ndarray,
+) -> bool:
+    jac[:] = 0.0
+    jac[0, 0] = 1.0
+    jac[1, 1] = 1.0
+    return True
+
+
+@_inline
 def _p_rel(
-    pose: np.ndarray, landmark: np.ndarray, p: np.ndarray, d: int, c: float, s: float
+    xs: np.ndarray, a: int, b: int, p: np.ndarray, i: int, d: int, c: float, s: float
 ) -> tuple[float, float]:
-    """``C(phi)^T (p_L - p_R) - offset`` (``c, s = cos, sin phi``); the offset follows ``z``."""
-    dx, dy = landmark[0] - pose[0], landmark[1] - pose[1]
-    return c * dx + s * dy - p[d], -s * dx + c * dy - p[d + 1]
+    """``C(phi)^T (p_L - p_R) - offset`` of pose row ``a`` and landmark row ``b`` of ``xs``.
+
+    ``c, s = cos, sin phi``; the offset follows ``z`` in row ``i`` of ``p``.
+    """
+    dx, dy = xs[b, 0] - xs[a, 0], xs[b, 1] - xs[a, 1]
+    return c * dx + s * dy - p[i, d], -s * dx + c * dy - p[i, d + 1]
 
 
 @_inline
@@ -109,91 +261,47 @@ def _h_D_p_rel(kind: int, x: float, y: float, out: np.ndarray) -> None:
 
 
 @_inline
-def _residual(
-    kind: int, p: np.ndarray, xs: np.ndarray, node: np.ndarray, r: np.ndarray, c: float, s: float
+def _measurement_residual(
+    kind: int,
+    p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    xs: np.ndarray,
+    c: float,
+    s: float,
+    r: np.ndarray,
 ) -> bool:
-    """Residual of one factor at the stacked states ``xs``; False if the geometry is degenerate.
-
-    ``c, s``: cosine and sine of the heading of the factor's first pose in ``xs``.
-    """
-    if kind == ODOMETRY:
-        a, b = xs[node[0]], xs[node[1]]
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        r[0] = c * dx + s * dy - p[0]
-        r[1] = -s * dx + c * dy - p[1]
-        r[2] = _wrap(b[2] - a[2] - p[2])
-        return True
-    if kind == PRIOR_POSE:
-        x = xs[node[0]]
-        c, s = np.cos(p[2]), np.sin(p[2])
-        dx, dy = x[0] - p[0], x[1] - p[1]
-        r[0] = c * dx + s * dy
-        r[1] = -s * dx + c * dy
-        r[2] = _wrap(x[2] - p[2])
-        return True
-    if kind == PRIOR_POINT:
-        x = xs[node[0]]
-        r[0] = x[0] - p[0]
-        r[1] = x[1] - p[1]
-        return True
-    d = r.shape[0]
-    x, y = _p_rel(xs[node[0]], xs[node[1]], p, d, c, s)
+    d = _dims(kind)[0]
+    x, y = _p_rel(xs, node[i, 0], node[i, 1], p, i, d, c, s)
     if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
         return False
     _h(kind, x, y, r)
     for k in range(d):
-        r[k] -= p[k]
+        r[k] -= p[i, k]
     if kind == BEARING or kind == BEARING_RANGE:
         r[0] = _wrap(r[0])
     return True
 
 
 @_inline
-def _jacobian(
+def _measurement_jacobian(
     kind: int,
     p: np.ndarray,
-    xs: np.ndarray,
+    i: int,
     node: np.ndarray,
-    jac: np.ndarray,
-    h_D: np.ndarray,
+    xs: np.ndarray,
     c: float,
     s: float,
+    jac: np.ndarray,
+    h_D: np.ndarray,
 ) -> bool:
-    """Global-error-state Jacobian ``d x D`` of one factor at ``xs``; False if degenerate.
-
-    ``c, s``: cosine and sine of the heading of the factor's first pose in ``xs``.
-    """
-    jac[:] = 0.0
-    if kind == ODOMETRY:
-        a, b = xs[node[0]], xs[node[1]]
-        vx, vy = b[0] - a[0], b[1] - a[1]
-        # r_D_from = [[-C^T, -C^T J v], [0, 0, -1]], r_D_to = [[C^T, 0], [0, 0, 1]], J v = (-vy, vx)
-        jac[0, 0], jac[0, 1] = -c, -s
-        jac[1, 0], jac[1, 1] = s, -c
-        jac[0, 2] = -(c * -vy + s * vx)
-        jac[1, 2] = -(-s * -vy + c * vx)
-        jac[2, 2] = -1.0
-        jac[0, 3], jac[0, 4] = c, s
-        jac[1, 3], jac[1, 4] = -s, c
-        jac[2, 5] = 1.0
-        return True
-    if kind == PRIOR_POSE:
-        c, s = np.cos(p[2]), np.sin(p[2])
-        jac[0, 0], jac[0, 1] = c, s
-        jac[1, 0], jac[1, 1] = -s, c
-        jac[2, 2] = 1.0
-        return True
-    if kind == PRIOR_POINT:
-        jac[0, 0] = 1.0
-        jac[1, 1] = 1.0
-        return True
-    d = jac.shape[0]
-    pose, landmark = xs[node[0]], xs[node[1]]
-    x, y = _p_rel(pose, landmark, p, d, c, s)
+    d = _dims(kind)[0]
+    a, b = node[i, 0], node[i, 1]
+    x, y = _p_rel(xs, a, b, p, i, d, c, s)
     if kind != RELATIVE_POSITION and not np.sqrt(x * x + y * y) > MIN_SENSOR_DISTANCE:
         return False
     _h_D_p_rel(kind, x, y, h_D)
-    vx, vy = landmark[0] - pose[0], landmark[1] - pose[1]
+    vx, vy = xs[b, 0] - xs[a, 0], xs[b, 1] - xs[a, 1]
     # p_rel_D_pose = C^T [-I2, -J v], p_rel_D_landmark = C^T, with C^T = [[c, s], [-s, c]]
     m00, m01, m10, m11 = c, s, -s, c
     t0 = -(m00 * -vy + m01 * vx)
@@ -209,14 +317,44 @@ def _jacobian(
 
 
 @_inline
-def _whitened(
+def _whitened_residual(
+    residual: Any,
     kind: int,
     p: np.ndarray,
+    i: int,
+    node: np.ndarray,
+    R: np.ndarray,
+    x_hat: np.ndarray,
+    r: np.ndarray,
+    e: np.ndarray,
+) -> tuple[bool, float, float]:
+    """``e = R_i r_i(x_hat)``; ``(ok, cos, sin)`` of the factor's first pose's heading."""
+    c, s = 1.0, 0.0
+    if kind != PRIOR_POINT:
+        phi = x_hat[node[i, 0], 2]
+        c, s = np.cos(phi), np.sin(phi)
+    if not residual(kind, p, i, node, x_hat, c, s, r):
+        return False, c, s
+    d = _dims(kind)[0]
+    for k in range(d):
+        acc = 0.0
+        for m in range(d):
+            acc += R[i, k, m] * r[m]
+        e[k] = acc
+    return True, c, s
+
+
+@_inline
+def _whitened(
+    residual: Any,
+    jacobian: Any,
+    kind: int,
+    p: np.ndarray,
+    i: int,
     node: np.ndarray,
     R: np.ndarray,
     x_hat: np.ndarray,
     x_star: np.ndarray,
-    pose_columns: np.ndarray,
     local: bool,
     same: bool,
     r: np.ndarray,
@@ -225,103 +363,238 @@ def _whitened(
     e: np.ndarray,
     jw: np.ndarray,
 ) -> bool:
-    """``e = R r(x_hat)`` and ``jw = R J(x*) [T]`` of one factor; False if degenerate.
+    """``e = R_i r_i(x_hat)`` and ``jw = R_i J_i(x*) [T]`` of factor ``i``; False if degenerate.
 
     ``same``: ``x_star`` is ``x_hat`` (the first pose's cosine and sine are computed once).
     """
-    ok, c_hat, s_hat = _whitened_residual(kind, p, node, R, x_hat, pose_columns, r, e)
+    ok, c_hat, s_hat = _whitened_residual(residual, kind, p, i, node, R, x_hat, r, e)
     if not ok:
         return False
     c_star, s_star = c_hat, s_hat
-    if not same and pose_columns[0] >= 0:
-        phi = x_star[node[0], 2]
+    if not same and kind != PRIOR_POINT:
+        phi = x_star[node[i, 0], 2]
         c_star, s_star = np.cos(phi), np.sin(phi)
-    if not _jacobian(kind, p, x_star, node, jac, h_D, c_star, s_star):
+    if not jacobian(kind, p, i, node, x_star, c_star, s_star, jac, h_D):
         return False
-    d, width = jac.shape
-    if local:
-        for j in range(node.shape[0]):
-            o = pose_columns[j]
-            if o >= 0:
-                if j == 0:
-                    c, s = c_hat, s_hat
-                else:
-                    phi = x_hat[node[j], 2]
-                    c, s = np.cos(phi), np.sin(phi)
-                for k in range(d):
-                    j0, j1 = jac[k, o], jac[k, o + 1]
-                    jac[k, o] = j0 * c + j1 * s
-                    jac[k, o + 1] = -j0 * s + j1 * c
+    d, width = _dims(kind)
+    if local and kind != PRIOR_POINT:
+        # the first slot is a pose (columns 0, 1, 2); so is the second of an odometry factor
+        for k in range(d):
+            j0, j1 = jac[k, 0], jac[k, 1]
+            jac[k, 0] = j0 * c_hat + j1 * s_hat
+            jac[k, 1] = -j0 * s_hat + j1 * c_hat
+        if kind == ODOMETRY:
+            phi = x_hat[node[i, 1], 2]
+            c, s = np.cos(phi), np.sin(phi)
+            for k in range(d):
+                j0, j1 = jac[k, 3], jac[k, 4]
+                jac[k, 3] = j0 * c + j1 * s
+                jac[k, 4] = -j0 * s + j1 * c
     for k in range(d):
         for col in range(width):
             acc = 0.0
             for m in range(d):
-                acc += R[k, m] * jac[m, col]
+                acc += R[i, k, m] * jac[m, col]
             jw[k, col] = acc
     return True
 
 
 @_inline
-def _whitened_residual(
+def _linearize_rows(
+    residual: Any,
+    jacobian: Any,
     kind: int,
-    p: np.ndarray,
+    params: np.ndarray,
     node: np.ndarray,
-    R: np.ndarray,
+    sqrt_info: np.ndarray,
     x_hat: np.ndarray,
-    pose_columns: np.ndarray,
-    r: np.ndarray,
-    e: np.ndarray,
-) -> tuple[bool, float, float]:
-    """``e = R r(x_hat)`` of one factor; ``(ok, cos, sin)`` of its first pose's heading."""
-    c, s = 1.0, 0.0
-    if pose_columns[0] >= 0:
-        phi = x_hat[node[0], 2]
-        c, s = np.cos(phi), np.sin(phi)
-    if not _residual(kind, p, x_hat, node, r, c, s):
-        return False, c, s
-    d = r.shape[0]
-    for k in range(d):
-        acc = 0.0
-        for m in range(d):
-            acc += R[k, m] * r[m]
-        e[k] = acc
-    return True, c, s
+    x_star: np.ndarray,
+    local: bool,
+    with_h: bool,
+    dense: bool,
+    cols: np.ndarray,
+    H: np.ndarray,
+    g: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float, int]:
+    """The factor loop of :func:`group_blocks` and (``dense``) :func:`group_accumulate`.
 
-
-@_inline
-def _normal_terms(
-    jw: np.ndarray, e: np.ndarray, g: np.ndarray, h: np.ndarray, with_h: bool
-) -> float:
-    """``g = jw^T e``, ``h = jw^T jw`` (if ``with_h``) of one factor; returns ``0.5 |e|^2``."""
-    d, width = jw.shape
-    sq = 0.0
-    for k in range(d):
-        sq += e[k] * e[k]
-    for a in range(width):
-        acc = 0.0
+    Returns ``(e, g, h, err, error, bad)``: per-factor outputs (empty if ``dense``), the
+    group's error and ``bad``. ``dense``: ``J^T e`` and ``J^T J`` go straight into ``g``,
+    ``H`` at the columns ``cols``; else into the per-factor ``g``, ``h``.
+    """
+    n_f = sqrt_info.shape[0]
+    d, width = _dims(kind)
+    same = x_star is x_hat
+    rows = 0 if dense else n_f
+    e_out = np.zeros((rows, d))
+    g_out = np.zeros((rows, width))
+    h_out = np.zeros((rows, width, width)) if with_h else np.zeros((rows, 0, 0))
+    err = np.zeros(rows)
+    r = np.zeros(d)
+    jac = np.zeros((d, width))
+    h_D = np.zeros((2, 2))
+    jw = np.zeros((d, width))
+    e = np.zeros(d)
+    error = 0.0
+    for i in range(n_f):
+        ok = _whitened(
+            residual, jacobian, kind, params, i, node, sqrt_info, x_hat, x_star, local, same,
+            r, jac, h_D, e, jw,
+        )
+        if not ok:
+            return e_out, g_out, h_out, err, error, i
+        sq = 0.0
         for k in range(d):
-            acc += jw[k, a] * e[k]
-        g[a] = acc
-        if not with_h:
-            continue
-        for b in range(a, width):
+            sq += e[k] * e[k]
+        if dense:
+            error += 0.5 * sq
+        else:
+            err[i] = 0.5 * sq
+            for k in range(d):
+                e_out[i, k] = e[k]
+        for a in range(width):
             acc = 0.0
             for k in range(d):
-                acc += jw[k, a] * jw[k, b]
-            h[a, b] = acc
-            h[b, a] = acc
-    return 0.5 * sq
+                acc += jw[k, a] * e[k]
+            if dense:
+                g[cols[i, a]] += acc
+            else:
+                g_out[i, a] = acc
+            if not with_h:
+                continue
+            for b in range(a, width):
+                acc = 0.0
+                for k in range(d):
+                    acc += jw[k, a] * jw[k, b]
+                if dense:
+                    ca, cb = cols[i, a], cols[i, b]
+                    H[ca, cb] += acc
+                    if b != a:
+                        H[cb, ca] += acc
+                else:
+                    h_out[i, a, b] = acc
+                    h_out[i, b, a] = acc
+    return e_out, g_out, h_out, err, error, -1
 
 
 @_inline
-def _width(node: np.ndarray, pose_columns: np.ndarray) -> int:
-    width = 0
-    for j in range(node.shape[1]):
-        width += 3 if pose_columns[j] >= 0 else 2
-    return width
+def _errors_rows(
+    residual: Any,
+    kind: int,
+    params: np.ndarray,
+    node: np.ndarray,
+    sqrt_info: np.ndarray,
+    x_hat: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The factor loop of :func:`group_errors`."""
+    n_f = sqrt_info.shape[0]
+    d = _dims(kind)[0]
+    e = np.zeros((n_f, d))
+    err = np.zeros(n_f)
+    r = np.zeros(d)
+    e_i = np.zeros(d)
+    for i in range(n_f):
+        ok, _, _ = _whitened_residual(residual, kind, params, i, node, sqrt_info, x_hat, r, e_i)
+        if not ok:
+            return e, err, i
+        sq = 0.0
+        for k in range(d):
+            e[i, k] = e_i[k]
+            sq += e_i[k] * e_i[k]
+        err[i] = 0.5 * sq
+    return e, err, -1
+
+
+# -- one compiled loop per type and kernel, each compiled (or loaded from the cache) the first
+# time a group of that type is evaluated; arguments as ``_linearize_rows``, ``_errors_rows``.
+# fmt: off
+@_jit
+def _odometry_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_odometry_residual, _odometry_jacobian, ODOMETRY, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
+def _bearing_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _range_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RANGE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _bearing_range_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING_RANGE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _relative_position_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RELATIVE_POSITION, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _prior_pose_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_pose_residual, _prior_pose_jacobian, PRIOR_POSE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _prior_point_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_point_residual, _prior_point_jacobian, PRIOR_POINT, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _odometry_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_odometry_residual, ODOMETRY, p, node, R, x_hat)
+
+
+@_jit
+def _bearing_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_measurement_residual, BEARING, p, node, R, x_hat)
+
+
+@_jit
+def _range_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_measurement_residual, RANGE, p, node, R, x_hat)
+
+
+@_jit
+def _bearing_range_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_measurement_residual, BEARING_RANGE, p, node, R, x_hat)
+
+
+@_jit
+def _relative_position_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_measurement_residual, RELATIVE_POSITION, p, node, R, x_hat)
+
+
+@_jit
+def _prior_pose_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_prior_pose_residual, PRIOR_POSE, p, node, R, x_hat)
+
+
+@_jit
+def _prior_point_errors(p, node, R, x_hat):  # type: ignore[no-untyped-def]
+    return _errors_rows(_prior_point_residual, PRIOR_POINT, p, node, R, x_hat)
+# fmt: on
+
+#: Per type code: its compiled linearization and error loops.
+_LOOPS: dict[int, tuple[Any, Any]] = {
+    ODOMETRY: (_odometry_linearize, _odometry_errors),
+    BEARING: (_bearing_linearize, _bearing_errors),
+    RANGE: (_range_linearize, _range_errors),
+    BEARING_RANGE: (_bearing_range_linearize, _bearing_range_errors),
+    RELATIVE_POSITION: (_relative_position_linearize, _relative_position_errors),
+    PRIOR_POSE: (_prior_pose_linearize, _prior_pose_errors),
+    PRIOR_POINT: (_prior_point_linearize, _prior_point_errors),
+}
+
+# the dense outputs' placeholders when the per-factor blocks are asked for
+_NO_COLS = np.zeros((0, 0), dtype=np.int64)
+_NO_H = np.zeros((0, 0))
+_NO_G = np.zeros(0)
+
+
 def group_blocks(
     kind: int,
     params: np.ndarray,
@@ -342,7 +615,8 @@ def group_blocks(
         sqrt_info: ``(N, d, d)`` square-root informations ``R_i``.
         x_hat: ``(n, 3)`` estimates (residuals; the local increments' base point).
         x_star: ``(n, 3)`` Jacobian points.
-        pose_columns: ``(k,)`` column offset in ``J_i`` of each pose slot, -1 for a point.
+        pose_columns: ``(k,)`` column offset in ``J_i`` of each pose slot, -1 for a point
+            (implied by ``kind``; kept for the callers' uniform signature).
         local: Jacobians for GTSAM's local increments.
         with_h: False for the gradient only (``h`` is then empty, ``(N, 0, 0)``).
 
@@ -350,29 +624,13 @@ def group_blocks(
         ``e`` ``(N, d)``, ``g`` ``(N, D)``, ``h`` ``(N, D, D)``, ``err`` ``(N,)`` and ``bad``:
         the first factor whose sensor and landmark coincide, or -1.
     """
-    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
-    width = _width(node, pose_columns)
-    same = x_star is x_hat
-    e = np.zeros((n_f, d))
-    g = np.zeros((n_f, width))
-    h = np.zeros((n_f, width, width)) if with_h else np.zeros((n_f, 0, 0))
-    err = np.zeros(n_f)
-    r = np.zeros(d)
-    jac = np.zeros((d, width))
-    h_D = np.zeros((2, 2))
-    jw = np.zeros((d, width))
-    for i in range(n_f):
-        ok = _whitened(
-            kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
-            same, r, jac, h_D, e[i], jw,
-        )
-        if not ok:
-            return e, g, h, err, i
-        err[i] = _normal_terms(jw, e[i], g[i], h[i], with_h)
-    return e, g, h, err, -1
+    e, g, h, err, _, bad = _LOOPS[kind][0](
+        params, node, sqrt_info, x_hat, x_star, bool(local), bool(with_h), False,
+        _NO_COLS, _NO_H, _NO_G,
+    )
+    return e, g, h, err, bad
 
 
-@_jit
 def group_accumulate(
     kind: int,
     params: np.ndarray,
@@ -391,70 +649,12 @@ def group_accumulate(
     ``cols`` ``(N, D)`` are the layout columns of each factor's ``J`` columns. Returns the
     group's error and ``bad`` (as :func:`group_blocks`; ``H``, ``g`` are then incomplete).
     """
-    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
-    width = _width(node, pose_columns)
-    same = x_star is x_hat
-    r = np.zeros(d)
-    jac = np.zeros((d, width))
-    h_D = np.zeros((2, 2))
-    jw = np.zeros((d, width))
-    e = np.zeros(d)
-    g_i = np.zeros(width)
-    h_i = np.zeros((width, width))
-    error = 0.0
-    for i in range(n_f):
-        ok = _whitened(
-            kind, params[i], node[i], sqrt_info[i], x_hat, x_star, pose_columns, local,
-            same, r, jac, h_D, e, jw,
-        )
-        if not ok:
-            return error, i
-        error += _normal_terms(jw, e, g_i, h_i, True)
-        ci = cols[i]
-        for a in range(width):
-            g[ci[a]] += g_i[a]
-            for b in range(a, width):
-                H[ci[a], ci[b]] += h_i[a, b]
-                if b != a:
-                    H[ci[b], ci[a]] += h_i[a, b]
-    return error, -1
+    _, _, _, _, error, bad = _LOOPS[kind][0](
+        params, node, sqrt_info, x_hat, x_star, bool(local), True, True, cols, H, g
+    )
+    return error, bad
 
 
-@_inline
-def _errors_rows(
-    kind: int,
-    params: np.ndarray,
-    node: np.ndarray,
-    sqrt_info: np.ndarray,
-    x_hat: np.ndarray,
-    pose_columns: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(e, err, bad)`` of one factor group: whitened residuals and errors only."""
-    n_f, d = sqrt_info.shape[0], sqrt_info.shape[1]
-    e = np.zeros((n_f, d))
-    err = np.zeros(n_f)
-    r = np.zeros(d)
-    for i in range(n_f):
-        ok, _, _ = _whitened_residual(
-            kind, params[i], node[i], sqrt_info[i], x_hat, pose_columns, r, e[i]
-        )
-        if not ok:
-            return e, err, i
-        sq = 0.0
-        for k in range(d):
-            sq += e[i, k] * e[i, k]
-        err[i] = 0.5 * sq
-    return e, err, -1
-
-
-# The error kernel (evaluated at every trial step) calls its row loop with the type code as a
-# compile-time constant: numba inlines the loop and its helpers and the branches on the type
-# fold away, 2.4x faster than one loop testing every factor's code, bit for bit the same
-# arithmetic. Done for the linearization kernels too, it gained 15-20% there but took over a
-# minute to compile in a fresh environment, so those stay generic.
-
-
-@_jit
 def group_errors(
     kind: int,
     params: np.ndarray,
@@ -463,17 +663,5 @@ def group_errors(
     x_hat: np.ndarray,
     pose_columns: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """``(e, err, bad)`` of one factor group (:func:`_errors_rows`)."""
-    if kind == ODOMETRY:
-        return _errors_rows(ODOMETRY, params, node, sqrt_info, x_hat, pose_columns)
-    if kind == BEARING:
-        return _errors_rows(BEARING, params, node, sqrt_info, x_hat, pose_columns)
-    if kind == RANGE:
-        return _errors_rows(RANGE, params, node, sqrt_info, x_hat, pose_columns)
-    if kind == BEARING_RANGE:
-        return _errors_rows(BEARING_RANGE, params, node, sqrt_info, x_hat, pose_columns)
-    if kind == RELATIVE_POSITION:
-        return _errors_rows(RELATIVE_POSITION, params, node, sqrt_info, x_hat, pose_columns)
-    if kind == PRIOR_POSE:
-        return _errors_rows(PRIOR_POSE, params, node, sqrt_info, x_hat, pose_columns)
-    return _errors_rows(PRIOR_POINT, params, node, sqrt_info, x_hat, pose_columns)
+    """``(e, err, bad)`` of one factor group: whitened residuals and errors only."""
+    return _LOOPS[kind][1](params, node, sqrt_info, x_hat)  # type: ignore[no-any-return]
