@@ -61,12 +61,14 @@ MIN_SENSOR_DISTANCE = 1e-9
 _jit = compiled
 _inline = compiled(inline=True)
 
-# Every kernel runs its factor loop once per type, with the type's residual and Jacobian
-# functions and its type code as compile-time constants (the ``if kind == ...`` chains of the
-# entry points): they are inlined, the loops over the residual dimension ``d`` and the
-# Jacobian width ``D`` (:func:`_dims`) have constant bounds and are unrolled, and the state and
-# parameter rows are read by index (no array views, whose reference counting is costly). About
-# 3x faster than one loop that tests every factor's code, bit for bit the same arithmetic.
+# Each type has its own compiled factor loops (``_LOOPS``), built from the generic loops
+# ``_linearize_rows`` / ``_errors_rows`` with the type's residual and Jacobian functions and its
+# type code as compile-time constants: those are inlined, the loops over the residual dimension
+# ``d`` and the Jacobian width ``D`` (:func:`_dims`) have constant bounds and are unrolled, and
+# state and parameter rows are read by index (no array views, whose reference counting is
+# costly). About 2x faster than one loop that tests every factor's code (bearing: 450 -> 225
+# ns per factor), bit for bit the same arithmetic; a type's loops are compiled (or loaded from
+# the cache) the first time a group of that type is evaluated.
 
 
 @_inline
