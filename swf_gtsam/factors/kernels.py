@@ -347,6 +347,15 @@ def _whitened_residual(
 
 
 @_inline
+def _rotate_columns(jac: np.ndarray, d: int, o: int, c: float, s: float) -> None:
+    """``jac[:, o:o+2] = jac[:, o:o+2] C(phi)`` (``c, s = cos, sin phi``): local pose columns."""
+    for k in range(d):
+        j0, j1 = jac[k, o], jac[k, o + 1]
+        jac[k, o] = j0 * c + j1 * s
+        jac[k, o + 1] = -j0 * s + j1 * c
+
+
+@_inline
 def _whitened(
     residual: Any,
     jacobian: Any,
@@ -381,17 +390,10 @@ def _whitened(
     d, width = _dims(kind)
     if local and kind != PRIOR_POINT:
         # the first slot is a pose (columns 0, 1, 2); so is the second of an odometry factor
-        for k in range(d):
-            j0, j1 = jac[k, 0], jac[k, 1]
-            jac[k, 0] = j0 * c_hat + j1 * s_hat
-            jac[k, 1] = -j0 * s_hat + j1 * c_hat
+        _rotate_columns(jac, d, 0, c_hat, s_hat)
         if kind == ODOMETRY:
             phi = x_hat[node[i, 1], 2]
-            c, s = np.cos(phi), np.sin(phi)
-            for k in range(d):
-                j0, j1 = jac[k, 3], jac[k, 4]
-                jac[k, 3] = j0 * c + j1 * s
-                jac[k, 4] = -j0 * s + j1 * c
+            _rotate_columns(jac, d, 3, np.cos(phi), np.sin(phi))
     for k in range(d):
         for col in range(width):
             acc = 0.0
