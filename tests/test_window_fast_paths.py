@@ -367,3 +367,25 @@ def test_regrouping_from_the_last_solve_is_bitwise_a_fresh_grouping(policy: str)
     finally:
         smoother_module.extend_groups = real  # type: ignore[assignment]
     assert extended["n"] >= 35
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_layout_nodes_match_the_index(seed: int) -> None:
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(1, 30))
+    keys = tuple(int(k) for k in rng.choice(2**62, size=n, replace=False))
+    kinds = (StateKind.POSE, StateKind.POINT)
+    layout = StateLayout(keys, tuple(kinds[i] for i in rng.integers(0, 2, size=n)))
+    query = np.array(keys, dtype=np.int64)[rng.integers(0, n, size=(int(rng.integers(0, 9)), 2))]
+    rows = layout.nodes(query)
+    assert rows.shape == query.shape and rows.dtype == np.int64
+    assert rows.tolist() == [[layout.index[int(k)] for k in row] for row in query]
+    absent = max(keys) + 1
+    with pytest.raises(KeyError, match=str(absent)):
+        layout.nodes(np.array([keys[0], absent], dtype=np.int64))
+    empty = StateLayout((), ())
+    assert empty.nodes(np.zeros((0, 2), dtype=np.int64)).shape == (0, 2)
+    with pytest.raises(KeyError, match="7"):
+        empty.nodes(np.array([7], dtype=np.int64))

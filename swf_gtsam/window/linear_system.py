@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import scipy.sparse
 
+from swf_gtsam.compiled import compiled
 from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind, stack_parameters
 from swf_gtsam.geometry import global_D_local
@@ -78,12 +79,11 @@ class StateLayout:
 
     def nodes(self, keys: np.ndarray) -> np.ndarray:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
-        sorted_keys, order = self._sorted
-        pos = np.minimum(sorted_keys.searchsorted(keys), max(len(sorted_keys) - 1, 0))
-        if keys.size and (not sorted_keys.size or (sorted_keys[pos] != keys).any()):
-            missing = keys[sorted_keys[pos] != keys] if sorted_keys.size else keys.ravel()
-            raise KeyError(int(missing.ravel()[0]))
-        return order[pos] if keys.size else np.zeros(keys.shape, dtype=np.int64)
+        flat = keys.astype(np.int64, copy=False).reshape(-1)
+        rows, missing = _find_keys(*self._sorted, flat)
+        if missing >= 0:
+            raise KeyError(int(flat[missing]))
+        return rows.reshape(keys.shape)
 
     @functools.cached_property
     def pose_point_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -104,8 +104,16 @@ class StateLayout:
 
     def columns(self, key: int) -> slice:
         """Columns of one state."""
-        i = self.index[key]
-        return slice(int(self.offsets[i]), int(self.offsets[i] + self.dims[i]))
+        return self._spans[key]
+
+    @functools.cached_property
+    def _spans(self) -> dict[int, slice]:
+        """The :meth:`columns` of every state (built on first use, as plain ints)."""
+        ends = itertools.accumulate(k.dim for k in self.kinds)
+        return {
+            key: slice(end - kind.dim, end)
+            for key, kind, end in zip(self.keys, self.kinds, ends, strict=True)
+        }
 
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
         """``(n, 3)`` array of the states (points padded with a zero third column)."""
@@ -113,6 +121,24 @@ class StateLayout:
         for i, (key, kind) in enumerate(zip(self.keys, self.kinds, strict=True)):
             out[i, : kind.dim] = states[key]
         return out
+
+
+@compiled
+def _find_keys(
+    sorted_keys: np.ndarray, order: np.ndarray, keys: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """``(rows, missing)``: ``order`` at each key's place in ``sorted_keys`` (binary search).
+
+    ``missing`` is the position of the first key not there, -1 when all are.
+    """
+    rows = np.zeros(keys.size, dtype=np.int64)
+    n = sorted_keys.size
+    for i in range(keys.size):
+        j = np.searchsorted(sorted_keys, keys[i])
+        if j >= n or sorted_keys[j] != keys[i]:
+            return rows, i
+        rows[i] = order[j]
+    return rows, -1
 
 
 @dataclass
@@ -220,7 +246,7 @@ def _stack_group(
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """``(params, sqrt_information, keys)`` of same-signature factors, stacked."""
     params = stack_parameters(members)
-    sqrt_info = np.stack([f.noise.sqrt_information for f in members])
+    sqrt_info = np.array([f.noise.sqrt_information for f in members])
     keys = np.array([f.keys for f in members], dtype=np.int64).reshape(len(members), -1)
     return params, sqrt_info, keys
 

@@ -1244,13 +1244,18 @@ def _is_nonnegative_number(x: Any) -> bool:
 _MAX_KEY = 2**64
 
 
+def _is_key(key: Any) -> bool:
+    """Whether ``key`` is a GTSAM key: an integer in ``[0, 2^64)`` (not a bool, not a float)."""
+    return (
+        not isinstance(key, bool)
+        and isinstance(key, int | np.integer)
+        and 0 <= int(key) < _MAX_KEY
+    )
+
+
 def _parse_key(key: Any, where: str) -> int:
-    """A GTSAM key: an integer in ``[0, 2^64)`` (not a bool, not a float)."""
-    if (
-        isinstance(key, bool)
-        or not isinstance(key, int | np.integer)
-        or not (0 <= int(key) < _MAX_KEY)
-    ):
+    """A GTSAM key as an ``int``; ``ValueTypeError`` naming ``where`` for anything else."""
+    if not _is_key(key):
         raise ValueTypeError(f"{where}: {key!r} is not a GTSAM key (an integer in [0, 2^64))")
     return int(key)
 
@@ -1285,7 +1290,8 @@ def _check_factor(f: PlanarFactor) -> None:
             f"{np.asarray(R).tolist()}"
         )
     for key in f.keys:
-        _parse_key(key, f.describe())
+        if not _is_key(key):  # described only when it fails: describing costs more than checking
+            _parse_key(key, f.describe())
 
 
 def _check_finite_state(st: _State, when: str) -> None:
