@@ -61,6 +61,7 @@ class StateLayout:
         object.__setattr__(self, "index", {k: i for i, k in enumerate(self.keys)})
         object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
         object.__setattr__(self, "_size", offsets[-1])
+        object.__setattr__(self, "_bounds", offsets)  # plain ints: no numpy scalars per lookup
         key_array = np.array(self.keys, dtype=np.int64)
         order = key_array.argsort(kind="stable")
         object.__setattr__(self, "_sorted", (key_array[order], order))
@@ -70,6 +71,7 @@ class StateLayout:
     index: Mapping[int, int] = None  # type: ignore[assignment]
     is_pose: np.ndarray = None  # type: ignore[assignment]
     _size: int = 0
+    _bounds: list[int] = None  # type: ignore[assignment]
     _sorted: tuple[np.ndarray, np.ndarray] = None  # type: ignore[assignment]
 
     @property
@@ -104,16 +106,8 @@ class StateLayout:
 
     def columns(self, key: int) -> slice:
         """Columns of one state."""
-        return self._spans[key]
-
-    @functools.cached_property
-    def _spans(self) -> dict[int, slice]:
-        """The :meth:`columns` of every state (built on first use, as plain ints)."""
-        ends = itertools.accumulate(k.dim for k in self.kinds)
-        return {
-            key: slice(end - kind.dim, end)
-            for key, kind, end in zip(self.keys, self.kinds, ends, strict=True)
-        }
+        i = self.index[key]
+        return slice(self._bounds[i], self._bounds[i + 1])
 
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
         """``(n, 3)`` array of the states (points padded with a zero third column)."""
