@@ -282,3 +282,35 @@ def test_underconstrained_landmark_is_held_out_until_parallax() -> None:
     assert r.held_out_keys == () and sm.held_out_keys() == []
     np.testing.assert_allclose(sm.calculateEstimatePoint2(L(0)), target, atol=1e-3)
     assert np.all(np.isfinite(sm.marginalCovariance(L(0))))
+
+
+@pytest.mark.parametrize(
+    ("where", "message"),
+    [
+        ("H diagonal inf", "linear system is not finite at key l1"),
+        ("H off-diagonal nan", "linear system is not finite at key x1"),
+        ("g nan", "linear system is not finite at key l1"),
+        ("singular", "l1 is not constrained"),
+    ],
+)
+def test_step_names_the_state_of_a_bad_system(where: str, message: str) -> None:
+    """The step's solve checks H and g only when it fails, and still names the bad state."""
+    from swf_gtsam.errors import SolverError
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import StateLayout
+
+    layout = StateLayout((X(0), X(1), L(1)), (StateKind.POSE, StateKind.POSE, StateKind.POINT))
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(8, 8))
+    H, g = A @ A.T + np.eye(8), rng.normal(size=8)
+    assert np.isfinite(make_smoother("std")._solve_step(layout, H, g)).all()
+    if where == "H diagonal inf":  # Cholesky succeeds with an inf pivot
+        H[7, 7] = np.inf
+    elif where == "H off-diagonal nan":
+        H[4, 6] = H[6, 4] = np.nan
+    elif where == "g nan":
+        g[6] = np.nan
+    else:
+        H[6:, :] = H[:, 6:] = 0.0
+    with pytest.raises(SolverError, match=message):
+        make_smoother("std")._solve_step(layout, H, g)

@@ -19,6 +19,7 @@ Two points belong to a prior and are kept apart:
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -96,17 +97,21 @@ class MarginalPrior:
         offset + 2); the last entry is a pair of arrays mapping every tangent entry to its
         state's position in :attr:`keys` and to its offset within that state.
         """
-        dims = np.array(self.dims, dtype=np.int64)
-        offsets = np.concatenate([[0], np.cumsum(dims)])[:-1].astype(np.int64)
-        is_pose = np.array([k is StateKind.POSE for k in self.kinds], dtype=bool)
+        dims = self.dims
+        offsets = list(itertools.accumulate(dims, initial=0))[: len(dims)]
+        poses = [o for o, k in zip(offsets, self.kinds, strict=True) if k is StateKind.POSE]
         x_lin = (
             np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])
             if self.keys
             else np.zeros(0)
         )
-        state = np.repeat(np.arange(len(self.keys)), dims)
-        within = np.arange(int(dims.sum())) - np.repeat(offsets, dims)
-        return x_lin, offsets[is_pose], np.stack([state, within])
+        state = [i for i, d in enumerate(dims) for _ in range(d)]
+        within = [j for d in dims for j in range(d)]
+        return (
+            x_lin,
+            np.array(poses, dtype=np.int64),
+            np.array([state, within], dtype=np.int64).reshape(2, -1),
+        )
 
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])

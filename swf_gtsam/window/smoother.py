@@ -671,9 +671,23 @@ class SlidingWindowSmoother:
             ) from exc
 
     def _solve_step(self, layout: StateLayout, H: np.ndarray, g: np.ndarray) -> np.ndarray:
-        self._check_system(layout, H, g)
-        dx = factored_solve(self._factor(layout, H), -g)
+        """The Gauss-Newton step ``H^-1 (-g)`` (clipped to ``max_step``).
+
+        ``H`` and ``g`` are checked for non-finite entries only when the solve fails: a
+        non-finite ``H`` either fails the factorization or leaves a non-finite diagonal in the
+        factor, a non-finite ``g`` gives a non-finite step; each then raises the named error of
+        :meth:`_check_system`.
+        """
+        try:
+            factor = cholesky_factor(H, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            factor = None
+        if factor is None or not np.isfinite(factor.diagonal()).all():
+            self._check_system(layout, H, g)
+            factor = self._factor(layout, H)
+        dx = factored_solve(factor, -g)
         if not np.isfinite(dx).all():
+            self._check_system(layout, H, g)
             raise SolverError(f"step is not finite; {self._worst_key(layout, dx)}")
         if self.max_step is not None:
             worst = np.max(np.abs(dx)) if dx.size else 0.0
