@@ -53,31 +53,45 @@ class StateLayout:
     keys: tuple[int, ...]
     kinds: tuple[StateKind, ...]
 
-    def __post_init__(self) -> None:
-        dim_list = [k.dim for k in self.kinds]
-        offsets = list(itertools.accumulate(dim_list, initial=0))
-        object.__setattr__(self, "dims", np.array(dim_list, dtype=int))
-        object.__setattr__(self, "offsets", np.array(offsets[:-1], dtype=int))
-        object.__setattr__(self, "index", {k: i for i, k in enumerate(self.keys)})
-        object.__setattr__(self, "is_pose", np.array([k is StateKind.POSE for k in self.kinds]))
-        object.__setattr__(self, "_size", offsets[-1])
-        object.__setattr__(self, "_bounds", offsets)  # plain ints: no numpy scalars per lookup
+    # Derived data is built on first use: a layout is made for every solve, fold and
+    # covariance, and most of them use only a part of it.
+
+    @functools.cached_property
+    def _bounds(self) -> list[int]:
+        """Column offsets of the states and the total size, as plain ints."""
+        return list(itertools.accumulate((k.dim for k in self.kinds), initial=0))
+
+    @functools.cached_property
+    def index(self) -> Mapping[int, int]:
+        """Row of each key."""
+        return {k: i for i, k in enumerate(self.keys)}
+
+    @functools.cached_property
+    def dims(self) -> np.ndarray:
+        """Tangent dimension of each state."""
+        return np.array([k.dim for k in self.kinds], dtype=int)
+
+    @functools.cached_property
+    def offsets(self) -> np.ndarray:
+        """First column of each state."""
+        return np.array(self._bounds[:-1], dtype=int)
+
+    @functools.cached_property
+    def is_pose(self) -> np.ndarray:
+        """Whether each state is a pose."""
+        return np.array([k is StateKind.POSE for k in self.kinds])
+
+    @functools.cached_property
+    def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        """The keys in ascending order and their rows (for :meth:`nodes`)."""
         key_array = np.array(self.keys, dtype=np.int64)
         order = key_array.argsort(kind="stable")
-        object.__setattr__(self, "_sorted", (key_array[order], order))
-
-    dims: np.ndarray = None  # type: ignore[assignment]
-    offsets: np.ndarray = None  # type: ignore[assignment]
-    index: Mapping[int, int] = None  # type: ignore[assignment]
-    is_pose: np.ndarray = None  # type: ignore[assignment]
-    _size: int = 0
-    _bounds: list[int] = None  # type: ignore[assignment]
-    _sorted: tuple[np.ndarray, np.ndarray] = None  # type: ignore[assignment]
+        return key_array[order], order
 
     @property
     def size(self) -> int:
         """Total tangent dimension."""
-        return self._size
+        return self._bounds[-1]
 
     def nodes(self, keys: np.ndarray) -> np.ndarray:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
