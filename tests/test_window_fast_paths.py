@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gtsam
 import numpy as np
 import pytest
 import scipy.sparse
@@ -171,6 +172,65 @@ def test_group_subset_is_the_grouping_of_the_subset() -> None:
             assert np.array_equal(getattr(a, field_name), getattr(b, field_name))
         assert a.kernel is not None and b.kernel is not None
         assert a.kernel[0] == b.kernel[0] and np.array_equal(a.kernel[1], b.kernel[1])
+
+
+def _assert_same_groups(fresh: list, derived: list) -> None:
+    assert len(fresh) == len(derived)
+    for a, b in zip(fresh, derived, strict=True):
+        assert a.cls is b.cls and a.signature == b.signature and a.factors == b.factors
+        assert a.gaussian == b.gaussian
+        assert all(x is y for x, y in zip(a.robust, b.robust, strict=True))
+        assert a.params.keys() == b.params.keys()
+        for name in a.params:
+            assert np.array_equal(a.params[name], b.params[name])
+        for field_name in ("keys", "node", "sqrt_information"):
+            assert np.array_equal(getattr(a, field_name), getattr(b, field_name))
+        assert (a.kernel is None) == (b.kernel is None)
+        if a.kernel is not None:
+            assert a.kernel[0] == b.kernel[0] and np.array_equal(a.kernel[1], b.kernel[1])
+
+
+def test_extended_groups_are_the_grouping_of_kept_rows_and_new_factors() -> None:
+    """extend_groups gives bitwise what group_factors builds from the kept and new factors.
+
+    Covers a signature with kept rows and new factors (robust and Gaussian mixed), one with
+    kept rows only and one with new factors only.
+    """
+    from swf_gtsam.factors import (
+        BearingFactor,
+        BearingRangeFactor,
+        OdometryFactor,
+        PriorFactor,
+        RangeFactor,
+    )
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import extend_groups
+
+    rng = np.random.default_rng(5)
+    keys = tuple(range(14))
+    kinds = tuple(StateKind.POSE if k < 8 else StateKind.POINT for k in keys)
+    layout = StateLayout(keys, kinds)
+    huber = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(1.0), gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    )
+    old: list = [PriorFactor(0, [0.0, 0.0, 0.1], [0.1, 0.1, 0.01])]
+    for k in range(6):
+        old.append(OdometryFactor(k, k + 1, rng.normal(size=3), [0.1, 0.1, 0.02]))
+        old.append(BearingRangeFactor(k, 8 + k % 5, [0.2, 3.0], huber if k % 2 else [0.05, 0.2]))
+        old.append(RangeFactor(k + 1, 8 + k % 3, [2.5], [0.1]))
+    groups = group_factors(old, layout)
+    new: list = [OdometryFactor(6, 7, rng.normal(size=3), [0.1, 0.1, 0.02])]
+    new += [BearingRangeFactor(7, 8 + k, [0.1 * k, 2.0], huber) for k in range(3)]
+    new += [BearingFactor(7, 13, [0.3], [0.02])]
+    sub_keys = tuple(k for k in keys if k != 0)
+    sub_layout = StateLayout(sub_keys, tuple(kinds[k] for k in sub_keys))
+    kept = [(g, np.array([0 not in f.keys for f in g.factors])) for g in groups]
+    survivors = [f for g, rows in kept for f, r in zip(g.factors, rows, strict=True) if r]
+    derived = extend_groups(kept, new, sub_layout)
+    _assert_same_groups(group_factors(survivors + new, sub_layout), derived)
+    assert {g.cls for g in derived} == {
+        OdometryFactor, BearingRangeFactor, BearingFactor, RangeFactor
+    }
 
 
 @pytest.mark.parametrize("policy", ["std", "pl", "oc"])

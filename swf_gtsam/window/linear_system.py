@@ -181,7 +181,8 @@ class FactorGroup:
     pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
 
     def __post_init__(self) -> None:
-        self.gaussian = all(r is None for r in self.robust)
+        # list.count compares by identity first: no robust model's __eq__ is called for None
+        self.gaussian = self.robust.count(None) == len(self.robust)
         self.pose_columns = _pose_columns(self.kinds)
 
     @property
@@ -196,7 +197,7 @@ class FactorGroup:
 
         The same group (same stacked values) that :func:`group_factors` builds from them.
         """
-        return _rows_of([(self, np.flatnonzero(rows))], layout)
+        return _rows_of(self, [(self, np.flatnonzero(rows))], layout)
 
     def columns(self, layout: StateLayout) -> list[np.ndarray]:
         """Per key slot, the ``(N, dim)`` column indices in the layout."""
@@ -247,6 +248,12 @@ class _Stack(NamedTuple):
     keys: np.ndarray
     robust: list[Any]
     kernel: tuple[int, np.ndarray] | None
+    factors: Sequence[PlanarFactor]
+
+    @property
+    def gaussian(self) -> bool:
+        """No robust model among the factors."""
+        return self.robust.count(None) == len(self.robust)
 
 
 def _stack_group(
@@ -268,7 +275,7 @@ def _finish_stack(
 ) -> _Stack:
     cls, _, kinds = sig
     robust = [f.noise.robust for f in members]
-    return _Stack(params, sqrt_info, keys, robust, cls.kernel_inputs(params, kinds))
+    return _Stack(params, sqrt_info, keys, robust, cls.kernel_inputs(params, kinds), members)
 
 
 class GroupCache:
@@ -341,33 +348,44 @@ def group_factors(
     :meth:`FactorGroup.subset` of the whole. With a :class:`GroupCache`, the stacked
     parameters of factors seen in the previous call are reused (same values, less work).
     """
-    by_sig: dict[tuple[type, int, tuple[StateKind, ...]], list[PlanarFactor]] = {}
-    for f in factors:
-        by_sig.setdefault(f.group_key, []).append(f)
+    by_sig = _by_signature(factors)
     groups = []
     for sig in sorted(by_sig, key=_signature_order):
         members = by_sig[sig]
-        cls, _, kinds = sig
         stack = (
             _finish_stack(sig, members, *_stack_group(members))
             if cache is None
             else cache.stacked(sig, members)
         )
-        groups.append(
-            FactorGroup(
-                cls=cls,
-                factors=members,
-                kinds=kinds,
-                params=stack.params,
-                keys=stack.keys,
-                node=layout.nodes(stack.keys),
-                sqrt_information=stack.sqrt_information,
-                robust=stack.robust,
-                kernel=stack.kernel,
-                sig=sig,
-            )
-        )
+        groups.append(_group_of(sig, members, stack, layout))
     return groups
+
+
+def _by_signature(factors: Sequence[PlanarFactor]) -> dict[tuple[Any, ...], list[PlanarFactor]]:
+    """The factors by stacking key (``PlanarFactor.group_key``), in order within each."""
+    by_sig: dict[tuple[Any, ...], list[PlanarFactor]] = {}
+    for f in factors:
+        by_sig.setdefault(f.group_key, []).append(f)
+    return by_sig
+
+
+def _group_of(
+    sig: tuple[Any, ...], members: list[PlanarFactor], stack: _Stack, layout: StateLayout
+) -> FactorGroup:
+    """The group of ``members`` (signature ``sig``) from their stacked data, for ``layout``."""
+    cls, _, kinds = sig
+    return FactorGroup(
+        cls=cls,
+        factors=members,
+        kinds=kinds,
+        params=stack.params,
+        keys=stack.keys,
+        node=layout.nodes(stack.keys),
+        sqrt_information=stack.sqrt_information,
+        robust=stack.robust,
+        kernel=stack.kernel,
+        sig=sig,
+    )
 
 
 def extend_groups(
@@ -379,53 +397,64 @@ def extend_groups(
 
     ``kept`` pairs groups (one per signature, as :func:`group_factors` made them) with boolean
     row masks. Bitwise the groups that :func:`group_factors` builds from those factors in that
-    order, without stacking the kept factors again.
+    order, without stacking the kept factors again (the new ones are stacked and appended).
     """
-    parts: dict[tuple[Any, ...], list[tuple[FactorGroup, np.ndarray | None]]] = {}
+    parts: dict[tuple[Any, ...], list[tuple[FactorGroup | _Stack, np.ndarray | None]]] = {}
     for group, rows in kept:
         if rows.any():
-            parts.setdefault(group.signature, []).append((group, rows))
-    for group in group_factors(new, layout):
-        parts.setdefault(group.signature, []).append((group, None))
+            parts.setdefault(group.signature, []).append((group, np.flatnonzero(rows)))
+    fresh = _by_signature(new)
+    for sig, members in fresh.items():
+        stack = _finish_stack(sig, members, *_stack_group(members))
+        parts.setdefault(sig, []).append((stack, None))
     out = []
     for sig in sorted(parts, key=_signature_order):
         items = parts[sig]
-        if len(items) == 1:
-            only, only_rows = items[0]
-            out.append(only if only_rows is None else only.subset(only_rows, layout))
-            continue
-        picks = [
-            (g, np.arange(len(g.factors)) if rows is None else np.flatnonzero(rows))
-            for g, rows in items
-        ]
-        out.append(_rows_of(picks, layout))
+        first = items[0][0]
+        if isinstance(first, FactorGroup):
+            out.append(_rows_of(first, items, layout))
+        else:  # new factors only
+            out.append(_group_of(sig, fresh[sig], first, layout))
     return out
 
 
-def _rows_of(picks: Sequence[tuple[FactorGroup, np.ndarray]], layout: StateLayout) -> FactorGroup:
-    """The rows ``i`` of each ``(group, i)`` (same signature), in order, as one group."""
-    first = picks[0][0]
-    keys = np.concatenate([g.keys[i] for g, i in picks])
+def _rows_of(
+    first: FactorGroup,
+    picks: Sequence[tuple[FactorGroup | _Stack, np.ndarray | None]],
+    layout: StateLayout,
+) -> FactorGroup:
+    """The rows ``i`` of each ``(source, i)`` (same signature as ``first``) in order, as one group.
+
+    A source is a group, or the :class:`_Stack` of new factors with ``i = None`` (all its rows).
+    """
+
+    def take(a: np.ndarray, i: np.ndarray | None) -> np.ndarray:
+        return a if i is None else a[i]
+
+    def rows(items: Sequence[Any], i: np.ndarray | None) -> list[Any]:
+        return list(items) if i is None else [items[j] for j in i.tolist()]
+
+    keys = np.concatenate([take(g.keys, i) for g, i in picks])
     kernel = None
     if all(g.kernel is not None for g, _ in picks):
-        packed = np.concatenate([g.kernel[1][i] for g, i in picks])  # type: ignore[index]
+        packed = np.concatenate([take(g.kernel[1], i) for g, i in picks])  # type: ignore[index]
         kernel = (first.kernel[0], packed)  # type: ignore[index]
-    rows = [(g, i.tolist()) for g, i in picks]
-    factors = [g.factors[j] for g, r in rows for j in r]
+    factors = [f for g, i in picks for f in rows(g.factors, i)]
     if all(g.gaussian for g, _ in picks):
         robust: list[Any] = [None] * len(factors)
     else:
-        robust = [g.robust[j] for g, r in rows for j in r]
+        robust = [r for g, i in picks for r in rows(g.robust, i)]
     return FactorGroup(
         cls=first.cls,
         factors=factors,
         kinds=first.kinds,
         params={
-            name: np.concatenate([g.params[name][i] for g, i in picks]) for name in first.params
+            name: np.concatenate([take(g.params[name], i) for g, i in picks])
+            for name in first.params
         },
         keys=keys,
         node=layout.nodes(keys),
-        sqrt_information=np.concatenate([g.sqrt_information[i] for g, i in picks]),
+        sqrt_information=np.concatenate([take(g.sqrt_information, i) for g, i in picks]),
         robust=robust,
         kernel=kernel,
         sig=first.sig,
