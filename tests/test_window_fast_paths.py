@@ -449,3 +449,28 @@ def test_layout_nodes_match_the_index(seed: int) -> None:
     assert empty.nodes(np.zeros((0, 2), dtype=np.int64)).shape == (0, 2)
     with pytest.raises(KeyError, match="7"):
         empty.nodes(np.array([7], dtype=np.int64))
+
+
+def test_compiled_column_blocks_match_the_slot_columns() -> None:
+    """column_block and scatter (compiled loops) equal their numpy definitions."""
+    from swf_gtsam.factors import BearingRangeFactor, OdometryFactor, PriorFactor
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(6)
+    keys = tuple(int(k) for k in rng.permutation(40)[:15])
+    kinds = tuple(StateKind.POSE if i < 9 else StateKind.POINT for i in range(15))
+    layout = StateLayout(keys, kinds)
+    poses, points = keys[:9], keys[9:]
+    factors: list = [PriorFactor(poses[3], [0.0, 0.0, 0.1], [0.1, 0.1, 0.01])]
+    factors += [OdometryFactor(a, b, rng.normal(size=3), [0.1, 0.1, 0.02])
+                for a, b in zip(poses[:-1], poses[1:], strict=True)]
+    factors += [BearingRangeFactor(poses[int(rng.integers(9))], points[int(rng.integers(6))],
+                                   [0.2, 3.0], [0.05, 0.2]) for _ in range(30)]
+    for group in group_factors(factors, layout):
+        cols = np.concatenate(group.columns(layout), axis=1)
+        assert np.array_equal(group.column_block(layout), cols)
+        g_idx, h_idx = group.scatter(layout)
+        n = layout.size
+        assert np.array_equal(g_idx, cols.ravel())
+        assert np.array_equal(h_idx, (cols[:, :, None] * n + cols[:, None, :]).ravel())
+        assert g_idx.dtype == h_idx.dtype == np.int64

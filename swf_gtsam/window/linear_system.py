@@ -207,10 +207,13 @@ class FactorGroup:
         ]
 
     def column_block(self, layout: StateLayout) -> np.ndarray:
-        """``(N, D)``: the layout columns of each factor's slots side by side (cached)."""
+        """``(N, D)``: the layout columns of each factor's slots side by side (cached).
+
+        :meth:`columns` concatenated, by one compiled loop.
+        """
         cached = self._columns.get(layout.size)
         if cached is None:
-            cached = np.ascontiguousarray(np.concatenate(self.columns(layout), axis=1))
+            cached = _slot_columns(self.node, layout.offsets, _slot_dims(self.kinds))
             self._columns[layout.size] = cached
         return cached
 
@@ -225,9 +228,49 @@ class FactorGroup:
         cached = self._scatter.get(n)
         if cached is None:
             cols = self.column_block(layout)  # (N, D)
-            cached = (cols.ravel(), (cols[:, :, None] * n + cols[:, None, :]).ravel())
+            cached = (cols.ravel(), _block_positions(cols, n))
             self._scatter[n] = cached
         return cached
+
+
+@functools.cache
+def _slot_dims(kinds: tuple[StateKind, ...]) -> np.ndarray:
+    out = np.array([kind.dim for kind in kinds], dtype=np.int64)
+    out.setflags(write=False)
+    return out
+
+
+@compiled
+def _slot_columns(node: np.ndarray, offsets: np.ndarray, slot_dims: np.ndarray) -> np.ndarray:
+    """``(N, D)``: per factor (row of ``node``), the columns of its slots side by side."""
+    n, k = node.shape
+    out = np.empty((n, slot_dims.sum()), dtype=np.int64)
+    for i in range(n):
+        c = 0
+        for j in range(k):
+            start = offsets[node[i, j]]
+            for t in range(slot_dims[j]):
+                out[i, c] = start + t
+                c += 1
+    return out
+
+
+@compiled
+def _block_positions(cols: np.ndarray, n: int) -> np.ndarray:
+    """Flat positions in ``H.ravel()`` of the factors' ``D x D`` blocks, factor-major.
+
+    ``cols[i, a] * n + cols[i, b]`` for every factor ``i`` and slot columns ``a, b``.
+    """
+    m, d = cols.shape
+    out = np.empty(m * d * d, dtype=np.int64)
+    p = 0
+    for i in range(m):
+        for a in range(d):
+            row = cols[i, a] * n
+            for b in range(d):
+                out[p] = row + cols[i, b]
+                p += 1
+    return out
 
 
 @functools.cache
