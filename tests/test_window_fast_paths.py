@@ -138,6 +138,41 @@ def test_accumulate_subsets_is_bitwise_accumulate_of_each_subset() -> None:
     assert not out[2][0].any() and out[2][2] == 0.0
 
 
+def test_row_subsets_are_bitwise_the_subsets_of_the_subset_groups() -> None:
+    """The fold linearizes the dropped rows of the window's groups without regrouping them."""
+    from swf_gtsam.factors import BearingFactor, BearingRangeFactor, OdometryFactor, PriorFactor
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
+
+    rng = np.random.default_rng(7)
+    keys = tuple(range(14))
+    kinds = tuple(StateKind.POSE if k < 8 else StateKind.POINT for k in keys)
+    window = StateLayout(keys, kinds)
+    huber = gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(0.5), gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    )
+    factors: list = [PriorFactor(0, [0.0, 0.0, 0.1], [1e-3] * 3)]
+    factors += [OdometryFactor(k, k + 1, rng.normal(size=3), [0.1, 0.1, 0.02]) for k in range(7)]
+    factors += [BearingFactor(k, 8 + k % 6, [0.3 * k], [0.05]) for k in range(8)]
+    factors += [BearingRangeFactor(k, 8 + k % 3, [0.2, 3.0], huber) for k in range(0, 8, 2)]
+    groups = group_factors(factors, window)
+    picks = [(g, np.array([0 in f.keys or 8 in f.keys for f in g.factors])) for g in groups]
+    dropped = [f for g, m in picks for f, r in zip(g.factors, m, strict=True) if r]
+    fold_keys = tuple(dict.fromkeys(k for f in dropped for k in f.keys))
+    fold = StateLayout(fold_keys[::-1], tuple(kinds[k] for k in fold_keys[::-1]))
+    x_hat = rng.normal(size=(len(fold.keys), 3))
+    x_star = x_hat + 0.05 * rng.normal(size=x_hat.shape)
+    n = len(picks)
+    masks = [[True] * n, [g.cls is not PriorFactor for g, _ in picks]]
+    out = accumulate_row_subsets(picks, fold, x_hat, x_star, masks, local=False)
+    subsets = [g.subset(m, fold) for g, m in picks]
+    ref = accumulate_subsets(subsets, fold, x_hat, x_star, masks, local=False)
+    assert {g.gaussian for g, _ in picks} == {True, False}  # both paths are taken
+    for (H, g, e), (H_ref, g_ref, e_ref) in zip(out, ref, strict=True):
+        assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref) and e == e_ref
+    assert not np.array_equal(out[0][0], out[1][0])
+
+
 def test_group_subset_is_the_grouping_of_the_subset() -> None:
     """FactorGroup.subset gives bitwise the group that group_factors builds from the rows."""
     from swf_gtsam.factors import BearingRangeFactor, OdometryFactor, PriorFactor

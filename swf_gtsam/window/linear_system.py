@@ -41,6 +41,7 @@ __all__ = [
     "accumulate_sparse",
     "accumulate_gradient",
     "accumulate_subsets",
+    "accumulate_row_subsets",
     "accumulate_rows",
     "SparsePattern",
 ]
@@ -683,11 +684,69 @@ def accumulate_subsets(
     :func:`accumulate` gives for that subset's groups (same values, same summation order).
     """
     blocks = [_group_blocks(group, layout, x_hat, x_star, local) for group in groups]
-    n = layout.size
+    return _subset_systems(blocks, subsets, layout.size)
+
+
+def accumulate_row_subsets(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    subsets: Sequence[Sequence[bool]],
+    *,
+    local: bool,
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """:func:`accumulate_subsets` of ``[group.subset(mask, layout) for group, mask in picks]``.
+
+    The groups belong to another layout (the window's); their rows ``mask`` are linearized on
+    ``layout`` without building the subset groups (bitwise the same blocks, summed in the same
+    order). A group that is not compiled and Gaussian, or whose rows have a degenerate
+    geometry, is taken through its subset group (which names the error).
+    """
+    blocks = []
+    for group, mask in picks:
+        block = _row_blocks(group, np.flatnonzero(mask), layout, x_hat, x_star, local)
+        if block is None:
+            block = _group_blocks(group.subset(mask, layout), layout, x_hat, x_star, local)
+        blocks.append(block)
+    return _subset_systems(blocks, subsets, layout.size)
+
+
+def _subset_systems(
+    blocks: Sequence[_Blocks], subsets: Sequence[Sequence[bool]], n: int
+) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Dense ``(H, g, error)`` of each subset of the groups' blocks."""
     return [
         _dense(*_summed([b for b, keep in zip(blocks, mask, strict=True) if keep], n), n)
         for mask in subsets
     ]
+
+
+def _row_blocks(
+    group: FactorGroup,
+    rows: np.ndarray,
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    local: bool,
+) -> _Blocks | None:
+    """:func:`_group_blocks` of ``group.subset(rows, layout)`` for a compiled Gaussian group.
+
+    None for other groups and for a degenerate geometry.
+    """
+    if group.kernel is None or not group.gaussian:
+        return None
+    code, packed = group.kernel
+    node = layout.nodes(group.keys[rows])
+    _, g_val, h_val, errors, bad = kernels.group_blocks(
+        code, packed[rows], node, group.sqrt_information[rows], x_hat, x_star,
+        group.pose_columns, local, True,
+    )
+    if bad >= 0:
+        return None
+    cols = _slot_columns(node, layout.offsets, _slot_dims(group.kinds))
+    h_idx = _block_positions(cols, layout.size)
+    return _Blocks(cols.ravel(), g_val.ravel(), h_idx, h_val.ravel(), float(errors.sum()))
 
 
 def accumulate(

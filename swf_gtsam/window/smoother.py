@@ -56,6 +56,7 @@ from swf_gtsam.window.linear_system import (
     GroupCache,
     StateLayout,
     accumulate,
+    accumulate_row_subsets,
     accumulate_rows,
     accumulate_subsets,
     extend_groups,
@@ -860,16 +861,17 @@ class SlidingWindowSmoother:
         layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
         x_hat = layout.stack(st.estimate)
         x_star = layout.stack(points)
-        groups = (
-            [g.subset(rows, layout) for g, rows in from_groups if rows.any()]
-            if from_groups
-            else group_factors(list(dropped), layout)
-        )
+        picks = [(g, rows) for g, rows in from_groups if rows.any()]
+        groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
         masks = [
             [excluded is None or not issubclass(g.cls, excluded) for g in groups]
             for excluded, _ in outputs
         ]
-        systems = accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+        systems = (
+            accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
+            if picks
+            else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+        )
         n_m = int(sum(layout.dims[: len(x_m_here)]))
         prior_estimates = {}
         for k in x_r:
