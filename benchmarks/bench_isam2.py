@@ -47,6 +47,14 @@ With ``--repeats R`` (default 3) every estimator runs ``R`` times, in an order r
 per step the smallest wall and CPU time of the rounds counts (as ``timeit`` takes the minimum):
 on a shared 2-core machine a single round picks up other processes' load, and which estimator
 it hits is luck. The rounds must give identical estimates, else the entry is an error.
+
+**Lockstep.** Runs in separate processes follow each other by seconds to minutes, and the
+shared machine's speed drifts by 10-25% over that time, so a ratio of two of them carries that
+drift. Our three policies are therefore also timed side by side in one process
+(:func:`~swf_gtsam.experiments.runner.run_estimators`: per step, one ``update`` of each, each
+timed), ``R`` times; per step the smallest time counts. Every step of every policy sees the
+same machine, so their ratios (``lockstep`` in ``bench.json``, the ``lockstep:`` rows of
+``bench.md``) do not depend on when each ran. Both measurements are reported.
 """
 
 from __future__ import annotations
@@ -68,7 +76,13 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from swf_gtsam.experiments.runner import WindowConfig, landmark_key, pose_key, run_smoother
+from swf_gtsam.experiments.runner import (
+    WindowConfig,
+    landmark_key,
+    pose_key,
+    run_estimators,
+    run_smoother,
+)
 from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
 from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
@@ -397,6 +411,62 @@ def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
         return {"error": traceback.format_exc()}
 
 
+#: The policies timed side by side in one process.
+LOCKSTEP = ("std", "pl", "oc")
+
+
+def lockstep_child(data: str, steps: int | None, repeats: int) -> dict[str, Any]:
+    """Our policies in lockstep in one process: per step the smallest ``update`` time.
+
+    After a warm-up on a prefix, ``repeats`` lockstep runs of :data:`LOCKSTEP` over the whole
+    stream; the runs must give identical estimates.
+    """
+    try:
+        stream = load_stream(data, steps)
+        config = WindowConfig()
+        run_estimators(_truncate(stream, min(WARMUP_STEPS, len(stream))), LOCKSTEP, config)
+        times: dict[str, list[np.ndarray]] = {p: [] for p in LOCKSTEP}
+        first: dict[str, np.ndarray] = {}
+        for _ in range(repeats):
+            records = run_estimators(stream, LOCKSTEP, config)
+            for p, rec in records.items():
+                times[p].append(rec.step_times)
+                if p not in first:
+                    first[p] = rec.pose_estimates
+                elif not np.array_equal(first[p], rec.pose_estimates, equal_nan=True):
+                    return {"error": f"{p}: estimates differ between lockstep rounds"}
+        return {"step_times": {p: np.min(np.stack(v), axis=0) for p, v in times.items()},
+                "error": None}
+    except Exception:  # noqa: BLE001 - reported in bench.md, the rest of the benchmark stands
+        return {"error": traceback.format_exc()}
+
+
+def lockstep_scores(step_times: Mapping[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Per policy: the median ``update`` time, and over the first and last 10% of steps."""
+    out = {}
+    for p, t in step_times.items():
+        tenth = max(1, len(t) // 10)
+        out[p] = {
+            "step_median_s": float(np.median(t)),
+            "first10_median_s": float(np.median(t[:tenth])),
+            "last10_median_s": float(np.median(t[-tenth:])),
+        }
+    return out
+
+
+def lockstep_ratios(scores: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
+    """The targets on our policies, from the lockstep medians."""
+    med = {p: s["step_median_s"] for p, s in scores.items()}
+    out = [
+        ("lockstep: oc / std", _ratio(med["oc"], med["std"]), "<= 1.10"),
+        ("lockstep: pl / std", _ratio(med["pl"], med["std"]), "(reported)"),
+    ]
+    for p, s in scores.items():
+        out.append((f"lockstep: {p} last10 / first10",
+                    _ratio(s["last10_median_s"], s["first10_median_s"]), "<= 1.2"))
+    return out
+
+
 def combine_rounds(rounds: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """One estimator's rounds as one run: per step the smallest wall and CPU time.
 
@@ -517,6 +587,16 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
     lines += ["", "| ratio (per-step medians) | value | target |", "|---|---|---|"]
     for label, value, target in result["ratios"]:
         lines.append(f"| {label} | {value:.2f} | {target} |")
+    if result.get("lockstep"):
+        lines += [
+            "",
+            "Lockstep (our policies side by side in one process, one `update` of each per step; "
+            f"per step the smallest of {result.get('repeats', 1)} runs), median per step, ms: "
+            + ", ".join(
+                f"{p} {1e3 * s['step_median_s']:.3f}" for p, s in result["lockstep"].items()
+            )
+            + ".",
+        ]
     if result.get("notes"):
         lines += ["", "GTSAM linear solver:", ""]
         lines += [f"- `{name}`: {note}" for name, note in result["notes"].items()]
@@ -609,6 +689,16 @@ def main(argv: list[str] | None = None) -> int:
                 print(runs[name][-1]["error"], file=sys.stderr)
     outputs = {n: combine_rounds(runs[n]) for n in order}
     errors = {n: o["error"] for n, o in outputs.items() if o["error"]}
+    lockstep: dict[str, Any] = {}
+    if all(p in names for p in LOCKSTEP):
+        print(f"[bench] lockstep {'/'.join(LOCKSTEP)} x {args.repeats} ...", file=sys.stderr,
+              flush=True)
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+            side = pool.submit(lockstep_child, args.data, args.steps, args.repeats).result()
+        if side["error"]:
+            errors["lockstep"] = side["error"]
+        else:
+            lockstep = lockstep_scores(side["step_times"])
     if stream.has_ground_truth:
         reference, ref_name = stream.true_poses(), "truth"
     elif "batch" not in errors:
@@ -630,7 +720,10 @@ def main(argv: list[str] | None = None) -> int:
         "notes": {n: o["note"] for n, o in outputs.items() if o.get("note")},
         "errors": errors,
     }
-    result["ratios"] = ratios(result["estimators"])
+    result["lockstep"] = lockstep
+    result["ratios"] = ratios(result["estimators"]) + (
+        lockstep_ratios(lockstep) if lockstep else []
+    )
     (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     (args.out / "bench.md").write_text(markdown(result, errors))
     from swf_gtsam.plotting import save_step_times

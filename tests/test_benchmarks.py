@@ -51,3 +51,15 @@ def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyp
     assert set(result["estimators"]) == {"oc", "batch"}
     assert result["estimators"]["oc"]["step_median_s"] > 0
     assert (tmp_path / "bench.md").exists() and (tmp_path / "step_time.png").exists()
+
+
+def test_bench_lockstep_times_our_policies_side_by_side(bench) -> None:  # type: ignore[no-untyped-def]
+    out = bench.lockstep_child("sim", 30, 2)
+    assert out["error"] is None
+    assert set(out["step_times"]) == {"std", "pl", "oc"}
+    assert all(t.shape == (30,) and np.all(t > 0) for t in out["step_times"].values())
+    scores = bench.lockstep_scores(out["step_times"])
+    rows = dict((label, value) for label, value, _ in bench.lockstep_ratios(scores))
+    ratio = scores["oc"]["step_median_s"] / scores["std"]["step_median_s"]
+    assert rows["lockstep: oc / std"] == ratio
+    assert set(rows) >= {f"lockstep: {p} last10 / first10" for p in ("std", "pl", "oc")}

@@ -138,19 +138,29 @@ def test_accumulate_subsets_is_bitwise_accumulate_of_each_subset() -> None:
     assert not out[2][0].any() and out[2][2] == 0.0
 
 
+def _eight_poses_six_points() -> StateLayout:
+    """Keys 0-7 poses, 8-13 points."""
+    from swf_gtsam.factors.base import StateKind
+
+    keys = tuple(range(14))
+    return StateLayout(keys, tuple(StateKind.POSE if k < 8 else StateKind.POINT for k in keys))
+
+
+def _huber(k: float) -> gtsam.noiseModel.Robust:
+    """A robust 2-d model: Huber with threshold ``k`` over sigma 0.1."""
+    return gtsam.noiseModel.Robust.Create(
+        gtsam.noiseModel.mEstimator.Huber.Create(k), gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
+    )
+
+
 def test_row_subsets_are_bitwise_the_subsets_of_the_subset_groups() -> None:
     """The fold linearizes the dropped rows of the window's groups without regrouping them."""
     from swf_gtsam.factors import BearingFactor, BearingRangeFactor, OdometryFactor, PriorFactor
-    from swf_gtsam.factors.base import StateKind
     from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
 
     rng = np.random.default_rng(7)
-    keys = tuple(range(14))
-    kinds = tuple(StateKind.POSE if k < 8 else StateKind.POINT for k in keys)
-    window = StateLayout(keys, kinds)
-    huber = gtsam.noiseModel.Robust.Create(
-        gtsam.noiseModel.mEstimator.Huber.Create(0.5), gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
-    )
+    window, huber = _eight_poses_six_points(), _huber(0.5)
+    kinds = window.kinds
     factors: list = [PriorFactor(0, [0.0, 0.0, 0.1], [1e-3] * 3)]
     factors += [OdometryFactor(k, k + 1, rng.normal(size=3), [0.1, 0.1, 0.02]) for k in range(7)]
     factors += [BearingFactor(k, 8 + k % 6, [0.3 * k], [0.05]) for k in range(8)]
@@ -238,16 +248,11 @@ def test_extended_groups_are_the_grouping_of_kept_rows_and_new_factors() -> None
         PriorFactor,
         RangeFactor,
     )
-    from swf_gtsam.factors.base import StateKind
     from swf_gtsam.window.linear_system import extend_groups
 
     rng = np.random.default_rng(5)
-    keys = tuple(range(14))
-    kinds = tuple(StateKind.POSE if k < 8 else StateKind.POINT for k in keys)
-    layout = StateLayout(keys, kinds)
-    huber = gtsam.noiseModel.Robust.Create(
-        gtsam.noiseModel.mEstimator.Huber.Create(1.0), gtsam.noiseModel.Isotropic.Sigma(2, 0.1)
-    )
+    layout, huber = _eight_poses_six_points(), _huber(1.0)
+    keys, kinds = layout.keys, layout.kinds
     old: list = [PriorFactor(0, [0.0, 0.0, 0.1], [0.1, 0.1, 0.01])]
     for k in range(6):
         old.append(OdometryFactor(k, k + 1, rng.normal(size=3), [0.1, 0.1, 0.02]))
