@@ -48,18 +48,22 @@ per step the smallest wall and CPU time of the rounds counts (as ``timeit`` take
 on a shared 2-core machine a single round picks up other processes' load, and which estimator
 it hits is luck. The rounds must give identical estimates, else the entry is an error.
 
-**Lockstep.** Runs in separate processes follow each other by seconds to minutes, and the
-shared machine's speed drifts by 10-25% over that time, so a ratio of two of them carries that
-drift. Our three policies are therefore also timed side by side in one process
+**Lockstep and replays.** Runs in separate processes follow each other by seconds to
+minutes, and the shared machine's speed drifts by 10-25% over that time, so a ratio of two of
+them carries that drift. Our three policies are therefore also timed side by side in one process
 (:func:`~swf_gtsam.experiments.runner.run_estimators`: per step, one ``update`` of each, each
 timed), ``R`` times; per step the smallest time counts. Every step of every policy sees the
 same machine, so their ratios (``lockstep`` in ``bench.json``, the ``lockstep:`` rows of
-``bench.md``) do not depend on when each ran. Both measurements are reported.
+``bench.md``) do not depend on when each ran. Both measurements are reported. The growth of
+the step cost (last / first 10% of the steps) is measured apart in time within any run; the
+``replay:`` rows time both segments alternately from copies of the smoother
+(:func:`replay_child`), so that the drift falls on both alike.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import multiprocessing as mp
 import os
@@ -441,6 +445,92 @@ def lockstep_child(data: str, steps: int | None, repeats: int) -> dict[str, Any]
         return {"error": traceback.format_exc()}
 
 
+def _end_state(smoother: Any) -> list[np.ndarray]:
+    """What a replay must reproduce: the estimates and the marginal prior's information."""
+    prior = smoother.marginal_prior()
+    estimate = smoother.calculateEstimate()
+    keys = sorted(estimate.keys())
+    arrays = [np.asarray(smoother.calculateEstimateVector(k)) for k in keys]
+    return [np.array(keys, dtype=np.uint64), *arrays] + (
+        [] if prior is None else [prior.information, prior.gradient]
+    )
+
+
+def _record_segments(
+    stream: Stream, policy: str, config: WindowConfig, segments: Mapping[str, range]
+) -> tuple[list[tuple[Any, Any]], dict[str, Any], dict[str, list[np.ndarray]]]:
+    """One run of ``policy``: every ``update``'s inputs, a copy of the smoother at the start
+    of each segment and its :func:`_end_state` after the segment's last step."""
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    inputs: list[tuple[Any, Any]] = []
+    starts: dict[str, Any] = {}
+    ends: dict[str, list[np.ndarray]] = {}
+    plain = SlidingWindowSmoother.update
+
+    def recording(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
+        k = len(inputs)
+        starts.update({name: copy.deepcopy(self) for name, seg in segments.items()
+                       if k == seg.start})
+        inputs.append((args, kwargs))
+        result = plain(self, *args, **kwargs)
+        ends.update({name: _end_state(self) for name, seg in segments.items()
+                     if k == seg.stop - 1})
+        return result
+
+    SlidingWindowSmoother.update = recording  # type: ignore[method-assign]
+    try:
+        run_smoother(stream, policy, config)
+    finally:
+        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
+    return inputs, starts, ends
+
+
+def replay_child(data: str, steps: int | None, rounds: int) -> dict[str, Any]:
+    """Our policies' cost of the first and the last 10% of steps, timed interleaved.
+
+    A first-10% median and a last-10% median of one run are measured seconds apart, and the
+    machine's drift over those seconds is in their ratio. So each policy runs once while its
+    ``update`` inputs are recorded and the smoother is copied at the start of both segments;
+    then both segments are replayed from those copies, alternately, ``rounds`` times (per step
+    the smallest time counts). A replay must end in the recorded state (bitwise), else the
+    entry is an error.
+    """
+    try:
+        stream = load_stream(data, steps)
+        config = WindowConfig()
+        n = len(stream)
+        tenth = max(1, n // 10)
+        segments = {"first": range(0, tenth), "last": range(n - tenth, n)}
+        out: dict[str, dict[str, float]] = {}
+        for policy in LOCKSTEP:
+            inputs, starts, ends = _record_segments(stream, policy, config, segments)
+            times: dict[str, list[np.ndarray]] = {name: [] for name in segments}
+            for r in range(rounds):
+                for name in (("first", "last") if r % 2 == 0 else ("last", "first")):
+                    smoother = copy.deepcopy(starts[name])
+                    t = np.zeros(len(segments[name]))
+                    for i, k in enumerate(segments[name]):
+                        args, kwargs = inputs[k]
+                        t0 = time.perf_counter()
+                        smoother.update(*args, **kwargs)
+                        t[i] = time.perf_counter() - t0
+                    reached = _end_state(smoother)
+                    if len(reached) != len(ends[name]) or not all(
+                        np.array_equal(a, b) for a, b in zip(reached, ends[name], strict=True)
+                    ):
+                        return {"error": f"{policy}: the {name} replay left the recorded path"}
+                    times[name].append(t)
+            best = {name: np.min(np.stack(v), axis=0) for name, v in times.items()}
+            out[policy] = {
+                "first10_median_s": float(np.median(best["first"])),
+                "last10_median_s": float(np.median(best["last"])),
+            }
+        return {"segments": out, "error": None}
+    except Exception:  # noqa: BLE001 - reported in bench.md, the rest of the benchmark stands
+        return {"error": traceback.format_exc()}
+
+
 def lockstep_scores(step_times: Mapping[str, np.ndarray]) -> dict[str, dict[str, float]]:
     """Per policy: the median ``update`` time, and over the first and last 10% of steps."""
     out = {}
@@ -452,6 +542,15 @@ def lockstep_scores(step_times: Mapping[str, np.ndarray]) -> dict[str, dict[str,
             "last10_median_s": float(np.median(t[-tenth:])),
         }
     return out
+
+
+def replay_ratios(segments: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
+    """Last / first 10% per-step medians of the interleaved replays (:func:`replay_child`)."""
+    return [
+        (f"replay: {p} last10 / first10", _ratio(s["last10_median_s"], s["first10_median_s"]),
+         "<= 1.2")
+        for p, s in segments.items()
+    ]
 
 
 def lockstep_ratios(scores: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
@@ -597,6 +696,18 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
             )
             + ".",
         ]
+    if result.get("replay"):
+        lines += [
+            "",
+            "Replays (the first and the last 10% of the steps timed alternately from copies of "
+            f"the smoother, {result.get('repeats', 1)} times each), median per step, ms, "
+            "first -> last: "
+            + ", ".join(
+                f"{p} {1e3 * s['first10_median_s']:.3f} -> {1e3 * s['last10_median_s']:.3f}"
+                for p, s in result["replay"].items()
+            )
+            + ".",
+        ]
     if result.get("notes"):
         lines += ["", "GTSAM linear solver:", ""]
         lines += [f"- `{name}`: {note}" for name, note in result["notes"].items()]
@@ -690,6 +801,7 @@ def main(argv: list[str] | None = None) -> int:
     outputs = {n: combine_rounds(runs[n]) for n in order}
     errors = {n: o["error"] for n, o in outputs.items() if o["error"]}
     lockstep: dict[str, Any] = {}
+    replays: dict[str, Any] = {}
     if all(p in names for p in LOCKSTEP):
         print(f"[bench] lockstep {'/'.join(LOCKSTEP)} x {args.repeats} ...", file=sys.stderr,
               flush=True)
@@ -699,6 +811,14 @@ def main(argv: list[str] | None = None) -> int:
             errors["lockstep"] = side["error"]
         else:
             lockstep = lockstep_scores(side["step_times"])
+        print(f"[bench] replays of the first and last 10% x {args.repeats} ...",
+              file=sys.stderr, flush=True)
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+            replay = pool.submit(replay_child, args.data, args.steps, args.repeats).result()
+        if replay["error"]:
+            errors["replay"] = replay["error"]
+        else:
+            replays = replay["segments"]
     if stream.has_ground_truth:
         reference, ref_name = stream.true_poses(), "truth"
     elif "batch" not in errors:
@@ -721,8 +841,11 @@ def main(argv: list[str] | None = None) -> int:
         "errors": errors,
     }
     result["lockstep"] = lockstep
-    result["ratios"] = ratios(result["estimators"]) + (
-        lockstep_ratios(lockstep) if lockstep else []
+    result["replay"] = replays
+    result["ratios"] = (
+        ratios(result["estimators"])
+        + (lockstep_ratios(lockstep) if lockstep else [])
+        + (replay_ratios(replays) if replays else [])
     )
     (args.out / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     (args.out / "bench.md").write_text(markdown(result, errors))

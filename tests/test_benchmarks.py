@@ -63,3 +63,32 @@ def test_bench_lockstep_times_our_policies_side_by_side(bench) -> None:  # type:
     ratio = scores["oc"]["step_median_s"] / scores["std"]["step_median_s"]
     assert rows["lockstep: oc / std"] == ratio
     assert set(rows) >= {f"lockstep: {p} last10 / first10" for p in ("std", "pl", "oc")}
+
+
+def test_bench_replays_reproduce_the_recorded_segments(bench) -> None:  # type: ignore[no-untyped-def]
+    """Both segments are replayed from copies of the smoother and end in the recorded state."""
+    out = bench.replay_child("sim", 40, 2)
+    assert out["error"] is None, out["error"]
+    assert set(out["segments"]) == {"std", "pl", "oc"}
+    for seg in out["segments"].values():
+        assert seg["first10_median_s"] > 0 and seg["last10_median_s"] > 0
+    rows = bench.replay_ratios(out["segments"])
+    assert [label for label, _, _ in rows] == [
+        f"replay: {p} last10 / first10" for p in ("std", "pl", "oc")
+    ]
+
+
+def test_bench_replay_detects_a_replay_that_leaves_the_path(bench, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    plain = SlidingWindowSmoother.__deepcopy__
+
+    def perturbed(self, memo):  # type: ignore[no-untyped-def]
+        other = plain(self, memo)
+        for key in list(other._state.estimate)[:1]:  # the first copy is of an empty smoother
+            other._state.estimate[key] = other._state.estimate[key] + 1e-3
+        return other
+
+    monkeypatch.setattr(SlidingWindowSmoother, "__deepcopy__", perturbed)
+    out = bench.replay_child("sim", 40, 1)
+    assert out["error"] is not None and "left the recorded path" in out["error"]
