@@ -514,3 +514,34 @@ def test_compiled_column_blocks_match_the_slot_columns() -> None:
         assert np.array_equal(g_idx, cols.ravel())
         assert np.array_equal(h_idx, (cols[:, :, None] * n + cols[:, None, :]).ravel())
         assert g_idx.dtype == h_idx.dtype == np.int64
+
+
+def test_prior_estimates_in_a_layout_with_all_or_some_of_its_states() -> None:
+    """estimates_in: rows and x_breve of the prior's states the layout holds, in prior order."""
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.marginal_prior import MarginalPrior
+
+    rng = np.random.default_rng(9)
+    keys = (40, 7, 12, 3, 25)
+    kinds = (StateKind.POSE, StateKind.POINT, StateKind.POSE, StateKind.POINT, StateKind.POINT)
+    breve = {k: rng.normal(size=kind.dim) for k, kind in zip(keys, kinds, strict=True)}
+    m = sum(kind.dim for kind in kinds)
+    prior = MarginalPrior(keys, kinds, np.eye(m), np.zeros(m), breve, breve)
+
+    def expected(layout: StateLayout) -> tuple:
+        held = [(layout.index[k], k, kind) for k, kind in zip(keys, kinds, strict=True)
+                if k in layout.index]
+        poses = [(i, k) for i, k, kind in held if kind is StateKind.POSE]
+        points = [(i, k) for i, k, kind in held if kind is StateKind.POINT]
+        return ([i for i, _ in poses], [breve[k].tolist() for _, k in poses],
+                [i for i, _ in points], [breve[k].tolist() for _, k in points])
+
+    everything = (99, 3, 40, 25, 12, 7)
+    partial = (12, 99, 25, 40)  # 7 and 3 are not in this one
+    for layout_keys in (everything, partial, everything):
+        layout = StateLayout(layout_keys, tuple(
+            StateKind.POSE if k in (40, 12, 99) else StateKind.POINT for k in layout_keys))
+        pose_rows, pose_x, point_rows, point_x = prior.estimates_in(layout)
+        assert pose_x.shape[1] == 3 and point_x.shape[1] == 2
+        got = (pose_rows.tolist(), pose_x.tolist(), point_rows.tolist(), point_x.tolist())
+        assert got == expected(layout)
