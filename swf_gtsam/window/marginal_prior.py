@@ -150,21 +150,25 @@ class MarginalPrior:
         The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
         (kept for the last layout).
         """
+        def held(keys: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            here = np.fromiter((k in layout.index for k in keys.tolist()), bool, keys.size)
+            return layout.nodes(keys[here]), x[here]
+
         def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
             pose_keys, pose_x, point_keys, point_x = self._estimate_arrays
             try:  # the usual case: the layout holds every state of the prior
                 return layout.nodes(pose_keys), pose_x, layout.nodes(point_keys), point_x
             except KeyError:
-                return self._estimates_found_in(layout)
+                return (*held(pose_keys, pose_x), *held(point_keys, point_x))
 
         return self._for_layout("_estimate_rows", layout, rows)  # type: ignore[no-any-return]
 
     @functools.cached_property
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
-        kinds = dict(zip(self.keys, self.kinds, strict=True))
-        poses = [k for k in self.keys if kinds[k] is StateKind.POSE]
-        points = [k for k in self.keys if kinds[k] is not StateKind.POSE]
+        pairs = list(zip(self.keys, self.kinds, strict=True))
+        poses = [k for k, kind in pairs if kind is StateKind.POSE]
+        points = [k for k, kind in pairs if kind is not StateKind.POSE]
         out = (
             np.array(poses, dtype=np.int64),
             self._stacked_estimates(poses).reshape(-1, 3),
@@ -172,26 +176,11 @@ class MarginalPrior:
             self._stacked_estimates(points).reshape(-1, 2),
         )
         for a in out:
-            a.setflags(write=False)  # shared by every layout's lookup
+            a.setflags(write=False)  # handed out to every layout that holds all the states
         return out
 
     def _stacked_estimates(self, keys: list[int]) -> np.ndarray:
         return np.array([np.asarray(self.prior_estimates[k], dtype=float) for k in keys])
-
-    def _estimates_found_in(
-        self, layout: StateLayout
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`estimates_in` for a layout that holds only some of the prior's states."""
-        found = [(layout.index[k], k, kind) for k, kind in zip(self.keys, self.kinds, strict=True)
-                 if k in layout.index]
-        poses = [(i, k) for i, k, kind in found if kind is StateKind.POSE]
-        points = [(i, k) for i, k, kind in found if kind is not StateKind.POSE]
-        return (
-            np.array([i for i, _ in poses], dtype=np.int64),
-            self._stacked_estimates([k for _, k in poses]).reshape(-1, 3),
-            np.array([i for i, _ in points], dtype=np.int64),
-            self._stacked_estimates([k for _, k in points]).reshape(-1, 2),
-        )
 
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
         x_lin, pose_offsets, _ = self._flat
