@@ -182,8 +182,7 @@ class FactorGroup:
     pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
 
     def __post_init__(self) -> None:
-        # list.count compares by identity first: no robust model's __eq__ is called for None
-        self.gaussian = self.robust.count(None) == len(self.robust)
+        self.gaussian = _no_robust(self.robust)
         self.pose_columns = _pose_columns(self.kinds)
 
     @property
@@ -232,6 +231,12 @@ class FactorGroup:
             cached = (cols.ravel(), _block_positions(cols, n))
             self._scatter[n] = cached
         return cached
+
+
+def _no_robust(robust: list[Any]) -> bool:
+    """Every entry is None (plain Gaussian errors)."""
+    # list.count compares by identity first: no robust model's __eq__ is called for None
+    return robust.count(None) == len(robust)
 
 
 @functools.cache
@@ -297,7 +302,7 @@ class _Stack(NamedTuple):
     @property
     def gaussian(self) -> bool:
         """No robust model among the factors."""
-        return self.robust.count(None) == len(self.robust)
+        return _no_robust(self.robust)
 
 
 def _stack_group(
