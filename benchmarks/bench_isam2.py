@@ -531,17 +531,19 @@ def replay_child(data: str, steps: int | None, rounds: int) -> dict[str, Any]:
         return {"error": traceback.format_exc()}
 
 
+def _medians(t: np.ndarray, prefix: str = "") -> dict[str, float]:
+    """The median per-step time, and over the first and the last 10% of the steps."""
+    tenth = max(1, len(t) // 10)
+    return {
+        f"{prefix}step_median_s": float(np.median(t)),
+        f"{prefix}first10_median_s": float(np.median(t[:tenth])),
+        f"{prefix}last10_median_s": float(np.median(t[-tenth:])),
+    }
+
+
 def lockstep_scores(step_times: Mapping[str, np.ndarray]) -> dict[str, dict[str, float]]:
     """Per policy: the median ``update`` time, and over the first and last 10% of steps."""
-    out = {}
-    for p, t in step_times.items():
-        tenth = max(1, len(t) // 10)
-        out[p] = {
-            "step_median_s": float(np.median(t)),
-            "first10_median_s": float(np.median(t[:tenth])),
-            "last10_median_s": float(np.median(t[-tenth:])),
-        }
-    return out
+    return {p: _medians(t) for p, t in step_times.items()}
 
 
 def replay_ratios(segments: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
@@ -621,12 +623,7 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
     ok = np.all(np.isfinite(err), axis=1)
     extra: dict[str, float] = {}
     if "cpu_times" in out and len(out["cpu_times"]) == len(t):
-        c = np.asarray(out["cpu_times"], dtype=float)
-        extra.update(
-            cpu_step_median_s=float(np.median(c)),
-            cpu_first10_median_s=float(np.median(c[:tenth])),
-            cpu_last10_median_s=float(np.median(c[-tenth:])),
-        )
+        extra.update(_medians(np.asarray(out["cpu_times"], dtype=float), "cpu_"))
     if "iterations" in out and len(out["iterations"]) == len(t):
         it = np.maximum(np.asarray(out["iterations"], dtype=float), 1.0)
         extra |= {
@@ -636,12 +633,10 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
             "last10_median_s_per_iteration": float(np.median(t[-tenth:] / it[-tenth:])),
         }
     return Scores(
-        step_median_s=float(np.median(t)),
+        **_medians(t),
         step_p95_s=float(np.percentile(t, 95)),
         step_max_s=float(np.max(t)),
         total_s=float(np.sum(t)),
-        first10_median_s=float(np.median(t[:tenth])),
-        last10_median_s=float(np.median(t[-tenth:])),
         peak_mem_mb=float(out["peak_mem_mb"]),
         position_rmse=float(np.sqrt(np.mean(np.sum(err[ok] ** 2, axis=1)))) if ok.any() else
         float("nan"),
