@@ -598,3 +598,33 @@ def test_missing_timestamp_in_a_time_window_loses_nothing() -> None:
         with pytest.raises(TimestampError, match=f"{missing}: timestamp missing"):
             sm.update(**kwargs)
         assert full_state(sm) == before
+
+
+def test_failure_after_marginalization_rolls_back_the_run_long_maps(
+    running: Driver, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The marginalized kinds and track counts are shared with the update's working state
+    (staged writes, not copied): a failure after marginalization wrote them restores them."""
+    sm = running.smoother
+    before = full_state(sm)
+    step = running.stream.steps[running.k]
+    factors, values, stamps = copy.deepcopy(running).inputs(step)
+    check = smoother_module._check_finite_state
+    seen: list[int] = []
+
+    def failing_after_marginalization(st: Any, when: str) -> None:
+        check(st, when)
+        if when == "after marginalization":
+            seen.extend(k for k in st.marginalized if k not in sm_before_marginalized)
+            raise SolverError("simulated divergence after marginalization")
+
+    sm_before_marginalized = set(sm._state.marginalized)
+    monkeypatch.setattr(smoother_module, "_check_finite_state", failing_after_marginalization)
+    with pytest.raises(SolverError, match="simulated"):
+        sm.update(factors, values, stamps)
+    assert seen, "the update marginalized nothing: the test would not test the rollback"
+    assert full_state(sm) == before
+    monkeypatch.undo()
+    result = sm.update(factors, values, stamps)
+    assert set(result.marginalized_keys) == set(seen)
+    assert all(sm.is_marginalized(k) for k in seen)

@@ -89,6 +89,7 @@ from swf_gtsam.factors.measurement import (
 from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.marginal_prior import MarginalPrior
+from swf_gtsam.window.staged import StagedMap
 
 if TYPE_CHECKING:
     from swf_gtsam.window.smoother import SlidingWindowSmoother
@@ -545,9 +546,9 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
         st.estimate = r.vector_map("estimate")
         st.delta = r.vector_map("delta")
         st.kinds = r.kind_map("kinds")
-        st.marginalized = r.kind_map("marginalized")
+        st.marginalized = StagedMap(r.kind_map("marginalized").items())
         st.timestamps = {k: float(v) for k, v in r.scalar_map("timestamps")}
-        st.tracks = {k: int(v) for k, v in r.scalar_map("tracks")}
+        st.tracks = StagedMap((k, int(v)) for k, v in r.scalar_map("tracks"))
         st.last_seen = {k: int(v) for k, v in r.scalar_map("last_seen")}
         st.entry_order = {k: int(v) for k, v in r.scalar_map("entry_order")}
         keys = r.keys("pose_order")

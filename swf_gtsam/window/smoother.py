@@ -77,6 +77,7 @@ from swf_gtsam.window.selection import (
     parse_old_landmark_rule,
     poses_over_count,
 )
+from swf_gtsam.window.staged import StagedMap
 
 __all__ = ["SlidingWindowSmoother", "UpdateResult"]
 
@@ -137,8 +138,9 @@ class _State:
     next_slot: int = 0
     prior: MarginalPrior | None = None
     prior_free: MarginalPrior | None = None
-    marginalized: dict[int, StateKind] = field(default_factory=dict)
-    tracks: dict[int, int] = field(default_factory=dict)
+    # these two grow with the run: shared by an update's working state, writes staged
+    marginalized: StagedMap[int, StateKind] = field(default_factory=StagedMap)
+    tracks: StagedMap[int, int] = field(default_factory=StagedMap)
     held_out: set[int] = field(default_factory=set)
     last_seen: dict[int, int] = field(default_factory=dict)
     entry_order: dict[int, int] = field(default_factory=dict)
@@ -147,6 +149,27 @@ class _State:
     delta: dict[int, np.ndarray] = field(default_factory=dict)
 
     def copy(self) -> _State:
+        """An independent copy."""
+        return self._with(self.marginalized.copy(), self.tracks.copy())
+
+    def begin(self) -> _State:
+        """The working state of an update; end it with :meth:`commit` or :meth:`rollback`.
+
+        The window's maps are copied, the run-long maps (:class:`StagedMap`) shared, so that
+        an update costs O(window), not O(history).
+        """
+        assert not self.marginalized.pending and not self.tracks.pending
+        return self._with(self.marginalized, self.tracks)
+
+    def commit(self) -> None:
+        self.marginalized.commit()
+        self.tracks.commit()
+
+    def rollback(self) -> None:
+        self.marginalized.rollback()
+        self.tracks.rollback()
+
+    def _with(self, marginalized: StagedMap[int, StateKind], tracks: StagedMap[int, int]) -> _State:
         return _State(
             estimate=dict(self.estimate),
             kinds=dict(self.kinds),
@@ -155,8 +178,8 @@ class _State:
             next_slot=self.next_slot,
             prior=self.prior,
             prior_free=self.prior_free,
-            marginalized=dict(self.marginalized),
-            tracks=dict(self.tracks),
+            marginalized=marginalized,
+            tracks=tracks,
             held_out=set(self.held_out),
             last_seen=dict(self.last_seen),
             entry_order=dict(self.entry_order),
@@ -262,7 +285,7 @@ class SlidingWindowSmoother:
         stamps = self._parse_timestamps(timestamps)
         remove = _parse_factor_indices(factorsToRemove)
         saved = self._state
-        work = saved.copy()
+        work = saved.begin()
         # the active factors as rows of the last solve's groups (left by the last update)
         kept = None if remove else self._cache.get("kept")
         # derived data (self._cache) describes the work state from here on; marginalization
@@ -277,15 +300,18 @@ class SlidingWindowSmoother:
             _check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
+            saved.rollback()
             self._state = saved
             self._cache = {}
             raise SolverError(
                 f"numerical failure in the solve ({type(exc).__name__}: {exc}); update rolled back"
             ) from exc
         except BaseException:
+            saved.rollback()
             self._state = saved
             self._cache = {}
             raise
+        work.commit()
         return result
 
     # -- input parsing (no state change) ----------------------------------------------
