@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import connected_components
 
 from swf_gtsam.factors import BearingFactor
 from swf_gtsam.window import SlidingWindowSmoother, oc_positions, oc_positions_lagrange
-from swf_gtsam.window.policies import constraint_components
+from swf_gtsam.window.policies import constraint_components, jacobian_points
 
 
 def random_graph(rng: np.random.Generator, n: int, n_comp: int) -> np.ndarray:
@@ -39,6 +39,33 @@ def kkt(p_hat: np.ndarray, p_breve: np.ndarray, edges: np.ndarray) -> np.ndarray
     rhs = np.concatenate([2 * p_hat, B @ p_breve])
     sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
     return sol[:n]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_jacobian_points_are_the_numpy_composition(seed: int) -> None:
+    """The compiled PL / OC points equal ``x_breve`` (prior rows replaced) and ``x_hat`` with
+    :func:`oc_positions` of it, bitwise; some seeds have no pose or no point in the prior."""
+    rng = np.random.default_rng(seed)
+    n = 30
+    x_hat = rng.normal(size=(n, 3)) * 10
+    rows = rng.permutation(n)
+    n_pose, n_point = [(0, 5), (6, 0), (0, 0)][seed] if seed < 3 else rng.integers(1, 12, 2)
+    pose_rows, point_rows = rows[:n_pose], rows[n_pose : n_pose + n_point]
+    pose_x = rng.normal(size=(n_pose, 3))
+    point_x = rng.normal(size=(n_point, 2))
+    pose_x.setflags(write=False)  # the prior hands out read-only arrays
+    x_breve = x_hat.copy()
+    x_breve[pose_rows] = pose_x
+    x_breve[point_rows, :2] = point_x
+    labels = constraint_components(n, random_graph(rng, n, n_comp=int(rng.integers(1, 4))))
+    x_oc = x_hat.copy()
+    x_oc[:, :2] = oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
+    before = x_hat.copy()
+    pl = jacobian_points(x_hat, pose_rows, pose_x, point_rows, point_x, None)
+    oc = jacobian_points(x_hat, pose_rows, pose_x, point_rows, point_x, labels)
+    assert np.array_equal(pl, x_breve) and np.array_equal(oc, x_oc)
+    assert np.array_equal(x_hat, before)  # the input is not written
+    assert not np.array_equal(oc, x_hat) or n_pose + n_point == 0
 
 
 @pytest.mark.parametrize("seed", range(6))

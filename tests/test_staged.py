@@ -49,10 +49,14 @@ def test_staged_map_is_a_dict_with_commit_and_rollback(start: dict[int, int], op
         elif op[0] == "setdefault":
             assert m.setdefault(op[1], op[2]) == model.setdefault(op[1], op[2])
         else:
-            outcomes = []
+            outcomes: list[object] = []
             for target in (m, model):
                 try:
-                    outcomes.append(target.pop(op[1]) if op[0] == "pop" else target.__delitem__(op[1]))
+                    if op[0] == "pop":
+                        outcomes.append(target.pop(op[1]))
+                    else:
+                        del target[op[1]]
+                        outcomes.append(None)
                 except KeyError:
                     outcomes.append(KeyError)
             assert outcomes[0] == outcomes[1]

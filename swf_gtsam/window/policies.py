@@ -31,6 +31,7 @@ __all__ = [
     "Linearization",
     "parse_linearization",
     "constraint_components",
+    "jacobian_points",
     "oc_positions",
     "oc_positions_lagrange",
 ]
@@ -122,6 +123,67 @@ def _component_mean(diff: np.ndarray, labels: np.ndarray) -> np.ndarray:
         for c in range(diff.shape[1]):
             out[i, c] = sums[labels[i], c] / counts[labels[i]]
     return out
+
+
+def jacobian_points(
+    x_hat: np.ndarray,
+    pose_rows: np.ndarray,
+    pose_x: np.ndarray,
+    point_rows: np.ndarray,
+    point_x: np.ndarray,
+    labels: np.ndarray | None,
+) -> np.ndarray:
+    """The Jacobian points ``x*`` of the window's ``(n, 3)`` estimate under PL or OC.
+
+    ``pose_rows``/``point_rows`` are the rows of the marginal prior's states and
+    ``pose_x`` ``(P, 3)`` / ``point_x`` ``(Q, 2)`` their prior estimates. ``x_breve`` is ``x_hat``
+    with those rows replaced. PL (``labels`` None) returns ``x_breve``; OC (``labels``: the
+    constraint-graph component of every row) returns ``x_hat`` with the positions of
+    :func:`oc_positions` ``(p_hat, p_breve, labels)`` [34-44] and the current headings [42].
+    One compiled pass, the same arithmetic as the numpy composition (bitwise).
+    """
+    oc = labels is not None
+    return _jacobian_points(
+        x_hat,
+        pose_rows,
+        pose_x,
+        point_rows,
+        point_x,
+        labels if oc else np.zeros(0, dtype=np.int64),
+        oc,
+    )
+
+
+@compiled
+def _jacobian_points(
+    x_hat: np.ndarray,
+    pose_rows: np.ndarray,
+    pose_x: np.ndarray,
+    point_rows: np.ndarray,
+    point_x: np.ndarray,
+    labels: np.ndarray,
+    oc: bool,
+) -> np.ndarray:
+    x_breve = x_hat.copy()
+    for i in range(pose_rows.shape[0]):
+        for c in range(3):
+            x_breve[pose_rows[i], c] = pose_x[i, c]
+    for i in range(point_rows.shape[0]):
+        for c in range(2):
+            x_breve[point_rows[i], c] = point_x[i, c]
+    if not oc:
+        return x_breve
+    n = x_hat.shape[0]
+    diff = np.empty((n, 2))
+    for i in range(n):
+        for c in range(2):
+            diff[i, c] = x_hat[i, c] - x_breve[i, c]
+    shift = _component_mean(diff, labels)
+    x_star = x_hat.copy()
+    for i in range(n):
+        for c in range(2):
+            x_star[i, c] = x_breve[i, c] + shift[i, c]
+    return x_star
 
 
 def oc_positions_lagrange(p_hat: np.ndarray, p_breve: np.ndarray, edges: np.ndarray) -> np.ndarray:

@@ -67,7 +67,7 @@ from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import (
     Linearization,
     constraint_components,
-    oc_positions,
+    jacobian_points,
     parse_linearization,
 )
 from swf_gtsam.window.selection import (
@@ -540,16 +540,9 @@ class SlidingWindowSmoother:
         """``x*`` for every state of the layout under the smoother's policy."""
         if self.linearization is Linearization.STD or st.prior is None:
             return x_hat
-        x_breve = x_hat.copy()
-        pose_rows, pose_x, point_rows, point_x = st.prior.estimates_in(layout)
-        x_breve[pose_rows] = pose_x
-        x_breve[point_rows, :2] = point_x
-        if self.linearization is Linearization.PL:
-            return x_breve
-        assert labels is not None
-        x_star = x_hat.copy()
-        x_star[:, :2] = oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
-        return x_star
+        oc = self.linearization is Linearization.OC
+        assert labels is not None or not oc
+        return jacobian_points(x_hat, *st.prior.estimates_in(layout), labels if oc else None)
 
     def _components(self, layout: StateLayout, groups: Sequence[FactorGroup]) -> np.ndarray | None:
         """Constraint-graph components (OC only: the other policies do not use them).
