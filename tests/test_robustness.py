@@ -628,3 +628,17 @@ def test_failure_after_marginalization_rolls_back_the_run_long_maps(
     result = sm.update(factors, values, stamps)
     assert set(result.marginalized_keys) == set(seen)
     assert all(sm.is_marginalized(k) for k in seen)
+
+
+def test_an_update_shares_the_run_long_maps_instead_of_copying_them(running: Driver) -> None:
+    """The marginalized kinds and track counts grow with the run; an update works on them in
+    place (staged), so its cost does not grow with the length of the run."""
+    sm = running.smoother
+    marginalized, tracks = sm._state.marginalized, sm._state.tracks
+    n_before = len(marginalized)
+    running.run(3)
+    assert sm._state.marginalized is marginalized and sm._state.tracks is tracks
+    assert len(marginalized) > n_before and not marginalized.pending and not tracks.pending
+    twin = copy.deepcopy(sm)  # a copy is independent
+    assert twin._state.marginalized is not marginalized
+    assert dict(twin._state.marginalized) == dict(marginalized)
