@@ -129,7 +129,10 @@ class _Solved(NamedTuple):
 
 @dataclass
 class _State:
-    """Everything an update may change; copied for the transaction."""
+    """Everything an update may change.
+
+    The window's maps are copied for the transaction, the run-long ones staged (:meth:`begin`).
+    """
 
     estimate: dict[int, np.ndarray] = field(default_factory=dict)
     kinds: dict[int, StateKind] = field(default_factory=dict)
@@ -162,10 +165,12 @@ class _State:
         return self._with(self.marginalized, self.tracks)
 
     def commit(self) -> None:
+        """Apply the update's staged writes (the update succeeded)."""
         self.marginalized.commit()
         self.tracks.commit()
 
     def rollback(self) -> None:
+        """Drop the update's staged writes (the update failed)."""
         self.marginalized.rollback()
         self.tracks.rollback()
 
