@@ -102,8 +102,25 @@ def oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> 
     differences inside a component, so ``p*`` is ``p_breve`` shifted rigidly per component, and
     the shift closest to ``p_hat`` is the component mean of ``p_hat - p_breve``.
     """
-    diff = np.ascontiguousarray(p_hat - p_breve, dtype=float)
-    return p_breve + _component_mean(diff, np.ascontiguousarray(labels, dtype=np.int64))
+    return _oc_positions(
+        np.asarray(p_hat, dtype=float),
+        np.asarray(p_breve, dtype=float),
+        np.ascontiguousarray(labels, dtype=np.int64),
+    )
+
+
+@compiled
+def _oc_positions(p_hat: np.ndarray, p_breve: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """:func:`oc_positions` for float arrays (also non-contiguous views of ``(n, 3)`` rows)."""
+    diff = np.empty(p_hat.shape)
+    for i in range(p_hat.shape[0]):
+        for c in range(p_hat.shape[1]):
+            diff[i, c] = p_hat[i, c] - p_breve[i, c]
+    shift = _component_mean(diff, labels)
+    for i in range(p_hat.shape[0]):
+        for c in range(p_hat.shape[1]):
+            shift[i, c] = p_breve[i, c] + shift[i, c]
+    return shift
 
 
 @compiled
@@ -173,16 +190,8 @@ def _jacobian_points(
             x_breve[point_rows[i], c] = point_x[i, c]
     if not oc:
         return x_breve
-    n = x_hat.shape[0]
-    diff = np.empty((n, 2))
-    for i in range(n):
-        for c in range(2):
-            diff[i, c] = x_hat[i, c] - x_breve[i, c]
-    shift = _component_mean(diff, labels)
     x_star = x_hat.copy()
-    for i in range(n):
-        for c in range(2):
-            x_star[i, c] = x_breve[i, c] + shift[i, c]
+    x_star[:, :2] = _oc_positions(x_hat[:, :2], x_breve[:, :2], labels)
     return x_star
 
 
