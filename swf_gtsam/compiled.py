@@ -7,8 +7,9 @@ Where no cache location is writable (a read-only install without a home director
 raises at decoration time; the function is then compiled without a cache, in every process.
 
 ``compiled(inline=True)`` is for the small helpers of compiled loops: numba inlines them into
-their compiled callers (``inline="always"``), which saves the per-call passing of array
-arguments (a third of the kernels' time); the arithmetic is unchanged, bit for bit.
+their compiled callers (``inline="always"``), so that a call does not pass its array
+arguments (which costs more than such a helper's arithmetic); the arithmetic is unchanged,
+bit for bit.
 """
 
 from __future__ import annotations

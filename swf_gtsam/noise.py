@@ -62,7 +62,8 @@ def covariance_noise(covariance: Any, dim: int, what: str) -> gtsam.noiseModel.G
         raise NoiseModelError(f"{what}: covariance must be {dim}x{dim}, got shape {cov.shape}")
     if not np.isfinite(cov).all():
         raise NoiseModelError(f"{what}: covariance has non-finite entries: {cov.tolist()}")
-    # np.allclose(cov, cov.T, rtol=1e-9, atol) for finite entries, written out (5x faster)
+    # np.allclose(cov, cov.T, rtol=1e-9, atol) for finite entries, written out: np.allclose's
+    # broadcasting and NaN handling cost more than the test itself on a 3x3 matrix
     atol = 1e-12 * max(1.0, float(np.abs(cov).max()))
     if not (np.abs(cov - cov.T) <= atol + 1e-9 * np.abs(cov.T)).all():
         raise NoiseModelError(f"{what}: covariance is not symmetric: {cov.tolist()}")

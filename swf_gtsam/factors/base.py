@@ -7,9 +7,10 @@ A factor has two faces:
 - vectorized numpy math (:meth:`PlanarFactor.evaluate`): all factors of one type at once, the
   residual at the current estimate ``x_hat`` and the Jacobians in the paper's **global additive**
   error state at the linearization points ``x*`` chosen by a policy (design page sections 5-6).
-  The window's inner loop calls this directly: a CustomFactor calls Python per factor and
-  linearizes ~200x slower than a native factor; the vectorized path is within ~2x of native
-  (``benchmarks/bench_factors.py``, 200 bearing factors).
+  It is the reference of the compiled kernels (:mod:`swf_gtsam.factors.kernels`) and the
+  window's path for groups without one. The window does not linearize through the
+  CustomFactor, which calls back into Python once per factor (``benchmarks/bench_factors.py``
+  times the native GTSAM factor, the CustomFactor and this path).
 """
 
 from __future__ import annotations
@@ -107,7 +108,8 @@ def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
 def stack_parameters(factors: Sequence[PlanarFactor]) -> dict[str, np.ndarray]:
     """Stack the measurement parameters of same-type factors along a new first axis."""
     per_factor = [f.parameters() for f in factors]
-    # np.array of same-shape arrays is np.stack's copy without its per-call checks (3x faster)
+    # np.array of same-shape arrays is np.stack's copy without its per-call argument checks,
+    # which cost more than the copy of a few small arrays
     return {name: np.array([p[name] for p in per_factor]) for name in per_factor[0]}
 
 

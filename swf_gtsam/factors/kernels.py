@@ -4,9 +4,9 @@ The window and the batch re-linearize every factor several times per update. The
 ``evaluate`` of each factor class is the reference (readable, documented, numerically
 checked); this module computes the same residuals and Jacobians factor by factor in compiled
 loops, whitens them, converts pose columns to GTSAM's local increments and forms the
-per-factor normal-equation blocks in one call per factor group, which removes the ~100 small
-numpy calls per group that dominated the update time. ``tests/test_kernels.py`` checks every
-type against ``evaluate`` to 1e-12.
+per-factor normal-equation blocks in one call per factor group, where the reference path
+makes ~100 small numpy calls per group whose overhead outweighs their arithmetic.
+``tests/test_kernels.py`` checks every type against ``evaluate`` to 1e-12.
 
 Per factor ``i`` with slots ``a`` (column offset ``o_a`` in ``J_i``):
 
@@ -63,12 +63,12 @@ _inline = compiled(inline=True)
 
 # Each type has its own compiled factor loops (``_LOOPS``), built from the generic loops
 # ``_linearize_rows`` / ``_errors_rows`` with the type's residual and Jacobian functions and its
-# type code as compile-time constants: those are inlined, the loops over the residual dimension
-# ``d`` and the Jacobian width ``D`` (:func:`_dims`) have constant bounds and are unrolled, and
-# state and parameter rows are read by index (no array views, whose reference counting is
-# costly). About 2x faster than one loop that tests every factor's code (bearing: 450 -> 225
-# ns per factor), bit for bit the same arithmetic; a type's loops are compiled (or loaded from
-# the cache) the first time a group of that type is evaluated.
+# type code as compile-time constants. So those functions are inlined, no loop tests a factor's
+# type code per factor, the loops over the residual dimension ``d`` and the Jacobian width ``D``
+# (:func:`_dims`) have constant bounds and are unrolled, and state and parameter rows are read
+# by index (array views would cost a reference count each). The arithmetic is that of one
+# generic loop, bit for bit; a type's loops are compiled (or loaded from the cache) the first
+# time a group of that type is evaluated.
 
 
 @_inline
