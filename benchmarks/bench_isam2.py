@@ -87,8 +87,8 @@ from swf_gtsam.experiments.runner import (
     run_estimators,
     run_smoother,
 )
+from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
-from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
 
 ESTIMATORS = ("isam2", "gtsam_batch_fls", "gtsam_incremental_fls", "std", "pl", "oc", "batch")

@@ -14,9 +14,8 @@ import time
 import numpy as np
 
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
-from swf_gtsam.geometry import wrap_angle
+from swf_gtsam.geometry import apply_odometry, wrap_angle
 from swf_gtsam.simulation import SimulationConfig, simulate
-from swf_gtsam.simulation.motion import apply_odometry
 
 
 def main() -> None:

@@ -17,12 +17,15 @@ Jacobian for the increment as ``H_global @ global_D_local(phi_hat)`` (design pag
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from swf_gtsam.compiled import compiled
 
 __all__ = [
     "J",
     "wrap_angle",
+    "wrap_angle_scalar",
+    "apply_odometry",
     "rotation",
     "global_D_local",
     "pose_retract",
@@ -35,8 +38,45 @@ J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+    """Angles wrapped to ``[-pi, pi)``: ``w = (a + pi) mod 2 pi - pi`` (elementwise).
+
+    The package's one convention: ``+pi`` comes back as ``-pi``. The rounding of
+    ``a + pi`` can make ``w`` exactly ``+pi`` (for ``a`` within an ulp below ``-pi``); that
+    is mapped to ``-pi`` too, so ``-pi <= w < pi`` always holds. The result carries an
+    absolute rounding error of up to about ``4e-16`` (an ulp of ``pi``), also for ``a``
+    already in range. :func:`wrap_angle_scalar` is the compiled twin for numba loops, bit for
+    bit the same.
+    """
+    w = (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
+    return np.where(w >= np.pi, -np.pi, w)
+
+
+@compiled(inline=True)
+def wrap_angle_scalar(angle: float) -> float:
+    """:func:`wrap_angle` of one float, for compiled (numba) loops (inlined into them)."""
+    w = (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return -np.pi if w >= np.pi else w
+
+
+def apply_odometry(pose: ArrayLike, u: ArrayLike) -> np.ndarray:
+    """Dead reckoning: odometry ``u`` applied to ``pose`` with the motion model (paper eq. 2-4).
+
+    ``p_k = p_(k-1) + C(phi_(k-1)) u_p``, ``phi_k = phi_(k-1) + u_phi``. The heading is
+    returned unwrapped (``phi_(k-1) + u_phi``). Broadcasts over leading axes. The one
+    dead-reckoning step of the package: the front end's poses, the estimators' initial values
+    of new poses and the benchmarks' dead-reckoned tracks all come from it.
+    """
+    start = np.asarray(pose, dtype=float)
+    inc = np.asarray(u, dtype=float)
+    cos_phi, sin_phi = np.cos(start[..., 2]), np.sin(start[..., 2])
+    return np.stack(
+        [
+            start[..., 0] + cos_phi * inc[..., 0] - sin_phi * inc[..., 1],
+            start[..., 1] + sin_phi * inc[..., 0] + cos_phi * inc[..., 1],
+            start[..., 2] + inc[..., 2],
+        ],
+        axis=-1,
+    )
 
 
 def rotation(phi: np.ndarray | float) -> np.ndarray:
@@ -101,8 +141,8 @@ def retract_rows(
     """The window's retract of stacked states, in one compiled loop (a new ``(n, 3)`` array).
 
     Rows ``pose_rows`` of ``x`` are :func:`pose_retract` ed by ``dx[pose_cols]`` (the same
-    formulas, small-turn series below ``1e-8`` rad); rows ``point_rows`` get
-    ``x[point_rows, :2] + dx[point_cols]``.
+    formulas, small-turn series below ``1e-8`` rad, headings wrapped by
+    :func:`wrap_angle_scalar`); rows ``point_rows`` get ``x[point_rows, :2] + dx[point_cols]``.
     """
     out = x.copy()
     for k in range(pose_rows.shape[0]):
@@ -117,7 +157,7 @@ def retract_rows(
         c, s = np.cos(x[i, 2]), np.sin(x[i, 2])
         out[i, 0] = x[i, 0] + (c * tx - s * ty)
         out[i, 1] = x[i, 1] + (s * tx + c * ty)
-        out[i, 2] = (x[i, 2] + vt + np.pi) % (2.0 * np.pi) - np.pi
+        out[i, 2] = wrap_angle_scalar(x[i, 2] + vt)
     for k in range(point_rows.shape[0]):
         i = point_rows[k]
         out[i, 0] = x[i, 0] + dx[point_cols[k, 0]]

@@ -35,6 +35,7 @@ from swf_gtsam.errors import (
     TimestampError,
     UnknownKeyError,
 )
+from swf_gtsam.geometry import apply_odometry, wrap_angle_scalar
 from swf_gtsam.stream import MeasurementKind, Observation, Step, Stream
 
 __all__ = [
@@ -237,7 +238,7 @@ def _triangulate_rays(
             dx, dy = point[0] - sensors[i, 0], point[1] - sensors[i, 1]
             d2 = dx * dx + dy * dy
             jx, jy = -dy / d2, dx / d2
-            res = (theta[i] - np.arctan2(dy, dx) + np.pi) % (2.0 * np.pi) - np.pi
+            res = wrap_angle_scalar(theta[i] - np.arctan2(dy, dx))
             a += jx * jx
             b += jx * jy
             c += jy * jy
@@ -526,15 +527,7 @@ class LandmarkFrontEnd:
             raise TimestampError(f"step index {step.index} does not follow step {last}")
         if step.odometry is None:
             raise DataFormatError(f"step {step.index} has no odometry")
-        prev, u = self._poses[last], np.asarray(step.odometry.u, dtype=float)
-        cos_phi, sin_phi = math.cos(prev[2]), math.sin(prev[2])
-        return np.array(
-            [
-                prev[0] + cos_phi * u[0] - sin_phi * u[1],
-                prev[1] + sin_phi * u[0] + cos_phi * u[1],
-                prev[2] + u[2],
-            ]
-        )
+        return apply_odometry(self._poses[last], step.odometry.u)
 
     def _advance_window(self, index: int, pose: FloatArray) -> None:
         if len(self._window_indices) == self.window:

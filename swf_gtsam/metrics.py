@@ -37,7 +37,6 @@ from swf_gtsam.errors import ConfigurationError, NoiseModelError, SingularNoiseE
 
 __all__ = [
     "DIVERGENCE_THRESHOLD_M",
-    "wrap_angle",
     "pose_error_local",
     "pose_error_global",
     "landmark_error",
@@ -66,8 +65,15 @@ DIVERGENCE_THRESHOLD_M = 15.0
 _SMALL_ANGLE = 1e-6
 
 
-def wrap_angle(angle: ArrayLike) -> FloatArray:
-    """Wrap angles to ``(-pi, pi]`` as ``atan2(sin a, cos a)`` (what ``Rot2.theta()`` returns)."""
+def _rot2_angle(angle: ArrayLike) -> FloatArray:
+    """The angle of the rotation ``C(a)``, ``atan2(sin a, cos a)`` in ``(-pi, pi]``.
+
+    What GTSAM's ``Rot2.theta()`` returns. Heading errors are scored in this form rather than
+    with :func:`swf_gtsam.geometry.wrap_angle` (the estimators' wrap, ``[-pi, pi)``) because it
+    keeps a small error to full relative precision, where ``wrap_angle``'s ``+ pi - pi`` leaves
+    an absolute rounding of up to ``4e-16``. The two agree to that rounding except at exactly
+    ``+-pi``, where the heading error (and the Logmap) is two-valued anyway.
+    """
     a = np.asarray(angle, dtype=float)
     return np.asarray(np.arctan2(np.sin(a), np.cos(a)), dtype=float)
 
@@ -102,7 +108,7 @@ def pose_error_local(est: ArrayLike, true: ArrayLike) -> FloatArray:
     """
     e = _as_poses(est, "est")
     t = _as_poses(true, "true")
-    theta = wrap_angle(t[..., 2] - e[..., 2])
+    theta = _rot2_angle(t[..., 2] - e[..., 2])
     c, s = np.cos(e[..., 2]), np.sin(e[..., 2])
     dx, dy = t[..., 0] - e[..., 0], t[..., 1] - e[..., 1]
     tx = c * dx + s * dy
@@ -126,7 +132,7 @@ def pose_error_global(est: ArrayLike, true: ArrayLike) -> FloatArray:
     e = _as_poses(est, "est")
     t = _as_poses(true, "true")
     out = t - e
-    out[..., 2] = wrap_angle(out[..., 2])
+    out[..., 2] = _rot2_angle(out[..., 2])
     return out
 
 

@@ -14,6 +14,7 @@ from swf_gtsam.datasets import load_utias, load_victoria_park, resolve_utias_pat
 from swf_gtsam.datasets._unicycle import arc_increments, compose_increments, step_covariances
 from swf_gtsam.datasets.victoria_park import default_victoria_park_path
 from swf_gtsam.errors import ConfigurationError, DataFormatError
+from swf_gtsam.geometry import wrap_angle
 from swf_gtsam.stream import MeasurementKind, Stream
 
 SLICE = Path(__file__).parent / "data" / "utias_slice.mat"
@@ -25,10 +26,6 @@ def _pose(v: np.ndarray) -> gtsam.Pose2:
 
 def _vec(p: gtsam.Pose2) -> np.ndarray:
     return np.array([p.x(), p.y(), p.theta()])
-
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 # ----------------------------------------------------------------------------- Victoria Park
@@ -246,7 +243,7 @@ def _residuals(stream: Stream, offset_sign: float = 1.0) -> tuple[np.ndarray, np
                 np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
                 - offset_sign * o.sensor_offset
             )
-            bearing.append(_wrap(o.z[0] - math.atan2(p[1], p[0])))
+            bearing.append(wrap_angle(o.z[0] - math.atan2(p[1], p[0])))
             rng.append(o.z[1] - math.hypot(p[0], p[1]))
     return np.array(bearing), np.array(rng)
 

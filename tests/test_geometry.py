@@ -8,11 +8,13 @@ import pytest
 
 from swf_gtsam.geometry import (
     J,
+    apply_odometry,
     global_D_local,
     pose_local_coordinates,
     pose_retract,
     rotation,
     wrap_angle,
+    wrap_angle_scalar,
 )
 
 
@@ -36,6 +38,61 @@ def test_wrap_angle_range_and_identity() -> None:
     np.testing.assert_allclose(np.sin(w), np.sin(x), atol=1e-12)
     np.testing.assert_allclose(np.cos(w), np.cos(x), atol=1e-12)
     assert float(wrap_angle(np.pi - 1e-3 - (-np.pi + 1e-3))) == pytest.approx(-2e-3, abs=1e-12)
+
+
+def _boundary_angles() -> np.ndarray:
+    """Odd multiples of pi (the wrap's seam), their float neighbours, zeros, tiny and huge."""
+    seams = np.pi * np.arange(-41, 42, 2, dtype=float)
+    near = [np.nextafter(seams, -np.inf), seams, np.nextafter(seams, np.inf)]
+    return np.concatenate([*near, [0.0, -0.0, 1e-300, -1e-300, 2 * np.pi, 1e6, -1e6]])
+
+
+def test_wrap_angle_convention_at_the_seam() -> None:
+    """[-pi, pi): +pi and -pi both give -pi, also where the rounding of a + pi lands on +pi."""
+    assert float(wrap_angle(np.pi)) == -np.pi
+    assert float(wrap_angle(-np.pi)) == -np.pi
+    assert float(wrap_angle(3 * np.pi)) == -np.pi
+    below = np.nextafter(-np.pi, -np.inf)  # (below + pi) % 2pi rounds to 2pi
+    assert float(wrap_angle(below)) == -np.pi
+    x = _boundary_angles()
+    w = wrap_angle(x)
+    assert np.all(w >= -np.pi) and np.all(w < np.pi)
+    # the wrapped angle is the same direction, to the rounding of x + pi
+    tol = 1e-15 * np.maximum(1.0, np.abs(x))
+    assert np.all(np.abs(np.sin(w) - np.sin(x)) <= 4 * tol)
+    assert np.all(np.abs(np.cos(w) - np.cos(x)) <= 4 * tol)
+    assert float(wrap_angle(0.0)) == 0.0 and float(wrap_angle(-0.0)) == 0.0
+    assert np.isnan(wrap_angle(np.nan))
+    assert wrap_angle(np.zeros((2, 3))).shape == (2, 3)
+
+
+def test_wrap_angle_scalar_is_bitwise_wrap_angle() -> None:
+    """The compiled twin gives the numpy function's bits, sign of zero included."""
+    rng = np.random.default_rng(40)
+    x = np.concatenate([_boundary_angles(), rng.uniform(-50, 50, 2000), rng.normal(0, 1e-3, 500)])
+    ours = np.array([wrap_angle_scalar(float(a)) for a in x])
+    ref = wrap_angle(x)
+    np.testing.assert_array_equal(ours, ref)
+    np.testing.assert_array_equal(np.signbit(ours), np.signbit(ref))
+
+
+def test_apply_odometry_is_gtsam_compose_without_wrapping() -> None:
+    """Dead reckoning ``p + C(phi) u_p, phi + u_phi`` is Pose2.compose up to the heading wrap."""
+    rng = np.random.default_rng(41)
+    poses = random_poses(rng, 100)
+    u = np.column_stack([rng.normal(size=(100, 2)), rng.normal(scale=0.3, size=100)])
+    poses[:10, 2], u[:10, 2] = np.pi - 1e-3, 0.5  # headings past pi, left unwrapped
+    out = apply_odometry(poses, u)
+    assert out.shape == (100, 3) and np.all(out[:10, 2] > np.pi)
+    np.testing.assert_array_equal(out[:, 2], poses[:, 2] + u[:, 2])
+    for p, ui, o in zip(poses, u, out, strict=True):
+        assert_pose_close(o, as_array(gtsam.Pose2(*p).compose(gtsam.Pose2(*ui))), 1e-12)
+    # one pose at a time gives the batch's bits; a single odometry broadcasts over poses
+    rows = np.array([apply_odometry(p, ui) for p, ui in zip(poses, u, strict=True)])
+    np.testing.assert_array_equal(rows, out)
+    np.testing.assert_array_equal(
+        apply_odometry(poses, u[0]), apply_odometry(poses, np.tile(u[0], (100, 1)))
+    )
 
 
 def test_rotation_and_J() -> None:

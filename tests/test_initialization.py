@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from swf_gtsam.errors import ConfigurationError, DataFormatError, UnknownKeyError
+from swf_gtsam.geometry import apply_odometry, wrap_angle
 from swf_gtsam.initialization import (
     EnteringLandmark,
     FrontEndStep,
@@ -18,7 +19,7 @@ from swf_gtsam.initialization import (
     multilaterate_ranges,
     triangulate_bearings,
 )
-from swf_gtsam.simulation import SimulationConfig, apply_odometry, simulate
+from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
 
 
@@ -283,7 +284,7 @@ def test_dead_reckoning(stream: Stream) -> None:
     for step, fs in zip(stream.steps[1:], steps[1:], strict=True):
         assert step.odometry is not None
         pose = apply_odometry(pose, step.odometry.u)
-        assert np.allclose(fs.dead_reckoning_pose, pose, atol=1e-12)
+        np.testing.assert_array_equal(fs.dead_reckoning_pose, pose)
 
 
 def test_initial_value_uses_estimator_poses_then_falls_back(stream: Stream) -> None:
@@ -399,7 +400,7 @@ def _reference_triangulation(poses, bearings, offsets, settings):  # type: ignor
         return None
     for _ in range(settings.gauss_newton_steps):
         d = point - sensors
-        r = (theta - np.arctan2(d[:, 1], d[:, 0]) + np.pi) % (2 * np.pi) - np.pi
+        r = wrap_angle(theta - np.arctan2(d[:, 1], d[:, 0]))
         jac = np.column_stack([-d[:, 1], d[:, 0]]) / np.sum(d * d, axis=1)[:, None]
         step = np.linalg.lstsq(jac, r, rcond=None)[0]
         point = point + step

@@ -23,7 +23,6 @@ from swf_gtsam.metrics import (
     summarize,
     summarize_landmark_tracks,
     summarize_pose_runs,
-    wrap_angle,
 )
 from swf_gtsam.plotting import fig1_data, save_fig1, save_fig2, save_step_times
 from swf_gtsam.report import PAPER_TABLE1, results_entry, table1_markdown
@@ -100,7 +99,22 @@ def test_pose_error_global_and_landmark_error() -> None:
     g = pose_error_global([1.0, 1.0, 3.0], [2.0, 0.0, -3.0])
     np.testing.assert_allclose(g, [1.0, -1.0, 2 * np.pi - 6.0], atol=1e-12)
     np.testing.assert_allclose(landmark_error([1.0, 2.0], [4.0, 6.0]), [3.0, 4.0])
-    np.testing.assert_allclose(wrap_angle([3 * np.pi / 2, -3 * np.pi / 2]), [-np.pi / 2, np.pi / 2])
+    turns = pose_error_global(np.zeros(3), [[0, 0, 3 * np.pi / 2], [0, 0, -3 * np.pi / 2]])
+    np.testing.assert_allclose(turns[:, 2], [-np.pi / 2, np.pi / 2], atol=1e-15)
+
+
+def test_heading_errors_are_rot2_angles_to_full_precision() -> None:
+    """Heading errors in ``(-pi, pi]`` as Rot2.theta() gives them; a small one keeps its bits."""
+    est = np.array([0.0, 0.0, 0.3])
+    for d in (1e-9, -3e-12, 0.02):
+        true = est + np.array([0.0, 0.0, d])
+        exact = true[2] - est[2]  # the difference as computed, before any wrapping
+        assert pose_error_global(est, true)[2] == exact
+        assert pose_error_local(est, true)[2] == exact
+    half_turn = pose_error_global(np.zeros(3), [0.0, 0.0, np.pi])[2]
+    assert half_turn == np.pi  # the seam: +pi (geometry.wrap_angle, the estimators' wrap: -pi)
+    theirs = gtsam.Rot2(0.3).between(gtsam.Rot2(0.3 + np.pi - 1e-6)).theta()
+    assert pose_error_local(est, est + [0, 0, np.pi - 1e-6])[2] == pytest.approx(theirs, abs=1e-15)
 
 
 def test_pose_error_rejects_bad_shape() -> None:

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.geometry import apply_odometry, wrap_angle
 from swf_gtsam.simulation import (
     SimulationConfig,
-    apply_odometry,
     simulate,
     unicycle_increment,
     unicycle_increment_jacobian,
@@ -20,10 +20,6 @@ from swf_gtsam.simulation import (
     wheel_speeds_to_unicycle,
 )
 from swf_gtsam.stream import MeasurementKind, Stream
-
-
-def wrap(a: np.ndarray | float) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 @pytest.fixture(scope="module")
@@ -132,13 +128,13 @@ def test_truth_is_on_the_circle_and_consistent_with_motion_model(default_stream:
     # one step at a time
     stepped = apply_odometry(poses[:-1], u_true)
     assert np.allclose(stepped[:, :2], poses[1:, :2], atol=1e-12, rtol=0)
-    assert np.allclose(wrap(stepped[:, 2] - poses[1:, 2]), 0.0, atol=1e-12)
+    assert np.allclose(wrap_angle(stepped[:, 2] - poses[1:, 2]), 0.0, atol=1e-12)
     # accumulated over the whole run from the first pose
     pose = poses[0]
     for k in range(1, len(poses)):
         pose = apply_odometry(pose, u_true)
         assert np.allclose(pose[:2], poses[k, :2], atol=1e-9, rtol=0)
-        assert abs(wrap(pose[2] - poses[k, 2])) < 1e-9
+        assert abs(wrap_angle(pose[2] - poses[k, 2])) < 1e-9
 
 
 def test_odometry_noise_matches_q(default_stream: Stream) -> None:
@@ -195,7 +191,7 @@ def test_bearing_noise_statistics(default_stream: Stream) -> None:
     z, rel, cov = _true_measurements(default_stream)
     sigma = math.radians(10.0)
     assert np.allclose(cov[:, 0, 0], sigma**2)
-    err = wrap(z[:, 0] - np.arctan2(rel[:, 1], rel[:, 0]))
+    err = wrap_angle(z[:, 0] - np.arctan2(rel[:, 1], rel[:, 0]))
     n = len(err)
     assert abs(err.mean()) < 5.0 * sigma / math.sqrt(n)
     # sample std of a Gaussian: relative standard error 1/sqrt(2(n-1))
@@ -215,7 +211,7 @@ def test_bearing_range_and_sensor_offset() -> None:
     assert z.shape[1] == 2 and cov.shape[1:] == (2, 2)
     assert np.allclose(cov[0], np.diag([cfg.bearing_sigma**2, 0.04]))
     err_r = z[:, 1] - np.hypot(rel[:, 0], rel[:, 1])
-    err_b = wrap(z[:, 0] - np.arctan2(rel[:, 1], rel[:, 0]))
+    err_b = wrap_angle(z[:, 0] - np.arctan2(rel[:, 1], rel[:, 0]))
     n = len(err_r)
     assert abs(err_r.std(ddof=1) / 0.2 - 1.0) < 5.0 / math.sqrt(2.0 * (n - 1))
     assert abs(err_b.std(ddof=1) / cfg.bearing_sigma - 1.0) < 5.0 / math.sqrt(2.0 * (n - 1))

@@ -53,6 +53,7 @@ from scipy.io.matlab import MatReadError
 
 from swf_gtsam.datasets._unicycle import arc_increments, compose_increments, step_covariances
 from swf_gtsam.errors import ConfigurationError, DataFormatError
+from swf_gtsam.geometry import wrap_angle
 from swf_gtsam.stream import MeasurementKind, Observation, Odometry, Step, Stream
 
 __all__ = [
@@ -137,7 +138,7 @@ def load_utias(
 
     u, jac = arc_increments(data["v"][:-1], data["om"][:-1], np.diff(t))
     q = step_covariances(jac, data["v_var"], data["om_var"], lateral_sigma)
-    truth = np.stack([data["x_true"], data["y_true"], _wrap(data["th_true"])], axis=1)
+    truth = np.stack([data["x_true"], data["y_true"], wrap_angle(data["th_true"])], axis=1)
     steps = tuple(
         Step(
             index=n,
@@ -277,8 +278,3 @@ def _read_mat(file: Path) -> dict[str, Any]:
     if np.any(data["r"] < 0):
         raise DataFormatError(f"{file}: field 'r' has negative ranges")
     return data
-
-
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return np.asarray((angle + np.pi) % (2 * np.pi) - np.pi)

@@ -34,8 +34,8 @@ from swf_gtsam.factors import (
     StateKind,
     measurement_factor,
 )
+from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
-from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import Observation, Stream
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam.compiled import compiled
+from swf_gtsam.geometry import wrap_angle_scalar
 
 __all__ = [
     "ODOMETRY",
@@ -72,11 +73,6 @@ _inline = compiled(inline=True)
 
 
 @_inline
-def _wrap(a: float) -> float:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@_inline
 def _dims(kind: int) -> tuple[int, int]:
     """``(d, D)``: residual dimension and Jacobian width of a type."""
     if kind == ODOMETRY:
@@ -110,7 +106,7 @@ def _odometry_residual(
     dx, dy = xs[b, 0] - xs[a, 0], xs[b, 1] - xs[a, 1]
     r[0] = c * dx + s * dy - p[i, 0]
     r[1] = -s * dx + c * dy - p[i, 1]
-    r[2] = _wrap(xs[b, 2] - xs[a, 2] - p[i, 2])
+    r[2] = wrap_angle_scalar(xs[b, 2] - xs[a, 2] - p[i, 2])
     return True
 
 
@@ -157,7 +153,7 @@ def _prior_pose_residual(
     dx, dy = xs[a, 0] - p[i, 0], xs[a, 1] - p[i, 1]
     r[0] = c * dx + s * dy
     r[1] = -s * dx + c * dy
-    r[2] = _wrap(xs[a, 2] - p[i, 2])
+    r[2] = wrap_angle_scalar(xs[a, 2] - p[i, 2])
     return True
 
 
@@ -281,7 +277,7 @@ def _measurement_residual(
     for k in range(d):
         r[k] -= p[i, k]
     if kind == BEARING or kind == BEARING_RANGE:
-        r[0] = _wrap(r[0])
+        r[0] = wrap_angle_scalar(r[0])
     return True
 
 

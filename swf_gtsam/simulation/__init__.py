@@ -1,7 +1,7 @@
 """The paper's simulator: circle scenario and unicycle / differential-drive odometry."""
 
+from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.simulation.motion import (
-    apply_odometry,
     unicycle_increment,
     unicycle_increment_jacobian,
     unicycle_odometry,

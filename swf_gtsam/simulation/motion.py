@@ -35,7 +35,6 @@ __all__ = [
     "unicycle_increment_jacobian",
     "unicycle_odometry",
     "wheel_odometry",
-    "apply_odometry",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -206,23 +205,4 @@ def wheel_odometry(
         float(var_omega),
         lateral_sigma,
         cov_v_omega=float(cov),
-    )
-
-
-def apply_odometry(pose: ArrayLike, u: ArrayLike) -> FloatArray:
-    """Apply odometry ``u`` to ``pose`` with the motion model (paper eq. 2-4).
-
-    ``p_k = p_(k-1) + C(phi_(k-1)) u_p``, ``phi_k = phi_(k-1) + u_phi``. The heading is
-    returned unwrapped (``phi_(k-1) + u_phi``). Broadcasts over leading axes.
-    """
-    start = np.asarray(pose, dtype=float)
-    inc = np.asarray(u, dtype=float)
-    cos_phi, sin_phi = np.cos(start[..., 2]), np.sin(start[..., 2])
-    return np.stack(
-        [
-            start[..., 0] + cos_phi * inc[..., 0] - sin_phi * inc[..., 1],
-            start[..., 1] + sin_phi * inc[..., 0] + cos_phi * inc[..., 1],
-            start[..., 2] + inc[..., 2],
-        ],
-        axis=-1,
     )

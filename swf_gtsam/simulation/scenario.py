@@ -33,20 +33,16 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.geometry import wrap_angle
 from swf_gtsam.simulation.motion import wheel_odometry
 from swf_gtsam.stream import MeasurementKind, Observation, Odometry, Step, Stream
 
 __all__ = ["SimulationConfig", "simulate"]
 
 FloatArray = NDArray[np.float64]
-
-
-def _wrap(angle: ArrayLike) -> FloatArray:
-    """Wrap angles to ``[-pi, pi)``."""
-    return (np.asarray(angle, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @dataclass(frozen=True)
@@ -187,7 +183,7 @@ def _true_poses(config: SimulationConfig) -> FloatArray:
         [
             config.radius * np.cos(angle),
             config.radius * np.sin(angle),
-            _wrap(angle + 0.5 * np.pi),
+            wrap_angle(angle + 0.5 * np.pi),
         ]
     )
 
@@ -237,12 +233,12 @@ def _measurement(
     sb, sr = config.bearing_sigma, config.range_sigma
     if kind is MeasurementKind.BEARING:
         z = np.array([bearing + sb * rng.standard_normal()])
-        return _wrap(z), np.array([[sb**2]])
+        return wrap_angle(z), np.array([[sb**2]])
     if kind is MeasurementKind.RANGE:
         return np.array([dist + sr * rng.standard_normal()]), np.array([[sr**2]])
     if kind is MeasurementKind.BEARING_RANGE:
         noise = rng.standard_normal(2)
-        z = np.array([float(_wrap(bearing + sb * noise[0])), dist + sr * noise[1]])
+        z = np.array([float(wrap_angle(bearing + sb * noise[0])), dist + sr * noise[1]])
         return z, np.diag([sb**2, sr**2])
     return p_landmark_in_sensor + sr * rng.standard_normal(2), sr**2 * np.eye(2)
 
