@@ -79,16 +79,20 @@ def apply_odometry(pose: ArrayLike, u: ArrayLike) -> np.ndarray:
     )
 
 
+def _scaled_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``[[a, -b], [b, a]]`` for every entry of ``a`` and ``b``: shape ``a.shape + (2, 2)``."""
+    out = np.empty(a.shape + (2, 2))
+    out[..., 0, 0] = a
+    out[..., 0, 1] = -b
+    out[..., 1, 0] = b
+    out[..., 1, 1] = a
+    return out
+
+
 def rotation(phi: np.ndarray | float) -> np.ndarray:
     """``C(phi)`` for every entry of ``phi``: shape ``phi.shape + (2, 2)``."""
     phi = np.asarray(phi, dtype=float)
-    c, s = np.cos(phi), np.sin(phi)
-    out = np.empty(phi.shape + (2, 2))
-    out[..., 0, 0] = c
-    out[..., 0, 1] = -s
-    out[..., 1, 0] = s
-    out[..., 1, 1] = c
-    return out
+    return _scaled_rotation(np.cos(phi), np.sin(phi))
 
 
 def global_D_local(phi: np.ndarray | float) -> np.ndarray:
@@ -111,12 +115,7 @@ def _se2_v_matrix(theta: np.ndarray) -> np.ndarray:
     a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
     # 1 - cos(t) = 2 sin^2(t/2): the plain form cancels (b = 0 at t ~ 1e-8, 2% off at 1e-7).
     b = np.where(small, theta / 2.0, 2.0 * np.sin(0.5 * safe) ** 2 / safe)
-    out = np.empty(theta.shape + (2, 2))
-    out[..., 0, 0] = a
-    out[..., 0, 1] = -b
-    out[..., 1, 0] = b
-    out[..., 1, 1] = a
-    return out
+    return _scaled_rotation(a, b)
 
 
 def pose_retract(pose: np.ndarray, v: np.ndarray) -> np.ndarray:

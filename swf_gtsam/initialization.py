@@ -114,6 +114,16 @@ def _sensor_positions(
     return pose_arr, s
 
 
+def _per_pose(values: ArrayLike, n: int, name: str) -> FloatArray:
+    """``values`` as ``(n,)`` finite floats, one per pose; named errors otherwise."""
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (n,):
+        raise ConfigurationError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name} must be finite")
+    return arr
+
+
 def _well_conditioned(normal: FloatArray) -> bool:
     eig = np.linalg.eigvalsh(normal)
     return bool(eig[-1] > 0.0 and eig[0] > _MIN_CONDITION * eig[-1])
@@ -168,11 +178,7 @@ def triangulate_bearings(
         min_observations, min_parallax_deg, max_range, gauss_newton_steps
     )
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
-    b = np.asarray(bearings, dtype=float)
-    if b.shape != (pose_arr.shape[0],):
-        raise ConfigurationError(f"bearings must have shape ({pose_arr.shape[0]},), got {b.shape}")
-    if not np.isfinite(b).all():
-        raise NonFiniteError("bearings must be finite")
+    b = _per_pose(bearings, pose_arr.shape[0], "bearings")
     if b.size < settings.min_observations:
         return None
     point = np.zeros(2)
@@ -288,11 +294,7 @@ def multilaterate_ranges(
     this cannot resolve.
     """
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
-    r = np.asarray(ranges, dtype=float)
-    if r.shape != (pose_arr.shape[0],):
-        raise ConfigurationError(f"ranges must have shape ({pose_arr.shape[0]},), got {r.shape}")
-    if not np.isfinite(r).all():
-        raise NonFiniteError("ranges must be finite")
+    r = _per_pose(ranges, pose_arr.shape[0], "ranges")
     if r.size < max(min_observations, 3):
         return None
     centred = sensors - sensors.mean(axis=0)

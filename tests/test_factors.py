@@ -231,13 +231,18 @@ def whitened_system(
 # --------------------------------------------------------------------------------------------
 
 
-def test_local_jacobians_vs_numerical_derivative(case: FactorCase) -> None:
-    rng = np.random.default_rng(1)
+@pytest.mark.parametrize(("chart", "seed"), [("local", 1), ("global", 3)])
+def test_jacobians_vs_numerical_derivative(case: FactorCase, chart: str, seed: int) -> None:
+    """GTSAM-local and the paper's global Jacobians against central differences in the chart."""
+    rng = np.random.default_rng(seed)
     for n in range(N_RANDOM):
         factor, states = case.draw(rng)
-        an = factor.jacobians_local(*states)
-        for i, (a, num) in enumerate(zip(an, numeric_local(factor, states), strict=True)):
-            assert_jac_close(a, num, 1e-7, f"{case.name} config {n} slot {i}")
+        if chart == "local":
+            an, num = factor.jacobians_local(*states), numeric_local(factor, states)
+        else:
+            an, num = factor.jacobians_global(*states), numeric_global(factor, states)
+        for i, (a, b) in enumerate(zip(an, num, strict=True)):
+            assert_jac_close(a, b, 1e-7, f"{case.name} {chart} config {n} slot {i}")
 
 
 def test_customfactor_linearize_is_whitened_local_jacobians(case: FactorCase) -> None:
@@ -252,15 +257,6 @@ def test_customfactor_linearize_is_whitened_local_jacobians(case: FactorCase) ->
         np.testing.assert_allclose(b, -sqrt_info @ factor.residual(*states), rtol=1e-12, atol=1e-12)
         r = sqrt_info @ factor.residual(*states)
         assert factor.error(make_values(factor, states)) == pytest.approx(0.5 * r @ r, rel=1e-12)
-
-
-def test_global_jacobians_vs_numerical_derivative(case: FactorCase) -> None:
-    rng = np.random.default_rng(3)
-    for n in range(N_RANDOM):
-        factor, states = case.draw(rng)
-        an = factor.jacobians_global(*states)
-        for i, (a, num) in enumerate(zip(an, numeric_global(factor, states), strict=True)):
-            assert_jac_close(a, num, 1e-7, f"{case.name} config {n} slot {i}")
 
 
 def test_local_is_global_times_global_D_local(case: FactorCase) -> None:
