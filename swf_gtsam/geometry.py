@@ -53,7 +53,12 @@ def wrap_angle(angle: np.ndarray | float) -> np.ndarray:
 
 @compiled(inline=True)
 def wrap_angle_scalar(angle: float) -> float:
-    """:func:`wrap_angle` of one float, for compiled (numba) loops (inlined into them)."""
+    """:func:`wrap_angle` of one float, for compiled (numba) loops (inlined into them).
+
+    Numba's on-disk cache of a caller in another module (the factor kernels, the bearing
+    triangulation) does not notice an edit here: after one, delete their cached ``*.nbi`` /
+    ``*.nbc`` files (in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
+    """
     w = (angle + np.pi) % (2.0 * np.pi) - np.pi
     return -np.pi if w >= np.pi else w
 
