@@ -35,6 +35,7 @@ from swf_gtsam.errors import (
     TimestampError,
     UnknownKeyError,
 )
+from swf_gtsam.geometry import apply_odometry, wrap_angle_scalar
 from swf_gtsam.stream import MeasurementKind, Observation, Step, Stream
 
 __all__ = [
@@ -113,6 +114,16 @@ def _sensor_positions(
     return pose_arr, s
 
 
+def _per_pose(values: ArrayLike, n: int, name: str) -> FloatArray:
+    """``values`` as ``(n,)`` finite floats, one per pose; named errors otherwise."""
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (n,):
+        raise ConfigurationError(f"{name} must have shape ({n},), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise NonFiniteError(f"{name} must be finite")
+    return arr
+
+
 def _well_conditioned(normal: FloatArray) -> bool:
     eig = np.linalg.eigvalsh(normal)
     return bool(eig[-1] > 0.0 and eig[0] > _MIN_CONDITION * eig[-1])
@@ -167,11 +178,7 @@ def triangulate_bearings(
         min_observations, min_parallax_deg, max_range, gauss_newton_steps
     )
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
-    b = np.asarray(bearings, dtype=float)
-    if b.shape != (pose_arr.shape[0],):
-        raise ConfigurationError(f"bearings must have shape ({pose_arr.shape[0]},), got {b.shape}")
-    if not np.isfinite(b).all():
-        raise NonFiniteError("bearings must be finite")
+    b = _per_pose(bearings, pose_arr.shape[0], "bearings")
     if b.size < settings.min_observations:
         return None
     point = np.zeros(2)
@@ -237,7 +244,7 @@ def _triangulate_rays(
             dx, dy = point[0] - sensors[i, 0], point[1] - sensors[i, 1]
             d2 = dx * dx + dy * dy
             jx, jy = -dy / d2, dx / d2
-            res = (theta[i] - np.arctan2(dy, dx) + np.pi) % (2.0 * np.pi) - np.pi
+            res = wrap_angle_scalar(theta[i] - np.arctan2(dy, dx))
             a += jx * jx
             b += jx * jy
             c += jy * jy
@@ -287,11 +294,7 @@ def multilaterate_ranges(
     this cannot resolve.
     """
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
-    r = np.asarray(ranges, dtype=float)
-    if r.shape != (pose_arr.shape[0],):
-        raise ConfigurationError(f"ranges must have shape ({pose_arr.shape[0]},), got {r.shape}")
-    if not np.isfinite(r).all():
-        raise NonFiniteError("ranges must be finite")
+    r = _per_pose(ranges, pose_arr.shape[0], "ranges")
     if r.size < max(min_observations, 3):
         return None
     centred = sensors - sensors.mean(axis=0)
@@ -526,15 +529,7 @@ class LandmarkFrontEnd:
             raise TimestampError(f"step index {step.index} does not follow step {last}")
         if step.odometry is None:
             raise DataFormatError(f"step {step.index} has no odometry")
-        prev, u = self._poses[last], np.asarray(step.odometry.u, dtype=float)
-        cos_phi, sin_phi = math.cos(prev[2]), math.sin(prev[2])
-        return np.array(
-            [
-                prev[0] + cos_phi * u[0] - sin_phi * u[1],
-                prev[1] + sin_phi * u[0] + cos_phi * u[1],
-                prev[2] + u[2],
-            ]
-        )
+        return apply_odometry(self._poses[last], step.odometry.u)
 
     def _advance_window(self, index: int, pose: FloatArray) -> None:
         if len(self._window_indices) == self.window:
