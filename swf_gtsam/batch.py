@@ -27,7 +27,7 @@ from swf_gtsam.window.linear_system import (
     extend_groups,
     group_factors,
 )
-from swf_gtsam.window.smoother import SlidingWindowSmoother
+from swf_gtsam.window.solver import retract
 
 __all__ = ["BatchMap", "CHORD_BELOW"]
 
@@ -147,7 +147,7 @@ class BatchMap:
                 raise SolverError("batch step is not finite")
             if self.max_step is not None and worst > self.max_step:
                 dx *= self.max_step / worst
-            x = SlidingWindowSmoother._retract(layout, x, dx)
+            x = retract(layout, x, dx)
             if worst < self.tolerance:
                 break
             if worst < CHORD_BELOW:

@@ -101,11 +101,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     from swf_gtsam.experiments.runner import WindowConfig
+    from swf_gtsam.window.config import Solver
 
+    default_solver = WindowConfig().solver.value
     solver_option: dict[str, Any] = {
-        "default": WindowConfig.solver,
-        "choices": ["gn", "lm"],
-        "help": f"window solver: gn (Gauss-Newton) or lm (default: {WindowConfig.solver})",
+        "default": default_solver,
+        "choices": [s.value for s in Solver],
+        "help": f"window solver: gn (Gauss-Newton) or lm (default: {default_solver})",
     }
     sim = sub.add_parser("simulate", help="the paper's Monte Carlo study (Table I, Fig. 1)")
     sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (paper: 50)")

@@ -159,7 +159,7 @@ def snapshot(smoother: SlidingWindowSmoother) -> dict[str, Any]:
         "prior": None
         if prior is None
         else (tuple(prior.keys), prior.information.copy(), prior.gradient.copy()),
-        "state": copy.deepcopy(smoother)._state,
+        "state": copy.deepcopy(smoother).state,
     }
 
 

@@ -85,8 +85,8 @@ def test_bench_replay_detects_a_replay_that_leaves_the_path(bench, monkeypatch) 
 
     def perturbed(self, memo):  # type: ignore[no-untyped-def]
         other = plain(self, memo)
-        for key in list(other._state.estimate)[:1]:  # the first copy is of an empty smoother
-            other._state.estimate[key] = other._state.estimate[key] + 1e-3
+        for key in list(other.state.estimate)[:1]:  # the first copy is of an empty smoother
+            other.state.estimate[key] = other.state.estimate[key] + 1e-3
         return other
 
     monkeypatch.setattr(SlidingWindowSmoother, "__deepcopy__", perturbed)

@@ -20,7 +20,7 @@ from swf_gtsam.window.checkpoint import FORMAT_VERSION
 
 
 def _picture(sm: SlidingWindowSmoother) -> dict:
-    st = sm._state
+    st = sm.state
     out: dict = {"estimate": {k: v.tolist() for k, v in st.estimate.items()}}
     out["cov"] = {k: sm.marginalCovariance(k).tolist() for k in st.kinds if k not in st.held_out}
     out["timestamps"] = dict(st.timestamps)
@@ -114,7 +114,7 @@ def test_lm_params_robust_models_and_time_window_round_trip(tmp_path: Path) -> N
     assert q.getMaxIterations() == 7 and q.getlambdaFactor() == p.getlambdaFactor()
     assert back.smootherLag() == 3.0 and back.max_step == 0.5 and back.max_poses == 4
     assert _picture(back) == _picture(sm)
-    for f, g in zip(sm._state.factors.values(), back._state.factors.values(), strict=True):
+    for f, g in zip(sm.state.factors.values(), back.state.factors.values(), strict=True):
         assert type(f) is type(g) and f.keys == g.keys
         assert type(f.noise.model) is type(g.noise.model)
         np.testing.assert_array_equal(f.noise.sqrt_information, g.noise.sqrt_information)

@@ -21,7 +21,9 @@ import numpy as np
 import pytest
 from _streams import Driver, L, X, make_smoother, small_stream
 
+import swf_gtsam.window.marginalization as marginalization_module
 import swf_gtsam.window.smoother as smoother_module
+import swf_gtsam.window.solver as solver_module
 from swf_gtsam import SwfError
 from swf_gtsam.errors import (
     DegenerateGeometryError,
@@ -71,7 +73,7 @@ def full_state(sm: SlidingWindowSmoother, identity: bool = True) -> dict[str, An
 
     ``identity``: factors compared as the same objects (else by type, keys and parameters).
     """
-    st = sm._state
+    st = sm.state
     return {
         "estimate": [(k, v.tobytes()) for k, v in st.estimate.items()],
         "kinds": list(st.kinds.items()),
@@ -112,15 +114,15 @@ def _graph(*factors: Any) -> gtsam.NonlinearFactorGraph:
 
 
 def _newest(sm: SlidingWindowSmoother) -> int:
-    poses = [k for k in sm._state.kinds if sm._state.kinds[k].value == "pose"]
+    poses = [k for k in sm.state.kinds if sm.state.kinds[k].value == "pose"]
     return max(poses, key=lambda k: gtsam.Symbol(k).index())
 
 
 def _active_landmark(sm: SlidingWindowSmoother) -> int:
     return next(
         k
-        for k in sm._state.kinds
-        if sm._state.kinds[k].value == "point" and k not in sm._state.held_out
+        for k in sm.state.kinds
+        if sm.state.kinds[k].value == "point" and k not in sm.state.held_out
     )
 
 
@@ -148,7 +150,7 @@ def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict[str, An
     wrong_shape = BearingFactor(newest, lm, 0.1, [0.1])
     object.__setattr__(wrong_shape, "noise", copy.copy(wrong_shape.noise))
     object.__setattr__(wrong_shape.noise, "sqrt_information", np.eye(2))
-    gone = next(k for k, kind in sm._state.marginalized.items() if kind.value == "pose")
+    gone = next(k for k, kind in sm.state.marginalized.items() if kind.value == "pose")
     return [
         # non-finite measurement or value
         (
@@ -378,7 +380,7 @@ def test_failure_during_marginalization_rolls_back_the_whole_update(
     def broken(*args: Any, **kwargs: Any) -> Any:
         raise np.linalg.LinAlgError("simulated breakdown")
 
-    monkeypatch.setattr(smoother_module, "schur_complement", broken)
+    monkeypatch.setattr(marginalization_module, "schur_complement", broken)
     with pytest.raises(SolverError, match="rolled back"):
         sm.update(factors, values, stamps)  # the solve succeeded, marginalization failed
     assert full_state(sm) == before
@@ -404,14 +406,14 @@ def test_non_finite_solution_is_a_solver_error(monkeypatch: pytest.MonkeyPatch) 
     sm = SlidingWindowSmoother(max_poses=5)
     sm.update([PriorFactor(X(0), [0, 0, 0], [0.1] * 3)], {X(0): gtsam.Pose2()})
     before = full_state(sm)
-    real = smoother_module.SlidingWindowSmoother._optimize
+    real = solver_module.optimize
 
-    def diverging(self: SlidingWindowSmoother, st: Any, *args: Any) -> Any:
-        result = real(self, st, *args)
+    def diverging(config: Any, policy: Any, st: Any, *args: Any) -> Any:
+        result = real(config, policy, st, *args)
         st.estimate[X(1)] = np.array([np.inf, 0.0, 0.0])  # a solve that ran away
         return result
 
-    monkeypatch.setattr(smoother_module.SlidingWindowSmoother, "_optimize", diverging)
+    monkeypatch.setattr(solver_module, "optimize", diverging)
     with pytest.raises(SolverError, match="x1.*diverged"):
         sm.update([OdometryFactor(X(0), X(1), [1, 0, 0], ODO)], {X(1): gtsam.Pose2(1, 0, 0)})
     assert full_state(sm) == before
@@ -422,7 +424,7 @@ def test_non_finite_solution_is_a_solver_error(monkeypatch: pytest.MonkeyPatch) 
 
 def _invariants(sm: SlidingWindowSmoother) -> None:
     """No dangling references (the root of GTSAM's map::at / VariableIndex crashes)."""
-    st = sm._state
+    st = sm.state
     active = set(st.kinds)
     for f in st.factors.values():
         assert set(f.keys) <= active, f.describe()
@@ -579,7 +581,7 @@ def test_missing_timestamp_in_a_time_window_loses_nothing() -> None:
     for k in range(1, 6):
         _odo_step(sm, k, float(k))
     before = full_state(sm)
-    assert sm._state.prior is not None
+    assert sm.state.prior is not None
     cases = [
         dict(
             newFactors=[OdometryFactor(X(5), X(6), [1, 0, 0], ODO)],
@@ -609,7 +611,7 @@ def test_failure_after_marginalization_rolls_back_the_run_long_maps(
     before = full_state(sm)
     step = running.stream.steps[running.k]
     factors, values, stamps = copy.deepcopy(running).inputs(step)
-    check = smoother_module._check_finite_state
+    check = smoother_module.check_finite_state
     seen: list[int] = []
 
     def failing_after_marginalization(st: Any, when: str) -> None:
@@ -618,8 +620,8 @@ def test_failure_after_marginalization_rolls_back_the_run_long_maps(
             seen.extend(k for k in st.marginalized if k not in sm_before_marginalized)
             raise SolverError("simulated divergence after marginalization")
 
-    sm_before_marginalized = set(sm._state.marginalized)
-    monkeypatch.setattr(smoother_module, "_check_finite_state", failing_after_marginalization)
+    sm_before_marginalized = set(sm.state.marginalized)
+    monkeypatch.setattr(smoother_module, "check_finite_state", failing_after_marginalization)
     with pytest.raises(SolverError, match="simulated"):
         sm.update(factors, values, stamps)
     assert seen, "the update marginalized nothing: the test would not test the rollback"
@@ -634,11 +636,11 @@ def test_an_update_shares_the_run_long_maps_instead_of_copying_them(running: Dri
     """The marginalized kinds and track counts grow with the run; an update works on them in
     place (staged), so its cost does not grow with the length of the run."""
     sm = running.smoother
-    marginalized, tracks = sm._state.marginalized, sm._state.tracks
+    marginalized, tracks = sm.state.marginalized, sm.state.tracks
     n_before = len(marginalized)
     running.run(3)
-    assert sm._state.marginalized is marginalized and sm._state.tracks is tracks
+    assert sm.state.marginalized is marginalized and sm.state.tracks is tracks
     assert len(marginalized) > n_before and not marginalized.pending and not tracks.pending
     twin = copy.deepcopy(sm)  # a copy is independent
-    assert twin._state.marginalized is not marginalized
-    assert dict(twin._state.marginalized) == dict(marginalized)
+    assert twin.state.marginalized is not marginalized
+    assert dict(twin.state.marginalized) == dict(marginalized)

@@ -105,7 +105,7 @@ def _factor(kind: str, k: int, i: int, z: tuple[float, float]) -> Any:
 
 def _garbage(kind: str, sm: SlidingWindowSmoother, k: int) -> dict[str, Any]:
     newest, nxt = X(k), X(k + 1000)
-    est = sm._state.estimate
+    est = sm.state.estimate
     if kind == "nan_measurement":
         return dict(
             newFactors=[OdometryFactor(newest, nxt, [np.nan, 0, 0], Q)],
@@ -149,7 +149,7 @@ def _garbage(kind: str, sm: SlidingWindowSmoother, k: int) -> dict[str, Any]:
         return dict(newTheta={nxt: gtsam.Pose2()})  # no factor: indeterminate
     if kind == "bad_remove":
         return dict(factorsToRemove=[10**6])
-    gone = [q for q, kd in sm._state.marginalized.items() if kd is StateKind.POSE]
+    gone = [q for q, kd in sm.state.marginalized.items() if kd is StateKind.POSE]
     key = gone[0] if gone else X(5000)
     return dict(newFactors=[OdometryFactor(key, newest, [1, 0, 0], Q)])
 
@@ -171,7 +171,7 @@ def _drive(
         else:
             u = np.asarray(case["odo"][k - 1]) + rng.normal(0, 0.01, 3)
             factors = [OdometryFactor(X(k - 1), X(k), u, Q)]
-            values = {X(k): _compose(sm._state.estimate[X(k - 1)], u)}
+            values = {X(k): _compose(sm.state.estimate[X(k - 1)], u)}
         for i, lm in enumerate(lms):
             if not case["seen"][k][i]:
                 continue
@@ -216,7 +216,7 @@ def _drive(
 
 
 def _check_sane(sm: SlidingWindowSmoother) -> None:
-    st_ = sm._state
+    st_ = sm.state
     for x in st_.estimate.values():
         assert np.all(np.isfinite(x))
     for k in st_.kinds:
@@ -253,10 +253,10 @@ def test_policies_agree_with_batch_when_nothing_is_marginalized(
     results = {}
     for policy in ("std", "pl", "oc"):
         results[policy] = _drive(case, policy, 100, batch if policy == "std" else None)
-    a = results["std"]._state
+    a = results["std"].state
     assert a.prior is None and not a.marginalized
     for policy in ("pl", "oc"):
-        b = results[policy]._state
+        b = results[policy].state
         assert list(b.estimate) == list(a.estimate)
         for k in a.estimate:
             assert b.estimate[k].tobytes() == a.estimate[k].tobytes(), (policy, k)
@@ -270,5 +270,5 @@ def test_policies_agree_with_batch_when_nothing_is_marginalized(
         batch.optimize()
     except SolverError:
         return  # nearly degenerate geometry (e.g. two bearings, tiny baseline): no batch MAP
-    for k, x in sm._state.estimate.items():
+    for k, x in sm.state.estimate.items():
         np.testing.assert_allclose(x, batch.estimate[k], atol=1e-6, rtol=0)

@@ -181,8 +181,9 @@ def test_accessors() -> None:
     smoother.update(None, None, {X(5): 5.0})
     assert smoother.equals(other, 1e-12)
     other.update(None, gtsam.Values(), {X(5): 5.0})
-    moved = copy.deepcopy(other)
-    moved._state.estimate[X(5)] = moved._state.estimate[X(5)] + 1e-3
+    state = other.state.copy()
+    state.estimate[X(5)] = state.estimate[X(5)] + 1e-3
+    moved = SlidingWindowSmoother.from_state(other.config, state)
     assert not other.equals(moved, 1e-6) and other.equals(moved, 1e-2)
     assert not smoother.equals(SlidingWindowSmoother(10.0, max_poses=50))
 
@@ -217,7 +218,7 @@ def test_marginal_covariances_are_the_single_key_blocks() -> None:
         assert np.array_equal(joint[key], joint[key].T)
     assert sm.marginal_covariances([]) == {}
     with pytest.raises(MarginalizedKeyError):
-        sm.marginal_covariances([picked[0], next(iter(sm._state.marginalized))])
+        sm.marginal_covariances([picked[0], next(iter(sm.state.marginalized))])
 
 
 def test_reobservation_readmits_landmark_as_new_track() -> None:
@@ -288,21 +289,21 @@ def test_lm_lambda_search_stops_as_gtsams(
     for graph, values, stamps in steps[:-1]:
         smoother.update(graph, values, stamps)
     before = {k: smoother.calculateEstimateVector(k) for k in smoother.active_keys()}
-    import swf_gtsam.window.smoother as smoother_module
+    import swf_gtsam.window.solver as solver_module
 
-    cls = smoother_module.SlidingWindowSmoother
-    real_system = cls._system
+    real_system = solver_module.window_system
+    last_error: list[float] = []
 
-    def system_at(self: SlidingWindowSmoother, *args: object, **kwargs: object) -> object:
-        H, g, error, x_star = real_system(self, *args, **kwargs)  # type: ignore[arg-type]
-        self._test_error = error  # type: ignore[attr-defined]
+    def system_at(*args: object, **kwargs: object) -> object:
+        H, g, error, x_star = real_system(*args, **kwargs)  # type: ignore[arg-type]
+        last_error.append(error)
         return H, g, error, x_star
 
-    def worse(self: SlidingWindowSmoother, *args: object) -> float:
-        return float(self._test_error) * (1.0 + excess)  # type: ignore[attr-defined]
+    def worse(*args: object) -> float:
+        return float(last_error[-1]) * (1.0 + excess)
 
-    monkeypatch.setattr(cls, "_system", system_at)
-    monkeypatch.setattr(cls, "_error_at", worse)
+    monkeypatch.setattr(solver_module, "window_system", system_at)
+    monkeypatch.setattr(solver_module, "window_error", worse)
     graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {X(2): 2.0}
     result = smoother.update(graph, values, stamps)
     assert result.getIterations() == 1 and result.getIntermediateSteps() == solves

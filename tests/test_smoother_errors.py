@@ -297,13 +297,14 @@ def test_step_names_the_state_of_a_bad_system(where: str, message: str) -> None:
     """The step's solve checks H and g only when it fails, and still names the bad state."""
     from swf_gtsam.errors import SolverError
     from swf_gtsam.factors.base import StateKind
-    from swf_gtsam.window.linear_system import StateLayout
+    from swf_gtsam.window.layout import StateLayout
+    from swf_gtsam.window.solver import solve_step
 
     layout = StateLayout((X(0), X(1), L(1)), (StateKind.POSE, StateKind.POSE, StateKind.POINT))
     rng = np.random.default_rng(0)
     A = rng.normal(size=(8, 8))
     H, g = A @ A.T + np.eye(8), rng.normal(size=8)
-    assert np.isfinite(make_smoother("std")._solve_step(layout, H, g)).all()
+    assert np.isfinite(solve_step(layout, H, g)).all()
     if where == "H diagonal inf":  # Cholesky succeeds with an inf pivot
         H[7, 7] = np.inf
     elif where == "H off-diagonal nan":
@@ -313,4 +314,4 @@ def test_step_names_the_state_of_a_bad_system(where: str, message: str) -> None:
     else:
         H[6:, :] = H[:, 6:] = 0.0
     with pytest.raises(SolverError, match=message):
-        make_smoother("std")._solve_step(layout, H, g)
+        solve_step(layout, H, g)

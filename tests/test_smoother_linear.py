@@ -15,6 +15,7 @@ from swf_gtsam.factors import (
 )
 from swf_gtsam.geometry import wrap_angle
 from swf_gtsam.window import SlidingWindowSmoother, oc_positions_lagrange, schur_complement
+from swf_gtsam.window import marginalization
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
 POLICIES = ("std", "pl", "oc")
@@ -97,22 +98,31 @@ class Recording(SlidingWindowSmoother):
         super().__init__(*args, **kw)  # type: ignore[arg-type]
         self.records: list[dict[str, object]] = []
 
-    def _marginalize(self, st, solved=None):  # type: ignore[no-untyped-def]
-        record = {
-            "estimate": {k: v.copy() for k, v in st.estimate.items()},
-            "kinds": dict(st.kinds),
-            "factors": dict(st.factors),
-            "prior": st.prior,
-            "prior_free": st.prior_free,
-            "held_out": set(st.held_out),
-        }
-        out = super()._marginalize(st, solved)
-        record["marginalized"] = list(out)
-        record["new_prior"] = st.prior
-        record["new_prior_free"] = st.prior_free
-        if out:
-            self.records.append(record)
-        return out
+    def update(self, *args, **kw):  # type: ignore[no-untyped-def]
+        real = marginalization.marginalize
+
+        def recording(config, policy, st, *rest):  # type: ignore[no-untyped-def]
+            record = {
+                "estimate": {k: v.copy() for k, v in st.estimate.items()},
+                "kinds": dict(st.kinds),
+                "factors": dict(st.factors),
+                "prior": st.prior,
+                "prior_free": st.prior_free,
+                "held_out": set(st.held_out),
+            }
+            out, kept = real(config, policy, st, *rest)
+            record["marginalized"] = list(out)
+            record["new_prior"] = st.prior
+            record["new_prior_free"] = st.prior_free
+            if out:
+                self.records.append(record)
+            return out, kept
+
+        marginalization.marginalize = recording
+        try:
+            return super().update(*args, **kw)
+        finally:
+            marginalization.marginalize = real
 
 
 def policy_points(rec: dict, policy: str) -> dict[int, np.ndarray]:

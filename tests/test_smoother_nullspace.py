@@ -92,10 +92,8 @@ def test_nullspace_dimension_api_matches(lockstep: dict) -> None:
 
 
 def _with_policy(smoother: SlidingWindowSmoother, policy: str) -> SlidingWindowSmoother:
-    other = copy.deepcopy(smoother)
-    other.linearization = Linearization(policy)
-    other._cache = {}
-    return other
+    config = smoother.config.replace(linearization=Linearization(policy))
+    return SlidingWindowSmoother.from_state(config, smoother.state.copy())
 
 
 def _jacobian_differences(smoother: SlidingWindowSmoother) -> dict[str, float]:
@@ -104,7 +102,7 @@ def _jacobian_differences(smoother: SlidingWindowSmoother) -> dict[str, float]:
     p_oc, p_pl = oc.jacobian_points(), pl.jacobian_points()
     held = set(smoother.held_out_keys())
     diffs = {"measurement": 0.0, "odometry": 0.0}
-    for f in smoother._state.factors.values():
+    for f in smoother.state.factors.values():
         if any(k in held for k in f.keys) or len(f.keys) != 2:
             continue
         j_oc = f.linearize_global([p_oc[k] for k in f.keys], [p_oc[k] for k in f.keys])[1]
@@ -153,7 +151,7 @@ def test_anchor_free_prior_is_optional_and_changes_nothing(policy: str, tmp_path
     off = Driver(stream, make_smoother(policy))
     on.run()
     off.run()
-    a, b = on.smoother._state, off.smoother._state
+    a, b = on.smoother.state, off.smoother.state
     assert a.prior_free is not None and b.prior_free is None
     assert a.prior is not None and b.prior is not None
     np.testing.assert_array_equal(a.prior.information, b.prior.information)

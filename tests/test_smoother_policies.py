@@ -127,7 +127,7 @@ def test_oc_points_on_the_smoothers_window() -> None:
         edges = np.array(
             [
                 [index[f.keys[0]], index[f.keys[1]]]
-                for f in sm._state.factors.values()
+                for f in sm.state.factors.values()
                 if len(f.keys) == 2 and all(k in index for k in f.keys)
             ]
         )
@@ -251,7 +251,7 @@ def test_robust_noise_accepted_in_every_policy(policy: str) -> None:
 
     d.inputs = robust_inputs  # type: ignore[method-assign]
     d.run()
-    for f in d.smoother._state.factors.values():
+    for f in d.smoother.state.factors.values():
         n_robust += f.noise.robust is not None
     assert n_robust > 20
     for key in d.smoother.window_hessian()[1]:

@@ -12,6 +12,7 @@ from swf_gtsam.experiments.runner import run_smoother
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.window.linear_system import GroupCache, StateLayout, accumulate, group_factors
 from swf_gtsam.window.policies import constraint_components
+from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 
 @pytest.mark.parametrize("seed", range(20))
@@ -278,9 +279,12 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
     """After an update the covariance reuses the solve's factor rows; bitwise a fresh build.
 
     Two ways to the window system: the kept rows linearized on the solve's layout
-    (``_kept_system``), and everything grouped anew.
+    (``WindowDiagnostics.kept_system``), and everything grouped anew.
     """
     from _streams import Driver, make_smoother, small_stream
+
+    from swf_gtsam.window.diagnostics import WindowDiagnostics
+    from swf_gtsam.window.policies import policy_for
 
     stream = small_stream(40, seed=2)
     d = Driver(stream, make_smoother(policy))
@@ -289,16 +293,18 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
         d.step(step)
         sm = d.smoother
         keys = [k for k in sm.active_keys() if k not in sm.held_out_keys()]
-        if "kept" not in sm._cache or not keys:
+        if sm.kept_rows is None or not keys:
             continue
-        cache = {k: sm._cache[k] for k in ("kept", "kept_layout")}
-        assert sm._kept_system() is not None
-        sm._cache = dict(cache)
-        systems = [sm._window_system(anchor=True)]
-        reused = [sm.marginalCovariance(k) for k in keys]
-        sm._cache.clear()
-        systems.append(sm._window_system(anchor=True))
-        fresh = [sm.marginalCovariance(k) for k in keys]
+        policy_unit = policy_for(policy)
+        from_kept = WindowDiagnostics(policy_unit, sm.state, None, sm.kept_rows)
+        assert from_kept.kept_system() is not None
+        anew = WindowDiagnostics(policy_unit, sm.state, None, None)
+        assert anew.kept_system() is None
+        systems = [from_kept.system(anchor=True)]
+        reused = [from_kept.covariance(k) for k in keys]
+        systems.append(anew.system(anchor=True))
+        fresh = [anew.covariance(k) for k in keys]
+        assert all(np.array_equal(c, sm.marginalCovariance(k)) for k, c in zip(keys, reused))
         (layout, H, g, x_star) = systems[1]
         assert layout.keys == systems[0][0].keys
         assert np.array_equal(H, systems[0][1]) and np.array_equal(g, systems[0][2])
@@ -443,29 +449,31 @@ def test_regrouping_from_the_last_solve_is_bitwise_a_fresh_grouping(policy: str)
     """Updates that extend the last solve's groups give bitwise what fresh groupings give."""
     from _streams import Driver, make_smoother, small_stream
 
-    from swf_gtsam.window import smoother as smoother_module
+    from swf_gtsam.window import solver as solver_module
 
     stream = small_stream(45, seed=8)
     fast, fresh = Driver(stream, make_smoother(policy)), Driver(stream, make_smoother(policy))
     extended = {"n": 0}
-    real = smoother_module.extend_groups
+    real = solver_module.extend_groups
 
     def counting(*args):  # type: ignore[no-untyped-def]
         extended["n"] += 1
         return real(*args)
 
-    smoother_module.extend_groups = counting  # type: ignore[assignment]
+    solver_module.extend_groups = counting  # type: ignore[assignment]
     try:
         for step in stream.steps:
             fast.step(step)
-            fresh.smoother._cache.clear()  # no rows of the last solve: group from scratch
+            fresh.smoother = SlidingWindowSmoother.from_state(  # no rows of the last solve
+                fresh.smoother.config, fresh.smoother.state
+            )
             fresh.step(step)
-            a, b = fast.smoother._state, fresh.smoother._state
+            a, b = fast.smoother.state, fresh.smoother.state
             assert a.estimate.keys() == b.estimate.keys()
             for k in a.estimate:
                 assert np.array_equal(a.estimate[k], b.estimate[k])
     finally:
-        smoother_module.extend_groups = real  # type: ignore[assignment]
+        solver_module.extend_groups = real  # type: ignore[assignment]
     assert extended["n"] >= 35
 
 

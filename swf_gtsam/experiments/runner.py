@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import gtsam
@@ -37,6 +38,9 @@ from swf_gtsam.factors import (
 from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import Observation, Stream
+from swf_gtsam.window.config import SmootherConfig, Solver, parse_solver
+from swf_gtsam.window.policies import Linearization
+from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 __all__ = [
@@ -63,19 +67,22 @@ def landmark_key(landmark_id: int) -> int:
 
 @dataclass(frozen=True)
 class WindowConfig:
-    """Window and solver settings shared by the three policies (design page section 8).
+    """The study's window and solver settings, shared by the three policies (section 8).
+
+    The smoother's part is a :class:`~swf_gtsam.window.config.SmootherConfig`
+    (:meth:`smoother_config`); ``batch_every`` and ``batch_iterations`` schedule the batch-MAP
+    reference. Strings are accepted for the Enums and converted.
 
     Attributes:
         max_poses: poses in the window (paper: 20).
         max_landmarks: active landmarks at most (paper: 10).
         min_old_landmarks: old landmarks that stay when landmarks must go (paper: 2).
-        old_landmark_rule: ``"with_prior"`` (default) or ``"earliest"``.
+        old_landmark_rule: :class:`OldLandmarkRule` (default: with_prior).
         iterations: solver iterations per step at most.
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
-        solver: ``"lm"`` (Levenberg-Marquardt, the default: a step is kept only if it lowers
-            the error) or ``"gn"`` (Gauss-Newton, the design page's and the paper's choice).
-            With Gauss-Newton the PL/OC windows stopped at the iteration cap in 16% of the steps
-            (LM: 4%) and their NEES means were several times larger; see the README.
+        solver: :class:`Solver` (default: LM, a step is kept only if it lowers the error;
+            GN is the design page's and the paper's choice; see the README for how they
+            compare).
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
     """
@@ -83,16 +90,44 @@ class WindowConfig:
     max_poses: int = 20
     max_landmarks: int | None = 10
     min_old_landmarks: int = 2
-    old_landmark_rule: str = "with_prior"
+    old_landmark_rule: OldLandmarkRule = OldLandmarkRule.WITH_PRIOR
     iterations: int = 10
     max_step: float | None = 1.0
-    solver: str = "lm"
+    solver: Solver = Solver.LM
     batch_every: int = 25
     batch_iterations: int = 20
 
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
+        )
+        object.__setattr__(self, "solver", parse_solver(self.solver))
+
+    def smoother_config(self, policy: Linearization | str) -> SmootherConfig:
+        """The window smoother's config of ``policy`` with these settings.
+
+        Relative error tolerance ``1e-6``, no absolute tolerance; other solver fields at
+        GTSAM's defaults.
+        """
+        return SmootherConfig(
+            max_poses=self.max_poses,
+            max_landmarks=self.max_landmarks,
+            min_old_landmarks=self.min_old_landmarks,
+            old_landmark_rule=self.old_landmark_rule,
+            linearization=policy,
+            max_step=self.max_step,
+            solver=self.solver,
+            max_iterations=self.iterations,
+            relative_error_tol=1e-6,
+            absolute_error_tol=0.0,
+        )
+
     def as_dict(self) -> dict[str, Any]:
-        """The settings as plain data (for results.json)."""
-        return dict(self.__dict__)
+        """The settings as plain data (for results.json; Enums by value)."""
+        return {
+            name: value.value if isinstance(value, Enum) else value
+            for name, value in self.__dict__.items()
+        }
 
 
 @dataclass
@@ -119,24 +154,7 @@ class RunRecord:
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
     """The window smoother of a policy with the shared settings."""
-    if config.solver not in ("gn", "lm"):
-        raise ConfigurationError(f"solver must be 'gn' or 'lm', got {config.solver!r}")
-    params = (
-        gtsam.GaussNewtonParams() if config.solver == "gn" else gtsam.LevenbergMarquardtParams()
-    )
-    params.setMaxIterations(config.iterations)
-    params.setRelativeErrorTol(1e-6)
-    params.setAbsoluteErrorTol(0.0)
-    return SlidingWindowSmoother(
-        None,
-        params,
-        max_poses=config.max_poses,
-        max_landmarks=config.max_landmarks,
-        min_old_landmarks=config.min_old_landmarks,
-        old_landmark_rule=config.old_landmark_rule,
-        linearization=policy,
-        max_step=config.max_step,
-    )
+    return SlidingWindowSmoother(config=config.smoother_config(policy))
 
 
 class _SharedFactors:
@@ -239,8 +257,9 @@ class _Run:
     """One estimator's part of a run: its estimator and its record."""
 
     def __init__(self, name: str, n: int) -> None:
-        self.record = RunRecord(name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan),
-                                np.zeros(n))
+        self.record = RunRecord(
+            name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n)
+        )
 
     def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
         """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
@@ -279,8 +298,9 @@ class _WindowRun(_Run):
                 self.active_tracks.pop(int(sym.index()), None)
         active = set(smoother.active_keys()).difference(smoother.held_out_keys())
         x_k = pose_key(k)
-        tracked = [(lid, track) for lid, track in self.active_tracks.items()
-                   if landmark_key(lid) in active]
+        tracked = [
+            (lid, track) for lid, track in self.active_tracks.items() if landmark_key(lid) in active
+        ]
         covariances = smoother.marginal_covariances(
             [x_k] + [landmark_key(lid) for lid, _ in tracked]
         )
@@ -321,9 +341,7 @@ class _BatchRun(_Run):
 
     def finish(self) -> None:
         batch, record, n = self.batch, self.record, self.n
-        record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(
-            n, 3
-        )
+        record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
         covs = batch.marginal_covariances([landmark_key(i) for i in sorted(self.landmarks)])
         for lid in sorted(self.landmarks):
             key = landmark_key(lid)
@@ -355,8 +373,7 @@ def run_estimators(
         raise ConfigurationError(f"estimator names repeat: {list(names)}")
     n = len(stream)
     runs: list[_Run] = [
-        _BatchRun(n, config, final_iterations) if name == "batch"
-        else _WindowRun(name, n, config)
+        _BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
         for name in names
     ]
     shared = _SharedFactors(stream, config.max_poses)

@@ -1,9 +1,12 @@
-"""Checkpoint / restore of a :class:`~swf_gtsam.window.smoother.SlidingWindowSmoother`.
+"""Checkpoint / restore of a sliding window: its :class:`SmootherConfig` and :class:`WindowState`.
 
 A checkpoint is **one ``.npz`` file** (``numpy.savez``, uncompressed, no pickled objects; read
-with ``np.load(allow_pickle=False)``) that holds everything the smoother needs to continue
-bit-identically: its configuration and the whole ``_State`` (estimates, factors, marginal priors,
-window bookkeeping). Nothing in it is executable.
+with ``np.load(allow_pickle=False)``) that holds everything a
+:class:`~swf_gtsam.window.smoother.SlidingWindowSmoother` needs to continue bit-identically: its
+configuration (:meth:`SmootherConfig.to_dict`) and the whole
+:class:`~swf_gtsam.window.state.WindowState` (estimates, factors, marginal priors, window
+bookkeeping). Nothing in it is executable. Factor types are written and rebuilt through a
+registry (:func:`register_factor_type`: type name -> class and constructor from parameters).
 
 Format (version :data:`FORMAT_VERSION` = 2)
 -------------------------------------------
@@ -25,8 +28,9 @@ Format (version :data:`FORMAT_VERSION` = 2)
                                "use_fixed_lambda_factor": bool}},
          "state": {"next_slot": int, "sequence": int, "has_prior": bool,
                    "has_prior_free": bool},
-         "factors": [{"slot": int, "type": "OdometryFactor" | "BearingFactor" | "RangeFactor"
-                              | "BearingRangeFactor" | "RelativePositionFactor" | "PriorFactor",
+         "factors": [{"slot": int, "type": a registered type name (the package's:
+                              "OdometryFactor" | "BearingFactor" | "RangeFactor"
+                              | "BearingRangeFactor" | "RelativePositionFactor" | "PriorFactor"),
                       "keys": [int, ...],
                       "parameters": {name: [offset, shape]},   # into factors.parameters
                       "noise": {"model": "Unit" | "Isotropic" | "Diagonal" | "Gaussian",
@@ -70,9 +74,9 @@ import json
 import math
 import os
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import gtsam
 import numpy as np
@@ -88,13 +92,19 @@ from swf_gtsam.factors.measurement import (
 )
 from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.staged import StagedMap
+from swf_gtsam.window.state import WindowState
 
-if TYPE_CHECKING:
-    from swf_gtsam.window.smoother import SlidingWindowSmoother
-
-__all__ = ["FORMAT", "FORMAT_VERSION", "save_smoother", "load_smoother"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "FactorBuilder",
+    "register_factor_type",
+    "save_checkpoint",
+    "load_checkpoint",
+]
 
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
@@ -103,12 +113,32 @@ FORMAT_VERSION = 2
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
-_MEASUREMENT_TYPES: dict[str, type[MeasurementFactor]] = {
-    cls.__name__: cls
-    for cls in (BearingFactor, RangeFactor, BearingRangeFactor, RelativePositionFactor)
-}
-_FACTOR_TYPES = {"OdometryFactor", "PriorFactor", *_MEASUREMENT_TYPES}
 _MEST = gtsam.noiseModel.mEstimator
+
+#: Rebuilds a factor from its keys, its ``parameters()`` and its GTSAM noise model.
+FactorBuilder = Callable[[list[int], dict[str, np.ndarray], Any], PlanarFactor]
+_FACTOR_TYPES: dict[str, tuple[type[PlanarFactor], FactorBuilder]] = {}
+
+
+def register_factor_type(cls: type[PlanarFactor], build: FactorBuilder) -> None:
+    """Make factors of type ``cls`` (exactly) savable, under the name ``cls.__name__``.
+
+    ``build(keys, parameters, noise_model)`` must give back an equal factor from the keys,
+    the arrays of ``factor.parameters()`` and the noise model.
+    """
+    _FACTOR_TYPES[cls.__name__] = (cls, build)
+
+
+register_factor_type(OdometryFactor, lambda keys, p, model: OdometryFactor(*keys, p["u"], model))
+register_factor_type(PriorFactor, lambda keys, p, model: PriorFactor(keys[0], p["mean"], model))
+
+
+def _measurement_builder(cls: type[MeasurementFactor]) -> FactorBuilder:
+    return lambda keys, p, model: cls(keys[0], keys[1], p["z"], model, p["offset"])
+
+
+for _cls in (BearingFactor, RangeFactor, BearingRangeFactor, RelativePositionFactor):
+    register_factor_type(_cls, _measurement_builder(_cls))
 
 
 # ----------------------------------------------------------------------------- writing
@@ -153,28 +183,6 @@ class _Writer:
         else:
             vals = [m[k] for k in keys]
         self.arrays[f"{name}.values"] = np.array(vals, dtype=dtype)
-
-
-def _params_json(params: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {
-        "type": "LevenbergMarquardt"
-        if isinstance(params, gtsam.LevenbergMarquardtParams)
-        else "GaussNewton",
-        "max_iterations": int(params.getMaxIterations()),
-        "relative_error_tol": float(params.getRelativeErrorTol()),
-        "absolute_error_tol": float(params.getAbsoluteErrorTol()),
-        "error_tol": float(params.getErrorTol()),
-    }
-    if isinstance(params, gtsam.LevenbergMarquardtParams):
-        out.update(
-            lambda_initial=float(params.getlambdaInitial()),
-            lambda_factor=float(params.getlambdaFactor()),
-            lambda_upper_bound=float(params.getlambdaUpperBound()),
-            lambda_lower_bound=float(params.getlambdaLowerBound()),
-            diagonal_damping=bool(params.getDiagonalDamping()),
-            use_fixed_lambda_factor=bool(params.getUseFixedLambdaFactor()),
-        )
-    return out
 
 
 def _robust_json(robust: Any, what: str) -> dict[str, Any]:
@@ -243,7 +251,7 @@ def _noise_json(w: _Writer, factor: PlanarFactor) -> dict[str, Any]:
 
 def _factor_json(w: _Writer, slot: int, factor: PlanarFactor) -> dict[str, Any]:
     name = type(factor).__name__
-    if name not in _FACTOR_TYPES or type(factor).__module__.split(".")[0] != "swf_gtsam":
+    if _FACTOR_TYPES.get(name, (None,))[0] is not type(factor):
         raise CheckpointError(f"{factor.describe()}: factor type {name} cannot be saved")
     return {
         "slot": int(slot),
@@ -264,8 +272,10 @@ def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
     w.vector_map(f"{name}.prior_estimates", prior.prior_estimates)
 
 
-def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str]) -> Path:
-    """Write the smoother to ``path`` (see the module docstring); returns the path written.
+def save_checkpoint(
+    path: str | os.PathLike[str], config: SmootherConfig, st: WindowState
+) -> Path:
+    """Write a window to ``path`` (see the module docstring); returns the path written.
 
     The file is written to a temporary name and renamed, so an interrupted save never leaves
     a half-written checkpoint under ``path``.
@@ -275,7 +285,6 @@ def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str])
     """
     from swf_gtsam import __version__
 
-    st = smoother._state
     w = _Writer()
     factors = [_factor_json(w, slot, f) for slot, f in st.factors.items()]
     w.arrays["factors.parameters"] = (
@@ -304,17 +313,7 @@ def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str])
         "format": FORMAT,
         "version": FORMAT_VERSION,
         "swf_gtsam": __version__,
-        "config": {
-            "lag": smoother._lag,
-            "max_poses": smoother.max_poses,
-            "max_landmarks": smoother.max_landmarks,
-            "min_old_landmarks": smoother.min_old_landmarks,
-            "old_landmark_rule": smoother.old_landmark_rule.value,
-            "linearization": smoother.linearization.value,
-            "max_step": None if smoother.max_step is None else float(smoother.max_step),
-            "anchor_free_prior": smoother.anchor_free_prior,
-            "params": _params_json(smoother._params),
-        },
+        "config": config.to_dict(),
         "state": {
             "next_slot": int(st.next_slot),
             "sequence": int(st.sequence),
@@ -383,13 +382,9 @@ def _factor_from_json(entry: Mapping[str, Any], params: np.ndarray, noise: np.nd
     model = _noise_from_json(entry["noise"], noise)
     keys = [int(k) for k in entry["keys"]]
     kind = str(entry["type"])
-    if kind == "OdometryFactor":
-        return OdometryFactor(keys[0], keys[1], p["u"], model)
-    if kind == "PriorFactor":
-        return PriorFactor(keys[0], p["mean"], model)
-    if kind in _MEASUREMENT_TYPES:
-        return _MEASUREMENT_TYPES[kind](keys[0], keys[1], p["z"], model, p["offset"])
-    raise CheckpointError(f"unknown factor type {kind!r}")
+    if kind not in _FACTOR_TYPES:
+        raise CheckpointError(f"unknown factor type {kind!r}")
+    return _FACTOR_TYPES[kind][1](keys, p, model)
 
 
 class _Reader:
@@ -446,26 +441,6 @@ class _Reader:
         )
 
 
-def _make_params(p: Mapping[str, Any]) -> Any:
-    if p["type"] == "LevenbergMarquardt":
-        params: Any = gtsam.LevenbergMarquardtParams()
-        params.setlambdaInitial(float(p["lambda_initial"]))
-        params.setlambdaFactor(float(p["lambda_factor"]))
-        params.setlambdaUpperBound(float(p["lambda_upper_bound"]))
-        params.setlambdaLowerBound(float(p["lambda_lower_bound"]))
-        params.setDiagonalDamping(bool(p["diagonal_damping"]))
-        params.setUseFixedLambdaFactor(bool(p["use_fixed_lambda_factor"]))
-    elif p["type"] == "GaussNewton":
-        params = gtsam.GaussNewtonParams()
-    else:
-        raise CheckpointError(f"unknown optimizer params type {p['type']!r}")
-    params.setMaxIterations(int(p["max_iterations"]))
-    params.setRelativeErrorTol(float(p["relative_error_tol"]))
-    params.setAbsoluteErrorTol(float(p["absolute_error_tol"]))
-    params.setErrorTol(float(p["error_tol"]))
-    return params
-
-
 def _read_npz(path: Path) -> dict[str, np.ndarray]:
     try:
         raw = path.read_bytes()
@@ -509,37 +484,26 @@ def _header(path: Path, data: Mapping[str, np.ndarray]) -> dict[str, Any]:
     return header
 
 
-def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]) -> Any:
-    """Read a smoother written by :func:`save_smoother`.
+def load_checkpoint(path: str | os.PathLike[str]) -> tuple[SmootherConfig, WindowState]:
+    """The config and window state of a file written by :func:`save_checkpoint`.
 
     Raises:
         CheckpointError: the file is unreadable, truncated, garbled, foreign, of a newer
             version, or inconsistent.
     """
-    from swf_gtsam.window.smoother import _State
-
     path = Path(path)
     data = _read_npz(path)
     header = _header(path, data)
     try:
-        cfg = header["config"]
-        smoother = cls(
-            cfg["lag"],
-            _make_params(cfg["params"]),
-            max_poses=cfg["max_poses"],
-            max_landmarks=cfg["max_landmarks"],
-            min_old_landmarks=cfg["min_old_landmarks"],
-            old_landmark_rule=cfg["old_landmark_rule"],
-            linearization=cfg["linearization"],
-            max_step=cfg["max_step"],
-            # version 1 smoothers always kept the anchor-free prior
-            anchor_free_prior=cfg["anchor_free_prior"] if header["version"] >= 2 else True,
-        )
+        cfg = dict(header["config"])
+        if header["version"] < 2:  # version 1 smoothers always kept the anchor-free prior
+            cfg["anchor_free_prior"] = True
+        config = SmootherConfig.from_dict(cfg)
         r = _Reader(data)
         params = r.get("factors.parameters").astype(np.float64)
         noise = r.get("factors.noise").astype(np.float64)
         meta = header["state"]
-        st = _State()
+        st = WindowState()
         st.factors = {
             int(e["slot"]): _factor_from_json(e, params, noise) for e in header["factors"]
         }
@@ -562,7 +526,7 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
         st.sequence = int(meta["sequence"])
         st.prior = r.prior("prior") if meta["has_prior"] else None
         st.prior_free = r.prior("prior_free") if meta["has_prior_free"] else None
-        if st.prior_free is not None and not smoother.anchor_free_prior:
+        if st.prior_free is not None and not config.anchor_free_prior:
             raise CheckpointError("anchor-free prior stored, but anchor_free_prior is off")
         _check_consistent(st)
     except CheckpointError as exc:
@@ -571,12 +535,10 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
         raise CheckpointError(
             f"{path}: corrupted checkpoint ({type(exc).__name__}: {exc})"
         ) from exc
-    smoother._state = st
-    smoother._cache = {}
-    return smoother
+    return config, st
 
 
-def _check_consistent(st: Any) -> None:
+def _check_consistent(st: WindowState) -> None:
     """Cross-checks that catch a garbled file which still parses."""
     if set(st.estimate) != set(st.kinds):
         raise CheckpointError("estimate and kinds name different keys")

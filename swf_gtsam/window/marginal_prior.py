@@ -29,7 +29,7 @@ import numpy as np
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
-from swf_gtsam.window.linear_system import StateLayout
+from swf_gtsam.window.layout import StateLayout
 
 __all__ = ["MarginalPrior", "schur_complement", "global_difference"]
 

@@ -20,16 +20,25 @@ section 5):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import Enum
 
 import numpy as np
 
 from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.marginal_prior import MarginalPrior
 
 __all__ = [
     "Linearization",
     "parse_linearization",
+    "LinearizationPolicy",
+    "StandardPolicy",
+    "PriorLinearizationPolicy",
+    "ObservabilityConstrainedPolicy",
+    "register_policy",
+    "policy_for",
     "constraint_components",
     "jacobian_points",
     "oc_positions",
@@ -213,3 +222,116 @@ def oc_positions_lagrange(p_hat: np.ndarray, p_breve: np.ndarray, edges: np.ndar
     gram = incidence @ incidence.T
     lam, *_ = np.linalg.lstsq(gram, 2.0 * incidence @ (p_hat - p_breve), rcond=None)
     return p_hat - 0.5 * incidence.T @ lam
+
+
+# ----------------------------------------------------------------------------- policy units
+
+
+class LinearizationPolicy:
+    """Where the Jacobians of the window's terms are evaluated: one policy, one instance.
+
+    The solver and the marginalization call only this interface: before every iteration and
+    for the dropped terms of a fold they ask :meth:`jacobian_points` for ``x*`` of the
+    window's ``(n, 3)`` estimate; :meth:`components` gives the constraint-graph labels a
+    policy may need (computed once per window, from the factors' layout rows). What the prior
+    records as ``x_breve`` (the first estimate of every state it holds) is the same for all
+    policies. A new policy subclasses this, gets a :class:`Linearization` name and is made
+    known with :func:`register_policy`; the solver does not change.
+    """
+
+    #: The policy's name.
+    name: Linearization
+    #: Whether :meth:`jacobian_points` reads the constraint-graph components.
+    uses_components: bool = False
+
+    def components(self, n_states: int, nodes: Sequence[np.ndarray]) -> np.ndarray | None:
+        """Constraint-graph component of every state, or None if the policy does not use it.
+
+        The edges are the two-state rows of ``nodes`` (each factor group's layout rows).
+        """
+        if not self.uses_components:
+            return None
+        pairs = [node for node in nodes if node.shape[1] == 2]
+        edges = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
+        return constraint_components(n_states, edges)
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """``x*`` ``(n, 3)`` for the states of ``layout`` at the estimate ``x_hat``."""
+        raise NotImplementedError
+
+
+class StandardPolicy(LinearizationPolicy):
+    """``std``: ``x* = x_hat`` (relinearize everything)."""
+
+    name = Linearization.STD
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """``x_hat`` itself."""
+        return x_hat
+
+
+class PriorLinearizationPolicy(LinearizationPolicy):
+    """``pl`` (first estimates): ``x* = x_breve`` for the prior's states, ``x_hat`` elsewhere."""
+
+    name = Linearization.PL
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """``x_breve`` (:func:`jacobian_points` without labels); ``x_hat`` without a prior."""
+        if prior is None:
+            return x_hat
+        return jacobian_points(x_hat, *prior.estimates_in(layout), None)
+
+
+class ObservabilityConstrainedPolicy(LinearizationPolicy):
+    """``oc`` (the paper): positions of :func:`oc_positions` [34-44], current headings [42]."""
+
+    name = Linearization.OC
+    uses_components = True
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """:func:`jacobian_points` with the components ``labels``; ``x_hat`` without a prior."""
+        if prior is None:
+            return x_hat
+        assert labels is not None
+        return jacobian_points(x_hat, *prior.estimates_in(layout), labels)
+
+
+_POLICIES: dict[Linearization, LinearizationPolicy] = {}
+
+
+def register_policy(policy: LinearizationPolicy) -> None:
+    """Make ``policy`` the implementation of its :class:`Linearization` name."""
+    _POLICIES[policy.name] = policy
+
+
+def policy_for(value: Linearization | str) -> LinearizationPolicy:
+    """The policy unit of a name; ``ConfigurationError`` naming a bad one."""
+    return _POLICIES[parse_linearization(value)]
+
+
+for _policy in (StandardPolicy(), PriorLinearizationPolicy(), ObservabilityConstrainedPolicy()):
+    register_policy(_policy)

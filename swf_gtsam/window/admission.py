@@ -1,0 +1,320 @@
+"""Admission: parse and check an update's factors, values and timestamps, then insert them.
+
+Every check runs before anything is written (design page section 4): a bad factor, key, value
+or timestamp raises the named :class:`~swf_gtsam.SwfError` and leaves the window as it was.
+A new landmark starts *held out* of the solve until its measurements fix it
+(:func:`update_held_out`); a marginalized landmark key given a new value is re-admitted as a
+new track.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import (
+    DuplicateKeyError,
+    FactorIndexError,
+    MarginalizedKeyError,
+    NoiseModelError,
+    NonFiniteError,
+    TimestampError,
+    UnknownKeyError,
+    UnsupportedFactorError,
+    ValueTypeError,
+)
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
+from swf_gtsam.factors.convert import from_gtsam
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.linear_system import accumulate, group_factors
+from swf_gtsam.window.state import WindowState
+
+__all__ = [
+    "UNDERCONSTRAINED_RATIO",
+    "parse_factors",
+    "parse_values",
+    "parse_timestamps",
+    "parse_factor_indices",
+    "parse_key",
+    "is_key",
+    "check_factor",
+    "read_gtsam_value",
+    "admit",
+    "update_held_out",
+]
+
+#: A landmark is held out of the solve while its measurement information is this close to
+#: singular (smallest / largest eigenvalue of its 2x2 block): one bearing gives exactly 0.
+UNDERCONSTRAINED_RATIO = 1e-8
+
+
+def parse_factors(new_factors: Any) -> list[PlanarFactor]:
+    """``newFactors`` (a graph, one factor or an iterable) as checked package factors."""
+    if new_factors is None:
+        return []
+    items: list[Any]
+    if isinstance(new_factors, gtsam.NonlinearFactorGraph):
+        items = [new_factors.at(i) for i in range(new_factors.size())]
+    elif isinstance(new_factors, PlanarFactor):
+        items = [new_factors]
+    else:
+        try:
+            items = list(new_factors)
+        except TypeError as exc:
+            raise UnsupportedFactorError(
+                f"newFactors must be a NonlinearFactorGraph or an iterable of factors, got "
+                f"{type(new_factors).__name__}"
+            ) from exc
+    out = [from_gtsam(f) for f in items if f is not None]
+    for f in out:
+        check_factor(f)
+    return out
+
+
+def parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
+    """``newTheta`` (a ``gtsam.Values`` or a mapping) as key -> (kind, vector)."""
+    out: dict[int, tuple[StateKind, np.ndarray]] = {}
+    if new_theta is None:
+        return out
+    if isinstance(new_theta, gtsam.Values):
+        for key in new_theta.keys():
+            out[int(key)] = read_gtsam_value(new_theta, int(key))
+        return out
+    if not isinstance(new_theta, Mapping):
+        raise ValueTypeError(
+            f"newTheta must be a gtsam.Values or a mapping key -> value, got "
+            f"{type(new_theta).__name__}"
+        )
+    for raw_key, value in new_theta.items():
+        key = parse_key(raw_key, "newTheta")
+        kind = (
+            StateKind.POSE
+            if isinstance(value, gtsam.Pose2) or np.size(value) == 3
+            else (StateKind.POINT)
+        )
+        out[key] = (kind, state_from_value(value, kind, key))
+    return out
+
+
+def parse_timestamps(timestamps: Any) -> dict[int, float]:
+    """``timestamps`` (a mapping or pairs) as key -> finite float."""
+    if timestamps is None:
+        return {}
+    items = timestamps.items() if hasattr(timestamps, "items") else timestamps
+    out = {}
+    try:
+        pairs = [(k, t) for k, t in items]
+    except (TypeError, ValueError) as exc:
+        raise TimestampError(
+            f"timestamps must be a mapping key -> time, got {type(timestamps).__name__}"
+        ) from exc
+    for raw_key, raw_t in pairs:
+        key = parse_key(raw_key, "timestamps")
+        if isinstance(raw_t, bool) or not isinstance(raw_t, int | float | np.integer | np.floating):
+            raise TimestampError(f"key {key_name(key)}: timestamp must be a number, got {raw_t!r}")
+        t = float(raw_t)
+        if not np.isfinite(t):
+            raise TimestampError(f"key {key_name(key)}: timestamp is not finite ({t})")
+        out[key] = t
+    return out
+
+
+def admit(
+    st: WindowState,
+    factors: list[PlanarFactor],
+    values: dict[int, tuple[StateKind, np.ndarray]],
+    stamps: dict[int, float],
+    remove: list[int],
+    *,
+    timestamps_required: bool,
+) -> None:
+    """Check an update's values, timestamps, removals and factors, then insert them.
+
+    Nothing changes unless every check passes (the named error of the first that fails).
+    ``timestamps_required``: every new value needs a timestamp (a time-based window).
+    New landmarks start held out; :func:`update_held_out` then admits those that are fixed.
+    """
+    st.sequence += 1
+    seq = st.sequence
+    newest_pose_time = max(
+        (
+            st.timestamps[k]
+            for k in st.kinds
+            if st.kinds[k] is StateKind.POSE and k in st.timestamps
+        ),
+        default=-np.inf,
+    )
+    for key, (kind, _x) in values.items():
+        if key in st.kinds:
+            raise DuplicateKeyError(f"key {key_name(key)} already has a value in the window")
+        if key in st.marginalized and (
+            kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE
+        ):
+            raise MarginalizedKeyError(
+                f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
+            )
+        if timestamps_required and key not in stamps:
+            raise TimestampError(f"key {key_name(key)}: timestamp missing (time-based window)")
+        if kind is StateKind.POSE and key in stamps and stamps[key] < newest_pose_time:
+            raise TimestampError(
+                f"key {key_name(key)}: timestamp {stamps[key]} goes backwards (newest pose "
+                f"at {newest_pose_time})"
+            )
+    for key, t in stamps.items():
+        if key not in values and key not in st.kinds:
+            raise UnknownKeyError(f"timestamp for key {key_name(key)}, which has no value")
+        if key in st.timestamps and t < st.timestamps[key]:
+            raise TimestampError(
+                f"key {key_name(key)}: timestamp {t} goes backwards from {st.timestamps[key]}"
+            )
+    for slot in remove:
+        if int(slot) not in st.factors:
+            raise FactorIndexError(f"factorsToRemove: no active factor with index {slot}")
+    for f in factors:
+        for key, kind in zip(f.keys, f.state_kinds, strict=True):
+            have = values[key][0] if key in values else st.kinds.get(key)
+            if have is None:
+                if key in st.marginalized:
+                    raise MarginalizedKeyError(
+                        f"{f.describe()}: key {key_name(key)} was marginalized"
+                        + (
+                            " (give a new value to re-admit the landmark as a new track)"
+                            if st.marginalized[key] is StateKind.POINT
+                            else ""
+                        )
+                    )
+                raise UnknownKeyError(f"{f.describe()}: key {key_name(key)} has no value")
+            if have is not kind:
+                raise ValueTypeError(
+                    f"{f.describe()}: key {key_name(key)} is a {have.value}, the factor "
+                    f"expects a {kind.value}"
+                )
+    # -- all checks passed: apply
+    for slot in remove:
+        del st.factors[int(slot)]
+    for key, (kind, x) in values.items():
+        if key in st.marginalized:
+            del st.marginalized[key]
+            st.tracks[key] = st.tracks.get(key, 0) + 1
+        else:
+            st.tracks.setdefault(key, 0)
+        st.estimate[key] = x
+        st.kinds[key] = kind
+        stamp = stamps.get(key)
+        if stamp is not None:
+            st.timestamps[key] = stamp
+        if kind is StateKind.POSE:
+            st.pose_order[key] = (seq if stamp is None else stamp, seq)
+        else:
+            st.entry_order[key] = seq
+            st.last_seen[key] = seq
+            st.held_out.add(key)
+    for key, t in stamps.items():
+        if key not in values:
+            st.timestamps[key] = t
+            if st.kinds[key] is StateKind.POSE:
+                st.pose_order[key] = (t, st.pose_order[key][1])
+    for f in factors:
+        st.factors[st.next_slot] = f
+        st.next_slot += 1
+        for key, kind in zip(f.keys, f.state_kinds, strict=True):
+            if kind is StateKind.POINT:
+                st.last_seen[key] = seq
+    update_held_out(st)
+
+
+def update_held_out(st: WindowState) -> None:
+    """Hold out landmarks whose measurements do not fix them (checked at the estimate).
+
+    A held-out landmark's information is the 2x2 diagonal block of the Gauss-Newton
+    Hessian of the factors on it (global error state, at the estimate), without robust
+    reweighting: whether measurements fix a landmark does not depend on their residuals.
+    """
+    if not st.held_out:
+        return
+    in_prior = set(st.prior.keys) if st.prior is not None else set()
+    held = st.held_out
+    touching = [f for f in st.factors.values() if not held.isdisjoint(f.keys)]
+    keys = tuple(dict.fromkeys(k for f in touching for k in f.keys))
+    layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+    x = layout.stack(st.estimate)
+    groups = [
+        dataclasses.replace(g, robust=[None] * len(g.factors))
+        for g in group_factors(touching, layout)
+    ]
+    H = accumulate(groups, layout, x, x, local=False)[0]
+    for key in list(held):
+        if key in layout.index:
+            cols = layout.columns(key)
+            eig = np.linalg.eigvalsh(H[cols, cols])
+        else:
+            eig = np.zeros(2)
+        if key in in_prior or (eig[-1] > 0 and eig[0] > UNDERCONSTRAINED_RATIO * eig[-1]):
+            held.discard(key)
+
+
+def read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
+    """The kind and vector of a ``Pose2`` or ``Point2`` in ``values``."""
+    try:
+        return StateKind.POSE, state_from_value(values.atPose2(key), StateKind.POSE, key)
+    except RuntimeError:
+        pass
+    try:
+        return StateKind.POINT, state_from_value(values.atPoint2(key), StateKind.POINT, key)
+    except RuntimeError as exc:
+        raise ValueTypeError(f"key {key_name(key)}: value is neither a Pose2 nor a Point2") from exc
+
+
+MAX_KEY = 2**64
+
+
+def is_key(key: Any) -> bool:
+    """Whether ``key`` is a GTSAM key: an integer in ``[0, 2^64)`` (not a bool, not a float)."""
+    return (
+        not isinstance(key, bool) and isinstance(key, int | np.integer) and 0 <= int(key) < MAX_KEY
+    )
+
+
+def parse_key(key: Any, where: str) -> int:
+    """A GTSAM key as an ``int``; ``ValueTypeError`` naming ``where`` for anything else."""
+    if not is_key(key):
+        raise ValueTypeError(f"{where}: {key!r} is not a GTSAM key (an integer in [0, 2^64))")
+    return int(key)
+
+
+def parse_factor_indices(indices: Any) -> list[int]:
+    """``factorsToRemove`` as integers; ``FactorIndexError`` naming a bad entry."""
+    try:
+        items = list(indices)
+    except TypeError as exc:
+        raise FactorIndexError(
+            f"factorsToRemove must be a sequence of indices, got {indices!r}"
+        ) from exc
+    out = []
+    for i in items:
+        if isinstance(i, bool) or not isinstance(i, int | np.integer):
+            raise FactorIndexError(f"factorsToRemove: {i!r} is not a factor index")
+        out.append(int(i))
+    return out
+
+
+def check_factor(f: PlanarFactor) -> None:
+    """A factor's measurement and noise are finite and well-shaped (also if mutated later)."""
+    for name, value in f.parameters().items():
+        if not np.isfinite(value).all():
+            raise NonFiniteError(
+                f"{f.describe()}: {name} is not finite: {np.asarray(value).tolist()}"
+            )
+    R = f.noise.sqrt_information
+    if R.shape != (f.dim, f.dim) or not np.isfinite(R).all():
+        raise NoiseModelError(
+            f"{f.describe()}: square-root information must be finite {f.dim}x{f.dim}, got "
+            f"{np.asarray(R).tolist()}"
+        )
+    for key in f.keys:
+        if not is_key(key):  # described only when it fails: describing costs more than checking
+            parse_key(key, f.describe())

@@ -1,0 +1,284 @@
+"""Every knob of the sliding window and its solver, in one frozen value.
+
+:class:`SmootherConfig` is what a :class:`~swf_gtsam.window.smoother.SlidingWindowSmoother` is
+built from, what the experiment runner hands it, what the CLI options fill in and what a
+checkpoint header stores (:meth:`SmootherConfig.to_dict` is the header's ``config`` object).
+Names are Enums, not strings; a string is accepted and converted (``ConfigurationError`` names
+a bad one). The defaults are those of ``gtsam.BatchFixedLagSmoother``: no window size (give
+``lag`` or ``max_poses``), Levenberg-Marquardt with GTSAM's default parameters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.window.policies import Linearization, parse_linearization
+from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
+
+__all__ = ["Solver", "parse_solver", "SmootherConfig"]
+
+GtsamParams = gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams
+
+
+class Solver(str, Enum):
+    """The window's nonlinear solver (:mod:`swf_gtsam.window.solver`)."""
+
+    #: Gauss-Newton (the design page's and the paper's choice).
+    GN = "gn"
+    #: Levenberg-Marquardt: a step is kept only if it lowers the error.
+    LM = "lm"
+
+
+def parse_solver(value: Solver | str) -> Solver:
+    """A :class:`Solver` from its name; ``ConfigurationError`` naming a bad one."""
+    try:
+        return Solver(value)
+    except ValueError as exc:
+        raise ConfigurationError(f"solver must be 'gn' or 'lm', got {value!r}") from exc
+
+
+_DEFAULT_LM = gtsam.LevenbergMarquardtParams()
+
+
+@dataclass(frozen=True)
+class SmootherConfig:
+    """The window and its solver (design page sections 3-8).
+
+    Window (which states leave, :mod:`swf_gtsam.window.selection`):
+        lag: time window (GTSAM's rule: states older than newest timestamp - lag leave).
+        max_poses: count window (the paper): keep the newest ``max_poses`` poses (>= 2).
+        max_landmarks: keep at most this many active landmarks (least recently seen leave).
+        min_old_landmarks: old landmarks that stay when landmarks must go (section 8).
+        old_landmark_rule: which old landmarks stay (:class:`OldLandmarkRule`).
+        linearization: the Jacobian points of the active terms (:class:`Linearization`).
+        anchor_free_prior: also keep the anchor-free copy of the marginal prior (section 3:
+            the same chain without ``PriorFactor`` terms), which the nullspace diagnostics
+            need. It costs a second Schur complement per marginalization, changes no estimate.
+
+    Solver (:mod:`swf_gtsam.window.solver`; the names of GTSAM's optimizer parameters):
+        solver: Gauss-Newton or Levenberg-Marquardt (:class:`Solver`).
+        max_step: if set, no position moves more than this (m) in one iteration, and no
+            heading more than ``max_step`` rad.
+        max_iterations, relative_error_tol, absolute_error_tol, error_tol: as GTSAM's
+            ``NonlinearOptimizerParams`` (``error_tol`` is carried, not used).
+        lambda_initial, lambda_factor, lambda_upper_bound: LM's damping schedule;
+        lambda_lower_bound, diagonal_damping, use_fixed_lambda_factor: carried into
+            :meth:`gtsam_params` (the solver damps with ``lambda I``).
+
+    With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
+    """
+
+    lag: float | None = None
+    max_poses: int | None = None
+    max_landmarks: int | None = None
+    min_old_landmarks: int = 2
+    old_landmark_rule: OldLandmarkRule = OldLandmarkRule.WITH_PRIOR
+    linearization: Linearization = Linearization.OC
+    max_step: float | None = None
+    anchor_free_prior: bool = False
+    solver: Solver = Solver.LM
+    max_iterations: int = int(_DEFAULT_LM.getMaxIterations())
+    relative_error_tol: float = float(_DEFAULT_LM.getRelativeErrorTol())
+    absolute_error_tol: float = float(_DEFAULT_LM.getAbsoluteErrorTol())
+    error_tol: float = float(_DEFAULT_LM.getErrorTol())
+    lambda_initial: float = float(_DEFAULT_LM.getlambdaInitial())
+    lambda_factor: float = float(_DEFAULT_LM.getlambdaFactor())
+    lambda_upper_bound: float = float(_DEFAULT_LM.getlambdaUpperBound())
+    lambda_lower_bound: float = float(_DEFAULT_LM.getlambdaLowerBound())
+    diagonal_damping: bool = bool(_DEFAULT_LM.getDiagonalDamping())
+    use_fixed_lambda_factor: bool = bool(_DEFAULT_LM.getUseFixedLambdaFactor())
+
+    def __post_init__(self) -> None:
+        lag, max_poses, max_landmarks = self.lag, self.max_poses, self.max_landmarks
+        if lag is None and max_poses is None:
+            raise ConfigurationError("give a time lag, max_poses, or both")
+        if lag is not None and not is_nonnegative_number(lag):
+            raise ConfigurationError(f"lag must be finite and >= 0, got {lag!r}")
+        if max_poses is not None and (int(max_poses) != max_poses or max_poses < 2):
+            raise ConfigurationError(f"max_poses must be an integer >= 2, got {max_poses!r}")
+        if max_landmarks is not None and (int(max_landmarks) != max_landmarks or max_landmarks < 0):
+            raise ConfigurationError(
+                f"max_landmarks must be an integer >= 0, got {max_landmarks!r}"
+            )
+        min_old = self.min_old_landmarks
+        if int(min_old) != min_old or min_old < 0:
+            raise ConfigurationError(f"min_old_landmarks must be >= 0, got {min_old!r}")
+        rule = parse_old_landmark_rule(self.old_landmark_rule)
+        linearization = parse_linearization(self.linearization)
+        max_step = self.max_step
+        if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
+            raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
+        if not isinstance(self.anchor_free_prior, bool | np.bool_):
+            raise ConfigurationError(
+                f"anchor_free_prior must be True or False, got {self.anchor_free_prior!r}"
+            )
+        normal = {
+            "lag": None if lag is None else float(lag),
+            "max_poses": None if max_poses is None else int(max_poses),
+            "max_landmarks": None if max_landmarks is None else int(max_landmarks),
+            "min_old_landmarks": int(min_old),
+            "old_landmark_rule": rule,
+            "linearization": linearization,
+            "anchor_free_prior": bool(self.anchor_free_prior),
+            "solver": parse_solver(self.solver),
+            "max_iterations": int(self.max_iterations),
+        }
+        for name, value in normal.items():
+            object.__setattr__(self, name, value)
+
+    # -- GTSAM's optimizer parameters ------------------------------------------------------
+
+    @classmethod
+    def from_gtsam_params(cls, params: Any, **window: Any) -> SmootherConfig:
+        """The config of GTSAM optimizer ``params`` (None: LM defaults) and window settings.
+
+        ``ConfigurationError`` if ``params`` is neither ``GaussNewtonParams`` nor
+        ``LevenbergMarquardtParams``.
+        """
+        if params is None:
+            params = gtsam.LevenbergMarquardtParams()
+        if not isinstance(params, GtsamParams):
+            raise ConfigurationError(
+                f"params must be GaussNewtonParams or LevenbergMarquardtParams, got "
+                f"{type(params).__name__}"
+            )
+        return cls(**window, **_solver_fields(params))
+
+    def gtsam_params(self) -> gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams:
+        """A new GTSAM optimizer parameters object with these settings."""
+        params: Any
+        if self.solver is Solver.LM:
+            params = gtsam.LevenbergMarquardtParams()
+            params.setlambdaInitial(float(self.lambda_initial))
+            params.setlambdaFactor(float(self.lambda_factor))
+            params.setlambdaUpperBound(float(self.lambda_upper_bound))
+            params.setlambdaLowerBound(float(self.lambda_lower_bound))
+            params.setDiagonalDamping(bool(self.diagonal_damping))
+            params.setUseFixedLambdaFactor(bool(self.use_fixed_lambda_factor))
+        else:
+            params = gtsam.GaussNewtonParams()
+        params.setMaxIterations(int(self.max_iterations))
+        params.setRelativeErrorTol(float(self.relative_error_tol))
+        params.setAbsoluteErrorTol(float(self.absolute_error_tol))
+        params.setErrorTol(float(self.error_tol))
+        return params
+
+    def replace(self, **changes: Any) -> SmootherConfig:
+        """A copy with some fields changed (checked again)."""
+        return dataclasses.replace(self, **changes)
+
+    # -- plain data (checkpoint header) -----------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as JSON-ready data: the window fields and a ``params`` object.
+
+        This is the ``config`` object of a checkpoint header (format version 2, see
+        :mod:`swf_gtsam.window.checkpoint`); Gauss-Newton params carry no ``lambda_*`` fields.
+        """
+        params: dict[str, Any] = {
+            "type": "LevenbergMarquardt" if self.solver is Solver.LM else "GaussNewton",
+            "max_iterations": int(self.max_iterations),
+            "relative_error_tol": float(self.relative_error_tol),
+            "absolute_error_tol": float(self.absolute_error_tol),
+            "error_tol": float(self.error_tol),
+        }
+        if self.solver is Solver.LM:
+            params.update(
+                lambda_initial=float(self.lambda_initial),
+                lambda_factor=float(self.lambda_factor),
+                lambda_upper_bound=float(self.lambda_upper_bound),
+                lambda_lower_bound=float(self.lambda_lower_bound),
+                diagonal_damping=bool(self.diagonal_damping),
+                use_fixed_lambda_factor=bool(self.use_fixed_lambda_factor),
+            )
+        return {
+            "lag": self.lag,
+            "max_poses": self.max_poses,
+            "max_landmarks": self.max_landmarks,
+            "min_old_landmarks": self.min_old_landmarks,
+            "old_landmark_rule": self.old_landmark_rule.value,
+            "linearization": self.linearization.value,
+            "max_step": None if self.max_step is None else float(self.max_step),
+            "anchor_free_prior": self.anchor_free_prior,
+            "params": params,
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> SmootherConfig:
+        """The config of :meth:`to_dict`'s data.
+
+        ``anchor_free_prior`` may be missing (checkpoint format version 1, whose smoothers
+        always kept the anchor-free prior): then it is True.
+        """
+        p = data["params"]
+        if p["type"] == "LevenbergMarquardt":
+            solver = Solver.LM
+            lm = {
+                name: p[name]
+                for name in (
+                    "lambda_initial",
+                    "lambda_factor",
+                    "lambda_upper_bound",
+                    "lambda_lower_bound",
+                    "diagonal_damping",
+                    "use_fixed_lambda_factor",
+                )
+            }
+        elif p["type"] == "GaussNewton":
+            solver, lm = Solver.GN, {}
+        else:
+            raise ConfigurationError(f"unknown optimizer params type {p['type']!r}")
+        return cls(
+            lag=data["lag"],
+            max_poses=data["max_poses"],
+            max_landmarks=data["max_landmarks"],
+            min_old_landmarks=data["min_old_landmarks"],
+            old_landmark_rule=data["old_landmark_rule"],
+            linearization=data["linearization"],
+            max_step=data["max_step"],
+            anchor_free_prior=data.get("anchor_free_prior", True),
+            solver=solver,
+            max_iterations=int(p["max_iterations"]),
+            relative_error_tol=float(p["relative_error_tol"]),
+            absolute_error_tol=float(p["absolute_error_tol"]),
+            error_tol=float(p["error_tol"]),
+            **{k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in lm.items()},
+        )
+
+
+def _solver_fields(params: Any) -> dict[str, Any]:
+    """The :class:`SmootherConfig` solver fields of GTSAM optimizer parameters."""
+    out: dict[str, Any] = {
+        "max_iterations": int(params.getMaxIterations()),
+        "relative_error_tol": float(params.getRelativeErrorTol()),
+        "absolute_error_tol": float(params.getAbsoluteErrorTol()),
+        "error_tol": float(params.getErrorTol()),
+    }
+    if isinstance(params, gtsam.LevenbergMarquardtParams):
+        out.update(
+            solver=Solver.LM,
+            lambda_initial=float(params.getlambdaInitial()),
+            lambda_factor=float(params.getlambdaFactor()),
+            lambda_upper_bound=float(params.getlambdaUpperBound()),
+            lambda_lower_bound=float(params.getlambdaLowerBound()),
+            diagonal_damping=bool(params.getDiagonalDamping()),
+            use_fixed_lambda_factor=bool(params.getUseFixedLambdaFactor()),
+        )
+    else:
+        out["solver"] = Solver.GN
+    return out
+
+
+def is_nonnegative_number(x: Any) -> bool:
+    """A finite real number >= 0 (not a bool, not a params object)."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        return False
+    return bool(np.isfinite(x) and x >= 0.0)

@@ -1,0 +1,187 @@
+"""The window's Hessian at the current estimate: covariances, nullspace and spectrum.
+
+:class:`WindowDiagnostics` answers for one window state (it is rebuilt after every update):
+the Gauss-Newton Hessian of prior + active factors in local increments with the policy's
+Jacobian points, with (``anchor=True``) or without (the anchor-free prior chain, no active
+``PriorFactor``, design page section 3) the anchoring terms; its inverse blocks (the marginal
+covariances NEES is computed from); the diagonally scaled spectrum and the nullspace dimension
+(design page section 7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import NamedTuple
+
+import numpy as np
+
+from swf_gtsam.errors import ConfigurationError, SolverError
+from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.window.dense import cholesky_solve
+from swf_gtsam.window.groups import GroupCache, group_factors
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.linear_system import accumulate_rows
+from swf_gtsam.window.policies import LinearizationPolicy
+from swf_gtsam.window.solver import KeptRows, window_system
+from swf_gtsam.window.state import WindowState
+
+__all__ = ["WindowSystem", "WindowDiagnostics", "inverse_columns", "scaled_spectrum"]
+
+
+class WindowSystem(NamedTuple):
+    """The window's normal equations and the Jacobian points they were built at."""
+
+    layout: StateLayout
+    H: np.ndarray
+    g: np.ndarray
+    x_star: np.ndarray
+
+
+class WindowDiagnostics:
+    """Hessian, covariances and spectrum of one window state (results cached).
+
+    Args:
+        policy: the smoother's linearization policy.
+        state: the window (not changed).
+        group_cache: the smoother's stacked factors (reused for the anchored system).
+        kept: the last update's kept rows; the anchored system is summed from them without
+            regrouping when possible (:meth:`kept_system`).
+        anchor_free_prior: whether the state carries the anchor-free prior.
+    """
+
+    def __init__(
+        self,
+        policy: LinearizationPolicy,
+        state: WindowState,
+        group_cache: GroupCache | None = None,
+        kept: KeptRows | None = None,
+        *,
+        anchor_free_prior: bool = False,
+    ) -> None:
+        self.policy = policy
+        self.state = state
+        self.group_cache = group_cache
+        self.kept = kept
+        self.anchor_free_prior = anchor_free_prior
+        self._systems: dict[bool, WindowSystem] = {}
+        self._covariance: tuple[StateLayout, np.ndarray] | None = None
+
+    def system(self, *, anchor: bool) -> WindowSystem:
+        """The window system (cached); ``anchor=False`` needs the anchor-free prior."""
+        if not anchor and not self.anchor_free_prior:
+            raise ConfigurationError(
+                "the anchor-free window (anchor=False) needs the anchor-free prior: construct "
+                "the smoother with anchor_free_prior=True"
+            )
+        if anchor not in self._systems and anchor:
+            from_kept = self.kept_system()
+            if from_kept is not None:
+                self._systems[anchor] = from_kept
+        if anchor not in self._systems:
+            st = self.state
+            layout = st.solve_layout()
+            factors = st.solve_factors()
+            if not anchor:
+                factors = [f for f in factors if not isinstance(f, PriorFactor)]
+            groups = group_factors(factors, layout, self.group_cache if anchor else None)
+            labels = self.policy.components(len(layout.keys), [g.node for g in groups])
+            x_hat = layout.stack(st.estimate)
+            H, g, _, x_star = window_system(
+                self.policy, st, layout, groups, labels, x_hat, anchor=anchor
+            )
+            self._systems[anchor] = WindowSystem(layout, H, g, x_star)
+        return self._systems[anchor]
+
+    def kept_system(self) -> WindowSystem | None:
+        """The anchored window system from the last solve's kept rows, without regrouping them.
+
+        The kept factors touch no marginalized state, so they are linearized on the solve's
+        layout (:func:`accumulate_rows`) and the window's rows and columns taken out; the same
+        sums in the same order as linearizing the kept factors regrouped for the window.
+        None where that does not apply (no solve to start from, robust or non-compiled groups,
+        a degenerate geometry): the window is then grouped anew.
+        """
+        if self.kept is None:
+            return None
+        kept, solve_layout = self.kept.rows, self.kept.layout
+        st = self.state
+        layout = st.solve_layout()
+        in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
+        to_window = np.full(len(solve_layout.keys), -1, dtype=np.int64)
+        to_window[in_solve] = np.arange(len(layout.keys))
+        labels = self.policy.components(
+            len(layout.keys), [to_window[g.node[rows]] for g, rows in kept]
+        )
+        x_hat = layout.stack(st.estimate)
+        x_star = self.policy.jacobian_points(x_hat, st.prior, layout, labels)
+        solve_hat = np.zeros((len(solve_layout.keys), 3))
+        solve_hat[in_solve] = x_hat
+        solve_star = solve_hat
+        if x_star is not x_hat:
+            solve_star = np.zeros_like(solve_hat)
+            solve_star[in_solve] = x_star
+        summed = accumulate_rows(kept, solve_layout, solve_hat, solve_star, local=True)
+        if summed is None:
+            return None
+        H_solve, g_solve, _ = summed
+        cols = solve_layout.column_indices(layout.keys)
+        H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
+        if st.prior is not None:
+            st.prior.add_to(H, g, layout, x_hat, local=True)
+        return WindowSystem(layout, H, g, x_star)
+
+    def jacobian_points(self) -> dict[int, np.ndarray]:
+        """The policy's ``x*`` of the solve's states at the current estimate."""
+        layout, _, _, x_star = self.system(anchor=True)
+        return {k: x_star[i, : layout.kinds[i].dim].copy() for i, k in enumerate(layout.keys)}
+
+    def hessian(self, *, anchor: bool) -> tuple[np.ndarray, list[int]]:
+        """A copy of the window Hessian and its key order."""
+        layout, H, _, _ = self.system(anchor=anchor)
+        return H.copy(), list(layout.keys)
+
+    def covariance(self, key: int) -> np.ndarray:
+        """The ``key`` block of ``H^-1`` (anchored; the whole inverse is cached)."""
+        if self._covariance is None:
+            layout, H, _, _ = self.system(anchor=True)
+            cov = inverse_columns(H, np.eye(layout.size))
+            self._covariance = (layout, 0.5 * (cov + cov.T))
+        layout, cov = self._covariance
+        cols = layout.columns(key)
+        return cov[cols, cols].copy()
+
+    def covariances(self, keys: Iterable[int]) -> dict[int, np.ndarray]:
+        """:meth:`covariance` of several keys, solved for their columns only.
+
+        Unless the whole inverse is at hand already, when its blocks are returned.
+        """
+        wanted = list(keys)
+        if self._covariance is not None or not wanted:
+            return {key: self.covariance(key) for key in wanted}
+        layout, H, _, _ = self.system(anchor=True)
+        picked = layout.column_indices(wanted)
+        rhs = np.zeros((layout.size, picked.size))
+        rhs[picked, np.arange(picked.size)] = 1.0
+        sol = inverse_columns(H, rhs)[picked]
+        out = {}
+        start = 0
+        for key in wanted:
+            dim = self.state.kinds[key].dim
+            block = sol[start : start + dim, start : start + dim]
+            out[key] = 0.5 * (block + block.T)
+            start += dim
+        return out
+
+
+def inverse_columns(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``H^-1 rhs`` for the window's covariance; ``SolverError`` if ``H`` is singular."""
+    try:
+        return cholesky_solve(H, rhs)
+    except np.linalg.LinAlgError as exc:
+        raise SolverError("window Hessian is singular: covariance undefined") from exc
+
+
+def scaled_spectrum(H: np.ndarray) -> np.ndarray:
+    """Ascending eigenvalues of ``D^-1/2 H D^-1/2`` (``D = diag(H)``)."""
+    d = np.sqrt(np.clip(np.diag(H), 1e-300, None))
+    return np.linalg.eigvalsh(H / d[:, None] / d[None, :])

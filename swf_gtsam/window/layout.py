@@ -1,0 +1,119 @@
+"""The states of a linear system: their order, kinds and column offsets."""
+
+from __future__ import annotations
+
+import functools
+import itertools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from swf_gtsam.compiled import compiled
+from swf_gtsam.factors.base import StateKind
+
+__all__ = ["StateLayout"]
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Order, kinds and column offsets of the states of a linear system."""
+
+    keys: tuple[int, ...]
+    kinds: tuple[StateKind, ...]
+
+    # Derived data is built on first use: a layout is made for every solve, fold and
+    # covariance, and most of them use only a part of it.
+
+    @functools.cached_property
+    def _bounds(self) -> list[int]:
+        """Column offsets of the states and the total size, as plain ints."""
+        return list(itertools.accumulate((k.dim for k in self.kinds), initial=0))
+
+    @functools.cached_property
+    def index(self) -> Mapping[int, int]:
+        """Row of each key."""
+        return {k: i for i, k in enumerate(self.keys)}
+
+    @functools.cached_property
+    def dims(self) -> np.ndarray:
+        """Tangent dimension of each state."""
+        return np.array([k.dim for k in self.kinds], dtype=int)
+
+    @functools.cached_property
+    def offsets(self) -> np.ndarray:
+        """First column of each state."""
+        return np.array(self._bounds[:-1], dtype=int)
+
+    @functools.cached_property
+    def is_pose(self) -> np.ndarray:
+        """Whether each state is a pose."""
+        return np.array([k is StateKind.POSE for k in self.kinds])
+
+    @functools.cached_property
+    def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        """The keys in ascending order and their rows (for :meth:`nodes`)."""
+        key_array = np.array(self.keys, dtype=np.int64)
+        order = key_array.argsort(kind="stable")
+        return key_array[order], order
+
+    @property
+    def size(self) -> int:
+        """Total tangent dimension."""
+        return self._bounds[-1]
+
+    def nodes(self, keys: np.ndarray) -> np.ndarray:
+        """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
+        flat = keys.astype(np.int64, copy=False).reshape(-1)
+        rows, missing = _find_keys(*self._sorted, flat)
+        if missing >= 0:
+            raise KeyError(int(flat[missing]))
+        return rows.reshape(keys.shape)
+
+    @functools.cached_property
+    def pose_point_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)``."""
+        poses = np.flatnonzero(self.is_pose)
+        points = np.flatnonzero(~self.is_pose)
+        return (
+            poses,
+            self.offsets[poses][:, None] + np.arange(3),
+            points,
+            self.offsets[points][:, None] + np.arange(2),
+        )
+
+    def column_indices(self, keys: Sequence[int]) -> np.ndarray:
+        """The columns of the states ``keys``, one after the other."""
+        spans = [self.columns(k) for k in keys]
+        return np.array([c for span in spans for c in range(span.start, span.stop)], dtype=np.int64)
+
+    def columns(self, key: int) -> slice:
+        """Columns of one state."""
+        i = self.index[key]
+        return slice(self._bounds[i], self._bounds[i + 1])
+
+    def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
+        """``(n, 3)`` array of the states (points padded with a zero third column)."""
+        out = np.zeros((len(self.keys), 3))
+        for i, (key, kind) in enumerate(zip(self.keys, self.kinds, strict=True)):
+            out[i, : kind.dim] = states[key]
+        return out
+
+
+@compiled
+def _find_keys(
+    sorted_keys: np.ndarray, order: np.ndarray, keys: np.ndarray
+) -> tuple[np.ndarray, int]:
+    """``(rows, missing)``: ``order`` at each key's place in ``sorted_keys`` (binary search).
+
+    ``missing`` is the position of the first key not there, -1 when all are.
+    """
+    rows = np.zeros(keys.size, dtype=np.int64)
+    n = sorted_keys.size
+    for i in range(keys.size):
+        j = np.searchsorted(sorted_keys, keys[i])
+        if j >= n or sorted_keys[j] != keys[i]:
+            return rows, i
+        rows[i] = order[j]
+    return rows, -1
+

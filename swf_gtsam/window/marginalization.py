@@ -1,0 +1,241 @@
+"""Marginalization: what leaves the window and the new marginal prior it leaves behind.
+
+After the solve the states that leave (:mod:`swf_gtsam.window.selection`) are folded into a
+new prior: the factors on them and the old prior, linearized with residuals at the estimate
+and Jacobians at the policy's points, and the leaving states eliminated by the Schur
+complement (paper eq. 21-23, design page section 4). The kept states' prior estimates
+``x_breve`` are those of the old prior, or the current estimate for states new to it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from swf_gtsam.factors.base import PlanarFactor, StateKind
+from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
+from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
+from swf_gtsam.window.policies import LinearizationPolicy
+from swf_gtsam.window.selection import (
+    expired_by_lag,
+    landmarks_over_count,
+    poses_over_count,
+)
+from swf_gtsam.window.solver import KeptRows, Solved
+from swf_gtsam.window.state import WindowState
+
+__all__ = ["leaving_states", "marginalize", "fold_priors", "fold", "fold_keys"]
+
+
+def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
+    """The poses (oldest first) and landmarks that leave the window now.
+
+    A held-out landmark whose observing pose leaves leaves with it.
+    """
+    poses = st.poses_oldest_first()
+    landmarks = [k for k, kind in st.kinds.items() if kind is StateKind.POINT]
+    leave: set[int] = set()
+    if config.lag is not None:
+        leave.update(expired_by_lag(st.timestamps, config.lag))
+    if config.max_poses is not None:
+        leave.update(poses_over_count(poses, config.max_poses))
+    if config.max_landmarks is not None:
+        candidates = [k for k in landmarks if k not in st.held_out]
+        with_prior = set(st.prior.keys) if st.prior is not None else set()
+        leave.update(
+            landmarks_over_count(
+                candidates,
+                st.last_seen,
+                st.entry_order,
+                with_prior,
+                leave,
+                config.max_landmarks,
+                config.min_old_landmarks,
+                config.old_landmark_rule,
+            )
+        )
+    leaving_poses = [k for k in poses if k in leave]
+    leaving_points = sorted(k for k in landmarks if k in leave)
+    for f in st.factors.values() if st.held_out else ():
+        if any(k in leave for k in f.keys):
+            for k in f.keys:
+                if k in st.held_out and k not in leave:
+                    leave.add(k)
+                    leaving_points.append(k)
+    return leaving_poses, leaving_points
+
+
+def marginalize(
+    config: SmootherConfig,
+    policy: LinearizationPolicy,
+    st: WindowState,
+    solved: Solved | None = None,
+    group_cache: GroupCache | None = None,
+) -> tuple[list[int], KeptRows | None]:
+    """Fold the leaving states into the prior, in place; the keys that left and the kept rows.
+
+    ``solved``: :func:`~swf_gtsam.window.solver.optimize`'s window (None: grouped anew).
+    The kept rows (:class:`KeptRows`) are the active factors as rows of the solve's groups,
+    or None when they cannot be read off them.
+    """
+    leaving_poses, leaving_points = leaving_states(config, st)
+    x_m = leaving_poses + leaving_points
+    if not x_m:
+        if solved is None:
+            return [], None
+        all_rows = [(g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups]
+        return [], KeptRows(all_rows, solved.layout)
+    drop = set(x_m)
+    dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
+    dropped = [st.factors[s] for s in dropped_slots]
+    # Jacobian points of the policy over the whole active window at the final estimate
+    if solved is None:
+        layout_all = st.solve_layout()
+        groups = group_factors(st.solve_factors(), layout_all, group_cache)
+        labels = policy.components(len(layout_all.keys), [g.node for g in groups])
+        x_hat_all = layout_all.stack(st.estimate)
+    else:
+        layout_all, labels, x_hat_all, groups = solved
+    # the dropped factors as rows of the solve's groups, if they are all there (a factor
+    # on a held-out landmark is not)
+    leaving = np.zeros(len(layout_all.keys), dtype=bool)
+    leaving[[layout_all.index[k] for k in x_m if k in layout_all.index]] = True
+    dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
+    from_groups = list(zip(groups, dropped_rows, strict=True))
+    if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
+        from_groups = []
+    x_star_all = policy.jacobian_points(x_hat_all, st.prior, layout_all, labels)
+    points = {
+        k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
+    }
+    for k in st.held_out:
+        points[k] = st.estimate[k]
+    new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups)
+    kept = None
+    if from_groups:
+        kept = KeptRows([(g, ~m) for g, m in from_groups if not m.all()], layout_all)
+    for s in dropped_slots:
+        del st.factors[s]
+    for k in x_m:
+        st.marginalized[k] = st.kinds.pop(k)
+        st.estimate.pop(k)
+        st.timestamps.pop(k, None)
+        st.pose_order.pop(k, None)
+        st.last_seen.pop(k, None)
+        st.entry_order.pop(k, None)
+        st.held_out.discard(k)
+        st.delta.pop(k, None)
+    st.prior = new_prior
+    st.prior_free = free_prior
+    return x_m, kept
+
+
+def fold_priors(
+    config: SmootherConfig,
+    st: WindowState,
+    dropped: Sequence[PlanarFactor],
+    x_m: Sequence[int],
+    points: Mapping[int, np.ndarray],
+    from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
+) -> tuple[MarginalPrior | None, MarginalPrior | None]:
+    """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
+
+    Both are Schur complements of ``x_m`` over the same dropped factors. When both priors
+    have the same states (the usual case) every dropped factor is linearized once and each
+    prior sums its own subset of them. Without ``anchor_free_prior`` only the anchored prior
+    is built. ``from_groups``: the dropped factors as rows of the solve's groups (optional).
+    """
+    keys_with = fold_keys(dropped, st.prior, x_m)
+    if not config.anchor_free_prior:
+        folded = fold(st, keys_with, dropped, points, [(None, st.prior)], from_groups)
+        return folded[0], None
+    others = [f for f in dropped if not isinstance(f, PriorFactor)]
+    keys_free = fold_keys(others, st.prior_free, x_m)
+    if keys_with == keys_free:
+        anchored, free = fold(
+            st,
+            keys_with,
+            dropped,
+            points,
+            [(None, st.prior), (PriorFactor, st.prior_free)],
+            from_groups,
+        )
+        return anchored, free
+    return (
+        fold(st, keys_with, dropped, points, [(None, st.prior)])[0],
+        fold(st, keys_free, others, points, [(None, st.prior_free)])[0],
+    )
+
+
+def fold(
+    st: WindowState,
+    keys: tuple[tuple[int, ...], tuple[int, ...]],
+    dropped: Sequence[PlanarFactor],
+    points: Mapping[int, np.ndarray],
+    outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
+    from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
+) -> list[MarginalPrior]:
+    """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
+
+    One prior per ``(excluded factor type, old prior)`` of ``outputs``: the dropped factors
+    (less those of the excluded type) and the old prior, linearized with residuals at the
+    estimate and Jacobians at ``points``. Prior estimates of kept states come from the
+    anchored chain (``st.prior``) if it has them, else from the current estimate.
+    """
+    x_m_here, x_r = keys
+    layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
+    x_hat = layout.stack(st.estimate)
+    x_star = layout.stack(points)
+    picks = [(g, rows) for g, rows in from_groups if rows.any()]
+    groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
+    masks = [
+        [excluded is None or not issubclass(g.cls, excluded) for g in groups]
+        for excluded, _ in outputs
+    ]
+    systems = (
+        accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
+        if picks
+        else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+    )
+    n_m = int(sum(layout.dims[: len(x_m_here)]))
+    prior_estimates = {}
+    for k in x_r:
+        if st.prior is not None and k in st.prior.prior_estimates:
+            prior_estimates[k] = st.prior.prior_estimates[k]
+        else:
+            prior_estimates[k] = st.estimate[k].copy()
+    out = []
+    for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
+        if old is not None:
+            error += old.add_to(H, g, layout, x_hat, local=False)
+        A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
+        out.append(
+            MarginalPrior(
+                keys=x_r,
+                kinds=tuple(st.kinds[k] for k in x_r),
+                information=A_p,
+                gradient=b_p,
+                expansion_point={k: st.estimate[k].copy() for k in x_r},
+                prior_estimates=dict(prior_estimates),
+                constant=error + dc,
+            )
+        )
+    return out
+
+
+def fold_keys(
+    dropped: Sequence[PlanarFactor], old: MarginalPrior | None, x_m: Sequence[int]
+) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The leaving states a fold eliminates and the states it keeps, in first-seen order."""
+    involved = [k for f in dropped for k in f.keys]
+    if old is not None:
+        involved += list(old.keys)
+    drop = set(x_m)
+    present = set(involved)
+    x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
+    return tuple(k for k in x_m if k in present), x_r

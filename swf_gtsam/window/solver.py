@@ -1,0 +1,287 @@
+"""The window's nonlinear solve: Gauss-Newton or Levenberg-Marquardt on its normal equations.
+
+Every iteration builds ``H``, ``g`` of the marginal prior and the active factors with
+residuals at the current estimate ``x_hat`` and Jacobians at the policy's points ``x*``
+(design page sections 2 and 5; :class:`~swf_gtsam.window.policies.LinearizationPolicy`),
+solves ``H dx = -g`` by Cholesky (LM: ``(H + lambda I) dx = -g``), and retracts the local
+increment onto the estimate (GTSAM's ``Pose2`` retraction, design page section 6).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from swf_gtsam.errors import SolverError
+from swf_gtsam.factors.base import PlanarFactor, key_name
+from swf_gtsam.geometry import retract_rows
+from swf_gtsam.window.config import SmootherConfig, Solver
+from swf_gtsam.window.dense import cholesky_factor, factored_solve
+from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.linear_system import accumulate, whitened_errors
+from swf_gtsam.window.policies import LinearizationPolicy
+from swf_gtsam.window.state import WindowState
+
+__all__ = [
+    "UpdateResult",
+    "Solved",
+    "KeptRows",
+    "optimize",
+    "window_system",
+    "window_error",
+    "solve_step",
+    "check_system",
+    "cholesky_or_raise",
+    "key_of_column",
+    "retract",
+    "damped",
+]
+
+
+@dataclass
+class UpdateResult:
+    """What one update did, with the accessors of ``gtsam.FixedLagSmootherResult``."""
+
+    iterations: int = 0
+    error: float = 0.0
+    nonlinear_variables: int = 0
+    intermediate_steps: int = 0
+    marginalized_keys: tuple[int, ...] = ()
+    held_out_keys: tuple[int, ...] = ()
+
+    def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
+        """Gauss-Newton / LM iterations."""
+        return self.iterations
+
+    def getError(self) -> float:  # noqa: N802
+        """Total error (active factors + marginal prior) at the new estimate."""
+        return self.error
+
+    def getNonlinearVariables(self) -> int:  # noqa: N802
+        """Number of states in the solve."""
+        return self.nonlinear_variables
+
+    def getLinearVariables(self) -> int:  # noqa: N802
+        """Always 0: every state is relinearized (GTSAM's meaning)."""
+        return 0
+
+    def getIntermediateSteps(self) -> int:  # noqa: N802
+        """Linear solves, LM retries included."""
+        return self.intermediate_steps
+
+
+class Solved(NamedTuple):
+    """The window as :func:`optimize` left it (same keys and factors)."""
+
+    layout: StateLayout
+    labels: np.ndarray | None
+    x_hat: np.ndarray
+    groups: list[FactorGroup]
+
+
+@dataclass
+class KeptRows:
+    """The active factors after an update, as rows of that update's solve groups.
+
+    ``rows`` pairs each group with a boolean mask of the factors that stayed; ``layout`` is
+    the solve's layout the groups belong to. The next update groups its window from them
+    without stacking those factors again (:func:`~swf_gtsam.window.groups.extend_groups`).
+    """
+
+    rows: list[tuple[FactorGroup, np.ndarray]]
+    layout: StateLayout
+
+
+def window_system(
+    policy: LinearizationPolicy,
+    st: WindowState,
+    layout: StateLayout,
+    groups: Sequence[FactorGroup],
+    labels: np.ndarray | None,
+    x_hat: np.ndarray,
+    *,
+    anchor: bool = True,
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """Window ``H``, ``g`` (local increments), error and the Jacobian points used.
+
+    ``anchor=False`` adds the anchor-free prior instead of the prior (design page section 3).
+    """
+    x_star = policy.jacobian_points(x_hat, st.prior, layout, labels)
+    H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
+    prior = st.prior if anchor else st.prior_free
+    if prior is not None:
+        error += prior.add_to(H, g, layout, x_hat, local=True)
+    return H, g, error, x_star
+
+
+def window_error(
+    st: WindowState, layout: StateLayout, groups: Sequence[FactorGroup], x_hat: np.ndarray
+) -> float:
+    """Total error of the groups and the marginal prior at ``x_hat`` (no Jacobians)."""
+    error = 0.0
+    for group in groups:
+        error += float(whitened_errors(group, x_hat).sum())
+    if st.prior is not None and st.prior.keys:
+        error += st.prior.cost_at(layout, x_hat)
+    return error
+
+
+def optimize(
+    config: SmootherConfig,
+    policy: LinearizationPolicy,
+    st: WindowState,
+    group_cache: GroupCache | None = None,
+    kept: KeptRows | None = None,
+    new: Sequence[PlanarFactor] = (),
+) -> tuple[UpdateResult, Solved | None]:
+    """Solve the window in place (estimates and ``delta`` of ``st``); also the solved window.
+
+    ``kept``: the factors before this update's ``new`` ones, as rows of the last solve's
+    groups; used to group the window without stacking them again when the solve's factors
+    are exactly those followed by the new ones (no landmark left the held-out set).
+    With LM the undamped window is checked once: a state that nothing constrains raises
+    ``SolverError`` (damping would hide it).
+    """
+    layout = st.solve_layout()
+    factors = st.solve_factors()
+    result = UpdateResult(nonlinear_variables=len(layout.keys))
+    if not layout.keys:
+        return result, None
+    groups = None
+    if kept is not None:
+        new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
+        n_kept = sum(int(rows.sum()) for _, rows in kept.rows)
+        if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
+            groups = extend_groups(kept.rows, new_solve, layout)
+    if groups is None:
+        groups = group_factors(factors, layout, group_cache)
+    labels = policy.components(len(layout.keys), [g.node for g in groups])
+    x_hat = layout.stack(st.estimate)
+    is_lm = config.solver is Solver.LM
+    max_iter = int(config.max_iterations)
+    rel_tol = float(config.relative_error_tol)
+    abs_tol = float(config.absolute_error_tol)
+    lam = float(config.lambda_initial) if is_lm else 0.0
+    lam_factor = float(config.lambda_factor) if is_lm else 1.0
+    lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
+    H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
+    if is_lm:
+        # LM's damping would hide a state that nothing constrains: the undamped window
+        # must be positive definite, as Gauss-Newton's first step requires
+        check_system(layout, H, g)
+        cholesky_or_raise(layout, H)
+    dx = np.zeros(layout.size)
+    for it in range(max_iter):
+        result.iterations += 1
+        while True:
+            result.intermediate_steps += 1
+            dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+            x_new = retract(layout, x_hat, dx)
+            new_error = window_error(st, layout, groups, x_new)
+            if not np.isfinite(new_error):
+                raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
+            if not is_lm or new_error <= error or lam >= lam_max:
+                break
+            if abs(error - new_error) < rel_tol * error:
+                # as GTSAM's LevenbergMarquardtOptimizer: a rejected step that changes the
+                # error by less than relativeErrorTol * error ends the lambda search
+                break
+            lam *= lam_factor
+        if is_lm and new_error > error:
+            break
+        if is_lm:
+            lam = max(lam / lam_factor, 1e-12)
+        x_hat = x_new
+        decrease = error - new_error
+        # new_error is bitwise the error the system at x_hat would report (same residuals,
+        # same sums), so convergence is decided before building a system that would go unused
+        error = new_error
+        if (
+            np.max(np.abs(dx)) < 1e-10
+            or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300)
+            or error <= abs_tol
+            or it == max_iter - 1
+        ):
+            break
+        H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
+    for i, key in enumerate(layout.keys):
+        st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
+    st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
+    result.error = error
+    return result, Solved(layout, labels, x_hat, groups)
+
+
+def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
+    """``SolverError`` naming the first state whose rows of ``H`` or ``g`` are not finite."""
+    if not (np.isfinite(H).all() and np.isfinite(g).all()):
+        bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
+        raise SolverError(f"linear system is not finite at {key_of_column(layout, int(bad[0]))}")
+
+
+def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
+    """Cholesky factor of a finite ``H``; ``SolverError`` naming an unconstrained state."""
+    try:
+        return cholesky_factor(H, check_finite=False)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        eig, vec = np.linalg.eigh(H)
+        col = int(np.argmax(np.abs(vec[:, 0])))
+        raise SolverError(
+            f"indeterminate system (smallest eigenvalue {eig[0]:.3g}): "
+            f"{key_of_column(layout, col)} is not constrained"
+        ) from exc
+
+
+def solve_step(
+    layout: StateLayout, H: np.ndarray, g: np.ndarray, max_step: float | None = None
+) -> np.ndarray:
+    """The Gauss-Newton step ``H^-1 (-g)``, scaled so that no entry exceeds ``max_step``.
+
+    ``H`` and ``g`` are checked for non-finite entries only when the solve fails: a
+    non-finite ``H`` either fails the factorization or leaves a non-finite diagonal in the
+    factor, a non-finite ``g`` gives a non-finite step; each then raises the named error of
+    :func:`check_system`.
+    """
+    try:
+        factor = cholesky_factor(H, check_finite=False)
+    except (np.linalg.LinAlgError, ValueError):
+        factor = None
+    if factor is None or not np.isfinite(factor.diagonal()).all():
+        check_system(layout, H, g)
+        factor = cholesky_or_raise(layout, H)
+    dx = factored_solve(factor, -g)
+    if not np.isfinite(dx).all():
+        check_system(layout, H, g)
+        raise SolverError(f"step is not finite; {_worst_key(layout, dx)}")
+    if max_step is not None:
+        worst = np.max(np.abs(dx)) if dx.size else 0.0
+        if worst > max_step:
+            dx = dx * (max_step / worst)
+    return dx
+
+
+def key_of_column(layout: StateLayout, col: int) -> str:
+    """``"key x3"``: the state a column of the layout belongs to."""
+    i = int(np.searchsorted(layout.offsets, col, side="right") - 1)
+    return f"key {key_name(layout.keys[i])}"
+
+
+def _worst_key(layout: StateLayout, dx: np.ndarray) -> str:
+    bad = np.where(np.isfinite(dx), np.abs(dx), np.inf)
+    return f"largest step at {key_of_column(layout, int(np.argmax(bad)))}"
+
+
+def retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
+    """The ``(n, 3)`` states ``x`` moved by the local increment ``dx`` (GTSAM's retraction)."""
+    poses, pose_cols, points, point_cols = layout.pose_point_columns
+    return retract_rows(x, dx, poses, pose_cols, points, point_cols)
+
+
+def damped(H: np.ndarray, lam: float) -> np.ndarray:
+    """``H + lam I`` (Levenberg-Marquardt's damping, as GTSAM's without diagonal damping)."""
+    out = H.copy()
+    out.flat[:: H.shape[0] + 1] += lam
+    return out

@@ -1,0 +1,149 @@
+"""The window's state: what an update may change, and its transaction (commit / roll back).
+
+:class:`WindowState` holds the active states (estimates, kinds, timestamps), the active factors
+by index, the marginal priors and the bookkeeping the selection rules read. An update works
+on :meth:`WindowState.begin`'s copy and ends with :meth:`~WindowState.commit` or
+:meth:`~WindowState.rollback`, so a failed update leaves the smoother exactly as it was.
+The checkpoint module stores and restores a :class:`WindowState` field by field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swf_gtsam.errors import SolverError
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.marginal_prior import MarginalPrior
+from swf_gtsam.window.staged import StagedMap
+
+__all__ = ["WindowState", "check_finite_state"]
+
+
+@dataclass
+class WindowState:
+    """Everything an update may change.
+
+    The window's maps are copied for the transaction, the run-long ones staged (:meth:`begin`).
+
+    Attributes:
+        estimate, kinds, timestamps: the active states (held-out landmarks included).
+        factors: the active factors by index (``factorsToRemove``), in insertion order.
+        next_slot: the index of the next factor.
+        prior, prior_free: the marginal prior and its anchor-free copy (or None).
+        marginalized: kind of every state that left (and was not re-admitted).
+        tracks: per landmark key, how many times it was re-admitted.
+        held_out: landmarks whose measurements do not fix them yet (not in the solve).
+        last_seen, entry_order: update number of a landmark's last factor / its value.
+        pose_order: ``(timestamp or update number, update number)`` of each pose.
+        sequence: the number of the last update.
+        delta: the last solver step per active key (local increments).
+    """
+
+    estimate: dict[int, np.ndarray] = field(default_factory=dict)
+    kinds: dict[int, StateKind] = field(default_factory=dict)
+    timestamps: dict[int, float] = field(default_factory=dict)
+    factors: dict[int, PlanarFactor] = field(default_factory=dict)
+    next_slot: int = 0
+    prior: MarginalPrior | None = None
+    prior_free: MarginalPrior | None = None
+    # these two grow with the run: shared by an update's working state, writes staged
+    marginalized: StagedMap[int, StateKind] = field(default_factory=StagedMap)
+    tracks: StagedMap[int, int] = field(default_factory=StagedMap)
+    held_out: set[int] = field(default_factory=set)
+    last_seen: dict[int, int] = field(default_factory=dict)
+    entry_order: dict[int, int] = field(default_factory=dict)
+    pose_order: dict[int, tuple[float, int]] = field(default_factory=dict)
+    sequence: int = 0
+    delta: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def copy(self) -> WindowState:
+        """An independent copy."""
+        return self._with(self.marginalized.copy(), self.tracks.copy())
+
+    def begin(self) -> WindowState:
+        """The working state of an update; end it with :meth:`commit` or :meth:`rollback`.
+
+        The window's maps are copied, the run-long maps (:class:`StagedMap`) shared, so that
+        an update costs O(window), not O(history).
+        """
+        assert not self.marginalized.pending and not self.tracks.pending
+        return self._with(self.marginalized, self.tracks)
+
+    def commit(self) -> None:
+        """Apply the update's staged writes (the update succeeded)."""
+        self.marginalized.commit()
+        self.tracks.commit()
+
+    def rollback(self) -> None:
+        """Drop the update's staged writes (the update failed)."""
+        self.marginalized.rollback()
+        self.tracks.rollback()
+
+    def _with(
+        self, marginalized: StagedMap[int, StateKind], tracks: StagedMap[int, int]
+    ) -> WindowState:
+        return WindowState(
+            estimate=dict(self.estimate),
+            kinds=dict(self.kinds),
+            timestamps=dict(self.timestamps),
+            factors=dict(self.factors),
+            next_slot=self.next_slot,
+            prior=self.prior,
+            prior_free=self.prior_free,
+            marginalized=marginalized,
+            tracks=tracks,
+            held_out=set(self.held_out),
+            last_seen=dict(self.last_seen),
+            entry_order=dict(self.entry_order),
+            pose_order=dict(self.pose_order),
+            sequence=self.sequence,
+            delta=dict(self.delta),
+        )
+
+    # -- what the solve sees ---------------------------------------------------------------
+
+    def poses_oldest_first(self) -> list[int]:
+        """The active poses by ``pose_order`` (then key)."""
+        return sorted(
+            (k for k, kind in self.kinds.items() if kind is StateKind.POSE),
+            key=lambda k: (self.pose_order[k], k),
+        )
+
+    def solve_layout(self) -> StateLayout:
+        """The states of the solve: poses oldest first, then landmarks not held out by key."""
+        points = sorted(
+            k
+            for k, kind in self.kinds.items()
+            if kind is StateKind.POINT and k not in self.held_out
+        )
+        keys = tuple(self.poses_oldest_first() + points)
+        return StateLayout(keys, tuple(self.kinds[k] for k in keys))
+
+    def solve_factors(self) -> list[PlanarFactor]:
+        """The active factors on no held-out landmark, in index order."""
+        if not self.held_out:
+            return list(self.factors.values())
+        held = self.held_out
+        return [f for f in self.factors.values() if held.isdisjoint(f.keys)]
+
+
+def check_finite_state(st: WindowState, when: str) -> None:
+    """Divergence guard: every estimate and the marginal prior are finite."""
+    if st.estimate and not np.isfinite(np.concatenate(list(st.estimate.values()))).all():
+        for key, x in st.estimate.items():
+            if not np.isfinite(x).all():
+                raise SolverError(
+                    f"estimate of key {key_name(key)} is not finite {when} (diverged)"
+                )
+    for prior in (st.prior, st.prior_free):
+        if prior is not None and not (
+            np.isfinite(prior.information).all() and np.isfinite(prior.gradient).all()
+        ):
+            bad = next(
+                (k for k in prior.keys if not np.isfinite(prior.expansion_point[k]).all()),
+                prior.keys[0] if prior.keys else 0,
+            )
+            raise SolverError(f"marginal prior is not finite {when} (near key {key_name(bad)})")
