@@ -362,18 +362,18 @@ def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any
 def run_batch_once(stream: Stream, config: WindowConfig) -> dict[str, Any]:
     """Batch MAP: add every step's factors, one solve at the end (the last step's time)."""
     from swf_gtsam.batch import BatchMap
-    from swf_gtsam.experiments.runner import _SharedFactors, _step_inputs
+    from swf_gtsam.experiments.runner import SharedFactors, step_inputs
 
     batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
     front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
-    shared = _SharedFactors(stream, config.max_poses)
+    shared = SharedFactors(stream, config.max_poses)
     n = len(stream)
     times = np.zeros(n)
     cpu = np.zeros(n)
     start = time.perf_counter()
     for k, step in enumerate(stream.steps):
         fe = front_end.process(step)
-        factors, values = _step_inputs(
+        factors, values = step_inputs(
             shared, k, fe, lambda i: batch.estimate[pose_key(i)], lambda i: True
         )
         c0, t0 = time.process_time(), time.perf_counter()

@@ -14,8 +14,12 @@ from swf_gtsam.factors import (
     StateKind,
 )
 from swf_gtsam.geometry import wrap_angle
-from swf_gtsam.window import SlidingWindowSmoother, oc_positions_lagrange, schur_complement
-from swf_gtsam.window import marginalization
+from swf_gtsam.window import (
+    SlidingWindowSmoother,
+    marginalization,
+    oc_positions_lagrange,
+    schur_complement,
+)
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
 POLICIES = ("std", "pl", "oc")

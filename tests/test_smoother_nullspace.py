@@ -5,8 +5,6 @@ Run with ``-s`` to see the smallest eigenvalues of the diagonally scaled Hessian
 
 from __future__ import annotations
 
-import copy
-
 import gtsam
 import numpy as np
 import pytest

@@ -304,7 +304,8 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
         reused = [from_kept.covariance(k) for k in keys]
         systems.append(anew.system(anchor=True))
         fresh = [anew.covariance(k) for k in keys]
-        assert all(np.array_equal(c, sm.marginalCovariance(k)) for k, c in zip(keys, reused))
+        for k, c in zip(keys, reused, strict=True):  # the facade takes the kept rows' path
+            assert np.array_equal(c, sm.marginalCovariance(k))
         (layout, H, g, x_star) = systems[1]
         assert layout.keys == systems[0][0].keys
         assert np.array_equal(H, systems[0][1]) and np.array_equal(g, systems[0][2])

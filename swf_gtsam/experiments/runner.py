@@ -39,7 +39,7 @@ from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import Observation, Stream
 from swf_gtsam.window.config import SmootherConfig, Solver, parse_solver
-from swf_gtsam.window.policies import Linearization
+from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
@@ -52,6 +52,8 @@ __all__ = [
     "run_batch",
     "run_estimators",
     "make_smoother",
+    "SharedFactors",
+    "step_inputs",
 ]
 
 
@@ -114,7 +116,7 @@ class WindowConfig:
             max_landmarks=self.max_landmarks,
             min_old_landmarks=self.min_old_landmarks,
             old_landmark_rule=self.old_landmark_rule,
-            linearization=policy,
+            linearization=parse_linearization(policy),
             max_step=self.max_step,
             solver=self.solver,
             max_iterations=self.iterations,
@@ -157,7 +159,7 @@ def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
     return SlidingWindowSmoother(config=config.smoother_config(policy))
 
 
-class _SharedFactors:
+class SharedFactors:
     """The stream's factors, built once per run and shared by every estimator of the run.
 
     The factors of a measurement are the same for every estimator (only the initial values
@@ -219,8 +221,8 @@ class _SharedFactors:
             del self._observations[i]
 
 
-def _step_inputs(
-    shared: _SharedFactors,
+def step_inputs(
+    shared: SharedFactors,
     k: int,
     fe: FrontEndStep,
     estimate: Callable[[int], np.ndarray],
@@ -261,7 +263,7 @@ class _Run:
             name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n)
         )
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
         raise NotImplementedError
 
@@ -281,11 +283,11 @@ class _WindowRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.smoother.calculateEstimateVector(pose_key(i))
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         smoother, record = self.smoother, self.record
         for entering in fe.entering:
             self.active_tracks[entering.landmark_id] = entering.track
-        factors, values = _step_inputs(shared, k, fe, self._pose, self._has_pose)
+        factors, values = step_inputs(shared, k, fe, self._pose, self._has_pose)
         t0 = time.perf_counter()
         result = smoother.update(factors, {key: x for key, _, x in values})
         record.step_times[k] = time.perf_counter() - t0
@@ -324,10 +326,10 @@ class _BatchRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.batch.estimate[pose_key(i)]
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
-        factors, values = _step_inputs(shared, k, fe, self._pose, lambda i: True)
+        factors, values = step_inputs(shared, k, fe, self._pose, lambda i: True)
         t0 = time.perf_counter()
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
@@ -376,7 +378,7 @@ def run_estimators(
         _BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
         for name in names
     ]
-    shared = _SharedFactors(stream, config.max_poses)
+    shared = SharedFactors(stream, config.max_poses)
     groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
     for k, step in enumerate(stream.steps):
         t0 = time.perf_counter()

@@ -129,7 +129,9 @@ def register_factor_type(cls: type[PlanarFactor], build: FactorBuilder) -> None:
     _FACTOR_TYPES[cls.__name__] = (cls, build)
 
 
-register_factor_type(OdometryFactor, lambda keys, p, model: OdometryFactor(*keys, p["u"], model))
+register_factor_type(
+    OdometryFactor, lambda keys, p, model: OdometryFactor(keys[0], keys[1], p["u"], model)
+)
 register_factor_type(PriorFactor, lambda keys, p, model: PriorFactor(keys[0], p["mean"], model))
 
 

@@ -219,21 +219,19 @@ class SmootherConfig:
         always kept the anchor-free prior): then it is True.
         """
         p = data["params"]
+        lm: dict[str, Any] = {}
         if p["type"] == "LevenbergMarquardt":
             solver = Solver.LM
             lm = {
-                name: p[name]
-                for name in (
-                    "lambda_initial",
-                    "lambda_factor",
-                    "lambda_upper_bound",
-                    "lambda_lower_bound",
-                    "diagonal_damping",
-                    "use_fixed_lambda_factor",
-                )
+                "lambda_initial": float(p["lambda_initial"]),
+                "lambda_factor": float(p["lambda_factor"]),
+                "lambda_upper_bound": float(p["lambda_upper_bound"]),
+                "lambda_lower_bound": float(p["lambda_lower_bound"]),
+                "diagonal_damping": bool(p["diagonal_damping"]),
+                "use_fixed_lambda_factor": bool(p["use_fixed_lambda_factor"]),
             }
         elif p["type"] == "GaussNewton":
-            solver, lm = Solver.GN, {}
+            solver = Solver.GN
         else:
             raise ConfigurationError(f"unknown optimizer params type {p['type']!r}")
         return cls(
@@ -250,7 +248,7 @@ class SmootherConfig:
             relative_error_tol=float(p["relative_error_tol"]),
             absolute_error_tol=float(p["absolute_error_tol"]),
             error_tol=float(p["error_tol"]),
-            **{k: (bool(v) if isinstance(v, bool) else float(v)) for k, v in lm.items()},
+            **lm,
         )
 
 
