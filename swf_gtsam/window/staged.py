@@ -2,9 +2,8 @@
 
 The smoother's update is a transaction: it works on a copy of the state and restores the old
 state if anything fails. Two maps of that state grow with the run, not the window: the kinds of
-all marginalized states and the track counts of all landmarks ever seen. Copying them made every
-update cost O(history) (on Victoria Park, 3484 steps, the copy grew from 0.06 to 0.19 ms per step).
-A :class:`StagedMap` is shared by the old and the working state instead: an update's writes are
+all marginalized states and the track counts of all landmarks ever seen; copying them would make
+every update cost O(history). A :class:`StagedMap` is shared by the old and the working state instead: an update's writes are
 staged beside the committed entries, :meth:`~StagedMap.commit` applies them and
 :meth:`~StagedMap.rollback` drops them, both O(number of changes).
 
