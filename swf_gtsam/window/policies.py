@@ -294,30 +294,26 @@ class PriorLinearizationPolicy(LinearizationPolicy):
         layout: StateLayout,
         labels: np.ndarray | None,
     ) -> np.ndarray:
-        """``x_breve`` (:func:`jacobian_points` without labels); ``x_hat`` without a prior."""
+        """:func:`jacobian_points` (with ``labels`` if the policy uses components).
+
+        ``x_hat`` itself while there is no prior.
+        """
         if prior is None:
             return x_hat
-        return jacobian_points(x_hat, *prior.estimates_in(layout), None)
+        assert labels is not None or not self.uses_components
+        return jacobian_points(
+            x_hat, *prior.estimates_in(layout), labels if self.uses_components else None
+        )
 
 
-class ObservabilityConstrainedPolicy(LinearizationPolicy):
-    """``oc`` (the paper): positions of :func:`oc_positions` [34-44], current headings [42]."""
+class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
+    """``oc`` (the paper): positions of :func:`oc_positions` [34-44], current headings [42].
+
+    PL's prior estimates, with the positions shifted rigidly per constraint-graph component.
+    """
 
     name = Linearization.OC
     uses_components = True
-
-    def jacobian_points(
-        self,
-        x_hat: np.ndarray,
-        prior: MarginalPrior | None,
-        layout: StateLayout,
-        labels: np.ndarray | None,
-    ) -> np.ndarray:
-        """:func:`jacobian_points` with the components ``labels``; ``x_hat`` without a prior."""
-        if prior is None:
-            return x_hat
-        assert labels is not None
-        return jacobian_points(x_hat, *prior.estimates_in(layout), labels)
 
 
 _POLICIES: dict[Linearization, LinearizationPolicy] = {}
