@@ -3,9 +3,9 @@
 The smoother's update is a transaction: it works on a copy of the state and restores the old
 state if anything fails. Two maps of that state grow with the run, not the window: the kinds of
 all marginalized states and the track counts of all landmarks ever seen; copying them would make
-every update cost O(history). A :class:`StagedMap` is shared by the old and the working state instead: an update's writes are
-staged beside the committed entries, :meth:`~StagedMap.commit` applies them and
-:meth:`~StagedMap.rollback` drops them, both O(number of changes).
+every update cost O(history). A :class:`StagedMap` is shared by the old and the working state
+instead: an update's writes are staged beside the committed entries, :meth:`~StagedMap.commit`
+applies them and :meth:`~StagedMap.rollback` drops them, both O(number of changes).
 
 Reads, iteration order and the order after a commit are those of a plain ``dict`` that took the
 same writes: a key written while live keeps its place, a new key or one deleted and written again
