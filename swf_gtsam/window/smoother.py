@@ -53,6 +53,17 @@ from swf_gtsam.window.state import WindowState, check_finite_state
 
 __all__ = ["SlidingWindowSmoother", "UpdateResult"]
 
+#: The window keywords' defaults (a ``config=`` smoother takes none of them).
+_KEYWORD_DEFAULTS = {
+    "lag": None,
+    "max_poses": None,
+    "max_landmarks": None,
+    "min_old_landmarks": 2,
+    "old_landmark_rule": "with_prior",
+    "linearization": "oc",
+    "max_step": None,
+    "anchor_free_prior": False,
+}
 _NUMERICAL_FAILURES = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError)
 
 
@@ -101,7 +112,7 @@ class SlidingWindowSmoother:
         }
         if config is None:
             config = SmootherConfig.from_gtsam_params(params, **window)
-        elif params is not None or lag is not None or max_poses is not None:
+        elif params is not None or window != _KEYWORD_DEFAULTS:
             raise ConfigurationError("give either config or the lag / params / window keywords")
         elif not isinstance(config, SmootherConfig):
             raise ConfigurationError(f"config must be a SmootherConfig, got {config!r}")
