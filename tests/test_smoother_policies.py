@@ -278,3 +278,37 @@ def test_held_out_rule_ignores_robust_weights() -> None:
     values = {X(0): gtsam.Pose2(), X(1): gtsam.Pose2(2.0, 0.0, 0.0), L(0): landmark}
     sm.update(factors, values)
     assert sm.held_out_keys() == []
+
+
+def test_a_registered_policy_unit_is_what_the_solver_and_the_fold_call() -> None:
+    """The window reaches the policy only through its unit: swapping the unit swaps the points."""
+    from swf_gtsam.window.policies import (
+        PriorLinearizationPolicy,
+        StandardPolicy,
+        policy_for,
+        register_policy,
+    )
+
+    calls: list[int] = []
+
+    class CountingPL(PriorLinearizationPolicy):
+        def jacobian_points(self, x_hat, prior, layout, labels):  # type: ignore[no-untyped-def]
+            calls.append(len(layout.keys))
+            return super().jacobian_points(x_hat, prior, layout, labels)
+
+    stream = small_stream(30, seed=5)
+    plain = Driver(stream, make_smoother("pl"))
+    plain.run()
+    original = policy_for("pl")
+    register_policy(CountingPL())
+    try:
+        counted = Driver(stream, make_smoother("pl"))
+        counted.run()
+    finally:
+        register_policy(original)
+    assert policy_for("pl") is original and isinstance(policy_for("std"), StandardPolicy)
+    assert len(calls) > len(stream.steps)  # every iteration and every fold asked the unit
+    a, b = plain.smoother, counted.smoother
+    assert a.active_keys() == b.active_keys()
+    for k in a.active_keys():
+        assert np.array_equal(a.calculateEstimateVector(k), b.calculateEstimateVector(k))
