@@ -1,6 +1,8 @@
 """Our sliding-window smoother against iSAM2 and GTSAM's fixed-lag smoothers, on one stream.
 
-Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|utias --out DIR [--steps N]``.
+Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|utias --out DIR [--steps N]``
+(with ``PYTHONPATH=.`` from a checkout: the script's own folder, not the current one, comes
+first on ``sys.path``).
 
 Every estimator sees the **same stream**, step by step, with the same landmark front end
 (:class:`~swf_gtsam.initialization.LandmarkFrontEnd`, window = our pose window), and computes
@@ -17,10 +19,19 @@ estimates, as :mod:`swf_gtsam.experiments.runner` does:
   landmark cap. Both use GTSAM's default Cholesky; if it raises (``IndeterminantLinearSystem``
   on the simulated stream's poorly conditioned 10-degree-bearing windows) the run is repeated
   with QR, and ``bench.md`` says which was used;
+- ``gtsam_batch_fls_keep`` / ``gtsam_incremental_fls_keep``: the same smoothers, lag 19, with
+  every landmark they hold re-stamped at every step, so that no landmark expires: poses leave
+  the window, landmarks stay, and a re-observation is a factor on the same key (a loop
+  closure). The peers of a window that keeps its map (issue 17);
 - ``std`` / ``pl`` / ``oc``: our :class:`~swf_gtsam.SlidingWindowSmoother` through
   :func:`~swf_gtsam.experiments.runner.run_smoother` (default :class:`WindowConfig`: 20 poses,
   10 landmarks);
-- ``batch``: the batch MAP reference, solved once at the end (``batch_every = steps``).
+- ``batch``: the batch MAP reference as the ``dataset`` command builds it
+  (:func:`~swf_gtsam.experiments.reference.batch_reference`: re-solved every ``batch_every``
+  steps while the data is added, then solved to convergence); its step times include the
+  re-solves. Its row's RMSE is that of its final solution of every pose. The reference is
+  checked against GTSAM's Levenberg-Marquardt started from it
+  (:func:`~swf_gtsam.reference_check.check_reference`; ``reference_check`` in ``bench.json``).
 
 GTSAM's estimators get native factors: ``PriorFactorPose2`` on the first pose,
 ``BetweenFactorPose2`` from the odometry ``u`` and covariance ``Q``, ``BearingFactor2D`` /
@@ -91,7 +102,19 @@ from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
 from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
 
-ESTIMATORS = ("isam2", "gtsam_batch_fls", "gtsam_incremental_fls", "std", "pl", "oc", "batch")
+ESTIMATORS = (
+    "isam2",
+    "gtsam_batch_fls",
+    "gtsam_incremental_fls",
+    "gtsam_batch_fls_keep",
+    "gtsam_incremental_fls_keep",
+    "std",
+    "pl",
+    "oc",
+    "batch",
+)
+#: GTSAM's fixed-lag smoothers, each also run keeping every landmark (suffix ``_keep``).
+KEEP = "_keep"
 WARMUP_STEPS = 60
 _BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: Index offset per landmark track for the re-keyed tracks of GTSAM's fixed-lag smoothers.
@@ -129,6 +152,15 @@ def _truncate(stream: Stream, steps: int) -> Stream:
     from dataclasses import replace
 
     return replace(stream, steps=stream.steps[:steps])
+
+
+def bench_config() -> WindowConfig:
+    """The window settings of every estimator here: :class:`WindowConfig`'s defaults.
+
+    The place for ``--map-size`` (issue 17): once ``WindowConfig`` takes ``map_size``, it is an
+    argument here and of :func:`child`, :func:`lockstep_child` and :func:`replay_child`.
+    """
+    return WindowConfig()
 
 
 # ---------------------------------------------------------------------------------- GTSAM
@@ -176,18 +208,21 @@ class GtsamEstimator:
     def __init__(self, name: str, config: WindowConfig, factorization: str = "CHOLESKY") -> None:
         self.name = name
         self.lag = float(config.max_poses - 1)
+        #: re-stamp every held landmark at every step, so that none expires
+        self.keep_landmarks = name.endswith(KEEP)
+        engine = name.removesuffix(KEEP)
         isam_params = gtsam.ISAM2Params()
         isam_params.setFactorization(factorization)
         if name == "isam2":
             self.engine: Any = gtsam.ISAM2(isam_params)
-        elif name == "gtsam_batch_fls":
+        elif engine == "gtsam_batch_fls":
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(config.iterations)
             params.setRelativeErrorTol(1e-6)
             params.setAbsoluteErrorTol(0.0)
             params.setLinearSolverType(f"MULTIFRONTAL_{factorization}")
             self.engine = gtsam.BatchFixedLagSmoother(self.lag, params)
-        elif name == "gtsam_incremental_fls":
+        elif engine == "gtsam_incremental_fls":
             self.engine = gtsam.IncrementalFixedLagSmoother(self.lag, isam_params)
         else:
             raise ValueError(name)
@@ -272,6 +307,8 @@ def run_gtsam(
             key = keys[obs.landmark_id]
             graph.add(native_measurement(pose_key(k), key, obs))
             stamps[key] = float(k)
+        if est.keep_landmarks:
+            stamps.update((key, float(k)) for key in keys.values())
         c0, t0 = time.process_time(), time.perf_counter()
         try:
             est.update(graph, values, stamps)
@@ -359,42 +396,28 @@ def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any
     }
 
 
-def run_batch_once(stream: Stream, config: WindowConfig) -> dict[str, Any]:
-    """Batch MAP: add every step's factors, one solve at the end (the last step's time)."""
-    from swf_gtsam.batch import BatchMap
-    from swf_gtsam.experiments.runner import _SharedFactors, _step_inputs
+def run_reference(stream: Stream, config: WindowConfig) -> dict[str, Any]:
+    """The batch MAP reference as the ``dataset`` command builds it, and its solved ``BatchMap``
+    (under ``"_batch"``, for :func:`check_reference`; not sent back from the subprocess)."""
+    from swf_gtsam.experiments.reference import batch_reference
 
-    batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
-    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
-    shared = _SharedFactors(stream, config.max_poses)
-    n = len(stream)
-    times = np.zeros(n)
-    cpu = np.zeros(n)
     start = time.perf_counter()
-    for k, step in enumerate(stream.steps):
-        fe = front_end.process(step)
-        factors, values = _step_inputs(
-            shared, k, fe, lambda i: batch.estimate[pose_key(i)], lambda i: True
-        )
-        c0, t0 = time.process_time(), time.perf_counter()
-        batch.add(factors, values)
-        if k == n - 1:
-            batch.optimize()
-        times[k] = time.perf_counter() - t0
-        cpu[k] = time.process_time() - c0
-    trajectory = np.array([batch.estimate[pose_key(k)] for k in range(n)])
+    record, batch = batch_reference(stream, config)
+    wall = time.perf_counter() - start
+    assert record.final_poses is not None
     return {
-        "step_times": times,
-        "cpu_times": cpu,
-        "latest": trajectory,
-        "trajectory": trajectory,
-        "wall_s": time.perf_counter() - start,
+        "step_times": record.step_times,
+        "latest": record.final_poses,
+        "trajectory": record.final_poses,
+        "final_iterations": record.final_iterations,
+        "wall_s": wall,
+        "_batch": batch,
     }
 
 
 def _runner(name: str) -> Callable[[Stream, WindowConfig], dict[str, Any]]:
     if name == "batch":
-        return run_batch_once
+        return run_reference
     if name in ("std", "pl", "oc"):
         return lambda s, c: run_ours(s, name, c)
     return lambda s, c: run_gtsam_robust(s, name, c)
@@ -404,11 +427,15 @@ def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
     """One estimator in its own process: warm-up on a prefix, then the timed run."""
     try:
         stream = load_stream(data, steps)
-        config = WindowConfig()
+        config = bench_config()
         run = _runner(name)
         run(_truncate(stream, min(WARMUP_STEPS, len(stream))), config)
         out = run(stream, config)
         out["peak_mem_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        if "_batch" in out:
+            from swf_gtsam.reference_check import check_reference
+
+            out["reference_check"] = check_reference(out.pop("_batch")).as_dict()
         out["error"] = None
         return out
     except Exception:  # noqa: BLE001 - reported in the table, the other estimators go on
@@ -427,7 +454,7 @@ def lockstep_child(data: str, steps: int | None, repeats: int) -> dict[str, Any]
     """
     try:
         stream = load_stream(data, steps)
-        config = WindowConfig()
+        config = bench_config()
         run_estimators(_truncate(stream, min(WARMUP_STEPS, len(stream))), LOCKSTEP, config)
         times: dict[str, list[np.ndarray]] = {p: [] for p in LOCKSTEP}
         first: dict[str, np.ndarray] = {}
@@ -498,7 +525,7 @@ def replay_child(data: str, steps: int | None, rounds: int) -> dict[str, Any]:
     """
     try:
         stream = load_stream(data, steps)
-        config = WindowConfig()
+        config = bench_config()
         n = len(stream)
         tenth = max(1, n // 10)
         segments = {"first": range(0, tenth), "last": range(n - tenth, n)}
@@ -656,8 +683,9 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
         f"# Benchmark: {result['data']} ({result['steps']} steps)",
         "",
         f"Window: {result['window']['max_poses']} poses, {result['window']['max_landmarks']} "
-        f"landmarks (ours); GTSAM fixed-lag smoothers: lag {result['gtsam_lag']} "
-        "(same pose count), no landmark cap. Wall times per `update`, ms (the table); ratios "
+        f"landmarks (ours, map size {result.get('map_size', 0)}); GTSAM fixed-lag smoothers: "
+        f"lag {result['gtsam_lag']} (same pose count), no landmark cap; `_keep`: every landmark "
+        "re-stamped at every step (none expires). Wall times per `update`, ms (the table); ratios "
         "also on the process CPU time per update (`CPU:` rows); per step the smallest time "
         f"of {result.get('repeats', 1)} rounds; RMSE of the newest "
         f"pose's position vs {ref}, m.",
@@ -703,6 +731,17 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
             )
             + ".",
         ]
+    check = result.get("reference_check")
+    if check:
+        lines += [
+            "",
+            "Batch MAP reference checked against GTSAM (`LevenbergMarquardtOptimizer` on the same "
+            f"factors, started from it): {'passed' if check['passed'] else '**FAILED**'}; "
+            f"largest position change {check['max_position_change_m']:.3g} m, relative cost "
+            f"decrease {check['relative_cost_decrease']:.3g} (cost {check['cost']:.6g} -> "
+            f"{check['gtsam_cost']:.6g}, {check['iterations']} LM iterations); final solve "
+            f"{result.get('reference_final_iterations', '?')} Gauss-Newton iterations.",
+        ]
     if result.get("notes"):
         lines += ["", "GTSAM linear solver:", ""]
         lines += [f"- `{name}`: {note}" for name, note in result["notes"].items()]
@@ -724,8 +763,12 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
         ("oc / gtsam_batch_fls", _ratio(get("oc", "step_median_s"),
                                         get("gtsam_batch_fls", "step_median_s")), "<= 3"),
         ("oc / std", _ratio(get("oc", "step_median_s"), get("std", "step_median_s")), "<= 1.10"),
+        ("oc / gtsam_batch_fls_keep", _ratio(get("oc", "step_median_s"),
+                                             get("gtsam_batch_fls_keep", "step_median_s")),
+         "(reported)"),
     ]
-    for name in ("std", "pl", "oc", "isam2", "gtsam_batch_fls", "gtsam_incremental_fls"):
+    for name in ("std", "pl", "oc", "isam2", "gtsam_batch_fls", "gtsam_incremental_fls",
+                 "gtsam_batch_fls_keep", "gtsam_incremental_fls_keep"):
         target = "<= 1.2" if name in ("std", "pl", "oc") else "(growth, reported)"
         out.append(
             (f"{name} last10 / first10", _ratio(get(name, "last10_median_s"),
@@ -768,9 +811,17 @@ def main(argv: list[str] | None = None) -> int:
         default=3,
         help="rounds over all estimators; per step the least disturbed (smallest) time counts",
     )
+    parser.add_argument(
+        "--map-size",
+        default="0",
+        help="map landmarks our window keeps (N or 'all'); only 0 until the map is built",
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.map_size != "0":
+        # issue 17, deliverable 1: the window's map is not built yet (see bench_config)
+        parser.error(f"--map-size {args.map_size}: map landmarks are not built yet; use 0")
     names = [n for n in args.estimators.split(",") if n]
     for name in names:
         if name not in ESTIMATORS:
@@ -779,7 +830,7 @@ def main(argv: list[str] | None = None) -> int:
         names.append("batch")
     args.out.mkdir(parents=True, exist_ok=True)
     stream = load_stream(args.data, args.steps)
-    config = WindowConfig()
+    config = bench_config()
     for var in _BLAS_ENV:  # spawned children read it before importing numpy
         os.environ[var] = "1"
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
@@ -828,8 +879,13 @@ def main(argv: list[str] | None = None) -> int:
         "steps": len(stream),
         "window": config.as_dict(),
         "gtsam_lag": config.max_poses - 1,
+        "map_size": 0,
         "repeats": args.repeats,
         "reference": ref_name,
+        "reference_check": outputs["batch"].get("reference_check") if "batch" not in errors
+        else None,
+        "reference_final_iterations": outputs["batch"].get("final_iterations")
+        if "batch" not in errors else None,
         "estimators": {n: estimators[n] for n in ESTIMATORS if n in estimators},
         "wall_s": {n: float(o["wall_s"]) for n, o in outputs.items() if not o["error"]},
         "notes": {n: o["note"] for n, o in outputs.items() if o.get("note")},

@@ -29,10 +29,12 @@ from swf_gtsam.window.linear_system import (
 )
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
-__all__ = ["BatchMap", "CHORD_BELOW"]
+__all__ = ["BatchMap", "CHORD_BELOW", "CONVERGE_ITERATIONS", "converge"]
 
 #: Largest step (m / rad) after which the batch solve keeps its factorization (chord steps).
 CHORD_BELOW = 1e-3
+#: Gauss-Newton iterations at most for a final solve to convergence (:func:`converge`).
+CONVERGE_ITERATIONS = 100
 
 
 class BatchMap:
@@ -59,6 +61,8 @@ class BatchMap:
         self._factor: _Factor | None = None
         self._ordering: tuple[SparsePattern, _Ordering] | None = None
         self._pending: list[PlanarFactor] = []  # factors added since the groups were built
+        #: Whether the last :meth:`optimize` ended on a step below ``tolerance``.
+        self.converged = False
 
     def add(
         self, factors: Sequence[PlanarFactor], values: Iterable[tuple[int, StateKind, np.ndarray]]
@@ -120,6 +124,9 @@ class BatchMap:
     def optimize(self) -> int:
         """Gauss-Newton from the current estimate; returns the iterations used.
 
+        :attr:`converged` says whether it stopped on a step below ``tolerance`` (else at
+        ``max_iterations``).
+
         Once a step is below :data:`CHORD_BELOW`, the factorization of ``H`` is kept for the
         following iterations (chord iterations: ``H_k0 dx = -g(x_k)``) while they contract by
         at least half per iteration; else ``H`` is factored again. The gradient is exact at
@@ -132,6 +139,7 @@ class BatchMap:
         lu: _Factor | None = None
         stale = False  # lu was factored at an earlier iterate
         previous = np.inf
+        self.converged = False
         for it in range(1, self.max_iterations + 1):  # noqa: B007
             if lu is None:
                 H, g = self._system(x)
@@ -149,6 +157,7 @@ class BatchMap:
                 dx *= self.max_step / worst
             x = SlidingWindowSmoother._retract(layout, x, dx)
             if worst < self.tolerance:
+                self.converged = True
                 break
             if worst < CHORD_BELOW:
                 stale = True
@@ -183,6 +192,37 @@ class BatchMap:
             block = sol[cols, :]
             out[key] = 0.5 * (block + block.T)
         return out
+
+
+def converge(batch: BatchMap, max_iterations: int = CONVERGE_ITERATIONS) -> int:
+    """Solve to convergence (a reference's final solve); returns the iterations used.
+
+    Gauss-Newton runs until no step component exceeds ``batch.tolerance``.
+
+    Gauss-Newton on the full problem converges only from a good start: from dead reckoning over
+    Victoria Park's first half (step-limited, 1 m) it stalls at a cost of 2993 against the
+    minimum's 1685, 5.1 m off. The start that works is the one the tools build: the batch
+    re-solved every few steps while the data is added (each re-solve starts next to the
+    previous minimum), then this solve. It is the same loop as :meth:`BatchMap.optimize` with a
+    larger cap, so a solve that converged within a smaller cap gives bitwise the same estimate.
+    ``batch.max_iterations`` is restored afterwards.
+
+    Raises:
+        SolverError: no convergence within ``max_iterations`` (the estimate is the last
+            iterate; it is not a reference).
+    """
+    cap = batch.max_iterations
+    batch.max_iterations = max(max_iterations, 1)
+    try:
+        iterations = batch.optimize()
+    finally:
+        batch.max_iterations = cap
+    if not batch.converged:
+        raise SolverError(
+            f"batch MAP did not converge in {iterations} Gauss-Newton iterations "
+            f"(tolerance {batch.tolerance:g})"
+        )
+    return iterations
 
 
 class _Ordering(NamedTuple):

@@ -25,7 +25,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from swf_gtsam.batch import BatchMap
+from swf_gtsam.batch import BatchMap, converge
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import (
     OdometryFactor,
@@ -312,8 +312,9 @@ class _BatchRun(_Run):
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
             if k == self.n - 1 and self.final_iterations is not None:
-                batch.max_iterations = self.final_iterations
-            record.final_iterations = batch.optimize()
+                record.final_iterations = converge(batch, self.final_iterations)
+            else:
+                record.final_iterations = batch.optimize()
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
