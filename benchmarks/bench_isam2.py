@@ -261,6 +261,7 @@ def run_gtsam(
     latest = np.full((n, 3), np.nan)
     poses: dict[int, np.ndarray] = {}
     keys: dict[int, int] = {}  # landmark id -> key of its current track
+    tracks: set[int] = set()  # every landmark key inserted
     start = time.perf_counter()
     for k, step in enumerate(stream.steps):
         fe = front_end.process(step)
@@ -297,6 +298,7 @@ def run_gtsam(
                 else landmark_key(e.landmark_id)
             )
             keys[e.landmark_id] = key
+            tracks.add(key)
             x = e.initial_value({i: poses[i] for i, _ in e.observations if i in poses})
             values.insert(key, np.asarray(x, dtype=float))
             for i, obs in e.earlier:
@@ -335,7 +337,9 @@ def run_gtsam(
             poses.pop(k - config.max_poses - 1, None)
         latest[k] = poses[k]
     wall = time.perf_counter() - start
-    return {"step_times": times, "cpu_times": cpu, "latest": latest, "wall_s": wall}
+    return {"step_times": times, "cpu_times": cpu, "latest": latest, "wall_s": wall,
+            "tracks": len(tracks), "landmarks": len({gtsam.Symbol(t).index() % TRACK_STRIDE
+                                                     for t in tracks})}
 
 
 class StepError(RuntimeError):

@@ -49,6 +49,9 @@ from swf_gtsam.reference_check import check_reference, reference_graph  # noqa: 
 from swf_gtsam.simulation.motion import apply_odometry  # noqa: E402
 from swf_gtsam.stream import Stream  # noqa: E402
 
+#: LM iterations at most when checking the old reference.
+OLD_CHECK_ITERATIONS = 5
+
 
 def native_factor(factor: Any) -> gtsam.NonlinearFactor:
     """GTSAM's own factor for one of the package's (no sensor offset)."""
@@ -110,10 +113,11 @@ def dead_reckoning(batch: BatchMap, stream: Stream) -> gtsam.Values:
     return values
 
 
-def print_check(label: str, batch: BatchMap) -> None:
+def print_check(label: str, batch: BatchMap, max_iterations: int = 100) -> None:
     t0 = time.perf_counter()
-    check = check_reference(batch)
-    print(f"{label}: GTSAM LM (as_gtsam factors) from it: passed={check.passed}")
+    check = check_reference(batch, max_iterations=max_iterations)
+    print(f"{label}: GTSAM LM (as_gtsam factors, at most {max_iterations} iterations) from it: "
+          f"passed={check.passed}")
     print(f"  largest position change {check.max_position_change_m:.3e} m, "
           f"largest heading change {check.max_heading_change_rad:.3e} rad")
     print(f"  cost {check.cost:.10g} -> {check.gtsam_cost:.10g}, relative decrease "
@@ -136,7 +140,9 @@ def old_reference(stream: Stream, config: WindowConfig, reference: BatchMap) -> 
           f"{config.batch_iterations} Gauss-Newton iterations of <= {config.max_step} m): cost "
           f"{old.error():.6g}, converged {old.converged}, largest position change to the "
           f"converged reference {_distance(old, reference):.3f} m")
-    print_check("old reference", old)
+    # LM through Python callbacks from a cost 1e4 times the minimum is slow (minutes per ten
+    # iterations on Victoria Park); a few iterations show whether the check fails
+    print_check("old reference", old, max_iterations=OLD_CHECK_ITERATIONS)
     try:
         more = converge(old, 500)
         print(f"  Gauss-Newton continued from it: converged in {more} more iterations")

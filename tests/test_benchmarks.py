@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -14,6 +15,8 @@ import pytest
 from swf_gtsam.experiments.runner import WindowConfig
 
 BENCHMARKS = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
+#: Steps of the simulated stream on which a window's landmarks leave and are seen again.
+STEPS_KEEP = 250
 
 
 def _load(name: str):  # type: ignore[no-untyped-def]
@@ -30,7 +33,9 @@ def bench():  # type: ignore[no-untyped-def]
     return _load("bench_isam2")
 
 
-@pytest.mark.parametrize("name", ["batch", "oc", "isam2", "gtsam_batch_fls"])
+@pytest.mark.parametrize(
+    "name", ["batch", "oc", "isam2", "gtsam_batch_fls", "gtsam_incremental_fls_keep"]
+)
 def test_bench_estimators_run_in_process(bench, name: str) -> None:  # type: ignore[no-untyped-def]
     stream = bench.load_stream("sim", 40)
     out = bench._runner(name)(stream, WindowConfig())
@@ -40,17 +45,49 @@ def test_bench_estimators_run_in_process(bench, name: str) -> None:  # type: ign
 
 
 def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    # as documented: the script itself (its estimators run in spawned subprocesses)
+    # as documented: the script itself (its estimators run in spawned subprocesses), with this
+    # checkout's package (the script's folder, not the current one, is first on sys.path)
+    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
     done = subprocess.run(
         [sys.executable, str(BENCHMARKS / "bench_isam2.py"), "--data", "sim", "--steps", "30",
          "--repeats", "1", "--estimators", "oc,batch", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True, text=True, timeout=600, env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "bench.json").read_text())
     assert set(result["estimators"]) == {"oc", "batch"}
     assert result["estimators"]["oc"]["step_median_s"] > 0
     assert (tmp_path / "bench.md").exists() and (tmp_path / "step_time.png").exists()
+    check = result["reference_check"]
+    assert check["passed"] and check["max_position_change_m"] <= 0.01
+    assert "checked against GTSAM" in (tmp_path / "bench.md").read_text()
+
+
+def test_bench_map_size_is_refused_until_the_map_exists(bench, capsys) -> None:  # type: ignore[no-untyped-def]
+    with pytest.raises(SystemExit):
+        bench.main(["--data", "sim", "--out", "unused", "--map-size", "all"])
+    assert "map landmarks are not built yet" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("engine", ["gtsam_batch_fls", "gtsam_incremental_fls"])
+def test_bench_keep_rows_keep_every_landmark(bench, engine: str) -> None:  # type: ignore[no-untyped-def]
+    """Without re-stamping, landmarks expire and re-enter as new tracks; with it, none does."""
+    stream = bench.load_stream("sim", STEPS_KEEP)
+    plain = bench.run_gtsam(stream, engine, WindowConfig())
+    kept = bench.run_gtsam(stream, f"{engine}_keep", WindowConfig())
+    assert plain["tracks"] > plain["landmarks"]
+    assert kept["tracks"] == kept["landmarks"] == plain["landmarks"]
+    assert np.isfinite(kept["latest"]).all()
+
+
+def test_bench_batch_row_is_the_converged_reference(bench) -> None:  # type: ignore[no-untyped-def]
+    from swf_gtsam.experiments.reference import batch_reference
+
+    stream = bench.load_stream("sim", 60)
+    out = bench._runner("batch")(stream, WindowConfig())
+    record, batch = batch_reference(stream, WindowConfig())
+    np.testing.assert_array_equal(out["latest"], record.final_poses)
+    assert out["_batch"].converged and batch.converged
 
 
 def test_bench_lockstep_times_our_policies_side_by_side(bench) -> None:  # type: ignore[no-untyped-def]

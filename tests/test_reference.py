@@ -11,7 +11,7 @@ from swf_gtsam.batch import BatchMap, converge
 from swf_gtsam.errors import SolverError
 from swf_gtsam.experiments.real_data import REFERENCE_ITERATIONS, default_window, load_dataset
 from swf_gtsam.experiments.reference import batch_reference
-from swf_gtsam.experiments.runner import WindowConfig, run_batch
+from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_estimators
 from swf_gtsam.factors import StateKind
 from swf_gtsam.reference_check import (
     MAX_POSITION_CHANGE_M,
@@ -110,3 +110,21 @@ def test_utias_slice_reference_passes_the_gtsam_check() -> None:
     assert check.passed, check
     assert check.max_position_change_m <= MAX_POSITION_CHANGE_M
     assert check.relative_cost_decrease <= MAX_RELATIVE_COST_DECREASE
+
+
+def test_a_converged_final_solve_is_bitwise_the_capped_one() -> None:
+    """Why the Monte Carlo study's batch MAP could move to :func:`converge`: where the old
+    final solve (``batch_iterations`` at most) converged, the records are bitwise the same."""
+    stream = simulate(SimulationConfig(n_steps=120, seed=7))
+    capped = run_estimators(stream, ["batch", "std"], WINDOW)
+    converged = run_estimators(stream, ["batch", "std"], WINDOW, final_iterations=100)
+    assert capped["batch"].final_iterations < WINDOW.batch_iterations
+    for name in ("batch", "std"):
+        a, b = capped[name], converged[name]
+        np.testing.assert_array_equal(a.pose_estimates, b.pose_estimates)
+        np.testing.assert_array_equal(a.pose_covariances, b.pose_covariances)
+        assert a.tracks.keys() == b.tracks.keys()
+        for key, (x, cov) in a.tracks.items():
+            np.testing.assert_array_equal(x, b.tracks[key][0])
+            np.testing.assert_array_equal(cov, b.tracks[key][1])
+    np.testing.assert_array_equal(capped["batch"].final_poses, converged["batch"].final_poses)

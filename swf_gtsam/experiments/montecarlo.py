@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.parallel import map_unordered
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
@@ -105,7 +106,11 @@ def simulate_and_score(
     sim = dataclasses.replace(config.simulation, seed=config.seed + run)
     stream = simulate(sim)
     true_poses = stream.true_poses()
-    records = run_estimators(stream, list(config.estimators), config.window)
+    # the batch MAP's last solve goes to convergence (SolverError if not): on the default
+    # study's 50 seeds it converges within batch_iterations, so the results are unchanged
+    records = run_estimators(
+        stream, list(config.estimators), config.window, final_iterations=CONVERGE_ITERATIONS
+    )
     out = {
         name: score_run(records[name], true_poses, stream.true_landmarks)
         for name in config.estimators

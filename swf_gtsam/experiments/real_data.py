@@ -8,8 +8,11 @@ References and scoring
 ----------------------
 - **Victoria Park** has no ground truth (the ``gtsam`` copy has no GPS): the reference is the
   batch MAP over the same data, solved incrementally every ``batch_every`` steps and, at the
-  end, for up to :data:`REFERENCE_ITERATIONS` Gauss-Newton iterations; its final solution of
-  *every* pose is the reference trajectory. A window estimator's position error at step ``k``
+  end, to convergence (:func:`~swf_gtsam.batch.converge`, at most
+  :data:`REFERENCE_ITERATIONS` Gauss-Newton iterations, else ``SolverError``); its final
+  solution of *every* pose is the reference trajectory. On the first half GTSAM's
+  Levenberg-Marquardt started from it moves no state and lowers its cost by 0
+  (``benchmarks/check_reference.py``). A window estimator's position error at step ``k``
   is ``|p_est(latest pose k) - p_batch(k)|``; the batch row is the reference itself (error 0,
   reported as such with ``"is_reference": true``). Landmark RMSE is against the batch's final
   landmark estimates (no NEES: the reference is not the truth).
@@ -54,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.datasets import (
     BENCHMARK_END_TIME,
     BENCHMARK_START_TIME,
@@ -92,7 +96,7 @@ DATASETS = ("victoria-park", "utias")
 #: Window policies; batch MAP is always run as well.
 POLICIES = ("std", "pl", "oc")
 #: Gauss-Newton iterations at most for the final batch solve (the reference).
-REFERENCE_ITERATIONS = 100
+REFERENCE_ITERATIONS = CONVERGE_ITERATIONS
 
 _ALIASES = {"victoria-park": "victoria-park", "victoria_park": "victoria-park",
             "victoriapark": "victoria-park", "utias": "utias"}
