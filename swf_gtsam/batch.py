@@ -200,10 +200,10 @@ def converge(batch: BatchMap, max_iterations: int = CONVERGE_ITERATIONS) -> int:
     Gauss-Newton runs until no step component exceeds ``batch.tolerance``.
 
     Gauss-Newton on the full problem converges only from a good start: from dead reckoning over
-    Victoria Park's first half (step-limited, 1 m) it stalls at a cost of 2993 against the
-    minimum's 1685, 5.1 m off. The start that works is the one the tools build: the batch
-    re-solved every few steps while the data is added (each re-solve starts next to the
-    previous minimum), then this solve. It is the same loop as :meth:`BatchMap.optimize` with a
+    Victoria Park's first half (step-limited, 1 m) 520 iterations leave it at a cost of 16331
+    against the minimum's 1685, 48 m off (``benchmarks/results/reference_check/``). The start
+    that works is the one the tools build: the batch re-solved every few steps while the data
+    is added (each re-solve starts next to the previous minimum), then this solve. It is the same loop as :meth:`BatchMap.optimize` with a
     larger cap, so a solve that converged within a smaller cap gives bitwise the same estimate.
     ``batch.max_iterations`` is restored afterwards.
 
