@@ -203,8 +203,9 @@ def converge(batch: BatchMap, max_iterations: int = CONVERGE_ITERATIONS) -> int:
     Victoria Park's first half (step-limited, 1 m) 520 iterations leave it at a cost of 16331
     against the minimum's 1685, 48 m off (``benchmarks/results/reference_check/``). The start
     that works is the one the tools build: the batch re-solved every few steps while the data
-    is added (each re-solve starts next to the previous minimum), then this solve. It is the same loop as :meth:`BatchMap.optimize` with a
-    larger cap, so a solve that converged within a smaller cap gives bitwise the same estimate.
+    is added (each re-solve starts next to the previous minimum), then this solve. It is the
+    same loop as :meth:`BatchMap.optimize` with a larger cap, so a solve that converged within
+    a smaller cap gives bitwise the same estimate.
     ``batch.max_iterations`` is restored afterwards.
 
     Raises:
