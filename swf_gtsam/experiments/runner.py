@@ -26,7 +26,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from swf_gtsam.batch import BatchMap
+from swf_gtsam.batch import BatchMap, converge
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import (
     OdometryFactor,
@@ -54,6 +54,7 @@ __all__ = [
     "make_smoother",
     "SharedFactors",
     "step_inputs",
+    "BatchRun",
 ]
 
 
@@ -314,7 +315,9 @@ class _WindowRun(_Run):
         return tuple(sorted(ended))
 
 
-class _BatchRun(_Run):
+class BatchRun(_Run):
+    """The batch MAP of a run: re-solved every ``batch_every`` steps, scored there."""
+
     def __init__(self, n: int, config: WindowConfig, final_iterations: int | None) -> None:
         super().__init__("batch", n)
         self.batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
@@ -327,6 +330,7 @@ class _BatchRun(_Run):
         return self.batch.estimate[pose_key(i)]
 
     def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
+        """Add step ``k``; re-solve every ``batch_every`` steps. The batch ends no track."""
         batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
         factors, values = step_inputs(shared, k, fe, self._pose, lambda i: True)
@@ -334,14 +338,16 @@ class _BatchRun(_Run):
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
             if k == self.n - 1 and self.final_iterations is not None:
-                batch.max_iterations = self.final_iterations
-            record.final_iterations = batch.optimize()
+                record.final_iterations = converge(batch, self.final_iterations)
+            else:
+                record.final_iterations = batch.optimize()
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
         return ()
 
     def finish(self) -> None:
+        """The final solve (to convergence with ``final_iterations``) and the final estimates."""
         batch, record, n = self.batch, self.record, self.n
         record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
         covs = batch.marginal_covariances([landmark_key(i) for i in sorted(self.landmarks)])
@@ -375,7 +381,7 @@ def run_estimators(
         raise ConfigurationError(f"estimator names repeat: {list(names)}")
     n = len(stream)
     runs: list[_Run] = [
-        _BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
+        BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
