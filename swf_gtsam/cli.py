@@ -1,11 +1,12 @@
-"""``swf-gtsam``: a thin command-line shell over the Python API.
+"""swf-gtsam: the paper's studies from the command line (a thin shell over the Python API).
 
     swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
     swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR
 
-Every command is a parser, a ``run(args)`` calling one API function, and one error funnel:
-known errors (``SwfError``) print one line and exit 1.
+Every command checks its inputs and its output directory before it computes anything, then
+calls one API function. One error funnel: a user mistake (``SwfError``, a file-system error)
+prints one line ``swf-gtsam: error: <ErrorName>: <message>`` and exits 1; Ctrl-C exits 130.
 """
 
 from __future__ import annotations
@@ -14,20 +15,38 @@ import argparse
 import dataclasses
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
-from swf_gtsam.errors import SwfError
+from swf_gtsam.errors import ConfigurationError, SwfError
 
 __all__ = ["main", "build_parser"]
 
+_DESCRIPTION = (
+    "Observability-constrained sliding-window filter for planar SLAM on GTSAM (Huang, "
+    "Mourikis, Roumeliotis, IROS 2011): the paper's simulation study, real data, long runs."
+)
+_EPILOG = (
+    "Estimators: 'batch' is the batch MAP reference; 'std', 'pl', 'oc' are the window's "
+    "linearization policies (standard, prior linearization, observability-constrained). "
+    "Run 'swf-gtsam COMMAND --help' for a command's options."
+)
+
+
+def _csv(text: str) -> tuple[str, ...]:
+    return tuple(part.strip() for part in text.split(",") if part.strip())
+
 
 def _simulate(args: argparse.Namespace) -> int:
+    from swf_gtsam.experiments.files import prepare_output_dir
     from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
-    from swf_gtsam.experiments.outputs import write_simulation_outputs
+    from swf_gtsam.experiments.outputs import SIMULATION_FILES, write_simulation_outputs
     from swf_gtsam.experiments.runner import WindowConfig
     from swf_gtsam.simulation import SimulationConfig
     from swf_gtsam.stream import MeasurementKind
 
+    if args.jobs < 1:
+        raise ConfigurationError(f"--jobs must be >= 1, got {args.jobs}")
     sim = SimulationConfig(
         n_steps=args.steps,
         n_landmarks=args.landmarks,
@@ -45,10 +64,11 @@ def _simulate(args: argparse.Namespace) -> int:
     config = ExperimentConfig(
         runs=args.runs,
         seed=args.seed,
-        estimators=tuple(args.estimators.split(",")),
+        estimators=_csv(args.estimators),
         simulation=sim,
         window=window,
     )
+    prepare_output_dir(args.out, SIMULATION_FILES)
     results = run_monte_carlo(config, jobs=args.jobs, progress=not args.quiet)
     paths = write_simulation_outputs(results, args.out)
     for path in paths:
@@ -58,9 +78,33 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _dataset(args: argparse.Namespace) -> int:
-    from swf_gtsam.experiments.real_data import run_dataset_command
+    from swf_gtsam.datasets.utias import check_data_file, resolve_utias_path
+    from swf_gtsam.experiments.files import prepare_output_dir
+    from swf_gtsam.experiments.real_data import (
+        DATASET_FILES,
+        run_dataset_with_records,
+        summary_lines,
+        write_dataset_outputs,
+    )
 
-    return run_dataset_command(args)
+    if args.name == "utias":
+        resolve_utias_path(args.data_file)  # the file the run will read, or the error now
+    elif args.data_file is not None:
+        check_data_file(args.data_file)
+    prepare_output_dir(args.out, DATASET_FILES)
+    results, records = run_dataset_with_records(
+        args.name,
+        half=args.half,
+        policies=_csv(args.policies),
+        data_file=args.data_file,
+        max_steps=args.max_steps,
+        subsample=args.subsample,
+        progress=not args.quiet,
+    )
+    for path in write_dataset_outputs(results, records, args.out):
+        print(path)
+    print("\n".join(summary_lines(results)))
+    return 0
 
 
 def _longrun(args: argparse.Namespace) -> int:
@@ -68,19 +112,15 @@ def _longrun(args: argparse.Namespace) -> int:
     from swf_gtsam.experiments.runner import WindowConfig
     from swf_gtsam.simulation import SimulationConfig
 
-    def progress(done: int, total: int) -> None:
-        if not args.quiet:
-            print(f"longrun: {done}/{total} runs", file=sys.stderr, flush=True)
-
     summary = run_many(
         args.runs,
         args.seed,
         args.out,
-        tuple(args.policies.split(",")),
+        _csv(args.policies),
         simulation=SimulationConfig(n_steps=args.steps),
         window=WindowConfig(solver=args.solver),
         jobs=args.jobs,
-        progress=progress,
+        progress=not args.quiet,
         start=args.start,
         stop=args.stop,
     )
@@ -93,80 +133,177 @@ def _longrun(args: argparse.Namespace) -> int:
     return 0
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("swf-gtsam")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        from swf_gtsam import __version__
+
+        return __version__
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Every option's help ends with its default."""
+
+
+def _command(sub: Any, name: str, help_text: str, description: str) -> argparse.ArgumentParser:
+    parser: argparse.ArgumentParser = sub.add_parser(
+        name, help=help_text, description=description, formatter_class=_Formatter
+    )
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of all commands."""
-    from pathlib import Path
-
-    parser = argparse.ArgumentParser(prog="swf-gtsam", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-
     from swf_gtsam.experiments.runner import WindowConfig
+
+    parser = argparse.ArgumentParser(
+        prog="swf-gtsam", description=_DESCRIPTION, epilog=_EPILOG, formatter_class=_Formatter
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     solver_option: dict[str, Any] = {
         "default": WindowConfig.solver,
         "choices": ["gn", "lm"],
-        "help": f"window solver: gn (Gauss-Newton) or lm (default: {WindowConfig.solver})",
+        "help": "window solver: lm (Levenberg-Marquardt) or gn (Gauss-Newton)",
     }
-    sim = sub.add_parser("simulate", help="the paper's Monte Carlo study (Table I, Fig. 1)")
-    sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (paper: 50)")
-    sim.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
+    quiet_help = "no warm-up message and no progress bar (stderr)"
+
+    sim = _command(
+        sub,
+        "simulate",
+        "the paper's Monte Carlo study (Table I, Fig. 1)",
+        "The paper's simulation: a robot on a 16 m circle among 50 landmarks, bearing "
+        "measurements; every run goes to the batch MAP and the three window policies in "
+        "lockstep. Writes OUT/results.json, table1.md, fig1_nees.png, fig1_rmse.png. "
+        "The defaults (2 runs) are a quick check; the paper's study is --runs 50.",
+    )
+    sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (the paper: 50)")
+    sim.add_argument("--seed", type=int, default=0, help="run i is simulated with seed + i")
     sim.add_argument("--jobs", type=int, default=2, help="worker processes")
     sim.add_argument("--out", type=Path, default=Path("out/simulate"), help="output directory")
-    sim.add_argument("--steps", type=int, default=1000, help="time steps per run (paper: ~1000)")
-    sim.add_argument("--landmarks", type=int, default=50)
+    sim.add_argument("--steps", type=int, default=1000, help="time steps (poses) per run")
+    sim.add_argument("--landmarks", type=int, default=50, help="landmarks in the map")
     sim.add_argument(
-        "--measurement", default="bearing", choices=["bearing", "range", "bearing_range"]
+        "--measurement",
+        default="bearing",
+        choices=["bearing", "range", "bearing_range"],
+        help="what each observation measures",
     )
-    sim.add_argument("--bearing-sigma-deg", type=float, default=10.0)
-    sim.add_argument("--range-sigma", type=float, default=0.1)
-    sim.add_argument("--window-poses", type=int, default=20)
-    sim.add_argument("--window-landmarks", type=int, default=10)
     sim.add_argument(
-        "--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"]
+        "--bearing-sigma-deg", type=float, default=10.0, help="bearing noise sigma (deg)"
+    )
+    sim.add_argument("--range-sigma", type=float, default=0.1, help="range noise sigma (m)")
+    sim.add_argument("--window-poses", type=int, default=20, help="poses in the window")
+    sim.add_argument(
+        "--window-landmarks", type=int, default=10, help="active landmarks in the window at most"
+    )
+    sim.add_argument(
+        "--old-landmark-rule",
+        default="with_prior",
+        choices=["with_prior", "earliest"],
+        help="which 2 old landmarks stay when landmarks must leave (design page section 8)",
     )
     sim.add_argument("--solver", **solver_option)
-    sim.add_argument("--estimators", default="batch,std,pl,oc")
-    sim.add_argument("--quiet", action="store_true", help="no progress bar")
+    sim.add_argument(
+        "--estimators",
+        default="batch,std,pl,oc",
+        help="comma-separated subset of batch (batch MAP reference), std, pl, oc",
+    )
+    sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
-    ds = sub.add_parser("dataset", help="real data: Victoria Park or UTIAS (Fig. 2)")
-    ds.add_argument("name", choices=["victoria-park", "utias"])
-    ds.add_argument("--out", type=Path, default=Path("out/dataset"))
-    ds.add_argument("--half", action="store_true", help="Victoria Park: first half (as the paper)")
-    ds.add_argument("--policies", default="std,pl,oc")
-    ds.add_argument("--data-file", type=Path, default=None)
-    ds.add_argument("--max-steps", type=int, default=None)
-    ds.add_argument("--subsample", type=int, default=None, help="UTIAS: keep every k-th step")
-    ds.add_argument("--quiet", action="store_true")
+    ds = _command(
+        sub,
+        "dataset",
+        "real data: Victoria Park or UTIAS (Fig. 2)",
+        "Runs the batch MAP and the window policies over a real data set. Victoria Park comes "
+        "with the gtsam wheel (no ground truth: the reference is the final batch MAP). UTIAS "
+        "'Lost in the Woods' is read from --data-file, else $SWF_GTSAM_UTIAS, else "
+        "../shared/data/utias_lost_in_the_woods/dataset2.mat, ./data/dataset2.mat or "
+        "./dataset2.mat, else the first 150 s shipped with the package (Vicon ground truth). "
+        "Writes OUT/results.json, fig2_traj.png, fig2_error.png (UTIAS also fig2_nees.png).",
+    )
+    ds.add_argument("name", choices=["victoria-park", "utias"], help="the data set")
+    ds.add_argument("--out", type=Path, default=Path("out/dataset"), help="output directory")
+    ds.add_argument(
+        "--half", action="store_true", help="Victoria Park only: the first half (as the paper)"
+    )
+    ds.add_argument(
+        "--policies",
+        default="std,pl,oc",
+        help="comma-separated window policies (std, pl, oc); the batch MAP always runs",
+    )
+    ds.add_argument(
+        "--data-file",
+        type=Path,
+        default=None,
+        help="the data file (UTIAS: dataset2.mat; Victoria Park: a gtsam load2D text file); "
+        "default: see above",
+    )
+    ds.add_argument(
+        "--max-steps", type=int, default=None, help="use at most this many steps (all if unset)"
+    )
+    ds.add_argument(
+        "--subsample",
+        type=int,
+        default=None,
+        help="UTIAS only: keep every k-th raw 10 Hz step (unset: 5, i.e. 2 Hz)",
+    )
+    ds.add_argument("--quiet", action="store_true", help=quiet_help)
     ds.set_defaults(func=_dataset)
 
-    lr = sub.add_parser("longrun", help="many seeded simulated runs, resumable, failure counts")
+    lr = _command(
+        sub,
+        "longrun",
+        "many seeded simulated runs, resumable, failure counts",
+        "Many seeded runs of the window policies on the paper's simulation. Writes one "
+        "OUT/run_<i>.json per finished run (a rerun resumes and skips them), OUT/config.json "
+        "and OUT/summary.json (failures by exception type, diverged runs).",
+    )
     lr.add_argument("--runs", type=int, default=1000, help="runs in the study")
-    lr.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
+    lr.add_argument("--seed", type=int, default=0, help="run i is simulated with seed + i")
     lr.add_argument(
-        "--start", type=int, default=0, help="first run of this process (split a study)"
+        "--start", type=int, default=0, help="first run of this process (to split a study)"
     )
     lr.add_argument(
-        "--stop", type=int, default=None, help="one past the last run of this process"
+        "--stop",
+        type=int,
+        default=None,
+        help="one past the last run of this process (unset: --runs)",
     )
     lr.add_argument("--jobs", type=int, default=2, help="worker processes")
     lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")
-    lr.add_argument("--steps", type=int, default=1000, help="time steps per run")
-    lr.add_argument("--policies", default="std,pl,oc")
+    lr.add_argument("--steps", type=int, default=1000, help="time steps (poses) per run")
+    lr.add_argument(
+        "--policies", default="std,pl,oc", help="comma-separated window policies (std, pl, oc)"
+    )
     lr.add_argument("--solver", **solver_option)
-    lr.add_argument("--quiet", action="store_true")
+    lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser
 
 
+def _error(exc: BaseException) -> int:
+    print(f"swf-gtsam: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+    return 1
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point: known errors print one line and exit 1."""
+    """Entry point: a user mistake prints one line and returns 1; Ctrl-C returns 130."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except SwfError as exc:
-        print(f"swf-gtsam: error: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
+        return _error(exc)
+    except OSError as exc:  # a file-system problem met while writing (disk full, permissions)
+        return _error(exc)
+    except KeyboardInterrupt:
+        print("swf-gtsam: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ __all__ = [
     "SolverError",
     "DataFormatError",
     "CheckpointError",
+    "OutputError",
 ]
 
 
@@ -89,3 +90,7 @@ class DataFormatError(SwfError):
 
 class CheckpointError(SwfError):
     """A checkpoint file is corrupted, foreign or of a newer format version."""
+
+
+class OutputError(SwfError):
+    """An output path cannot be used: an existing file, not creatable or not writable."""

@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 import scipy.io
 
-from swf_gtsam.datasets import load_utias, load_victoria_park, resolve_utias_path
+from swf_gtsam.datasets import UTIAS_SLICE, load_utias, load_victoria_park, resolve_utias_path
 from swf_gtsam.datasets._unicycle import arc_increments, compose_increments, step_covariances
 from swf_gtsam.datasets.victoria_park import default_victoria_park_path
 from swf_gtsam.errors import ConfigurationError, DataFormatError
 from swf_gtsam.stream import MeasurementKind, Stream
 
-SLICE = Path(__file__).parent / "data" / "utias_slice.mat"
+SLICE = UTIAS_SLICE
 
 
 def _pose(v: np.ndarray) -> gtsam.Pose2:

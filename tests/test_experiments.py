@@ -36,6 +36,7 @@ RESULT_KEYS = {
 def _strip_times(results: dict) -> dict:
     out = json.loads(json.dumps(results))
     out.pop("wall_time_s")
+    out.pop("warm_up_s")
     out["config"].pop("jobs")
     for entry in out["estimators"].values():
         entry.pop("wall_time_s")

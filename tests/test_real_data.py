@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from swf_gtsam.cli import main
-from swf_gtsam.datasets import BENCHMARK_SUBSAMPLE
+from swf_gtsam.datasets import BENCHMARK_SUBSAMPLE, UTIAS_SLICE
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.real_data import (
     REFERENCE_ITERATIONS,
@@ -23,7 +23,7 @@ from swf_gtsam.experiments.real_data import (
     write_dataset_outputs,
 )
 
-SLICE = Path(__file__).parent / "data" / "utias_slice.mat"
+SLICE = UTIAS_SLICE
 UTIAS_STEPS = 100  # 50 s at 2 Hz
 VP_STEPS = 150
 ESTIMATORS = ("batch", "std", "pl", "oc")

@@ -4,6 +4,7 @@ from swf_gtsam.datasets.utias import (
     BENCHMARK_END_TIME,
     BENCHMARK_START_TIME,
     BENCHMARK_SUBSAMPLE,
+    UTIAS_SLICE,
     load_utias,
     resolve_utias_path,
 )
@@ -13,6 +14,7 @@ __all__ = [
     "BENCHMARK_END_TIME",
     "BENCHMARK_START_TIME",
     "BENCHMARK_SUBSAMPLE",
+    "UTIAS_SLICE",
     "default_victoria_park_path",
     "load_utias",
     "load_victoria_park",

@@ -61,6 +61,9 @@ __all__ = [
     "BENCHMARK_SUBSAMPLE",
     "INITIAL_POSE_SIGMA",
     "UTIAS_ENV_VAR",
+    "UTIAS_SEARCH_PATHS",
+    "UTIAS_SLICE",
+    "check_data_file",
     "load_utias",
     "resolve_utias_path",
 ]
@@ -72,33 +75,69 @@ BENCHMARK_END_TIME: float | None = None
 INITIAL_POSE_SIGMA = np.array([1e-3, 1e-3, 1e-3])
 UTIAS_ENV_VAR = "SWF_GTSAM_UTIAS"
 
-_SHARED = Path("..") / "shared" / "data" / "utias_lost_in_the_woods" / "dataset2.mat"
-_REPO_ROOT = Path(__file__).resolve().parents[2]
-_SLICE = _REPO_ROOT / "tests" / "data" / "utias_slice.mat"
+#: Where the full file is found without ``--data-file`` or ``$SWF_GTSAM_UTIAS``, relative to
+#: the working directory: the team's shared copy, or a copy in ``./data``.
+UTIAS_SEARCH_PATHS = (
+    Path("..") / "shared" / "data" / "utias_lost_in_the_woods" / "dataset2.mat",
+    Path("data") / "dataset2.mat",
+    Path("dataset2.mat"),
+)
+#: The first 1,500 raw steps (150 s) of ``dataset2.mat``, shipped with the package.
+UTIAS_SLICE = Path(__file__).resolve().parent / "data" / "utias_slice.mat"
+#: Where the full data set comes from (for the messages).
+UTIAS_SOURCE = (
+    "the UTIAS 'Lost in the Woods' data set, e.g. gallery/dataset2.mat of "
+    "github.com/MillerTangPersonal/BayesFilterGallery"
+)
 _SERIES = ("t", "v", "om", "x_true", "y_true", "th_true", "true_valid")
 _SCALARS = ("d", "r_var", "b_var", "v_var", "om_var")
 # Times closer than this to a window bound count as inside it (t is a sum of 0.1 s steps).
 _TIME_TOL = 1e-6
 
 
-def resolve_utias_path(path: str | Path | None = None) -> Path:
-    """Find ``dataset2.mat``: ``path``, else ``$SWF_GTSAM_UTIAS``, the shared copy, the slice.
+def check_data_file(path: str | Path, what: str = "--data-file") -> Path:
+    """``path`` if it names an existing file; else :class:`DataFormatError` saying why."""
+    file = Path(path)
+    if file.is_dir():
+        raise DataFormatError(f"{what} {file}: is a directory, not a data file")
+    if not file.is_file():
+        raise DataFormatError(f"{what} {file}: file not found")
+    return file
 
-    The shared copy is looked for as ``../shared/data/utias_lost_in_the_woods/dataset2.mat``
-    relative to the working directory and to the repository root; the last resort is the
-    test slice ``tests/data/utias_slice.mat``.
+
+def resolve_utias_path(path: str | Path | None = None) -> Path:
+    """Find ``dataset2.mat``: ``path``, else ``$SWF_GTSAM_UTIAS``, the full file, the slice.
+
+    The full file is looked for at :data:`UTIAS_SEARCH_PATHS` relative to the working
+    directory; the last resort is :data:`UTIAS_SLICE`, the first 150 s shipped with the
+    package. A given ``path`` or ``$SWF_GTSAM_UTIAS`` must name an existing file.
+
+    Raises:
+        DataFormatError: ``path`` or ``$SWF_GTSAM_UTIAS`` names no file (the message says
+            where the data comes from).
     """
     if path is not None:
-        return Path(path)
+        return _given(path, "data file")
     env = os.environ.get(UTIAS_ENV_VAR)
     if env:
-        return Path(env)  # an explicit setting is not second-guessed; a missing file is an error
-    candidates = [Path.cwd() / _SHARED, _REPO_ROOT / _SHARED, _SLICE]
-    for candidate in candidates:
+        return _given(env, f"${UTIAS_ENV_VAR}")  # an explicit setting is not second-guessed
+    for candidate in (Path.cwd() / p for p in UTIAS_SEARCH_PATHS):
         if candidate.is_file():
             return candidate.resolve()
-    looked = ", ".join(str(c) for c in candidates)
-    raise DataFormatError(f"dataset2.mat not found; ${UTIAS_ENV_VAR} unset, looked in {looked}")
+    if UTIAS_SLICE.is_file():
+        return UTIAS_SLICE
+    raise DataFormatError(
+        f"dataset2.mat not found (${UTIAS_ENV_VAR} unset, not in "
+        f"{', '.join(str(p) for p in UTIAS_SEARCH_PATHS)}, and the package's slice "
+        f"{UTIAS_SLICE} is missing); get {UTIAS_SOURCE}"
+    )
+
+
+def _given(path: str | Path, what: str) -> Path:
+    try:
+        return check_data_file(path, what)
+    except DataFormatError as exc:
+        raise DataFormatError(f"{exc}; expected dataset2.mat of {UTIAS_SOURCE}") from None
 
 
 def load_utias(

@@ -22,15 +22,18 @@ import json
 import os
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError, SwfError
-from swf_gtsam.experiments.parallel import map_unordered
+from swf_gtsam.experiments.files import json_safe, prepare_output_dir, write_json
+from swf_gtsam.experiments.parallel import map_unordered, tick
+from swf_gtsam.experiments.progress import announce, progress_bar
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
+from swf_gtsam.experiments.warmup import WARM_UP_MESSAGE, warm_up, warm_up_task
 from swf_gtsam.metrics import pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
 
@@ -77,7 +80,7 @@ def run_one(
         start = time.perf_counter()
         entry: dict[str, Any] = {"status": "ok", "error_type": None, "error": None}
         try:
-            record = run_smoother(stream, policy, window)
+            record = run_smoother(stream, policy, window, progress=lambda _k: tick(1))
         except SwfError as exc:
             entry.update(status="error", error_type=type(exc).__name__, error=str(exc)[:500])
         except Exception as exc:  # noqa: BLE001 - a long run counts every failure by type
@@ -124,13 +127,6 @@ def _done(out_dir: Path, run: int) -> bool:
     return True
 
 
-def _write_json(path: Path, content: Any) -> None:
-    # a name of this process' own: processes sharing the directory never write the same file
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(content, indent=1, allow_nan=False))
-    os.replace(tmp, path)
-
-
 def _task(
     args: tuple[int, int, tuple[str, ...], SimulationConfig, WindowConfig, float, str],
 ) -> int:
@@ -138,18 +134,8 @@ def _task(
     if _done(Path(out_dir), run):  # finished by another process since the list was made
         return run
     result = run_one(run, seed, policies, sim, window, threshold)
-    _write_json(_run_path(Path(out_dir), run), _json_safe(result))
+    write_json(result, _run_path(Path(out_dir), run))
     return run
-
-
-def _json_safe(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not np.isfinite(x):
-        return None
-    return x
 
 
 def run_many(
@@ -162,9 +148,10 @@ def run_many(
     window: WindowConfig | None = None,
     divergence_threshold: float = 15.0,
     jobs: int = 1,
-    progress: Callable[[int, int], None] | None = None,
+    progress: bool = False,
     start: int = 0,
     stop: int | None = None,
+    warm_up_first: bool = True,
 ) -> dict[str, Any]:
     """Run runs ``start .. stop-1`` that are not done yet; returns (and writes) the summary.
 
@@ -181,9 +168,12 @@ def run_many(
         window: window settings (default: the paper's).
         divergence_threshold: worst position error (m) above which a run counts as diverged.
         jobs: worker processes (BLAS pinned to one thread each).
-        progress: called with ``(finished this call, to do this call)`` after each run.
+        progress: a one-line warm-up message and a bar over the steps of the runs to do (all
+            policies) on stderr.
         start: first run of this call.
         stop: one past the last run of this call (default: ``n_runs``).
+        warm_up_first: run every policy once on a short stream in this process and in each
+            worker before the runs (kernels compiled once; no compilation in a run's time).
 
     Raises:
         ConfigurationError: bad arguments, or ``out_dir`` holds a study with another
@@ -203,8 +193,7 @@ def run_many(
         raise ConfigurationError(f"unknown policies {bad}; choose from {list(POLICIES)}")
     sim = simulation or SimulationConfig()
     window = window or WindowConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = prepare_output_dir(out_dir, ("config.json", "summary.json"))
     config = _config_dict(seed, policies, sim, window, divergence_threshold)
     config_path = out / "config.json"
     if config_path.exists():
@@ -212,23 +201,29 @@ def run_many(
             old = json.loads(config_path.read_text())
         except ValueError as exc:
             raise ConfigurationError(f"{config_path}: unreadable study configuration") from exc
-        if old != json.loads(json.dumps(config)):
+        if old != json.loads(json.dumps(json_safe(config))):
             raise ConfigurationError(
                 f"{out} holds a long-run study with another configuration; use a new --out"
             )
     else:
-        _write_json(config_path, config)
+        write_json(config, config_path)
     todo = [i for i in range(int(start), int(stop)) if not _done(out, i)]
     tasks = [
         (i, int(seed), tuple(policies), sim, window, float(divergence_threshold), str(out))
         for i in todo
     ]
+    kinds = (sim.measurement_kind,)
+    if warm_up_first and tasks:
+        with announce(WARM_UP_MESSAGE, enabled=progress):
+            warm_up(window, policies, kinds)
+    worker_warm_up = warm_up_task(window, policies, kinds) if warm_up_first else None
     t_start = time.perf_counter()
     finished = 0
-    for _ in map_unordered(_task, tasks, jobs):
-        finished += 1
-        if progress is not None:
-            progress(finished, len(tasks))
+    total = len(tasks) * len(policies) * sim.n_steps
+    desc = f"{len(tasks)} runs x {len(policies)} policies x {sim.n_steps} steps"
+    with progress_bar(total, desc, "step", enabled=progress) as advance:
+        for _ in map_unordered(_task, tasks, jobs, warm_up=worker_warm_up, progress=advance):
+            finished += 1
     elapsed = time.perf_counter() - t_start
     summary = summarize(out, n_runs, policies)
     summary["this_call"] = {
@@ -238,7 +233,7 @@ def run_many(
         "jobs": jobs,
         "runs_per_hour": 3600.0 * finished / elapsed if finished and elapsed > 0 else None,
     }
-    _write_json(out / "summary.json", summary)
+    write_json(summary, out / "summary.json")
     return summary
 
 

@@ -16,8 +16,12 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
-from swf_gtsam.experiments.parallel import map_unordered
+from swf_gtsam.experiments.files import json_safe
+from swf_gtsam.experiments.parallel import map_unordered, tick
+from swf_gtsam.experiments.progress import announce, progress_bar
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
+from swf_gtsam.experiments.warmup import WARM_UP_MESSAGE, warm_up_task
+from swf_gtsam.experiments.warmup import warm_up as run_warm_up
 from swf_gtsam.metrics import (
     bootstrap_mean_diff_ci,
     chi2_bounds,
@@ -101,11 +105,16 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
 def simulate_and_score(
     run: int, config: ExperimentConfig
 ) -> tuple[int, dict[str, RunScores], dict[str, Any]]:
-    """Run ``run``: simulate with ``seed + run`` and score every estimator on it."""
+    """Run ``run``: simulate with ``seed + run`` and score every estimator on it.
+
+    Reports one :func:`~swf_gtsam.experiments.parallel.tick` per step (all estimators).
+    """
     sim = dataclasses.replace(config.simulation, seed=config.seed + run)
     stream = simulate(sim)
     true_poses = stream.true_poses()
-    records = run_estimators(stream, list(config.estimators), config.window)
+    records = run_estimators(
+        stream, list(config.estimators), config.window, progress=lambda _k: tick(1)
+    )
     out = {
         name: score_run(records[name], true_poses, stream.true_landmarks)
         for name in config.estimators
@@ -118,39 +127,41 @@ def _task(args: tuple[int, ExperimentConfig]) -> tuple[int, dict[str, RunScores]
 
 
 def run_monte_carlo(
-    config: ExperimentConfig, *, jobs: int = 1, progress: bool = False
+    config: ExperimentConfig, *, jobs: int = 1, progress: bool = False, warm_up: bool = True
 ) -> dict[str, Any]:
-    """Run the study; returns the ``results.json`` content (see the README for the schema)."""
+    """Run the study; returns the ``results.json`` content (see the README for the schema).
+
+    With ``warm_up`` (default) every estimator first runs once on a short stream in this
+    process (compiling the kernels once, before any worker starts) and in every worker, so
+    that no estimator's time includes compilation; ``results["warm_up_s"]`` is the parent's
+    warm-up time, not part of ``wall_time_s``. ``progress`` shows a one-line warm-up message
+    and a bar over all steps of all runs on stderr.
+    """
     if jobs < 1:
         raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
     tasks = [(i, config) for i in range(config.runs)]
+    kinds = (config.simulation.measurement_kind,)
+    warm_start = time.perf_counter()
+    if warm_up:
+        with announce(WARM_UP_MESSAGE, enabled=progress):
+            run_warm_up(config.window, config.estimators, kinds)
+    warm_up_s = time.perf_counter() - warm_start
+    worker_warm_up = warm_up_task(config.window, config.estimators, kinds) if warm_up else None
     start = time.perf_counter()
     results: list[tuple[int, dict[str, RunScores], dict[str, Any]]] = []
-    bar = _progress(config.runs, progress)
-    for item in map_unordered(_task, tasks, jobs):
-        results.append(item)
-        bar.update(1)
-    bar.close()
+    total = config.runs * config.simulation.n_steps
+    desc = f"{config.runs} runs x {config.simulation.n_steps} steps"
+    with progress_bar(total, desc, "step", enabled=progress) as advance:
+        for item in map_unordered(
+            _task, tasks, jobs, warm_up=worker_warm_up, progress=advance
+        ):
+            results.append(item)
     results.sort(key=lambda item: item[0])
-    return aggregate(
+    out = aggregate(
         config, [r[1] for r in results], [r[2] for r in results], time.perf_counter() - start, jobs
     )
-
-
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="Monte Carlo runs", unit="run")
+    out["warm_up_s"] = warm_up_s if warm_up else None
+    return out
 
 
 def aggregate(
@@ -180,9 +191,9 @@ def aggregate(
         ]
         lms = summarize_landmark_tracks(tracks)
         entry = results_entry(pose, lms, float(sum(s.wall_time_s for s in scores)))
-        entry["pose_nees_series"] = _json_series(pose.nees)
-        entry["pose_position_rmse_series"] = _json_series(pose.position_rmse)
-        entry["pose_heading_rmse_series"] = _json_series(pose.heading_rmse)
+        entry["pose_nees_series"] = _series(pose.nees)
+        entry["pose_position_rmse_series"] = _series(pose.position_rmse)
+        entry["pose_heading_rmse_series"] = _series(pose.heading_rmse)
         entry["pose_position_rmse_median"] = pose.position_rmse_median
         entry["step_median_s"] = float(np.median([s.median_step_s for s in scores]))
         estimators[name] = entry
@@ -237,5 +248,5 @@ def _track_nees(s: RunScores) -> list[float]:
     ]
 
 
-def _json_series(x: np.ndarray) -> list[float | None]:
-    return [None if not np.isfinite(v) else float(v) for v in np.asarray(x, dtype=float)]
+def _series(x: np.ndarray) -> list[float | None]:
+    return json_safe(np.asarray(x, dtype=float))  # type: ignore[no-any-return]

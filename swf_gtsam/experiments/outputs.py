@@ -2,34 +2,30 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from swf_gtsam.experiments.files import write_json
 from swf_gtsam.plotting import save_fig1
 from swf_gtsam.report import PAPER_TABLE1, table1_markdown
 
-__all__ = ["write_json", "write_simulation_outputs"]
+__all__ = ["SIMULATION_FILES", "simulation_title", "write_simulation_outputs"]
+
+#: The files ``write_simulation_outputs`` writes (checked before a study starts).
+SIMULATION_FILES = ("results.json", "table1.md", "fig1_nees.png", "fig1_rmse.png")
 
 
-def write_json(data: dict[str, Any], path: Path) -> Path:
-    """``data`` as indented JSON (NaN written as null)."""
-
-    def clean(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        if isinstance(x, np.generic):
-            x = x.item()
-        if isinstance(x, float) and not np.isfinite(x):
-            return None
-        return x
-
-    path.write_text(json.dumps(clean(data), indent=1) + "\n")
-    return path
+def simulation_title(config: dict[str, Any]) -> str:
+    """The figures' title: scenario, runs, seeds and the window rule of a study's config."""
+    sim, window = config["simulation"], config["window"]
+    runs, seed = int(config["runs"]), int(config["seed"])
+    seeds = f"seed {seed}" if runs == 1 else f"seeds {seed}..{seed + runs - 1}"
+    return (
+        f"Simulation ({sim['measurement_kind']}, {sim['n_steps']} steps): {runs} runs, {seeds}; "
+        f"rule {window['old_landmark_rule']}, solver {window['solver']}"
+    )
 
 
 def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> list[Path]:
@@ -66,6 +62,7 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
         "pose_position_rmse": {k: v["pose_position_rmse_series"] for k, v in est.items()},
         "pose_heading_rmse": {k: v["pose_heading_rmse_series"] for k, v in est.items()},
         "nees_bounds": results["nees_bounds"]["pose"],
+        "n_runs": int(cfg["runs"]),
     }
-    paths.extend(save_fig1(fig, out))
+    paths.extend(save_fig1(fig, out, title=simulation_title(cfg)))
     return paths

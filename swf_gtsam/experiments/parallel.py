@@ -2,16 +2,22 @@
 
 Workers are *spawned* (not forked) after the BLAS thread variables are set, so each child reads
 them before importing numpy; results do not depend on the number of workers.
+
+Each worker first runs the caller's ``warm_up`` (so that loading the compiled kernels is not
+charged to the first estimator's time), and a task reports progress with :func:`tick`, which
+the parent receives while it waits for results (a progress bar that moves per step, not only
+per finished run).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import queue as queue_module
 from collections.abc import Callable, Iterator, Sequence
-from typing import TypeVar
+from typing import Any, TypeVar
 
-__all__ = ["BLAS_ENV", "pin_blas_threads", "map_unordered"]
+__all__ = ["BLAS_ENV", "pin_blas_threads", "map_unordered", "tick"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -19,30 +25,87 @@ R = TypeVar("R")
 #: The thread-count variables of the BLAS builds numpy may use.
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
+# Where tick() reports: the parent's callback (jobs == 1) or the queue to the parent (worker).
+_report: Callable[[int], None] | None = None
+
 
 def pin_blas_threads() -> None:
-    """Set every BLAS thread variable to 1 (worker initializer)."""
+    """Set every BLAS thread variable to 1."""
     for name in BLAS_ENV:
         os.environ[name] = "1"
 
 
-def map_unordered(func: Callable[[T], R], tasks: Sequence[T], jobs: int) -> Iterator[R]:
+def tick(n: int = 1) -> None:
+    """Report ``n`` units of progress of the current task (a no-op outside ``map_unordered``)."""
+    if _report is not None:
+        _report(n)
+
+
+def _init_worker(ticks: Any, warm_up: Callable[[], Any] | None) -> None:
+    global _report
+    pin_blas_threads()
+    if warm_up is not None:
+        warm_up()
+    _report = None if ticks is None else ticks.put
+
+
+def map_unordered(
+    func: Callable[[T], R],
+    tasks: Sequence[T],
+    jobs: int,
+    *,
+    warm_up: Callable[[], Any] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> Iterator[R]:
     """``func`` over ``tasks``: in this process for ``jobs == 1``, else in ``jobs`` workers.
 
-    Results arrive in completion order; the parent's environment is restored afterwards.
+    ``warm_up`` (picklable) runs once in each worker before its first task (not in this
+    process: the caller warms up here itself). ``progress(n)`` receives the tasks'
+    :func:`tick` calls. Results arrive in completion order; the parent's environment is
+    restored afterwards.
     """
+    global _report
     if jobs == 1 or len(tasks) <= 1:
-        for task in tasks:
-            yield func(task)
+        saved_report, _report = _report, progress
+        try:
+            for task in tasks:
+                yield func(task)
+        finally:
+            _report = saved_report
         return
     saved = {name: os.environ.get(name) for name in BLAS_ENV}
     pin_blas_threads()  # spawned children read the environment before importing numpy
+    ctx = mp.get_context("spawn")
+    ticks = ctx.Queue() if progress is not None else None
     try:
-        with mp.get_context("spawn").Pool(jobs, initializer=pin_blas_threads) as pool:
-            yield from pool.imap_unordered(func, tasks)
+        with ctx.Pool(jobs, initializer=_init_worker, initargs=(ticks, warm_up)) as pool:
+            results = pool.imap_unordered(func, tasks)
+            remaining = len(tasks)
+            while remaining:
+                try:
+                    item = results.next(timeout=0.2)
+                except mp.TimeoutError:
+                    _drain(ticks, progress)
+                    continue
+                _drain(ticks, progress)
+                remaining -= 1
+                yield item
     finally:
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+def _drain(ticks: Any, progress: Callable[[int], None] | None) -> None:
+    if ticks is None or progress is None:
+        return
+    total = 0
+    while True:
+        try:
+            total += ticks.get_nowait()
+        except queue_module.Empty:
+            break
+    if total:
+        progress(total)

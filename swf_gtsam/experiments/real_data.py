@@ -43,11 +43,10 @@ bounded by the map size. UTIAS is subsampled to
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
+import sys
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -61,9 +60,16 @@ from swf_gtsam.datasets import (
     load_utias,
     load_victoria_park,
 )
+from swf_gtsam.datasets.utias import check_data_file
 from swf_gtsam.errors import ConfigurationError
-from swf_gtsam.experiments.outputs import write_json
-from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
+from swf_gtsam.experiments.files import json_safe, write_json
+from swf_gtsam.experiments.progress import announce, progress_bar
+from swf_gtsam.experiments.runner import (
+    RunRecord,
+    WindowConfig,
+    run_estimators,
+)
+from swf_gtsam.experiments.warmup import WARM_UP_MESSAGE, measurement_kinds, warm_up
 from swf_gtsam.metrics import (
     DIVERGENCE_THRESHOLD_M,
     landmark_error,
@@ -84,7 +90,10 @@ __all__ = [
     "run_dataset",
     "run_dataset_with_records",
     "write_dataset_outputs",
-    "run_dataset_command",
+    "summary_lines",
+    "dataset_title",
+    "final_window_ellipses",
+    "DATASET_FILES",
 ]
 
 #: Data set names accepted by :func:`run_dataset` (the CLI's spelling).
@@ -164,6 +173,8 @@ def load_dataset(
     if canonical == "victoria-park":
         if subsample is not None:
             raise ConfigurationError("subsample applies to UTIAS only")
+        if data_file is not None:
+            check_data_file(data_file)
         return load_victoria_park(data_file, half=half, max_steps=max_steps)
     if half:
         raise ConfigurationError("half applies to Victoria Park only")
@@ -180,23 +191,8 @@ def load_dataset(
     return stream
 
 
-@contextmanager
-def _bar(total: int, desc: str, enabled: bool) -> Iterator[Callable[[int], None] | None]:
-    """A tqdm bar over steps, given to the runner as its ``progress`` callback."""
-    if not enabled:
-        yield None
-        return
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=desc, unit="step", leave=True)
-    try:
-        yield lambda _k: bar.update(1)
-    finally:
-        bar.close()
-
-
 def _json_series(x: np.ndarray) -> list[float | None]:
-    return [float(v) if np.isfinite(v) else None for v in np.asarray(x, dtype=float)]
+    return json_safe(np.asarray(x, dtype=float))  # type: ignore[no-any-return]
 
 
 def _finite_stats(x: np.ndarray) -> dict[str, Any]:
@@ -330,6 +326,7 @@ def run_dataset_with_records(
     subsample: int | None = None,
     window: WindowConfig | None = None,
     progress: bool = False,
+    warm_up_first: bool = True,
 ) -> tuple[dict[str, Any], DatasetRecords]:
     """:func:`run_dataset` that also returns the records the figures are drawn from."""
     canonical = _canonical(name)
@@ -339,14 +336,20 @@ def run_dataset_with_records(
         canonical, half=half, data_file=data_file, max_steps=max_steps, subsample=subsample
     )
     n = len(stream)
+    if progress:
+        print(f"{canonical}: loaded {stream.metadata.get('source', data_file)} "
+              f"({n} steps)", file=sys.stderr, flush=True)
+    if warm_up_first:
+        with announce(WARM_UP_MESSAGE, enabled=progress):
+            warm_up(config, ["batch", *chosen], measurement_kinds(stream))
     start = time.perf_counter()
-    with _bar(n, f"{canonical} batch, {', '.join(chosen)}", progress) as cb:
+    with progress_bar(n, f"{canonical}: batch, {', '.join(chosen)}", enabled=progress) as step:
         runs: dict[str, RunRecord] = run_estimators(
             stream,
             ["batch", *chosen],
             config,
             final_iterations=REFERENCE_ITERATIONS,
-            progress=cb,
+            progress=lambda _k: step(1),
         )
     wall = time.perf_counter() - start
 
@@ -417,6 +420,7 @@ def run_dataset(
     subsample: int | None = None,
     window: WindowConfig | None = None,
     progress: bool = False,
+    warm_up_first: bool = True,
 ) -> dict[str, Any]:
     """Run batch MAP and the window policies on a real data set; the ``results.json`` content.
 
@@ -430,7 +434,10 @@ def run_dataset(
         max_steps: keep at most this many steps.
         subsample: UTIAS only: keep every k-th raw step (default ``BENCHMARK_SUBSAMPLE`` = 5).
         window: window settings (default :func:`default_window`).
-        progress: tqdm bars over the steps of each estimator.
+        progress: the loaded file, a one-line warm-up message and a bar over the steps on
+            stderr.
+        warm_up_first: run every estimator on a short simulated stream first, so that no
+            estimator's time includes the compilation of the kernels.
 
     Returns:
         ``{"dataset", "config", "reference", "estimators": {name: {...}}, ...}`` as described in
@@ -438,34 +445,92 @@ def run_dataset(
     """
     results, _ = run_dataset_with_records(
         name, half=half, policies=policies, data_file=data_file, max_steps=max_steps,
-        subsample=subsample, window=window, progress=progress,
+        subsample=subsample, window=window, progress=progress, warm_up_first=warm_up_first,
     )
     return results
+
+
+#: The files :func:`write_dataset_outputs` writes (``fig2_nees.png`` for UTIAS only).
+DATASET_FILES = ("results.json", "fig2_traj.png", "fig2_error.png", "fig2_nees.png")
+
+_TITLES = {"victoria-park": "Victoria Park", "utias": 'UTIAS "Lost in the Woods"'}
+
+
+def dataset_title(results: Mapping[str, Any]) -> str:
+    """The figures' title: data set, file, steps; one run (real data has no seeds)."""
+    cfg = results["config"]
+    name = results["dataset"]
+    part = " (first half)" if cfg.get("half") else ""
+    rate = f" at {cfg['rate_hz']:g} Hz" if cfg.get("rate_hz") else ""
+    return (f"{_TITLES.get(name, name)}{part}: {Path(cfg['data_file']).name}, "
+            f"{cfg['n_steps']} steps{rate}, one run")
+
+
+def final_window_ellipses(
+    records: DatasetRecords,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per window policy: the final window's positions and world-frame covariances.
+
+    Positions ``(m, 2)`` and covariances ``(m, 2, 2)`` of its poses and landmarks.
+
+    A pose's marginal is in GTSAM's local frame (translation in the robot frame), so its
+    position block is rotated into the world: ``R(theta) P_tt R(theta)^T``.
+    """
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name, record in records.runs.items():
+        if not record.final_window:
+            continue
+        means, covs = [], []
+        for x, cov in record.final_window.values():
+            if x.size == 3:
+                c, s_ = np.cos(x[2]), np.sin(x[2])
+                rot = np.array([[c, -s_], [s_, c]])
+                covs.append(rot @ cov[:2, :2] @ rot.T)
+            else:
+                covs.append(cov[:2, :2])
+            means.append(x[:2])
+        out[name] = (np.array(means).reshape(-1, 2), np.array(covs).reshape(-1, 2, 2))
+    return out
 
 
 def write_dataset_outputs(
     results: Mapping[str, Any], records: DatasetRecords, out_dir: str | Path
 ) -> list[Path]:
-    """Write ``results.json``, ``fig2_traj.png`` and ``fig2_error.png`` into ``out_dir``."""
+    """Write ``results.json`` and the figures of :func:`~swf_gtsam.plotting.save_fig2`.
+
+    ``fig2_nees.png`` only with ground truth (UTIAS).
+
+    The estimator that is the reference (the batch MAP on Victoria Park) is drawn once, as
+    the reference, and has no error curve (it would be zero).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = [write_json(dict(results), out / "results.json")]
     n = records.reference_poses.shape[0]
-    fig = {
-        "trajectories": records.trajectories,
+    estimators = results["estimators"]
+    shown = [k for k in records.trajectories if not estimators.get(k, {}).get("is_reference")]
+    truth = results["reference"] == "ground_truth"
+    fig: dict[str, Any] = {
+        "trajectories": {k: records.trajectories[k] for k in shown},
         "reference": records.reference_poses[:, :2],
+        "reference_label": "ground truth" if truth else "batch MAP final solution (reference)",
         "landmarks": records.landmarks,
         "steps": np.arange(n),
-        "position_errors": records.position_errors,
+        "position_errors": {k: records.position_errors[k] for k in shown},
+        "ellipses": final_window_ellipses(records),
     }
-    paths.extend(save_fig2(fig, out))
+    if truth:
+        fig["pose_nees"] = {k: estimators[k]["pose_nees_series"] for k in shown}
+    paths.extend(save_fig2(fig, out, title=dataset_title(results)))
     return paths
 
 
-def _summary_lines(results: Mapping[str, Any]) -> list[str]:
+def summary_lines(results: Mapping[str, Any]) -> list[str]:
+    """What ``swf-gtsam dataset`` prints: one line per estimator."""
     ref = results["reference"]
-    lines = [f"{results['dataset']}: {results['config']['n_steps']} steps, reference {ref}, "
-             f"identical windows {results['identical_windows']}"]
+    cfg = results["config"]
+    lines = [f"{results['dataset']}: {cfg['n_steps']} steps of {cfg['data_file']}, "
+             f"reference {ref}, identical windows {results['identical_windows']}"]
     for name, e in results["estimators"].items():
         text = (f"  {name:5s} mean pos err {e['position_error_mean']:.3f} m, "
                 f"RMSE {e['pose_position_rmse']:.3f} m, step {1e3 * e['step_median_s']:.1f} ms")
@@ -476,20 +541,3 @@ def _summary_lines(results: Mapping[str, Any]) -> list[str]:
             text += " (the reference)"
         lines.append(text)
     return lines
-
-
-def run_dataset_command(args: argparse.Namespace) -> int:
-    """``swf-gtsam dataset NAME --out DIR ...``: run, write the files, print a summary."""
-    results, records = run_dataset_with_records(
-        args.name,
-        half=args.half,
-        policies=tuple(args.policies.split(",")),
-        data_file=args.data_file,
-        max_steps=args.max_steps,
-        subsample=args.subsample,
-        progress=not args.quiet,
-    )
-    for path in write_dataset_outputs(results, records, args.out):
-        print(path)
-    print("\n".join(_summary_lines(results)))
-    return 0

@@ -115,6 +115,7 @@ class RunRecord:
     wall_time_s: float = 0.0
     final_poses: np.ndarray | None = None
     final_iterations: int = 0
+    final_window: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
 
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
@@ -290,6 +291,14 @@ class _WindowRun(_Run):
             key = landmark_key(lid)
             record.tracks[(lid, track)] = (smoother.calculateEstimateVector(key), covariances[key])
         return tuple(sorted(ended))
+
+    def finish(self) -> None:
+        smoother = self.smoother
+        keys = sorted(set(smoother.active_keys()).difference(smoother.held_out_keys()))
+        covariances = smoother.marginal_covariances(keys)
+        self.record.final_window = {
+            key: (smoother.calculateEstimateVector(key), covariances[key]) for key in keys
+        }
 
 
 class _BatchRun(_Run):

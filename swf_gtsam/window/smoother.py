@@ -117,6 +117,18 @@ class UpdateResult:
         """Linear solves, LM retries included."""
         return self.intermediate_steps
 
+    def __repr__(self) -> str:
+        """The fields, keys written the GTSAM way (``x0``, ``l12``)."""
+        from swf_gtsam.keys import format_keys
+
+        return (
+            f"UpdateResult(iterations={self.iterations}, error={self.error:.6g}, "
+            f"nonlinear_variables={self.nonlinear_variables}, "
+            f"intermediate_steps={self.intermediate_steps}, "
+            f"marginalized_keys={format_keys(self.marginalized_keys)}, "
+            f"held_out_keys={format_keys(self.held_out_keys)})"
+        )
+
 
 class _Solved(NamedTuple):
     """The window as :meth:`SlidingWindowSmoother._optimize` left it (same keys and factors)."""
