@@ -171,10 +171,16 @@ def _draw_series(ax: Axes, x: np.ndarray, y: np.ndarray, name: str, label: str) 
 
 
 def _note_coinciding(ax: Axes, series_by_estimator: Mapping[str, ArrayLike]) -> None:
-    pairs = coinciding_pairs(series_by_estimator)
+    """Name the pairs of curves that coincide (sampled series are not compared)."""
+    dense = {}
+    for name, values in series_by_estimator.items():
+        v = _as_float(values)
+        if np.isfinite(v).sum() >= _SAMPLED_FRACTION * v.size:
+            dense[name] = v
+    pairs = coinciding_pairs(dense)
     if not pairs:
         return
-    text = "; ".join(
+    text = "\n".join(
         f"{estimator_label(a)} and {estimator_label(b)} coincide (within {100 * rel:.1g}%)"
         for a, b, rel in pairs
     )
@@ -421,7 +427,7 @@ def save_fig2(
             ``||p - p_reference||``), ``"ellipses"`` {estimator: (means (m, 2),
             covariances (m, 2, 2))} for 95% ellipses (the final window; drawn with a zoom on
             it), ``"pose_nees"`` {estimator: (n,)} for ``fig2_nees.png`` with the per-step
-            95% bounds ``chi2_bounds(3, 1)`` (one run).
+            95% bounds ``chi2_bounds(3, 1)`` (one run) and an optional ``"nees_note"``.
         out_dir: directory (created if missing).
         title: the figures' title (data set, steps).
 
@@ -467,7 +473,8 @@ def save_fig2(
     n = np.asarray(next(iter(errors.values()))).size if errors else 0
     steps = np.arange(n) if results.get("steps") is None else results["steps"]
     fig, ax = _new_figure()
-    plot_error_series(ax, steps, errors, ylabel=f"position error against the {ref_label} (m)")
+    plot_error_series(ax, steps, errors)
+    ax.set_title(f"Latest robot pose: position error against the {ref_label}", fontsize="small")
     paths.append(_save(fig, out / "fig2_error.png", title))
 
     nees_series = results.get("pose_nees")
@@ -476,6 +483,9 @@ def save_fig2(
         plot_nees_series(ax, steps, nees_series, bounds=chi2_bounds(3, 1),
                          bounds_label="95% bounds of one sample")
         ax.set_title("Latest robot pose: NEES (one run)", fontsize="small")
+        if results.get("nees_note"):
+            ax.annotate(results["nees_note"], xy=(0.01, 0.99), xycoords="axes fraction",
+                        fontsize="x-small", color="0.25", va="top", wrap=True)
         paths.append(_save(fig, out / "fig2_nees.png", title))
     return paths
 
@@ -492,6 +502,7 @@ def _zoom_to(ax: Axes, ellipses: Mapping[str, tuple[ArrayLike, ArrayLike]]) -> N
             lo = np.minimum(lo, (m[good] - reach[good]).min(axis=0))
             hi = np.maximum(hi, (m[good] + reach[good]).max(axis=0))
     if np.isfinite(lo).all():
+        ax.set_aspect("equal", adjustable="box")
         margin = 0.1 * max(float(np.max(hi - lo)), 1.0)
         ax.set_xlim(lo[0] - margin, hi[0] + margin)
         ax.set_ylim(lo[1] - margin, hi[1] + margin)

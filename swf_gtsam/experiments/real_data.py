@@ -453,6 +453,13 @@ def run_dataset(
 #: The files :func:`write_dataset_outputs` writes (``fig2_nees.png`` for UTIAS only).
 DATASET_FILES = ("results.json", "fig2_traj.png", "fig2_error.png", "fig2_nees.png")
 
+#: What the UTIAS NEES figure says about its level (the batch MAP is far above 3 as well).
+UTIAS_NEES_NOTE = (
+    "Every estimator, the batch MAP too, is above 3: the data deviate from the model\n"
+    "(the odometry drifts laterally, which the unicycle model covers only partly;\n"
+    "see swf_gtsam/datasets/utias.py), not only the window."
+)
+
 _TITLES = {"victoria-park": "Victoria Park", "utias": 'UTIAS "Lost in the Woods"'}
 
 
@@ -521,6 +528,7 @@ def write_dataset_outputs(
     }
     if truth:
         fig["pose_nees"] = {k: estimators[k]["pose_nees_series"] for k in shown}
+        fig["nees_note"] = UTIAS_NEES_NOTE
     paths.extend(save_fig2(fig, out, title=dataset_title(results)))
     return paths
 
