@@ -200,3 +200,19 @@ def test_window_solver_option() -> None:
     assert np.all(np.isfinite(lm.pose_estimates))
     with pytest.raises(ConfigurationError, match="solver"):
         run_smoother(stream, "oc", WindowConfig(solver="dogleg"))
+
+
+def test_warm_up_changes_no_result_and_is_reported_apart(study: ExperimentConfig) -> None:
+    warm = run_monte_carlo(study, jobs=1, warm_up=True)
+    cold = run_monte_carlo(study, jobs=1, warm_up=False)
+    assert warm["warm_up_s"] > 0 and cold["warm_up_s"] is None
+    assert _strip_times(warm) == _strip_times(cold)
+
+
+def test_first_simulate_table_says_few_runs_are_noisy(tmp_path, capsys) -> None:
+    out = tmp_path / "sim"
+    args = ["simulate", "--runs", "1", "--steps", "30", "--jobs", "1", "--out", str(out)]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "warm-up" in captured.err and "steps" in captured.err  # the message and the bar
+    assert "noisy" in captured.out and "noisy" in (out / "table1.md").read_text()

@@ -422,3 +422,26 @@ def test_results_entry_schema() -> None:
     }
     assert entry["landmark_nees"] == pytest.approx(2.0)
     assert entry["landmark_tracks"] == 3
+
+
+def test_coinciding_curves_are_named_and_sampled_ones_drawn_as_markers() -> None:
+    from matplotlib.figure import Figure
+
+    from swf_gtsam.plotting import coinciding_pairs, plot_error_series
+
+    base = np.linspace(1.0, 2.0, 50)
+    sampled = np.full(50, np.nan)
+    sampled[::10] = base[::10]
+    series = {"std": base * 1.5, "pl": base, "oc": base * (1 + 1e-4), "batch": sampled}
+    pairs = coinciding_pairs(series)
+    assert [(a, b) for a, b, _ in pairs] == [("pl", "oc"), ("pl", "batch"), ("oc", "batch")]
+    ax = Figure().add_subplot(1, 1, 1)
+    plot_error_series(ax, np.arange(50), series)
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    batch = lines["Batch MAP (scored every 10 steps)"]
+    assert batch.get_linestyle() == "None" and batch.get_marker() == "o"
+    assert len(batch.get_xdata()) == 5
+    styles = {lines[k].get_linestyle() for k in ("Std-SWF", "PL-SWF", "OC-SWF")}
+    assert len(styles) == 3  # coinciding curves stay distinguishable
+    notes = [t.get_text() for t in ax.texts]
+    assert notes == ["PL-SWF and OC-SWF coincide (within 0.01%)"]  # sampled: not compared

@@ -16,7 +16,9 @@ from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.real_data import (
     REFERENCE_ITERATIONS,
     DatasetRecords,
+    dataset_title,
     default_window,
+    final_window_ellipses,
     load_dataset,
     run_dataset,
     run_dataset_with_records,
@@ -157,3 +159,35 @@ def test_cli_error_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str
                  str(tmp_path / "missing.mat"), "--quiet"])
     assert code == 1
     assert "missing.mat" in capsys.readouterr().err
+
+
+def test_utias_outputs_have_a_nees_figure_and_final_window_ellipses(
+    tmp_path: Path, utias: tuple[dict[str, Any], DatasetRecords]
+) -> None:
+    results, records = utias
+    names = {p.name for p in write_dataset_outputs(results, records, tmp_path / "u")}
+    assert names == {"results.json", "fig2_traj.png", "fig2_error.png", "fig2_nees.png"}
+    ellipses = final_window_ellipses(records)
+    assert set(ellipses) == {"std", "pl", "oc"}  # the batch MAP has no window
+    for name, (means, covs) in ellipses.items():
+        window = records.runs[name].final_window
+        assert means.shape == (len(window), 2) and covs.shape == (len(window), 2, 2)
+        # a rotation keeps a covariance symmetric positive definite with the same trace
+        assert np.allclose(covs, np.transpose(covs, (0, 2, 1)))
+        assert np.all(np.linalg.eigvalsh(covs) > 0)
+        traces = [np.trace(c[:2, :2]) for _, c in window.values()]
+        assert np.allclose(np.trace(covs, axis1=1, axis2=2), traces)
+    title = dataset_title(results)
+    assert "utias_slice.mat" in title and f"{UTIAS_STEPS} steps" in title
+
+
+def test_dataset_cli_says_which_file_it_loaded(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("SWF_GTSAM_UTIAS", raising=False)
+    monkeypatch.chdir(tmp_path)  # no data next to the working directory: the shipped slice
+    code = main(["dataset", "utias", "--out", "o", "--max-steps", "30", "--policies", "oc"])
+    assert code == 0
+    captured = capsys.readouterr()
+    assert f"loaded {SLICE}" in captured.err and "warm-up" in captured.err
+    assert f"30 steps of {SLICE}" in captured.out

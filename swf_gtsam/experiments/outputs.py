@@ -28,6 +28,25 @@ def simulation_title(config: dict[str, Any]) -> str:
     )
 
 
+#: Below this many runs the table says that its numbers are noisy.
+FEW_RUNS = 10
+
+
+def _few_runs_note(runs: int) -> str:
+    if runs >= FEW_RUNS:
+        return ""
+    return (
+        f"With {runs} run{'s' if runs > 1 else ''} these numbers are noisy (see the wide NEES "
+        "bands); the paper's 50-run study (`--runs 50`, its table in the README) is the "
+        "reference.\n\n"
+    )
+
+
+def _warm_up_text(results: dict[str, Any]) -> str:
+    warm = results.get("warm_up_s")
+    return "" if warm is None else f" (after a {warm:.1f} s warm-up, not counted)"
+
+
 def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> list[Path]:
     """``results.json``, ``table1.md``, ``fig1_nees.png``, ``fig1_rmse.png`` in ``out_dir``."""
     out = Path(out_dir)
@@ -40,7 +59,8 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
         f"old-landmark rule `{cfg['window']['old_landmark_rule']}`\n\n"
         f"Mean visible landmarks per step: {results['mean_visible']:.2f}. "
         f"Identical windows across policies: {results['identical_windows']}. "
-        f"Wall time: {results['wall_time_s']:.1f} s.\n\n"
+        f"Wall time: {results['wall_time_s']:.1f} s{_warm_up_text(results)}.\n\n"
+        f"{_few_runs_note(int(cfg['runs']))}"
     )
     comps = results.get("comparisons", {})
     lines = [

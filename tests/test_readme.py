@@ -1,0 +1,62 @@
+"""The README's examples run as written, and its command lines parse."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import re
+import shlex
+from pathlib import Path
+
+import pytest
+
+from swf_gtsam.cli import build_parser
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _python_blocks() -> list[str]:
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_smoother_example_runs_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    example, checkpoint = _python_blocks()[:2]
+    assert "SlidingWindowSmoother(max_poses=5" in example and "smoother.save" in checkpoint
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(example, "README.md (smoother example)", "exec"), namespace)
+        exec(compile(checkpoint, "README.md (checkpoint example)", "exec"), namespace)
+    text = out.getvalue()
+    assert "marginalized_keys=(x6)" in text  # as the README says it prints
+    assert "nonlinear_variables=9" in text
+    assert (tmp_path / "window.npz").is_file()
+    smoother = namespace["smoother"]
+    pose = smoother.calculateEstimatePose2(namespace["X"](11))  # type: ignore[attr-defined,operator]
+    truth = namespace["truth"]
+    assert pose.equals(truth, 1e-6)  # noiseless measurements: the estimate is the truth
+
+
+def _command_lines() -> list[str]:
+    text = README.read_text()
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            for part in line.split("&&"):
+                part = part.split("#")[0].strip()
+                if "swf-gtsam " in part:
+                    lines.append(part[part.index("swf-gtsam ") :])
+    lines += re.findall(r"`(swf-gtsam [^`]*)`", text)
+    return lines
+
+
+def test_readme_command_lines_parse() -> None:
+    parser = build_parser()
+    lines = [line for line in _command_lines() if "COMMAND" not in line and "--help" not in line]
+    assert len(lines) >= 8
+    for line in lines:
+        words = shlex.split(re.sub(r"\[[^\]]*\]", "", line))[1:]  # optional parts dropped
+        if words == ["--version"]:
+            continue
+        parser.parse_args(words)  # raises SystemExit on an option that does not exist
