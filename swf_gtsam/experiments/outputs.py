@@ -23,8 +23,9 @@ def simulation_title(config: dict[str, Any]) -> str:
     runs, seed = int(config["runs"]), int(config["seed"])
     seeds = f"seed {seed}" if runs == 1 else f"seeds {seed}..{seed + runs - 1}"
     return (
-        f"Simulation ({sim['measurement_kind']}, {sim['n_steps']} steps): {runs} runs, {seeds}; "
-        f"rule {window['old_landmark_rule']}, solver {window['solver']}"
+        f"Simulation ({sim.get('measurement_kind', 'bearing')}, {sim['n_steps']} steps): "
+        f"{runs} runs, {seeds}; rule {window.get('old_landmark_rule', 'with_prior')}, "
+        f"solver {window.get('solver', 'gn')}"
     )
 
 
