@@ -162,7 +162,7 @@ def _draw_series(ax: Axes, x: np.ndarray, y: np.ndarray, name: str, label: str) 
     line, marker = estimator_style(name)
     color = estimator_color(name)
     if keep.sum() < _SAMPLED_FRACTION * y.size:
-        every = np.diff(x[keep]).min() if keep.sum() > 1 else 0
+        every = float(np.median(np.diff(x[keep]))) if keep.sum() > 1 else 0.0
         text = f"{label} (scored every {every:g} steps)" if every else label
         ax.plot(x[keep], y[keep], linestyle="none", marker=marker, markersize=3.5,
                 color=color, label=text)
@@ -479,13 +479,12 @@ def save_fig2(
 
     nees_series = results.get("pose_nees")
     if nees_series:
-        fig, ax = _new_figure()
+        note = results.get("nees_note")
+        fig, ax = _new_figure(6.4, 4.6 if note else 4.0)
         plot_nees_series(ax, steps, nees_series, bounds=chi2_bounds(3, 1),
                          bounds_label="95% bounds of one sample")
-        ax.set_title("Latest robot pose: NEES (one run)", fontsize="small")
-        if results.get("nees_note"):
-            ax.annotate(results["nees_note"], xy=(0.01, 0.99), xycoords="axes fraction",
-                        fontsize="x-small", color="0.25", va="top", wrap=True)
+        heading = "Latest robot pose: NEES (one run)"
+        ax.set_title(heading + (f"\n{note}" if note else ""), fontsize="small")
         paths.append(_save(fig, out / "fig2_nees.png", title))
     return paths
 

@@ -56,7 +56,7 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
     est = results["estimators"]
     cfg = results["config"]
     header = (
-        f"# Table I: {cfg['runs']} runs, seed {cfg['seed']}, "
+        f"# Table I: {cfg['runs']} run{'s' if int(cfg['runs']) > 1 else ''}, seed {cfg['seed']}, "
         f"old-landmark rule `{cfg['window']['old_landmark_rule']}`\n\n"
         f"Mean visible landmarks per step: {results['mean_visible']:.2f}. "
         f"Identical windows across policies: {results['identical_windows']}. "

@@ -456,8 +456,7 @@ DATASET_FILES = ("results.json", "fig2_traj.png", "fig2_error.png", "fig2_nees.p
 #: What the UTIAS NEES figure says about its level (the batch MAP is far above 3 as well).
 UTIAS_NEES_NOTE = (
     "Every estimator, the batch MAP too, is above 3: the data deviate from the model\n"
-    "(the odometry drifts laterally, which the unicycle model covers only partly;\n"
-    "see swf_gtsam/datasets/utias.py), not only the window."
+    "(a lateral odometry drift the unicycle model covers only partly; datasets/utias.py)."
 )
 
 _TITLES = {"victoria-park": "Victoria Park", "utias": 'UTIAS "Lost in the Woods"'}
