@@ -69,7 +69,8 @@ def _simulate(args: argparse.Namespace) -> int:
         window=window,
     )
     prepare_output_dir(args.out, SIMULATION_FILES)
-    results = run_monte_carlo(config, jobs=args.jobs, progress=not args.quiet)
+    runs_dir = prepare_output_dir(args.out / "runs")
+    results = run_monte_carlo(config, jobs=args.jobs, progress=not args.quiet, runs_dir=runs_dir)
     paths = write_simulation_outputs(results, args.out)
     for path in paths:
         print(path)
@@ -178,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
         "the paper's Monte Carlo study (Table I, Fig. 1)",
         "The paper's simulation: a robot on a 16 m circle among 50 landmarks, bearing "
         "measurements; every run goes to the batch MAP and the three window policies in "
-        "lockstep. Writes OUT/results.json, table1.md, fig1_nees.png, fig1_rmse.png. "
+        "lockstep. Writes OUT/runs/run_<i>.json as each run ends, then OUT/results.json, "
+        "table1.md, fig1_nees.png, fig1_rmse.png. "
         "The defaults (2 runs) are a quick check; the paper's study is --runs 50.",
     )
     sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (the paper: 50)")

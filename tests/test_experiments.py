@@ -216,3 +216,20 @@ def test_first_simulate_table_says_few_runs_are_noisy(tmp_path, capsys) -> None:
     captured = capsys.readouterr()
     assert "warm-up" in captured.err and "steps" in captured.err  # the message and the bar
     assert "noisy" in captured.out and "noisy" in (out / "table1.md").read_text()
+
+
+def test_each_run_is_written_as_it_ends(study: ExperimentConfig, tmp_path) -> None:
+    runs_dir = tmp_path / "runs"
+    runs_dir.mkdir()
+    (runs_dir / "run_00007.json").write_text("{}")  # an earlier, larger study's
+    results = run_monte_carlo(study, jobs=1, warm_up=False, runs_dir=runs_dir)
+    files = sorted(p.name for p in runs_dir.iterdir())
+    assert files == ["run_00000.json", "run_00001.json"]
+    first = json.loads((runs_dir / "run_00000.json").read_text())
+    assert first["seed"] == study.seed and set(first["estimators"]) == set(study.estimators)
+    for name, entry in first["estimators"].items():
+        assert entry["pose_nees_mean"] > 0 and entry["landmark_tracks"] > 0, name
+    # the runs' time-averaged NEES are the per-run values the study's mean is made of
+    means = [json.loads((runs_dir / f).read_text())["estimators"]["oc"]["pose_nees_mean"]
+             for f in files]
+    assert np.isclose(np.median(means), results["estimators"]["oc"]["pose_nees_median"])

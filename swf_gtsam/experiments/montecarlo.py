@@ -11,12 +11,13 @@ import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
-from swf_gtsam.experiments.files import json_safe
+from swf_gtsam.experiments.files import json_safe, write_json
 from swf_gtsam.experiments.parallel import map_unordered, tick
 from swf_gtsam.experiments.progress import announce, progress_bar
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
@@ -26,6 +27,7 @@ from swf_gtsam.metrics import (
     bootstrap_mean_diff_ci,
     chi2_bounds,
     landmark_error,
+    nees,
     pose_error_local,
     summarize_landmark_tracks,
     summarize_pose_runs,
@@ -33,7 +35,14 @@ from swf_gtsam.metrics import (
 from swf_gtsam.report import results_entry
 from swf_gtsam.simulation import SimulationConfig, simulate
 
-__all__ = ["ExperimentConfig", "RunScores", "score_run", "simulate_and_score", "run_monte_carlo"]
+__all__ = [
+    "ExperimentConfig",
+    "RunScores",
+    "score_run",
+    "simulate_and_score",
+    "run_monte_carlo",
+    "run_summary",
+]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
 
@@ -127,7 +136,12 @@ def _task(args: tuple[int, ExperimentConfig]) -> tuple[int, dict[str, RunScores]
 
 
 def run_monte_carlo(
-    config: ExperimentConfig, *, jobs: int = 1, progress: bool = False, warm_up: bool = True
+    config: ExperimentConfig,
+    *,
+    jobs: int = 1,
+    progress: bool = False,
+    warm_up: bool = True,
+    runs_dir: str | Path | None = None,
 ) -> dict[str, Any]:
     """Run the study; returns the ``results.json`` content (see the README for the schema).
 
@@ -135,7 +149,10 @@ def run_monte_carlo(
     process (compiling the kernels once, before any worker starts) and in every worker, so
     that no estimator's time includes compilation; ``results["warm_up_s"]`` is the parent's
     warm-up time, not part of ``wall_time_s``. ``progress`` shows a one-line warm-up message
-    and a bar over all steps of all runs on stderr.
+    and a bar over all steps of all runs on stderr. With ``runs_dir`` each run's summary
+    (:func:`run_summary`) is written to ``runs_dir/run_<i>.json`` as soon as the run ends, so
+    an interrupted study keeps what it did (an earlier study's ``run_*.json`` there are
+    removed first).
     """
     if jobs < 1:
         raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
@@ -146,6 +163,9 @@ def run_monte_carlo(
         with announce(WARM_UP_MESSAGE, enabled=progress):
             run_warm_up(config.window, config.estimators, kinds)
     warm_up_s = time.perf_counter() - warm_start
+    if runs_dir is not None:
+        for stale in Path(runs_dir).glob("run_*.json"):  # an earlier study's: replaced
+            stale.unlink()
     worker_warm_up = warm_up_task(config.window, config.estimators, kinds) if warm_up else None
     start = time.perf_counter()
     results: list[tuple[int, dict[str, RunScores], dict[str, Any]]] = []
@@ -156,12 +176,39 @@ def run_monte_carlo(
             _task, tasks, jobs, warm_up=worker_warm_up, progress=advance
         ):
             results.append(item)
+            if runs_dir is not None:
+                write_json(run_summary(config, *item), Path(runs_dir) / f"run_{item[0]:05d}.json")
     results.sort(key=lambda item: item[0])
     out = aggregate(
         config, [r[1] for r in results], [r[2] for r in results], time.perf_counter() - start, jobs
     )
     out["warm_up_s"] = warm_up_s if warm_up else None
     return out
+
+
+def run_summary(
+    config: ExperimentConfig, run: int, scores: dict[str, RunScores], meta: dict[str, Any]
+) -> dict[str, Any]:
+    """One run in a few numbers per estimator (its ``run_<i>.json``).
+
+    ``pose_nees_mean`` and ``position_error_mean`` are time averages over the scored steps of
+    the latest pose; ``position_error_max`` is the worst; ``landmark_nees_mean`` averages the
+    run's landmark tracks.
+    """
+    estimators: dict[str, Any] = {}
+    for name, s in scores.items():
+        q = np.asarray(nees(s.pose_errors, s.pose_covariances), dtype=float)
+        dp = np.linalg.norm(s.position_errors, axis=1)
+        lm = _track_nees(s)
+        estimators[name] = {
+            "pose_nees_mean": float(np.nanmean(q)) if np.isfinite(q).any() else None,
+            "position_error_mean": float(np.nanmean(dp)) if np.isfinite(dp).any() else None,
+            "position_error_max": float(np.nanmax(dp)) if np.isfinite(dp).any() else None,
+            "landmark_nees_mean": float(np.mean(lm)) if lm else None,
+            "landmark_tracks": len(lm),
+            "wall_time_s": s.wall_time_s,
+        }
+    return {"run": run, "seed": config.seed + run, "estimators": estimators, **meta}
 
 
 def aggregate(
