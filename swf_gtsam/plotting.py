@@ -198,7 +198,7 @@ def _plot_lines(
     _note_coinciding(ax, series_by_estimator)
     ax.set_xlabel("time step")
     ax.set_ylabel(ylabel)
-    ax.legend(loc="best", fontsize="small")
+    ax.legend(loc="best", fontsize="small", framealpha=0.6)
     ax.grid(True, alpha=0.3)
     return ax
 
@@ -294,7 +294,7 @@ def plot_trajectories(
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(loc="best", fontsize="small")
+    ax.legend(loc="best", fontsize="small", framealpha=0.6)
     ax.grid(True, alpha=0.3)
     return ax
 
@@ -328,7 +328,7 @@ def plot_step_times(
         ax.set_yscale("log")
     ax.set_xlabel("time step")
     ax.set_ylabel("update time (s)")
-    ax.legend(loc="best", fontsize="small")
+    ax.legend(loc="best", fontsize="small", framealpha=0.6)
     ax.grid(True, alpha=0.3, which="both")
     return ax
 
