@@ -11,18 +11,24 @@ import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.errors import ConfigurationError
-from swf_gtsam.experiments.parallel import map_unordered
+from swf_gtsam.experiments.files import json_safe, write_json
+from swf_gtsam.experiments.parallel import map_unordered, tick
+from swf_gtsam.experiments.progress import announce, progress_bar
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
+from swf_gtsam.experiments.warmup import WARM_UP_MESSAGE, warm_up_task
+from swf_gtsam.experiments.warmup import warm_up as run_warm_up
 from swf_gtsam.metrics import (
     bootstrap_mean_diff_ci,
     chi2_bounds,
     landmark_error,
+    nees,
     pose_error_local,
     summarize_landmark_tracks,
     summarize_pose_runs,
@@ -30,7 +36,14 @@ from swf_gtsam.metrics import (
 from swf_gtsam.report import results_entry
 from swf_gtsam.simulation import SimulationConfig, simulate
 
-__all__ = ["ExperimentConfig", "RunScores", "score_run", "simulate_and_score", "run_monte_carlo"]
+__all__ = [
+    "ExperimentConfig",
+    "RunScores",
+    "score_run",
+    "simulate_and_score",
+    "run_monte_carlo",
+    "run_summary",
+]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
 
@@ -102,14 +115,21 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
 def simulate_and_score(
     run: int, config: ExperimentConfig
 ) -> tuple[int, dict[str, RunScores], dict[str, Any]]:
-    """Run ``run``: simulate with ``seed + run`` and score every estimator on it."""
+    """Run ``run``: simulate with ``seed + run`` and score every estimator on it.
+
+    Reports one :func:`~swf_gtsam.experiments.parallel.tick` per step (all estimators).
+    """
     sim = dataclasses.replace(config.simulation, seed=config.seed + run)
     stream = simulate(sim)
     true_poses = stream.true_poses()
     # the batch MAP's last solve goes to convergence (SolverError if not): on the default
     # study's 50 seeds it converges within batch_iterations, so the results are unchanged
     records = run_estimators(
-        stream, list(config.estimators), config.window, final_iterations=CONVERGE_ITERATIONS
+        stream,
+        list(config.estimators),
+        config.window,
+        final_iterations=CONVERGE_ITERATIONS,
+        progress=lambda _k: tick(1),
     )
     out = {
         name: score_run(records[name], true_poses, stream.true_landmarks)
@@ -123,39 +143,79 @@ def _task(args: tuple[int, ExperimentConfig]) -> tuple[int, dict[str, RunScores]
 
 
 def run_monte_carlo(
-    config: ExperimentConfig, *, jobs: int = 1, progress: bool = False
+    config: ExperimentConfig,
+    *,
+    jobs: int = 1,
+    progress: bool = False,
+    warm_up: bool = True,
+    runs_dir: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Run the study; returns the ``results.json`` content (see the README for the schema)."""
+    """Run the study; returns the ``results.json`` content (see the README for the schema).
+
+    With ``warm_up`` (default) every estimator first runs once on a short stream in this
+    process (compiling the kernels once, before any worker starts) and in every worker, so
+    that no estimator's time includes compilation; ``results["warm_up_s"]`` is the parent's
+    warm-up time, not part of ``wall_time_s``. ``progress`` shows a one-line warm-up message
+    and a bar over all steps of all runs on stderr. With ``runs_dir`` each run's summary
+    (:func:`run_summary`) is written to ``runs_dir/run_<i>.json`` as soon as the run ends, so
+    an interrupted study keeps what it did (an earlier study's ``run_*.json`` there are
+    removed first).
+    """
     if jobs < 1:
         raise ConfigurationError(f"jobs must be >= 1, got {jobs}")
     tasks = [(i, config) for i in range(config.runs)]
+    kinds = (config.simulation.measurement_kind,)
+    warm_start = time.perf_counter()
+    if warm_up:
+        with announce(WARM_UP_MESSAGE, enabled=progress):
+            run_warm_up(config.window, config.estimators, kinds)
+    warm_up_s = time.perf_counter() - warm_start
+    if runs_dir is not None:
+        for stale in Path(runs_dir).glob("run_*.json"):  # an earlier study's: replaced
+            stale.unlink()
+    worker_warm_up = warm_up_task(config.window, config.estimators, kinds) if warm_up else None
     start = time.perf_counter()
     results: list[tuple[int, dict[str, RunScores], dict[str, Any]]] = []
-    bar = _progress(config.runs, progress)
-    for item in map_unordered(_task, tasks, jobs):
-        results.append(item)
-        bar.update(1)
-    bar.close()
+    total = config.runs * config.simulation.n_steps
+    desc = f"{config.runs} runs x {config.simulation.n_steps} steps"
+    with progress_bar(total, desc, "step", enabled=progress) as advance:
+        for item in map_unordered(
+            _task, tasks, jobs, warm_up=worker_warm_up, progress=advance
+        ):
+            results.append(item)
+            if runs_dir is not None:
+                write_json(run_summary(config, *item), Path(runs_dir) / f"run_{item[0]:05d}.json")
     results.sort(key=lambda item: item[0])
-    return aggregate(
+    out = aggregate(
         config, [r[1] for r in results], [r[2] for r in results], time.perf_counter() - start, jobs
     )
+    out["warm_up_s"] = warm_up_s if warm_up else None
+    return out
 
 
-class _NoBar:
-    def update(self, n: int) -> None:
-        pass
+def run_summary(
+    config: ExperimentConfig, run: int, scores: dict[str, RunScores], meta: dict[str, Any]
+) -> dict[str, Any]:
+    """One run in a few numbers per estimator (its ``run_<i>.json``).
 
-    def close(self) -> None:
-        pass
-
-
-def _progress(total: int, enabled: bool) -> Any:
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="Monte Carlo runs", unit="run")
+    ``pose_nees_mean`` and ``position_error_mean`` are time averages over the scored steps of
+    the latest pose; ``position_error_max`` is the worst; ``landmark_nees_mean`` averages the
+    run's landmark tracks.
+    """
+    estimators: dict[str, Any] = {}
+    for name, s in scores.items():
+        q = np.asarray(nees(s.pose_errors, s.pose_covariances), dtype=float)
+        dp = np.linalg.norm(s.position_errors, axis=1)
+        lm = _track_nees(s)
+        estimators[name] = {
+            "pose_nees_mean": float(np.nanmean(q)) if np.isfinite(q).any() else None,
+            "position_error_mean": float(np.nanmean(dp)) if np.isfinite(dp).any() else None,
+            "position_error_max": float(np.nanmax(dp)) if np.isfinite(dp).any() else None,
+            "landmark_nees_mean": float(np.mean(lm)) if lm else None,
+            "landmark_tracks": len(lm),
+            "wall_time_s": s.wall_time_s,
+        }
+    return {"run": run, "seed": config.seed + run, "estimators": estimators, **meta}
 
 
 def aggregate(
@@ -185,9 +245,9 @@ def aggregate(
         ]
         lms = summarize_landmark_tracks(tracks)
         entry = results_entry(pose, lms, float(sum(s.wall_time_s for s in scores)))
-        entry["pose_nees_series"] = _json_series(pose.nees)
-        entry["pose_position_rmse_series"] = _json_series(pose.position_rmse)
-        entry["pose_heading_rmse_series"] = _json_series(pose.heading_rmse)
+        entry["pose_nees_series"] = _series(pose.nees)
+        entry["pose_position_rmse_series"] = _series(pose.position_rmse)
+        entry["pose_heading_rmse_series"] = _series(pose.heading_rmse)
         entry["pose_position_rmse_median"] = pose.position_rmse_median
         entry["step_median_s"] = float(np.median([s.median_step_s for s in scores]))
         estimators[name] = entry
@@ -242,5 +302,5 @@ def _track_nees(s: RunScores) -> list[float]:
     ]
 
 
-def _json_series(x: np.ndarray) -> list[float | None]:
-    return [None if not np.isfinite(v) else float(v) for v in np.asarray(x, dtype=float)]
+def _series(x: np.ndarray) -> list[float | None]:
+    return json_safe(np.asarray(x, dtype=float))  # type: ignore[no-any-return]

@@ -2,34 +2,50 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from swf_gtsam.experiments.files import write_json
 from swf_gtsam.plotting import save_fig1
 from swf_gtsam.report import PAPER_TABLE1, table1_markdown
 
-__all__ = ["write_json", "write_simulation_outputs"]
+__all__ = ["SIMULATION_FILES", "simulation_title", "write_simulation_outputs"]
+
+#: The files ``write_simulation_outputs`` writes (checked before a study starts).
+SIMULATION_FILES = ("results.json", "table1.md", "fig1_nees.png", "fig1_rmse.png")
 
 
-def write_json(data: dict[str, Any], path: Path) -> Path:
-    """``data`` as indented JSON (NaN written as null)."""
+def simulation_title(config: dict[str, Any]) -> str:
+    """The figures' title: scenario, runs, seeds and the window rule of a study's config."""
+    sim, window = config["simulation"], config["window"]
+    runs, seed = int(config["runs"]), int(config["seed"])
+    seeds = f"seed {seed}" if runs == 1 else f"seeds {seed}..{seed + runs - 1}"
+    return (
+        f"Simulation ({sim.get('measurement_kind', 'bearing')}, {sim['n_steps']} steps): "
+        f"{runs} runs, {seeds}; rule {window.get('old_landmark_rule', 'with_prior')}, "
+        f"solver {window.get('solver', 'gn')}"
+    )
 
-    def clean(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {str(k): clean(v) for k, v in x.items()}
-        if isinstance(x, list | tuple):
-            return [clean(v) for v in x]
-        if isinstance(x, np.generic):
-            x = x.item()
-        if isinstance(x, float) and not np.isfinite(x):
-            return None
-        return x
 
-    path.write_text(json.dumps(clean(data), indent=1) + "\n")
-    return path
+#: Below this many runs the table says that its numbers are noisy.
+FEW_RUNS = 10
+
+
+def _few_runs_note(runs: int) -> str:
+    if runs >= FEW_RUNS:
+        return ""
+    return (
+        f"With {runs} run{'s' if runs > 1 else ''} these numbers are noisy (see the wide NEES "
+        "bands); the paper's 50-run study (`--runs 50`, its table in the README) is the "
+        "reference.\n\n"
+    )
+
+
+def _warm_up_text(results: dict[str, Any]) -> str:
+    warm = results.get("warm_up_s")
+    return "" if warm is None else f" (after a {warm:.1f} s warm-up, not counted)"
 
 
 def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> list[Path]:
@@ -40,11 +56,12 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
     est = results["estimators"]
     cfg = results["config"]
     header = (
-        f"# Table I: {cfg['runs']} runs, seed {cfg['seed']}, "
+        f"# Table I: {cfg['runs']} run{'s' if int(cfg['runs']) > 1 else ''}, seed {cfg['seed']}, "
         f"old-landmark rule `{cfg['window']['old_landmark_rule']}`\n\n"
         f"Mean visible landmarks per step: {results['mean_visible']:.2f}. "
         f"Identical windows across policies: {results['identical_windows']}. "
-        f"Wall time: {results['wall_time_s']:.1f} s.\n\n"
+        f"Wall time: {results['wall_time_s']:.1f} s{_warm_up_text(results)}.\n\n"
+        f"{_few_runs_note(int(cfg['runs']))}"
     )
     comps = results.get("comparisons", {})
     lines = [
@@ -66,6 +83,7 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
         "pose_position_rmse": {k: v["pose_position_rmse_series"] for k, v in est.items()},
         "pose_heading_rmse": {k: v["pose_heading_rmse_series"] for k, v in est.items()},
         "nees_bounds": results["nees_bounds"]["pose"],
+        "n_runs": int(cfg["runs"]),
     }
-    paths.extend(save_fig1(fig, out))
+    paths.extend(save_fig1(fig, out, title=simulation_title(cfg)))
     return paths
