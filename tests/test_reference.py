@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from swf_gtsam.batch import BatchMap, converge
+from swf_gtsam.datasets.utias import UTIAS_SLICE
 from swf_gtsam.errors import SolverError
 from swf_gtsam.experiments.real_data import REFERENCE_ITERATIONS, default_window, load_dataset
 from swf_gtsam.experiments.reference import batch_reference
@@ -20,7 +19,7 @@ from swf_gtsam.reference_check import (
 )
 from swf_gtsam.simulation import SimulationConfig, simulate
 
-SLICE = Path(__file__).parent / "data" / "utias_slice.mat"
+SLICE = UTIAS_SLICE
 SIM = SimulationConfig(n_steps=150, seed=4)
 WINDOW = WindowConfig(batch_every=25)
 
