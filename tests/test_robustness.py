@@ -593,10 +593,10 @@ def test_missing_timestamp_in_a_time_window_loses_nothing() -> None:
                 BearingRangeFactor(X(6), L(1), [0.1, 2.0], [0.05, 0.1]),
             ],
             newTheta={X(6): gtsam.Pose2(6, 0, 0), L(1): np.array([8.0, 0.2])},
-            timestamps={X(6): 6.0},
+            timestamps={L(1): 6.0},  # a landmark may go without one (tests/test_dropin.py)
         ),
     ]
-    for kwargs, missing in zip(cases, ("x6", "l1"), strict=True):
+    for kwargs, missing in zip(cases, ("x6", "x6"), strict=True):
         with pytest.raises(TimestampError, match=f"{missing}: timestamp missing"):
             sm.update(**kwargs)
         assert full_state(sm) == before

@@ -219,7 +219,6 @@ def test_timestamp_missing_in_time_mode() -> None:
         dict(max_poses=2.5),
         dict(linearization="fej"),
         dict(max_poses=10, old_landmark_rule="oldest"),
-        dict(),  # lag and max_poses both None
         dict(lag=-1.0),
         dict(lag=float("nan")),
         dict(max_poses=10, max_landmarks=-1),

@@ -135,7 +135,8 @@ def admit(
     """Check an update's values, timestamps, removals and factors, then insert them.
 
     Nothing changes unless every check passes (the named error of the first that fails).
-    ``timestamps_required``: every new value needs a timestamp (a time-based window).
+    ``timestamps_required``: every new pose needs a timestamp (a time-based window); a
+    landmark without one never leaves by the lag (GTSAM marginalizes no key without one).
     New landmarks start held out; :func:`update_held_out` then admits those that are fixed.
     """
     st.sequence += 1
@@ -157,7 +158,7 @@ def admit(
             raise MarginalizedKeyError(
                 f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
             )
-        if timestamps_required and key not in stamps:
+        if timestamps_required and kind is StateKind.POSE and key not in stamps:
             raise TimestampError(f"key {key_name(key)}: timestamp missing (time-based window)")
         if kind is StateKind.POSE and key in stamps and stamps[key] < newest_pose_time:
             raise TimestampError(

@@ -45,6 +45,7 @@ from swf_gtsam.window import admission, checkpoint, marginalization, solver
 from swf_gtsam.window.config import SmootherConfig, is_nonnegative_number
 from swf_gtsam.window.diagnostics import WindowDiagnostics, scaled_spectrum
 from swf_gtsam.window.groups import GroupCache
+from swf_gtsam.window.gtsam_export import insert_value, prior_as_gtsam
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.policies import Linearization, policy_for
 from swf_gtsam.window.selection import OldLandmarkRule
@@ -74,13 +75,19 @@ class SlidingWindowSmoother:
     ``gtsam.BatchFixedLagSmoother``, from a lag and GTSAM optimizer params plus the window
     keywords (the fields of the same name in ``SmootherConfig``, which documents them):
 
+    ``SlidingWindowSmoother()`` is GTSAM's default: lag 0, LM with default parameters.
+
     Args:
-        lag: time window (GTSAM's rule: states older than newest timestamp - lag leave).
+        lag: time window (GTSAM's rule: states older than newest timestamp - lag leave);
+            None without ``max_poses``: 0, as GTSAM's. Under a lag every pose needs a
+            timestamp; a landmark may come without one and then never leaves by the lag (as
+            in GTSAM, which marginalizes no key without a timestamp), only by
+            ``max_landmarks``.
         params: ``gtsam.GaussNewtonParams`` or ``gtsam.LevenbergMarquardtParams``; iteration
             limit and tolerances are read from it when the smoother is built. Default:
-            ``LevenbergMarquardtParams()``, as ``gtsam.BatchFixedLagSmoother``. With LM the
-            undamped window is still checked once per update, so a state that nothing
-            constrains raises ``SolverError``.
+            ``LevenbergMarquardtParams()``, as ``gtsam.BatchFixedLagSmoother``. LM damps a
+            weakly anchored or gauge-free window through, as GTSAM's; a state that no factor
+            touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
         max_step, anchor_free_prior: see :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
@@ -111,6 +118,8 @@ class SlidingWindowSmoother:
             "anchor_free_prior": anchor_free_prior,
         }
         if config is None:
+            if lag is None and max_poses is None:
+                window["lag"] = 0.0  # GTSAM's default constructor: smootherLag 0
             config = SmootherConfig.from_gtsam_params(params, **window)
         elif params is not None or window != _KEYWORD_DEFAULTS:
             raise ConfigurationError("give either config or the lag / params / window keywords")
@@ -213,10 +222,15 @@ class SlidingWindowSmoother:
             )
             result, solved = solver.optimize(config, policy, work, self._groups, kept, factors)
             check_finite_state(work, "after the solve")
+            slots, pending = set(work.factors), set(work.held_out)
             gone, self._kept = marginalization.marginalize(
                 config, policy, work, solved, self._groups
             )
             result.marginalized_keys = tuple(gone)
+            result.deleted_factor_indices = (*remove, *sorted(slots.difference(work.factors)))
+            result.expired_pending_keys = tuple(k for k in gone if k in pending)
+            if gone and work.prior is not None and work.prior.keys:
+                result.marginal_factor_indices = (len(work.factors),)
             check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
         except _NUMERICAL_FAILURES as exc:
@@ -243,7 +257,7 @@ class SlidingWindowSmoother:
         st = self._state
         out = gtsam.Values()
         for key in st.kinds if keys is None else [int(k) for k in keys]:
-            _insert_value(out, key, st.kinds[self._require(key)], st.estimate[key])
+            insert_value(out, key, st.kinds[self._require(key)], st.estimate[key])
         return out
 
     def _require_solved(self, key: int) -> int:
@@ -299,10 +313,24 @@ class SlidingWindowSmoother:
         return self._state.prior
 
     def getFactors(self) -> gtsam.NonlinearFactorGraph:  # noqa: N802
-        """The active factors (as CustomFactors), in the order of their indices."""
+        """The active factors (as CustomFactors) in the order of their indices, then the prior.
+
+        The marginal prior, if there is one, comes last as a ``gtsam.LinearContainerFactor``
+        expanded at the current estimate (:func:`~swf_gtsam.window.gtsam_export.prior_as_gtsam`):
+        at :meth:`calculateEstimate` its error, gradient and Hessian are the window's. So for
+        ``std`` (every Jacobian at the current estimate) ``gtsam.Marginals(getFactors(),
+        calculateEstimate())`` is :meth:`marginalCovariance`. For ``pl`` / ``oc`` GTSAM
+        linearizes the active factors at the current estimate, not at the policy's Jacobian
+        points, so it gives the std-linearized covariance of the same window and prior, not
+        the policy's. The container is not a removable factor (:meth:`factor_indices` lists
+        the active factors only).
+        """
+        st = self._state
         graph = gtsam.NonlinearFactorGraph()
-        for slot in sorted(self._state.factors):
-            graph.push_back(self._state.factors[slot].as_gtsam())
+        for slot in sorted(st.factors):
+            graph.push_back(st.factors[slot].as_gtsam())
+        if st.prior is not None and st.prior.keys:
+            graph.push_back(prior_as_gtsam(st.prior, st.estimate))
         return graph
 
     def factor_indices(self) -> list[int]:
@@ -462,10 +490,3 @@ class SlidingWindowSmoother:
         other._kept, other._diagnosis = None, None
         other._groups = GroupCache()
         return other
-
-
-def _insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
-    if kind is StateKind.POSE:
-        values.insert(key, gtsam.Pose2(*x))
-    else:
-        values.insert(key, np.asarray(x, dtype=float))

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import gtsam
 import numpy as np
 
 from swf_gtsam.errors import SolverError
@@ -35,6 +36,7 @@ __all__ = [
     "window_error",
     "solve_step",
     "check_system",
+    "check_touched",
     "cholesky_or_raise",
     "key_of_column",
     "retract",
@@ -52,6 +54,9 @@ class UpdateResult:
     intermediate_steps: int = 0
     marginalized_keys: tuple[int, ...] = ()
     held_out_keys: tuple[int, ...] = ()
+    deleted_factor_indices: tuple[int, ...] = ()
+    expired_pending_keys: tuple[int, ...] = ()
+    marginal_factor_indices: tuple[int, ...] = ()
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -72,6 +77,34 @@ class UpdateResult:
     def getIntermediateSteps(self) -> int:  # noqa: N802
         """Linear solves, LM retries included."""
         return self.intermediate_steps
+
+    def getDeletedFactorIndices(self) -> list[int]:  # noqa: N802
+        """Indices of the removed factors: ``factorsToRemove``, then those marginalized."""
+        return list(self.deleted_factor_indices)
+
+    def getKeysOfDeletedNodes(self) -> gtsam.KeySet:  # noqa: N802
+        """The keys marginalized by this update (:attr:`marginalized_keys`)."""
+        return gtsam.KeySet(list(self.marginalized_keys))
+
+    def getExpiredPendingKeys(self) -> gtsam.KeySet:  # noqa: N802
+        """Held-out landmarks (not yet in the solve) that left with the poses observing them."""
+        return gtsam.KeySet(list(self.expired_pending_keys))
+
+    def getMarginalFactorIndices(self) -> list[int]:  # noqa: N802
+        """Position in ``getFactors()`` of the marginal prior this update made (none: [])."""
+        return list(self.marginal_factor_indices)
+
+    def print(self) -> None:  # noqa: A003 - GTSAM's name
+        """Print the counts, as ``gtsam.FixedLagSmootherResult.print``."""
+        print(
+            f"Nr iterations: {self.iterations}\n"
+            f"Nr intermediateSteps: {self.intermediate_steps}\n"
+            f"Nr nonlinear variables: {self.nonlinear_variables}\n"
+            f"Nr linear variables: 0\n"
+            f"error: {self.error}\n"
+            f"Nr keys of deleted nodes: {len(self.marginalized_keys)}\n"
+            f"Nr expired pending keys: {len(self.expired_pending_keys)}"
+        )
 
 
 class Solved(NamedTuple):
@@ -143,8 +176,9 @@ def optimize(
     ``kept``: the factors before this update's ``new`` ones, as rows of the last solve's
     groups; used to group the window without stacking them again when the solve's factors
     are exactly those followed by the new ones (no landmark left the held-out set).
-    With LM the undamped window is checked once: a state that nothing constrains raises
-    ``SolverError`` (damping would hide it).
+    With LM a weakly anchored or gauge-free window is damped through as GTSAM's LM does
+    (a failed damped solve raises lambda); a state that no factor and no prior touches
+    raises ``SolverError`` naming it (:func:`check_touched`).
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
@@ -170,16 +204,22 @@ def optimize(
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     if is_lm:
-        # LM's damping would hide a state that nothing constrains: the undamped window
-        # must be positive definite, as Gauss-Newton's first step requires
+        # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
+        # state that no factor and no prior touches is still named
         check_system(layout, H, g)
-        cholesky_or_raise(layout, H)
+        check_touched(layout, H)
     dx = np.zeros(layout.size)
     for it in range(max_iter):
         result.iterations += 1
         while True:
             result.intermediate_steps += 1
-            dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+            try:
+                dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+            except SolverError:
+                if not is_lm or lam >= lam_max:
+                    raise
+                lam *= lam_factor  # as GTSAM's LM: a failed damped solve raises lambda
+                continue
             x_new = retract(layout, x_hat, dx)
             new_error = window_error(st, layout, groups, x_new)
             if not np.isfinite(new_error):
@@ -220,6 +260,21 @@ def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
     if not (np.isfinite(H).all() and np.isfinite(g).all()):
         bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
         raise SolverError(f"linear system is not finite at {key_of_column(layout, int(bad[0]))}")
+
+
+def check_touched(layout: StateLayout, H: np.ndarray) -> None:
+    """``SolverError`` naming the first state whose diagonal block of ``H`` is zero.
+
+    Such a state is touched by no factor and no prior: even a damped solve leaves it where
+    it was, and GTSAM's optimizers would not have it in their ordering.
+    """
+    touched = np.any(H != 0.0, axis=1)
+    for i, key in enumerate(layout.keys):
+        if not touched[layout.columns(key)].any():
+            raise SolverError(
+                f"indeterminate system: {key_of_column(layout, int(layout.offsets[i]))} is not "
+                "constrained (no factor or prior touches it)"
+            )
 
 
 def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
