@@ -18,6 +18,7 @@ from swf_gtsam.factors import (
     from_gtsam,
     planar_factor_of,
 )
+from swf_gtsam.factors.gtsam_factor import GtsamFactor
 
 X0, X1, L2 = symbol("x", 0), symbol("x", 1), symbol("l", 2)
 
@@ -163,16 +164,18 @@ def test_prior_pose2_agrees_at_zero_residual_and_to_first_order() -> None:
         np.testing.assert_allclose(slopes, 2.0, atol=0.1)
 
 
-def test_unsupported_factor_names_the_type() -> None:
+def test_other_gtsam_factors_are_wrapped_and_non_factors_named() -> None:
+    """Any other GTSAM factor is linearized by GTSAM (tests/test_gtsam_backend.py); one that
+    cannot run on planar values is named when it is admitted (tests/test_smoother_errors.py)."""
     g = gtsam.BetweenFactorPose3(X0, X1, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 1))
-    with pytest.raises(UnsupportedFactorError, match=r"BetweenFactorPose3.*x0.*x1"):
-        from_gtsam(g)
+    wrapped = from_gtsam(g)
+    assert isinstance(wrapped, GtsamFactor) and wrapped.as_gtsam() is g
+    assert wrapped.describe() == "GtsamFactor[BetweenFactorPose3](x0, x1)"
     foreign = gtsam.CustomFactor(
         gtsam.noiseModel.Isotropic.Sigma(1, 1), [X0], lambda f, v, h: np.zeros(1)
     )
-    with pytest.raises(UnsupportedFactorError, match="CustomFactor"):
-        from_gtsam(foreign)
-    with pytest.raises(ValueError, match="cannot convert"):
+    assert isinstance(from_gtsam(foreign), GtsamFactor)
+    with pytest.raises(UnsupportedFactorError, match="cannot convert a object"):
         from_gtsam(object())
 
 

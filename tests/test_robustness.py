@@ -281,11 +281,8 @@ def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict[str, An
             "unknown factor type (GTSAM)",
             UnsupportedFactorError,
             "BetweenFactorPose3",
-            dict(
-                newFactors=_graph(
-                    gtsam.BetweenFactorPose3(newest, nxt, gtsam.Pose3(), N.Isotropic.Sigma(6, 0.1))
-                )
-            ),
+            # a GTSAM factor the window linearizes through GTSAM, on values it cannot run on
+            move(gtsam.BetweenFactorPose3(newest, nxt, gtsam.Pose3(), N.Isotropic.Sigma(6, 0.1))),
         ),
         (
             "unknown factor type (object)",

@@ -143,12 +143,14 @@ def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict]]:
             "unknown factor type",
             UnsupportedFactorError,
             "BetweenFactorPose3",
-            dict(
+            dict(  # linearized through GTSAM, which cannot run it on the Pose2 values
                 newFactors=_graph(
                     gtsam.BetweenFactorPose3(
                         newest, nxt, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
                     )
-                )
+                ),
+                newTheta={nxt: good_value},
+                timestamps={nxt: 1e6},
             ),
         ),
         (

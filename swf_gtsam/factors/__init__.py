@@ -2,6 +2,7 @@
 
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, planar_factor_of
 from swf_gtsam.factors.convert import CONVERTIBLE_TYPES, from_gtsam
+from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.factors.measurement import (
     BearingFactor,
     BearingRangeFactor,
@@ -20,6 +21,7 @@ __all__ = [
     "planar_factor_of",
     "from_gtsam",
     "CONVERTIBLE_TYPES",
+    "GtsamFactor",
     "MeasurementFactor",
     "BearingFactor",
     "RangeFactor",

@@ -16,6 +16,7 @@ import numpy as np
 
 from swf_gtsam.errors import UnsupportedFactorError
 from swf_gtsam.factors.base import PlanarFactor, planar_factor_of
+from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.factors.measurement import BearingFactor, BearingRangeFactor, RangeFactor
 from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
@@ -36,11 +37,12 @@ CONVERTIBLE_TYPES = (
 def from_gtsam(factor: Any) -> PlanarFactor:
     """The package factor equivalent to a GTSAM planar factor.
 
-    Accepts the :data:`CONVERTIBLE_TYPES`, the package's own factors and the ``CustomFactor`` s
-    they made (returned as they are).
+    Accepts the :data:`CONVERTIBLE_TYPES` (compiled kernels), the package's own factors and
+    the ``CustomFactor`` s they made (returned as they are); any other ``gtsam.NonlinearFactor``
+    is wrapped in a :class:`~swf_gtsam.factors.gtsam_factor.GtsamFactor` (linearized by GTSAM).
 
     Raises:
-        UnsupportedFactorError: any other factor type (message names the type and keys).
+        UnsupportedFactorError: anything that is not a GTSAM factor (names the type and keys).
     """
     own = planar_factor_of(factor)
     if own is not None:
@@ -66,6 +68,8 @@ def from_gtsam(factor: Any) -> PlanarFactor:
         return PriorFactor(
             factor.keys()[0], np.asarray(factor.prior(), dtype=float), factor.noiseModel()
         )
+    if isinstance(factor, gtsam.NonlinearFactor):
+        return GtsamFactor(factor)
     keys = []
     try:
         keys = [gtsam.DefaultKeyFormatter(int(k)) for k in factor.keys()]

@@ -14,8 +14,9 @@ summed straight into a dense ``H``, ``g`` (:meth:`add_to_dense`).
   apply (a type without kernels, a robust model for the dense sum, a degenerate geometry) and
   the caller falls back to the reference. Its results equal the reference's (the kernel tests).
 
-A backend that linearizes any ``gtsam.NonlinearFactor`` through GTSAM fits beside them with
-the same three methods.
+- :data:`~swf_gtsam.window.gtsam_backend.GTSAM` (:mod:`swf_gtsam.window.gtsam_backend`): any
+  group through GTSAM's ``linearize``; groups of a ``GtsamFactor`` (a GTSAM factor the package
+  has no kernel for) take that path through the reference backend's ``evaluate``.
 """
 
 from __future__ import annotations

@@ -41,6 +41,7 @@ from swf_gtsam.errors import (
     ValueTypeError,
 )
 from swf_gtsam.factors.base import StateKind, key_name
+from swf_gtsam.factors.gtsam_factor import bind_state_kinds
 from swf_gtsam.window import admission, checkpoint, marginalization, solver
 from swf_gtsam.window.config import SmootherConfig, is_nonnegative_number
 from swf_gtsam.window.diagnostics import WindowDiagnostics, scaled_spectrum
@@ -207,6 +208,7 @@ class SlidingWindowSmoother:
         """
         factors = admission.parse_factors(newFactors)
         values = admission.parse_values(newTheta)
+        bind_state_kinds(factors, values, self._state.kinds, self._state.estimate)
         stamps = admission.parse_timestamps(timestamps)
         remove = admission.parse_factor_indices(factorsToRemove)
         config, policy = self.config, policy_for(self.config.linearization)

@@ -1,0 +1,212 @@
+"""Any ``gtsam.NonlinearFactor`` on planar states, linearized by GTSAM itself.
+
+:class:`GtsamFactor` wraps a factor the package has no kernel for (a user's ``CustomFactor``,
+``BetweenFactorPoint2``, ``RangeFactorPose2``, an expression factor, ...). Its
+:meth:`~GtsamFactor.evaluate` is the window's generic linearization (the ``GTSAM`` backend of
+:mod:`swf_gtsam.window.gtsam_backend`), in the same global error state as every other factor:
+
+- residual at the current estimate: ``r = unwhitenedError(x_hat)`` (the window whitens it with
+  the factor's noise model and applies robust weights at ``x_hat``, as for its own factors);
+- Jacobian at the Jacobian point ``x*``: GTSAM's ``linearize(x*)`` of a copy of the factor with a
+  unit noise model gives ``A_local(x*)``, the derivative for GTSAM's increment at ``x*``
+  (for a ``Pose2``: ``x* compose Expmap(v)``). Design page section 6's trap: that chart belongs
+  to ``x*``, not to ``x_hat``. With ``d global = blockdiag(C(phi*), 1) v`` to first order,
+
+      error_D_global(x*) = A_local(x*) blockdiag(C(phi*), 1)^T          (points: A_local),
+
+  and the window converts it to its increment at ``x_hat`` like every other Jacobian.
+
+A factor without a noise model (not a ``NoiseModelFactor``) is linearized as GTSAM whitens it
+(its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. Factors are
+evaluated one by one (GTSAM calls), so this path costs more per factor than the compiled kernels.
+"""
+
+from __future__ import annotations
+
+import itertools
+import weakref
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import UnsupportedFactorError
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
+from swf_gtsam.geometry import global_D_local
+
+__all__ = ["GtsamFactor", "bind_state_kinds"]
+
+_HANDLES = itertools.count(1)
+#: handle -> factor: :meth:`GtsamFactor.evaluate` reaches the GTSAM objects through its stacked
+#: parameters (one handle per factor), as the window stacks parameters of a group.
+_BY_HANDLE: weakref.WeakValueDictionary[int, GtsamFactor] = weakref.WeakValueDictionary()
+
+
+class GtsamFactor(PlanarFactor):
+    """A ``gtsam.NonlinearFactor`` in the window, linearized through GTSAM.
+
+    Args:
+        factor: the GTSAM factor (kept, not copied; :meth:`as_gtsam` returns it).
+
+    Policies: std and PL (first estimates) for every factor. OC moves the Jacobian points of
+    every factor to its constraint-graph points (design page section 5), which keeps the
+    nullspace only for factors invariant to a global rigid motion (relative measurements:
+    ``RangeFactorPose2``, a relative-pose ``CustomFactor``). Absolute factors (priors,
+    GPS-like positions, world-frame differences such as ``BetweenFactorPoint2``) fix the gauge
+    and OC says nothing about them (section 10); the window does not tell the two apart, so
+    an absolute factor under OC is linearized at OC's points, not PL's. For the absolute
+    factors above the global-frame Jacobian is constant, so the point does not matter.
+
+    The kinds of its states (``Pose2`` / ``Point2``) come from the values when the factor is
+    admitted (:func:`bind_state_kinds`).
+    """
+
+    def __init__(self, factor: Any) -> None:
+        if not isinstance(factor, gtsam.NonlinearFactor):
+            raise UnsupportedFactorError(f"not a gtsam.NonlinearFactor: {type(factor).__name__}")
+        self.factor: Any = factor
+        keys = [int(k) for k in factor.keys()]
+        self.state_kinds = (StateKind.POSE,) * len(keys)  # placeholder until bound
+        dim = int(factor.dim())
+        # the unwhitened Jacobian: linearize a unit-noise copy where GTSAM can clone the
+        # factor; else (a CustomFactor) un-whiten GTSAM's whitened one (_unwhiten)
+        self._unit: Any = None
+        if isinstance(factor, gtsam.NoiseModelFactor):
+            noise: Any = factor.noiseModel()
+            try:
+                self._unit = factor.cloneWithNewNoiseModel(gtsam.noiseModel.Unit.Create(dim))
+            except RuntimeError:
+                self._unit = None
+            self._whitened = False
+        else:
+            noise = np.ones(dim)
+            self._unit = factor
+            self._whitened = True
+        self.handle = next(_HANDLES)
+        _BY_HANDLE[self.handle] = self
+        super().__init__(keys, noise, dim)
+
+    def describe(self) -> str:
+        """``GtsamFactor[CustomFactor](x1, l3)``."""
+        keys = ", ".join(key_name(k) for k in self.keys)
+        return f"GtsamFactor[{type(self.factor).__name__}]({keys})"
+
+    @property
+    def signature(self) -> tuple[type, int]:
+        """Generic factors of one residual dimension stack together (kinds split them)."""
+        return (type(self), self.dim)
+
+    def bind(self, kinds: Sequence[StateKind]) -> None:
+        """Set the kinds of the factor's states (read from the values at admission)."""
+        kinds = tuple(kinds)
+        if kinds != self.state_kinds:
+            self.state_kinds = kinds
+            self.__dict__.pop("group_key", None)  # cached from the kinds
+
+    def parameters(self) -> dict[str, np.ndarray]:
+        """The factor's handle (the window stacks it; :meth:`evaluate` looks the factor up)."""
+        return {"handle": np.array([float(self.handle)])}
+
+    def as_gtsam(self) -> Any:
+        """The wrapped GTSAM factor itself."""
+        return self.factor
+
+    def _values(self, states: Sequence[np.ndarray]) -> gtsam.Values:
+        values = gtsam.Values()
+        for key, kind, x in zip(self.keys, self.state_kinds, states, strict=True):
+            if kind is StateKind.POSE:
+                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
+            else:
+                values.insert(key, np.asarray(x[:2], dtype=float))
+        return values
+
+    def residual_at(self, states: Sequence[np.ndarray]) -> np.ndarray:
+        """``unwhitenedError`` at the states (whitened for a factor without noise model)."""
+        values = self._values(states)
+        if self._whitened:
+            return -np.asarray(self.factor.linearize(values).jacobian()[1], dtype=float)
+        return np.asarray(self.factor.unwhitenedError(values), dtype=float).reshape(-1)
+
+    def jacobians_at(self, states: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """``error_D_state`` in the global error state at the states (module docstring)."""
+        values = self._values(states)
+        if self._unit is not None:
+            linear = self._unit.linearize(values)
+            A = np.asarray(linear.jacobian()[0], dtype=float)
+        else:
+            linear = self.factor.linearize(values)
+            A = self._unwhiten(np.asarray(linear.jacobian()[0], dtype=float), values)
+        order = [int(k) for k in linear.keys()]
+        start = {}
+        col = 0
+        for key in order:
+            start[key] = col
+            col += self.state_kinds[self.keys.index(key)].dim
+        out = []
+        for key, kind, x in zip(self.keys, self.state_kinds, states, strict=True):
+            block = A[:, start[key] : start[key] + kind.dim]
+            if kind is StateKind.POSE:
+                block = block @ global_D_local(float(x[2])).T
+            out.append(block)
+        return out
+
+    def _unwhiten(self, A_whitened: np.ndarray, values: gtsam.Values) -> np.ndarray:
+        """``R^-1 A_w / sqrt(w)``: undo GTSAM's whitening (and robust weight) at the point."""
+        R = self.noise.sqrt_information
+        A = np.linalg.solve(R, A_whitened)
+        if self.noise.robust is not None:
+            e = R @ np.asarray(self.factor.unwhitenedError(values), dtype=float).reshape(-1)
+            w = float(self.noise.robust.weight(float(np.linalg.norm(e))))
+            A = A / np.sqrt(w)
+        return A
+
+    @classmethod
+    def evaluate(
+        cls,
+        params: dict[str, np.ndarray],
+        states_hat: Sequence[np.ndarray],
+        states_star: Sequence[np.ndarray] | None,
+        keys: np.ndarray,
+    ) -> tuple[np.ndarray, list[np.ndarray] | None]:
+        """Residuals at ``states_hat``, global Jacobians at ``states_star``, factor by factor."""
+        handles = np.asarray(params["handle"]).reshape(-1)
+        factors = [_BY_HANDLE[int(h)] for h in handles]
+        r = np.array([f.residual_at([s[i] for s in states_hat]) for i, f in enumerate(factors)])
+        if states_star is None:
+            return r, None
+        per = [f.jacobians_at([s[i] for s in states_star]) for i, f in enumerate(factors)]
+        jacs = [np.array([p[j] for p in per]) for j in range(len(states_hat))]
+        return r, jacs
+
+
+def bind_state_kinds(
+    factors: Sequence[PlanarFactor],
+    new_values: Mapping[int, tuple[StateKind, np.ndarray]],
+    window_kinds: Mapping[int, StateKind],
+    window_estimate: Mapping[int, np.ndarray],
+) -> None:
+    """Give every :class:`GtsamFactor` the kinds of its keys' values (new ones first).
+
+    Each is evaluated once at those values: a factor that GTSAM cannot evaluate on them (e.g. a
+    ``BetweenFactorPose3`` on ``Pose2`` keys) raises ``UnsupportedFactorError`` naming it. A key
+    without a value anywhere is left to admission (``UnknownKeyError``).
+    """
+    for f in factors:
+        if not isinstance(f, GtsamFactor):
+            continue
+        if not all(k in new_values or k in window_kinds for k in f.keys):
+            continue
+        f.bind([new_values[k][0] if k in new_values else window_kinds[k] for k in f.keys])
+        states = [new_values[k][1] if k in new_values else window_estimate[k] for k in f.keys]
+        try:
+            r = f.residual_at(states)
+        except RuntimeError as exc:
+            raise UnsupportedFactorError(
+                f"{f.describe()}: GTSAM cannot evaluate it on the window's Pose2 / Point2 "
+                f"values ({str(exc).strip().splitlines()[0] if str(exc).strip() else exc!r})"
+            ) from exc
+        if r.shape != (f.dim,):
+            raise UnsupportedFactorError(
+                f"{f.describe()}: error has shape {r.shape}, its dim() is {f.dim}"
+            )
