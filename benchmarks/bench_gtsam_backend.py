@@ -2,60 +2,89 @@
 
 Run: ``python benchmarks/bench_gtsam_backend.py [steps] [policy]`` (default 200 steps, ``oc``).
 
-The paper's simulation through :func:`~swf_gtsam.experiments.runner.run_smoother` twice, in
-one process: once as it is (the package's factors, compiled kernels), once with every factor
-handed to the window as a :class:`~swf_gtsam.factors.gtsam_factor.GtsamFactor` of its own
-``CustomFactor`` (the same residual and Jacobians, linearized by GTSAM one factor at a time).
-Prints the median and total ``update`` time per step of both, their ratio, and the largest
-difference of the newest pose between the two (the same math: it should be ~1e-9 or less).
+The paper's simulation through :func:`~swf_gtsam.experiments.runner.run_smoother` three times,
+in one process: as it is (the package's factors, compiled kernels), and with every factor handed
+to the window as a :class:`~swf_gtsam.factors.gtsam_factor.GtsamFactor` (linearized by GTSAM one
+factor at a time) of
+
+- ``custom``: its own ``CustomFactor`` (each GTSAM call calls back into Python: the worst case);
+- ``native``: the native ``gtsam.BearingFactor2D`` for a bearing (the same residual; the
+  simulation's measurements are bearings without sensor offset), the ``CustomFactor`` for the
+  rest (odometry, the anchoring prior: GTSAM's twins have other residuals).
+
+Prints the median and total ``update`` time per step, the ratios to the compiled run, and the
+largest difference of the newest pose to the compiled run (the same math: ~1e-9 or less).
 """
 
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from typing import Any
 
+import gtsam
 import numpy as np
 
 from swf_gtsam.experiments import runner
+from swf_gtsam.factors import BearingFactor
 from swf_gtsam.factors.base import PlanarFactor
 from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 
+def _custom(f: PlanarFactor) -> GtsamFactor:
+    return GtsamFactor(f.as_gtsam())
+
+
+def _native(f: PlanarFactor) -> GtsamFactor:
+    if isinstance(f, BearingFactor) and not np.any(f.sensor_offset):
+        z = gtsam.Rot2(float(np.asarray(f.measured).reshape(-1)[0]))
+        return GtsamFactor(gtsam.BearingFactor2D(f.keys[0], f.keys[1], z, f.noise.model))
+    return _custom(f)
+
+
 class ThroughGtsam(SlidingWindowSmoother):
-    """A smoother that receives every package factor as a GTSAM factor."""
+    """A smoother that receives every package factor as a GTSAM factor (``wrap``)."""
+
+    wrap: Callable[[PlanarFactor], GtsamFactor] = staticmethod(_custom)
 
     def update(self, newFactors: Any = None, *args: Any, **kwargs: Any) -> Any:  # noqa: N803
         wrapped = [
-            GtsamFactor(f.as_gtsam()) if isinstance(f, PlanarFactor) else f
-            for f in (newFactors or [])
+            type(self).wrap(f) if isinstance(f, PlanarFactor) else f for f in (newFactors or [])
         ]
         return super().update(wrapped, *args, **kwargs)
+
+
+class ThroughNative(ThroughGtsam):
+    """:class:`ThroughGtsam` with native GTSAM bearings."""
+
+    wrap = staticmethod(_native)
 
 
 def main(steps: int = 200, policy: str = "oc") -> dict[str, float]:
     stream = simulate(SimulationConfig(n_steps=steps, seed=0))
     records = {}
     original = runner.make_smoother
-    for name in ("compiled", "gtsam"):
-        if name == "gtsam":
-            runner.make_smoother = lambda p, c: ThroughGtsam(config=c.smoother_config(p))  # type: ignore[assignment]
+    makers = {"compiled": None, "custom": ThroughGtsam, "native": ThroughNative}
+    for name, cls in makers.items():
+        if cls is not None:
+            runner.make_smoother = lambda p, c, cls=cls: cls(config=c.smoother_config(p))  # type: ignore[misc]
         try:
             records[name] = runner.run_smoother(stream, policy)
         finally:
             runner.make_smoother = original
     out: dict[str, float] = {}
+    base = np.asarray(records["compiled"].pose_estimates, dtype=float)
     for name, rec in records.items():
         t = np.asarray(rec.step_times, dtype=float)
         out[f"{name}_median_ms"] = 1e3 * float(np.median(t))
         out[f"{name}_total_s"] = float(t.sum())
-    out["ratio_median"] = out["gtsam_median_ms"] / out["compiled_median_ms"]
-    out["ratio_total"] = out["gtsam_total_s"] / out["compiled_total_s"]
-    a = np.asarray(records["compiled"].pose_estimates, dtype=float)
-    b = np.asarray(records["gtsam"].pose_estimates, dtype=float)
-    out["max_pose_difference"] = float(np.max(np.abs(a - b)))
+    for name in ("custom", "native"):
+        out[f"{name}_ratio_median"] = out[f"{name}_median_ms"] / out["compiled_median_ms"]
+        out[f"{name}_ratio_total"] = out[f"{name}_total_s"] / out["compiled_total_s"]
+        poses = np.asarray(records[name].pose_estimates, dtype=float)
+        out[f"{name}_max_pose_difference"] = float(np.max(np.abs(poses - base)))
     for key, value in out.items():
         print(f"{key}: {value:.6g}")
     return out

@@ -79,11 +79,17 @@ def _assert_same_blocks(a: Any, b: Any, what: str) -> None:
     assert b.error == pytest.approx(a.error, rel=1e-9, abs=1e-12), what
 
 
+@pytest.mark.parametrize("same_point", [False, True])
 @pytest.mark.parametrize("local", [True, False])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_gtsam_backend_equals_compiled_on_the_package_types(local: bool, seed: int) -> None:
-    """Through each factor's CustomFactor (GTSAM's chart at x*, converted) = the kernels."""
+def test_gtsam_backend_equals_compiled_on_the_package_types(
+    local: bool, seed: int, same_point: bool
+) -> None:
+    """Through each factor's CustomFactor (GTSAM's chart at x*, converted) = the kernels; at
+    ``x* = x_hat`` (std) one GTSAM call gives residual and Jacobian."""
     layout, x_hat, x_star, _ = _window(np.random.default_rng(seed))
+    if same_point:
+        x_star = x_hat
     for group in group_factors(_package_factors(), layout):
         compiled = COMPILED.blocks(group, layout, x_hat, x_star, local)
         assert compiled is not None
@@ -122,11 +128,14 @@ def _between_point2_error(z: np.ndarray) -> Any:
     return error
 
 
+@pytest.mark.parametrize("same_point", [False, True])
 @pytest.mark.parametrize("robust", [False, True])
-def test_a_custom_factor_equals_gtsams_twin(robust: bool) -> None:
+def test_a_custom_factor_equals_gtsams_twin(robust: bool, same_point: bool) -> None:
     """A CustomFactor (GTSAM cannot clone it: its whitened Jacobian is un-whitened, robust
     weight included) and ``BetweenFactorPoint2`` (a unit-noise clone) give the same blocks."""
     layout, x_hat, x_star, _ = _window(np.random.default_rng(3))
+    if same_point:
+        x_star = x_hat
     z = np.array([1.5, -0.5])
     noise: Any = N.Diagonal.Sigmas([0.2, 0.4])
     if robust:

@@ -132,20 +132,43 @@ class GtsamFactor(PlanarFactor):
         """``error_D_state`` in the global error state at the states (module docstring)."""
         values = self._values(states)
         if self._unit is not None:
-            linear = self._unit.linearize(values)
-            A = np.asarray(linear.jacobian()[0], dtype=float)
+            A = np.asarray(self._unit.linearize(values).jacobian()[0], dtype=float)
         else:
-            linear = self.factor.linearize(values)
-            A = self._unwhiten(np.asarray(linear.jacobian()[0], dtype=float), values)
-        order = [int(k) for k in linear.keys()]
-        start = {}
-        col = 0
-        for key in order:
-            start[key] = col
-            col += self.state_kinds[self.keys.index(key)].dim
+            A_whitened = np.asarray(self.factor.linearize(values).jacobian()[0], dtype=float)
+            A = self._unwhiten(A_whitened, values)
+        return self._global_blocks(A, states)
+
+    def linearize_at(
+        self, hat: Sequence[np.ndarray], star: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Residual at ``hat`` and global Jacobians at ``star``: one GTSAM call at one point.
+
+        Where ``star`` is ``hat`` and GTSAM's ``linearize`` gives the unwhitened residual too
+        (a unit-noise clone, a factor without noise model, or a Gaussian model to undo), its
+        ``b = -r`` is used; otherwise :meth:`residual_at` and :meth:`jacobians_at`.
+        """
+        gaussian = self.noise.robust is None
+        if (self._unit is not None or gaussian) and all(
+            np.array_equal(a, b) for a, b in zip(hat, star, strict=True)
+        ):
+            values = self._values(hat)
+            if self._unit is not None:
+                A, b = self._unit.linearize(values).jacobian()
+            else:
+                A_w, b_w = self.factor.linearize(values).jacobian()
+                R = self.noise.sqrt_information
+                A, b = np.linalg.solve(R, A_w), np.linalg.solve(R, b_w)
+            r = -np.asarray(b, dtype=float).reshape(-1)
+            return r, self._global_blocks(np.asarray(A, dtype=float), hat)
+        return self.residual_at(hat), self.jacobians_at(star)
+
+    def _global_blocks(self, A: np.ndarray, states: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """``A`` (GTSAM's chart at ``states``, columns in key order) per state, global."""
         out = []
-        for key, kind, x in zip(self.keys, self.state_kinds, states, strict=True):
-            block = A[:, start[key] : start[key] + kind.dim]
+        col = 0
+        for kind, x in zip(self.state_kinds, states, strict=True):
+            block = A[:, col : col + kind.dim]
+            col += kind.dim
             if kind is StateKind.POSE:
                 block = block @ global_D_local(float(x[2])).T
             out.append(block)
@@ -172,11 +195,15 @@ class GtsamFactor(PlanarFactor):
         """Residuals at ``states_hat``, global Jacobians at ``states_star``, factor by factor."""
         handles = np.asarray(params["handle"]).reshape(-1)
         factors = [_BY_HANDLE[int(h)] for h in handles]
-        r = np.array([f.residual_at([s[i] for s in states_hat]) for i, f in enumerate(factors)])
         if states_star is None:
-            return r, None
-        per = [f.jacobians_at([s[i] for s in states_star]) for i, f in enumerate(factors)]
-        jacs = [np.array([p[j] for p in per]) for j in range(len(states_hat))]
+            rows = [f.residual_at([s[i] for s in states_hat]) for i, f in enumerate(factors)]
+            return np.array(rows), None
+        per = [
+            f.linearize_at([s[i] for s in states_hat], [s[i] for s in states_star])
+            for i, f in enumerate(factors)
+        ]
+        r = np.array([p[0] for p in per])
+        jacs = [np.array([p[1][j] for p in per]) for j in range(len(states_hat))]
         return r, jacs
 
 
