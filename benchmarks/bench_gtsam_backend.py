@@ -8,12 +8,14 @@ to the window as a :class:`~swf_gtsam.factors.gtsam_factor.GtsamFactor` (lineari
 factor at a time) of
 
 - ``custom``: its own ``CustomFactor`` (each GTSAM call calls back into Python: the worst case);
-- ``native``: the native ``gtsam.BearingFactor2D`` for a bearing (the same residual; the
-  simulation's measurements are bearings without sensor offset), the ``CustomFactor`` for the
-  rest (odometry, the anchoring prior: GTSAM's twins have other residuals).
+- ``native``: what a GTSAM user would add: ``gtsam.BearingFactor2D`` for a bearing (the same
+  residual; the simulation's bearings have no sensor offset), ``gtsam.BetweenFactorPose2`` for
+  the odometry (equal to the package's residual to first order only, so its estimates differ
+  slightly), the ``CustomFactor`` for the anchoring prior.
 
 Prints the median and total ``update`` time per step, the ratios to the compiled run, and the
-largest difference of the newest pose to the compiled run (the same math: ~1e-9 or less).
+largest difference of the newest pose to the compiled run (``custom``: the same math, ~1e-9 or
+less; ``native``: the odometry residual's first-order difference).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.experiments import runner
-from swf_gtsam.factors import BearingFactor
+from swf_gtsam.factors import BearingFactor, OdometryFactor
 from swf_gtsam.factors.base import PlanarFactor
 from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.simulation import SimulationConfig, simulate
@@ -41,6 +43,9 @@ def _native(f: PlanarFactor) -> GtsamFactor:
     if isinstance(f, BearingFactor) and not np.any(f.sensor_offset):
         z = gtsam.Rot2(float(np.asarray(f.measured).reshape(-1)[0]))
         return GtsamFactor(gtsam.BearingFactor2D(f.keys[0], f.keys[1], z, f.noise.model))
+    if isinstance(f, OdometryFactor):  # GTSAM's odometry: equal to first order only
+        u = gtsam.Pose2(*np.asarray(f.u_measured, dtype=float))
+        return GtsamFactor(gtsam.BetweenFactorPose2(f.keys[0], f.keys[1], u, f.noise.model))
     return _custom(f)
 
 

@@ -184,6 +184,15 @@ class GtsamFactor(PlanarFactor):
             A = A / np.sqrt(w)
         return A
 
+    @property
+    def in_one_graph(self) -> bool:
+        """Whether one ``linearize`` gives its unwhitened residual and Jacobian.
+
+        True for a unit-noise clone, no noise model, or a Gaussian model to undo; a group of
+        such factors is linearized by one ``NonlinearFactorGraph.linearize`` per point.
+        """
+        return self._unit is not None or self.noise.robust is None
+
     @classmethod
     def evaluate(
         cls,
@@ -192,19 +201,98 @@ class GtsamFactor(PlanarFactor):
         states_star: Sequence[np.ndarray] | None,
         keys: np.ndarray,
     ) -> tuple[np.ndarray, list[np.ndarray] | None]:
-        """Residuals at ``states_hat``, global Jacobians at ``states_star``, factor by factor."""
+        """Residuals at ``states_hat``, global Jacobians at ``states_star``.
+
+        Factors that fit :attr:`in_one_graph` go to GTSAM as one graph, linearized once at
+        ``x_hat`` (residuals, and Jacobians where ``x* = x_hat``) and once at ``x*`` if it
+        differs; the others (a robust ``CustomFactor``) one by one.
+        """
         handles = np.asarray(params["handle"]).reshape(-1)
         factors = [_BY_HANDLE[int(h)] for h in handles]
-        if states_star is None:
-            rows = [f.residual_at([s[i] for s in states_hat]) for i, f in enumerate(factors)]
-            return np.array(rows), None
-        per = [
-            f.linearize_at([s[i] for s in states_hat], [s[i] for s in states_star])
-            for i, f in enumerate(factors)
-        ]
-        r = np.array([p[0] for p in per])
-        jacs = [np.array([p[1][j] for p in per]) for j in range(len(states_hat))]
+        kinds = factors[0].state_kinds
+        n, d = len(factors), factors[0].dim
+        r = np.empty((n, d))
+        jacs = None if states_star is None else [np.empty((n, d, k.dim)) for k in kinds]
+        rows = np.array([i for i, f in enumerate(factors) if f.in_one_graph], dtype=np.int64)
+        if rows.size:
+            _evaluate_graph(
+                [factors[i] for i in rows], rows, keys, states_hat, states_star, r, jacs
+            )
+        for i, f in enumerate(factors):
+            if f.in_one_graph:
+                continue
+            hat = [s[i] for s in states_hat]
+            if states_star is None or jacs is None:
+                r[i] = f.residual_at(hat)
+                continue
+            r[i], per = f.linearize_at(hat, [s[i] for s in states_star])
+            for j, block in enumerate(per):
+                jacs[j][i] = block
         return r, jacs
+
+
+def _values_of_rows(
+    keys: np.ndarray, states: Sequence[np.ndarray], kinds: Sequence[StateKind]
+) -> gtsam.Values:
+    """One ``gtsam.Values`` holding the states of every row (a key once)."""
+    values = gtsam.Values()
+    seen: set[int] = set()
+    for j, kind in enumerate(kinds):
+        for key, x in zip(keys[:, j].tolist(), states[j], strict=True):
+            if key in seen:
+                continue
+            seen.add(key)
+            if kind is StateKind.POSE:
+                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
+            else:
+                values.insert(key, np.asarray(x[:2], dtype=float))
+    return values
+
+
+def _evaluate_graph(
+    factors: list[GtsamFactor],
+    rows: np.ndarray,
+    keys: np.ndarray,
+    states_hat: Sequence[np.ndarray],
+    states_star: Sequence[np.ndarray] | None,
+    r: np.ndarray,
+    jacs: list[np.ndarray] | None,
+) -> None:
+    """:meth:`GtsamFactor.evaluate` of the ``rows`` whose factors are :attr:`in_one_graph`."""
+    kinds = factors[0].state_kinds
+    graph = gtsam.NonlinearFactorGraph()
+    for f in factors:
+        graph.push_back(f._unit if f._unit is not None else f.factor)
+    undo = [f._unit is None for f in factors]  # un-whiten GTSAM's whitened system
+    row_keys = keys[rows]
+    hat = [s[rows] for s in states_hat]
+
+    def linearized(states: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        linear = graph.linearize(_values_of_rows(row_keys, states, kinds))
+        systems = [linear.at(i).jacobian() for i in range(len(factors))]
+        A = np.array([np.asarray(a, dtype=float) for a, _ in systems])
+        b = np.array([np.asarray(v, dtype=float).reshape(-1) for _, v in systems])
+        if any(undo):
+            at = np.flatnonzero(undo)
+            R = np.array([factors[i].noise.sqrt_information for i in at])
+            A[at] = np.linalg.solve(R, A[at])
+            b[at] = np.linalg.solve(R, b[at][:, :, None])[:, :, 0]
+        return A, b
+
+    A_hat, b_hat = linearized(hat)
+    r[rows] = -b_hat
+    if states_star is None or jacs is None:
+        return
+    star = [s[rows] for s in states_star]
+    same = all(np.array_equal(a, b) for a, b in zip(hat, star, strict=True))
+    A = A_hat if same else linearized(star)[0]
+    col = 0
+    for j, kind in enumerate(kinds):
+        block = A[:, :, col : col + kind.dim]
+        col += kind.dim
+        if kind is StateKind.POSE:
+            block = np.matmul(block, np.swapaxes(global_D_local(star[j][:, 2]), 1, 2))
+        jacs[j][rows] = block
 
 
 def bind_state_kinds(
