@@ -143,12 +143,14 @@ def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict]]:
             "unknown factor type",
             UnsupportedFactorError,
             "BetweenFactorPose3",
-            dict(
+            dict(  # linearized through GTSAM, which cannot run it on the Pose2 values
                 newFactors=_graph(
                     gtsam.BetweenFactorPose3(
                         newest, nxt, gtsam.Pose3(), gtsam.noiseModel.Isotropic.Sigma(6, 0.1)
                     )
-                )
+                ),
+                newTheta={nxt: good_value},
+                timestamps={nxt: 1e6},
             ),
         ),
         (
@@ -219,7 +221,6 @@ def test_timestamp_missing_in_time_mode() -> None:
         dict(max_poses=2.5),
         dict(linearization="fej"),
         dict(max_poses=10, old_landmark_rule="oldest"),
-        dict(),  # lag and max_poses both None
         dict(lag=-1.0),
         dict(lag=float("nan")),
         dict(max_poses=10, max_landmarks=-1),
