@@ -9,25 +9,31 @@ Bearing-only initialization (design page section 8): a bearing ``b`` is a ray fr
 global direction ``theta = phi + b``. A landmark is triangulated from at least 3 bearings whose
 rays span at least 45 degrees of parallax, by least-squares ray intersection, and accepted only
 with positive depth along every ray and range <= 15 m from every sensor, after a few
-Gauss-Newton steps on the point alone.
+Gauss-Newton steps on the point alone (:func:`triangulate_bearings`). The admission test
+(:func:`admit_bearings`) adds chi-square tests from the noise model: the bearing residuals
+must be consistent with one point, and the point's confidence region must lie in front of every
+sensor (a well-conditioned depth).
 
 :class:`LandmarkFrontEnd` decides *when* each landmark enters the estimators, from the stream
-alone (dead reckoning), so that every estimator adds the same landmarks at the same steps;
-each estimator then computes the landmark's initial *value* from its own poses
-(:meth:`EnteringLandmark.initial_value`).
+alone: on the observing poses dead-reckoned relative to the newest of them (the anchor; over a
+window's span dead reckoning is accurate), so that every estimator adds the same landmarks at
+the same steps. It gives the landmark's position in the anchor's robot frame; each estimator
+carries it into its own frame through its estimate of the anchor pose
+(:meth:`EnteringLandmark.initial_value`). No dead-reckoned world position is ever formed.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swf_gtsam.compiled import compiled
+from swf_gtsam.dead_reckoning import poses_in_newest_frame
 from swf_gtsam.errors import (
     ConfigurationError,
     DataFormatError,
@@ -35,14 +41,18 @@ from swf_gtsam.errors import (
     TimestampError,
     UnknownKeyError,
 )
-from swf_gtsam.geometry import apply_odometry, wrap_angle_scalar
-from swf_gtsam.stream import MeasurementKind, Observation, Step, Stream
+from swf_gtsam.geometry import wrap_angle, wrap_angle_scalar
+from swf_gtsam.stream import MeasurementKind, Observation, Odometry, Step, Stream
 
 __all__ = [
     "InitializationSettings",
     "triangulate_bearings",
     "multilaterate_ranges",
     "initialize_landmark",
+    "Admission",
+    "bearing_D_pose",
+    "admit_bearings",
+    "admit_landmark",
     "EnteringLandmark",
     "FrontEndStep",
     "LandmarkFrontEnd",
@@ -64,12 +74,18 @@ class InitializationSettings:
             (30 gave divergent guesses in a prototype, design page section 8).
         max_range: maximum distance (m) of the point from every observing sensor, 15.
         gauss_newton_steps: Gauss-Newton iterations on the point after the linear solve, 5.
+        confidence: probability of the chi-square quantiles of :func:`admit_bearings`, 0.99:
+            the bearing residuals must lie within the ``confidence`` quantile of their
+            chi-square distribution, and the point's ``confidence`` region must lie in front of
+            every sensor. Not tuned on results: a consistent landmark is refused with
+            probability ``1 - confidence`` per test and then only waits for the next step.
     """
 
     min_observations: int = 3
     min_parallax_deg: float = 45.0
     max_range: float = 15.0
     gauss_newton_steps: int = 5
+    confidence: float = 0.99
 
     def __post_init__(self) -> None:
         if not (isinstance(self.min_observations, int) and self.min_observations >= 2):
@@ -86,6 +102,8 @@ class InitializationSettings:
             raise ConfigurationError(
                 f"gauss_newton_steps must be an integer >= 0, got {self.gauss_newton_steps!r}"
             )
+        if not 0.0 < self.confidence < 1.0:
+            raise ConfigurationError(f"confidence must be in (0, 1), got {self.confidence!r}")
 
 
 def _sensor_positions(
@@ -143,8 +161,9 @@ def triangulate_bearings(
     min_parallax_deg: float = 45.0,
     max_range: float = 15.0,
     gauss_newton_steps: int = 5,
+    weights: FloatArray | None = None,
 ) -> FloatArray | None:
-    """Triangulate a landmark from bearings; ``None`` when it fails the acceptance rule.
+    """Triangulate a landmark from bearings; ``None`` when it fails the geometric rule.
 
     Ray ``i`` starts at the sensor ``s_i = p_Ri + C(phi_i) d_i`` with global direction
     ``theta_i = phi_i + b_i``, ``u_i = [cos theta_i, sin theta_i]``, normal
@@ -154,8 +173,9 @@ def triangulate_bearings(
         (sum_i n_i n_i^T) p = sum_i n_i n_i^T s_i
 
     It is then refined by ``gauss_newton_steps`` Gauss-Newton steps on the wrapped bearing
-    residuals ``r_i = wrap(b_i - (atan2(p - s_i) - phi_i))`` (unweighted: all bearings are taken
-    as equally accurate), with ``d atan2(p - s_i) / dp = [-dy, dx] / |p - s_i|^2``.
+    residuals ``r_i = wrap(b_i - (atan2(p - s_i) - phi_i))`` weighted by ``weights`` (``1 /
+    sigma_i^2``; ``None``: unweighted), with ``d atan2(p - s_i) / dp = [-dy, dx] / |p - s_i|^2``.
+    The statistical part of the acceptance test is :func:`admit_bearings`.
 
     Accepted when: at least ``min_observations`` bearings; parallax ``max_ij angle(u_i, u_j) >=
     min_parallax_deg``; the normal matrix is well conditioned; the linear and the refined point
@@ -170,9 +190,10 @@ def triangulate_bearings(
         min_parallax_deg: see :class:`InitializationSettings` (45).
         max_range: see :class:`InitializationSettings` (15 m).
         gauss_newton_steps: see :class:`InitializationSettings` (5).
+        weights: ``(n,)`` positive Gauss-Newton weights, or ``None`` for ones.
 
     Returns:
-        The landmark position ``p_landmark_in_global`` (2-vector) or ``None``.
+        The landmark position (2-vector, in the frame of ``poses``) or ``None``.
     """
     settings = InitializationSettings(
         min_observations, min_parallax_deg, max_range, gauss_newton_steps
@@ -188,6 +209,7 @@ def triangulate_bearings(
         math.radians(settings.min_parallax_deg),
         settings.max_range,
         settings.gauss_newton_steps,
+        np.ones(b.size) if weights is None else weights,
         point,
     )
     return point if ok else None
@@ -200,11 +222,14 @@ def _triangulate_rays(
     min_parallax: float,
     max_range: float,
     gauss_newton_steps: int,
+    weights: np.ndarray,
     point: np.ndarray,
 ) -> bool:
     """The computation of :func:`triangulate_bearings` on rays ``theta`` from ``sensors``.
 
-    Writes the point into ``point``; returns whether it passes the acceptance rule. The 2x2
+    The Gauss-Newton steps weight bearing ``i`` by ``weights[i]`` (``1 / sigma_i^2``; ones:
+    unweighted). Writes the point into ``point``; returns whether it passes the acceptance
+    rule. The 2x2
     normal equations (of the linear estimate and of every Gauss-Newton step) are solved in
     closed form; the conditioning test uses the closed-form eigenvalues of the symmetric 2x2.
     """
@@ -238,18 +263,19 @@ def _triangulate_rays(
     if not _acceptable(point, ux, uy, sensors, max_range):
         return False
     for _ in range(gauss_newton_steps):
-        # J^T J step = J^T r with J_i = [-dy, dx] / |d|^2, r_i = wrap(theta_i - atan2(d))
+        # J^T W J step = J^T W r with J_i = [-dy, dx] / |d|^2, r_i = wrap(theta_i - atan2(d))
         a = b = c = r0 = r1 = 0.0
         for i in range(n):
             dx, dy = point[0] - sensors[i, 0], point[1] - sensors[i, 1]
             d2 = dx * dx + dy * dy
             jx, jy = -dy / d2, dx / d2
             res = wrap_angle_scalar(theta[i] - np.arctan2(dy, dx))
-            a += jx * jx
-            b += jx * jy
-            c += jy * jy
-            r0 += jx * res
-            r1 += jy * res
+            w = weights[i]
+            a += w * jx * jx
+            b += w * jx * jy
+            c += w * jy * jy
+            r0 += w * jx * res
+            r1 += w * jy * res
         det = a * c - b * b
         if not det > 0.0:
             break
@@ -315,6 +341,13 @@ def multilaterate_ranges(
     return point if _within_range(point, sensors, max_range) else None
 
 
+def _in_robot_frame_to_frame(pose: FloatArray, p_in_robot: FloatArray) -> FloatArray:
+    """``p = p_R + C(phi) p_in_robot``: a point in the robot frame of ``pose`` carried out."""
+    cos_phi, sin_phi = math.cos(pose[2]), math.sin(pose[2])
+    rot = np.array([[cos_phi, -sin_phi], [sin_phi, cos_phi]])
+    return pose[:2] + rot @ p_in_robot
+
+
 def _invert_full_measurement(pose: FloatArray, obs: Observation) -> FloatArray:
     """``p_L = p_R + C(phi) (d + p_landmark_in_sensor)`` from one bearing-range / position."""
     z = np.asarray(obs.z, dtype=float)
@@ -323,24 +356,151 @@ def _invert_full_measurement(pose: FloatArray, obs: Observation) -> FloatArray:
     else:
         p_landmark_in_sensor = z[:2]
     p_landmark_in_robot = np.asarray(obs.sensor_offset, dtype=float) + p_landmark_in_sensor
-    cos_phi, sin_phi = math.cos(pose[2]), math.sin(pose[2])
-    rot = np.array([[cos_phi, -sin_phi], [sin_phi, cos_phi]])
-    return pose[:2] + rot @ p_landmark_in_robot
+    return _in_robot_frame_to_frame(pose, p_landmark_in_robot)
 
 
-def initialize_landmark(
+@dataclass(frozen=True)
+class Admission:
+    """A landmark position that passed the admission test.
+
+    Attributes:
+        position: the landmark position in the frame of the poses it was computed from (in the
+            front end: the robot frame of the anchor pose).
+        covariance: its 2x2 covariance ``P`` (bearing-only; ``None`` for other kinds).
+        chi2: the bearing residuals' chi-square statistic (``nan`` for other kinds).
+        dof: its degrees of freedom, ``n - 2`` (0 for other kinds).
+    """
+
+    position: FloatArray
+    covariance: FloatArray | None = None
+    chi2: float = math.nan
+    dof: int = 0
+
+
+def bearing_D_pose(pose: ArrayLike, sensor_offset: ArrayLike, point: ArrayLike) -> FloatArray:
+    """``d b / d pose`` (3-vector, global additive error) of ``b = atan2(p - s) - phi``.
+
+    With ``s = p_R + C(phi) d`` and ``j = [-dy, dx] / |p - s|^2`` (``[dx, dy] = p - s``)::
+
+        d b / d p_R = -j,    d b / d phi = -j^T J C(phi) d - 1      (J = C(pi/2)).
+    """
+    pose_arr = np.asarray(pose, dtype=float)
+    offset = np.asarray(sensor_offset, dtype=float)
+    cos_phi, sin_phi = math.cos(pose_arr[2]), math.sin(pose_arr[2])
+    rotated = np.array([cos_phi * offset[0] - sin_phi * offset[1],
+                        sin_phi * offset[0] + cos_phi * offset[1]])  # fmt: skip
+    delta = np.asarray(point, dtype=float) - pose_arr[:2] - rotated
+    j = np.array([-delta[1], delta[0]]) / float(delta @ delta)
+    sensor_D_phi = np.array([-rotated[1], rotated[0]])  # J C(phi) d
+    return np.array([-j[0], -j[1], -float(j @ sensor_D_phi) - 1.0])
+
+
+def admit_bearings(
+    poses: ArrayLike,
+    bearings: ArrayLike,
+    bearing_variances: ArrayLike,
+    sensor_offsets: ArrayLike | None = None,
+    pose_covariances: ArrayLike | None = None,
+    *,
+    settings: InitializationSettings | None = None,
+) -> Admission | None:
+    """The admission test of a bearing-only landmark; ``None`` when it must wait.
+
+    First the geometric rule of :func:`triangulate_bearings` (at least ``min_observations``
+    bearings, ``min_parallax_deg`` of parallax, positive depth along every measured ray, range
+    ``<= max_range``; Gauss-Newton weighted by ``1 / R_i``). Then, at the point ``p``, with the
+    bearing's variance grown by its pose's uncertainty ``Sigma_i`` (``pose_covariances``; the
+    dead-reckoned relative poses in the front end)::
+
+        sigma_i^2 = R_i + h_i Sigma_i h_i^T,    h_i = d b_i / d pose_i  (:func:`bearing_D_pose`),
+        Lambda = sum_i j_i j_i^T / sigma_i^2,   P = Lambda^-1,   j_i = d b_i / d p,
+
+    (the pose errors of different rays are taken as independent: they share odometry, so this
+    is an approximation) it requires, with ``q_m = chi2_m^-1(confidence)``:
+
+    1. consistent bearings: ``sum_i r_i^2 / sigma_i^2 <= q_(n-2)`` (when ``n > 2``), ``r_i``
+       the wrapped bearing residuals: the rays agree with one point under the noise model;
+    2. a numerically invertible ``Lambda``;
+    3. a well-conditioned point: its ``confidence`` region ``(x - p)^T Lambda (x - p) <= q_2``
+       stays in front of every sensor along the line of sight, ``|p - s_i| >= sqrt(q_2 e_i^T P
+       e_i)`` with ``e_i = (p - s_i) / |p - s_i|``. To first order this is the confidence
+       interval of the inverse depth ``1 / |p - s_i|`` excluding 0: the region reaches neither
+       behind a sensor nor out to infinity, the directions in which a bearing-only point whose
+       depth the data do not fix runs away along its ray.
+
+    Args:
+        poses: ``(n, 3)`` poses ``[x, y, phi]`` of the bearings (any common frame).
+        bearings: ``(n,)`` bearings in the sensor frame (rad).
+        bearing_variances: ``(n,)`` their variances ``R_i`` (rad^2), positive.
+        sensor_offsets: ``(n, 2)`` sensor positions in the robot frame, or ``None`` for zero.
+        pose_covariances: ``(n, 3, 3)`` covariances of ``poses``, or ``None`` for exact poses.
+        settings: the thresholds (:class:`InitializationSettings`).
+    """
+    from scipy.stats import chi2 as chi2_distribution
+
+    cfg = settings or InitializationSettings()
+    pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
+    n = pose_arr.shape[0]
+    b = np.asarray(bearings, dtype=float)
+    variances = np.asarray(bearing_variances, dtype=float)
+    if variances.shape != (n,) or not (np.isfinite(variances).all() and (variances > 0).all()):
+        raise ConfigurationError(
+            f"bearing_variances must be {n} positive finite numbers, got {variances}"
+        )
+    pose_cov = np.zeros((n, 3, 3)) if pose_covariances is None else np.asarray(pose_covariances)
+    if pose_cov.shape != (n, 3, 3) or not np.isfinite(pose_cov).all():
+        raise ConfigurationError(
+            f"pose_covariances must have shape ({n}, 3, 3) and be finite, got {pose_cov.shape}"
+        )
+    offsets = np.zeros((n, 2)) if sensor_offsets is None else np.asarray(sensor_offsets, float)
+    point = triangulate_bearings(
+        pose_arr,
+        b,
+        offsets,
+        min_observations=cfg.min_observations,
+        min_parallax_deg=cfg.min_parallax_deg,
+        max_range=cfg.max_range,
+        gauss_newton_steps=cfg.gauss_newton_steps,
+        weights=1.0 / variances,
+    )
+    if point is None:
+        return None
+    delta = point - sensors
+    dist2 = np.sum(delta * delta, axis=1)
+    bearing_D_point = np.column_stack([-delta[:, 1], delta[:, 0]]) / dist2[:, None]
+    residuals = wrap_angle(b - (np.arctan2(delta[:, 1], delta[:, 0]) - pose_arr[:, 2]))
+    h = np.array([bearing_D_pose(pose_arr[i], offsets[i], point) for i in range(n)])
+    sigma2 = variances + np.einsum("ni,nij,nj->n", h, pose_cov, h)
+    statistic = float(np.sum(residuals**2 / sigma2))
+    dof = n - 2
+    if dof > 0 and statistic > chi2_distribution.ppf(cfg.confidence, dof):
+        return None
+    information = np.einsum("ni,nj->ij", bearing_D_point / sigma2[:, None], bearing_D_point)
+    if not _well_conditioned(information):
+        return None
+    covariance = np.linalg.inv(information)
+    line_of_sight = delta / np.sqrt(dist2)[:, None]
+    depth_variance = np.einsum("ni,ij,nj->n", line_of_sight, covariance, line_of_sight)
+    if np.any(dist2 < chi2_distribution.ppf(cfg.confidence, 2) * depth_variance):
+        return None
+    return Admission(point, covariance, statistic, dof)
+
+
+def admit_landmark(
     poses: ArrayLike,
     observations: Sequence[Observation],
     *,
+    pose_covariances: ArrayLike | None = None,
     settings: InitializationSettings | None = None,
-) -> FloatArray | None:
-    """Initial global position of a landmark from its observations, or ``None``.
+) -> Admission | None:
+    """The admission test of a landmark from its observations; ``None`` when it must wait.
 
-    ``poses[i]`` is the robot pose of ``observations[i]``. By priority:
+    ``poses[i]`` (covariance ``pose_covariances[i]``, or exact) is the robot pose of
+    ``observations[i]``, in any common frame; the result is in that frame. By priority:
 
     1. any bearing-range or relative-position observation: the latest one is inverted,
-       ``p = p_R + C(phi) (d + r [cos b, sin b])`` (resp. ``d + z``);
-    2. bearings: :func:`triangulate_bearings` on the bearing observations;
+       ``p = p_R + C(phi) (d + r [cos b, sin b])`` (resp. ``d + z``); admitted at once;
+    2. bearings: :func:`admit_bearings` on the bearing observations (variances ``R``);
     3. ranges: :func:`multilaterate_ranges` on the range observations (``None`` below 3).
     """
     cfg = settings or InitializationSettings()
@@ -354,7 +514,7 @@ def initialize_landmark(
     full = (MeasurementKind.BEARING_RANGE, MeasurementKind.RELATIVE_POSITION)
     for i in range(len(observations) - 1, -1, -1):
         if observations[i].kind in full:
-            return _invert_full_measurement(pose_arr[i], observations[i])
+            return Admission(_invert_full_measurement(pose_arr[i], observations[i]))
     kinds = np.array([obs.kind.value for obs in observations])
     for kind in (MeasurementKind.BEARING, MeasurementKind.RANGE):
         mask = kinds == kind.value
@@ -364,16 +524,15 @@ def initialize_landmark(
         values = np.array([float(obs.z[0]) for obs in selected])
         offsets = np.array([np.asarray(obs.sensor_offset, dtype=float) for obs in selected])
         if kind is MeasurementKind.BEARING:
-            return triangulate_bearings(
+            return admit_bearings(
                 pose_arr[mask],
                 values,
+                np.array([float(np.asarray(obs.R)[0, 0]) for obs in selected]),
                 offsets,
-                min_observations=cfg.min_observations,
-                min_parallax_deg=cfg.min_parallax_deg,
-                max_range=cfg.max_range,
-                gauss_newton_steps=cfg.gauss_newton_steps,
+                None if pose_covariances is None else np.asarray(pose_covariances)[mask],
+                settings=cfg,
             )
-        return multilaterate_ranges(
+        point = multilaterate_ranges(
             pose_arr[mask],
             values,
             offsets,
@@ -381,17 +540,32 @@ def initialize_landmark(
             max_range=cfg.max_range,
             gauss_newton_steps=cfg.gauss_newton_steps,
         )
+        return None if point is None else Admission(point)
     return None
+
+
+def initialize_landmark(
+    poses: ArrayLike,
+    observations: Sequence[Observation],
+    *,
+    settings: InitializationSettings | None = None,
+) -> FloatArray | None:
+    """The position of :func:`admit_landmark` (exact poses), or ``None``."""
+    admission = admit_landmark(poses, observations, settings=settings)
+    return None if admission is None else admission.position
 
 
 @dataclass(frozen=True)
 class EnteringLandmark:
     """A landmark (a new track of it) that enters the estimators at step ``index``.
 
-    The estimator adds the landmark together with the factors of ``earlier`` (buffered
+    The estimator adds the landmark together with the factors of ``earlier`` (held-out
     observations from poses still in the window, as ``(step index, observation)``) and of
     ``current`` (this step's observations of it, also listed in
-    :attr:`FrontEndStep.observations`).
+    :attr:`FrontEndStep.observations`). The *anchor* of its geometry is the pose of step
+    ``index`` (the newest observing pose); ``position_in_anchor`` is ``p_landmark_in_robot``
+    in that pose's frame, from the dead-reckoned relative poses of the observing steps, and
+    ``covariance_in_anchor`` its covariance (bearing-only, else ``None``).
     """
 
     landmark_id: int
@@ -399,34 +573,31 @@ class EnteringLandmark:
     index: int
     earlier: tuple[tuple[int, Observation], ...]
     current: tuple[Observation, ...]
-    dead_reckoning_position: FloatArray
-    settings: InitializationSettings = field(default_factory=InitializationSettings)
+    position_in_anchor: FloatArray
+    covariance_in_anchor: FloatArray | None = None
+
+    @property
+    def anchor(self) -> int:
+        """The step whose pose carries the geometry: ``index``, the newest observing pose."""
+        return self.index
 
     @property
     def observations(self) -> tuple[tuple[int, Observation], ...]:
         """All its observations so far, ``earlier`` then ``current``, with step indices."""
         return self.earlier + tuple((self.index, obs) for obs in self.current)
 
-    def initial_value(self, poses: Mapping[int, ArrayLike]) -> FloatArray:
-        """Initial position from the estimator's own pose estimates ``poses[step index]``.
+    def initial_value(self, anchor_pose: ArrayLike) -> FloatArray:
+        """Initial position in an estimator's frame from its estimate of the anchor pose.
 
-        Runs :func:`initialize_landmark` with the front end's settings on the estimator's poses.
-        If that fails (e.g. the estimator's poses give too little parallax or a negative depth)
-        it falls back to :attr:`dead_reckoning_position`, the value the entry decision was based
-        on, so that every estimator can add every entering landmark.
+        ``p = p_anchor + C(phi_anchor) p_landmark_in_anchor``: the admitted relative geometry
+        carried through the estimator's own pose; never a dead-reckoned world position.
         """
-        indices = [i for i, _ in self.observations]
-        missing = [i for i in indices if i not in poses]
-        if missing:
-            raise UnknownKeyError(
-                f"no pose estimate for steps {missing} to initialize landmark {self.landmark_id}"
+        pose = np.asarray(anchor_pose, dtype=float)
+        if pose.shape != (3,) or not np.isfinite(pose).all():
+            raise ConfigurationError(
+                f"anchor pose of landmark {self.landmark_id} must be 3 finite numbers, got {pose}"
             )
-        estimate = initialize_landmark(
-            np.array([np.asarray(poses[i], dtype=float) for i in indices]),
-            [obs for _, obs in self.observations],
-            settings=self.settings,
-        )
-        return self.dead_reckoning_position.copy() if estimate is None else estimate
+        return _in_robot_frame_to_frame(pose, self.position_in_anchor)
 
 
 @dataclass(frozen=True)
@@ -439,52 +610,86 @@ class FrontEndStep:
             them as factors.
         entering: landmarks entering at this step (add them first, with their ``earlier``
             observations).
-        dropped: this step's observations of landmarks not yet initialized; they are buffered
-            and come back in :attr:`EnteringLandmark.earlier` if the landmark enters while
-            their pose is still in the window.
-        dead_reckoning_pose: the dead-reckoning pose of this step.
+        held_out: this step's observations of landmarks not admitted (yet); they wait and come
+            back in :attr:`EnteringLandmark.earlier` if the landmark is admitted while their
+            pose is still in the window.
+        waiting_for_room: landmarks that passed the admission test but are held out because
+            the window is full of landmarks the current pose sees (see :class:`LandmarkFrontEnd`
+            ``max_landmarks``), ascending.
     """
 
     index: int
     observations: tuple[Observation, ...]
     entering: tuple[EnteringLandmark, ...]
-    dropped: tuple[Observation, ...]
-    dead_reckoning_pose: FloatArray
+    held_out: tuple[Observation, ...]
+    waiting_for_room: tuple[int, ...] = ()
+
+
+@dataclass
+class _WindowStep:
+    index: int
+    odometry: Odometry | None  # from the previous step; unused for the oldest in the window
 
 
 class LandmarkFrontEnd:
     """Decides from the stream alone when each landmark (track) enters the estimators.
 
-    Poses are dead-reckoned from ``initial_pose`` with the motion model (paper eq. 2-4).
-    Observations of a landmark that is not active are buffered; buffered observations whose
-    pose has left the window (the last ``window`` processed steps) are forgotten. A landmark
-    enters at the first step at which :func:`initialize_landmark` succeeds on its buffered
-    observations with the dead-reckoning poses (bearing-only: the triangulation rule;
-    bearing-range / relative position: at its first observation). It then stays active until
-    the estimator reports :meth:`landmark_marginalized`; a later observation starts a new
-    track, buffered and initialized anew. All estimators make the same calls, so they see the
-    same entries.
+    It keeps the odometry of the last ``window`` steps. Observations of a landmark that is not
+    active are held out; held-out observations whose step left the window are forgotten. At
+    every step that observes a held-out landmark, the admission test (:func:`admit_landmark`)
+    runs on its held-out and current observations, with the observing poses dead-reckoned
+    relative to the current pose (the anchor; :func:`~swf_gtsam.dead_reckoning.
+    poses_in_newest_frame`, covariances from the odometry ``Q``). Bearing-only: the
+    triangulation and its statistical tests; bearing-range / relative position: at its first
+    observation. If it fails, the observations wait for the next step. Admitted, the landmark
+    stays active until the estimator reports :meth:`landmark_marginalized`; a later
+    observation starts a new track, held out and admitted anew.
+
+    With ``max_landmarks`` (the window's landmark cap) a full window does not admit a landmark
+    if that would make the window marginalize a landmark the current pose sees: at most
+    ``max_landmarks - active + spare`` landmarks enter, ``spare`` the active landmarks that
+    this step does not observe and that are not among the ``protect_earliest`` earliest
+    entered ones (the window's ``"earliest"`` rule never marginalizes those). Admissible
+    landmarks beyond that wait (:attr:`FrontEndStep.waiting_for_room`; more observations
+    first, then lower id) and are tried again at their next observation. The window's
+    ``"with_prior"`` protection depends on its marginal prior, which the front end does not
+    see, so there a currently seen landmark can still leave, rarely. ``None`` (the default):
+    admit every admissible landmark; the window then marginalizes by its own rule.
+
+    Nothing here depends on an estimator's estimates, so every estimator that makes the same
+    reports sees the same entries (the windows stay identical across policies because the
+    states that leave are chosen from the structure alone, see
+    :mod:`swf_gtsam.window.selection`).
     """
 
     def __init__(
         self,
-        initial_pose: ArrayLike,
         *,
         window: int = 20,
         settings: InitializationSettings | None = None,
+        max_landmarks: int | None = None,
+        protect_earliest: int = 0,
     ) -> None:
         if not (isinstance(window, int) and window >= 1):
             raise ConfigurationError(f"window must be an integer >= 1, got {window!r}")
-        pose = np.asarray(initial_pose, dtype=float)
-        if pose.shape != (3,) or not np.isfinite(pose).all():
-            raise ConfigurationError(f"initial_pose must be 3 finite numbers, got {pose}")
+        if max_landmarks is not None and not (
+            isinstance(max_landmarks, int) and max_landmarks >= 1
+        ):
+            raise ConfigurationError(
+                f"max_landmarks must be an integer >= 1, got {max_landmarks!r}"
+            )
+        if not (isinstance(protect_earliest, int) and protect_earliest >= 0):
+            raise ConfigurationError(
+                f"protect_earliest must be an integer >= 0, got {protect_earliest!r}"
+            )
         self.window = window
         self.settings = settings or InitializationSettings()
-        self._initial_pose = pose
-        self._poses: dict[int, FloatArray] = {}
-        self._window_indices: deque[int] = deque(maxlen=window)
+        self.max_landmarks = max_landmarks
+        self.protect_earliest = protect_earliest
+        self._steps: deque[_WindowStep] = deque(maxlen=window)
         self._buffer: dict[int, list[tuple[int, Observation]]] = {}
-        self._active: set[int] = set()
+        self._active: dict[int, int] = {}  # active landmark -> sequence number of its entry
+        self._entries = 0
         self._tracks: dict[int, int] = {}
 
     @classmethod
@@ -492,16 +697,21 @@ class LandmarkFrontEnd:
         cls, stream: Stream, *, window: int = 20, settings: InitializationSettings | None = None
     ) -> list[FrontEndStep]:
         """Process a whole stream without marginalization reports (for inspection)."""
-        front_end = cls(stream.initial_pose, window=window, settings=settings)
+        front_end = cls(window=window, settings=settings)
         return [front_end.process(step) for step in stream]
 
     def fork(self) -> LandmarkFrontEnd:
         """An independent copy in the same state, sharing the (immutable) observations."""
-        other = LandmarkFrontEnd(self._initial_pose, window=self.window, settings=self.settings)
-        other._poses = dict(self._poses)
-        other._window_indices = deque(self._window_indices, maxlen=self.window)
+        other = LandmarkFrontEnd(
+            window=self.window,
+            settings=self.settings,
+            max_landmarks=self.max_landmarks,
+            protect_earliest=self.protect_earliest,
+        )
+        other._steps = deque(self._steps, maxlen=self.window)
         other._buffer = {k: list(v) for k, v in self._buffer.items()}
-        other._active = set(self._active)
+        other._active = dict(self._active)
+        other._entries = self._entries
         other._tracks = dict(self._tracks)
         return other
 
@@ -518,26 +728,28 @@ class LandmarkFrontEnd:
         """Report that the estimators marginalized ``landmark_id``: its track ends."""
         if landmark_id not in self._active:
             raise UnknownKeyError(f"landmark {landmark_id} is not active in the front end")
-        self._active.discard(landmark_id)
+        del self._active[landmark_id]
         self._buffer.pop(landmark_id, None)
 
-    def _dead_reckon(self, step: Step) -> FloatArray:
-        if not self._window_indices:
-            return self._initial_pose.copy()
-        last = self._window_indices[-1]
-        if step.index <= last:
-            raise TimestampError(f"step index {step.index} does not follow step {last}")
-        if step.odometry is None:
-            raise DataFormatError(f"step {step.index} has no odometry")
-        return apply_odometry(self._poses[last], step.odometry.u)
+    def relative_geometry(self) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """Per step in the window: its dead-reckoned pose in the newest step's frame, covariance."""
+        steps = list(self._steps)
+        increments = [np.asarray(s.odometry.u, dtype=float) for s in steps[1:]]  # type: ignore[union-attr]
+        covariances = [np.asarray(s.odometry.Q, dtype=float) for s in steps[1:]]  # type: ignore[union-attr]
+        poses, cov = poses_in_newest_frame(increments, covariances)
+        return {s.index: (poses[j], cov[j]) for j, s in enumerate(steps)}
 
-    def _advance_window(self, index: int, pose: FloatArray) -> None:
-        if len(self._window_indices) == self.window:
-            self._poses.pop(self._window_indices[0])
-        self._window_indices.append(index)
-        self._poses[index] = pose
+    def _advance_window(self, step: Step) -> None:
+        if self._steps:
+            last = self._steps[-1].index
+            if step.index <= last:
+                raise TimestampError(f"step index {step.index} does not follow step {last}")
+            if step.odometry is None:
+                raise DataFormatError(f"step {step.index} has no odometry")
+        self._steps.append(_WindowStep(step.index, step.odometry))
+        in_window = {s.index for s in self._steps}
         for landmark_id in list(self._buffer):
-            kept = [(i, obs) for i, obs in self._buffer[landmark_id] if i in self._poses]
+            kept = [(i, obs) for i, obs in self._buffer[landmark_id] if i in in_window]
             if kept:
                 self._buffer[landmark_id] = kept
             else:
@@ -545,46 +757,71 @@ class LandmarkFrontEnd:
 
     def process(self, step: Step) -> FrontEndStep:
         """Consume the next step (the first one's odometry is ignored)."""
-        pose = self._dead_reckon(step)
-        self._advance_window(step.index, pose)
+        self._advance_window(step)
         by_landmark: dict[int, list[Observation]] = {}
         for obs in step.observations:
             by_landmark.setdefault(obs.landmark_id, []).append(obs)
-        entering: list[EnteringLandmark] = []
-        dropped: list[Observation] = []
+        admissible: list[tuple[int, list[tuple[int, Observation]], Admission]] = []
+        geometry: dict[int, tuple[FloatArray, FloatArray]] | None = None
         for landmark_id, current in by_landmark.items():
             if landmark_id in self._active:
                 continue
-            earlier = self._buffer.get(landmark_id, [])
-            candidates = earlier + [(step.index, obs) for obs in current]
-            position = initialize_landmark(
-                np.array([self._poses[i] for i, _ in candidates]),
+            candidates = self._buffer.get(landmark_id, []) + [(step.index, o) for o in current]
+            self._buffer[landmark_id] = candidates  # held out unless it enters below
+            if geometry is None:
+                geometry = self.relative_geometry()
+            admission = admit_landmark(
+                np.array([geometry[i][0] for i, _ in candidates]),
                 [obs for _, obs in candidates],
+                pose_covariances=np.array([geometry[i][1] for i, _ in candidates]),
                 settings=self.settings,
             )
-            if position is None:
-                self._buffer[landmark_id] = candidates
-                dropped.extend(current)
-                continue
-            self._buffer.pop(landmark_id, None)
-            self._active.add(landmark_id)
-            self._tracks[landmark_id] = self._tracks.get(landmark_id, 0) + 1
-            entering.append(
-                EnteringLandmark(
-                    landmark_id=landmark_id,
-                    track=self._tracks[landmark_id] - 1,
-                    index=step.index,
-                    earlier=tuple(earlier),
-                    current=tuple(current),
-                    dead_reckoning_position=position,
-                    settings=self.settings,
-                )
-            )
+            if admission is not None:
+                admissible.append((landmark_id, candidates, admission))
+        room = self._room(set(by_landmark))
+        waiting: list[int] = []
+        if room is not None and len(admissible) > room:
+            admissible.sort(key=lambda item: (-len(item[1]), item[0]))
+            waiting = sorted(landmark_id for landmark_id, _, _ in admissible[room:])
+            order = {landmark_id: i for i, landmark_id in enumerate(by_landmark)}
+            admissible = sorted(admissible[:room], key=lambda item: order[item[0]])
+        entering = [self._enter(step.index, *item) for item in admissible]
         used = tuple(obs for obs in step.observations if obs.landmark_id in self._active)
         return FrontEndStep(
             index=step.index,
             observations=used,
             entering=tuple(entering),
-            dropped=tuple(dropped),
-            dead_reckoning_pose=pose.copy(),
+            held_out=tuple(o for o in step.observations if o.landmark_id not in self._active),
+            waiting_for_room=tuple(waiting),
+        )
+
+    def _room(self, seen_now: set[int]) -> int | None:
+        """How many landmarks may enter without pushing out one that this step observes."""
+        if self.max_landmarks is None:
+            return None
+        by_entry = sorted(self._active, key=lambda k: (self._active[k], k))
+        protected = set(by_entry[: self.protect_earliest])
+        spare = sum(1 for k in self._active if k not in seen_now and k not in protected)
+        return max(0, self.max_landmarks - len(self._active) + spare)
+
+    def _enter(
+        self,
+        index: int,
+        landmark_id: int,
+        candidates: list[tuple[int, Observation]],
+        admission: Admission,
+    ) -> EnteringLandmark:
+        """Make ``landmark_id`` active with its held-out and current observations."""
+        del self._buffer[landmark_id]
+        self._active[landmark_id] = self._entries
+        self._entries += 1
+        self._tracks[landmark_id] = self._tracks.get(landmark_id, 0) + 1
+        return EnteringLandmark(
+            landmark_id=landmark_id,
+            track=self._tracks[landmark_id] - 1,
+            index=index,
+            earlier=tuple((i, o) for i, o in candidates if i != index),
+            current=tuple(o for i, o in candidates if i == index),
+            position_in_anchor=admission.position,
+            covariance_in_anchor=admission.covariance,
         )

@@ -67,7 +67,7 @@ class Driver:
     k: int = 0
 
     def __post_init__(self) -> None:
-        self.front_end = LandmarkFrontEnd(self.stream.initial_pose, window=self.window)
+        self.front_end = LandmarkFrontEnd(window=self.window)
 
     def pose_estimates(self) -> dict[int, np.ndarray]:
         """The smoother's current pose estimates by step index."""
@@ -101,7 +101,7 @@ class Driver:
         values[X(k)] = gtsam.Pose2(*pose)
         poses[k] = pose
         for entering in fe.entering:
-            values[L(entering.landmark_id)] = entering.initial_value(poses)
+            values[L(entering.landmark_id)] = entering.initial_value(poses[entering.anchor])
             factors.extend(measurement(i, obs) for i, obs in entering.earlier)
         factors.extend(measurement(k, obs) for obs in fe.observations)
         return factors, values, {X(k): float(step.time)}

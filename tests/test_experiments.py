@@ -91,9 +91,9 @@ def _assert_same_record(a, b) -> None:
 
 
 def test_lockstep_run_equals_each_estimator_alone() -> None:
-    # 120 steps: windows marginalize landmarks (so the batch MAP, which never does, needs its
+    # 220 steps: windows marginalize landmarks (so the batch MAP, which never does, needs its
     # own copy of the front end) and re-admit some of them as new tracks
-    stream = simulate(SimulationConfig(n_steps=120, seed=2))
+    stream = simulate(SimulationConfig(n_steps=220, seed=2))
     together = run_estimators(stream, ["batch", "std", "oc"], WINDOW)
     alone = {"batch": run_batch(stream, WINDOW)}
     alone.update({p: run_smoother(stream, p, WINDOW) for p in ("std", "oc")})
@@ -137,7 +137,7 @@ def test_lockstep_forks_the_front_end_for_windows_that_differ(monkeypatch) -> No
 
 def test_front_end_fork_is_independent() -> None:
     stream = simulate(SMALL)
-    a = LandmarkFrontEnd(stream.initial_pose)
+    a = LandmarkFrontEnd()
     steps = [a.process(step) for step in stream.steps[:20]]
     entered = [e.landmark_id for fe in steps for e in fe.entering]
     b = a.fork()

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from swf_gtsam.dead_reckoning import poses_in_newest_frame
 from swf_gtsam.errors import ConfigurationError, DataFormatError, UnknownKeyError
 from swf_gtsam.geometry import apply_odometry, wrap_angle
 from swf_gtsam.initialization import (
@@ -15,6 +16,7 @@ from swf_gtsam.initialization import (
     FrontEndStep,
     InitializationSettings,
     LandmarkFrontEnd,
+    admit_landmark,
     initialize_landmark,
     multilaterate_ranges,
     triangulate_bearings,
@@ -242,11 +244,11 @@ def test_front_end_partitions_observations(stream: Stream) -> None:
         assert not entering_ids & active  # enters once (no marginalization reported)
         active |= entering_ids
         used = {id(o) for o in fs.observations}
-        dropped = {id(o) for o in fs.dropped}
-        assert not used & dropped
-        assert used | dropped == {id(o) for o in step.observations}
+        held_out = {id(o) for o in fs.held_out}
+        assert not used & held_out
+        assert used | held_out == {id(o) for o in step.observations}
         assert all(o.landmark_id in active for o in fs.observations)
-        assert all(o.landmark_id not in active for o in fs.dropped)
+        assert all(o.landmark_id not in active for o in fs.held_out)
 
 
 def test_front_end_entry_rule(stream: Stream) -> None:
@@ -258,13 +260,31 @@ def test_front_end_entry_rule(stream: Stream) -> None:
             assert all(fs.index - window < i < fs.index for i, _ in e.earlier)
             assert all(o.landmark_id == e.landmark_id for _, o in e.observations)
             assert all(o in fs.observations for o in e.current)
+            assert e.anchor == fs.index
 
 
-def test_front_end_enters_at_first_triangulable_step(stream: Stream) -> None:
-    """Re-check the decision by brute force from dead reckoning and the raw stream."""
+def _relative_by_global_chain(stream: Stream, k: int, indices: list[int]) -> np.ndarray:
+    """Poses ``indices`` in the frame of pose ``k``: dead reckoning from an arbitrary world
+    pose, then ``T_k^-1 (+) T_i`` (an independent formula for the relative geometry)."""
+    pose = np.array([3.0, -7.0, 2.5])
+    world = {indices[0]: pose}
+    for i in range(indices[0] + 1, k + 1):
+        odometry = stream.steps[i].odometry
+        assert odometry is not None
+        pose = apply_odometry(pose, odometry.u)
+        world[i] = pose
+    out = []
+    for i in indices:
+        delta = rot(world[k][2]).T @ (world[i][:2] - world[k][:2])
+        out.append([delta[0], delta[1], world[i][2] - world[k][2]])
+    return np.array(out)
+
+
+def test_front_end_enters_at_first_admissible_step(stream: Stream) -> None:
+    """Re-check the decision by brute force from the raw stream's odometry and observations."""
     steps = LandmarkFrontEnd.run(stream)
-    dr = np.array([fs.dead_reckoning_pose for fs in steps])
     entered = {e.landmark_id: fs.index for fs in steps for e in fs.entering}
+    assert set(entered) >= {0, 7, 21, 33, 48}
     for landmark_id in (0, 7, 21, 33, 48):
         seen = [
             (s.index, o) for s in stream for o in s.observations if o.landmark_id == landmark_id
@@ -272,48 +292,60 @@ def test_front_end_enters_at_first_triangulable_step(stream: Stream) -> None:
         first_ok = None
         for k in sorted({i for i, _ in seen}):
             window = [(i, o) for i, o in seen if k - 20 < i <= k]
-            if initialize_landmark(dr[[i for i, _ in window]], [o for _, o in window]) is not None:
+            span = list(range(max(0, k - 19), k + 1))
+            odometry = [stream.steps[i].odometry for i in span[1:]]
+            poses, cov = poses_in_newest_frame(
+                [o.u for o in odometry], [o.Q for o in odometry]  # type: ignore[union-attr]
+            )
+            rows = [span.index(i) for i, _ in window]
+            np.testing.assert_allclose(
+                poses[rows], _relative_by_global_chain(stream, k, [i for i, _ in window]),
+                rtol=0, atol=1e-9,
+            )
+            admitted = admit_landmark(
+                poses[rows], [o for _, o in window], pose_covariances=cov[rows]
+            )
+            if admitted is not None:
                 first_ok = k
                 break
         assert entered.get(landmark_id) == first_ok
 
 
-def test_dead_reckoning(stream: Stream) -> None:
-    steps = LandmarkFrontEnd.run(stream)
-    pose = stream.initial_pose
-    for step, fs in zip(stream.steps[1:], steps[1:], strict=True):
-        assert step.odometry is not None
-        pose = apply_odometry(pose, step.odometry.u)
-        np.testing.assert_array_equal(fs.dead_reckoning_pose, pose)
-
-
-def test_initial_value_uses_estimator_poses_then_falls_back(stream: Stream) -> None:
+def test_initial_value_carries_the_geometry_through_the_anchor(stream: Stream) -> None:
     steps = LandmarkFrontEnd.run(stream)
     assert stream.true_landmarks is not None
-    truth = {s.index: s.true_pose for s in stream}
     errors = []
+    moved = np.array([-40.0, 25.0, 1.3])  # any rigid motion of the estimator's frame
     for fs in steps:
         for e in fs.entering:
             assert isinstance(e, EnteringLandmark)
-            value = e.initial_value(truth)  # type: ignore[arg-type]
+            anchor = stream.steps[e.anchor].true_pose
+            assert anchor is not None
+            value = e.initial_value(anchor)
             errors.append(np.linalg.norm(value - stream.true_landmarks[e.landmark_id]))
-            # poses that cannot triangulate (headings turned by pi: every ray points away from
-            # the intersection, negative depth): the dead-reckoning value
-            flipped = {i: truth[i] + np.array([0.0, 0.0, math.pi]) for i, _ in e.observations}
-            fallback = e.initial_value(flipped)  # type: ignore[arg-type]
-            assert np.array_equal(fallback, e.dead_reckoning_position)
-    assert np.median(errors) < 2.0
+            # relative position only: moving the anchor pose moves the value rigidly with it
+            expected = moved[:2] + rot(moved[2]) @ value
+            shifted = e.initial_value(
+                np.concatenate([moved[:2] + rot(moved[2]) @ anchor[:2], [anchor[2] + moved[2]]])
+            )
+            np.testing.assert_allclose(shifted, expected, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(
+                e.initial_value(np.zeros(3)), e.position_in_anchor, rtol=0, atol=0
+            )
+            assert e.covariance_in_anchor is not None
+    # the true anchor pose gives the landmark within a few bearing-noise widths
+    assert np.median(errors) < 1.0 and max(errors) < 5.0
     any_entry = next(e for fs in steps for e in fs.entering)
-    with pytest.raises(UnknownKeyError):
-        any_entry.initial_value({})
+    with pytest.raises(ConfigurationError, match="anchor pose"):
+        any_entry.initial_value(np.array([0.0, np.nan, 0.0]))
 
 
 def test_marginalized_landmark_starts_new_track(stream: Stream) -> None:
-    front_end = LandmarkFrontEnd(stream.initial_pose)
+    front_end = LandmarkFrontEnd()
     target: int | None = None
     marginalized_at = -1
     reentry: EnteringLandmark | None = None
-    dropped_after = 0
+    held_out_after = 0
     for step in stream:
         fs = front_end.process(step)
         if target is None and fs.entering:
@@ -326,7 +358,7 @@ def test_marginalized_landmark_starts_new_track(stream: Stream) -> None:
         if target is None:
             continue
         if reentry is None:
-            dropped_after += sum(o.landmark_id == target for o in fs.dropped)
+            held_out_after += sum(o.landmark_id == target for o in fs.held_out)
             assert all(o.landmark_id != target for o in fs.observations) or any(
                 e.landmark_id == target for e in fs.entering
             )
@@ -335,7 +367,7 @@ def test_marginalized_landmark_starts_new_track(stream: Stream) -> None:
                     reentry = e
     assert target is not None and reentry is not None
     assert reentry.track == 1 and front_end.track_count(target) == 2
-    assert dropped_after >= 2  # the new track needed >= 3 bearings again
+    assert held_out_after >= 2  # the new track needed >= 3 bearings again
     assert all(i > marginalized_at for i, _ in reentry.earlier)
     with pytest.raises(UnknownKeyError):
         front_end.landmark_marginalized(10_000)
@@ -350,7 +382,7 @@ def test_bearing_range_enters_at_first_observation() -> None:
         new = {o.landmark_id for o in step.observations} - seen
         assert {e.landmark_id for e in fs.entering} == new
         assert all(e.earlier == () for e in fs.entering)
-        assert fs.dropped == ()
+        assert fs.held_out == ()
         seen |= new
 
 
@@ -365,10 +397,10 @@ def test_small_window_limits_entries(stream: Stream) -> None:
 
 def test_front_end_errors(stream: Stream) -> None:
     with pytest.raises(ConfigurationError, match="window"):
-        LandmarkFrontEnd(stream.initial_pose, window=0)
+        LandmarkFrontEnd(window=0)
     with pytest.raises(ConfigurationError, match="min_observations"):
         InitializationSettings(min_observations=1)
-    front_end = LandmarkFrontEnd(stream.initial_pose)
+    front_end = LandmarkFrontEnd()
     front_end.process(stream.steps[0])
     with pytest.raises(DataFormatError, match="odometry"):
         front_end.process(dataclasses.replace(stream.steps[1], odometry=None))

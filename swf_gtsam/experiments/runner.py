@@ -1,9 +1,10 @@
 """Feed a :class:`~swf_gtsam.stream.Stream` to an estimator, step by step, and record it.
 
 One policy-independent front end (:class:`~swf_gtsam.initialization.LandmarkFrontEnd`) decides
-when landmarks enter; each estimator computes the initial value of an entering landmark from its
-own pose estimates. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``; the first pose gets a
-prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
+when landmarks enter, from the data over their observing poses; each estimator carries the
+admitted geometry (the landmark in the frame of its newest observing pose) into its own frame
+through its own estimate of that pose. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``;
+the first pose gets a prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
 
 Recorded per step: the latest pose's estimate and marginal covariance (GTSAM's local frame), the
 update time; per landmark track: the estimate and covariance of the last window it was in.
@@ -245,12 +246,8 @@ def step_inputs(
     values = [(pose_key(k), StateKind.POSE, pose)]
     for entering in fe.entering:
         usable = [(i, obs) for i, obs in entering.earlier if i == k or has_pose(i)]
-        poses = {
-            i: pose if i == k else estimate(i)
-            for i, _ in entering.observations
-            if i == k or has_pose(i)
-        }
-        x = entering.initial_value(poses)
+        # the admitted geometry, carried through this estimator's pose of the anchor (step k)
+        x = entering.initial_value(pose if entering.anchor == k else estimate(entering.anchor))
         values.append((landmark_key(entering.landmark_id), StateKind.POINT, x))
         factors.extend(shared.observation(i, obs) for i, obs in usable)
     factors.extend(shared.observation(k, obs) for obs in fe.observations)
@@ -394,7 +391,7 @@ def run_estimators(
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
-    groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
+    groups = [(LandmarkFrontEnd(window=config.max_poses), runs)]
     for k, step in enumerate(stream.steps):
         t0 = time.perf_counter()
         shared.prepare(k)
