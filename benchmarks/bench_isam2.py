@@ -254,7 +254,7 @@ def run_gtsam(
 ) -> dict[str, Any]:
     """Feed the stream to a GTSAM estimator; per-step times and newest-pose estimates."""
     est = GtsamEstimator(name, config, factorization)
-    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
+    front_end = LandmarkFrontEnd(window=config.max_poses)
     n = len(stream)
     times = np.zeros(n)
     cpu = np.zeros(n)
@@ -299,7 +299,7 @@ def run_gtsam(
             )
             keys[e.landmark_id] = key
             tracks.add(key)
-            x = e.initial_value({i: poses[i] for i, _ in e.observations if i in poses})
+            x = e.initial_value(poses[e.anchor])  # the anchor is step k
             values.insert(key, np.asarray(x, dtype=float))
             for i, obs in e.earlier:
                 if i in poses:
