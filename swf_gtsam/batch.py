@@ -27,7 +27,7 @@ from swf_gtsam.window.linear_system import (
     extend_groups,
     group_factors,
 )
-from swf_gtsam.window.solver import retract
+from swf_gtsam.window.solver import limit_step_per_state, retract
 
 __all__ = ["BatchMap", "CHORD_BELOW", "CONVERGE_ITERATIONS", "converge"]
 
@@ -43,7 +43,9 @@ class BatchMap:
     Args:
         max_iterations: Gauss-Newton iterations per :meth:`optimize`.
         tolerance: stop when no increment component exceeds this.
-        max_step: optional step limit (largest increment component per iteration).
+        max_step: optional step limit per iteration and per state (no component of a state's
+            increment above it; a state over it is scaled down alone, see
+            :func:`~swf_gtsam.window.solver.limit_step_per_state`).
     """
 
     def __init__(
@@ -154,7 +156,7 @@ class BatchMap:
             if not np.isfinite(dx).all():
                 raise SolverError("batch step is not finite")
             if self.max_step is not None and worst > self.max_step:
-                dx *= self.max_step / worst
+                dx = limit_step_per_state(layout.offsets, dx, self.max_step)[0]
             x = retract(layout, x, dx)
             if worst < self.tolerance:
                 self.converged = True

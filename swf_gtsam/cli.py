@@ -60,6 +60,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_landmarks=args.window_landmarks,
         old_landmark_rule=args.old_landmark_rule,
         solver=args.solver,
+        hold_new_landmarks=args.hold_new_landmarks,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -211,6 +212,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="which 2 old landmarks stay when landmarks must leave (design page section 8)",
     )
     sim.add_argument("--solver", **solver_option)
+    sim.add_argument(
+        "--hold-new-landmarks",
+        action="store_true",
+        help="a full window holds new landmarks out instead of marginalizing a seen one",
+    )
     sim.add_argument(
         "--estimators",
         default="batch,std,pl,oc",

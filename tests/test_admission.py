@@ -285,3 +285,102 @@ def test_full_window_holds_new_landmarks_instead_of_pushing_out_seen_ones() -> N
     assert all(fs.waiting_for_room == () for fs in LandmarkFrontEnd.run(stream))
     with pytest.raises(ConfigurationError, match="max_landmarks"):
         LandmarkFrontEnd(max_landmarks=0)
+
+
+# --- per-state step limit (issue 18, part 2) ---------------------------------------------------
+
+
+def test_step_limit_is_per_state() -> None:
+    from swf_gtsam.window.solver import limit_step_per_state
+
+    offsets = np.array([0, 3, 5, 8])  # pose, point, pose, point
+    dx = np.array([0.2, -0.1, 0.05, 4.0, -3.0, 0.3, 0.2, -2.5, 0.9, 0.1])
+    out, limited = limit_step_per_state(offsets, dx, 1.0)
+    assert limited.tolist() == [False, True, True, False]
+    np.testing.assert_array_equal(out[:3], dx[:3])  # other states move by their full step
+    np.testing.assert_array_equal(out[8:], dx[8:])
+    np.testing.assert_allclose(out[3:5], dx[3:5] / 4.0, rtol=1e-15)  # direction kept
+    np.testing.assert_allclose(out[5:8], dx[5:8] / 2.5, rtol=1e-15)
+    assert np.max(np.abs(out)) <= 1.0
+    same, none = limit_step_per_state(offsets, dx, 10.0)
+    assert same is dx and not none.any()
+
+
+def test_one_far_landmark_does_not_shrink_the_other_states_steps() -> None:
+    """A window whose one landmark starts 30 m off: with the per-state limit the first
+    iteration moves every other state as the unlimited step does; only the landmark is cut."""
+    from swf_gtsam.factors import StateKind
+    from swf_gtsam.window.layout import StateLayout
+    from swf_gtsam.window.solver import solve_step
+
+    rng = np.random.default_rng(1)
+    layout = StateLayout((1, 2, 3), (StateKind.POSE, StateKind.POINT, StateKind.POINT))
+    a = rng.normal(size=(7, 7))
+    H = a @ a.T + 7 * np.eye(7)
+    target = np.array([0.1, -0.2, 0.05, 30.0, -20.0, 0.3, 0.4])
+    g = -H @ target
+    full = solve_step(layout, H, g)
+    np.testing.assert_allclose(full, target, atol=1e-12)
+    limited = solve_step(layout, H, g, 1.0)
+    np.testing.assert_array_equal(limited[[0, 1, 2, 5, 6]], full[[0, 1, 2, 5, 6]])
+    np.testing.assert_allclose(np.max(np.abs(limited[3:5])), 1.0)
+    np.testing.assert_allclose(limited[3:5] / np.linalg.norm(limited[3:5]),
+                               full[3:5] / np.linalg.norm(full[3:5]))
+
+
+def test_batch_step_limit_is_per_state() -> None:
+    """The batch MAP: a landmark 40 m off moves 1 m in the first iteration while the poses
+    take their full Gauss-Newton step (the global rule would have scaled them by 1/40)."""
+    from swf_gtsam.batch import BatchMap
+    from swf_gtsam.factors import BearingFactor, OdometryFactor, PriorFactor, StateKind
+
+    x0, x1, lm = int(gtsam.symbol("x", 0)), int(gtsam.symbol("x", 1)), int(gtsam.symbol("l", 0))
+    truth_l = np.array([3.0, 4.0])
+    poses = [np.array([0.0, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])]
+    factors = [
+        PriorFactor(x0, poses[0], np.full(3, 1e-3)),
+        OdometryFactor(x0, x1, np.array([1.0, 0.0, 0.0]), np.diag([1e-4, 1e-4, 1e-4])),
+    ]
+    for key, pose in ((x0, poses[0]), (x1, poses[1])):
+        d = truth_l - pose[:2]
+        factors.append(BearingFactor(key, lm, [math.atan2(d[1], d[0])], np.array([[1e-4]])))
+    start = [(x0, StateKind.POSE, poses[0] + [0.0, 0.0, 0.0]),
+             (x1, StateKind.POSE, poses[1] + [0.05, -0.03, 0.01]),
+             (lm, StateKind.POINT, truth_l + [28.0, 28.0])]
+
+    def one_iteration(max_step: float | None) -> dict[int, np.ndarray]:
+        batch = BatchMap(max_iterations=1, max_step=max_step)
+        batch.add(factors, start)
+        batch.optimize()
+        return {k: batch.estimate[k].copy() for k in (x0, x1, lm)}
+
+    free, limited = one_iteration(None), one_iteration(1.0)
+    for key in (x0, x1):
+        np.testing.assert_array_equal(limited[key], free[key])
+    moved = limited[lm] - (truth_l + [28.0, 28.0])
+    assert np.max(np.abs(moved)) == pytest.approx(1.0)
+    assert np.max(np.abs(free[lm] - (truth_l + [28.0, 28.0]))) > 1.0
+
+
+def test_runner_holds_new_landmarks_instead_of_marginalizing_seen_ones() -> None:
+    """``WindowConfig(hold_new_landmarks=True)`` with the ``"earliest"`` rule (which the front
+    end predicts exactly): no landmark the current pose sees is marginalized; without it some
+    are. The batch MAP's front end is not capped."""
+    from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_estimators
+    from swf_gtsam.simulation import SimulationConfig, simulate
+
+    stream = simulate(SimulationConfig(n_steps=120, seed=4))
+    seen_marginalized = {}
+    for hold in (False, True):
+        # a cap of 6 (paper: 10) binds often within 120 steps
+        config = WindowConfig(max_landmarks=6, old_landmark_rule="earliest",
+                              hold_new_landmarks=hold, batch_every=40)
+        records = run_estimators(stream, ["batch", "std"], config)
+        count = 0
+        for step, keys in zip(stream, records["std"].marginalized, strict=True):
+            seen = {int(gtsam.symbol("l", o.landmark_id)) for o in step.observations}
+            count += len(seen & set(keys))
+        seen_marginalized[hold] = count
+        alone = run_batch(stream, config)
+        np.testing.assert_array_equal(records["batch"].final_poses, alone.final_poses)
+    assert seen_marginalized[False] > 0 and seen_marginalized[True] == 0

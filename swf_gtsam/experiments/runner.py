@@ -89,6 +89,11 @@ class WindowConfig:
             compare).
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
+        hold_new_landmarks: when the window is full of landmarks the current pose sees, hold
+            admissible new landmarks out (they wait) instead of admitting them and letting the
+            window marginalize a seen one (``False``, the default: admit; see
+            :class:`~swf_gtsam.initialization.LandmarkFrontEnd` ``max_landmarks``). The batch
+            MAP always admits.
     """
 
     max_poses: int = 20
@@ -100,6 +105,7 @@ class WindowConfig:
     solver: Solver = Solver.LM
     batch_every: int = 25
     batch_iterations: int = 20
+    hold_new_landmarks: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -124,6 +130,17 @@ class WindowConfig:
             max_iterations=self.iterations,
             relative_error_tol=1e-6,
             absolute_error_tol=0.0,
+        )
+
+    def front_end(self, *, window_estimators: bool = True) -> LandmarkFrontEnd:
+        """The front end of these settings (for the windows, or uncapped for the batch MAP)."""
+        if not (window_estimators and self.hold_new_landmarks and self.max_landmarks):
+            return LandmarkFrontEnd(window=self.max_poses)
+        earliest = self.old_landmark_rule is OldLandmarkRule.EARLIEST
+        return LandmarkFrontEnd(
+            window=self.max_poses,
+            max_landmarks=self.max_landmarks,
+            protect_earliest=self.min_old_landmarks if earliest else 0,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -391,7 +408,15 @@ def run_estimators(
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
-    groups = [(LandmarkFrontEnd(window=config.max_poses), runs)]
+    windows: list[_Run] = [run for run in runs if not isinstance(run, _BatchRun)]
+    batches: list[_Run] = [run for run in runs if isinstance(run, _BatchRun)]
+    groups: list[tuple[LandmarkFrontEnd, list[_Run]]]
+    if config.hold_new_landmarks and windows and batches:
+        # the windows' front end holds landmarks out for room that the batch MAP never needs
+        groups = [(config.front_end(), windows),
+                  (config.front_end(window_estimators=False), batches)]
+    else:
+        groups = [(config.front_end(window_estimators=bool(windows)), runs)]
     for k, step in enumerate(stream.steps):
         t0 = time.perf_counter()
         shared.prepare(k)

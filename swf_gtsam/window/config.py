@@ -66,7 +66,9 @@ class SmootherConfig:
     Solver (:mod:`swf_gtsam.window.solver`; the names of GTSAM's optimizer parameters):
         solver: Gauss-Newton or Levenberg-Marquardt (:class:`Solver`).
         max_step: if set, no position moves more than this (m) in one iteration, and no
-            heading more than ``max_step`` rad.
+            heading more than ``max_step`` rad; per state: a state over it is scaled down
+            alone, the others keep their full steps (:func:`~swf_gtsam.window.solver.
+            limit_step_per_state`).
         max_iterations, relative_error_tol, absolute_error_tol, error_tol: as GTSAM's
             ``NonlinearOptimizerParams`` (``error_tol`` is carried, not used).
         lambda_initial, lambda_factor, lambda_upper_bound: LM's damping schedule;

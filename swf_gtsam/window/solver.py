@@ -35,6 +35,7 @@ __all__ = [
     "window_system",
     "window_error",
     "solve_step",
+    "limit_step_per_state",
     "check_system",
     "check_touched",
     "cholesky_or_raise",
@@ -305,7 +306,10 @@ def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
 def solve_step(
     layout: StateLayout, H: np.ndarray, g: np.ndarray, max_step: float | None = None
 ) -> np.ndarray:
-    """The Gauss-Newton step ``H^-1 (-g)``, scaled so that no entry exceeds ``max_step``.
+    """The Gauss-Newton step ``H^-1 (-g)``, each state's block limited to ``max_step``.
+
+    The limit is per state (:func:`limit_step_per_state`): a state whose step exceeds it is
+    scaled down alone; every other state keeps its full step.
 
     ``H`` and ``g`` are checked for non-finite entries only when the solve fails: a
     non-finite ``H`` either fails the factorization or leaves a non-finite diagonal in the
@@ -324,10 +328,29 @@ def solve_step(
         check_system(layout, H, g)
         raise SolverError(f"step is not finite; {_worst_key(layout, dx)}")
     if max_step is not None:
-        worst = np.max(np.abs(dx)) if dx.size else 0.0
-        if worst > max_step:
-            dx = dx * (max_step / worst)
+        dx = limit_step_per_state(layout.offsets, dx, max_step)[0]
     return dx
+
+
+def limit_step_per_state(
+    offsets: np.ndarray, dx: np.ndarray, max_step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``dx`` with each state's block scaled by ``min(1, max_step / max_j |dx_state,j|)``.
+
+    ``offsets`` are the first columns of the states (ascending, contiguous blocks). No entry
+    of the result exceeds ``max_step`` (m for positions, rad for headings) and a state whose
+    step is within the limit keeps it exactly, whatever another state's step (design page
+    section 8's "no position moves more than 1 m per iteration", per state). Returns the
+    limited step and which states were limited; ``dx`` itself when none was.
+    """
+    if not dx.size:
+        return dx, np.zeros(0, dtype=bool)
+    worst = np.maximum.reduceat(np.abs(dx), offsets)
+    limited = worst > max_step
+    if not limited.any():
+        return dx, limited
+    scale = np.where(limited, max_step / np.where(limited, worst, 1.0), 1.0)
+    return dx * np.repeat(scale, np.diff(np.append(offsets, dx.size))), limited
 
 
 def key_of_column(layout: StateLayout, col: int) -> str:
