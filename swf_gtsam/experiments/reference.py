@@ -40,7 +40,7 @@ def batch_reference(
     n = len(stream)
     run = BatchRun(n, config, final_iterations)
     shared = SharedFactors(stream, config.max_poses)
-    front_end = LandmarkFrontEnd(stream.initial_pose, window=config.max_poses)
+    front_end = LandmarkFrontEnd(window=config.max_poses)
     for k, step in enumerate(stream.steps):
         shared.prepare(k)
         run.step(k, front_end.process(step), shared)  # the batch marginalizes nothing

@@ -408,8 +408,8 @@ def run_estimators(
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
-    windows: list[_Run] = [run for run in runs if not isinstance(run, _BatchRun)]
-    batches: list[_Run] = [run for run in runs if isinstance(run, _BatchRun)]
+    windows: list[_Run] = [run for run in runs if not isinstance(run, BatchRun)]
+    batches: list[_Run] = [run for run in runs if isinstance(run, BatchRun)]
     groups: list[tuple[LandmarkFrontEnd, list[_Run]]]
     if config.hold_new_landmarks and windows and batches:
         # the windows' front end holds landmarks out for room that the batch MAP never needs
