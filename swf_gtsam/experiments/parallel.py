@@ -76,7 +76,10 @@ def map_unordered(
     saved = {name: os.environ.get(name) for name in BLAS_ENV}
     pin_blas_threads()  # spawned children read the environment before importing numpy
     ctx = mp.get_context("spawn")
-    ticks = ctx.Queue() if progress is not None else None
+    # a manager's queue: a worker's put returns once the item is in the queue, so every tick of
+    # a task is there before its result arrives (a plain mp.Queue's feeder thread may lag)
+    manager = ctx.Manager() if progress is not None else None
+    ticks = manager.Queue() if manager is not None else None
     try:
         with ctx.Pool(jobs, initializer=_init_worker, initargs=(ticks, warm_up)) as pool:
             results = pool.imap_unordered(func, tasks)
@@ -91,6 +94,8 @@ def map_unordered(
                 remaining -= 1
                 yield item
     finally:
+        if manager is not None:
+            manager.shutdown()
         for name, value in saved.items():
             if value is None:
                 os.environ.pop(name, None)
