@@ -31,7 +31,7 @@ from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
 from swf_gtsam.window.linear_system import StateLayout
 
-__all__ = ["MarginalPrior", "schur_complement", "global_difference"]
+__all__ = ["MarginalPrior", "schur_complement", "schur_complement_with_gain", "global_difference"]
 
 
 def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.ndarray:
@@ -59,6 +59,17 @@ def schur_complement(
     ``b_M`` lie in its range (both are ``J_M^T`` times something). ``keep`` and ``drop`` are
     index arrays or slices (the marginalization's contiguous blocks: no copies).
     """
+    return schur_complement_with_gain(H, g, keep, drop)[:3]
+
+
+def schur_complement_with_gain(
+    H: np.ndarray, g: np.ndarray, keep: np.ndarray | slice, drop: np.ndarray | slice
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+    """:func:`schur_complement` and ``A_MM^-1 [A_MR, b_M]`` (the back-substitution gain).
+
+    The minimiser of the dropped states given the kept ones is
+    ``dx_M = -A_MM^-1 (b_M + A_MR dx_R)``: the last column of the gain is ``A_MM^-1 b_M``.
+    """
     H_mm = _block(H, drop, drop)
     H_mr = _block(H, drop, keep)
     rhs = np.column_stack([H_mr, g[drop]])
@@ -69,7 +80,7 @@ def schur_complement(
     A_p = _block(H, keep, keep) - H_mr.T @ sol[:, :-1]
     b_p = g[keep] - H_mr.T @ sol[:, -1]
     dc = -0.5 * float(g[drop] @ sol[:, -1])
-    return 0.5 * (A_p + A_p.T), b_p, dc
+    return 0.5 * (A_p + A_p.T), b_p, dc, sol
 
 
 @dataclass(frozen=True)

@@ -15,15 +15,22 @@ Each :meth:`SlidingWindowSmoother.update` (design page sections 3-6):
 If anything raises after the state was touched, the update is rolled back: the smoother is
 exactly as it was before the call.
 
-Marginalized landmarks close no loops: a factor on a marginalized landmark key comes with a new
-value for that key and re-admits it as a new state (a new *track*); its old information stays in
-the prior, nothing is double counted, and the link between the two tracks is lost.
+With ``map_size=0`` (the default, the paper's window) marginalized landmarks close no loops: a
+factor on a marginalized landmark key comes with a new value for that key and re-admits it as a
+new state (a new *track*); its old information stays in the prior, nothing is double counted,
+and the link between the two tracks is lost.
+
+With ``map_size`` > 0 or ``None`` a landmark that would be marginalized becomes a *map landmark*
+(:mod:`swf_gtsam.window.map`, design page section 9): a state held only by the prior. A factor on
+it re-activates it (a loop closure: same key, same estimate, no new value). Beyond the budget the
+least recently seen map landmark is marginalized for good.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import itertools
 import os
 import pathlib
 from collections.abc import Iterable, Mapping, Sequence
@@ -63,6 +70,15 @@ from swf_gtsam.window.linear_system import (
     group_factors,
     whitened_errors,
 )
+from swf_gtsam.window.map import (
+    MapSize,
+    WindowPrior,
+    back_substitute,
+    eliminate_map,
+    map_covariances,
+    parse_map_size,
+    split_leaving,
+)
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import (
     Linearization,
@@ -96,6 +112,13 @@ class UpdateResult:
     intermediate_steps: int = 0
     marginalized_keys: tuple[int, ...] = ()
     held_out_keys: tuple[int, ...] = ()
+    #: landmarks that left the window for the map in this update (ascending)
+    map_entered_keys: tuple[int, ...] = ()
+    #: map landmarks a factor of this update re-activated (ascending)
+    reactivated_keys: tuple[int, ...] = ()
+    #: per re-activated landmark: distance (m) from its current estimate to its prior estimate
+    #: ``x_breve``, the Jacobian point PL and OC use for it (design page section 9)
+    reactivated_prior_offsets: dict[int, float] = field(default_factory=dict)
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -145,6 +168,11 @@ class _State:
     marginalized: StagedMap[int, StateKind] = field(default_factory=StagedMap)
     tracks: StagedMap[int, int] = field(default_factory=StagedMap)
     held_out: set[int] = field(default_factory=set)
+    # map landmarks: states (in kinds/estimate) held only by the prior, outside the solve
+    map_keys: set[int] = field(default_factory=set)
+    # derived: the prior (and its anchor-free copy) with the map block eliminated
+    window_prior: WindowPrior | None = None
+    window_prior_free: WindowPrior | None = None
     last_seen: dict[int, int] = field(default_factory=dict)
     entry_order: dict[int, int] = field(default_factory=dict)
     pose_order: dict[int, tuple[float, int]] = field(default_factory=dict)
@@ -186,6 +214,9 @@ class _State:
             marginalized=marginalized,
             tracks=tracks,
             held_out=set(self.held_out),
+            map_keys=set(self.map_keys),
+            window_prior=self.window_prior,
+            window_prior_free=self.window_prior_free,
             last_seen=dict(self.last_seen),
             entry_order=dict(self.entry_order),
             pose_order=dict(self.pose_order),
@@ -215,6 +246,18 @@ class SlidingWindowSmoother:
             diagnostics need (``window_hessian(anchor=False)``, :meth:`nullspace_dimension`,
             :meth:`scaled_spectrum`). Off by default: it costs a second Schur complement per
             marginalization and changes no estimate.
+        map_size: map landmarks kept at most (design page section 9; ``0``: none, the paper's
+            window and ``gtsam.BatchFixedLagSmoother``'s behaviour, bit for bit; ``None``: no
+            limit). A landmark that the cap, the old-landmark rule or the time lag would
+            marginalize becomes a map landmark instead: a state held only by the marginal
+            prior (its factors are folded into the prior as before), not counted by
+            ``max_landmarks``, listed by :meth:`map_keys`, included in
+            :meth:`calculateEstimate` and :meth:`marginalCovariance`. A factor on a map
+            landmark re-activates it (same key, same estimate; a value for it is a
+            ``DuplicateKeyError``); in time-lag mode it takes the timestamp given in that
+            update, else the newest timestamp of the poses of its new factors. Beyond the
+            budget the least recently seen map landmark is marginalized for good (a later
+            sighting then starts a new track). Held-out landmarks and poses are never kept.
 
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """
@@ -231,6 +274,7 @@ class SlidingWindowSmoother:
         linearization: Linearization | str = "oc",
         max_step: float | None = None,
         anchor_free_prior: bool = False,
+        map_size: MapSize = 0,
     ) -> None:
         if lag is None and max_poses is None:
             raise ConfigurationError("give a time lag, max_poses, or both")
@@ -266,6 +310,7 @@ class SlidingWindowSmoother:
                 f"anchor_free_prior must be True or False, got {anchor_free_prior!r}"
             )
         self.anchor_free_prior = bool(anchor_free_prior)
+        self.map_size = parse_map_size(map_size)
         self._state = _State()
         self._cache: dict[str, Any] = {}
         # stacked factor parameters reused across updates (derived data, keyed by identity)
@@ -298,12 +343,16 @@ class SlidingWindowSmoother:
         self._cache = {}
         try:
             self._state = work
-            self._insert(work, factors, values, stamps, remove)
+            offsets = self._insert(work, factors, values, stamps, remove)
             result, solved = self._optimize(work, kept, factors)
             _check_finite_state(work, "after the solve")
-            result.marginalized_keys = tuple(self._marginalize(work, solved))
+            gone, to_map = self._marginalize(work, solved)
+            result.marginalized_keys = tuple(gone)
             _check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
+            result.map_entered_keys = tuple(sorted(to_map))
+            result.reactivated_keys = tuple(sorted(offsets))
+            result.reactivated_prior_offsets = offsets
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
             saved.rollback()
             self._state = saved
@@ -402,7 +451,8 @@ class SlidingWindowSmoother:
         values: dict[int, tuple[StateKind, np.ndarray]],
         stamps: dict[int, float],
         remove: list[int],
-    ) -> None:
+    ) -> dict[int, float]:
+        """Validate and apply the update's inputs; the re-activated map landmarks' offsets."""
         st.sequence += 1
         seq = st.sequence
         newest_pose_time = max(
@@ -415,7 +465,8 @@ class SlidingWindowSmoother:
         )
         for key, (kind, _x) in values.items():
             if key in st.kinds:
-                raise DuplicateKeyError(f"key {key_name(key)} already has a value in the window")
+                where = "as a map landmark" if key in st.map_keys else "in the window"
+                raise DuplicateKeyError(f"key {key_name(key)} already has a value {where}")
             if key in st.marginalized and (
                 kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE
             ):
@@ -439,6 +490,13 @@ class SlidingWindowSmoother:
         for slot in remove:
             if int(slot) not in st.factors:
                 raise FactorIndexError(f"factorsToRemove: no active factor with index {slot}")
+        reactivated = _reactivated(st.map_keys, factors)
+        for key in stamps:
+            if key in st.map_keys and key not in reactivated:
+                raise TimestampError(
+                    f"timestamp for key {key_name(key)}, a map landmark that no factor of this "
+                    "update re-activates"
+                )
         for f in factors:
             for key, kind in zip(f.keys, f.state_kinds, strict=True):
                 have = values[key][0] if key in values else st.kinds.get(key)
@@ -489,7 +547,39 @@ class SlidingWindowSmoother:
             for key, kind in zip(f.keys, f.state_kinds, strict=True):
                 if kind is StateKind.POINT:
                     st.last_seen[key] = seq
+        offsets = self._reactivate(st, reactivated, factors) if reactivated else {}
         self._update_held_out(st)
+        return offsets
+
+    @staticmethod
+    def _reactivate(
+        st: _State, keys: Sequence[int], factors: Sequence[PlanarFactor]
+    ) -> dict[int, float]:
+        """Map landmarks ``keys`` become window landmarks again (a loop closure).
+
+        A timestamp given in the update is kept; otherwise (if any) the newest timestamp of the
+        poses of its new factors, so that a time-lag window keeps it as long as those poses.
+        Returns, per key, the distance from its estimate to its prior estimate ``x_breve``.
+        """
+        offsets = {}
+        for key in keys:
+            st.map_keys.discard(key)
+            assert st.prior is not None
+            offsets[key] = float(
+                np.linalg.norm(st.estimate[key] - st.prior.prior_estimates[key])
+            )
+            if key in st.timestamps:
+                continue
+            times = [
+                st.timestamps[k]
+                for f in factors
+                if key in f.keys
+                for k, kind in zip(f.keys, f.state_kinds, strict=True)
+                if kind is StateKind.POSE and k in st.timestamps
+            ]
+            if times:
+                st.timestamps[key] = max(times)
+        return offsets
 
     def _update_held_out(self, st: _State) -> None:
         """Hold out landmarks whose measurements do not fix them (checked at the estimate).
@@ -528,7 +618,9 @@ class SlidingWindowSmoother:
             key=lambda k: (st.pose_order[k], k),
         )
         points = sorted(
-            k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.held_out
+            k
+            for k, kind in st.kinds.items()
+            if kind is StateKind.POINT and k not in st.held_out and k not in st.map_keys
         )
         keys = tuple(poses + points)
         return StateLayout(keys, tuple(st.kinds[k] for k in keys))
@@ -539,15 +631,35 @@ class SlidingWindowSmoother:
         held = st.held_out
         return [f for f in st.factors.values() if held.isdisjoint(f.keys)]
 
+    @staticmethod
+    def _window_prior(st: _State, *, anchor: bool = True) -> MarginalPrior | None:
+        """The prior the window is solved with: the marginal prior, map block eliminated.
+
+        Without map landmarks it is the marginal prior itself. The elimination is computed
+        once per prior and map (kept in the state: derived data).
+        """
+        prior = st.prior if anchor else st.prior_free
+        if prior is None or not st.map_keys:
+            return prior
+        cached = st.window_prior if anchor else st.window_prior_free
+        if cached is None or cached.source is not prior or cached.requested != st.map_keys:
+            cached = eliminate_map(prior, st.map_keys)
+            if anchor:
+                st.window_prior = cached
+            else:
+                st.window_prior_free = cached
+        return cached.prior
+
     def _jacobian_points(
         self, st: _State, layout: StateLayout, x_hat: np.ndarray, labels: np.ndarray | None
     ) -> np.ndarray:
         """``x*`` for every state of the layout under the smoother's policy."""
-        if self.linearization is Linearization.STD or st.prior is None:
+        prior = self._window_prior(st)
+        if self.linearization is Linearization.STD or prior is None:
             return x_hat
         oc = self.linearization is Linearization.OC
         assert labels is not None or not oc
-        return jacobian_points(x_hat, *st.prior.estimates_in(layout), labels if oc else None)
+        return jacobian_points(x_hat, *prior.estimates_in(layout), labels if oc else None)
 
     def _components(self, layout: StateLayout, groups: Sequence[FactorGroup]) -> np.ndarray | None:
         """Constraint-graph components (OC only: the other policies do not use them).
@@ -577,7 +689,7 @@ class SlidingWindowSmoother:
         """Window ``H``, ``g`` (local increments), error and the Jacobian points used."""
         x_star = self._jacobian_points(st, layout, x_hat, labels)
         H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
-        prior = st.prior if anchor else st.prior_free
+        prior = self._window_prior(st, anchor=anchor)
         if prior is not None:
             error += prior.add_to(H, g, layout, x_hat, local=True)
         return H, g, error, x_star
@@ -588,8 +700,9 @@ class SlidingWindowSmoother:
         error = 0.0
         for group in groups:
             error += float(whitened_errors(group, x_hat).sum())
-        if st.prior is not None and st.prior.keys:
-            error += st.prior.cost_at(layout, x_hat)
+        prior = self._window_prior(st)
+        if prior is not None and prior.keys:
+            error += prior.cost_at(layout, x_hat)
         return error
 
     def _optimize(
@@ -672,6 +785,10 @@ class SlidingWindowSmoother:
         for i, key in enumerate(layout.keys):
             st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
         st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
+        if st.map_keys:
+            self._window_prior(st)
+            assert st.window_prior is not None
+            st.estimate.update(back_substitute(st.window_prior, st.estimate))
         result.error = error
         return result, _Solved(layout, labels, x_hat, groups)
 
@@ -741,7 +858,9 @@ class SlidingWindowSmoother:
             (k for k, kind in st.kinds.items() if kind is StateKind.POSE),
             key=lambda k: (st.pose_order[k], k),
         )
-        landmarks = [k for k, kind in st.kinds.items() if kind is StateKind.POINT]
+        landmarks = [
+            k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.map_keys
+        ]
         leave: set[int] = set()
         if self._lag is not None:
             leave.update(expired_by_lag(st.timestamps, self._lag))
@@ -773,18 +892,35 @@ class SlidingWindowSmoother:
                         leaving_points.append(k)
         return leaving_poses, leaving_points
 
-    def _marginalize(self, st: _State, solved: _Solved | None = None) -> list[int]:
-        """Fold the leaving states into the prior (``solved``: :meth:`_optimize`'s window)."""
+    def _marginalize(
+        self, st: _State, solved: _Solved | None = None
+    ) -> tuple[list[int], list[int]]:
+        """Fold the leaving states into the prior (``solved``: :meth:`_optimize`'s window).
+
+        Returns the states marginalized for good and the landmarks that went to the map. A
+        landmark going to the map is folded like a leaving one but kept in ``x_R``; a map
+        landmark beyond the budget is one more state of ``x_M`` (only the old prior has it).
+        """
         leaving_poses, leaving_points = self._leaving(st)
+        to_map: list[int] = []
+        if self.map_size != 0:
+            to_map, leaving_points, evicted = split_leaving(
+                leaving_points,
+                {k for k in leaving_points if k not in st.held_out},
+                st.map_keys,
+                st.last_seen,
+                self.map_size,
+            )
+            leaving_points = leaving_points + evicted
         x_m = leaving_poses + leaving_points
-        if not x_m:
+        if not x_m and not to_map:
             if solved is not None:
                 self._cache["kept"] = [
                     (g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups
                 ]
                 self._cache["kept_layout"] = solved.layout
-            return []
-        drop = set(x_m)
+            return [], []
+        drop = set(x_m).union(to_map)
         dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
         dropped = [st.factors[s] for s in dropped_slots]
         # Jacobian points of the policy over the whole active window at the final estimate
@@ -798,7 +934,7 @@ class SlidingWindowSmoother:
         # the dropped factors as rows of the solve's groups, if they are all there (a factor
         # on a held-out landmark is not)
         leaving = np.zeros(len(layout_all.keys), dtype=bool)
-        leaving[[layout_all.index[k] for k in x_m if k in layout_all.index]] = True
+        leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
         dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
         from_groups = list(zip(groups, dropped_rows, strict=True))
         if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
@@ -807,7 +943,7 @@ class SlidingWindowSmoother:
         points = {
             k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
         }
-        for k in st.held_out:
+        for k in itertools.chain(st.held_out, st.map_keys):
             points[k] = st.estimate[k]
         new_prior, free_prior = self._fold_both(st, dropped, x_m, points, from_groups)
         if from_groups:
@@ -824,9 +960,14 @@ class SlidingWindowSmoother:
             st.entry_order.pop(k, None)
             st.held_out.discard(k)
             st.delta.pop(k, None)
+            st.map_keys.discard(k)
+        for k in to_map:
+            st.map_keys.add(k)
+            st.timestamps.pop(k, None)
+            st.delta.pop(k, None)
         st.prior = new_prior
         st.prior_free = free_prior
-        return x_m
+        return x_m, to_map
 
     def _fold_both(
         self,
@@ -924,7 +1065,7 @@ class SlidingWindowSmoother:
     # ------------------------------------------------------------------ estimates
 
     def calculateEstimate(self, keys: Iterable[int] | None = None) -> gtsam.Values:  # noqa: N802
-        """The current estimate of all active states (or of the given keys)."""
+        """The current estimate of all active states and map landmarks (or of the given keys)."""
         st = self._state
         out = gtsam.Values()
         for key in st.kinds if keys is None else [int(k) for k in keys]:
@@ -1039,7 +1180,7 @@ class SlidingWindowSmoother:
             f"{s}SlidingWindowSmoother({self.linearization.value}): {n_pose} poses, "
             f"{len(st.kinds) - n_pose} landmarks ({len(st.held_out)} held out), "
             f"{len(st.factors)} factors, prior on {0 if st.prior is None else len(st.prior.keys)} "
-            f"states, {len(st.marginalized)} marginalized"
+            f"states, {len(st.map_keys)} map landmarks, {len(st.marginalized)} marginalized"
         )
 
     def equals(self, other: Any, tol: float = 1e-9) -> bool:
@@ -1047,14 +1188,15 @@ class SlidingWindowSmoother:
         if not isinstance(other, SlidingWindowSmoother):
             return False
         a, b = self._state, other._state
-        if (self.linearization, self._lag, self.max_poses, self.max_landmarks) != (
+        if (self.linearization, self._lag, self.max_poses, self.max_landmarks, self.map_size) != (
             other.linearization,
             other._lag,
             other.max_poses,
             other.max_landmarks,
+            other.map_size,
         ):
             return False
-        if a.kinds != b.kinds or sorted(a.factors) != sorted(b.factors):
+        if a.kinds != b.kinds or a.map_keys != b.map_keys or sorted(a.factors) != sorted(b.factors):
             return False
         return all(np.allclose(a.estimate[k], b.estimate[k], atol=tol, rtol=0) for k in a.estimate)
 
@@ -1063,15 +1205,33 @@ class SlidingWindowSmoother:
         return self._state.tracks.get(int(key), 0)
 
     def active_keys(self) -> list[int]:
-        """Keys of the states in the window (held-out landmarks included), ascending."""
-        return sorted(self._state.estimate)
+        """Keys of the states in the window (held-out landmarks included), ascending.
+
+        Map landmarks are not in the window: see :meth:`map_keys`.
+        """
+        st = self._state
+        return sorted(k for k in st.estimate if k not in st.map_keys)
+
+    def map_keys(self) -> list[int]:
+        """Map landmarks (states held only by the marginal prior), ascending."""
+        return sorted(self._state.map_keys)
+
+    def holds(self, key: int) -> bool:
+        """Whether the smoother holds a state for ``key`` (window or map landmark).
+
+        A factor on such a key needs no new value (a front end's question, design page 9).
+        """
+        return int(key) in self._state.kinds
 
     def held_out_keys(self) -> list[int]:
         """Landmarks waiting for enough measurements to enter the solve."""
         return sorted(self._state.held_out)
 
     def is_marginalized(self, key: int) -> bool:
-        """Whether the key's state left the window (and was not re-admitted)."""
+        """Whether the key's state was marginalized for good (and not re-admitted).
+
+        A map landmark is not marginalized (:meth:`map_keys`).
+        """
         return int(key) in self._state.marginalized
 
     # ------------------------------------------------------------------ covariance, diagnostics
@@ -1135,8 +1295,9 @@ class SlidingWindowSmoother:
         H_solve, g_solve, _ = summed
         cols = solve_layout.column_indices(layout.keys)
         H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
-        if st.prior is not None:
-            st.prior.add_to(H, g, layout, x_hat, local=True)
+        prior = self._window_prior(st)
+        if prior is not None:
+            prior.add_to(H, g, layout, x_hat, local=True)
         return layout, H, g, x_star
 
     def window_hessian(self, anchor: bool = True) -> tuple[np.ndarray, list[int]]:
@@ -1167,6 +1328,8 @@ class SlidingWindowSmoother:
         Hessian (prior + active terms, policy Jacobians), the basis of NEES.
         """
         key = self._require_solved(key)
+        if key in self._state.map_keys:
+            return self._map_covariances([key])[key]
         if "covariance" not in self._cache:
             layout, H, _, _ = self._window_system(anchor=True)
             cov = _inverse_columns(H, np.eye(layout.size))
@@ -1182,6 +1345,11 @@ class SlidingWindowSmoother:
         window) unless the whole inverse is already at hand.
         """
         wanted = [self._require_solved(k) for k in keys]
+        in_map = [k for k in wanted if k in self._state.map_keys]
+        if in_map:
+            from_map = self._map_covariances(in_map)
+            rest = self.marginal_covariances(k for k in wanted if k not in from_map)
+            return {k: from_map[k] if k in from_map else rest[k] for k in wanted}
         if "covariance" in self._cache or not wanted:
             return {key: self.marginalCovariance(key) for key in wanted}
         layout, H, _, _ = self._window_system(anchor=True)
@@ -1197,6 +1365,27 @@ class SlidingWindowSmoother:
             out[key] = 0.5 * (block + block.T)
             start += dim
         return out
+
+    def _map_covariances(self, keys: Sequence[int]) -> dict[int, np.ndarray]:
+        """Marginal covariances of map landmarks (:func:`.map.map_covariances`).
+
+        Blocks of the inverse of the full (window + marginal prior) Hessian.
+        """
+        st = self._state
+        self._window_prior(st)
+        assert st.window_prior is not None
+        layout, H, _, _ = self._window_system(anchor=True)
+        cols = layout.column_indices(st.window_prior.prior.keys)
+
+        def covariance_times(rhs: np.ndarray) -> np.ndarray:
+            full = np.zeros((layout.size, rhs.shape[1]))
+            full[cols] = rhs
+            return _inverse_columns(H, full)[cols]
+
+        try:
+            return map_covariances(st.window_prior, st.estimate, keys, covariance_times)
+        except np.linalg.LinAlgError as exc:
+            raise SolverError("map block of the prior is singular: covariance undefined") from exc
 
     # ------------------------------------------------------------------ checkpoint
 
@@ -1226,6 +1415,13 @@ class SlidingWindowSmoother:
         other._cache = {}
         other._groups = GroupCache()
         return other
+
+
+def _reactivated(map_keys: set[int], factors: Sequence[PlanarFactor]) -> list[int]:
+    """The map landmarks that ``factors`` touch, ascending."""
+    if not map_keys:
+        return []
+    return sorted({k for f in factors for k in f.keys if k in map_keys})
 
 
 def _fold_keys(
