@@ -5,17 +5,18 @@ with ``np.load(allow_pickle=False)``) that holds everything the smoother needs t
 bit-identically: its configuration and the whole ``_State`` (estimates, factors, marginal priors,
 window bookkeeping). Nothing in it is executable.
 
-Format (version :data:`FORMAT_VERSION` = 2)
+Format (version :data:`FORMAT_VERSION` = 3)
 -------------------------------------------
 
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 2, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 3, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc", "max_step": float | null,
                     "anchor_free_prior": bool,   # version 2; version 1 files: true
+                    "map_size": int | null,      # version 3; older files: 0
                     "params": {"type": "GaussNewton" | "LevenbergMarquardt",
                                "max_iterations": int, "relative_error_tol": float,
                                "absolute_error_tol": float, "error_tol": float,
@@ -47,7 +48,7 @@ insertion order, which the smoother's summation order depends on)
     ``timestamps.*``: ``.keys``, ``.values`` (``float64``);
     ``tracks.*``, ``last_seen.*``, ``entry_order.*``: ``.keys``, ``.values`` (``int64``);
     ``pose_order.*``: ``.keys``, ``.time`` (``float64``), ``.seq`` (``int64``);
-    ``held_out.keys``;
+    ``held_out.keys``; ``map_keys.keys`` (version 3; the map landmarks, ascending);
     ``prior.*`` and ``prior_free.*`` (if present): ``.keys``, ``.kinds``, ``.information``,
     ``.gradient``, ``.constant`` (shape ``(1,)``), and the vector maps
     ``.expansion_point.*``, ``.prior_estimates.*``.
@@ -99,7 +100,7 @@ __all__ = ["FORMAT", "FORMAT_VERSION", "save_smoother", "load_smoother"]
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -296,6 +297,7 @@ def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str])
     )
     w.arrays["pose_order.seq"] = np.array([v[1] for v in st.pose_order.values()], dtype=np.int64)
     w.arrays["held_out.keys"] = np.array(list(st.held_out), dtype=np.uint64)
+    w.arrays["map_keys.keys"] = np.array(sorted(st.map_keys), dtype=np.uint64)
     if st.prior is not None:
         _write_prior(w, "prior", st.prior)
     if st.prior_free is not None:
@@ -313,6 +315,7 @@ def save_smoother(smoother: SlidingWindowSmoother, path: str | os.PathLike[str])
             "linearization": smoother.linearization.value,
             "max_step": None if smoother.max_step is None else float(smoother.max_step),
             "anchor_free_prior": smoother.anchor_free_prior,
+            "map_size": smoother.map_size,
             "params": _params_json(smoother._params),
         },
         "state": {
@@ -534,6 +537,8 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
             max_step=cfg["max_step"],
             # version 1 smoothers always kept the anchor-free prior
             anchor_free_prior=cfg["anchor_free_prior"] if header["version"] >= 2 else True,
+            # older versions had no map
+            map_size=cfg["map_size"] if header["version"] >= 3 else 0,
         )
         r = _Reader(data)
         params = r.get("factors.parameters").astype(np.float64)
@@ -558,6 +563,9 @@ def load_smoother(cls: type[SlidingWindowSmoother], path: str | os.PathLike[str]
             raise CheckpointError("pose_order: lengths differ")
         st.pose_order = {k: (float(t), int(s)) for k, t, s in zip(keys, times, seqs, strict=True)}
         st.held_out = set(r.keys("held_out"))
+        st.map_keys = set(r.keys("map_keys")) if header["version"] >= 3 else set()
+        if st.map_keys and smoother.map_size == 0:
+            raise CheckpointError("map landmarks stored, but map_size is 0")
         st.next_slot = int(meta["next_slot"])
         st.sequence = int(meta["sequence"])
         st.prior = r.prior("prior") if meta["has_prior"] else None
@@ -594,3 +602,11 @@ def _check_consistent(st: Any) -> None:
     for prior in (st.prior, st.prior_free):
         if prior is not None and not set(prior.keys) <= set(st.kinds):
             raise CheckpointError("marginal prior on keys not in the window")
+    in_prior = set(st.prior.keys) if st.prior is not None else set()
+    if not st.map_keys <= in_prior or any(st.kinds[k] is not StateKind.POINT for k in st.map_keys):
+        raise CheckpointError("map landmarks that are not landmarks of the marginal prior")
+    touched = {k for f in st.factors.values() for k in f.keys}
+    if not st.map_keys.isdisjoint(touched) or not st.map_keys.isdisjoint(st.held_out):
+        raise CheckpointError("map landmarks with active factors or held out")
+    if not st.map_keys.isdisjoint(st.timestamps):
+        raise CheckpointError("map landmarks with a timestamp")

@@ -346,11 +346,11 @@ class SlidingWindowSmoother:
             offsets = self._insert(work, factors, values, stamps, remove)
             result, solved = self._optimize(work, kept, factors)
             _check_finite_state(work, "after the solve")
-            gone, to_map = self._marginalize(work, solved)
-            result.marginalized_keys = tuple(gone)
+            in_map = set(work.map_keys)
+            result.marginalized_keys = tuple(self._marginalize(work, solved))
             _check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
-            result.map_entered_keys = tuple(sorted(to_map))
+            result.map_entered_keys = tuple(sorted(work.map_keys - in_map))
             result.reactivated_keys = tuple(sorted(offsets))
             result.reactivated_prior_offsets = offsets
         except (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError) as exc:
@@ -892,14 +892,12 @@ class SlidingWindowSmoother:
                         leaving_points.append(k)
         return leaving_poses, leaving_points
 
-    def _marginalize(
-        self, st: _State, solved: _Solved | None = None
-    ) -> tuple[list[int], list[int]]:
+    def _marginalize(self, st: _State, solved: _Solved | None = None) -> list[int]:
         """Fold the leaving states into the prior (``solved``: :meth:`_optimize`'s window).
 
-        Returns the states marginalized for good and the landmarks that went to the map. A
-        landmark going to the map is folded like a leaving one but kept in ``x_R``; a map
-        landmark beyond the budget is one more state of ``x_M`` (only the old prior has it).
+        Returns the states marginalized for good. A landmark going to the map is folded like a
+        leaving one but kept in ``x_R`` (and added to ``st.map_keys``); a map landmark beyond
+        the budget is one more state of ``x_M`` (only the old prior has it).
         """
         leaving_poses, leaving_points = self._leaving(st)
         to_map: list[int] = []
@@ -919,7 +917,7 @@ class SlidingWindowSmoother:
                     (g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups
                 ]
                 self._cache["kept_layout"] = solved.layout
-            return [], []
+            return []
         drop = set(x_m).union(to_map)
         dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
         dropped = [st.factors[s] for s in dropped_slots]
@@ -967,7 +965,7 @@ class SlidingWindowSmoother:
             st.delta.pop(k, None)
         st.prior = new_prior
         st.prior_free = free_prior
-        return x_m, to_map
+        return x_m
 
     def _fold_both(
         self,
