@@ -38,6 +38,7 @@ def _picture(sm: SlidingWindowSmoother) -> dict:
             {k: v.tolist() for k, v in p.prior_estimates.items()},
         )
     )
+    out["map"] = sorted(st.map_keys)
     out["book"] = (
         dict(st.kinds),
         dict(st.marginalized),
@@ -70,6 +71,67 @@ def test_restored_smoother_continues_bit_identically(policy: str, tmp_path: Path
         assert _picture(b.smoother) == _picture(a.smoother)  # exact ==, not allclose
     assert a.smoother.marginal_prior() is not None
     assert b.smoother.summary() == a.smoother.summary()
+
+
+@pytest.mark.parametrize("policy", ["oc", "std"])
+def test_restored_smoother_with_a_map_continues_bitwise(policy: str, tmp_path: Path) -> None:
+    stream = small_stream(200, seed=1)
+    a = Driver(stream, make_smoother(policy, map_size=12))
+    a.run(140)
+    assert len(a.smoother.map_keys()) == 12
+    path = a.smoother.save(tmp_path / "map.npz")
+    b = copy.copy(a)
+    b.front_end = copy.deepcopy(a.front_end)
+    b.results = []
+    b.smoother = SlidingWindowSmoother.load(path)
+    assert b.smoother.map_size == 12
+    assert _picture(b.smoother) == _picture(a.smoother)
+    reactivated = 0
+    for _ in range(40):
+        a.run(1)
+        b.run(1)
+        assert b.results[-1].reactivated_keys == a.results[-1].reactivated_keys
+        reactivated += len(a.results[-1].reactivated_keys)
+        assert _picture(b.smoother) == _picture(a.smoother)  # exact ==, map covariances too
+    assert reactivated > 0
+
+
+def test_version_2_checkpoint_loads_without_a_map(tmp_path: Path) -> None:
+    sm = Driver(small_stream(40, seed=3), make_smoother("oc"))
+    sm.run()
+    path = sm.smoother.save(tmp_path / "v3.npz")
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {name: npz[name] for name in npz.files}
+    header = json.loads(arrays["header"].tobytes().decode())
+    del header["config"]["map_size"]
+    header["version"] = 2
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), dtype=np.uint8)
+    arrays.pop("map_keys.keys")
+    np.savez(tmp_path / "v2.npz", **arrays)
+    old = SlidingWindowSmoother.load(tmp_path / "v2.npz")
+    assert old.map_size == 0 and old.map_keys() == []
+    assert _picture(old) == _picture(sm.smoother)
+
+
+def test_inconsistent_map_in_a_checkpoint_is_refused(tmp_path: Path) -> None:
+    driver = Driver(small_stream(140, seed=1), make_smoother("std", map_size=None))
+    driver.run()
+    path = driver.smoother.save(tmp_path / "map.npz")
+    window_pose = X(139)
+
+    def bad_key(arrays: dict) -> None:
+        arrays["map_keys.keys"] = np.append(arrays["map_keys.keys"], np.uint64(window_pose))
+
+    with pytest.raises(CheckpointError, match="map landmarks"):
+        SlidingWindowSmoother.load(_rewrite(path, tmp_path / "bad.npz", bad_key))
+
+    def no_map(arrays: dict) -> None:
+        h = json.loads(arrays["header"].tobytes().decode())
+        h["config"]["map_size"] = 0
+        arrays["header"] = np.frombuffer(json.dumps(h).encode(), dtype=np.uint8)
+
+    with pytest.raises(CheckpointError, match="map_size is 0"):
+        SlidingWindowSmoother.load(_rewrite(path, tmp_path / "zero.npz", no_map))
 
 
 def _lm_huber_smoother() -> SlidingWindowSmoother:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import copy
 import hashlib
-from pathlib import Path
 from typing import Any
 
 import gtsam
@@ -123,7 +122,9 @@ def test_eliminating_the_map_block_is_the_exact_minimum_over_it() -> None:
     wp = eliminate_map(prior, {11, 14})
     assert wp.prior.keys == (10, 12, 13) and wp.map_keys == (11, 14)
     assert wp.prior.prior_estimates[12] is prior.prior_estimates[12]
-    estimate = {k: v + rng.normal(scale=0.3, size=v.shape) for k, v in prior.expansion_point.items()}
+    estimate = {
+        k: v + rng.normal(scale=0.3, size=v.shape) for k, v in prior.expansion_point.items()
+    }
     estimate[10][2] = -3.1  # the heading difference wraps
     # the map landmarks that minimise the full prior with the window states fixed
     x_d = back_substitute(wp, estimate)
@@ -131,15 +132,22 @@ def test_eliminating_the_map_block_is_the_exact_minimum_over_it() -> None:
     cols_w = np.r_[0:3, 5:10]
     dx = prior.delta(estimate)
     A, b = prior.information, prior.gradient
-    dx_d = np.linalg.solve(A[np.ix_(cols_d, cols_d)], -(b[cols_d] + A[np.ix_(cols_d, cols_w)] @ dx[cols_w]))
+    dx_d = np.linalg.solve(
+        A[np.ix_(cols_d, cols_d)], -(b[cols_d] + A[np.ix_(cols_d, cols_w)] @ dx[cols_w])
+    )
     np.testing.assert_allclose(x_d[11], prior.expansion_point[11] + dx_d[:2], atol=1e-12, rtol=0)
     np.testing.assert_allclose(x_d[14], prior.expansion_point[14] + dx_d[2:], atol=1e-12, rtol=0)
     # the reduced prior's cost at the window estimate is the full prior's at that minimum
     full = {**estimate, **x_d}
-    assert abs(wp.prior.linearize(estimate, local=False)[2] - prior.linearize(full, local=False)[2]) < 1e-10
+    assert (
+        abs(wp.prior.linearize(estimate, local=False)[2] - prior.linearize(full, local=False)[2])
+        < 1e-10
+    )
     # and its information is the inverse of the window block of the full covariance
     cov = np.linalg.inv(A)
-    np.testing.assert_allclose(np.linalg.inv(wp.prior.information), cov[np.ix_(cols_w, cols_w)], atol=1e-9, rtol=1e-9)
+    np.testing.assert_allclose(
+        np.linalg.inv(wp.prior.information), cov[np.ix_(cols_w, cols_w)], atol=1e-9, rtol=1e-9
+    )
 
 
 def _window_estimates(sm: SlidingWindowSmoother) -> dict[int, np.ndarray]:
@@ -278,3 +286,130 @@ def test_map_landmark_errors_leave_the_smoother_unchanged() -> None:
     assert all(np.array_equal(st.estimate[k], before.estimate[k]) for k in before.estimate)
     assert st.map_keys == before.map_keys and st.timestamps == before.timestamps
     assert st.prior is prior and st.sequence == before.sequence
+
+
+def test_beyond_the_budget_the_least_recently_seen_leave_for_good() -> None:
+    """Four landmarks seen once each at steps 0-3 expire one a step; the map keeps two."""
+    sm = SlidingWindowSmoother(3.0, linearization="std", map_size=2)
+    noise = gtsam.noiseModel.Diagonal.Sigmas([0.01, 0.05])
+    odo = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.05, 0.01])
+    log = []
+    for k in range(9):
+        factors: list[Any] = [
+            PriorFactor(X(0), [0.0, 0.0, 0.0], np.full(3, 1e-3))
+            if k == 0
+            else OdometryFactor(X(k - 1), X(k), [1.0, 0.0, 0.0], odo)
+        ]
+        values: dict[int, Any] = {X(k): gtsam.Pose2(float(k), 0.0, 0.0)}
+        stamps = {X(k): float(k)}
+        if k <= 3:
+            factors.append(BearingRangeFactor(X(k), L(k), [np.pi / 4, np.sqrt(8.0)], noise))
+            values[L(k)] = np.array([k + 2.0, 2.0])
+            stamps[L(k)] = float(k)
+        result = sm.update(factors, values, stamps)
+        log.append(
+            (result.map_entered_keys, [x for x in result.marginalized_keys if is_landmark(x)])
+        )
+        assert len(sm.map_keys()) <= 2
+    assert log[4] == ((L(0),), [])
+    assert log[5] == ((L(1),), [])
+    assert log[6] == ((L(2),), [L(0)])  # L0 was seen longest ago
+    assert log[7] == ((L(3),), [L(1)])
+    assert sm.map_keys() == [L(2), L(3)] and sm.is_marginalized(L(0))
+    # an evicted landmark needs a new value (a new track); a map landmark needs none
+    k = 9
+    step = [OdometryFactor(X(k - 1), X(k), [1.0, 0.0, 0.0], odo)]
+    with pytest.raises(MarginalizedKeyError, match="new track"):
+        sm.update(
+            step + [BearingRangeFactor(X(k), L(0), [2.5, 7.3], noise)],
+            {X(k): gtsam.Pose2(9.0, 0.0, 0.0)},
+            {X(k): 9.0},
+        )
+    result = sm.update(
+        step
+        + [
+            BearingRangeFactor(X(k), L(0), [2.5, 7.3], noise),
+            BearingRangeFactor(X(k), L(3), [2.6, 6.3], noise),
+        ],
+        {X(k): gtsam.Pose2(9.0, 0.0, 0.0), L(0): np.array([2.0, 2.0])},
+        {X(k): 9.0, L(0): 9.0},
+    )
+    assert result.reactivated_keys == (L(3),) and sm.track(L(0)) == 1 and sm.track(L(3)) == 0
+    assert sm.map_keys() == [L(2)]
+
+
+@pytest.mark.parametrize("rule", ["with_prior", "earliest"])
+def test_the_cap_still_bounds_the_window_landmarks_with_a_map(rule: str) -> None:
+    stream = small_stream(200, seed=1)
+    sm = make_smoother("oc", map_size=15, old_landmark_rule=rule)
+    plain = make_smoother("oc", old_landmark_rule=rule)
+    driver, reference = Driver(stream, sm), Driver(stream, plain)
+    reactivated = 0
+    for _ in range(len(stream)):
+        driver.run(1)
+        reference.run(1)
+        reactivated += len(driver.results[-1].reactivated_keys)
+        window = [k for k in sm.active_keys() if is_landmark(k) and k not in sm.held_out_keys()]
+        ref = [k for k in plain.active_keys() if is_landmark(k) and k not in plain.held_out_keys()]
+        assert len(window) <= 10 and len(ref) <= 10  # map landmarks are not counted
+        assert len(sm.map_keys()) <= 15
+        assert not set(sm.map_keys()) & set(sm.active_keys())
+    assert reactivated > 10
+
+
+def _full_hessian(sm: SlidingWindowSmoother) -> tuple[np.ndarray, StateLayout]:
+    """Window factors (policy Jacobian points) + the full marginal prior, map landmarks included."""
+    st = sm._state
+    solve = sm.getOrdering()
+    keys = tuple(int(solve.at(i)) for i in range(solve.size())) + tuple(sorted(st.map_keys))
+    layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+    x_hat = layout.stack(st.estimate)
+    points = {**st.estimate, **sm.jacobian_points()}
+    x_star = layout.stack(points)
+    factors = [f for f in st.factors.values() if st.held_out.isdisjoint(f.keys)]
+    H, _, _ = accumulate(group_factors(factors, layout), layout, x_hat, x_star, local=True)
+    g = np.zeros(layout.size)
+    assert st.prior is not None
+    st.prior.add_to(H, g, layout, x_hat, local=True)
+    return H, layout
+
+
+@pytest.mark.parametrize("policy", POLICIES)
+def test_map_covariance_is_the_block_of_the_inverse_full_hessian(policy: str) -> None:
+    stream = small_stream(140, seed=1)
+    sm = make_smoother(policy, map_size=None)
+    Driver(stream, sm).run()
+    assert len(sm.map_keys()) > 10
+    H, layout = _full_hessian(sm)
+    cov = np.linalg.inv(H)
+    wanted = sm.map_keys()[:5] + [X(139)]
+    got = sm.marginal_covariances(wanted)
+    for key in wanted:
+        cols = layout.columns(key)
+        np.testing.assert_allclose(got[key], cov[cols, cols], rtol=1e-7, atol=1e-12)
+        np.testing.assert_allclose(sm.marginalCovariance(key), got[key], rtol=1e-9, atol=1e-14)
+
+
+def test_map_covariance_agrees_with_gtsam_marginals() -> None:
+    """GTSAM eliminates the window's factors (linearized by GTSAM) and the full prior itself."""
+    sm, _ = _loop(None, "std", steps=10)
+    st = sm._state
+    assert st.prior is not None and len(st.prior.keys) <= 3 and sm.map_keys() == [L(0)]
+    values = sm.calculateEstimate()
+    graph = gtsam.GaussianFactorGraph()
+    for f in st.factors.values():
+        graph.push_back(f.as_gtsam().linearize(values))
+    A, grad, _ = st.prior.linearize(st.estimate, local=True)
+    R = np.linalg.cholesky(A).T  # A = R^T R
+    r = np.linalg.solve(R.T, grad)
+    blocks: list[Any] = []
+    offset = 0
+    for key, kind in zip(st.prior.keys, st.prior.kinds, strict=True):
+        blocks += [key, R[:, offset : offset + kind.dim]]
+        offset += kind.dim
+    graph.push_back(gtsam.JacobianFactor(*blocks, -r, gtsam.noiseModel.Unit.Create(R.shape[0])))
+    marginals = gtsam.Marginals(graph, values)
+    for key in [L(0), *sm.active_keys()]:
+        np.testing.assert_allclose(
+            sm.marginalCovariance(key), marginals.marginalCovariance(key), rtol=1e-8, atol=1e-12
+        )
