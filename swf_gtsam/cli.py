@@ -1,8 +1,9 @@
 """``swf-gtsam``: a thin command-line shell over the Python API.
 
-    swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR
+    swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
-    swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR
+                      [--map-size all|N|0]
+    swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
 
 Every command is a parser, a ``run(args)`` calling one API function, and one error funnel:
 known errors (``SwfError``) print one line and exit 1.
@@ -41,6 +42,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_landmarks=args.window_landmarks,
         old_landmark_rule=args.old_landmark_rule,
         solver=args.solver,
+        map_size=args.map_size,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -78,7 +80,7 @@ def _longrun(args: argparse.Namespace) -> int:
         args.out,
         tuple(args.policies.split(",")),
         simulation=SimulationConfig(n_steps=args.steps),
-        window=WindowConfig(solver=args.solver),
+        window=WindowConfig(solver=args.solver, map_size=args.map_size),
         jobs=args.jobs,
         progress=progress,
         start=args.start,
@@ -107,6 +109,24 @@ def build_parser() -> argparse.ArgumentParser:
         "choices": ["gn", "lm"],
         "help": f"window solver: gn (Gauss-Newton) or lm (default: {WindowConfig.solver})",
     }
+    def map_size_option(p: argparse.ArgumentParser, default: str) -> None:
+        from swf_gtsam.window.map import parse_map_size
+
+        def parse(text: str) -> int | None:
+            try:
+                return parse_map_size(text)
+            except SwfError as exc:
+                raise argparse.ArgumentTypeError(str(exc)) from exc
+
+        p.add_argument(
+            "--map-size",
+            type=parse,
+            default=parse(default),
+            metavar="N|all",
+            help="map landmarks kept when they leave the window (0: none, the paper's window; "
+            f"all: no limit; default: {default})",
+        )
+
     sim = sub.add_parser("simulate", help="the paper's Monte Carlo study (Table I, Fig. 1)")
     sim.add_argument("--runs", type=int, default=2, help="Monte Carlo runs (paper: 50)")
     sim.add_argument("--seed", type=int, default=0, help="run i uses seed + i")
@@ -125,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--old-landmark-rule", default="with_prior", choices=["with_prior", "earliest"]
     )
     sim.add_argument("--solver", **solver_option)
+    map_size_option(sim, "0")
     sim.add_argument("--estimators", default="batch,std,pl,oc")
     sim.add_argument("--quiet", action="store_true", help="no progress bar")
     sim.set_defaults(func=_simulate)
@@ -138,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--max-steps", type=int, default=None)
     ds.add_argument("--subsample", type=int, default=None, help="UTIAS: keep every k-th step")
     ds.add_argument("--quiet", action="store_true")
+    map_size_option(ds, "all")
     ds.set_defaults(func=_dataset)
 
     lr = sub.add_parser("longrun", help="many seeded simulated runs, resumable, failure counts")
@@ -154,6 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--steps", type=int, default=1000, help="time steps per run")
     lr.add_argument("--policies", default="std,pl,oc")
     lr.add_argument("--solver", **solver_option)
+    map_size_option(lr, "0")
     lr.add_argument("--quiet", action="store_true")
     lr.set_defaults(func=_longrun)
     return parser

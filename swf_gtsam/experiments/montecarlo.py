@@ -76,6 +76,8 @@ class RunScores:
     wall_time_s: float
     median_step_s: float
     marginalized: list[tuple[int, ...]]
+    failure: str | None = None
+    reactivation_offsets: list[float] = field(default_factory=list)
 
 
 def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) -> RunScores:
@@ -95,6 +97,8 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
         record.wall_time_s,
         float(np.median(record.step_times)),
         record.marginalized,
+        record.failure,
+        [offset for _, _, offset in record.reactivations],
     )
 
 
@@ -185,6 +189,9 @@ def aggregate(
         entry["pose_heading_rmse_series"] = _json_series(pose.heading_rmse)
         entry["pose_position_rmse_median"] = pose.position_rmse_median
         entry["step_median_s"] = float(np.median([s.median_step_s for s in scores]))
+        entry.update(failure_counts([s.failure for s in scores]))
+        if name != "batch":
+            entry.update(reactivation_summary([o for s in scores for o in s.reactivation_offsets]))
         estimators[name] = entry
         per_run_nees[name] = pose.run_nees
         per_run_lm_nees[name] = np.array(
@@ -216,6 +223,7 @@ def aggregate(
     any_tracks = max(n_tracks.values()) if n_tracks else 0
     cfg = config.as_dict()
     cfg["jobs"] = jobs
+    cfg["map_size"] = config.window.map_size
     return {
         "config": cfg,
         "estimators": estimators,
@@ -227,6 +235,32 @@ def aggregate(
         "identical_windows": identical,
         "mean_visible": float(np.mean([m["mean_visible"] for m in run_meta])),
         "wall_time_s": wall_time_s,
+    }
+
+
+def failure_counts(failures: Sequence[str | None]) -> dict[str, Any]:
+    """``failed_runs`` and ``failures_by_type`` (exception type -> runs) of one estimator."""
+    by_type: dict[str, int] = {}
+    for failure in failures:
+        if failure is not None:
+            by_type[failure] = by_type.get(failure, 0) + 1
+    return {"failed_runs": sum(by_type.values()), "failures_by_type": dict(sorted(by_type.items()))}
+
+
+def reactivation_summary(offsets: Sequence[float]) -> dict[str, Any]:
+    """Map landmarks seen again and the distance (m) from their estimates to their prior estimates.
+
+    Those prior estimates are PL's and OC's Jacobian points for them (design page section 9):
+    count, median, 95th percentile and maximum.
+    """
+    if not offsets:
+        return {"reactivations": 0}
+    x = np.asarray(offsets, dtype=float)
+    return {
+        "reactivations": int(x.size),
+        "reactivated_prior_offset_median": float(np.median(x)),
+        "reactivated_prior_offset_p95": float(np.percentile(x, 95)),
+        "reactivated_prior_offset_max": float(np.max(x)),
     }
 
 

@@ -62,6 +62,7 @@ from swf_gtsam.datasets import (
     load_victoria_park,
 )
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.experiments.montecarlo import failure_counts, reactivation_summary
 from swf_gtsam.experiments.outputs import write_json
 from swf_gtsam.experiments.runner import RunRecord, WindowConfig, run_estimators
 from swf_gtsam.metrics import (
@@ -357,6 +358,12 @@ def run_dataset_with_records(
         reference = "ground_truth"
         scored = _score_against_truth(stream, runs)
     estimators, ref_poses, landmarks, trajectories, errors = scored
+    for name, record in runs.items():
+        estimators[name].update(failure_counts([record.failure]))
+        if name != "batch":
+            estimators[name].update(
+                reactivation_summary([offset for _, _, offset in record.reactivations])
+            )
     first = runs[chosen[0]].marginalized
     identical = all(runs[p].marginalized == first for p in chosen)
     meta = stream.metadata
@@ -370,7 +377,12 @@ def run_dataset_with_records(
         "n_landmarks": meta.get("n_landmarks"),
         "policies": list(chosen),
         "window": config.as_dict(),
-        "window_choice": _window_note(canonical, window is not None),
+        "map_size": config.map_size,
+        "window_choice": _window_note(
+            canonical,
+            window is not None
+            and dataclasses.replace(window, map_size=0) != default_window(canonical),
+        ),
         "reference_iterations": REFERENCE_ITERATIONS,
         "initial_pose": [float(v) for v in stream.initial_pose],
         "initial_pose_sigma": [float(v) for v in stream.initial_pose_sigma],
@@ -480,6 +492,7 @@ def _summary_lines(results: Mapping[str, Any]) -> list[str]:
 
 def run_dataset_command(args: argparse.Namespace) -> int:
     """``swf-gtsam dataset NAME --out DIR ...``: run, write the files, print a summary."""
+    window = dataclasses.replace(default_window(args.name), map_size=args.map_size)
     results, records = run_dataset_with_records(
         args.name,
         half=args.half,
@@ -487,6 +500,7 @@ def run_dataset_command(args: argparse.Namespace) -> int:
         data_file=args.data_file,
         max_steps=args.max_steps,
         subsample=args.subsample,
+        window=window,
         progress=not args.quiet,
     )
     for path in write_dataset_outputs(results, records, args.out):

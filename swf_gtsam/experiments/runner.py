@@ -6,7 +6,18 @@ own pose estimates. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``; the 
 prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
 
 Recorded per step: the latest pose's estimate and marginal covariance (GTSAM's local frame), the
-update time; per landmark track: the estimate and covariance of the last window it was in.
+update time; per landmark track: the estimate and covariance of the last window it was in, or, for
+a landmark the window keeps as a map landmark (``WindowConfig.map_size``, design page section 9)
+at the end of the run, its estimate and covariance then.
+
+With a map, a landmark that leaves the window for the map is not reported to the front end as
+marginalized, so its track stays active there and a re-observation reaches the same key without a
+new value (the front end proposes a new value only for a landmark its estimator no longer holds;
+a map landmark the budget pushes out is reported, and a later sighting starts a new track).
+
+An estimator that raises during a run is recorded as failed (``RunRecord.failure``: the exception
+type, ``"unexpected:<type>"`` for one that is not a ``SwfError``) from that step on; the other
+estimators continue.
 
 :func:`run_estimators` runs several estimators over one stream in lockstep, as the Monte Carlo
 study and the real-data runs do: each measurement's factor is built once and shared (factors are
@@ -26,7 +37,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.batch import BatchMap
-from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.errors import ConfigurationError, SwfError
 from swf_gtsam.factors import (
     OdometryFactor,
     PlanarFactor,
@@ -78,6 +89,8 @@ class WindowConfig:
             (LM: 4%) and their NEES means were several times larger; see the README.
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
+        map_size: map landmarks the windows keep at most (``0``: none, the paper's window;
+            ``None``: no limit); see :class:`~swf_gtsam.window.SlidingWindowSmoother`.
     """
 
     max_poses: int = 20
@@ -89,6 +102,7 @@ class WindowConfig:
     solver: str = "lm"
     batch_every: int = 25
     batch_iterations: int = 20
+    map_size: int | None = 0
 
     def as_dict(self) -> dict[str, Any]:
         """The settings as plain data (for results.json)."""
@@ -101,9 +115,13 @@ class RunRecord:
 
     ``pose_estimates``/``pose_covariances`` are NaN at steps that were not scored (batch MAP is
     scored only where it re-solved). ``tracks`` maps ``(landmark id, track)`` to the estimate and
-    covariance of the last window the track was in. ``final_poses`` (batch MAP only) is the
-    final solution for every pose, ``(n, 3)``, after ``final_iterations`` Gauss-Newton
-    iterations of the last solve.
+    covariance of the last window the track was in (map landmarks: at the end of the run).
+    ``final_poses`` (batch MAP only) is the final solution for every pose, ``(n, 3)``, after
+    ``final_iterations`` Gauss-Newton iterations of the last solve. ``reactivations`` lists the
+    map landmarks seen again as ``(step, landmark id, distance in m from the estimate to its
+    prior estimate)``: that prior estimate is PL's and OC's Jacobian point for it.
+    ``failure`` is the exception type if the estimator raised at step ``failed_at`` (then
+    nothing is recorded from that step on), else None.
     """
 
     name: str
@@ -115,6 +133,10 @@ class RunRecord:
     wall_time_s: float = 0.0
     final_poses: np.ndarray | None = None
     final_iterations: int = 0
+    reactivations: list[tuple[int, int, float]] = field(default_factory=list)
+    failure: str | None = None
+    failure_message: str | None = None
+    failed_at: int | None = None
 
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
@@ -136,6 +158,7 @@ def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
         old_landmark_rule=config.old_landmark_rule,
         linearization=policy,
         max_step=config.max_step,
+        map_size=config.map_size,
     )
 
 
@@ -271,6 +294,8 @@ class _WindowRun(_Run):
         result = smoother.update(factors, {key: x for key, _, x in values})
         record.step_times[k] = time.perf_counter() - t0
         record.marginalized.append(result.marginalized_keys)
+        for key, offset in result.reactivated_prior_offsets.items():
+            record.reactivations.append((k, int(gtsam.Symbol(key).index()), offset))
         ended = []
         for key in result.marginalized_keys:
             sym = gtsam.Symbol(key)
@@ -290,6 +315,21 @@ class _WindowRun(_Run):
             key = landmark_key(lid)
             record.tracks[(lid, track)] = (smoother.calculateEstimateVector(key), covariances[key])
         return tuple(sorted(ended))
+
+    def finish(self) -> None:
+        """Map landmarks are scored with their estimate and covariance at the end."""
+        smoother = self.smoother
+        in_map = smoother.map_keys()
+        if not in_map:
+            return
+        covariances = smoother.marginal_covariances(in_map)
+        for key in in_map:
+            lid = int(gtsam.Symbol(key).index())
+            track = self.active_tracks[lid]
+            self.record.tracks[(lid, track)] = (
+                smoother.calculateEstimateVector(key),
+                covariances[key],
+            )
 
 
 class _BatchRun(_Run):
@@ -337,6 +377,7 @@ def run_estimators(
     *,
     final_iterations: int | None = None,
     progress: Callable[[int], None] | None = None,
+    record_failures: bool = True,
 ) -> dict[str, RunRecord]:
     """Run several estimators over the stream in lockstep, one step of each at a time.
 
@@ -348,7 +389,9 @@ def run_estimators(
     (:meth:`LandmarkFrontEnd.fork`) and each group goes on with its own.
     ``record.wall_time_s`` is what the estimator would take alone: its own time plus the shared
     work it uses (each step's factors, its front end and its forks), charged to every user.
-    ``progress(k)`` is called after each step.
+    ``progress(k)`` is called after each step. With ``record_failures`` an estimator that
+    raises is recorded as failed (:class:`RunRecord` ``failure``) and the others go on;
+    without, the exception propagates.
     """
     config = config or WindowConfig()
     if len(set(names)) != len(names):
@@ -373,7 +416,12 @@ def run_estimators(
             by_report: dict[tuple[int, ...], list[_Run]] = {}
             for run in members:
                 t1 = time.perf_counter()
-                by_report.setdefault(run.step(k, fe, shared), []).append(run)
+                try:
+                    by_report.setdefault(run.step(k, fe, shared), []).append(run)
+                except Exception as exc:  # noqa: BLE001 - recorded; the others continue
+                    if not record_failures:
+                        raise
+                    _record_failure(run.record, k, exc)
                 run.record.wall_time_s += time.perf_counter() - t1 + shared_time
             # Fork before any report is applied: every group continues from the same state.
             t0 = time.perf_counter()
@@ -389,10 +437,27 @@ def run_estimators(
         if progress is not None:
             progress(k)
     for run in runs:
+        if run.record.failure is not None:
+            continue
         t0 = time.perf_counter()
-        run.finish()
+        try:
+            run.finish()
+        except Exception as exc:  # noqa: BLE001 - recorded like a failed step
+            if not record_failures:
+                raise
+            _record_failure(run.record, n - 1, exc)
         run.record.wall_time_s += time.perf_counter() - t0
     return {run.record.name: run.record for run in runs}
+
+
+def _record_failure(record: RunRecord, k: int, exc: Exception) -> None:
+    """Mark ``record`` as failed at step ``k``; nothing is scored from that step on."""
+    name = type(exc).__name__
+    record.failure = name if isinstance(exc, SwfError) else f"unexpected:{name}"
+    record.failure_message = str(exc)[:500]
+    record.failed_at = k
+    record.pose_estimates[k:] = np.nan
+    record.pose_covariances[k:] = np.nan
 
 
 def run_smoother(
@@ -402,8 +467,13 @@ def run_smoother(
     *,
     progress: Callable[[int], None] | None = None,
 ) -> RunRecord:
-    """Run one sliding-window policy over the stream; ``progress(k)`` after each step."""
-    return run_estimators(stream, [policy], config, progress=progress)[policy]
+    """Run one sliding-window policy over the stream; ``progress(k)`` after each step.
+
+    An exception of the smoother propagates.
+    """
+    return run_estimators(stream, [policy], config, progress=progress, record_failures=False)[
+        policy
+    ]
 
 
 def run_batch(
@@ -421,5 +491,10 @@ def run_batch(
     after each step.
     """
     return run_estimators(
-        stream, ["batch"], config, final_iterations=final_iterations, progress=progress
+        stream,
+        ["batch"],
+        config,
+        final_iterations=final_iterations,
+        progress=progress,
+        record_failures=False,
     )["batch"]

@@ -1,0 +1,136 @@
+"""The runner and the studies with map landmarks; an estimator that raises is recorded."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import gtsam
+import numpy as np
+import pytest
+
+from swf_gtsam.cli import build_parser
+from swf_gtsam.errors import SolverError
+from swf_gtsam.experiments import runner
+from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
+from swf_gtsam.experiments.runner import WindowConfig, run_estimators, run_smoother
+from swf_gtsam.simulation import SimulationConfig, simulate
+
+STREAM = SimulationConfig(n_steps=200, seed=1)
+MAP = WindowConfig(batch_every=25, map_size=None)
+
+
+@pytest.fixture(scope="module")
+def stream() -> Any:
+    return simulate(STREAM)
+
+
+def _capturing(monkeypatch: pytest.MonkeyPatch) -> list[Any]:
+    made: list[Any] = []
+    original = runner.make_smoother
+
+    def make(policy: str, config: WindowConfig) -> Any:
+        made.append(original(policy, config))
+        return made[-1]
+
+    monkeypatch.setattr(runner, "make_smoother", make)
+    return made
+
+
+def test_a_map_landmark_seen_again_continues_its_track(
+    stream: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    made = _capturing(monkeypatch)
+    record = run_smoother(stream, "oc", MAP)
+    plain = run_smoother(stream, "oc", dataclasses.replace(MAP, map_size=0))
+    smoother = made[0]
+    # re-observations reached the map landmarks' own keys: one track per landmark
+    assert len(record.reactivations) > 20
+    assert {track for _, track in record.tracks} == {0}
+    assert max(track for _, track in plain.tracks) > 0
+    assert len(record.tracks) < len(plain.tracks)
+    assert all(offset >= 0.0 for _, _, offset in record.reactivations)
+    # map landmarks are scored with their estimate and covariance at the end of the run
+    in_map = smoother.map_keys()
+    assert len(in_map) > 5
+    covariances = smoother.marginal_covariances(in_map)
+    for key in in_map:
+        lid = int(gtsam.Symbol(key).index())
+        estimate, covariance = record.tracks[(lid, 0)]
+        np.testing.assert_array_equal(estimate, smoother.calculateEstimateVector(key))
+        np.testing.assert_array_equal(covariance, covariances[key])
+
+
+def test_an_estimator_that_raises_is_recorded_and_the_others_continue(
+    stream: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    alone = run_estimators(stream, ["batch", "oc"], MAP)
+    real_make = runner.make_smoother
+
+    def make(policy: str, config: WindowConfig) -> Any:
+        sm = real_make(policy, config)
+        if policy == "std":
+            update = sm.update
+
+            def failing_update(*args: Any, **kw: Any) -> Any:
+                if len(sm._state.marginalized) > 40:  # some way into the run
+                    raise SolverError("made to fail")
+                return update(*args, **kw)
+
+            sm.update = failing_update  # type: ignore[method-assign]
+        return sm
+
+    monkeypatch.setattr(runner, "make_smoother", make)
+    together = run_estimators(stream, ["batch", "std", "oc"], MAP)
+    failed = together["std"]
+    assert failed.failure == "SolverError" and failed.failure_message == "made to fail"
+    k = failed.failed_at
+    assert k is not None and 0 < k < len(stream) - 1
+    assert (
+        np.isnan(failed.pose_estimates[k:]).all() and np.isfinite(failed.pose_estimates[:k]).all()
+    )
+    for name in ("batch", "oc"):
+        assert together[name].failure is None
+        np.testing.assert_array_equal(together[name].pose_estimates, alone[name].pose_estimates)
+    with pytest.raises(SolverError):
+        run_smoother(stream, "std", MAP)  # a single run still raises
+
+
+def test_results_record_the_map_and_failures() -> None:
+    config = ExperimentConfig(
+        runs=1,
+        seed=1,
+        estimators=("std", "oc"),
+        simulation=SimulationConfig(n_steps=160),
+        window=dataclasses.replace(MAP, batch_every=40),
+    )
+    results = run_monte_carlo(config)
+    assert results["config"]["map_size"] is None
+    assert results["config"]["window"]["map_size"] is None
+    for entry in results["estimators"].values():
+        assert entry["failed_runs"] == 0 and entry["failures_by_type"] == {}
+        assert entry["reactivations"] > 0
+        assert (
+            0.0 <= entry["reactivated_prior_offset_median"] <= entry["reactivated_prior_offset_max"]
+        )
+
+
+def test_cli_map_size_defaults_and_parsing() -> None:
+    parser = build_parser()
+    assert parser.parse_args(["simulate"]).map_size == 0
+    assert parser.parse_args(["longrun"]).map_size == 0
+    assert parser.parse_args(["dataset", "victoria-park"]).map_size is None
+    assert parser.parse_args(["simulate", "--map-size", "all"]).map_size is None
+    assert parser.parse_args(["dataset", "utias", "--map-size", "12"]).map_size == 12
+    with pytest.raises(SystemExit):
+        parser.parse_args(["simulate", "--map-size", "-3"])
+
+
+def test_failures_are_counted_by_type() -> None:
+    from swf_gtsam.experiments.montecarlo import failure_counts
+
+    counts = failure_counts(["SolverError", None, "SolverError", "unexpected:ValueError"])
+    assert counts == {
+        "failed_runs": 3,
+        "failures_by_type": {"SolverError": 2, "unexpected:ValueError": 1},
+    }
