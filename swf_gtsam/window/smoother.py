@@ -1120,7 +1120,7 @@ class SlidingWindowSmoother:
         return {} if prior is None else {k: v.copy() for k, v in prior.prior_estimates.items()}
 
     def marginal_prior(self) -> MarginalPrior | None:
-        """The current marginal prior (read only)."""
+        """The current marginal prior (read only), map landmarks included."""
         return self._state.prior
 
     def getFactors(self) -> gtsam.NonlinearFactorGraph:  # noqa: N802
@@ -1302,7 +1302,8 @@ class SlidingWindowSmoother:
         """The Gauss-Newton Hessian of all active states, prior included, and its key order.
 
         In the solver's local increment coordinates, at the current estimate with the policy's
-        Jacobian points. ``anchor=False`` uses the anchor-free copy of the prior chain and leaves
+        Jacobian points; map landmarks are eliminated from the prior (its Schur complement onto
+        the window, the marginal information of the active states). ``anchor=False`` uses the anchor-free copy of the prior chain and leaves
         out active ``PriorFactor`` s (design page section 3), so the nullspace can be measured.
         """
         layout, H, _, _ = self._window_system(anchor=anchor)
