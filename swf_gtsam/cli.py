@@ -103,12 +103,15 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     from swf_gtsam.experiments.runner import WindowConfig
+    from swf_gtsam.window.config import Solver
 
+    default_solver = WindowConfig().solver.value
     solver_option: dict[str, Any] = {
-        "default": WindowConfig.solver,
-        "choices": ["gn", "lm"],
-        "help": f"window solver: gn (Gauss-Newton) or lm (default: {WindowConfig.solver})",
+        "default": default_solver,
+        "choices": [s.value for s in Solver],
+        "help": f"window solver: gn (Gauss-Newton) or lm (default: {default_solver})",
     }
+
     def map_size_option(p: argparse.ArgumentParser, default: str) -> None:
         from swf_gtsam.window.map import parse_map_size
 

@@ -26,7 +26,12 @@ Per estimator (one run, so averages are over scored time steps): ``pose_position
 ``= sqrt(mean_k |dp_k|^2)``, ``position_error_mean`` ``= mean_k |dp_k|`` (the paper's Fig. 2
 quantity), ``position_error_median``/``_max``/``_final``, ``position_error_series`` (one value
 per step, ``null`` where not scored), ``step_median_s`` (median update time), ``wall_time_s``,
-``diverged_runs`` (1 if the position error ever exceeds 15 m); for UTIAS also
+``diverged_runs`` (1 if the position error ever exceeds 15 m), ``step_median_first10_s`` /
+``step_median_last10_s`` (median update time over the first / last 10% of the steps),
+``failed_runs`` / ``failures_by_type`` (1 and the exception type if the estimator raised),
+for the windows ``reactivations`` (map landmarks seen again) and the median / 95th percentile /
+maximum distance from their estimates to their prior estimates (PL's and OC's Jacobian points,
+``reactivated_prior_offset_*``, m); for UTIAS also
 ``pose_heading_rmse``, ``pose_nees`` (time average), ``pose_nees_median`` (median over
 scored steps), ``pose_nees_series``, ``landmark_rmse``, ``landmark_nees``,
 ``landmark_nees_median``, ``landmark_tracks``.
@@ -220,8 +225,13 @@ def _finite_stats(x: np.ndarray) -> dict[str, Any]:
 
 
 def _timing(record: RunRecord) -> dict[str, Any]:
+    """Median update time overall and over the first and the last 10% of the steps."""
+    times = np.asarray(record.step_times, dtype=float)
+    tenth = max(times.size // 10, 1)
     return {
-        "step_median_s": float(np.median(record.step_times)),
+        "step_median_s": float(np.median(times)),
+        "step_median_first10_s": float(np.median(times[:tenth])),
+        "step_median_last10_s": float(np.median(times[-tenth:])),
         "wall_time_s": float(record.wall_time_s),
     }
 

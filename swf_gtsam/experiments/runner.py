@@ -31,6 +31,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 import gtsam
@@ -45,9 +46,12 @@ from swf_gtsam.factors import (
     StateKind,
     measurement_factor,
 )
+from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
-from swf_gtsam.simulation.motion import apply_odometry
 from swf_gtsam.stream import Observation, Stream
+from swf_gtsam.window.config import SmootherConfig, Solver, parse_solver
+from swf_gtsam.window.policies import Linearization, parse_linearization
+from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 __all__ = [
@@ -59,6 +63,8 @@ __all__ = [
     "run_batch",
     "run_estimators",
     "make_smoother",
+    "SharedFactors",
+    "step_inputs",
 ]
 
 
@@ -74,39 +80,71 @@ def landmark_key(landmark_id: int) -> int:
 
 @dataclass(frozen=True)
 class WindowConfig:
-    """Window and solver settings shared by the three policies (design page section 8).
+    """The study's window and solver settings, shared by the three policies (section 8).
+
+    The smoother's part is a :class:`~swf_gtsam.window.config.SmootherConfig`
+    (:meth:`smoother_config`); ``batch_every`` and ``batch_iterations`` schedule the batch-MAP
+    reference. Strings are accepted for the Enums and converted.
 
     Attributes:
         max_poses: poses in the window (paper: 20).
         max_landmarks: active landmarks at most (paper: 10).
         min_old_landmarks: old landmarks that stay when landmarks must go (paper: 2).
-        old_landmark_rule: ``"with_prior"`` (default) or ``"earliest"``.
+        old_landmark_rule: :class:`OldLandmarkRule` (default: with_prior).
         iterations: solver iterations per step at most.
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
-        solver: ``"lm"`` (Levenberg-Marquardt, the default: a step is kept only if it lowers
-            the error) or ``"gn"`` (Gauss-Newton, the design page's and the paper's choice).
-            With Gauss-Newton the PL/OC windows stopped at the iteration cap in 16% of the steps
-            (LM: 4%) and their NEES means were several times larger; see the README.
+        solver: :class:`Solver` (default: LM, a step is kept only if it lowers the error;
+            GN is the design page's and the paper's choice; see the README for how they
+            compare).
         batch_every: batch MAP re-solves every this many steps (scored at those steps).
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
         map_size: map landmarks the windows keep at most (``0``: none, the paper's window;
-            ``None``: no limit); see :class:`~swf_gtsam.window.SlidingWindowSmoother`.
+            ``None``: no limit); see :class:`~swf_gtsam.window.config.SmootherConfig`.
     """
 
     max_poses: int = 20
     max_landmarks: int | None = 10
     min_old_landmarks: int = 2
-    old_landmark_rule: str = "with_prior"
+    old_landmark_rule: OldLandmarkRule = OldLandmarkRule.WITH_PRIOR
     iterations: int = 10
     max_step: float | None = 1.0
-    solver: str = "lm"
+    solver: Solver = Solver.LM
     batch_every: int = 25
     batch_iterations: int = 20
     map_size: int | None = 0
 
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
+        )
+        object.__setattr__(self, "solver", parse_solver(self.solver))
+
+    def smoother_config(self, policy: Linearization | str) -> SmootherConfig:
+        """The window smoother's config of ``policy`` with these settings.
+
+        Relative error tolerance ``1e-6``, no absolute tolerance; other solver fields at
+        GTSAM's defaults.
+        """
+        return SmootherConfig(
+            max_poses=self.max_poses,
+            max_landmarks=self.max_landmarks,
+            min_old_landmarks=self.min_old_landmarks,
+            old_landmark_rule=self.old_landmark_rule,
+            linearization=parse_linearization(policy),
+            max_step=self.max_step,
+            solver=self.solver,
+            max_iterations=self.iterations,
+            relative_error_tol=1e-6,
+            absolute_error_tol=0.0,
+            map_size=self.map_size,
+        )
+
     def as_dict(self) -> dict[str, Any]:
-        """The settings as plain data (for results.json)."""
-        return dict(self.__dict__)
+        """The settings as plain data (for results.json; Enums by value)."""
+        return {
+            name: value.value if isinstance(value, Enum) else value
+            for name, value in self.__dict__.items()
+        }
 
 
 @dataclass
@@ -141,28 +179,10 @@ class RunRecord:
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
     """The window smoother of a policy with the shared settings."""
-    if config.solver not in ("gn", "lm"):
-        raise ConfigurationError(f"solver must be 'gn' or 'lm', got {config.solver!r}")
-    params = (
-        gtsam.GaussNewtonParams() if config.solver == "gn" else gtsam.LevenbergMarquardtParams()
-    )
-    params.setMaxIterations(config.iterations)
-    params.setRelativeErrorTol(1e-6)
-    params.setAbsoluteErrorTol(0.0)
-    return SlidingWindowSmoother(
-        None,
-        params,
-        max_poses=config.max_poses,
-        max_landmarks=config.max_landmarks,
-        min_old_landmarks=config.min_old_landmarks,
-        old_landmark_rule=config.old_landmark_rule,
-        linearization=policy,
-        max_step=config.max_step,
-        map_size=config.map_size,
-    )
+    return SlidingWindowSmoother(config=config.smoother_config(policy))
 
 
-class _SharedFactors:
+class SharedFactors:
     """The stream's factors, built once per run and shared by every estimator of the run.
 
     The factors of a measurement are the same for every estimator (only the initial values
@@ -224,8 +244,8 @@ class _SharedFactors:
             del self._observations[i]
 
 
-def _step_inputs(
-    shared: _SharedFactors,
+def step_inputs(
+    shared: SharedFactors,
     k: int,
     fe: FrontEndStep,
     estimate: Callable[[int], np.ndarray],
@@ -262,10 +282,11 @@ class _Run:
     """One estimator's part of a run: its estimator and its record."""
 
     def __init__(self, name: str, n: int) -> None:
-        self.record = RunRecord(name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan),
-                                np.zeros(n))
+        self.record = RunRecord(
+            name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n)
+        )
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
         raise NotImplementedError
 
@@ -285,11 +306,11 @@ class _WindowRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.smoother.calculateEstimateVector(pose_key(i))
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         smoother, record = self.smoother, self.record
         for entering in fe.entering:
             self.active_tracks[entering.landmark_id] = entering.track
-        factors, values = _step_inputs(shared, k, fe, self._pose, self._has_pose)
+        factors, values = step_inputs(shared, k, fe, self._pose, self._has_pose)
         t0 = time.perf_counter()
         result = smoother.update(factors, {key: x for key, _, x in values})
         record.step_times[k] = time.perf_counter() - t0
@@ -304,8 +325,9 @@ class _WindowRun(_Run):
                 self.active_tracks.pop(int(sym.index()), None)
         active = set(smoother.active_keys()).difference(smoother.held_out_keys())
         x_k = pose_key(k)
-        tracked = [(lid, track) for lid, track in self.active_tracks.items()
-                   if landmark_key(lid) in active]
+        tracked = [
+            (lid, track) for lid, track in self.active_tracks.items() if landmark_key(lid) in active
+        ]
         covariances = smoother.marginal_covariances(
             [x_k] + [landmark_key(lid) for lid, _ in tracked]
         )
@@ -344,10 +366,10 @@ class _BatchRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.batch.estimate[pose_key(i)]
 
-    def step(self, k: int, fe: FrontEndStep, shared: _SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
         batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
-        factors, values = _step_inputs(shared, k, fe, self._pose, lambda i: True)
+        factors, values = step_inputs(shared, k, fe, self._pose, lambda i: True)
         t0 = time.perf_counter()
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
@@ -361,9 +383,7 @@ class _BatchRun(_Run):
 
     def finish(self) -> None:
         batch, record, n = self.batch, self.record, self.n
-        record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(
-            n, 3
-        )
+        record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
         covs = batch.marginal_covariances([landmark_key(i) for i in sorted(self.landmarks)])
         for lid in sorted(self.landmarks):
             key = landmark_key(lid)
@@ -398,11 +418,10 @@ def run_estimators(
         raise ConfigurationError(f"estimator names repeat: {list(names)}")
     n = len(stream)
     runs: list[_Run] = [
-        _BatchRun(n, config, final_iterations) if name == "batch"
-        else _WindowRun(name, n, config)
+        _BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
         for name in names
     ]
-    shared = _SharedFactors(stream, config.max_poses)
+    shared = SharedFactors(stream, config.max_poses)
     groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
     for k, step in enumerate(stream.steps):
         t0 = time.perf_counter()

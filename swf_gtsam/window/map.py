@@ -59,9 +59,7 @@ def parse_map_size(value: object) -> MapSize:
         except ValueError:
             pass
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 0:
-        raise ConfigurationError(
-            f"map_size must be an integer >= 0, None or 'all', got {value!r}"
-        )
+        raise ConfigurationError(f"map_size must be an integer >= 0, None or 'all', got {value!r}")
     return int(value)
 
 
@@ -142,12 +140,8 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
         dtype=np.int64,
     )
     kept = [i for i, k in enumerate(prior.keys) if k not in in_map]
-    keep = np.array(
-        [c for i in kept for c in range(offsets[i], offsets[i + 1])], dtype=np.int64
-    )
-    A_w, b_w, dc, gain = schur_complement_with_gain(
-        prior.information, prior.gradient, keep, drop
-    )
+    keep = np.array([c for i in kept for c in range(offsets[i], offsets[i + 1])], dtype=np.int64)
+    A_w, b_w, dc, gain = schur_complement_with_gain(prior.information, prior.gradient, keep, drop)
     window_keys = tuple(prior.keys[i] for i in kept)
     reduced = MarginalPrior(
         keys=window_keys,

@@ -29,7 +29,7 @@ import numpy as np
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
-from swf_gtsam.window.linear_system import StateLayout
+from swf_gtsam.window.layout import StateLayout
 
 __all__ = ["MarginalPrior", "schur_complement", "schur_complement_with_gain", "global_difference"]
 
@@ -133,6 +133,7 @@ class MarginalPrior:
         ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`); the
         values are those of the estimate mapping it was stacked from.
         """
+
         def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             state, within = self._flat[2]
             nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
@@ -161,6 +162,7 @@ class MarginalPrior:
         The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
         (kept for the last layout).
         """
+
         def held(keys: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             here = np.fromiter((k in layout.index for k in keys.tolist()), bool, keys.size)
             return layout.nodes(keys[here]), x[here]
