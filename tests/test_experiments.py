@@ -36,6 +36,7 @@ RESULT_KEYS = {
 def _strip_times(results: dict) -> dict:
     out = json.loads(json.dumps(results))
     out.pop("wall_time_s")
+    out.pop("warm_up_s")
     out["config"].pop("jobs")
     for entry in out["estimators"].values():
         entry.pop("wall_time_s")
@@ -199,3 +200,36 @@ def test_window_solver_option() -> None:
     assert np.all(np.isfinite(lm.pose_estimates))
     with pytest.raises(ConfigurationError, match="solver"):
         run_smoother(stream, "oc", WindowConfig(solver="dogleg"))
+
+
+def test_warm_up_changes_no_result_and_is_reported_apart(study: ExperimentConfig) -> None:
+    warm = run_monte_carlo(study, jobs=1, warm_up=True)
+    cold = run_monte_carlo(study, jobs=1, warm_up=False)
+    assert warm["warm_up_s"] > 0 and cold["warm_up_s"] is None
+    assert _strip_times(warm) == _strip_times(cold)
+
+
+def test_first_simulate_table_says_few_runs_are_noisy(tmp_path, capsys) -> None:
+    out = tmp_path / "sim"
+    args = ["simulate", "--runs", "1", "--steps", "30", "--jobs", "1", "--out", str(out)]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    assert "warm-up" in captured.err and "steps" in captured.err  # the message and the bar
+    assert "noisy" in captured.out and "noisy" in (out / "table1.md").read_text()
+
+
+def test_each_run_is_written_as_it_ends(study: ExperimentConfig, tmp_path) -> None:
+    runs_dir = tmp_path / "runs"
+    runs_dir.mkdir()
+    (runs_dir / "run_00007.json").write_text("{}")  # an earlier, larger study's
+    results = run_monte_carlo(study, jobs=1, warm_up=False, runs_dir=runs_dir)
+    files = sorted(p.name for p in runs_dir.iterdir())
+    assert files == ["run_00000.json", "run_00001.json"]
+    first = json.loads((runs_dir / "run_00000.json").read_text())
+    assert first["seed"] == study.seed and set(first["estimators"]) == set(study.estimators)
+    for name, entry in first["estimators"].items():
+        assert entry["pose_nees_mean"] > 0 and entry["landmark_tracks"] > 0, name
+    # the runs' time-averaged NEES are the per-run values the study's mean is made of
+    means = [json.loads((runs_dir / f).read_text())["estimators"]["oc"]["pose_nees_mean"]
+             for f in files]
+    assert np.isclose(np.median(means), results["estimators"]["oc"]["pose_nees_median"])

@@ -37,7 +37,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
-from swf_gtsam.batch import BatchMap
+from swf_gtsam.batch import BatchMap, converge
 from swf_gtsam.errors import ConfigurationError, SwfError
 from swf_gtsam.factors import (
     OdometryFactor,
@@ -65,6 +65,7 @@ __all__ = [
     "make_smoother",
     "SharedFactors",
     "step_inputs",
+    "BatchRun",
 ]
 
 
@@ -171,6 +172,7 @@ class RunRecord:
     wall_time_s: float = 0.0
     final_poses: np.ndarray | None = None
     final_iterations: int = 0
+    final_window: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     reactivations: list[tuple[int, int, float]] = field(default_factory=list)
     failure: str | None = None
     failure_message: str | None = None
@@ -339,22 +341,28 @@ class _WindowRun(_Run):
         return tuple(sorted(ended))
 
     def finish(self) -> None:
-        """Map landmarks are scored with their estimate and covariance at the end."""
+        """The final window's estimates and covariances; map landmarks' tracks at the end.
+
+        A map landmark is scored with its estimate and covariance at the end of the run.
+        """
         smoother = self.smoother
+        keys = sorted(set(smoother.active_keys()).difference(smoother.held_out_keys()))
         in_map = smoother.map_keys()
-        if not in_map:
-            return
-        covariances = smoother.marginal_covariances(in_map)
+        covariances = smoother.marginal_covariances(keys + in_map)
+        self.record.final_window = {
+            key: (smoother.calculateEstimateVector(key), covariances[key]) for key in keys
+        }
         for key in in_map:
             lid = int(gtsam.Symbol(key).index())
-            track = self.active_tracks[lid]
-            self.record.tracks[(lid, track)] = (
+            self.record.tracks[(lid, self.active_tracks[lid])] = (
                 smoother.calculateEstimateVector(key),
                 covariances[key],
             )
 
 
-class _BatchRun(_Run):
+class BatchRun(_Run):
+    """The batch MAP of a run: re-solved every ``batch_every`` steps, scored there."""
+
     def __init__(self, n: int, config: WindowConfig, final_iterations: int | None) -> None:
         super().__init__("batch", n)
         self.batch = BatchMap(max_iterations=config.batch_iterations, max_step=config.max_step)
@@ -367,6 +375,7 @@ class _BatchRun(_Run):
         return self.batch.estimate[pose_key(i)]
 
     def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
+        """Add step ``k``; re-solve every ``batch_every`` steps. The batch ends no track."""
         batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
         factors, values = step_inputs(shared, k, fe, self._pose, lambda i: True)
@@ -374,14 +383,16 @@ class _BatchRun(_Run):
         batch.add(factors, values)
         if (k + 1) % self.every == 0 or k == self.n - 1:
             if k == self.n - 1 and self.final_iterations is not None:
-                batch.max_iterations = self.final_iterations
-            record.final_iterations = batch.optimize()
+                record.final_iterations = converge(batch, self.final_iterations)
+            else:
+                record.final_iterations = batch.optimize()
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
         return ()
 
     def finish(self) -> None:
+        """The final solve (to convergence with ``final_iterations``) and the final estimates."""
         batch, record, n = self.batch, self.record, self.n
         record.final_poses = np.array([batch.estimate[pose_key(k)] for k in range(n)]).reshape(n, 3)
         covs = batch.marginal_covariances([landmark_key(i) for i in sorted(self.landmarks)])
@@ -418,7 +429,7 @@ def run_estimators(
         raise ConfigurationError(f"estimator names repeat: {list(names)}")
     n = len(stream)
     runs: list[_Run] = [
-        _BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
+        BatchRun(n, config, final_iterations) if name == "batch" else _WindowRun(name, n, config)
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
