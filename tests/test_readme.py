@@ -20,8 +20,10 @@ def _python_blocks() -> list[str]:
 
 
 def test_smoother_example_runs_as_written(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    example, checkpoint = _python_blocks()[:2]
-    assert "SlidingWindowSmoother(max_poses=5" in example and "smoother.save" in checkpoint
+    blocks = _python_blocks()
+    example = next(b for b in blocks if "SlidingWindowSmoother(max_poses=5" in b)
+    checkpoint = next(b for b in blocks if "smoother.save" in b)
+    assert blocks.index(example) < blocks.index(checkpoint)
     monkeypatch.chdir(tmp_path)
     namespace: dict[str, object] = {}
     out = io.StringIO()
@@ -36,6 +38,14 @@ def test_smoother_example_runs_as_written(tmp_path: Path, monkeypatch: pytest.Mo
     pose = smoother.calculateEstimatePose2(namespace["X"](11))  # type: ignore[attr-defined,operator]
     truth = namespace["truth"]
     assert pose.equals(truth, 1e-6)  # noiseless measurements: the estimate is the truth
+
+
+def test_map_example_runs_as_written() -> None:
+    (example,) = [b for b in _python_blocks() if "map_size=None" in b]
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(example, "README.md (map example)", "exec"), {})
+    assert out.getvalue() == "None []\n"
 
 
 def _command_lines() -> list[str]:
