@@ -413,3 +413,34 @@ def test_map_covariance_agrees_with_gtsam_marginals() -> None:
         np.testing.assert_allclose(
             sm.marginalCovariance(key), marginals.marginalCovariance(key), rtol=1e-8, atol=1e-12
         )
+
+
+def test_a_landmark_can_go_to_the_map_while_no_pose_leaves() -> None:
+    """The cap sends a landmark to the map in an update that marginalizes nothing."""
+    noise = gtsam.noiseModel.Diagonal.Sigmas([0.01, 0.05])
+    odo = gtsam.noiseModel.Diagonal.Sigmas([0.05, 0.05, 0.01])
+    smoothers = [
+        SlidingWindowSmoother(max_poses=10, max_landmarks=1, linearization="std", map_size=m)
+        for m in (0, None)
+    ]
+    for sm in smoothers:
+        for k in range(4):
+            factors: list[Any] = [
+                PriorFactor(X(0), [0.0, 0.0, 0.0], np.full(3, 1e-3))
+                if k == 0
+                else OdometryFactor(X(k - 1), X(k), [1.0, 0.0, 0.0], odo)
+            ]
+            values: dict[int, Any] = {X(k): gtsam.Pose2(float(k), 0.0, 0.0)}
+            lm = L(0) if k < 2 else L(1)
+            factors.append(BearingRangeFactor(X(k), lm, [np.pi / 4, 3.0], noise))
+            if k in (0, 2):
+                values[lm] = np.array([k + 2.1, 2.1])
+            result = sm.update(factors, values)
+        del result
+    plain, mapped = smoothers
+    assert mapped.map_keys() == [L(0)] and plain.is_marginalized(L(0))
+    assert not mapped.is_marginalized(X(0))  # no pose left
+    for key in plain.active_keys():
+        np.testing.assert_allclose(
+            mapped.calculateEstimateVector(key), plain.calculateEstimateVector(key), atol=1e-9
+        )

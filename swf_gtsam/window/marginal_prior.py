@@ -71,6 +71,10 @@ def schur_complement_with_gain(
     ``dx_M = -A_MM^-1 (b_M + A_MR dx_R)``: the last column of the gain is ``A_MM^-1 b_M``.
     """
     H_mm = _block(H, drop, drop)
+    if H_mm.shape[0] == 0:
+        # nothing to eliminate (a fold that only sends landmarks to the map): the terms as they are
+        A = _block(H, keep, keep)
+        return 0.5 * (A + A.T), np.array(g[keep], dtype=float), 0.0, np.zeros((0, A.shape[0] + 1))
     H_mr = _block(H, drop, keep)
     rhs = np.column_stack([H_mr, g[drop]])
     try:
