@@ -66,14 +66,16 @@ def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int]:
 
 
 #: sha256 (first 16 hex digits) of every estimate, prior and error after every step, computed
-#: with the code just before map landmarks existed (commit f365764); 77 / 87 marginalizations.
+#: with the code without map landmarks: main at a0f506b (issues 18 and 20 changed the window's
+#: numbers; on f365764, before them, the map branch matched that commit's digests as well);
+#: 77 / 87 marginalizations.
 BEFORE_THE_MAP = {
-    ("std", False): "1214d51c0fa061b8",
-    ("std", True): "0110c62152192da8",
-    ("pl", False): "5ad83c85ca8a6705",
-    ("pl", True): "77fa84e25dd0cf8c",
-    ("oc", False): "63b311b46004e5fd",
-    ("oc", True): "2dd0f9cd27d2844d",
+    ("std", False): "206e5d14efa752b6",
+    ("std", True): "b8cd5ac9e63cf713",
+    ("pl", False): "8f358423dd78f68d",
+    ("pl", True): "38623255df0b81da",
+    ("oc", False): "ccae94e82257171a",
+    ("oc", True): "03c49a2f4bdb7dd1",
 }
 
 
@@ -340,8 +342,8 @@ def test_beyond_the_budget_the_least_recently_seen_leave_for_good() -> None:
 
 @pytest.mark.parametrize("rule", ["with_prior", "earliest"])
 def test_the_cap_still_bounds_the_window_landmarks_with_a_map(rule: str) -> None:
-    stream = small_stream(200, seed=1)
-    sm = make_smoother("oc", map_size=15, old_landmark_rule=rule)
+    stream = small_stream(300, seed=1)
+    sm = make_smoother("oc", map_size=None, old_landmark_rule=rule)
     plain = make_smoother("oc", old_landmark_rule=rule)
     driver, reference = Driver(stream, sm), Driver(stream, plain)
     reactivated = 0
@@ -352,7 +354,6 @@ def test_the_cap_still_bounds_the_window_landmarks_with_a_map(rule: str) -> None
         window = [k for k in sm.active_keys() if is_landmark(k) and k not in sm.held_out_keys()]
         ref = [k for k in plain.active_keys() if is_landmark(k) and k not in plain.held_out_keys()]
         assert len(window) <= 10 and len(ref) <= 10  # map landmarks are not counted
-        assert len(sm.map_keys()) <= 15
         assert not set(sm.map_keys()) & set(sm.active_keys())
     assert reactivated > 10
 

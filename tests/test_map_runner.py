@@ -16,7 +16,7 @@ from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators, run_smoother
 from swf_gtsam.simulation import SimulationConfig, simulate
 
-STREAM = SimulationConfig(n_steps=200, seed=1)
+STREAM = SimulationConfig(n_steps=300, seed=1)
 MAP = WindowConfig(batch_every=25, map_size=None)
 
 
@@ -101,7 +101,7 @@ def test_results_record_the_map_and_failures() -> None:
         runs=1,
         seed=1,
         estimators=("std", "oc"),
-        simulation=SimulationConfig(n_steps=160),
+        simulation=SimulationConfig(n_steps=300),
         window=dataclasses.replace(MAP, batch_every=40),
     )
     results = run_monte_carlo(config)

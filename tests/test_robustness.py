@@ -281,11 +281,8 @@ def _cases(sm: SlidingWindowSmoother) -> list[tuple[str, type, str, dict[str, An
             "unknown factor type (GTSAM)",
             UnsupportedFactorError,
             "BetweenFactorPose3",
-            dict(
-                newFactors=_graph(
-                    gtsam.BetweenFactorPose3(newest, nxt, gtsam.Pose3(), N.Isotropic.Sigma(6, 0.1))
-                )
-            ),
+            # a GTSAM factor the window linearizes through GTSAM, on values it cannot run on
+            move(gtsam.BetweenFactorPose3(newest, nxt, gtsam.Pose3(), N.Isotropic.Sigma(6, 0.1))),
         ),
         (
             "unknown factor type (object)",
@@ -593,10 +590,10 @@ def test_missing_timestamp_in_a_time_window_loses_nothing() -> None:
                 BearingRangeFactor(X(6), L(1), [0.1, 2.0], [0.05, 0.1]),
             ],
             newTheta={X(6): gtsam.Pose2(6, 0, 0), L(1): np.array([8.0, 0.2])},
-            timestamps={X(6): 6.0},
+            timestamps={L(1): 6.0},  # a landmark may go without one (tests/test_dropin.py)
         ),
     ]
-    for kwargs, missing in zip(cases, ("x6", "l1"), strict=True):
+    for kwargs, missing in zip(cases, ("x6", "x6"), strict=True):
         with pytest.raises(TimestampError, match=f"{missing}: timestamp missing"):
             sm.update(**kwargs)
         assert full_state(sm) == before

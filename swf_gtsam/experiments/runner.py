@@ -1,9 +1,10 @@
 """Feed a :class:`~swf_gtsam.stream.Stream` to an estimator, step by step, and record it.
 
 One policy-independent front end (:class:`~swf_gtsam.initialization.LandmarkFrontEnd`) decides
-when landmarks enter; each estimator computes the initial value of an entering landmark from its
-own pose estimates. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``; the first pose gets a
-prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
+when landmarks enter, from the data over their observing poses; each estimator carries the
+admitted geometry (the landmark in the frame of its newest observing pose) into its own frame
+through its own estimate of that pose. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``;
+the first pose gets a prior at ``stream.initial_pose`` with ``stream.initial_pose_sigma``.
 
 Recorded per step: the latest pose's estimate and marginal covariance (GTSAM's local frame), the
 update time; per landmark track: the estimate and covariance of the last window it was in, or, for
@@ -101,6 +102,11 @@ class WindowConfig:
         batch_iterations: Gauss-Newton iterations per batch re-solve at most.
         map_size: map landmarks the windows keep at most (``0``: none, the paper's window;
             ``None``: no limit); see :class:`~swf_gtsam.window.config.SmootherConfig`.
+        hold_new_landmarks: when the window is full of landmarks the current pose sees, hold
+            admissible new landmarks out (they wait) instead of admitting them and letting the
+            window marginalize a seen one (``False``, the default: admit; see
+            :class:`~swf_gtsam.initialization.LandmarkFrontEnd` ``max_landmarks``). The batch
+            MAP always admits.
     """
 
     max_poses: int = 20
@@ -113,6 +119,7 @@ class WindowConfig:
     batch_every: int = 25
     batch_iterations: int = 20
     map_size: int | None = 0
+    hold_new_landmarks: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -138,6 +145,17 @@ class WindowConfig:
             relative_error_tol=1e-6,
             absolute_error_tol=0.0,
             map_size=self.map_size,
+        )
+
+    def front_end(self, *, window_estimators: bool = True) -> LandmarkFrontEnd:
+        """The front end of these settings (for the windows, or uncapped for the batch MAP)."""
+        if not (window_estimators and self.hold_new_landmarks and self.max_landmarks):
+            return LandmarkFrontEnd(window=self.max_poses)
+        earliest = self.old_landmark_rule is OldLandmarkRule.EARLIEST
+        return LandmarkFrontEnd(
+            window=self.max_poses,
+            max_landmarks=self.max_landmarks,
+            protect_earliest=self.min_old_landmarks if earliest else 0,
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -268,12 +286,8 @@ def step_inputs(
     values = [(pose_key(k), StateKind.POSE, pose)]
     for entering in fe.entering:
         usable = [(i, obs) for i, obs in entering.earlier if i == k or has_pose(i)]
-        poses = {
-            i: pose if i == k else estimate(i)
-            for i, _ in entering.observations
-            if i == k or has_pose(i)
-        }
-        x = entering.initial_value(poses)
+        # the admitted geometry, carried through this estimator's pose of the anchor (step k)
+        x = entering.initial_value(pose if entering.anchor == k else estimate(entering.anchor))
         values.append((landmark_key(entering.landmark_id), StateKind.POINT, x))
         factors.extend(shared.observation(i, obs) for i, obs in usable)
     factors.extend(shared.observation(k, obs) for obs in fe.observations)
@@ -433,7 +447,15 @@ def run_estimators(
         for name in names
     ]
     shared = SharedFactors(stream, config.max_poses)
-    groups = [(LandmarkFrontEnd(stream.initial_pose, window=config.max_poses), runs)]
+    windows: list[_Run] = [run for run in runs if not isinstance(run, BatchRun)]
+    batches: list[_Run] = [run for run in runs if isinstance(run, BatchRun)]
+    groups: list[tuple[LandmarkFrontEnd, list[_Run]]]
+    if config.hold_new_landmarks and windows and batches:
+        # the windows' front end holds landmarks out for room that the batch MAP never needs
+        groups = [(config.front_end(), windows),
+                  (config.front_end(window_estimators=False), batches)]
+    else:
+        groups = [(config.front_end(window_estimators=bool(windows)), runs)]
     for k, step in enumerate(stream.steps):
         t0 = time.perf_counter()
         shared.prepare(k)

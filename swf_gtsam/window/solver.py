@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import gtsam
 import numpy as np
 
 from swf_gtsam.errors import SolverError
@@ -35,7 +36,9 @@ __all__ = [
     "window_system",
     "window_error",
     "solve_step",
+    "limit_step_per_state",
     "check_system",
+    "check_touched",
     "cholesky_or_raise",
     "key_of_column",
     "retract",
@@ -60,6 +63,9 @@ class UpdateResult:
     #: per re-activated landmark: distance (m) from its current estimate to its prior estimate
     #: ``x_breve``, the Jacobian point PL and OC use for it (design page section 9)
     reactivated_prior_offsets: dict[int, float] = field(default_factory=dict)
+    deleted_factor_indices: tuple[int, ...] = ()
+    expired_pending_keys: tuple[int, ...] = ()
+    marginal_factor_indices: tuple[int, ...] = ()
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -91,6 +97,34 @@ class UpdateResult:
             f"intermediate_steps={self.intermediate_steps}, "
             f"marginalized_keys={format_keys(self.marginalized_keys)}, "
             f"held_out_keys={format_keys(self.held_out_keys)})"
+        )
+
+    def getDeletedFactorIndices(self) -> list[int]:  # noqa: N802
+        """Indices of the removed factors: ``factorsToRemove``, then those marginalized."""
+        return list(self.deleted_factor_indices)
+
+    def getKeysOfDeletedNodes(self) -> gtsam.KeySet:  # noqa: N802
+        """The keys marginalized by this update (:attr:`marginalized_keys`)."""
+        return gtsam.KeySet(list(self.marginalized_keys))
+
+    def getExpiredPendingKeys(self) -> gtsam.KeySet:  # noqa: N802
+        """Held-out landmarks (not yet in the solve) that left with the poses observing them."""
+        return gtsam.KeySet(list(self.expired_pending_keys))
+
+    def getMarginalFactorIndices(self) -> list[int]:  # noqa: N802
+        """Position in ``getFactors()`` of the marginal prior this update made (none: [])."""
+        return list(self.marginal_factor_indices)
+
+    def print(self) -> None:  # noqa: A003 - GTSAM's name
+        """Print the counts, as ``gtsam.FixedLagSmootherResult.print``."""
+        print(
+            f"Nr iterations: {self.iterations}\n"
+            f"Nr intermediateSteps: {self.intermediate_steps}\n"
+            f"Nr nonlinear variables: {self.nonlinear_variables}\n"
+            f"Nr linear variables: 0\n"
+            f"error: {self.error}\n"
+            f"Nr keys of deleted nodes: {len(self.marginalized_keys)}\n"
+            f"Nr expired pending keys: {len(self.expired_pending_keys)}"
         )
 
 
@@ -165,9 +199,11 @@ def optimize(
     ``kept``: the factors before this update's ``new`` ones, as rows of the last solve's
     groups; used to group the window without stacking them again when the solve's factors
     are exactly those followed by the new ones (no landmark left the held-out set).
-    With LM the undamped window is checked once: a state that nothing constrains raises
-    ``SolverError`` (damping would hide it). After the solve the map landmarks are moved to
-    the minimum of the prior given the window (:func:`~swf_gtsam.window.map.back_substitute`).
+    With LM a weakly anchored or gauge-free window is damped through as GTSAM's LM does
+    (a failed damped solve raises lambda); a state that no factor and no prior touches
+    raises ``SolverError`` naming it (:func:`check_touched`).
+    After the solve the map landmarks are moved to the minimum of the prior given the window
+    (:func:`~swf_gtsam.window.map.back_substitute`).
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
@@ -193,16 +229,22 @@ def optimize(
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     if is_lm:
-        # LM's damping would hide a state that nothing constrains: the undamped window
-        # must be positive definite, as Gauss-Newton's first step requires
+        # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
+        # state that no factor and no prior touches is still named
         check_system(layout, H, g)
-        cholesky_or_raise(layout, H)
+        check_touched(layout, H)
     dx = np.zeros(layout.size)
     for it in range(max_iter):
         result.iterations += 1
         while True:
             result.intermediate_steps += 1
-            dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+            try:
+                dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+            except SolverError:
+                if not is_lm or lam >= lam_max:
+                    raise
+                lam *= lam_factor  # as GTSAM's LM: a failed damped solve raises lambda
+                continue
             x_new = retract(layout, x_hat, dx)
             new_error = window_error(st, layout, groups, x_new)
             if not np.isfinite(new_error):
@@ -248,6 +290,21 @@ def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
         raise SolverError(f"linear system is not finite at {key_of_column(layout, int(bad[0]))}")
 
 
+def check_touched(layout: StateLayout, H: np.ndarray) -> None:
+    """``SolverError`` naming the first state whose diagonal block of ``H`` is zero.
+
+    Such a state is touched by no factor and no prior: even a damped solve leaves it where
+    it was, and GTSAM's optimizers would not have it in their ordering.
+    """
+    touched = np.any(H != 0.0, axis=1)
+    for i, key in enumerate(layout.keys):
+        if not touched[layout.columns(key)].any():
+            raise SolverError(
+                f"indeterminate system: {key_of_column(layout, int(layout.offsets[i]))} is not "
+                "constrained (no factor or prior touches it)"
+            )
+
+
 def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
     """Cholesky factor of a finite ``H``; ``SolverError`` naming an unconstrained state."""
     try:
@@ -264,7 +321,10 @@ def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
 def solve_step(
     layout: StateLayout, H: np.ndarray, g: np.ndarray, max_step: float | None = None
 ) -> np.ndarray:
-    """The Gauss-Newton step ``H^-1 (-g)``, scaled so that no entry exceeds ``max_step``.
+    """The Gauss-Newton step ``H^-1 (-g)``, each state's block limited to ``max_step``.
+
+    The limit is per state (:func:`limit_step_per_state`): a state whose step exceeds it is
+    scaled down alone; every other state keeps its full step.
 
     ``H`` and ``g`` are checked for non-finite entries only when the solve fails: a
     non-finite ``H`` either fails the factorization or leaves a non-finite diagonal in the
@@ -283,10 +343,29 @@ def solve_step(
         check_system(layout, H, g)
         raise SolverError(f"step is not finite; {_worst_key(layout, dx)}")
     if max_step is not None:
-        worst = np.max(np.abs(dx)) if dx.size else 0.0
-        if worst > max_step:
-            dx = dx * (max_step / worst)
+        dx = limit_step_per_state(layout.offsets, dx, max_step)[0]
     return dx
+
+
+def limit_step_per_state(
+    offsets: np.ndarray, dx: np.ndarray, max_step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``dx`` with each state's block scaled by ``min(1, max_step / max_j |dx_state,j|)``.
+
+    ``offsets`` are the first columns of the states (ascending, contiguous blocks). No entry
+    of the result exceeds ``max_step`` (m for positions, rad for headings) and a state whose
+    step is within the limit keeps it exactly, whatever another state's step (design page
+    section 8's "no position moves more than 1 m per iteration", per state). Returns the
+    limited step and which states were limited; ``dx`` itself when none was.
+    """
+    if not dx.size:
+        return dx, np.zeros(0, dtype=bool)
+    worst = np.maximum.reduceat(np.abs(dx), offsets)
+    limited = worst > max_step
+    if not limited.any():
+        return dx, limited
+    scale = np.where(limited, max_step / np.where(limited, worst, 1.0), 1.0)
+    return dx * np.repeat(scale, np.diff(np.append(offsets, dx.size))), limited
 
 
 def key_of_column(layout: StateLayout, col: int) -> str:
