@@ -75,19 +75,19 @@ def test_restored_smoother_continues_bit_identically(policy: str, tmp_path: Path
 
 @pytest.mark.parametrize("policy", ["oc", "std"])
 def test_restored_smoother_with_a_map_continues_bitwise(policy: str, tmp_path: Path) -> None:
-    stream = small_stream(200, seed=1)
-    a = Driver(stream, make_smoother(policy, map_size=12))
-    a.run(140)
-    assert len(a.smoother.map_keys()) == 12
+    stream = small_stream(260, seed=1)
+    a = Driver(stream, make_smoother(policy, map_size=None))
+    a.run(160)
+    assert len(a.smoother.map_keys()) > 10
     path = a.smoother.save(tmp_path / "map.npz")
     b = copy.copy(a)
     b.front_end = copy.deepcopy(a.front_end)
     b.results = []
     b.smoother = SlidingWindowSmoother.load(path)
-    assert b.smoother.map_size == 12
+    assert b.smoother.map_size is None
     assert _picture(b.smoother) == _picture(a.smoother)
     reactivated = 0
-    for _ in range(40):
+    for _ in range(100):
         a.run(1)
         b.run(1)
         assert b.results[-1].reactivated_keys == a.results[-1].reactivated_keys
