@@ -91,6 +91,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam.errors import SwfError
 from swf_gtsam.experiments.runner import (
     WindowConfig,
     landmark_key,
@@ -101,6 +102,7 @@ from swf_gtsam.experiments.runner import (
 from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
+from swf_gtsam.window.map import parse_map_size
 
 ESTIMATORS = (
     "isam2",
@@ -154,13 +156,12 @@ def _truncate(stream: Stream, steps: int) -> Stream:
     return replace(stream, steps=stream.steps[:steps])
 
 
-def bench_config() -> WindowConfig:
+def bench_config(map_size: int | None = 0) -> WindowConfig:
     """The window settings of every estimator here: :class:`WindowConfig`'s defaults.
 
-    The place for ``--map-size`` (issue 17): once ``WindowConfig`` takes ``map_size``, it is an
-    argument here and of :func:`child`, :func:`lockstep_child` and :func:`replay_child`.
+    ``map_size``: the map landmarks our windows keep (``--map-size``; 0: none, None: all).
     """
-    return WindowConfig()
+    return WindowConfig(map_size=map_size)
 
 
 # ---------------------------------------------------------------------------------- GTSAM
@@ -427,11 +428,11 @@ def _runner(name: str) -> Callable[[Stream, WindowConfig], dict[str, Any]]:
     return lambda s, c: run_gtsam_robust(s, name, c)
 
 
-def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
+def child(name: str, data: str, steps: int | None, map_size: int | None = 0) -> dict[str, Any]:
     """One estimator in its own process: warm-up on a prefix, then the timed run."""
     try:
         stream = load_stream(data, steps)
-        config = bench_config()
+        config = bench_config(map_size)
         run = _runner(name)
         run(_truncate(stream, min(WARMUP_STEPS, len(stream))), config)
         out = run(stream, config)
@@ -450,7 +451,9 @@ def child(name: str, data: str, steps: int | None) -> dict[str, Any]:
 LOCKSTEP = ("std", "pl", "oc")
 
 
-def lockstep_child(data: str, steps: int | None, repeats: int) -> dict[str, Any]:
+def lockstep_child(
+    data: str, steps: int | None, repeats: int, map_size: int | None = 0
+) -> dict[str, Any]:
     """Our policies in lockstep in one process: per step the smallest ``update`` time.
 
     After a warm-up on a prefix, ``repeats`` lockstep runs of :data:`LOCKSTEP` over the whole
@@ -458,7 +461,7 @@ def lockstep_child(data: str, steps: int | None, repeats: int) -> dict[str, Any]
     """
     try:
         stream = load_stream(data, steps)
-        config = bench_config()
+        config = bench_config(map_size)
         run_estimators(_truncate(stream, min(WARMUP_STEPS, len(stream))), LOCKSTEP, config)
         times: dict[str, list[np.ndarray]] = {p: [] for p in LOCKSTEP}
         first: dict[str, np.ndarray] = {}
@@ -517,7 +520,9 @@ def _record_segments(
     return inputs, starts, ends
 
 
-def replay_child(data: str, steps: int | None, rounds: int) -> dict[str, Any]:
+def replay_child(
+    data: str, steps: int | None, rounds: int, map_size: int | None = 0
+) -> dict[str, Any]:
     """Our policies' cost of the first and the last 10% of steps, timed interleaved.
 
     A first-10% median and a last-10% median of one run are measured seconds apart, and the
@@ -529,7 +534,7 @@ def replay_child(data: str, steps: int | None, rounds: int) -> dict[str, Any]:
     """
     try:
         stream = load_stream(data, steps)
-        config = bench_config()
+        config = bench_config(map_size)
         n = len(stream)
         tenth = max(1, n // 10)
         segments = {"first": range(0, tenth), "last": range(n - tenth, n)}
@@ -818,14 +823,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--map-size",
         default="0",
-        help="map landmarks our window keeps (N or 'all'); only 0 until the map is built",
+        help="map landmarks our windows keep (N, or 'all' for no limit; 0: the paper's window)",
     )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
-    if args.map_size != "0":
-        # issue 17, deliverable 1: the window's map is not built yet (see bench_config)
-        parser.error(f"--map-size {args.map_size}: map landmarks are not built yet; use 0")
+    try:
+        map_size = parse_map_size(args.map_size)
+    except SwfError as exc:
+        parser.error(f"--map-size: {exc}")
     names = [n for n in args.estimators.split(",") if n]
     for name in names:
         if name not in ESTIMATORS:
@@ -834,7 +840,7 @@ def main(argv: list[str] | None = None) -> int:
         names.append("batch")
     args.out.mkdir(parents=True, exist_ok=True)
     stream = load_stream(args.data, args.steps)
-    config = bench_config()
+    config = bench_config(map_size)
     for var in _BLAS_ENV:  # spawned children read it before importing numpy
         os.environ[var] = "1"
     runs: dict[str, list[dict[str, Any]]] = {n: [] for n in names}
@@ -845,7 +851,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in order[r % len(order) :] + order[: r % len(order)]:
             print(f"[bench] round {r + 1}/{args.repeats}: {name} ...", file=sys.stderr, flush=True)
             with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-                runs[name].append(pool.submit(child, name, args.data, args.steps).result())
+                job = pool.submit(child, name, args.data, args.steps, map_size)
+                runs[name].append(job.result())
             if runs[name][-1]["error"]:
                 print(runs[name][-1]["error"], file=sys.stderr)
     outputs = {n: combine_rounds(runs[n]) for n in order}
@@ -856,7 +863,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] lockstep {'/'.join(LOCKSTEP)} x {args.repeats} ...", file=sys.stderr,
               flush=True)
         with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-            side = pool.submit(lockstep_child, args.data, args.steps, args.repeats).result()
+            side = pool.submit(
+                lockstep_child, args.data, args.steps, args.repeats, map_size
+            ).result()
         if side["error"]:
             errors["lockstep"] = side["error"]
         else:
@@ -864,7 +873,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"[bench] replays of the first and last 10% x {args.repeats} ...",
               file=sys.stderr, flush=True)
         with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
-            replay = pool.submit(replay_child, args.data, args.steps, args.repeats).result()
+            replay = pool.submit(
+                replay_child, args.data, args.steps, args.repeats, map_size
+            ).result()
         if replay["error"]:
             errors["replay"] = replay["error"]
         else:
@@ -883,7 +894,7 @@ def main(argv: list[str] | None = None) -> int:
         "steps": len(stream),
         "window": config.as_dict(),
         "gtsam_lag": config.max_poses - 1,
-        "map_size": 0,
+        "map_size": map_size,
         "repeats": args.repeats,
         "reference": ref_name,
         "reference_check": outputs["batch"].get("reference_check") if "batch" not in errors

@@ -1,8 +1,9 @@
 """swf-gtsam: the paper's studies from the command line (a thin shell over the Python API).
 
-    swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR
+    swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
-    swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR
+                      [--map-size all|N|0]
+    swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
 
 Every command checks its inputs and its output directory before it computes anything, then
 calls one API function. One error funnel: a user mistake (``SwfError``, a file-system error)
@@ -60,6 +61,7 @@ def _simulate(args: argparse.Namespace) -> int:
         max_landmarks=args.window_landmarks,
         old_landmark_rule=args.old_landmark_rule,
         solver=args.solver,
+        map_size=args.map_size,
         hold_new_landmarks=args.hold_new_landmarks,
     )
     config = ExperimentConfig(
@@ -84,6 +86,7 @@ def _dataset(args: argparse.Namespace) -> int:
     from swf_gtsam.experiments.files import prepare_output_dir
     from swf_gtsam.experiments.real_data import (
         DATASET_FILES,
+        default_window,
         run_dataset_with_records,
         summary_lines,
         write_dataset_outputs,
@@ -101,6 +104,7 @@ def _dataset(args: argparse.Namespace) -> int:
         data_file=args.data_file,
         max_steps=args.max_steps,
         subsample=args.subsample,
+        window=dataclasses.replace(default_window(args.name), map_size=args.map_size),
         progress=not args.quiet,
     )
     for path in write_dataset_outputs(results, records, args.out):
@@ -120,7 +124,7 @@ def _longrun(args: argparse.Namespace) -> int:
         args.out,
         _csv(args.policies),
         simulation=SimulationConfig(n_steps=args.steps),
-        window=WindowConfig(solver=args.solver),
+        window=WindowConfig(solver=args.solver, map_size=args.map_size),
         jobs=args.jobs,
         progress=not args.quiet,
         start=args.start,
@@ -173,6 +177,26 @@ def build_parser() -> argparse.ArgumentParser:
         "choices": [s.value for s in Solver],
         "help": "window solver: lm (Levenberg-Marquardt) or gn (Gauss-Newton)",
     }
+
+    def map_size_option(p: argparse.ArgumentParser, default: str) -> None:
+        from swf_gtsam.window.map import parse_map_size
+
+        def parse(text: str) -> int | None:
+            try:
+                return parse_map_size(text)
+            except SwfError as exc:
+                raise argparse.ArgumentTypeError(str(exc)) from exc
+
+        # a string default goes through ``type`` too, and --help shows it as given
+        p.add_argument(
+            "--map-size",
+            type=parse,
+            default=default,
+            metavar="N|all",
+            help="map landmarks kept when they leave the window (0: none, the paper's window; "
+            "all: no limit)",
+        )
+
     quiet_help = "no warm-up message and no progress bar (stderr)"
 
     sim = _command(
@@ -222,6 +246,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="batch,std,pl,oc",
         help="comma-separated subset of batch (batch MAP reference), std, pl, oc",
     )
+    map_size_option(sim, "0")
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -263,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="UTIAS only: keep every k-th raw 10 Hz step (unset: 5, i.e. 2 Hz)",
     )
     ds.add_argument("--quiet", action="store_true", help=quiet_help)
+    map_size_option(ds, "all")
     ds.set_defaults(func=_dataset)
 
     lr = _command(
@@ -291,6 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--policies", default="std,pl,oc", help="comma-separated window policies (std, pl, oc)"
     )
     lr.add_argument("--solver", **solver_option)
+    map_size_option(lr, "0")
     lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser

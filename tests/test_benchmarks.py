@@ -63,10 +63,17 @@ def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyp
     assert "checked against GTSAM" in (tmp_path / "bench.md").read_text()
 
 
-def test_bench_map_size_is_refused_until_the_map_exists(bench, capsys) -> None:  # type: ignore[no-untyped-def]
+def test_bench_map_size_reaches_our_windows(bench, capsys) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(SystemExit):
-        bench.main(["--data", "sim", "--out", "unused", "--map-size", "all"])
-    assert "map landmarks are not built yet" in capsys.readouterr().err
+        bench.main(["--data", "sim", "--out", "unused", "--map-size", "-1"])
+    assert "map_size must be an integer >= 0" in capsys.readouterr().err
+    assert bench.bench_config().map_size == 0 and bench.bench_config(None).map_size is None
+    stream = bench.load_stream("sim", STEPS_KEEP)
+    plain = bench.run_ours(stream, "oc", bench.bench_config())
+    mapped = bench.run_ours(stream, "oc", bench.bench_config(None))
+    # the map changes the estimates once a map landmark is seen again (the sim's first lap)
+    assert np.isfinite(mapped["latest"]).all()
+    assert not np.array_equal(plain["latest"], mapped["latest"])
 
 
 @pytest.mark.parametrize("engine", ["gtsam_batch_fls", "gtsam_incremental_fls"])

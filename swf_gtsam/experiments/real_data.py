@@ -29,7 +29,12 @@ Per estimator (one run, so averages are over scored time steps): ``pose_position
 ``= sqrt(mean_k |dp_k|^2)``, ``position_error_mean`` ``= mean_k |dp_k|`` (the paper's Fig. 2
 quantity), ``position_error_median``/``_max``/``_final``, ``position_error_series`` (one value
 per step, ``null`` where not scored), ``step_median_s`` (median update time), ``wall_time_s``,
-``diverged_runs`` (1 if the position error ever exceeds 15 m); for UTIAS also
+``diverged_runs`` (1 if the position error ever exceeds 15 m), ``step_median_first10_s`` /
+``step_median_last10_s`` (median update time over the first / last 10% of the steps),
+``failed_runs`` / ``failures_by_type`` (1 and the exception type if the estimator raised),
+for the windows ``reactivations`` (map landmarks seen again) and the median / 95th percentile /
+maximum distance from their estimates to their prior estimates (PL's and OC's Jacobian points,
+``reactivated_prior_offset_*``, m); for UTIAS also
 ``pose_heading_rmse``, ``pose_nees`` (time average), ``pose_nees_median`` (median over
 scored steps), ``pose_nees_series``, ``landmark_rmse``, ``landmark_nees``,
 ``landmark_nees_median``, ``landmark_tracks``.
@@ -67,6 +72,7 @@ from swf_gtsam.datasets import (
 from swf_gtsam.datasets.utias import check_data_file
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.files import json_safe, write_json
+from swf_gtsam.experiments.montecarlo import failure_counts, reactivation_summary
 from swf_gtsam.experiments.progress import announce, progress_bar
 from swf_gtsam.experiments.runner import (
     RunRecord,
@@ -219,8 +225,13 @@ def _finite_stats(x: np.ndarray) -> dict[str, Any]:
 
 
 def _timing(record: RunRecord) -> dict[str, Any]:
+    """Median update time overall and over the first and the last 10% of the steps."""
+    times = np.asarray(record.step_times, dtype=float)
+    tenth = max(times.size // 10, 1)
     return {
-        "step_median_s": float(np.median(record.step_times)),
+        "step_median_s": float(np.median(times)),
+        "step_median_first10_s": float(np.median(times[:tenth])),
+        "step_median_last10_s": float(np.median(times[-tenth:])),
         "wall_time_s": float(record.wall_time_s),
     }
 
@@ -364,6 +375,12 @@ def run_dataset_with_records(
         reference = "ground_truth"
         scored = _score_against_truth(stream, runs)
     estimators, ref_poses, landmarks, trajectories, errors = scored
+    for name, record in runs.items():
+        estimators[name].update(failure_counts([record.failure]))
+        if name != "batch":
+            estimators[name].update(
+                reactivation_summary([offset for _, _, offset in record.reactivations])
+            )
     first = runs[chosen[0]].marginalized
     identical = all(runs[p].marginalized == first for p in chosen)
     meta = stream.metadata
@@ -377,7 +394,12 @@ def run_dataset_with_records(
         "n_landmarks": meta.get("n_landmarks"),
         "policies": list(chosen),
         "window": config.as_dict(),
-        "window_choice": _window_note(canonical, window is not None),
+        "map_size": config.map_size,
+        "window_choice": _window_note(
+            canonical,
+            window is not None
+            and dataclasses.replace(window, map_size=0) != default_window(canonical),
+        ),
         "reference_iterations": REFERENCE_ITERATIONS,
         "initial_pose": [float(v) for v in stream.initial_pose],
         "initial_pose_sigma": [float(v) for v in stream.initial_pose_sigma],

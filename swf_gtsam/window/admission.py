@@ -4,7 +4,7 @@ Every check runs before anything is written (design page section 4): a bad facto
 or timestamp raises the named :class:`~swf_gtsam.SwfError` and leaves the window as it was.
 A new landmark starts *held out* of the solve until its measurements fix it
 (:func:`update_held_out`); a marginalized landmark key given a new value is re-admitted as a
-new track.
+new track; a factor on a map landmark re-activates it (:func:`reactivate`, design page 9).
 """
 
 from __future__ import annotations
@@ -131,13 +131,15 @@ def admit(
     remove: list[int],
     *,
     timestamps_required: bool,
-) -> None:
+) -> dict[int, float]:
     """Check an update's values, timestamps, removals and factors, then insert them.
 
     Nothing changes unless every check passes (the named error of the first that fails).
     ``timestamps_required``: every new pose needs a timestamp (a time-based window); a
     landmark without one never leaves by the lag (GTSAM marginalizes no key without one).
     New landmarks start held out; :func:`update_held_out` then admits those that are fixed.
+    Map landmarks with a new factor are re-activated (:func:`reactivate`); returns, per
+    re-activated key, the distance from its estimate to its prior estimate.
     """
     st.sequence += 1
     seq = st.sequence
@@ -151,7 +153,8 @@ def admit(
     )
     for key, (kind, _x) in values.items():
         if key in st.kinds:
-            raise DuplicateKeyError(f"key {key_name(key)} already has a value in the window")
+            where = "as a map landmark" if key in st.map_keys else "in the window"
+            raise DuplicateKeyError(f"key {key_name(key)} already has a value {where}")
         if key in st.marginalized and (
             kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE
         ):
@@ -175,6 +178,13 @@ def admit(
     for slot in remove:
         if int(slot) not in st.factors:
             raise FactorIndexError(f"factorsToRemove: no active factor with index {slot}")
+    reactivated = map_keys_touched(st.map_keys, factors)
+    for key in stamps:
+        if key in st.map_keys and key not in reactivated:
+            raise TimestampError(
+                f"timestamp for key {key_name(key)}, a map landmark that no factor of this "
+                "update re-activates"
+            )
     for f in factors:
         for key, kind in zip(f.keys, f.state_kinds, strict=True):
             have = values[key][0] if key in values else st.kinds.get(key)
@@ -225,7 +235,43 @@ def admit(
         for key, kind in zip(f.keys, f.state_kinds, strict=True):
             if kind is StateKind.POINT:
                 st.last_seen[key] = seq
+    offsets = reactivate(st, reactivated, factors) if reactivated else {}
     update_held_out(st)
+    return offsets
+
+
+def map_keys_touched(map_keys: set[int], factors: list[PlanarFactor]) -> list[int]:
+    """The map landmarks that ``factors`` touch, ascending."""
+    if not map_keys:
+        return []
+    return sorted({k for f in factors for k in f.keys if k in map_keys})
+
+
+def reactivate(st: WindowState, keys: list[int], factors: list[PlanarFactor]) -> dict[int, float]:
+    """Map landmarks ``keys`` become window landmarks again (a loop closure).
+
+    Same key, same estimate. A timestamp given in the update is kept; otherwise (if any) the
+    newest timestamp of the poses of its new factors, so that a time-lag window keeps it as
+    long as those poses. Returns, per key, the distance from its estimate to its prior
+    estimate ``x_breve`` (PL's and OC's Jacobian point for it).
+    """
+    assert st.prior is not None
+    offsets = {}
+    for key in keys:
+        st.map_keys.discard(key)
+        offsets[key] = float(np.linalg.norm(st.estimate[key] - st.prior.prior_estimates[key]))
+        if key in st.timestamps:
+            continue
+        times = [
+            st.timestamps[k]
+            for f in factors
+            if key in f.keys
+            for k, kind in zip(f.keys, f.state_kinds, strict=True)
+            if kind is StateKind.POSE and k in st.timestamps
+        ]
+        if times:
+            st.timestamps[key] = max(times)
+    return offsets
 
 
 def update_held_out(st: WindowState) -> None:

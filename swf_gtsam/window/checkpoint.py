@@ -8,17 +8,18 @@ configuration (:meth:`SmootherConfig.to_dict`) and the whole
 bookkeeping). Nothing in it is executable. Factor types are written and rebuilt through a
 registry (:func:`register_factor_type`: type name -> class and constructor from parameters).
 
-Format (version :data:`FORMAT_VERSION` = 2)
+Format (version :data:`FORMAT_VERSION` = 3)
 -------------------------------------------
 
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 2, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 3, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc", "max_step": float | null,
                     "anchor_free_prior": bool,   # version 2; version 1 files: true
+                    "map_size": int | null,      # version 3; older files: 0
                     "params": {"type": "GaussNewton" | "LevenbergMarquardt",
                                "max_iterations": int, "relative_error_tol": float,
                                "absolute_error_tol": float, "error_tol": float,
@@ -51,7 +52,7 @@ insertion order, which the smoother's summation order depends on)
     ``timestamps.*``: ``.keys``, ``.values`` (``float64``);
     ``tracks.*``, ``last_seen.*``, ``entry_order.*``: ``.keys``, ``.values`` (``int64``);
     ``pose_order.*``: ``.keys``, ``.time`` (``float64``), ``.seq`` (``int64``);
-    ``held_out.keys``;
+    ``held_out.keys``; ``map_keys.keys`` (version 3; the map landmarks, ascending);
     ``prior.*`` and ``prior_free.*`` (if present): ``.keys``, ``.kinds``, ``.information``,
     ``.gradient``, ``.constant`` (shape ``(1,)``), and the vector maps
     ``.expansion_point.*``, ``.prior_estimates.*``.
@@ -109,7 +110,7 @@ __all__ = [
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -274,9 +275,7 @@ def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
     w.vector_map(f"{name}.prior_estimates", prior.prior_estimates)
 
 
-def save_checkpoint(
-    path: str | os.PathLike[str], config: SmootherConfig, st: WindowState
-) -> Path:
+def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: WindowState) -> Path:
     """Write a window to ``path`` (see the module docstring); returns the path written.
 
     The file is written to a temporary name and renamed, so an interrupted save never leaves
@@ -307,6 +306,7 @@ def save_checkpoint(
     )
     w.arrays["pose_order.seq"] = np.array([v[1] for v in st.pose_order.values()], dtype=np.int64)
     w.arrays["held_out.keys"] = np.array(list(st.held_out), dtype=np.uint64)
+    w.arrays["map_keys.keys"] = np.array(sorted(st.map_keys), dtype=np.uint64)
     if st.prior is not None:
         _write_prior(w, "prior", st.prior)
     if st.prior_free is not None:
@@ -524,6 +524,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[SmootherConfig, Windo
             raise CheckpointError("pose_order: lengths differ")
         st.pose_order = {k: (float(t), int(s)) for k, t, s in zip(keys, times, seqs, strict=True)}
         st.held_out = set(r.keys("held_out"))
+        st.map_keys = set(r.keys("map_keys")) if header["version"] >= 3 else set()
+        if st.map_keys and config.map_size == 0:
+            raise CheckpointError("map landmarks stored, but map_size is 0")
         st.next_slot = int(meta["next_slot"])
         st.sequence = int(meta["sequence"])
         st.prior = r.prior("prior") if meta["has_prior"] else None
@@ -558,3 +561,11 @@ def _check_consistent(st: WindowState) -> None:
     for prior in (st.prior, st.prior_free):
         if prior is not None and not set(prior.keys) <= set(st.kinds):
             raise CheckpointError("marginal prior on keys not in the window")
+    in_prior = set(st.prior.keys) if st.prior is not None else set()
+    if not st.map_keys <= in_prior or any(st.kinds[k] is not StateKind.POINT for k in st.map_keys):
+        raise CheckpointError("map landmarks that are not landmarks of the marginal prior")
+    touched = {k for f in st.factors.values() for k in f.keys}
+    if not st.map_keys.isdisjoint(touched) or not st.map_keys.isdisjoint(st.held_out):
+        raise CheckpointError("map landmarks with active factors or held out")
+    if not st.map_keys.isdisjoint(st.timestamps):
+        raise CheckpointError("map landmarks with a timestamp")

@@ -20,6 +20,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.window.map import parse_map_size
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 
@@ -62,6 +63,17 @@ class SmootherConfig:
         anchor_free_prior: also keep the anchor-free copy of the marginal prior (section 3:
             the same chain without ``PriorFactor`` terms), which the nullspace diagnostics
             need. It costs a second Schur complement per marginalization, changes no estimate.
+        map_size: map landmarks kept at most (design page section 9, :mod:`swf_gtsam.window.map`;
+            ``0``: none, the paper's window and ``gtsam.BatchFixedLagSmoother``'s behaviour,
+            bit for bit; ``None``: no limit). A landmark that the cap, the old-landmark rule or
+            the time lag would marginalize becomes a map landmark instead: a state held only by
+            the marginal prior (its factors are folded into the prior as before), not counted
+            by ``max_landmarks``. A factor on a map landmark re-activates it (same key, same
+            estimate; a value for it is a ``DuplicateKeyError``); in time-lag mode it takes the
+            timestamp given in that update, else the newest timestamp of the poses of its new
+            factors. Beyond the budget the least recently seen map landmark is marginalized
+            for good (a later sighting then starts a new track). Held-out landmarks and poses
+            are never kept.
 
     Solver (:mod:`swf_gtsam.window.solver`; the names of GTSAM's optimizer parameters):
         solver: Gauss-Newton or Levenberg-Marquardt (:class:`Solver`).
@@ -86,6 +98,7 @@ class SmootherConfig:
     linearization: Linearization = Linearization.OC
     max_step: float | None = None
     anchor_free_prior: bool = False
+    map_size: int | None = 0
     solver: Solver = Solver.LM
     max_iterations: int = int(_DEFAULT_LM.getMaxIterations())
     relative_error_tol: float = float(_DEFAULT_LM.getRelativeErrorTol())
@@ -130,6 +143,7 @@ class SmootherConfig:
             "old_landmark_rule": rule,
             "linearization": linearization,
             "anchor_free_prior": bool(self.anchor_free_prior),
+            "map_size": parse_map_size(self.map_size),
             "solver": parse_solver(self.solver),
             "max_iterations": int(self.max_iterations),
         }
@@ -182,7 +196,7 @@ class SmootherConfig:
     def to_dict(self) -> dict[str, Any]:
         """The config as JSON-ready data: the window fields and a ``params`` object.
 
-        This is the ``config`` object of a checkpoint header (format version 2, see
+        This is the ``config`` object of a checkpoint header (format version 3, see
         :mod:`swf_gtsam.window.checkpoint`); Gauss-Newton params carry no ``lambda_*`` fields.
         """
         params: dict[str, Any] = {
@@ -210,6 +224,7 @@ class SmootherConfig:
             "linearization": self.linearization.value,
             "max_step": None if self.max_step is None else float(self.max_step),
             "anchor_free_prior": self.anchor_free_prior,
+            "map_size": self.map_size,
             "params": params,
         }
 
@@ -218,7 +233,8 @@ class SmootherConfig:
         """The config of :meth:`to_dict`'s data.
 
         ``anchor_free_prior`` may be missing (checkpoint format version 1, whose smoothers
-        always kept the anchor-free prior): then it is True.
+        always kept the anchor-free prior): then it is True. ``map_size`` may be missing
+        (versions 1 and 2 had no map): then it is 0.
         """
         p = data["params"]
         lm: dict[str, Any] = {}
@@ -245,6 +261,7 @@ class SmootherConfig:
             linearization=data["linearization"],
             max_step=data["max_step"],
             anchor_free_prior=data.get("anchor_free_prior", True),
+            map_size=data.get("map_size", 0),
             solver=solver,
             max_iterations=int(p["max_iterations"]),
             relative_error_tol=float(p["relative_error_tol"]),

@@ -5,7 +5,9 @@ the Gauss-Newton Hessian of prior + active factors in local increments with the 
 Jacobian points, with (``anchor=True``) or without (the anchor-free prior chain, no active
 ``PriorFactor``, design page section 3) the anchoring terms; its inverse blocks (the marginal
 covariances NEES is computed from); the diagonally scaled spectrum and the nullspace dimension
-(design page section 7).
+(design page section 7). Map landmarks are eliminated from the prior of that Hessian; their
+covariances are the blocks of the inverse of the full (window + prior) Hessian
+(:func:`~swf_gtsam.window.map.map_covariances`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.groups import GroupCache, group_factors
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_rows
+from swf_gtsam.window.map import map_covariances
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.solver import KeptRows, window_system
 from swf_gtsam.window.state import WindowState
@@ -113,7 +116,7 @@ class WindowDiagnostics:
             len(layout.keys), [to_window[g.node[rows]] for g, rows in kept]
         )
         x_hat = layout.stack(st.estimate)
-        x_star = self.policy.jacobian_points(x_hat, st.prior, layout, labels)
+        x_star = self.policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
         solve_hat = np.zeros((len(solve_layout.keys), 3))
         solve_hat[in_solve] = x_hat
         solve_star = solve_hat
@@ -126,8 +129,9 @@ class WindowDiagnostics:
         H_solve, g_solve, _ = summed
         cols = solve_layout.column_indices(layout.keys)
         H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
-        if st.prior is not None:
-            st.prior.add_to(H, g, layout, x_hat, local=True)
+        prior = st.solve_prior()
+        if prior is not None:
+            prior.add_to(H, g, layout, x_hat, local=True)
         return WindowSystem(layout, H, g, x_star)
 
     def jacobian_points(self) -> dict[int, np.ndarray]:
@@ -142,6 +146,8 @@ class WindowDiagnostics:
 
     def covariance(self, key: int) -> np.ndarray:
         """The ``key`` block of ``H^-1`` (anchored; the whole inverse is cached)."""
+        if key in self.state.map_keys:
+            return self.map_covariances([key])[key]
         if self._covariance is None:
             layout, H, _, _ = self.system(anchor=True)
             cov = inverse_columns(H, np.eye(layout.size))
@@ -156,6 +162,11 @@ class WindowDiagnostics:
         Unless the whole inverse is at hand already, when its blocks are returned.
         """
         wanted = list(keys)
+        in_map = [k for k in wanted if k in self.state.map_keys]
+        if in_map:
+            from_map = self.map_covariances(in_map)
+            rest = self.covariances(k for k in wanted if k not in from_map)
+            return {k: from_map[k] if k in from_map else rest[k] for k in wanted}
         if self._covariance is not None or not wanted:
             return {key: self.covariance(key) for key in wanted}
         layout, H, _, _ = self.system(anchor=True)
@@ -171,6 +182,24 @@ class WindowDiagnostics:
             out[key] = 0.5 * (block + block.T)
             start += dim
         return out
+
+    def map_covariances(self, keys: list[int]) -> dict[int, np.ndarray]:
+        """Covariances of map landmarks: blocks of the full (window + prior) Hessian's inverse."""
+        st = self.state
+        eliminated = st.window_elimination()
+        assert eliminated is not None
+        layout, H, _, _ = self.system(anchor=True)
+        cols = layout.column_indices(eliminated.prior.keys)
+
+        def covariance_times(rhs: np.ndarray) -> np.ndarray:
+            full = np.zeros((layout.size, rhs.shape[1]))
+            full[cols] = rhs
+            return inverse_columns(H, full)[cols]
+
+        try:
+            return map_covariances(eliminated, st.estimate, keys, covariance_times)
+        except np.linalg.LinAlgError as exc:
+            raise SolverError("map block of the prior is singular: covariance undefined") from exc
 
 
 def inverse_columns(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:

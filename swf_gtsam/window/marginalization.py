@@ -5,10 +5,16 @@ new prior: the factors on them and the old prior, linearized with residuals at t
 and Jacobians at the policy's points, and the leaving states eliminated by the Schur
 complement (paper eq. 21-23, design page section 4). The kept states' prior estimates
 ``x_breve`` are those of the old prior, or the current estimate for states new to it.
+
+With a map (``map_size``, design page section 9) a leaving landmark may go to the map
+(:func:`~swf_gtsam.window.map.split_leaving`): it is folded like a leaving one but kept in
+``x_R``; a map landmark beyond the budget is one more state of ``x_M`` (only the old prior has
+it), so leaving for good needs no step of its own.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 
 import numpy as np
@@ -19,6 +25,7 @@ from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
+from swf_gtsam.window.map import split_leaving
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.selection import (
@@ -38,7 +45,9 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     A held-out landmark whose observing pose leaves leaves with it.
     """
     poses = st.poses_oldest_first()
-    landmarks = [k for k, kind in st.kinds.items() if kind is StateKind.POINT]
+    landmarks = [
+        k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.map_keys
+    ]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -81,16 +90,27 @@ def marginalize(
 
     ``solved``: :func:`~swf_gtsam.window.solver.optimize`'s window (None: grouped anew).
     The kept rows (:class:`KeptRows`) are the active factors as rows of the solve's groups,
-    or None when they cannot be read off them.
+    or None when they cannot be read off them. The keys that left are those marginalized for
+    good; landmarks that went to the map are added to ``st.map_keys``.
     """
     leaving_poses, leaving_points = leaving_states(config, st)
+    to_map: list[int] = []
+    if config.map_size != 0:
+        to_map, leaving_points, evicted = split_leaving(
+            leaving_points,
+            {k for k in leaving_points if k not in st.held_out},
+            st.map_keys,
+            st.last_seen,
+            config.map_size,
+        )
+        leaving_points = leaving_points + evicted
     x_m = leaving_poses + leaving_points
-    if not x_m:
+    if not x_m and not to_map:
         if solved is None:
             return [], None
         all_rows = [(g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups]
         return [], KeptRows(all_rows, solved.layout)
-    drop = set(x_m)
+    drop = set(x_m).union(to_map)
     dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
     dropped = [st.factors[s] for s in dropped_slots]
     # Jacobian points of the policy over the whole active window at the final estimate
@@ -104,16 +124,14 @@ def marginalize(
     # the dropped factors as rows of the solve's groups, if they are all there (a factor
     # on a held-out landmark is not)
     leaving = np.zeros(len(layout_all.keys), dtype=bool)
-    leaving[[layout_all.index[k] for k in x_m if k in layout_all.index]] = True
+    leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
     dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
     if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
         from_groups = []
-    x_star_all = policy.jacobian_points(x_hat_all, st.prior, layout_all, labels)
-    points = {
-        k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)
-    }
-    for k in st.held_out:
+    x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
+    points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
+    for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
     new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups)
     kept = None
@@ -129,6 +147,11 @@ def marginalize(
         st.last_seen.pop(k, None)
         st.entry_order.pop(k, None)
         st.held_out.discard(k)
+        st.delta.pop(k, None)
+        st.map_keys.discard(k)
+    for k in to_map:
+        st.map_keys.add(k)
+        st.timestamps.pop(k, None)
         st.delta.pop(k, None)
     st.prior = new_prior
     st.prior_free = free_prior

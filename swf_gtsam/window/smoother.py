@@ -17,9 +17,15 @@ Each :meth:`SlidingWindowSmoother.update` (design page sections 3-6):
 If anything raises after the state was touched, the update is rolled back: the smoother is
 exactly as it was before the call (:class:`~swf_gtsam.window.state.WindowState`).
 
-Marginalized landmarks close no loops: a factor on a marginalized landmark key comes with a new
-value for that key and re-admits it as a new state (a new *track*); its old information stays in
-the prior, nothing is double counted, and the link between the two tracks is lost.
+With ``map_size=0`` (the default, the paper's window) marginalized landmarks close no loops: a
+factor on a marginalized landmark key comes with a new value for that key and re-admits it as a
+new state (a new *track*); its old information stays in the prior, nothing is double counted,
+and the link between the two tracks is lost.
+
+With ``map_size`` > 0 or ``None`` a landmark that would be marginalized becomes a *map landmark*
+(:mod:`swf_gtsam.window.map`, design page section 9): a state held only by the prior. A factor on
+it re-activates it (a loop closure: same key, same estimate, no new value). Beyond the budget the
+least recently seen map landmark is marginalized for good.
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ _KEYWORD_DEFAULTS = {
     "linearization": "oc",
     "max_step": None,
     "anchor_free_prior": False,
+    "map_size": 0,
 }
 _NUMERICAL_FAILURES = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError)
 
@@ -90,7 +97,7 @@ class SlidingWindowSmoother:
             weakly anchored or gauge-free window through, as GTSAM's; a state that no factor
             touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
-        max_step, anchor_free_prior: see :class:`SmootherConfig`.
+        max_step, anchor_free_prior, map_size: see :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
     """
 
@@ -106,6 +113,7 @@ class SlidingWindowSmoother:
         linearization: Linearization | str = "oc",
         max_step: float | None = None,
         anchor_free_prior: bool = False,
+        map_size: int | None = 0,
         config: SmootherConfig | None = None,
     ) -> None:
         window = {
@@ -117,6 +125,7 @@ class SlidingWindowSmoother:
             "linearization": linearization,
             "max_step": max_step,
             "anchor_free_prior": anchor_free_prior,
+            "map_size": map_size,
         }
         if config is None:
             if lag is None and max_poses is None:
@@ -192,6 +201,11 @@ class SlidingWindowSmoother:
         """Whether the anchor-free copy of the prior is kept."""
         return self.config.anchor_free_prior
 
+    @property
+    def map_size(self) -> int | None:
+        """Map landmarks kept at most (0: none; None: no limit)."""
+        return self.config.map_size
+
     # ------------------------------------------------------------------ update
 
     def update(
@@ -219,11 +233,12 @@ class SlidingWindowSmoother:
         self._kept, self._diagnosis = None, None
         try:
             self._state = work
-            admission.admit(
+            offsets = admission.admit(
                 work, factors, values, stamps, remove, timestamps_required=config.lag is not None
             )
             result, solved = solver.optimize(config, policy, work, self._groups, kept, factors)
             check_finite_state(work, "after the solve")
+            in_map = set(work.map_keys)
             slots, pending = set(work.factors), set(work.held_out)
             gone, self._kept = marginalization.marginalize(
                 config, policy, work, solved, self._groups
@@ -235,6 +250,9 @@ class SlidingWindowSmoother:
                 result.marginal_factor_indices = (len(work.factors),)
             check_finite_state(work, "after marginalization")
             result.held_out_keys = tuple(sorted(work.held_out))
+            result.map_entered_keys = tuple(sorted(work.map_keys - in_map))
+            result.reactivated_keys = tuple(sorted(offsets))
+            result.reactivated_prior_offsets = offsets
         except _NUMERICAL_FAILURES as exc:
             self._abort(saved)
             raise SolverError(
@@ -255,7 +273,7 @@ class SlidingWindowSmoother:
     # ------------------------------------------------------------------ estimates
 
     def calculateEstimate(self, keys: Iterable[int] | None = None) -> gtsam.Values:  # noqa: N802
-        """The current estimate of all active states (or of the given keys)."""
+        """The current estimate of all active states and map landmarks (or of the given keys)."""
         st = self._state
         out = gtsam.Values()
         for key in st.kinds if keys is None else [int(k) for k in keys]:
@@ -311,7 +329,7 @@ class SlidingWindowSmoother:
         return {} if prior is None else {k: v.copy() for k, v in prior.prior_estimates.items()}
 
     def marginal_prior(self) -> MarginalPrior | None:
-        """The current marginal prior (read only)."""
+        """The current marginal prior (read only), map landmarks included."""
         return self._state.prior
 
     def getFactors(self) -> gtsam.NonlinearFactorGraph:  # noqa: N802
@@ -383,7 +401,7 @@ class SlidingWindowSmoother:
             f"{s}SlidingWindowSmoother({self.linearization.value}): {n_pose} poses, "
             f"{len(st.kinds) - n_pose} landmarks ({len(st.held_out)} held out), "
             f"{len(st.factors)} factors, prior on {0 if st.prior is None else len(st.prior.keys)} "
-            f"states, {len(st.marginalized)} marginalized"
+            f"states, {len(st.map_keys)} map landmarks, {len(st.marginalized)} marginalized"
         )
 
     def equals(self, other: Any, tol: float = 1e-9) -> bool:
@@ -392,14 +410,15 @@ class SlidingWindowSmoother:
             return False
         a, b = self._state, other.state
         mine, theirs = self.config, other.config
-        if (mine.linearization, mine.lag, mine.max_poses, mine.max_landmarks) != (
+        if (mine.linearization, mine.lag, mine.max_poses, mine.max_landmarks, mine.map_size) != (
             theirs.linearization,
             theirs.lag,
             theirs.max_poses,
             theirs.max_landmarks,
+            theirs.map_size,
         ):
             return False
-        if a.kinds != b.kinds or sorted(a.factors) != sorted(b.factors):
+        if a.kinds != b.kinds or a.map_keys != b.map_keys or sorted(a.factors) != sorted(b.factors):
             return False
         return all(np.allclose(a.estimate[k], b.estimate[k], atol=tol, rtol=0) for k in a.estimate)
 
@@ -408,15 +427,33 @@ class SlidingWindowSmoother:
         return self._state.tracks.get(int(key), 0)
 
     def active_keys(self) -> list[int]:
-        """Keys of the states in the window (held-out landmarks included), ascending."""
-        return sorted(self._state.estimate)
+        """Keys of the states in the window (held-out landmarks included), ascending.
+
+        Map landmarks are not in the window: see :meth:`map_keys`.
+        """
+        st = self._state
+        return sorted(k for k in st.estimate if k not in st.map_keys)
+
+    def map_keys(self) -> list[int]:
+        """Map landmarks (states held only by the marginal prior), ascending."""
+        return sorted(self._state.map_keys)
+
+    def holds(self, key: int) -> bool:
+        """Whether the smoother holds a state for ``key`` (window or map landmark).
+
+        A factor on such a key needs no new value (a front end's question, design page 9).
+        """
+        return int(key) in self._state.kinds
 
     def held_out_keys(self) -> list[int]:
         """Landmarks waiting for enough measurements to enter the solve."""
         return sorted(self._state.held_out)
 
     def is_marginalized(self, key: int) -> bool:
-        """Whether the key's state left the window (and was not re-admitted)."""
+        """Whether the key's state was marginalized for good (and not re-admitted).
+
+        A map landmark is not marginalized (:meth:`map_keys`).
+        """
         return int(key) in self._state.marginalized
 
     # ------------------------------------------------------------------ covariance, diagnostics
@@ -436,8 +473,10 @@ class SlidingWindowSmoother:
         """The Gauss-Newton Hessian of all active states, prior included, and its key order.
 
         In the solver's local increment coordinates, at the current estimate with the policy's
-        Jacobian points. ``anchor=False`` uses the anchor-free copy of the prior chain and leaves
-        out active ``PriorFactor`` s (design page section 3), so the nullspace can be measured.
+        Jacobian points; map landmarks are eliminated from the prior (its Schur complement onto
+        the window, the marginal information of the active states). ``anchor=False`` uses the
+        anchor-free copy of the prior chain and leaves out active ``PriorFactor`` s (design page
+        section 3), so the nullspace can be measured.
         """
         return self._diagnostics().hessian(anchor=anchor)
 

@@ -10,7 +10,7 @@ increment onto the estimate (GTSAM's ``Pose2`` retraction, design page section 6
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import gtsam
@@ -24,6 +24,7 @@ from swf_gtsam.window.dense import cholesky_factor, factored_solve
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate, whitened_errors
+from swf_gtsam.window.map import back_substitute
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.state import WindowState
 
@@ -55,6 +56,13 @@ class UpdateResult:
     intermediate_steps: int = 0
     marginalized_keys: tuple[int, ...] = ()
     held_out_keys: tuple[int, ...] = ()
+    #: landmarks that left the window for the map in this update (ascending)
+    map_entered_keys: tuple[int, ...] = ()
+    #: map landmarks a factor of this update re-activated (ascending)
+    reactivated_keys: tuple[int, ...] = ()
+    #: per re-activated landmark: distance (m) from its current estimate to its prior estimate
+    #: ``x_breve``, the Jacobian point PL and OC use for it (design page section 9)
+    reactivated_prior_offsets: dict[int, float] = field(default_factory=dict)
     deleted_factor_indices: tuple[int, ...] = ()
     expired_pending_keys: tuple[int, ...] = ()
     marginal_factor_indices: tuple[int, ...] = ()
@@ -155,10 +163,11 @@ def window_system(
     """Window ``H``, ``g`` (local increments), error and the Jacobian points used.
 
     ``anchor=False`` adds the anchor-free prior instead of the prior (design page section 3).
+    Map landmarks are eliminated from the prior (:meth:`WindowState.solve_prior`).
     """
-    x_star = policy.jacobian_points(x_hat, st.prior, layout, labels)
+    x_star = policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
     H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
-    prior = st.prior if anchor else st.prior_free
+    prior = st.solve_prior(anchor=anchor)
     if prior is not None:
         error += prior.add_to(H, g, layout, x_hat, local=True)
     return H, g, error, x_star
@@ -171,8 +180,9 @@ def window_error(
     error = 0.0
     for group in groups:
         error += float(whitened_errors(group, x_hat).sum())
-    if st.prior is not None and st.prior.keys:
-        error += st.prior.cost_at(layout, x_hat)
+    prior = st.solve_prior()
+    if prior is not None and prior.keys:
+        error += prior.cost_at(layout, x_hat)
     return error
 
 
@@ -192,6 +202,8 @@ def optimize(
     With LM a weakly anchored or gauge-free window is damped through as GTSAM's LM does
     (a failed damped solve raises lambda); a state that no factor and no prior touches
     raises ``SolverError`` naming it (:func:`check_touched`).
+    After the solve the map landmarks are moved to the minimum of the prior given the window
+    (:func:`~swf_gtsam.window.map.back_substitute`).
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
@@ -264,6 +276,9 @@ def optimize(
     for i, key in enumerate(layout.keys):
         st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
     st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
+    eliminated = st.window_elimination()
+    if eliminated is not None:
+        st.estimate.update(back_substitute(eliminated, st.estimate))
     result.error = error
     return result, Solved(layout, labels, x_hat, groups)
 

@@ -16,6 +16,7 @@ import numpy as np
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.map import WindowPrior, eliminate_map
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.staged import StagedMap
 
@@ -40,6 +41,10 @@ class WindowState:
         pose_order: ``(timestamp or update number, update number)`` of each pose.
         sequence: the number of the last update.
         delta: the last solver step per active key (local increments).
+        map_keys: map landmarks (design page section 9): states of the prior (in ``estimate``
+            and ``kinds``) that no active factor touches, outside the solve.
+        window_prior, window_prior_free: derived: the priors with the map block eliminated
+            (:meth:`window_elimination`), kept while the prior and the map stay the same.
     """
 
     estimate: dict[int, np.ndarray] = field(default_factory=dict)
@@ -58,6 +63,9 @@ class WindowState:
     pose_order: dict[int, tuple[float, int]] = field(default_factory=dict)
     sequence: int = 0
     delta: dict[int, np.ndarray] = field(default_factory=dict)
+    map_keys: set[int] = field(default_factory=set)
+    window_prior: WindowPrior | None = None
+    window_prior_free: WindowPrior | None = None
 
     def copy(self) -> WindowState:
         """An independent copy."""
@@ -101,6 +109,9 @@ class WindowState:
             pose_order=dict(self.pose_order),
             sequence=self.sequence,
             delta=dict(self.delta),
+            map_keys=set(self.map_keys),
+            window_prior=self.window_prior,
+            window_prior_free=self.window_prior_free,
         )
 
     # -- what the solve sees ---------------------------------------------------------------
@@ -113,14 +124,45 @@ class WindowState:
         )
 
     def solve_layout(self) -> StateLayout:
-        """The states of the solve: poses oldest first, then landmarks not held out by key."""
+        """The states of the solve: poses oldest first, then landmarks by key.
+
+        Held-out landmarks and map landmarks are not in the solve.
+        """
         points = sorted(
             k
             for k, kind in self.kinds.items()
-            if kind is StateKind.POINT and k not in self.held_out
+            if kind is StateKind.POINT and k not in self.held_out and k not in self.map_keys
         )
         keys = tuple(self.poses_oldest_first() + points)
         return StateLayout(keys, tuple(self.kinds[k] for k in keys))
+
+    def window_elimination(self, *, anchor: bool = True) -> WindowPrior | None:
+        """The prior (``anchor=False``: its anchor-free copy) with the map block eliminated.
+
+        None without map landmarks or without that prior. Computed once per prior and map
+        (:func:`~swf_gtsam.window.map.eliminate_map`) and kept in the state.
+        """
+        prior = self.prior if anchor else self.prior_free
+        if prior is None or not self.map_keys:
+            return None
+        cached = self.window_prior if anchor else self.window_prior_free
+        if cached is None or cached.source is not prior or cached.requested != self.map_keys:
+            cached = eliminate_map(prior, self.map_keys)
+            if anchor:
+                self.window_prior = cached
+            else:
+                self.window_prior_free = cached
+        return cached
+
+    def solve_prior(self, *, anchor: bool = True) -> MarginalPrior | None:
+        """The prior the window is solved with: the marginal prior, map block eliminated.
+
+        Without map landmarks it is the marginal prior itself.
+        """
+        eliminated = self.window_elimination(anchor=anchor)
+        if eliminated is not None:
+            return eliminated.prior
+        return self.prior if anchor else self.prior_free
 
     def solve_factors(self) -> list[PlanarFactor]:
         """The active factors on no held-out landmark, in index order."""
