@@ -164,20 +164,21 @@ def _drive(
         truth.append(_compose(truth[-1], np.asarray(u)))
     lms = [np.asarray(p) for p in case["lms"]]
     entered: set[int] = set()
+    newest = X(0)  # the newest pose the smoother holds (a failed update adds none)
     for k in range(case["n"]):
         if k == 0:
             factors: list[Any] = [PriorFactor(X(0), [0, 0, 0], [1e-3] * 3)]
             values: dict[int, Any] = {X(0): np.zeros(3)}
         else:
             u = np.asarray(case["odo"][k - 1]) + rng.normal(0, 0.01, 3)
-            factors = [OdometryFactor(X(k - 1), X(k), u, Q)]
-            values = {X(k): _compose(sm.state.estimate[X(k - 1)], u)}
+            factors = [OdometryFactor(newest, X(k), u, Q)]
+            values = {X(k): _compose(sm.state.estimate[newest], u)}
         for i, lm in enumerate(lms):
             if not case["seen"][k][i]:
                 continue
-            if i not in entered:
-                if sm.is_marginalized(L(i)):
-                    continue
+            if i not in entered or sm.is_marginalized(L(i)):
+                # a marginalized landmark is re-admitted with a new value, as the API asks
+                # (e.g. a held-out landmark that left with its only observing pose)
                 values[L(i)] = lm + rng.normal(0, 0.3, 2)
                 entered.add(i)
             factors.append(_factor(case["kinds"][i], k, i, _measure("", truth[k], lm, rng)))
@@ -190,6 +191,7 @@ def _drive(
             if k == 0:
                 raise
             continue
+        newest = X(k)
         if batch is not None:
             batch.add(
                 factors,
