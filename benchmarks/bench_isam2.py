@@ -5,7 +5,7 @@ Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|utias --out DIR
 first on ``sys.path``).
 
 Every estimator sees the **same stream**, step by step, with the same landmark front end
-(:class:`~swf_gtsam.initialization.LandmarkFrontEnd`, window = our pose window), and computes
+(:class:`~swf_gtsam.front_end.LandmarkFrontEnd`, window = our pose window), and computes
 the initial values of new poses (odometry) and entering landmarks (triangulation) from its own
 estimates, as :mod:`swf_gtsam.experiments.runner` does:
 
@@ -99,8 +99,8 @@ from swf_gtsam.experiments.runner import (
     run_estimators,
     run_smoother,
 )
+from swf_gtsam.front_end import EnteringLandmark, LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry
-from swf_gtsam.initialization import EnteringLandmark, LandmarkFrontEnd
 from swf_gtsam.stream import MeasurementKind, Observation, Stream
 from swf_gtsam.window.map import parse_map_size
 

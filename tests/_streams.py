@@ -17,7 +17,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.factors import OdometryFactor, PriorFactor, StateKind, measurement_factor
-from swf_gtsam.initialization import LandmarkFrontEnd
+from swf_gtsam.front_end import LandmarkFrontEnd
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.stream import Observation, Stream
 from swf_gtsam.window import SlidingWindowSmoother, UpdateResult

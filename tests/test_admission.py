@@ -16,10 +16,10 @@ from swf_gtsam.dead_reckoning import (
     poses_in_newest_frame,
 )
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.front_end import LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry as compose
 from swf_gtsam.initialization import (
     InitializationSettings,
-    LandmarkFrontEnd,
     admit_bearings,
     bearing_D_pose,
     triangulate_bearings,

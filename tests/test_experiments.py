@@ -12,7 +12,7 @@ from swf_gtsam.cli import main
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
 from swf_gtsam.experiments.runner import WindowConfig, run_batch, run_estimators, run_smoother
-from swf_gtsam.initialization import LandmarkFrontEnd
+from swf_gtsam.front_end import LandmarkFrontEnd
 from swf_gtsam.simulation import SimulationConfig, simulate
 
 SMALL = SimulationConfig(n_steps=60, seed=3)

@@ -10,12 +10,10 @@ import pytest
 
 from swf_gtsam.dead_reckoning import poses_in_newest_frame
 from swf_gtsam.errors import ConfigurationError, DataFormatError, UnknownKeyError
+from swf_gtsam.front_end import EnteringLandmark, FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry, wrap_angle
 from swf_gtsam.initialization import (
-    EnteringLandmark,
-    FrontEndStep,
     InitializationSettings,
-    LandmarkFrontEnd,
     admit_landmark,
     initialize_landmark,
     multilaterate_ranges,

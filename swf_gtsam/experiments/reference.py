@@ -15,7 +15,7 @@ from collections.abc import Callable
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS, BatchMap
 from swf_gtsam.experiments.runner import BatchRun, RunRecord, SharedFactors, WindowConfig
-from swf_gtsam.initialization import LandmarkFrontEnd
+from swf_gtsam.front_end import LandmarkFrontEnd
 from swf_gtsam.stream import Stream
 
 __all__ = ["batch_reference"]

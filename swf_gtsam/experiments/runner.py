@@ -1,6 +1,6 @@
 """Feed a :class:`~swf_gtsam.stream.Stream` to an estimator, step by step, and record it.
 
-One policy-independent front end (:class:`~swf_gtsam.initialization.LandmarkFrontEnd`) decides
+One policy-independent front end (:class:`~swf_gtsam.front_end.LandmarkFrontEnd`) decides
 when landmarks enter, from the data over their observing poses; each estimator carries the
 admitted geometry (the landmark in the frame of its newest observing pose) into its own frame
 through its own estimate of that pose. Pose ``k`` has key ``x k``, landmark ``i`` key ``l i``;
@@ -47,8 +47,8 @@ from swf_gtsam.factors import (
     StateKind,
     measurement_factor,
 )
+from swf_gtsam.front_end import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry
-from swf_gtsam.initialization import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.stream import Observation, Stream
 from swf_gtsam.window.config import SmootherConfig, Solver, parse_solver
 from swf_gtsam.window.policies import Linearization, parse_linearization
@@ -105,7 +105,7 @@ class WindowConfig:
         hold_new_landmarks: when the window is full of landmarks the current pose sees, hold
             admissible new landmarks out (they wait) instead of admitting them and letting the
             window marginalize a seen one (``False``, the default: admit; see
-            :class:`~swf_gtsam.initialization.LandmarkFrontEnd` ``max_landmarks``). The batch
+            :class:`~swf_gtsam.front_end.LandmarkFrontEnd` ``max_landmarks``). The batch
             MAP always admits.
     """
 
