@@ -52,7 +52,7 @@ def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int]:
     def record(_k: int, result: Any) -> None:
         nonlocal marginalized
         marginalized += len(result.marginalized_keys)
-        st = sm._state
+        st = sm.state
         for key in sorted(st.estimate):
             h.update(np.int64(key).tobytes())
             h.update(st.estimate[key].tobytes())
@@ -153,7 +153,7 @@ def test_eliminating_the_map_block_is_the_exact_minimum_over_it() -> None:
 
 
 def _window_estimates(sm: SlidingWindowSmoother) -> dict[int, np.ndarray]:
-    st = sm._state
+    st = sm.state
     return {k: v.copy() for k, v in st.estimate.items() if k not in st.map_keys}
 
 
@@ -275,15 +275,15 @@ def test_map_landmark_errors_leave_the_smoother_unchanged() -> None:
     sm, _ = _loop(None, "oc", steps=10)
     a = L(0)
     assert sm.map_keys() == [a] and sm.holds(a) and not sm.is_marginalized(a)
-    before = copy.deepcopy(sm._state)
-    prior = sm._state.prior
+    before = copy.deepcopy(sm.state)
+    prior = sm.state.prior
     with pytest.raises(DuplicateKeyError, match="map landmark"):
         sm.update([], {a: np.array([5.0, 3.0])}, {a: 10.0})
     with pytest.raises(TimestampError, match="map landmark"):
         sm.update([], None, {a: 10.5})
     with pytest.raises(MarginalizedKeyError):
         sm.update([], {X(0): gtsam.Pose2()}, {X(0): 11.0})
-    st = sm._state
+    st = sm.state
     assert st.estimate.keys() == before.estimate.keys()
     assert all(np.array_equal(st.estimate[k], before.estimate[k]) for k in before.estimate)
     assert st.map_keys == before.map_keys and st.timestamps == before.timestamps
@@ -360,7 +360,7 @@ def test_the_cap_still_bounds_the_window_landmarks_with_a_map(rule: str) -> None
 
 def _full_hessian(sm: SlidingWindowSmoother) -> tuple[np.ndarray, StateLayout]:
     """Window factors (policy Jacobian points) + the full marginal prior, map landmarks included."""
-    st = sm._state
+    st = sm.state
     solve = sm.getOrdering()
     keys = tuple(int(solve.at(i)) for i in range(solve.size())) + tuple(sorted(st.map_keys))
     layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
@@ -394,7 +394,7 @@ def test_map_covariance_is_the_block_of_the_inverse_full_hessian(policy: str) ->
 def test_map_covariance_agrees_with_gtsam_marginals() -> None:
     """GTSAM eliminates the window's factors (linearized by GTSAM) and the full prior itself."""
     sm, _ = _loop(None, "std", steps=10)
-    st = sm._state
+    st = sm.state
     assert st.prior is not None and len(st.prior.keys) <= 3 and sm.map_keys() == [L(0)]
     values = sm.calculateEstimate()
     graph = gtsam.GaussianFactorGraph()

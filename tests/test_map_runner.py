@@ -73,7 +73,7 @@ def test_an_estimator_that_raises_is_recorded_and_the_others_continue(
             update = sm.update
 
             def failing_update(*args: Any, **kw: Any) -> Any:
-                if len(sm._state.marginalized) > 40:  # some way into the run
+                if len(sm.state.marginalized) > 40:  # some way into the run
                     raise SolverError("made to fail")
                 return update(*args, **kw)
 
