@@ -81,12 +81,23 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dataset_window(args: argparse.Namespace) -> Any:
+    """The data set's default window with the options the command line gave."""
+    from swf_gtsam.experiments.real_data import default_window
+
+    window = dataclasses.replace(default_window(args.name), map_size=args.map_size)
+    if args.window_poses is not None:
+        window = dataclasses.replace(window, max_poses=args.window_poses)
+    if args.window_landmarks != "default":
+        window = dataclasses.replace(window, max_landmarks=args.window_landmarks)
+    return window
+
+
 def _dataset(args: argparse.Namespace) -> int:
     from swf_gtsam.datasets.utias import check_data_file, resolve_utias_path
     from swf_gtsam.experiments.files import prepare_output_dir
     from swf_gtsam.experiments.real_data import (
         DATASET_FILES,
-        default_window,
         run_dataset_with_records,
         summary_lines,
         write_dataset_outputs,
@@ -104,7 +115,7 @@ def _dataset(args: argparse.Namespace) -> int:
         data_file=args.data_file,
         max_steps=args.max_steps,
         subsample=args.subsample,
-        window=dataclasses.replace(default_window(args.name), map_size=args.map_size),
+        window=_dataset_window(args),
         progress=not args.quiet,
     )
     for path in write_dataset_outputs(results, records, args.out):
@@ -152,6 +163,19 @@ def _version() -> str:
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """Every option's help ends with its default."""
+
+
+def _landmark_cap(text: str) -> int | str | None:
+    """``--window-landmarks``: a positive count, ``none`` (no cap) or ``default``."""
+    if text in ("none", "default"):
+        return None if text == "none" else text
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive count or 'none', got {text!r}")
+    return value
 
 
 def _command(sub: Any, name: str, help_text: str, description: str) -> argparse.ArgumentParser:
@@ -286,6 +310,20 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=None,
         help="UTIAS only: keep every k-th raw 10 Hz step (unset: 5, i.e. 2 Hz)",
+    )
+    ds.add_argument(
+        "--window-poses",
+        type=int,
+        default=None,
+        help="poses in the window (unset: the data set's default, 20)",
+    )
+    ds.add_argument(
+        "--window-landmarks",
+        type=_landmark_cap,
+        default="default",
+        metavar="N|none",
+        help="active landmarks in the window at most (none: no cap; default: the data set's, "
+        "Victoria Park 10, UTIAS none); with a cap, landmarks that leave go to the map",
     )
     ds.add_argument("--quiet", action="store_true", help=quiet_help)
     map_size_option(ds, "all")

@@ -226,3 +226,50 @@ def test_keys_print_the_gtsam_way() -> None:
     assert "marginalized_keys=(x0)" in text and "held_out_keys=(l12)" in text
     assert str(x0) not in text
     assert str(UpdateResult()) == repr(UpdateResult())
+
+
+# ------------------------------------------------------------- dataset window options
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "poses", "landmarks"),
+    [
+        ("utias", [], 20, None),
+        ("utias", ["--window-landmarks", "8"], 20, 8),
+        ("victoria-park", [], 20, 10),
+        ("victoria-park", ["--window-landmarks", "none", "--window-poses", "12"], 12, None),
+    ],
+)
+def test_dataset_window_options_reach_the_run(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    name: str,
+    options: list[str],
+    poses: int,
+    landmarks: int | None,
+) -> None:
+    seen = {}
+
+    def capture(*args: object, window: object = None, **kwargs: object) -> None:
+        seen["window"] = window
+        raise SystemExit(7)
+
+    monkeypatch.setattr(real_data, "run_dataset_with_records", capture)
+    data = ["--data-file", str(UTIAS_SLICE)] if name == "utias" else []
+    with pytest.raises(SystemExit) as exit_info:
+        main(["dataset", name, *data, *options, "--out", str(tmp_path / "o")])
+    assert exit_info.value.code == 7
+    window = seen["window"]
+    assert window.max_poses == poses  # type: ignore[attr-defined]
+    assert window.max_landmarks == landmarks  # type: ignore[attr-defined]
+    assert window.map_size is None  # type: ignore[attr-defined]  # the dataset default: all
+
+
+@pytest.mark.parametrize("bad", ["0", "-3", "ten"])
+def test_dataset_window_landmarks_rejects_bad_counts(
+    capsys: pytest.CaptureFixture[str], no_compute: None, bad: str
+) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["dataset", "victoria-park", "--window-landmarks", bad])
+    assert exit_info.value.code == 2
+    assert repr(bad) in capsys.readouterr().err
