@@ -27,6 +27,7 @@ import numpy as np
 
 from swf_gtsam.errors import NonFiniteError, UnknownKeyError, ValueTypeError
 from swf_gtsam.geometry import global_D_local
+from swf_gtsam.keys import format_key
 from swf_gtsam.noise import Noise, as_noise
 
 __all__ = [
@@ -69,9 +70,9 @@ class StateKind(str, Enum):
         self.dim = 3 if value == "pose" else 2
 
 
-def key_name(key: int) -> str:
-    """A readable key: GTSAM's symbol form (``x12``) where the key is a symbol."""
-    return str(gtsam.DefaultKeyFormatter(int(key)))
+#: A readable key: GTSAM's symbol form (``x12``) where the key is a symbol; the one
+#: formatter of :mod:`swf_gtsam.keys` under the name the factor modules use.
+key_name = format_key
 
 
 def state_from_value(value: Any, kind: StateKind, key: int) -> np.ndarray:
