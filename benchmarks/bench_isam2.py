@@ -1,6 +1,6 @@
 """Our sliding-window smoother against iSAM2 and GTSAM's fixed-lag smoothers, on one stream.
 
-Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|utias --out DIR [--steps N]``
+Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|victoria-park-full|utias --out DIR``
 (with ``PYTHONPATH=.`` from a checkout: the script's own folder, not the current one, comes
 first on ``sys.path``).
 
@@ -127,27 +127,27 @@ TRACK_STRIDE = 1_000_000
 
 
 def load_stream(data: str, steps: int | None) -> Stream:
-    """The benchmark stream: the paper's simulation, Victoria Park first half, or UTIAS."""
+    """The benchmark stream: the paper's simulation, Victoria Park (first half or all), UTIAS."""
     if data == "sim":
         from swf_gtsam.simulation import SimulationConfig, simulate
 
         return simulate(SimulationConfig(n_steps=steps or 1000, seed=0))
-    if data == "victoria-park":
+    if data in ("victoria-park", "victoria-park-full"):
         from swf_gtsam.datasets import load_victoria_park
 
-        return load_victoria_park(half=True, max_steps=steps)
+        return load_victoria_park(half=data == "victoria-park", max_steps=steps)
     if data == "utias":
-        from swf_gtsam.datasets.utias import load_utias, resolve_utias_path
+        from swf_gtsam.datasets.utias import UTIAS_SLICE, load_utias, resolve_utias_path
 
         try:
             path = resolve_utias_path(None)
-        except Exception:  # noqa: BLE001 - fall back to the slice shipped with the tests
-            path = Path(__file__).resolve().parents[1] / "tests" / "data" / "utias_slice.mat"
+        except Exception:  # noqa: BLE001 - fall back to the slice shipped with the package
+            path = UTIAS_SLICE
         stream = load_utias(path)
         if steps is not None:
             stream = _truncate(stream, steps)
         return stream
-    raise SystemExit(f"unknown --data {data!r}; use sim, victoria-park or utias")
+    raise SystemExit(f"unknown --data {data!r}; use sim, victoria-park(-full) or utias")
 
 
 def _truncate(stream: Stream, steps: int) -> Stream:
@@ -808,7 +808,9 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", choices=("sim", "victoria-park", "utias"), default="sim")
+    parser.add_argument(
+        "--data", choices=("sim", "victoria-park", "victoria-park-full", "utias"), default="sim"
+    )
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--steps", type=int, default=None, help="use the first N steps")
     parser.add_argument(
