@@ -1,8 +1,8 @@
 """Our sliding-window smoother against iSAM2 and GTSAM's fixed-lag smoothers, on one stream.
 
-Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|victoria-park-full|utias --out DIR``
-(with ``PYTHONPATH=.`` from a checkout: the script's own folder, not the current one, comes
-first on ``sys.path``).
+Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|victoria-park-full|utias
+--out DIR`` (with ``PYTHONPATH=.`` from a checkout: the script's own folder, not the current
+one, comes first on ``sys.path``).
 
 Every estimator sees the **same stream**, step by step, with the same landmark front end
 (:class:`~swf_gtsam.front_end.LandmarkFrontEnd`, window = our pose window), and computes
