@@ -704,8 +704,9 @@ def markdown(result: Mapping[str, Any], errors: Mapping[str, str]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in ESTIMATORS:
-        if name not in est:
+        if name in errors:
             lines.append(f"| {name} | failed | | | | | | | | |")
+        if name not in est:  # failed, or not asked for (--estimators)
             continue
         s = est[name]
         lines.append(
