@@ -63,6 +63,7 @@ def _simulate(args: argparse.Namespace) -> int:
         solver=args.solver,
         map_size=args.map_size,
         hold_new_landmarks=args.hold_new_landmarks,
+        runaway_guard=args.runaway_guard,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -104,7 +105,9 @@ def _dataset(args: argparse.Namespace) -> int:
         data_file=args.data_file,
         max_steps=args.max_steps,
         subsample=args.subsample,
-        window=dataclasses.replace(default_window(args.name), map_size=args.map_size),
+        window=dataclasses.replace(
+            default_window(args.name), map_size=args.map_size, runaway_guard=args.runaway_guard
+        ),
         progress=not args.quiet,
     )
     for path in write_dataset_outputs(results, records, args.out):
@@ -124,7 +127,9 @@ def _longrun(args: argparse.Namespace) -> int:
         args.out,
         _csv(args.policies),
         simulation=SimulationConfig(n_steps=args.steps),
-        window=WindowConfig(solver=args.solver, map_size=args.map_size),
+        window=WindowConfig(
+            solver=args.solver, map_size=args.map_size, runaway_guard=args.runaway_guard
+        ),
         jobs=args.jobs,
         progress=not args.quiet,
         start=args.start,
@@ -199,6 +204,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     quiet_help = "no warm-up message and no progress bar (stderr)"
 
+    def runaway_guard_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--runaway-guard",
+            action="store_true",
+            help="the windows take a landmark that runs away out with its factors (its step "
+            "hits the limit or its residuals fail a 0.999 chi-square gate in 3 consecutive "
+            "iterations); it may re-enter as a new track",
+        )
+
     sim = _command(
         sub,
         "simulate",
@@ -247,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated subset of batch (batch MAP reference), std, pl, oc",
     )
     map_size_option(sim, "0")
+    runaway_guard_option(sim)
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -289,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ds.add_argument("--quiet", action="store_true", help=quiet_help)
     map_size_option(ds, "all")
+    runaway_guard_option(ds)
     ds.set_defaults(func=_dataset)
 
     lr = _command(
@@ -318,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lr.add_argument("--solver", **solver_option)
     map_size_option(lr, "0")
+    runaway_guard_option(lr)
     lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser

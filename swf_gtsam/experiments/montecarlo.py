@@ -92,6 +92,8 @@ class RunScores:
     marginalized: list[tuple[int, ...]]
     failure: str | None = None
     reactivation_offsets: list[float] = field(default_factory=list)
+    #: landmarks the runaway guard dropped, ``(step, landmark id)`` (:class:`RunRecord`)
+    dropped: list[tuple[int, int]] = field(default_factory=list)
 
 
 def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) -> RunScores:
@@ -113,6 +115,7 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
         record.marginalized,
         record.failure,
         [offset for _, _, offset in record.reactivations],
+        list(record.dropped),
     )
 
 
@@ -217,6 +220,7 @@ def run_summary(
             "position_error_max": float(np.nanmax(dp)) if np.isfinite(dp).any() else None,
             "landmark_nees_mean": float(np.mean(lm)) if lm else None,
             "landmark_tracks": len(lm),
+            "runaway_drops": len(s.dropped),
             "wall_time_s": s.wall_time_s,
         }
     return {"run": run, "seed": config.seed + run, "estimators": estimators, **meta}
@@ -257,6 +261,8 @@ def aggregate(
         entry.update(failure_counts([s.failure for s in scores]))
         if name != "batch":
             entry.update(reactivation_summary([o for s in scores for o in s.reactivation_offsets]))
+            entry["runaway_drops"] = sum(len(s.dropped) for s in scores)
+            entry["runs_with_runaway_drops"] = sum(1 for s in scores if s.dropped)
         estimators[name] = entry
         per_run_nees[name] = pose.run_nees
         per_run_lm_nees[name] = np.array(
@@ -278,9 +284,14 @@ def aggregate(
                     "n_pairs": ci.n_pairs,
                 }
     window_names = [e for e in config.estimators if e != "batch"]
+    # the windows are identical when they marginalized and dropped the same states at the
+    # same steps (a landmark dropped by the runaway guard in one window only makes them differ)
     identical = (
         all(
-            r[window_names[0]].marginalized == r[e].marginalized for r in runs for e in window_names
+            r[window_names[0]].marginalized == r[e].marginalized
+            and r[window_names[0]].dropped == r[e].dropped
+            for r in runs
+            for e in window_names
         )
         if window_names
         else True

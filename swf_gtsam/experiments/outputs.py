@@ -43,6 +43,18 @@ def _few_runs_note(runs: int) -> str:
     )
 
 
+def _guard_note(config: dict[str, Any], estimators: dict[str, Any]) -> str:
+    """With the runaway guard on: that it was, and how often it fired per window policy."""
+    if not config["window"].get("runaway_guard"):
+        return ""
+    fired = ", ".join(
+        f"{name} {entry.get('runaway_drops', 0)} ({entry.get('runs_with_runaway_drops', 0)} runs)"
+        for name, entry in estimators.items()
+        if name != "batch"
+    )
+    return f"Runaway guard on; landmarks dropped: {fired}.\n\n"
+
+
 def _warm_up_text(results: dict[str, Any]) -> str:
     warm = results.get("warm_up_s")
     return "" if warm is None else f" (after a {warm:.1f} s warm-up, not counted)"
@@ -61,6 +73,7 @@ def write_simulation_outputs(results: dict[str, Any], out_dir: str | Path) -> li
         f"Mean visible landmarks per step: {results['mean_visible']:.2f}. "
         f"Identical windows across policies: {results['identical_windows']}. "
         f"Wall time: {results['wall_time_s']:.1f} s{_warm_up_text(results)}.\n\n"
+        f"{_guard_note(cfg, est)}"
         f"{_few_runs_note(int(cfg['runs']))}"
     )
     comps = results.get("comparisons", {})

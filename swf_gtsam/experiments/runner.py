@@ -107,6 +107,11 @@ class WindowConfig:
             window marginalize a seen one (``False``, the default: admit; see
             :class:`~swf_gtsam.front_end.LandmarkFrontEnd` ``max_landmarks``). The batch
             MAP always admits.
+        runaway_guard: the windows take a landmark that runs away out with its factors
+            (:attr:`SmootherConfig.runaway_guard <swf_gtsam.window.config.SmootherConfig>`,
+            default ``False``). The runner then ends its track in that window's front end (the
+            front end is forked when the windows' reports differ), so a later sighting enters
+            as a new track in that window only.
     """
 
     max_poses: int = 20
@@ -120,6 +125,7 @@ class WindowConfig:
     batch_iterations: int = 20
     map_size: int | None = 0
     hold_new_landmarks: bool = False
+    runaway_guard: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -145,6 +151,7 @@ class WindowConfig:
             relative_error_tol=1e-6,
             absolute_error_tol=0.0,
             map_size=self.map_size,
+            runaway_guard=self.runaway_guard,
         )
 
     def front_end(self, *, window_estimators: bool = True) -> LandmarkFrontEnd:
@@ -178,7 +185,9 @@ class RunRecord:
     map landmarks seen again as ``(step, landmark id, distance in m from the estimate to its
     prior estimate)``: that prior estimate is PL's and OC's Jacobian point for it.
     ``failure`` is the exception type if the estimator raised at step ``failed_at`` (then
-    nothing is recorded from that step on), else None.
+    nothing is recorded from that step on), else None. ``dropped`` lists the landmarks the
+    runaway guard took out as ``(step, landmark id)``; the track keeps the estimate and
+    covariance of the last step it was in the window, and is scored with them.
     """
 
     name: str
@@ -195,6 +204,7 @@ class RunRecord:
     failure: str | None = None
     failure_message: str | None = None
     failed_at: int | None = None
+    dropped: list[tuple[int, int]] = field(default_factory=list)
 
 
 def make_smoother(policy: str, config: WindowConfig) -> SlidingWindowSmoother:
@@ -334,11 +344,12 @@ class _WindowRun(_Run):
         for key, offset in result.reactivated_prior_offsets.items():
             record.reactivations.append((k, int(gtsam.Symbol(key).index()), offset))
         ended = []
-        for key in result.marginalized_keys:
+        for key in result.marginalized_keys + result.dropped_keys:
             sym = gtsam.Symbol(key)
             if chr(sym.chr()) == "l":
                 ended.append(int(sym.index()))
                 self.active_tracks.pop(int(sym.index()), None)
+        record.dropped.extend((k, int(gtsam.Symbol(key).index())) for key in result.dropped_keys)
         active = set(smoother.active_keys()).difference(smoother.held_out_keys())
         x_k = pose_key(k)
         tracked = [

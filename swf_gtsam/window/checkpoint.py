@@ -20,6 +20,7 @@ Format (version :data:`FORMAT_VERSION` = 3)
                     "linearization": "std" | "pl" | "oc", "max_step": float | null,
                     "anchor_free_prior": bool,   # version 2; version 1 files: true
                     "map_size": int | null,      # version 3; older files: 0
+                    "runaway_guard": bool,       # optional; missing: false
                     "params": {"type": "GaussNewton" | "LevenbergMarquardt",
                                "max_iterations": int, "relative_error_tol": float,
                                "absolute_error_tol": float, "error_tol": float,

@@ -74,6 +74,12 @@ class SmootherConfig:
             factors. Beyond the budget the least recently seen map landmark is marginalized
             for good (a later sighting then starts a new track). Held-out landmarks and poses
             are never kept.
+        runaway_guard: take a landmark that runs away out of the window with its factors
+            (:mod:`swf_gtsam.window.guard`: its step hits ``max_step`` or its whitened
+            residuals fail a 0.999 chi-square gate in 3 consecutive iterations of a solve),
+            marginalize it out of the prior, solve again from the estimates before the
+            update, and name it in ``UpdateResult.dropped_keys``; its key may come back with a
+            new value as a new track. Off by default: a drop-in never drops a user's factors.
 
     Solver (:mod:`swf_gtsam.window.solver`; the names of GTSAM's optimizer parameters):
         solver: Gauss-Newton or Levenberg-Marquardt (:class:`Solver`).
@@ -99,6 +105,7 @@ class SmootherConfig:
     max_step: float | None = None
     anchor_free_prior: bool = False
     map_size: int | None = 0
+    runaway_guard: bool = False
     solver: Solver = Solver.LM
     max_iterations: int = int(_DEFAULT_LM.getMaxIterations())
     relative_error_tol: float = float(_DEFAULT_LM.getRelativeErrorTol())
@@ -135,6 +142,10 @@ class SmootherConfig:
             raise ConfigurationError(
                 f"anchor_free_prior must be True or False, got {self.anchor_free_prior!r}"
             )
+        if not isinstance(self.runaway_guard, bool | np.bool_):
+            raise ConfigurationError(
+                f"runaway_guard must be True or False, got {self.runaway_guard!r}"
+            )
         normal = {
             "lag": None if lag is None else float(lag),
             "max_poses": None if max_poses is None else int(max_poses),
@@ -144,6 +155,7 @@ class SmootherConfig:
             "linearization": linearization,
             "anchor_free_prior": bool(self.anchor_free_prior),
             "map_size": parse_map_size(self.map_size),
+            "runaway_guard": bool(self.runaway_guard),
             "solver": parse_solver(self.solver),
             "max_iterations": int(self.max_iterations),
         }
@@ -225,6 +237,7 @@ class SmootherConfig:
             "max_step": None if self.max_step is None else float(self.max_step),
             "anchor_free_prior": self.anchor_free_prior,
             "map_size": self.map_size,
+            "runaway_guard": self.runaway_guard,
             "params": params,
         }
 
@@ -234,7 +247,8 @@ class SmootherConfig:
 
         ``anchor_free_prior`` may be missing (checkpoint format version 1, whose smoothers
         always kept the anchor-free prior): then it is True. ``map_size`` may be missing
-        (versions 1 and 2 had no map): then it is 0.
+        (versions 1 and 2 had no map): then it is 0. ``runaway_guard`` may be missing (files
+        written before the guard existed): then it is False.
         """
         p = data["params"]
         lm: dict[str, Any] = {}
@@ -262,6 +276,7 @@ class SmootherConfig:
             max_step=data["max_step"],
             anchor_free_prior=data.get("anchor_free_prior", True),
             map_size=data.get("map_size", 0),
+            runaway_guard=data.get("runaway_guard", False),
             solver=solver,
             max_iterations=int(p["max_iterations"]),
             relative_error_tol=float(p["relative_error_tol"]),

@@ -48,7 +48,7 @@ from swf_gtsam.errors import (
 )
 from swf_gtsam.factors.base import StateKind, key_name
 from swf_gtsam.factors.gtsam_factor import bind_state_kinds
-from swf_gtsam.window import admission, checkpoint, marginalization, solver
+from swf_gtsam.window import admission, checkpoint, guard, marginalization, solver
 from swf_gtsam.window.config import SmootherConfig, is_nonnegative_number
 from swf_gtsam.window.diagnostics import WindowDiagnostics, scaled_spectrum
 from swf_gtsam.window.groups import GroupCache
@@ -72,6 +72,7 @@ _KEYWORD_DEFAULTS = {
     "max_step": None,
     "anchor_free_prior": False,
     "map_size": 0,
+    "runaway_guard": False,
 }
 _NUMERICAL_FAILURES = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError)
 
@@ -97,7 +98,7 @@ class SlidingWindowSmoother:
             weakly anchored or gauge-free window through, as GTSAM's; a state that no factor
             touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
-        max_step, anchor_free_prior, map_size: see :class:`SmootherConfig`.
+        max_step, anchor_free_prior, map_size, runaway_guard: see :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
     """
 
@@ -114,6 +115,7 @@ class SlidingWindowSmoother:
         max_step: float | None = None,
         anchor_free_prior: bool = False,
         map_size: int | None = 0,
+        runaway_guard: bool = False,
         config: SmootherConfig | None = None,
     ) -> None:
         window = {
@@ -126,6 +128,7 @@ class SlidingWindowSmoother:
             "max_step": max_step,
             "anchor_free_prior": anchor_free_prior,
             "map_size": map_size,
+            "runaway_guard": runaway_guard,
         }
         if config is None:
             if lag is None and max_poses is None:
@@ -206,6 +209,11 @@ class SlidingWindowSmoother:
         """Map landmarks kept at most (0: none; None: no limit)."""
         return self.config.map_size
 
+    @property
+    def runaway_guard(self) -> bool:
+        """Whether runaway landmarks are taken out (:mod:`~swf_gtsam.window.guard`)."""
+        return self.config.runaway_guard
+
     # ------------------------------------------------------------------ update
 
     def update(
@@ -236,10 +244,14 @@ class SlidingWindowSmoother:
             offsets = admission.admit(
                 work, factors, values, stamps, remove, timestamps_required=config.lag is not None
             )
+            slots = set(work.factors)
+            start = dict(work.estimate) if config.runaway_guard else {}
             result, solved = solver.optimize(config, policy, work, self._groups, kept, factors)
+            if result.dropped_keys:
+                result, solved = self._drop_runaways(work, result, start)
             check_finite_state(work, "after the solve")
             in_map = set(work.map_keys)
-            slots, pending = set(work.factors), set(work.held_out)
+            pending = set(work.held_out)
             gone, self._kept = marginalization.marginalize(
                 config, policy, work, solved, self._groups
             )
@@ -263,6 +275,32 @@ class SlidingWindowSmoother:
             raise
         work.commit()
         return result
+
+    def _drop_runaways(
+        self, work: WindowState, result: UpdateResult, start: Mapping[int, np.ndarray]
+    ) -> tuple[UpdateResult, solver.Solved | None]:
+        """Take the runaways of ``result`` out of ``work`` and solve again, until none is left.
+
+        Each new solve starts from ``start``, the estimates before this update's solve (the
+        runaway may have dragged the other states). The iteration counts add up;
+        ``dropped_keys`` lists every landmark dropped in this update.
+        """
+        config, policy = self.config, policy_for(self.config.linearization)
+        dropped: list[int] = []
+        iterations = steps = 0
+        solved: solver.Solved | None = None
+        while result.dropped_keys:
+            guard.drop_landmarks(work, result.dropped_keys)
+            dropped.extend(result.dropped_keys)
+            iterations += result.iterations
+            steps += result.intermediate_steps
+            for key in work.estimate:
+                work.estimate[key] = start[key]
+            result, solved = solver.optimize(config, policy, work, self._groups)
+        result.iterations += iterations
+        result.intermediate_steps += steps
+        result.dropped_keys = tuple(sorted(dropped))
+        return result, solved
 
     def _abort(self, saved: WindowState) -> None:
         """Roll back to ``saved`` (the state before the update)."""

@@ -22,6 +22,7 @@ from swf_gtsam.geometry import retract_rows
 from swf_gtsam.window.config import SmootherConfig, Solver
 from swf_gtsam.window.dense import cholesky_factor, factored_solve
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
+from swf_gtsam.window.guard import RunawayWatch
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate, whitened_errors
 from swf_gtsam.window.map import back_substitute
@@ -66,6 +67,9 @@ class UpdateResult:
     deleted_factor_indices: tuple[int, ...] = ()
     expired_pending_keys: tuple[int, ...] = ()
     marginal_factor_indices: tuple[int, ...] = ()
+    #: landmarks the runaway guard took out of the window with their factors in this update
+    #: (ascending; ``SmootherConfig.runaway_guard``, :mod:`swf_gtsam.window.guard`)
+    dropped_keys: tuple[int, ...] = ()
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -204,6 +208,9 @@ def optimize(
     raises ``SolverError`` naming it (:func:`check_touched`).
     After the solve the map landmarks are moved to the minimum of the prior given the window
     (:func:`~swf_gtsam.window.map.back_substitute`).
+    With ``config.runaway_guard`` the accepted iterations are watched
+    (:class:`~swf_gtsam.window.guard.RunawayWatch`); the solve stops at the first runaway and
+    ``result.dropped_keys`` names the runaways (the caller takes them out and solves again).
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
@@ -228,6 +235,7 @@ def optimize(
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
+    watch = RunawayWatch(layout, groups, config.max_step) if config.runaway_guard else None
     if is_lm:
         # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
         # state that no factor and no prior touches is still named
@@ -261,6 +269,12 @@ def optimize(
         if is_lm:
             lam = max(lam / lam_factor, 1e-12)
         x_hat = x_new
+        if watch is not None:
+            watch.observe(dx, x_hat)
+            if watch.flagged.any():
+                result.dropped_keys = watch.runaways()
+                error = new_error
+                break
         decrease = error - new_error
         # new_error is bitwise the error the system at x_hat would report (same residuals,
         # same sums), so convergence is decided before building a system that would go unused
