@@ -2,8 +2,8 @@
 
 Poses are keyed ``gtsam.symbol('x', k)``, landmarks ``gtsam.symbol('l', id)``; the first pose is
 anchored by a :class:`PriorFactor`. Landmarks enter as the :class:`LandmarkFrontEnd` decides,
-initialized from the smoother's own pose estimates; landmarks the smoother marginalizes are
-reported back to the front end.
+initialized from the smoother's own pose estimates; landmarks the smoother marginalizes (or its
+runaway guard drops) are reported back to the front end.
 """
 
 from __future__ import annotations
@@ -110,7 +110,7 @@ class Driver:
         """Feed one step."""
         factors, values, stamps = self.inputs(step)
         result = self.smoother.update(factors, values, stamps)
-        for key in result.marginalized_keys:
+        for key in result.marginalized_keys + result.dropped_keys:
             if (
                 is_landmark(key)
                 and int(gtsam.Symbol(key).index()) in self.front_end.active_landmarks

@@ -43,6 +43,7 @@ __all__ = [
     "simulate_and_score",
     "run_monte_carlo",
     "run_summary",
+    "windows_identical",
 ]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
@@ -283,19 +284,7 @@ def aggregate(
                     "hi": ci.hi,
                     "n_pairs": ci.n_pairs,
                 }
-    window_names = [e for e in config.estimators if e != "batch"]
-    # the windows are identical when they marginalized and dropped the same states at the
-    # same steps (a landmark dropped by the runaway guard in one window only makes them differ)
-    identical = (
-        all(
-            r[window_names[0]].marginalized == r[e].marginalized
-            and r[window_names[0]].dropped == r[e].dropped
-            for r in runs
-            for e in window_names
-        )
-        if window_names
-        else True
-    )
+    identical = windows_identical(runs, [e for e in config.estimators if e != "batch"])
     any_tracks = max(n_tracks.values()) if n_tracks else 0
     cfg = config.as_dict()
     cfg["jobs"] = jobs
@@ -312,6 +301,19 @@ def aggregate(
         "mean_visible": float(np.mean([m["mean_visible"] for m in run_meta])),
         "wall_time_s": wall_time_s,
     }
+
+
+def windows_identical(runs: Sequence[dict[str, RunScores]], window_names: Sequence[str]) -> bool:
+    """Whether the windows marginalized and dropped the same states at the same steps in every run.
+
+    A landmark that the runaway guard drops in one window only makes them differ from then on.
+    """
+    return all(
+        r[window_names[0]].marginalized == r[e].marginalized
+        and r[window_names[0]].dropped == r[e].dropped
+        for r in runs
+        for e in window_names
+    )
 
 
 def failure_counts(failures: Sequence[str | None]) -> dict[str, Any]:
