@@ -131,6 +131,10 @@ class LandmarkFrontEnd:
     ``"with_prior"`` protection depends on its marginal prior, which the front end does not
     see, so there a currently seen landmark can still leave, rarely. ``None`` (the default):
     admit every admissible landmark; the window then marginalizes by its own rule.
+    A landmark the window keeps as a map landmark (``map_size``, reported by
+    :meth:`landmark_to_map`) stays active here (its track goes on) but takes no room: the window
+    does not count map landmarks in its cap. Its next observation brings it back into the
+    window, as it does in the window.
 
     Nothing here depends on an estimator's estimates, so every estimator that makes the same
     reports sees the same entries (the windows stay identical across policies because the
@@ -165,6 +169,7 @@ class LandmarkFrontEnd:
         self._steps: deque[_WindowStep] = deque(maxlen=window)
         self._buffer: dict[int, list[tuple[int, Observation]]] = {}
         self._active: dict[int, int] = {}  # active landmark -> sequence number of its entry
+        self._in_map: set[int] = set()  # active landmarks the window holds as map landmarks
         self._entries = 0
         self._tracks: dict[int, int] = {}
 
@@ -187,6 +192,7 @@ class LandmarkFrontEnd:
         other._steps = deque(self._steps, maxlen=self.window)
         other._buffer = {k: list(v) for k, v in self._buffer.items()}
         other._active = dict(self._active)
+        other._in_map = set(self._in_map)
         other._entries = self._entries
         other._tracks = dict(self._tracks)
         return other
@@ -205,7 +211,22 @@ class LandmarkFrontEnd:
         if landmark_id not in self._active:
             raise UnknownKeyError(f"landmark {landmark_id} is not active in the front end")
         del self._active[landmark_id]
+        self._in_map.discard(landmark_id)
         self._buffer.pop(landmark_id, None)
+
+    def landmark_to_map(self, landmark_id: int) -> None:
+        """Report that the window keeps ``landmark_id`` as a map landmark: it takes no room.
+
+        Its track stays active; its next observation brings it back into the window.
+        """
+        if landmark_id not in self._active:
+            raise UnknownKeyError(f"landmark {landmark_id} is not active in the front end")
+        self._in_map.add(landmark_id)
+
+    @property
+    def map_landmarks(self) -> frozenset[int]:
+        """Active landmarks reported as map landmarks and not observed since."""
+        return frozenset(self._in_map)
 
     def relative_geometry(self) -> dict[int, tuple[FloatArray, FloatArray]]:
         """Per step in the window: its dead-reckoned pose in the newest step's frame, covariance."""
@@ -237,6 +258,7 @@ class LandmarkFrontEnd:
         by_landmark: dict[int, list[Observation]] = {}
         for obs in step.observations:
             by_landmark.setdefault(obs.landmark_id, []).append(obs)
+        self._in_map.difference_update(by_landmark)  # seen again: back in the window
         admissible: list[tuple[int, list[tuple[int, Observation]], Admission]] = []
         geometry: dict[int, tuple[FloatArray, FloatArray]] | None = None
         for landmark_id, current in by_landmark.items():
@@ -272,13 +294,17 @@ class LandmarkFrontEnd:
         )
 
     def _room(self, seen_now: set[int]) -> int | None:
-        """How many landmarks may enter without pushing out one that this step observes."""
+        """How many landmarks may enter without pushing out one that this step observes.
+
+        Map landmarks are not in the window (it does not count them, nor protect them).
+        """
         if self.max_landmarks is None:
             return None
-        by_entry = sorted(self._active, key=lambda k: (self._active[k], k))
+        window = [k for k in self._active if k not in self._in_map]
+        by_entry = sorted(window, key=lambda k: (self._active[k], k))
         protected = set(by_entry[: self.protect_earliest])
-        spare = sum(1 for k in self._active if k not in seen_now and k not in protected)
-        return max(0, self.max_landmarks - len(self._active) + spare)
+        spare = sum(1 for k in window if k not in seen_now and k not in protected)
+        return max(0, self.max_landmarks - len(window) + spare)
 
     def _enter(
         self,

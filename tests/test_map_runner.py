@@ -15,6 +15,7 @@ from swf_gtsam.experiments import runner
 from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators, run_smoother
 from swf_gtsam.simulation import SimulationConfig, simulate
+from swf_gtsam.window.selection import OldLandmarkRule
 
 STREAM = SimulationConfig(n_steps=300, seed=1)
 MAP = WindowConfig(batch_every=25, map_size=None)
@@ -134,3 +135,69 @@ def test_failures_are_counted_by_type() -> None:
         "failed_runs": 3,
         "failures_by_type": {"SolverError": 2, "unexpected:ValueError": 1},
     }
+
+
+# --- the front end's room with map landmarks (issue 17 with issue 18's hold_new_landmarks) ------
+
+
+def _bearing_range_step(index: int, landmark_ids: list[int]) -> Any:
+    from swf_gtsam.stream import MeasurementKind, Observation, Odometry, Step
+
+    R = np.diag([np.radians(2.0) ** 2, 0.05**2])
+    obs = tuple(
+        Observation(i, MeasurementKind.BEARING_RANGE, np.array([0.3 * (i - 2), 4.0 + i]), R)
+        for i in landmark_ids
+    )
+    odometry = None if index == 0 else Odometry(np.array([0.5, 0.0, 0.0]), np.diag([1e-4] * 3))
+    return Step(index, float(index), odometry, obs, None)
+
+
+def test_map_landmarks_take_no_room_in_the_front_end() -> None:
+    """The window does not count map landmarks in ``max_landmarks`` (nor protect them under
+    ``earliest``); the front end's room rule must not either. Landmarks 0 and 1 entered first
+    and went to the map; four new landmarks fit the empty window of four. (Counting the map
+    landmarks as active, the two of them took the two protected slots and two of the new ones
+    waited.) Under ``with_prior`` nothing is protected, and an unseen map landmark counted as
+    active was also counted as spare: the count was right there."""
+    from swf_gtsam.front_end import LandmarkFrontEnd
+
+    fe = LandmarkFrontEnd(max_landmarks=4, protect_earliest=2)
+    first = fe.process(_bearing_range_step(0, [0, 1]))
+    assert [e.landmark_id for e in first.entering] == [0, 1]
+    for landmark_id in (0, 1):
+        fe.landmark_to_map(landmark_id)
+    assert fe.map_landmarks == {0, 1} and fe.active_landmarks == {0, 1}
+    second = fe.process(_bearing_range_step(1, [2, 3, 4, 5]))
+    assert sorted(e.landmark_id for e in second.entering) == [2, 3, 4, 5]
+    assert second.waiting_for_room == ()
+    # seen again, a map landmark is back in the window (as the window re-activates it)
+    fe.process(_bearing_range_step(2, [0]))
+    assert fe.map_landmarks == {1}
+    fork = fe.fork()
+    fe.landmark_marginalized(1)
+    assert fe.map_landmarks == set() and fork.map_landmarks == {1}
+    with pytest.raises(Exception, match="not active"):
+        fe.landmark_to_map(1)
+
+
+def test_runner_reports_map_landmarks_to_the_front_end(
+    stream: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With the map and ``hold_new_landmarks`` the front end's map landmarks are the window's."""
+    made = _capturing(monkeypatch)
+    front_ends: list[Any] = []
+    original = WindowConfig.front_end
+
+    def capture(self: WindowConfig, **kw: Any) -> Any:
+        front_ends.append(original(self, **kw))
+        return front_ends[-1]
+
+    monkeypatch.setattr(WindowConfig, "front_end", capture)
+    config = WindowConfig(
+        map_size=None, hold_new_landmarks=True, old_landmark_rule=OldLandmarkRule.EARLIEST
+    )
+    steps = dataclasses.replace(stream, steps=stream.steps[:150])
+    run_estimators(steps, ["std"], config, record_failures=False)
+    (smoother,), (fe,) = made, front_ends
+    in_map = {int(gtsam.Symbol(k).index()) for k in smoother.map_keys()}
+    assert in_map and fe.map_landmarks == in_map

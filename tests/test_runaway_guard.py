@@ -9,12 +9,22 @@ catch (it checks the geometry, not the value an estimator is given).
 
 from __future__ import annotations
 
+import hashlib
 from typing import Any
 
 import gtsam
 import numpy as np
 import pytest
-from _streams import L, X, Driver, assert_same_snapshot, is_landmark, make_smoother, small_stream, snapshot
+from _streams import (
+    Driver,
+    L,
+    X,
+    assert_same_snapshot,
+    is_landmark,
+    make_smoother,
+    small_stream,
+    snapshot,
+)
 
 from swf_gtsam.errors import ConfigurationError, MarginalizedKeyError, UnknownKeyError
 from swf_gtsam.experiments.montecarlo import RunScores, windows_identical
@@ -254,7 +264,8 @@ def test_dropping_a_landmark_of_the_prior_keeps_a_consistent_window() -> None:
     st.commit()  # outside an update: apply the staged writes
     assert slots and all(key not in f.keys for f in st.factors.values())
     assert st.prior is not None and key not in st.prior.keys
-    assert key not in st.estimate and key not in st.kinds and st.marginalized[key] is StateKind.POINT
+    assert key not in st.estimate and key not in st.kinds
+    assert st.marginalized[key] is StateKind.POINT
     other = SlidingWindowSmoother.from_state(sm.config, st)
     driver.smoother = other
     lid = int(gtsam.Symbol(key).index())
@@ -323,18 +334,29 @@ def test_checkpoint_round_trip_keeps_the_guard(tmp_path: Any) -> None:
     assert_same_snapshot(snapshot(sm), snapshot(loaded))
 
 
-def test_guard_never_fires_on_a_clean_stream_and_changes_nothing() -> None:
-    """300 steps of the paper's simulation: no landmark dropped, and the records are bitwise
-    those of the windows without the guard (it only watches)."""
+@pytest.mark.parametrize("policy", ["std", "oc"])
+def test_guard_never_fires_on_a_clean_stream_and_changes_nothing(policy: str) -> None:
+    """300 steps of the paper's simulation: no landmark dropped, and every estimate and prior
+    after every step is bitwise that of the window without the guard (it only watches)."""
     stream = small_stream(300, seed=0)
-    names = ["std", "oc"]
-    on = run_estimators(stream, names, WindowConfig(runaway_guard=True), record_failures=False)
-    off = run_estimators(stream, names, WindowConfig(), record_failures=False)
-    for name in names:
-        assert on[name].dropped == []
-        np.testing.assert_array_equal(on[name].pose_estimates, off[name].pose_estimates)
-        np.testing.assert_array_equal(on[name].pose_covariances, off[name].pose_covariances)
-        assert on[name].marginalized == off[name].marginalized
+    digests = {}
+    for guard_on in (False, True):
+        sm = make_smoother(policy, params=study_params(), runaway_guard=guard_on)
+        h = hashlib.sha256()
+
+        def record(_k: int, result: Any, sm: SlidingWindowSmoother = sm, h: Any = h) -> None:
+            assert result.dropped_keys == ()
+            st = sm.state
+            for key in sorted(st.estimate):
+                h.update(np.int64(key).tobytes())
+                h.update(st.estimate[key].tobytes())
+            if st.prior is not None:
+                h.update(st.prior.information.tobytes())
+            h.update(np.float64(result.error).tobytes())
+
+        Driver(stream, sm).run(callback=record)
+        digests[guard_on] = h.hexdigest()
+    assert digests[True] == digests[False]
 
 
 def test_runner_forks_the_front_end_when_only_one_window_drops(

@@ -304,6 +304,12 @@ def step_inputs(
     return factors, values
 
 
+#: What an estimator's step tells its front end: the landmarks whose tracks ended (marginalized
+#: for good or dropped by the runaway guard) and those that went to the map (their tracks go
+#: on, but they take no room in the window), ascending ids.
+Report = tuple[tuple[int, ...], tuple[int, ...]]
+
+
 class _Run:
     """One estimator's part of a run: its estimator and its record."""
 
@@ -312,8 +318,8 @@ class _Run:
             name, np.full((n, 3), np.nan), np.full((n, 3, 3), np.nan), np.zeros(n)
         )
 
-    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
-        """Take step ``k``; the landmark ids it marginalized (their tracks end), ascending."""
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> Report:
+        """Take step ``k``; what the front end must hear of it (:data:`Report`)."""
         raise NotImplementedError
 
     def finish(self) -> None:
@@ -332,7 +338,7 @@ class _WindowRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.smoother.calculateEstimateVector(pose_key(i))
 
-    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> Report:
         smoother, record = self.smoother, self.record
         for entering in fe.entering:
             self.active_tracks[entering.landmark_id] = entering.track
@@ -363,7 +369,8 @@ class _WindowRun(_Run):
         for lid, track in tracked:
             key = landmark_key(lid)
             record.tracks[(lid, track)] = (smoother.calculateEstimateVector(key), covariances[key])
-        return tuple(sorted(ended))
+        to_map = tuple(int(gtsam.Symbol(key).index()) for key in result.map_entered_keys)
+        return tuple(sorted(ended)), to_map
 
     def finish(self) -> None:
         """The final window's estimates and covariances; map landmarks' tracks at the end.
@@ -399,7 +406,7 @@ class BatchRun(_Run):
     def _pose(self, i: int) -> np.ndarray:
         return self.batch.estimate[pose_key(i)]
 
-    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> tuple[int, ...]:
+    def step(self, k: int, fe: FrontEndStep, shared: SharedFactors) -> Report:
         """Add step ``k``; re-solve every ``batch_every`` steps. The batch ends no track."""
         batch, record = self.batch, self.record
         self.landmarks.update(e.landmark_id for e in fe.entering)
@@ -414,7 +421,7 @@ class BatchRun(_Run):
             record.pose_estimates[k] = batch.estimate[pose_key(k)]
             record.pose_covariances[k] = batch.marginal_covariances([pose_key(k)])[pose_key(k)]
         record.step_times[k] = time.perf_counter() - t0
-        return ()
+        return (), ()
 
     def finish(self) -> None:
         """The final solve (to convergence with ``final_iterations``) and the final estimates."""
@@ -476,7 +483,7 @@ def run_estimators(
             t0 = time.perf_counter()
             fe = front_end.process(step)
             shared_time = factor_time + time.perf_counter() - t0
-            by_report: dict[tuple[int, ...], list[_Run]] = {}
+            by_report: dict[Report, list[_Run]] = {}
             for run in members:
                 t1 = time.perf_counter()
                 try:
@@ -489,9 +496,11 @@ def run_estimators(
             # Fork before any report is applied: every group continues from the same state.
             t0 = time.perf_counter()
             ends = [front_end] + [front_end.fork() for _ in range(len(by_report) - 1)]
-            for own, (ended, same) in zip(ends, by_report.items(), strict=True):
+            for own, ((ended, to_map), same) in zip(ends, by_report.items(), strict=True):
                 for landmark_id in ended:
                     own.landmark_marginalized(landmark_id)
+                for landmark_id in to_map:
+                    own.landmark_to_map(landmark_id)
                 next_groups.append((own, same))
             for run in members:
                 run.record.wall_time_s += time.perf_counter() - t0
