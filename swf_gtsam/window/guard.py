@@ -165,12 +165,5 @@ def drop_landmarks(st: WindowState, keys: Sequence[int]) -> list[int]:
     st.prior = prior_without(st.prior, gone)
     st.prior_free = prior_without(st.prior_free, gone)
     for k in keys:
-        st.marginalized[k] = st.kinds.pop(k)
-        st.estimate.pop(k)
-        st.timestamps.pop(k, None)
-        st.last_seen.pop(k, None)
-        st.entry_order.pop(k, None)
-        st.held_out.discard(k)
-        st.delta.pop(k, None)
-        st.map_keys.discard(k)
+        st.leave(k)
     return slots

@@ -140,15 +140,7 @@ def marginalize(
     for s in dropped_slots:
         del st.factors[s]
     for k in x_m:
-        st.marginalized[k] = st.kinds.pop(k)
-        st.estimate.pop(k)
-        st.timestamps.pop(k, None)
-        st.pose_order.pop(k, None)
-        st.last_seen.pop(k, None)
-        st.entry_order.pop(k, None)
-        st.held_out.discard(k)
-        st.delta.pop(k, None)
-        st.map_keys.discard(k)
+        st.leave(k)
     for k in to_map:
         st.map_keys.add(k)
         st.timestamps.pop(k, None)

@@ -114,6 +114,22 @@ class WindowState:
             window_prior_free=self.window_prior_free,
         )
 
+    def leave(self, key: int) -> None:
+        """The state ``key`` leaves the window for good, in place.
+
+        It is recorded in :attr:`marginalized` (a landmark may come back with a new value as a
+        new track) and removed from every other map.
+        """
+        self.marginalized[key] = self.kinds.pop(key)
+        self.estimate.pop(key)
+        self.timestamps.pop(key, None)
+        self.pose_order.pop(key, None)
+        self.last_seen.pop(key, None)
+        self.entry_order.pop(key, None)
+        self.held_out.discard(key)
+        self.delta.pop(key, None)
+        self.map_keys.discard(key)
+
     # -- what the solve sees ---------------------------------------------------------------
 
     def poses_oldest_first(self) -> list[int]:
