@@ -151,16 +151,21 @@ def test_a_dropped_landmark_leaves_no_key_behind() -> None:
     sm = make_smoother("std", params=study_params(), runaway_guard=True)
     driver = BadEntry(stream, sm)
     driver.offset = BAD_OFFSET
-    driver.run(62)
-    assert [r.dropped_keys for r in driver.results if r.dropped_keys] == [(L(35),)]
-    result = driver.results[61]
+    driver.run(61)
     key = L(35)
+    factors, values, stamps = driver.inputs(stream.steps[61])
+    first = sm.state.next_slot
+    slots = {first + i for i, f in enumerate(factors) if key in f.keys}
+    result = sm.update(factors, values, stamps)
+    assert result.dropped_keys == (key,) and slots
+    assert slots <= set(result.deleted_factor_indices)
+    assert not slots & set(sm.factor_indices())
     assert key not in sm.active_keys() and not sm.holds(key) and sm.is_marginalized(key)
     assert all(key not in f.keys for f in sm.state.factors.values())
     prior = sm.marginal_prior()
     assert prior is not None and key not in prior.keys
-    # the removed factors are reported among the deleted ones
-    assert result.deleted_factor_indices
+    assert "dropped_keys=(l35)" in repr(result)
+    assert "dropped_keys" not in repr(driver.results[60])
     with pytest.raises(MarginalizedKeyError, match="l35"):
         sm.update([BearingFactor(X(61), key, [0.1], np.array([[0.03]]))])
 

@@ -381,8 +381,13 @@ def run_dataset_with_records(
             estimators[name].update(
                 reactivation_summary([offset for _, _, offset in record.reactivations])
             )
-    first = runs[chosen[0]].marginalized
-    identical = all(runs[p].marginalized == first for p in chosen)
+            estimators[name]["runaway_drops"] = len(record.dropped)
+    first = runs[chosen[0]]
+    # a landmark the runaway guard dropped in one window only makes the windows differ
+    identical = all(
+        runs[p].marginalized == first.marginalized and runs[p].dropped == first.dropped
+        for p in chosen
+    )
     meta = stream.metadata
     cfg: dict[str, Any] = {
         "stream": stream.name,

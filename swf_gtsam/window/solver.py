@@ -95,12 +95,15 @@ class UpdateResult:
         """The fields, keys written the GTSAM way (``x0``, ``l12``)."""
         from swf_gtsam.keys import format_keys
 
+        dropped = (
+            f", dropped_keys={format_keys(self.dropped_keys)}" if self.dropped_keys else ""
+        )
         return (
             f"UpdateResult(iterations={self.iterations}, error={self.error:.6g}, "
             f"nonlinear_variables={self.nonlinear_variables}, "
             f"intermediate_steps={self.intermediate_steps}, "
             f"marginalized_keys={format_keys(self.marginalized_keys)}, "
-            f"held_out_keys={format_keys(self.held_out_keys)})"
+            f"held_out_keys={format_keys(self.held_out_keys)}{dropped})"
         )
 
     def getDeletedFactorIndices(self) -> list[int]:  # noqa: N802
