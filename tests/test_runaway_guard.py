@@ -256,7 +256,7 @@ def test_dropping_a_landmark_of_the_prior_keeps_a_consistent_window() -> None:
     """A landmark the prior holds (the with_prior rule keeps such landmarks) is dropped: no key
     dangles and the smoother continues."""
     stream = small_stream(70, seed=1)
-    sm = make_smoother("oc", params=study_params())
+    sm = make_smoother("oc", params=study_params(), anchor_free_prior=True)
     driver = Driver(stream, sm)
     driver.run(50)
     prior = sm.marginal_prior()
@@ -269,6 +269,7 @@ def test_dropping_a_landmark_of_the_prior_keeps_a_consistent_window() -> None:
     st.commit()  # outside an update: apply the staged writes
     assert slots and all(key not in f.keys for f in st.factors.values())
     assert st.prior is not None and key not in st.prior.keys
+    assert st.prior_free is not None and key not in st.prior_free.keys
     assert key not in st.estimate and key not in st.kinds
     assert st.marginalized[key] is StateKind.POINT
     other = SlidingWindowSmoother.from_state(sm.config, st)
