@@ -9,6 +9,7 @@ catch (it checks the geometry, not the value an estimator is given).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from typing import Any
 
@@ -406,3 +407,34 @@ def test_cli_flag() -> None:
     for command in (["simulate"], ["dataset", "utias"], ["longrun"]):
         assert parser.parse_args(command).runaway_guard is False
         assert parser.parse_args([*command, "--runaway-guard"]).runaway_guard is True
+
+
+def test_study_outputs_say_the_guard_was_on_and_how_often_it_fired(tmp_path: Any) -> None:
+    from swf_gtsam.experiments.montecarlo import ExperimentConfig, run_monte_carlo, run_summary
+    from swf_gtsam.experiments.outputs import write_simulation_outputs
+    from swf_gtsam.simulation import SimulationConfig
+
+    config = ExperimentConfig(
+        runs=1,
+        estimators=("batch", "std"),
+        simulation=SimulationConfig(n_steps=60),
+        window=WindowConfig(runaway_guard=True, batch_every=30),
+    )
+    results = run_monte_carlo(config, warm_up=False)
+    assert results["config"]["window"]["runaway_guard"] is True
+    std = results["estimators"]["std"]
+    assert std["runaway_drops"] == 0 and std["runs_with_runaway_drops"] == 0
+    assert "runaway_drops" not in results["estimators"]["batch"]
+    write_simulation_outputs(results, tmp_path)
+    assert "Runaway guard on; landmarks dropped: std 0 (0 runs)." in (
+        tmp_path / "table1.md"
+    ).read_text()
+    dropped = RunScores(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 2)), [], [], 0.0,
+                        0.0, [()], dropped=[(0, 7), (0, 9)])
+    summary = run_summary(config, 0, {"std": dropped}, {})
+    assert summary["estimators"]["std"]["runaway_drops"] == 2
+    off = dataclasses.replace(config, window=WindowConfig(batch_every=30))
+    results_off = run_monte_carlo(off, warm_up=False)
+    assert results_off["config"]["window"]["runaway_guard"] is False
+    write_simulation_outputs(results_off, tmp_path / "off")
+    assert "Runaway guard" not in (tmp_path / "off" / "table1.md").read_text()

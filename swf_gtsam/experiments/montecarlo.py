@@ -208,7 +208,7 @@ def run_summary(
 
     ``pose_nees_mean`` and ``position_error_mean`` are time averages over the scored steps of
     the latest pose; ``position_error_max`` is the worst; ``landmark_nees_mean`` averages the
-    run's landmark tracks.
+    run's landmark tracks; ``runaway_drops`` (windows) counts the runaway guard's drops.
     """
     estimators: dict[str, Any] = {}
     for name, s in scores.items():
@@ -221,9 +221,10 @@ def run_summary(
             "position_error_max": float(np.nanmax(dp)) if np.isfinite(dp).any() else None,
             "landmark_nees_mean": float(np.mean(lm)) if lm else None,
             "landmark_tracks": len(lm),
-            "runaway_drops": len(s.dropped),
             "wall_time_s": s.wall_time_s,
         }
+        if name != "batch":
+            estimators[name]["runaway_drops"] = len(s.dropped)
     return {"run": run, "seed": config.seed + run, "estimators": estimators, **meta}
 
 
