@@ -63,6 +63,7 @@ def _simulate(args: argparse.Namespace) -> int:
         solver=args.solver,
         map_size=args.map_size,
         hold_new_landmarks=args.hold_new_landmarks,
+        runaway_guard=args.runaway_guard,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -85,7 +86,9 @@ def _dataset_window(args: argparse.Namespace) -> Any:
     """The data set's default window with the options the command line gave."""
     from swf_gtsam.experiments.real_data import default_window
 
-    window = dataclasses.replace(default_window(args.name), map_size=args.map_size)
+    window = dataclasses.replace(
+        default_window(args.name), map_size=args.map_size, runaway_guard=args.runaway_guard
+    )
     if args.window_poses is not None:
         window = dataclasses.replace(window, max_poses=args.window_poses)
     if args.window_landmarks != "default":
@@ -135,7 +138,9 @@ def _longrun(args: argparse.Namespace) -> int:
         args.out,
         _csv(args.policies),
         simulation=SimulationConfig(n_steps=args.steps),
-        window=WindowConfig(solver=args.solver, map_size=args.map_size),
+        window=WindowConfig(
+            solver=args.solver, map_size=args.map_size, runaway_guard=args.runaway_guard
+        ),
         jobs=args.jobs,
         progress=not args.quiet,
         start=args.start,
@@ -223,6 +228,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     quiet_help = "no warm-up message and no progress bar (stderr)"
 
+    def runaway_guard_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--runaway-guard",
+            action="store_true",
+            help="the windows take a landmark that runs away out with its factors (its step "
+            "hits the limit or its residuals fail a 0.999 chi-square gate in 3 consecutive "
+            "iterations); it may re-enter as a new track",
+        )
+
     sim = _command(
         sub,
         "simulate",
@@ -271,6 +285,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated subset of batch (batch MAP reference), std, pl, oc",
     )
     map_size_option(sim, "0")
+    runaway_guard_option(sim)
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -327,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ds.add_argument("--quiet", action="store_true", help=quiet_help)
     map_size_option(ds, "all")
+    runaway_guard_option(ds)
     ds.set_defaults(func=_dataset)
 
     lr = _command(
@@ -356,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     lr.add_argument("--solver", **solver_option)
     map_size_option(lr, "0")
+    runaway_guard_option(lr)
     lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser

@@ -43,6 +43,7 @@ __all__ = [
     "simulate_and_score",
     "run_monte_carlo",
     "run_summary",
+    "windows_identical",
 ]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
@@ -92,6 +93,8 @@ class RunScores:
     marginalized: list[tuple[int, ...]]
     failure: str | None = None
     reactivation_offsets: list[float] = field(default_factory=list)
+    #: landmarks the runaway guard dropped, ``(step, landmark id)`` (:class:`RunRecord`)
+    dropped: list[tuple[int, int]] = field(default_factory=list)
 
 
 def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) -> RunScores:
@@ -113,6 +116,7 @@ def score_run(record: RunRecord, true_poses: np.ndarray, true_landmarks: Any) ->
         record.marginalized,
         record.failure,
         [offset for _, _, offset in record.reactivations],
+        list(record.dropped),
     )
 
 
@@ -204,7 +208,7 @@ def run_summary(
 
     ``pose_nees_mean`` and ``position_error_mean`` are time averages over the scored steps of
     the latest pose; ``position_error_max`` is the worst; ``landmark_nees_mean`` averages the
-    run's landmark tracks.
+    run's landmark tracks; ``runaway_drops`` (windows) counts the runaway guard's drops.
     """
     estimators: dict[str, Any] = {}
     for name, s in scores.items():
@@ -219,6 +223,8 @@ def run_summary(
             "landmark_tracks": len(lm),
             "wall_time_s": s.wall_time_s,
         }
+        if name != "batch":
+            estimators[name]["runaway_drops"] = len(s.dropped)
     return {"run": run, "seed": config.seed + run, "estimators": estimators, **meta}
 
 
@@ -257,6 +263,8 @@ def aggregate(
         entry.update(failure_counts([s.failure for s in scores]))
         if name != "batch":
             entry.update(reactivation_summary([o for s in scores for o in s.reactivation_offsets]))
+            entry["runaway_drops"] = sum(len(s.dropped) for s in scores)
+            entry["runs_with_runaway_drops"] = sum(1 for s in scores if s.dropped)
         estimators[name] = entry
         per_run_nees[name] = pose.run_nees
         per_run_lm_nees[name] = np.array(
@@ -277,14 +285,7 @@ def aggregate(
                     "hi": ci.hi,
                     "n_pairs": ci.n_pairs,
                 }
-    window_names = [e for e in config.estimators if e != "batch"]
-    identical = (
-        all(
-            r[window_names[0]].marginalized == r[e].marginalized for r in runs for e in window_names
-        )
-        if window_names
-        else True
-    )
+    identical = windows_identical(runs, [e for e in config.estimators if e != "batch"])
     any_tracks = max(n_tracks.values()) if n_tracks else 0
     cfg = config.as_dict()
     cfg["jobs"] = jobs
@@ -301,6 +302,19 @@ def aggregate(
         "mean_visible": float(np.mean([m["mean_visible"] for m in run_meta])),
         "wall_time_s": wall_time_s,
     }
+
+
+def windows_identical(runs: Sequence[dict[str, RunScores]], window_names: Sequence[str]) -> bool:
+    """Whether the windows marginalized and dropped the same states at the same steps in every run.
+
+    A landmark that the runaway guard drops in one window only makes them differ from then on.
+    """
+    return all(
+        r[window_names[0]].marginalized == r[e].marginalized
+        and r[window_names[0]].dropped == r[e].dropped
+        for r in runs
+        for e in window_names
+    )
 
 
 def failure_counts(failures: Sequence[str | None]) -> dict[str, Any]:
