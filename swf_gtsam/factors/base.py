@@ -54,19 +54,69 @@ def planar_factor_of(factor: Any) -> PlanarFactor | None:
 
 
 class StateKind(str, Enum):
-    """The two kinds of planar SLAM state.
+    """The kinds of state a window holds.
 
-    ``dim`` is the tangent dimension: 3 for a pose ``[x, y, phi]``, 2 for a point (a plain
-    attribute: it is read in the window's inner loop).
+    The planar SLAM states of the paper, ``POSE`` (``Pose2``, ``[x, y, phi]``) and ``POINT``
+    (``Point2``), and the generic value types of GTSAM factors (:mod:`swf_gtsam.value_types`):
+    ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3`` and plain vectors ``VECTOR<n>`` (a 2- or 3-vector
+    is a ``Point2`` / ``Point3``: GTSAM's point types are its 2- and 3-vectors).
+
+    Plain attributes (read in the window's inner loop):
+
+    - ``dim``: the tangent dimension (3 for a ``Pose2``, 6 for a ``Pose3``);
+    - ``width``: the length of the stored array (a ``Pose3`` is ``[R row-major, t]``, 12);
+    - ``planar``: a state of the paper's planar window (``POSE`` / ``POINT``);
+    - ``is_pose``: a pose of the window (needs a timestamp under a lag, counted by
+      ``max_poses``); ``is_landmark``: a landmark (held out until fixed, counted by
+      ``max_landmarks``). A rotation or a vector is neither: it leaves by its timestamp only.
     """
 
     POSE = "pose"
     POINT = "point"
+    POSE3 = "pose3"
+    POINT3 = "point3"
+    ROT2 = "rot2"
+    ROT3 = "rot3"
+    VECTOR1 = "vector1"
+    VECTOR4 = "vector4"
+    VECTOR5 = "vector5"
+    VECTOR6 = "vector6"
+    VECTOR7 = "vector7"
+    VECTOR8 = "vector8"
+    VECTOR9 = "vector9"
+    VECTOR10 = "vector10"
+    VECTOR11 = "vector11"
+    VECTOR12 = "vector12"
 
     dim: int
+    width: int
+    planar: bool
+    is_pose: bool
+    is_landmark: bool
 
     def __init__(self, value: str) -> None:
-        self.dim = 3 if value == "pose" else 2
+        dims = {"pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3}
+        widths = {"pose3": 12, "rot3": 9}
+        self.dim = dims[value] if value in dims else int(value.removeprefix("vector"))
+        self.width = widths.get(value, self.dim)
+        self.planar = value in ("pose", "point")
+        self.is_pose = value in ("pose", "pose3")
+        self.is_landmark = value in ("point", "point3")
+
+    @classmethod
+    def vector(cls, n: int) -> StateKind:
+        """The kind of a plain ``n``-vector (``POINT`` / ``POINT3`` for 2 / 3).
+
+        Raises:
+            ValueTypeError: no kind for that length.
+        """
+        special = {2: cls.POINT, 3: cls.POINT3}
+        if n in special:
+            return special[n]
+        try:
+            return cls(f"vector{n}")
+        except ValueError as exc:
+            raise ValueTypeError(f"vectors of length {n} are not supported (1 to 12)") from exc
 
 
 def key_name(key: int) -> str:

@@ -1,4 +1,4 @@
-"""Any ``gtsam.NonlinearFactor`` on planar states, linearized by GTSAM itself.
+"""Any ``gtsam.NonlinearFactor`` on the window's states, linearized by GTSAM itself.
 
 :class:`GtsamFactor` wraps a factor the package has no kernel for (a user's ``CustomFactor``,
 ``BetweenFactorPoint2``, ``RangeFactorPose2``, an expression factor, ...). Its
@@ -14,7 +14,10 @@
 
       error_D_global(x*) = A_local(x*) blockdiag(C(phi*), 1)^T          (points: A_local),
 
-  and the window converts it to its increment at ``x_hat`` like every other Jacobian.
+  and the window converts it to its increment at ``x_hat`` like every other Jacobian. For the
+  other value types (:mod:`swf_gtsam.value_types`) ``blockdiag(C(phi*), 1)`` becomes their
+  ``T(x*)``: ``blockdiag(R*, R*)`` for a ``Pose3``, ``R*`` for a ``Rot3``, the identity for
+  points, ``Rot2`` and vectors.
 
 A factor without a noise model (not a ``NoiseModelFactor``) is linearized as GTSAM whitens it
 (its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. Factors are
@@ -31,6 +34,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.errors import UnsupportedFactorError
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.geometry import global_D_local
@@ -115,10 +119,7 @@ class GtsamFactor(PlanarFactor):
     def _values(self, states: Sequence[np.ndarray]) -> gtsam.Values:
         values = gtsam.Values()
         for key, kind, x in zip(self.keys, self.state_kinds, states, strict=True):
-            if kind is StateKind.POSE:
-                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
-            else:
-                values.insert(key, np.asarray(x[:2], dtype=float))
+            _insert(values, key, kind, x)
         return values
 
     def residual_at(self, states: Sequence[np.ndarray]) -> np.ndarray:
@@ -171,6 +172,8 @@ class GtsamFactor(PlanarFactor):
             col += kind.dim
             if kind is StateKind.POSE:
                 block = block @ global_D_local(float(x[2])).T
+            elif not kind.planar:  # T(x)^-1 = T(x)^T (rotation blocks)
+                block = block @ value_types.global_D_local(kind, x).T
             out.append(block)
         return out
 
@@ -242,11 +245,18 @@ def _values_of_rows(
             if key in seen:
                 continue
             seen.add(key)
-            if kind is StateKind.POSE:
-                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
-            else:
-                values.insert(key, np.asarray(x[:2], dtype=float))
+            _insert(values, key, kind, x)
     return values
+
+
+def _insert(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
+    """Insert a stored state as its GTSAM type (:func:`swf_gtsam.value_types.to_gtsam`)."""
+    if kind is StateKind.POSE:
+        values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
+    elif kind is StateKind.POINT:
+        values.insert(key, np.asarray(x[:2], dtype=float))
+    else:
+        values.insert(key, value_types.to_gtsam(kind, x))
 
 
 def _evaluate_graph(
@@ -292,6 +302,9 @@ def _evaluate_graph(
         col += kind.dim
         if kind is StateKind.POSE:
             block = np.matmul(block, np.swapaxes(global_D_local(star[j][:, 2]), 1, 2))
+        elif not kind.planar:  # T(x*)^-1 = T(x*)^T (rotation blocks)
+            T = np.array([value_types.global_D_local(kind, x) for x in star[j]])
+            block = np.matmul(block, np.swapaxes(T, 1, 2))
         jacs[j][rows] = block
 
 
@@ -317,9 +330,11 @@ def bind_state_kinds(
         try:
             r = f.residual_at(states)
         except RuntimeError as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+            kinds = ", ".join(k.value for k in f.state_kinds)
             raise UnsupportedFactorError(
-                f"{f.describe()}: GTSAM cannot evaluate it on the window's Pose2 / Point2 "
-                f"values ({str(exc).strip().splitlines()[0] if str(exc).strip() else exc!r})"
+                f"{f.describe()}: GTSAM cannot evaluate it on the values of its keys "
+                f"({kinds}): {reason}"
             ) from exc
         if r.shape != (f.dim,):
             raise UnsupportedFactorError(

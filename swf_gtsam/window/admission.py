@@ -16,6 +16,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.errors import (
     DuplicateKeyError,
     FactorIndexError,
@@ -91,6 +92,10 @@ def parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
         )
     for raw_key, value in new_theta.items():
         key = parse_key(raw_key, "newTheta")
+        if isinstance(value, gtsam.Pose3 | gtsam.Rot2 | gtsam.Rot3) or np.size(value) not in (2, 3):
+            out[key] = value_types.from_gtsam_value(value, key)
+            continue
+        # as before the generic types: a 3-vector in a mapping is a Pose2 [x, y, phi]
         kind = (
             StateKind.POSE
             if isinstance(value, gtsam.Pose2) or np.size(value) == 3
@@ -147,7 +152,7 @@ def admit(
         (
             st.timestamps[k]
             for k in st.kinds
-            if st.kinds[k] is StateKind.POSE and k in st.timestamps
+            if st.kinds[k].is_pose and k in st.timestamps
         ),
         default=-np.inf,
     )
@@ -156,14 +161,14 @@ def admit(
             where = "as a map landmark" if key in st.map_keys else "in the window"
             raise DuplicateKeyError(f"key {key_name(key)} already has a value {where}")
         if key in st.marginalized and (
-            kind is StateKind.POSE or st.marginalized[key] is StateKind.POSE
+            kind.is_pose or st.marginalized[key].is_pose
         ):
             raise MarginalizedKeyError(
                 f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
             )
-        if timestamps_required and kind is StateKind.POSE and key not in stamps:
+        if timestamps_required and kind.is_pose and key not in stamps:
             raise TimestampError(f"key {key_name(key)}: timestamp missing (time-based window)")
-        if kind is StateKind.POSE and key in stamps and stamps[key] < newest_pose_time:
+        if kind.is_pose and key in stamps and stamps[key] < newest_pose_time:
             raise TimestampError(
                 f"key {key_name(key)}: timestamp {stamps[key]} goes backwards (newest pose "
                 f"at {newest_pose_time})"
@@ -194,7 +199,7 @@ def admit(
                         f"{f.describe()}: key {key_name(key)} was marginalized"
                         + (
                             " (give a new value to re-admit the landmark as a new track)"
-                            if st.marginalized[key] is StateKind.POINT
+                            if st.marginalized[key].is_landmark
                             else ""
                         )
                     )
@@ -218,7 +223,7 @@ def admit(
         stamp = stamps.get(key)
         if stamp is not None:
             st.timestamps[key] = stamp
-        if kind is StateKind.POSE:
+        if kind.is_pose:
             st.pose_order[key] = (seq if stamp is None else stamp, seq)
         else:
             st.entry_order[key] = seq
@@ -227,13 +232,13 @@ def admit(
     for key, t in stamps.items():
         if key not in values:
             st.timestamps[key] = t
-            if st.kinds[key] is StateKind.POSE:
+            if st.kinds[key].is_pose:
                 st.pose_order[key] = (t, st.pose_order[key][1])
     for f in factors:
         st.factors[st.next_slot] = f
         st.next_slot += 1
         for key, kind in zip(f.keys, f.state_kinds, strict=True):
-            if kind is StateKind.POINT:
+            if kind.is_landmark:
                 st.last_seen[key] = seq
     offsets = reactivate(st, reactivated, factors) if reactivated else {}
     update_held_out(st)
@@ -267,7 +272,7 @@ def reactivate(st: WindowState, keys: list[int], factors: list[PlanarFactor]) ->
             for f in factors
             if key in f.keys
             for k, kind in zip(f.keys, f.state_kinds, strict=True)
-            if kind is StateKind.POSE and k in st.timestamps
+            if kind.is_pose and k in st.timestamps
         ]
         if times:
             st.timestamps[key] = max(times)
@@ -305,15 +310,8 @@ def update_held_out(st: WindowState) -> None:
 
 
 def read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
-    """The kind and vector of a ``Pose2`` or ``Point2`` in ``values``."""
-    try:
-        return StateKind.POSE, state_from_value(values.atPose2(key), StateKind.POSE, key)
-    except RuntimeError:
-        pass
-    try:
-        return StateKind.POINT, state_from_value(values.atPoint2(key), StateKind.POINT, key)
-    except RuntimeError as exc:
-        raise ValueTypeError(f"key {key_name(key)}: value is neither a Pose2 nor a Point2") from exc
+    """The kind and stored array of a value in ``values`` (:func:`value_types.read_value`)."""
+    return value_types.read_value(values, key)
 
 
 MAX_KEY = 2**64

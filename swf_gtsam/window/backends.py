@@ -26,6 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import global_D_local
@@ -85,11 +86,11 @@ def evaluate_whitened(
     group: FactorGroup, x_hat: np.ndarray, x_star: np.ndarray, *, local: bool
 ) -> tuple[np.ndarray, list[np.ndarray], np.ndarray]:
     """Whitened residuals ``(N, d)``, Jacobians per slot, and per-factor errors ``(N,)``."""
-    hat = [x_hat[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+    hat = [x_hat[group.node[:, j], : kind.width] for j, kind in enumerate(group.kinds)]
     star = (
         hat
         if x_star is x_hat
-        else [x_star[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+        else [x_star[group.node[:, j], : kind.width] for j, kind in enumerate(group.kinds)]
     )
     r, jacs = group.cls.evaluate(group.params, hat, star, group.keys)
     assert jacs is not None
@@ -99,6 +100,8 @@ def evaluate_whitened(
         for j, kind in enumerate(group.kinds):
             if kind is StateKind.POSE:
                 jw[j] = jw[j] @ global_D_local(hat[j][:, 2])
+            elif not kind.planar:
+                jw[j] = jw[j] @ np.array([value_types.global_D_local(kind, x) for x in hat[j]])
     errors, sqrt_w = robust_errors(group, e)
     if sqrt_w is not None:
         e = e * sqrt_w[:, None]
@@ -112,7 +115,7 @@ class ReferenceBackend:
 
     def errors(self, group: FactorGroup, x_hat: np.ndarray) -> np.ndarray:
         """Per-factor errors ``(N,)`` at ``x_hat`` (residuals only)."""
-        hat = [x_hat[group.node[:, j], : kind.dim] for j, kind in enumerate(group.kinds)]
+        hat = [x_hat[group.node[:, j], : kind.width] for j, kind in enumerate(group.kinds)]
         r, _ = group.cls.evaluate(group.params, hat, None, group.keys)
         return robust_errors(group, _whiten(group.sqrt_information, r))[0]
 

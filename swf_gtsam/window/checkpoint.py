@@ -83,7 +83,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam.errors import CheckpointError, SwfError
-from swf_gtsam.factors.base import PlanarFactor, StateKind
+from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.factors.measurement import (
     BearingFactor,
     BearingRangeFactor,
@@ -286,6 +286,13 @@ def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: Wi
     """
     from swf_gtsam import __version__
 
+    for source in (st.kinds, st.marginalized):
+        for key, kind in source.items():
+            if kind not in _KIND_CODE:
+                raise CheckpointError(
+                    f"key {key_name(key)}: a {kind.value} state cannot be saved (checkpoints "
+                    "hold Pose2 / Point2 windows only)"
+                )
     w = _Writer()
     factors = [_factor_json(w, slot, f) for slot, f in st.factors.items()]
     w.arrays["factors.parameters"] = (

@@ -117,7 +117,7 @@ class WindowDiagnostics:
         )
         x_hat = layout.stack(st.estimate)
         x_star = self.policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
-        solve_hat = np.zeros((len(solve_layout.keys), 3))
+        solve_hat = np.zeros((len(solve_layout.keys), x_hat.shape[1]))
         solve_hat[in_solve] = x_hat
         solve_star = solve_hat
         if x_star is not x_hat:
@@ -131,13 +131,16 @@ class WindowDiagnostics:
         H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
         prior = st.solve_prior()
         if prior is not None:
-            prior.add_to(H, g, layout, x_hat, local=True)
+            prior.add_to(
+                H, g, layout, x_hat, local=True,
+                chart_at_estimate=self.policy.prior_chart_at_estimate,
+            )  # fmt: skip
         return WindowSystem(layout, H, g, x_star)
 
     def jacobian_points(self) -> dict[int, np.ndarray]:
         """The policy's ``x*`` of the solve's states at the current estimate."""
         layout, _, _, x_star = self.system(anchor=True)
-        return {k: x_star[i, : layout.kinds[i].dim].copy() for i, k in enumerate(layout.keys)}
+        return {k: x_star[i, : layout.kinds[i].width].copy() for i, k in enumerate(layout.keys)}
 
     def hessian(self, *, anchor: bool) -> tuple[np.ndarray, list[int]]:
         """A copy of the window Hessian and its key order."""

@@ -17,6 +17,10 @@ a ``gtsam.HessianFactor`` (GTSAM's error ``0.5 (dx^T G dx - 2 g^T dx + f)``) in 
 error, gradient and Hessian are exactly the prior's as the window's solver sees them; away
 from ``x_hat`` it follows GTSAM's container (Hessian frozen in the local chart at ``x_hat``),
 so it is a snapshot: call ``getFactors()`` again after the next update.
+
+For states that are not planar ``T`` is :func:`swf_gtsam.value_types.global_D_local` and the
+chart derivative ``D(x_hat)`` of the prior's world-frame chart (``J_l^-1`` on SO(3)) is applied
+as well: ``G = (D T)^T A_p (D T)`` (:meth:`MarginalPrior.linearize` at the estimate).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ from collections.abc import Mapping
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
@@ -33,11 +38,16 @@ __all__ = ["insert_value", "values_of", "prior_as_gtsam"]
 
 
 def insert_value(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
-    """Insert a state as GTSAM holds it: a ``Pose2`` ``[x, y, phi]`` or a ``Point2``."""
+    """Insert a state as GTSAM holds it: a ``Pose2`` ``[x, y, phi]``, a ``Point2``, a ``Pose3``...
+
+    (:func:`swf_gtsam.value_types.to_gtsam` for the types that are not planar).
+    """
     if kind is StateKind.POSE:
         values.insert(key, gtsam.Pose2(*x))
-    else:
+    elif kind is StateKind.POINT:
         values.insert(key, np.asarray(x, dtype=float))
+    else:
+        values.insert(key, value_types.to_gtsam(kind, x))
 
 
 def values_of(

@@ -47,8 +47,23 @@ class StateLayout:
 
     @functools.cached_property
     def is_pose(self) -> np.ndarray:
-        """Whether each state is a pose."""
+        """Whether each state is a ``Pose2``."""
         return np.array([k is StateKind.POSE for k in self.kinds])
+
+    @functools.cached_property
+    def planar(self) -> bool:
+        """Whether every state is planar (``Pose2`` / ``Point2``): the compiled paths apply."""
+        return all(k.planar for k in self.kinds)
+
+    @functools.cached_property
+    def width(self) -> int:
+        """Columns of :meth:`stack`: 3, or the widest stored state (a ``Pose3``: 12)."""
+        return max([3, *(k.width for k in self.kinds)])
+
+    @functools.cached_property
+    def generic_rows(self) -> np.ndarray:
+        """Rows of the states that are not planar (retracted through GTSAM)."""
+        return np.array([i for i, k in enumerate(self.kinds) if not k.planar], dtype=np.int64)
 
     @functools.cached_property
     def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
@@ -72,9 +87,9 @@ class StateLayout:
 
     @functools.cached_property
     def pose_point_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)``."""
+        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)`` (planar)."""
         poses = np.flatnonzero(self.is_pose)
-        points = np.flatnonzero(~self.is_pose)
+        points = np.flatnonzero([k is StateKind.POINT for k in self.kinds])
         return (
             poses,
             self.offsets[poses][:, None] + np.arange(3),
@@ -93,10 +108,13 @@ class StateLayout:
         return slice(self._bounds[i], self._bounds[i + 1])
 
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
-        """``(n, 3)`` array of the states (points padded with a zero third column)."""
-        out = np.zeros((len(self.keys), 3))
+        """``(n, width)`` array of the states (each padded with zeros to :attr:`width`).
+
+        ``(n, 3)`` for a planar window (points with a zero third column).
+        """
+        out = np.zeros((len(self.keys), self.width))
         for i, (key, kind) in enumerate(zip(self.keys, self.kinds, strict=True)):
-            out[i, : kind.dim] = states[key]
+            out[i, : kind.width] = states[key]
         return out
 
 

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
@@ -103,6 +104,11 @@ class MarginalPrior:
     def dims(self) -> list[int]:
         """Tangent dimension of each state."""
         return [k.dim for k in self.kinds]
+
+    @functools.cached_property
+    def planar(self) -> bool:
+        """Whether every state is planar (the paper's additive chart, compiled paths)."""
+        return all(k.planar for k in self.kinds)
 
     @functools.cached_property
     def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,7 +191,7 @@ class MarginalPrior:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
         pairs = list(zip(self.keys, self.kinds, strict=True))
         poses = [k for k, kind in pairs if kind is StateKind.POSE]
-        points = [k for k, kind in pairs if kind is not StateKind.POSE]
+        points = [k for k, kind in pairs if kind is StateKind.POINT]
         out = (
             np.array(poses, dtype=np.int64),
             self._stacked_estimates(poses).reshape(-1, 3),
@@ -206,23 +212,95 @@ class MarginalPrior:
         d[headings] = wrap_angle(d[headings])
         return d
 
+    def other_estimates_in(self, layout: StateLayout) -> tuple[np.ndarray, list[np.ndarray]]:
+        """``(rows, prior estimates)`` of the prior's states that are not planar.
+
+        The layout rows of the ``Pose3`` s, ``Point3`` s, ... that ``layout`` holds and their
+        stored ``x_breve`` (:meth:`estimates_in` has the planar ones); empty for a planar prior.
+        """
+        if self.planar:
+            return np.zeros(0, dtype=np.int64), []
+        pairs = [
+            (k, kind)
+            for k, kind in zip(self.keys, self.kinds, strict=True)
+            if not kind.planar and k in layout.index
+        ]
+        rows = np.array([layout.index[k] for k, _ in pairs], dtype=np.int64)
+        return rows, [np.asarray(self.prior_estimates[k], dtype=float) for k, _ in pairs]
+
     def delta(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
-        """``x_hat - x_lin`` stacked over the prior's states (global error state)."""
+        """``x_hat - x_lin`` stacked over the prior's states (global error state).
+
+        For a state that is not planar, :func:`~swf_gtsam.value_types.chart_difference`
+        (``Log(R R_lin^T)`` for a rotation).
+        """
         if not self.keys:
             return np.zeros(0)
+        if not self.planar:
+            return self._delta_generic([estimate[k] for k in self.keys])
         return self._delta_flat(self._stacked(estimate))
 
     def linearize(
-        self, estimate: Mapping[int, np.ndarray], *, local: bool
+        self, estimate: Mapping[int, np.ndarray], *, local: bool, chart_at_estimate: bool = True
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """``(A, gradient, cost)`` at the estimate; ``local`` converts to GTSAM's increments.
 
         The gradient at ``x_hat`` is ``b_p + A_p (x_hat - x_lin)``; in local increments both are
         transformed by ``T = blockdiag(C(phi_hat), 1, ..., I2, ...)``: ``T^T A T``, ``T^T grad``.
+        For states that are not planar see :meth:`_linearize_generic` (``chart_at_estimate``).
         """
+        if not self.planar:
+            states = [np.asarray(estimate[k], dtype=float) for k in self.keys]
+            return self._linearize_generic(states, local=local, chart_at_estimate=chart_at_estimate)
         if not self.keys:
             return self._linearize_flat(np.zeros(0), local=local)
         return self._linearize_flat(self._stacked(estimate), local=local)
+
+    def _delta_generic(self, states: list[np.ndarray]) -> np.ndarray:
+        return np.concatenate(
+            [
+                value_types.chart_difference(kind, x, self.expansion_point[k])
+                for k, kind, x in zip(self.keys, self.kinds, states, strict=True)
+            ]
+        )
+
+    def _linearize_generic(
+        self, states: list[np.ndarray], *, local: bool, chart_at_estimate: bool
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(M^T A_p M, M^T (b_p + A_p d), cost)``, ``d`` the chart difference from ``x_lin``.
+
+        The prior is ``c + b_p^T d + 0.5 d^T A_p d`` in ``d = chart_difference(x, x_lin)``.
+        Its Gauss-Newton terms in the global error state at ``x_hat`` take the chart's
+        derivative ``D = d d / d global`` (:func:`~swf_gtsam.value_types.chart_difference_D_global`,
+        ``J_l^-1`` on SO(3), the identity on the planar and vector parts):
+
+        - ``chart_at_estimate=True`` (std: every Jacobian at the current estimate):
+          ``D(x_hat)``, the exact derivative;
+        - ``chart_at_estimate=False`` (PL: Jacobians at first estimates): ``D`` at the prior's
+          expansion point, where it is the identity. The prior then keeps the nullspace it was
+          built with (``A_p`` is its Hessian in the world-frame error state at ``x_lin``);
+          ``D(x_hat)`` would turn its rotation directions by ``J_l^-1`` of each state's own
+          chart difference and the window would lose them (``tests/test_threed.py``).
+
+        ``local`` multiplies by ``T(x_hat)`` (:func:`~swf_gtsam.value_types.global_D_local`):
+        ``M = D T``. For a planar state ``D`` is the identity and ``T`` is the planar one.
+        """
+        dx = self._delta_generic(states) if self.keys else np.zeros(0)
+        grad = self.gradient + self.information @ dx
+        cost = self._cost(dx)
+        n = len(dx)
+        M = np.eye(n)
+        start = 0
+        for k, kind, x in zip(self.keys, self.kinds, states, strict=True):
+            block = slice(start, start + kind.dim)
+            start += kind.dim
+            if chart_at_estimate:
+                M[block, block] = value_types.chart_difference_D_global(
+                    kind, x, self.expansion_point[k]
+                )
+            if local:
+                M[block, block] = M[block, block] @ value_types.global_D_local(kind, x)
+        return M.T @ self.information @ M, M.T @ grad, cost
 
     def _linearize_flat(
         self, x: np.ndarray, *, local: bool
@@ -243,7 +321,14 @@ class MarginalPrior:
         """The prior's cost at the ``(n, 3)`` stacked estimate ``x_hat`` of ``layout``."""
         if not self.keys:
             return self.constant
+        if not self.planar:
+            return self._cost(self._delta_generic(self._states_in(layout, x_hat)))
         return self._cost(self._delta_flat(self._in_layout(layout, x_hat)[1]))
+
+    def _states_in(self, layout: StateLayout, x_hat: np.ndarray) -> list[np.ndarray]:
+        """The stored states of the prior's keys, read from the layout's stacked ``x_hat``."""
+        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))
+        return [x_hat[i, : kind.width] for i, kind in zip(nodes.tolist(), self.kinds, strict=True)]
 
     def add_to(
         self,
@@ -253,13 +338,23 @@ class MarginalPrior:
         x_hat: np.ndarray,
         *,
         local: bool,
+        chart_at_estimate: bool = True,
     ) -> float:
         """Add this prior's ``A`` and gradient into the system of ``layout``; return its cost.
 
         ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`).
+        ``chart_at_estimate``: where the chart derivative of a state that is not planar is
+        taken (:meth:`_linearize_generic`); no effect on planar states.
         """
         if not self.keys:
             return 0.0
+        if not self.planar:
+            cols = layout.column_indices(self.keys)
+            A, grad, cost = self._linearize_generic(
+                self._states_in(layout, x_hat), local=local, chart_at_estimate=chart_at_estimate
+            )
+            scatter_add(H, g, cols, A, grad)
+            return cost
         cols, x = self._in_layout(layout, x_hat)
         A, grad, cost = self._linearize_flat(x, local=local)
         scatter_add(H, g, cols, A, grad)

@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from swf_gtsam.factors.base import PlanarFactor, StateKind
+from swf_gtsam.factors.base import PlanarFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
@@ -27,7 +27,7 @@ from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
 from swf_gtsam.window.map import split_leaving
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
-from swf_gtsam.window.policies import LinearizationPolicy
+from swf_gtsam.window.policies import LinearizationPolicy, policy_for
 from swf_gtsam.window.selection import (
     expired_by_lag,
     landmarks_over_count,
@@ -46,7 +46,7 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     """
     poses = st.poses_oldest_first()
     landmarks = [
-        k for k, kind in st.kinds.items() if kind is StateKind.POINT and k not in st.map_keys
+        k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys
     ]
     leave: set[int] = set()
     if config.lag is not None:
@@ -130,7 +130,7 @@ def marginalize(
     if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
-    points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
+    points = {k: x_star_all[i, : layout_all.kinds[i].width] for i, k in enumerate(layout_all.keys)}
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
     new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups)
@@ -174,8 +174,12 @@ def fold_priors(
     is built. ``from_groups``: the dropped factors as rows of the solve's groups (optional).
     """
     keys_with = fold_keys(dropped, st.prior, x_m)
+    chart = policy_for(config.linearization).prior_chart_at_estimate
     if not config.anchor_free_prior:
-        folded = fold(st, keys_with, dropped, points, [(None, st.prior)], from_groups)
+        folded = fold(
+            st, keys_with, dropped, points, [(None, st.prior)], from_groups,
+            chart_at_estimate=chart,
+        )  # fmt: skip
         return folded[0], None
     others = [f for f in dropped if not isinstance(f, PriorFactor)]
     keys_free = fold_keys(others, st.prior_free, x_m)
@@ -187,11 +191,12 @@ def fold_priors(
             points,
             [(None, st.prior), (PriorFactor, st.prior_free)],
             from_groups,
+            chart_at_estimate=chart,
         )
         return anchored, free
     return (
-        fold(st, keys_with, dropped, points, [(None, st.prior)])[0],
-        fold(st, keys_free, others, points, [(None, st.prior_free)])[0],
+        fold(st, keys_with, dropped, points, [(None, st.prior)], chart_at_estimate=chart)[0],
+        fold(st, keys_free, others, points, [(None, st.prior_free)], chart_at_estimate=chart)[0],
     )
 
 
@@ -202,8 +207,13 @@ def fold(
     points: Mapping[int, np.ndarray],
     outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
+    *,
+    chart_at_estimate: bool = True,
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
+
+    ``chart_at_estimate``: the policy's point for the old prior's chart derivative (states
+    that are not planar, :meth:`MarginalPrior.add_to`).
 
     One prior per ``(excluded factor type, old prior)`` of ``outputs``: the dropped factors
     (less those of the excluded type) and the old prior, linearized with residuals at the
@@ -235,7 +245,9 @@ def fold(
     out = []
     for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
         if old is not None:
-            error += old.add_to(H, g, layout, x_hat, local=False)
+            error += old.add_to(
+                H, g, layout, x_hat, local=False, chart_at_estimate=chart_at_estimate
+            )
         A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
         out.append(
             MarginalPrior(

@@ -243,6 +243,13 @@ class LinearizationPolicy:
     name: Linearization
     #: Whether :meth:`jacobian_points` reads the constraint-graph components.
     uses_components: bool = False
+    #: Whether the policy is defined for planar states only (``Pose2`` / ``Point2``); the
+    #: smoother refuses other value types for it with a ``ConfigurationError``.
+    planar_only: bool = False
+    #: Where the marginal prior's chart derivative of a state that is not planar is taken:
+    #: at the current estimate (True) or at the prior's expansion point, the identity (False;
+    #: :meth:`MarginalPrior._linearize_generic`). No effect on planar states.
+    prior_chart_at_estimate: bool = True
 
     def components(self, n_states: int, nodes: Sequence[np.ndarray]) -> np.ndarray | None:
         """Constraint-graph component of every state, or None if the policy does not use it.
@@ -283,9 +290,14 @@ class StandardPolicy(LinearizationPolicy):
 
 
 class PriorLinearizationPolicy(LinearizationPolicy):
-    """``pl`` (first estimates): ``x* = x_breve`` for the prior's states, ``x_hat`` elsewhere."""
+    """``pl`` (first estimates): ``x* = x_breve`` for the prior's states, ``x_hat`` elsewhere.
+
+    For every value type (FEJ in 3D); the prior's own chart derivative is taken at its
+    expansion point (:attr:`prior_chart_at_estimate` False).
+    """
 
     name = Linearization.PL
+    prior_chart_at_estimate = False
 
     def jacobian_points(
         self,
@@ -301,9 +313,13 @@ class PriorLinearizationPolicy(LinearizationPolicy):
         if prior is None:
             return x_hat
         assert labels is not None or not self.uses_components
-        return jacobian_points(
+        x_star = jacobian_points(
             x_hat, *prior.estimates_in(layout), labels if self.uses_components else None
         )
+        rows, others = prior.other_estimates_in(layout)
+        for i, x in zip(rows.tolist(), others, strict=True):  # Pose3, ...: x_breve as stored
+            x_star[i, : x.size] = x
+        return x_star
 
 
 class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
@@ -314,6 +330,8 @@ class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
 
     name = Linearization.OC
     uses_components = True
+    #: the constraints [27-33] are written for planar positions and headings
+    planar_only = True
 
 
 _POLICIES: dict[Linearization, LinearizationPolicy] = {}

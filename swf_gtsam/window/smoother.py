@@ -39,6 +39,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.errors import (
     ConfigurationError,
     MarginalizedKeyError,
@@ -222,6 +223,7 @@ class SlidingWindowSmoother:
         """
         factors = admission.parse_factors(newFactors)
         values = admission.parse_values(newTheta)
+        self._check_value_types(values)
         bind_state_kinds(factors, values, self._state.kinds, self._state.estimate)
         stamps = admission.parse_timestamps(timestamps)
         remove = admission.parse_factor_indices(factorsToRemove)
@@ -263,6 +265,27 @@ class SlidingWindowSmoother:
             raise
         work.commit()
         return result
+
+    def _check_value_types(self, values: Mapping[int, tuple[StateKind, np.ndarray]]) -> None:
+        """``ConfigurationError`` for a value type the configuration cannot hold.
+
+        OC's constraints are planar (``planar_only`` policies), and map landmarks are planar
+        (the map's back-substitution is additive): both refuse a ``Pose3``, ``Rot3``, ...
+        """
+        other = next(((k, kind) for k, (kind, _) in values.items() if not kind.planar), None)
+        if other is None:
+            return
+        key, kind = other
+        if policy_for(self.config.linearization).planar_only:
+            raise ConfigurationError(
+                f"key {key_name(key)}: a {kind.value} value needs linearization 'std' or 'pl'; "
+                f"{self.config.linearization.value!r} is defined for Pose2 / Point2 states only"
+            )
+        if self.config.map_size != 0:
+            raise ConfigurationError(
+                f"key {key_name(key)}: a {kind.value} value needs map_size=0 (map landmarks "
+                "are Point2 only)"
+            )
 
     def _abort(self, saved: WindowState) -> None:
         """Roll back to ``saved`` (the state before the update)."""
@@ -311,8 +334,34 @@ class SlidingWindowSmoother:
             raise ValueTypeError(f"key {key_name(key)} is a pose, not a Point2")
         return self._state.estimate[key].copy()
 
+    def _estimate_as(self, key: int, kind: StateKind) -> Any:
+        key = self._require(key)
+        have = self._state.kinds[key]
+        if have is not kind:
+            raise ValueTypeError(f"key {key_name(key)} is a {have.value}, not a {kind.value}")
+        return value_types.to_gtsam(kind, self._state.estimate[key])
+
+    def calculateEstimatePose3(self, key: int) -> gtsam.Pose3:  # noqa: N802
+        """The current estimate of a ``Pose3``."""
+        return self._estimate_as(key, StateKind.POSE3)
+
+    def calculateEstimatePoint3(self, key: int) -> np.ndarray:  # noqa: N802
+        """The current estimate of a ``Point3``."""
+        return self._estimate_as(key, StateKind.POINT3)  # type: ignore[no-any-return]
+
+    def calculateEstimateRot2(self, key: int) -> gtsam.Rot2:  # noqa: N802
+        """The current estimate of a ``Rot2``."""
+        return self._estimate_as(key, StateKind.ROT2)
+
+    def calculateEstimateRot3(self, key: int) -> gtsam.Rot3:  # noqa: N802
+        """The current estimate of a ``Rot3``."""
+        return self._estimate_as(key, StateKind.ROT3)
+
     def calculateEstimateVector(self, key: int) -> np.ndarray:  # noqa: N802
-        """The current estimate as a vector (``[x, y, theta]`` or ``[x, y]``)."""
+        """The current estimate as stored (``[x, y, theta]``, ``[x, y]``, a vector, ...).
+
+        A ``Pose3`` as ``[R row-major, t]``, a ``Rot3`` as ``R`` row-major.
+        """
         return self._state.estimate[self._require(key)].copy()
 
     def getLinearizationPoint(self) -> gtsam.Values:  # noqa: N802
@@ -396,7 +445,7 @@ class SlidingWindowSmoother:
     def summary(self, s: str = "") -> str:
         """A one-paragraph description of the window."""
         st = self._state
-        n_pose = sum(1 for k in st.kinds.values() if k is StateKind.POSE)
+        n_pose = sum(1 for k in st.kinds.values() if k.is_pose)
         return (
             f"{s}SlidingWindowSmoother({self.linearization.value}): {n_pose} poses, "
             f"{len(st.kinds) - n_pose} landmarks ({len(st.held_out)} held out), "

@@ -16,6 +16,7 @@ from typing import NamedTuple
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, key_name
 from swf_gtsam.geometry import retract_rows
@@ -169,7 +170,9 @@ def window_system(
     H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
     prior = st.solve_prior(anchor=anchor)
     if prior is not None:
-        error += prior.add_to(H, g, layout, x_hat, local=True)
+        error += prior.add_to(
+            H, g, layout, x_hat, local=True, chart_at_estimate=policy.prior_chart_at_estimate
+        )
     return H, g, error, x_star
 
 
@@ -274,7 +277,7 @@ def optimize(
             break
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     for i, key in enumerate(layout.keys):
-        st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
+        st.estimate[key] = x_hat[i, : layout.kinds[i].width].copy()
     st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
     eliminated = st.window_elimination()
     if eliminated is not None:
@@ -380,9 +383,18 @@ def _worst_key(layout: StateLayout, dx: np.ndarray) -> str:
 
 
 def retract(layout: StateLayout, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
-    """The ``(n, 3)`` states ``x`` moved by the local increment ``dx`` (GTSAM's retraction)."""
+    """The stacked states ``x`` moved by the local increment ``dx`` (GTSAM's retraction).
+
+    Planar states by one compiled loop, the others (``Pose3``, ...) by GTSAM's ``retract``
+    (:func:`swf_gtsam.value_types.retract`).
+    """
     poses, pose_cols, points, point_cols = layout.pose_point_columns
-    return retract_rows(x, dx, poses, pose_cols, points, point_cols)
+    out = retract_rows(x, dx, poses, pose_cols, points, point_cols)
+    for i in layout.generic_rows.tolist():
+        kind = layout.kinds[i]
+        cols = layout.columns(layout.keys[i])
+        out[i, : kind.width] = value_types.retract(kind, x[i, : kind.width], dx[cols])
+    return out
 
 
 def damped(H: np.ndarray, lam: float) -> np.ndarray:

@@ -119,19 +119,19 @@ class WindowState:
     def poses_oldest_first(self) -> list[int]:
         """The active poses by ``pose_order`` (then key)."""
         return sorted(
-            (k for k, kind in self.kinds.items() if kind is StateKind.POSE),
+            (k for k, kind in self.kinds.items() if kind.is_pose),
             key=lambda k: (self.pose_order[k], k),
         )
 
     def solve_layout(self) -> StateLayout:
-        """The states of the solve: poses oldest first, then landmarks by key.
+        """The states of the solve: poses oldest first, then the others (landmarks) by key.
 
         Held-out landmarks and map landmarks are not in the solve.
         """
         points = sorted(
             k
             for k, kind in self.kinds.items()
-            if kind is StateKind.POINT and k not in self.held_out and k not in self.map_keys
+            if not kind.is_pose and k not in self.held_out and k not in self.map_keys
         )
         keys = tuple(self.poses_oldest_first() + points)
         return StateLayout(keys, tuple(self.kinds[k] for k in keys))

@@ -1,0 +1,205 @@
+"""GTSAM's value types in the window: storage, GTSAM's retraction, the window's error state.
+
+The window stores every state as a float array (:attr:`StateKind.width` long) and solves in
+GTSAM's local increments at the current estimate (``value.retract(v)``, GTSAM's own). Its
+Jacobians and its marginal prior live in one **global error state** per kind, the paper's
+global additive error for planar SLAM extended to 3D as a world-frame perturbation:
+
+=========  ==================================  ======================================
+kind       stored as                           global error ``d`` (first order)
+=========  ==================================  ======================================
+``POSE``   ``[x, y, phi]``                     ``[dp; dphi]`` additive (the paper)
+``POINT``  ``[x, y]``                          ``dp`` additive
+``POSE3``  ``[R row-major (9), t (3)]``        ``[dtheta; dt]``: ``R = Exp(dtheta) R_e``,
+                                               ``t = t_e + dt`` (world frame, GTSAM's
+                                               ``[rotation; translation]`` order)
+``ROT3``   ``R`` row-major (9)                 ``dtheta``: ``R = Exp(dtheta) R_e``
+``ROT2``   ``[theta]``                         ``dtheta`` additive (wrapped)
+vectors    the vector (``POINT3``, ``VECTORn``) additive
+=========  ==================================  ======================================
+
+Why the world frame for SO(3): its basis is the same at every estimate, as the paper's global
+error state is, so a Jacobian taken at a policy's point ``x*`` and one taken at ``x_hat`` act on
+the same coordinates (design page section 6), and a global rigid motion is
+``dtheta_i = w``, ``dt_i = w x t_i + v`` on every pose (the nullspace of a relative-only 3D
+graph, 6-dimensional, depends on the estimate as the planar one does). SO(3) has no global
+additive chart: the chart *difference* of a state from a point ``x_e`` is
+``Log(R R_e^T)`` (:func:`chart_difference`), and its derivative in the global error state at
+``R`` is the inverse left Jacobian ``J_l^-1(Log(R R_e^T))`` (:func:`chart_difference_D_global`),
+not the identity. It is the identity only at ``R = R_e``.
+
+GTSAM's local increment at ``x`` relates to the global error as ``d = T(x) v`` to first order
+(:func:`global_D_local`): ``blockdiag(C(phi), 1)`` for a ``Pose2`` (design page section 6),
+``blockdiag(R, R)`` for a ``Pose3`` (``x Exp(v)`` moves the rotation by ``R w`` in the world
+frame and the translation by ``R u``), ``R`` for a ``Rot3``, the identity otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.errors import NonFiniteError, ValueTypeError
+from swf_gtsam.factors.base import StateKind, key_name
+from swf_gtsam.geometry import global_D_local as pose2_global_D_local
+from swf_gtsam.geometry import wrap_angle
+
+__all__ = [
+    "to_gtsam",
+    "from_gtsam_value",
+    "read_value",
+    "retract",
+    "global_D_local",
+    "rotation_of",
+    "chart_difference",
+    "chart_difference_D_global",
+]
+
+#: ``Values`` accessors tried in order, with the kind each gives (vectors last).
+_ACCESSORS = (
+    ("atPose2", StateKind.POSE),
+    ("atPoint2", StateKind.POINT),
+    ("atPose3", StateKind.POSE3),
+    ("atPoint3", StateKind.POINT3),
+    ("atRot2", StateKind.ROT2),
+    ("atRot3", StateKind.ROT3),
+)
+
+
+def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
+    """The GTSAM value of a stored state (a ``Pose3``, ``Rot3``, ... or a numpy vector)."""
+    if kind is StateKind.POSE:
+        return gtsam.Pose2(float(x[0]), float(x[1]), float(x[2]))
+    if kind is StateKind.POSE3:
+        return gtsam.Pose3(gtsam.Rot3(np.reshape(x[:9], (3, 3))), np.asarray(x[9:12], dtype=float))
+    if kind is StateKind.ROT3:
+        return gtsam.Rot3(np.reshape(x[:9], (3, 3)))
+    if kind is StateKind.ROT2:
+        return gtsam.Rot2(float(x[0]))
+    return np.asarray(x[: kind.dim], dtype=float)
+
+
+def _stored(value: Any, kind: StateKind) -> np.ndarray:
+    if kind is StateKind.POSE3:
+        return np.concatenate([value.rotation().matrix().ravel(), value.translation()])
+    if kind is StateKind.ROT3:
+        return np.asarray(value.matrix(), dtype=float).ravel()
+    if kind is StateKind.ROT2:
+        return np.array([value.theta()])
+    if kind is StateKind.POSE:
+        return np.array([value.x(), value.y(), value.theta()])
+    return np.asarray(value, dtype=float).reshape(-1)
+
+
+def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
+    """The kind and stored array of a GTSAM value object or a numpy vector.
+
+    A vector of length 2 / 3 is a ``Point2`` / ``Point3`` (GTSAM's point types). A length-3
+    array is *not* read as a ``Pose2`` here (the mapping form of ``newTheta`` does that).
+
+    Raises:
+        ValueTypeError: not a value type the window holds.
+        NonFiniteError: NaN or infinite entries.
+    """
+    kinds = {
+        gtsam.Pose2: StateKind.POSE,
+        gtsam.Pose3: StateKind.POSE3,
+        gtsam.Rot2: StateKind.ROT2,
+        gtsam.Rot3: StateKind.ROT3,
+    }
+    kind = kinds.get(type(value))
+    if kind is None:
+        try:
+            arr = np.asarray(value, dtype=float).reshape(-1)
+        except (TypeError, ValueError) as exc:
+            raise ValueTypeError(
+                f"key {key_name(key)}: cannot hold a {type(value).__name__} (Pose2, Point2, "
+                "Pose3, Point3, Rot2, Rot3 or a vector)"
+            ) from exc
+        kind = StateKind.vector(arr.size)
+    out = _stored(value, kind)
+    if not np.isfinite(out).all():
+        raise NonFiniteError(f"key {key_name(key)}: value is not finite: {out.tolist()}")
+    return kind, out
+
+
+def read_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
+    """The kind and stored array of ``values``' entry at ``key`` (see :data:`_ACCESSORS`)."""
+    for accessor, _kind in _ACCESSORS:
+        try:
+            value = getattr(values, accessor)(key)
+        except RuntimeError:
+            continue
+        return from_gtsam_value(value, key)
+    try:
+        return from_gtsam_value(values.atVector(key), key)
+    except RuntimeError as exc:
+        raise ValueTypeError(
+            f"key {key_name(key)}: value is none of Pose2, Point2, Pose3, Point3, Rot2, Rot3, "
+            "Vector"
+        ) from exc
+
+
+def retract(kind: StateKind, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``x.retract(v)`` by GTSAM (stored array in, stored array out)."""
+    if kind in (StateKind.POINT3,) or kind.value.startswith("vector"):
+        return np.asarray(x, dtype=float) + v
+    return _stored(to_gtsam(kind, x).retract(np.asarray(v, dtype=float)), kind)
+
+
+def rotation_of(kind: StateKind, x: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a stored ``POSE3`` / ``ROT3``."""
+    assert kind in (StateKind.POSE3, StateKind.ROT3)
+    return np.reshape(np.asarray(x[:9], dtype=float), (3, 3))
+
+
+def global_D_local(kind: StateKind, x: np.ndarray) -> np.ndarray:
+    """``T(x)``: the global error per GTSAM local increment at ``x`` (module docstring)."""
+    if kind is StateKind.POSE:
+        return pose2_global_D_local(float(x[2]))
+    if kind is StateKind.POSE3:
+        R = rotation_of(kind, x)
+        out = np.zeros((6, 6))
+        out[:3, :3] = R
+        out[3:, 3:] = R
+        return out
+    if kind is StateKind.ROT3:
+        return rotation_of(kind, x).copy()
+    return np.eye(kind.dim)
+
+
+def chart_difference(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -> np.ndarray:
+    """The global error of ``x`` from ``x_e``: ``d`` with ``x = x_e (+) d`` (module docstring).
+
+    ``Log(R R_e^T)`` for the rotations of ``POSE3`` / ``ROT3``, a wrapped difference for the
+    angles of ``POSE`` / ``ROT2``, a plain difference otherwise.
+    """
+    x = np.asarray(x, dtype=float)
+    x_e = np.asarray(x_e, dtype=float)
+    if kind in (StateKind.POSE3, StateKind.ROT3):
+        R, R_e = rotation_of(kind, x), rotation_of(kind, x_e)
+        w = gtsam.Rot3.Logmap(gtsam.Rot3(R @ R_e.T))
+        return w if kind is StateKind.ROT3 else np.concatenate([w, x[9:12] - x_e[9:12]])
+    d = x[: kind.dim] - x_e[: kind.dim]
+    if kind is StateKind.POSE:
+        d[2] = wrap_angle(d[2])
+    elif kind is StateKind.ROT2:
+        d[0] = wrap_angle(d[0])
+    return d
+
+
+def chart_difference_D_global(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -> np.ndarray:
+    """``d chart_difference(x (+) e, x_e) / d e`` at ``e = 0``, ``e`` the global error at ``x``.
+
+    ``Log(Exp(e) Exp(w)) = w + J_l^-1(w) e + O(e^2)`` with ``w = Log(R R_e^T)``; GTSAM's
+    ``Rot3.LogmapDerivative(w)`` is ``J_r^-1(w)`` and ``J_l^-1(w) = J_r^-1(-w)``. The identity
+    for every other kind (and for the translation of a ``POSE3``).
+    """
+    if kind not in (StateKind.POSE3, StateKind.ROT3):
+        return np.eye(kind.dim)
+    w = chart_difference(StateKind.ROT3, x[:9], x_e[:9])
+    out = np.eye(kind.dim)
+    out[:3, :3] = gtsam.Rot3.LogmapDerivative(-w)
+    return out
