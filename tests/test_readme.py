@@ -70,3 +70,26 @@ def test_readme_command_lines_parse() -> None:
         if words == ["--version"]:
             continue
         parser.parse_args(words)  # raises SystemExit on an option that does not exist
+
+
+def test_custom_factor_example_runs_as_written() -> None:
+    (example,) = [b for b in _python_blocks() if "gtsam.CustomFactor(gps_noise" in b]
+    namespace: dict[str, object] = {}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(example, "README.md (custom factor example)", "exec"), namespace)
+    assert out.getvalue() == "True\n"
+    smoother = namespace["smoother"]
+    assert smoother.is_marginalized(namespace["X"](0))  # type: ignore[attr-defined,operator]
+
+
+def test_pose3_example_runs_as_written() -> None:
+    """The Pose3 example, and GTSAM's smoother swapped in as the README says, agree."""
+    (example,) = [b for b in _python_blocks() if "pose3example.txt" in b]
+    namespace: dict[str, object] = {}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(example, "README.md (Pose3 example)", "exec"), namespace)
+    assert out.getvalue() == "True True\n"
+    ours = namespace["ours"]
+    assert 0 not in ours.keys() and 4 in ours.keys()  # type: ignore[attr-defined]

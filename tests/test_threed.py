@@ -15,7 +15,12 @@ import numpy as np
 import pytest
 
 from swf_gtsam import SlidingWindowSmoother, value_types
-from swf_gtsam.errors import CheckpointError, ConfigurationError, ValueTypeError
+from swf_gtsam.errors import (
+    CheckpointError,
+    ConfigurationError,
+    MarginalizedKeyError,
+    ValueTypeError,
+)
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.simulation.pose3 import pose3_stream
@@ -397,3 +402,18 @@ def test_a_checkpoint_of_a_3d_window_is_refused(tmp_path: Any) -> None:
     with pytest.raises(CheckpointError, match="x0: a pose3 state cannot be saved"):
         smoother.save(tmp_path / "w.npz")
     assert not (tmp_path / "w.npz").exists()
+
+
+def test_a_factor_on_a_marginalized_pose3_names_that_key() -> None:
+    """The known keys' kinds are bound first, so admission names the marginalized key."""
+    data = pose3_stream(6)
+    smoother = SlidingWindowSmoother(3.5, linearization="pl")
+    for step in data.steps:
+        smoother.update(step.graph, step.values, step.timestamps)
+    assert smoother.is_marginalized(X(0))
+    late = gtsam.NonlinearFactorGraph()
+    late.add(gtsam.BetweenFactorPose3(X(5), X(0), gtsam.Pose3(), gtsam.noiseModel.Unit.Create(6)))
+    before = smoother.calculateEstimate()
+    with pytest.raises(MarginalizedKeyError, match="key x0 was marginalized"):
+        smoother.update(late)
+    assert smoother.calculateEstimate().equals(before, 0.0)

@@ -323,9 +323,13 @@ def bind_state_kinds(
     for f in factors:
         if not isinstance(f, GtsamFactor):
             continue
+        known = [
+            new_values[k][0] if k in new_values else window_kinds.get(k, placeholder)
+            for k, placeholder in zip(f.keys, f.state_kinds, strict=True)
+        ]
+        f.bind(known)  # the known keys' kinds, so that admission names the unknown key
         if not all(k in new_values or k in window_kinds for k in f.keys):
             continue
-        f.bind([new_values[k][0] if k in new_values else window_kinds[k] for k in f.keys])
         states = [new_values[k][1] if k in new_values else window_estimate[k] for k in f.keys]
         try:
             r = f.residual_at(states)
