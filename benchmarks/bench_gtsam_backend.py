@@ -16,11 +16,21 @@ factor at a time) of
 Prints the median and total ``update`` time per step, the ratios to the compiled run, and the
 largest difference of the newest pose to the compiled run (``custom``: the same math, ~1e-9 or
 less; ``native``: the odometry residual's first-order difference).
+
+The 3D row: ``python benchmarks/bench_gtsam_backend.py [steps] pose3 [lag]`` (default lag 10)
+runs the seeded Pose3 stream of :func:`~swf_gtsam.simulation.pose3.pose3_stream` (odometry, a
+loop closure every 3rd step, ``BearingRangeFactor3D`` to 30 landmarks; every factor through
+GTSAM; a landmark stamped whenever it is measured, re-entering with a new value after it
+left) through our window (``std``, ``pl``) and GTSAM's ``BatchFixedLagSmoother`` (LM) and
+``IncrementalFixedLagSmoother`` (iSAM2) with the same lag, and prints each one's median and total
+``update`` time per step, the median ratio to ``BatchFixedLagSmoother`` and the largest
+difference of its last estimate to ``BatchFixedLagSmoother``'s (rad / m).
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -32,6 +42,7 @@ from swf_gtsam.factors import BearingFactor, OdometryFactor
 from swf_gtsam.factors.base import PlanarFactor
 from swf_gtsam.factors.gtsam_factor import GtsamFactor
 from swf_gtsam.simulation import SimulationConfig, simulate
+from swf_gtsam.simulation.pose3 import pose3_stream
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 
@@ -95,5 +106,57 @@ def main(steps: int = 200, policy: str = "oc") -> dict[str, float]:
     return out
 
 
+def _largest_difference(a: gtsam.Values, b: gtsam.Values) -> float:
+    worst = 0.0
+    for key in b.keys():
+        if not a.exists(key):
+            return float("inf")
+        try:
+            d = np.abs(gtsam.Pose3.Logmap(a.atPose3(key).between(b.atPose3(key)))).max()
+        except RuntimeError:
+            d = np.abs(a.atPoint3(key) - b.atPoint3(key)).max()
+        worst = max(worst, float(d))
+    return worst
+
+
+def pose3_row(steps: int = 200, lag: float = 10.0) -> dict[str, float]:
+    """The 3D row (module docstring): per-step cost against GTSAM's fixed-lag smoothers."""
+    data = pose3_stream(steps, n_landmarks=30, landmark_lag=lag)
+    engines: dict[str, Callable[[], Any]] = {
+        "ours_std": lambda: SlidingWindowSmoother(lag, linearization="std"),
+        "ours_pl": lambda: SlidingWindowSmoother(lag, linearization="pl"),
+        "gtsam_batch_fls": lambda: gtsam.BatchFixedLagSmoother(lag),
+        "gtsam_incremental_fls": lambda: gtsam.IncrementalFixedLagSmoother(lag),
+    }
+    estimates = {}
+    out: dict[str, float] = {}
+    for name, make in engines.items():
+        engine = make()
+        times = []
+        for step in data.steps:
+            stamps: Any = step.timestamps
+            if name.startswith("gtsam"):
+                stamps = gtsam.FixedLagSmootherKeyTimestampMap()
+                for key, t in step.timestamps.items():
+                    stamps.insert((key, t))
+            start = time.perf_counter()
+            engine.update(step.graph, step.values, stamps)
+            times.append(time.perf_counter() - start)
+        estimates[name] = engine.calculateEstimate()
+        out[f"{name}_median_ms"] = 1e3 * float(np.median(times))
+        out[f"{name}_total_s"] = float(np.sum(times))
+    for name in engines:
+        out[f"{name}_ratio_median"] = out[f"{name}_median_ms"] / out["gtsam_batch_fls_median_ms"]
+        out[f"{name}_max_difference"] = _largest_difference(
+            estimates[name], estimates["gtsam_batch_fls"]
+        )
+    for key, value in out.items():
+        print(f"{key}: {value:.6g}")
+    return out
+
+
 if __name__ == "__main__":
-    main(*(int(a) if i == 0 else a for i, a in enumerate(sys.argv[1:])))  # type: ignore[arg-type]
+    if len(sys.argv) > 2 and sys.argv[2] == "pose3":
+        pose3_row(int(sys.argv[1]), *(float(a) for a in sys.argv[3:]))
+    else:
+        main(*(int(a) if i == 0 else a for i, a in enumerate(sys.argv[1:])))  # type: ignore[arg-type]

@@ -136,3 +136,14 @@ def test_bench_replay_detects_a_replay_that_leaves_the_path(bench, monkeypatch) 
     monkeypatch.setattr(SlidingWindowSmoother, "__deepcopy__", perturbed)
     out = bench.replay_child("sim", 40, 1)
     assert out["error"] is not None and "left the recorded path" in out["error"]
+
+
+def test_bench_gtsam_backend_pose3_row_runs(capsys) -> None:  # type: ignore[no-untyped-def]
+    """The 3D row: all four engines on the same stream, ours close to BatchFixedLagSmoother."""
+    out = _load("bench_gtsam_backend").pose3_row(12, 3.0)
+    for name in ("ours_std", "ours_pl", "gtsam_batch_fls", "gtsam_incremental_fls"):
+        assert out[f"{name}_median_ms"] > 0
+        assert np.isfinite(out[f"{name}_max_difference"])
+    assert out["gtsam_batch_fls_max_difference"] < 1e-12  # against itself
+    assert out["ours_pl_max_difference"] < 1e-2
+    assert "ours_std_ratio_median" in capsys.readouterr().out

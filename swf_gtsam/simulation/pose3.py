@@ -48,8 +48,15 @@ def pose3_stream(
     n_landmarks: int = 0,
     sensing_range: float = 6.0,
     odometry_sigmas: tuple[float, ...] = (0.02, 0.02, 0.02, 0.1, 0.1, 0.1),
+    landmark_lag: float | None = None,
 ) -> Pose3Stream:
     """A seeded 3D stream (module docstring); ``anchor=False``: no prior at all (relative only).
+
+    ``landmark_lag``: a landmark gets the time of every step that measures it, so that a
+    smoother with that lag marginalizes it ``lag`` after it was last seen (GTSAM's rule: a key
+    leaves after the first update whose newest time exceeds its own by more than the lag); seen
+    again after that, it comes with a new value (a new track). None: landmarks have no
+    timestamp and never leave by time.
 
     Poses are ``gtsam.symbol('x', i)``, landmarks ``gtsam.symbol('l', j)``; pose ``i`` has
     timestamp ``i``. Step 0 holds ``X(0)`` (and its prior) alone when ``anchor`` is set, else
@@ -74,7 +81,7 @@ def pose3_stream(
     out = Pose3Stream([], {X(i): p for i, p in enumerate(truth)})
     out.landmarks = {L(j): p.copy() for j, p in enumerate(points)}
     estimate = truth[0]
-    seen: set[int] = set()
+    seen: dict[int, float] = {}  # landmark -> time of its last measurement
     for i in range(n_steps):
         graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
         if i == 0:
@@ -105,9 +112,14 @@ def pose3_stream(
             graph.add(
                 gtsam.BearingRangeFactor3D(X(i), L(j), bearing, measured_range, bearing_range_noise)
             )
-            if L(j) not in seen:
-                seen.add(L(j))
+            expired = (
+                landmark_lag is not None and L(j) in seen and seen[L(j)] < i - 1 - landmark_lag
+            )
+            if L(j) not in seen or expired:
                 values.insert(L(j), estimate.transformFrom(bearing.point3() * measured_range))
+            seen[L(j)] = float(i)
+            if landmark_lag is not None:
+                stamps[L(j)] = float(i)
         out.steps.append(Pose3Step(graph, values, stamps))
         if i == 1 and not anchor:  # X(0) joins step 1
             first = out.steps[-1]
