@@ -137,8 +137,8 @@ def pose3_row(steps: int = 200, lag: float = 10.0) -> dict[str, float]:
             stamps: Any = step.timestamps
             if name.startswith("gtsam"):
                 stamps = gtsam.FixedLagSmootherKeyTimestampMap()
-                for key, t in step.timestamps.items():
-                    stamps.insert((key, t))
+                for stamped, t in step.timestamps.items():
+                    stamps.insert((stamped, t))
             start = time.perf_counter()
             engine.update(step.graph, step.values, stamps)
             times.append(time.perf_counter() - start)
