@@ -52,6 +52,7 @@ __all__ = [
     "read_value",
     "retract",
     "global_D_local",
+    "global_D_local_rows",
     "rotation_of",
     "chart_difference",
     "chart_difference_D_global",
@@ -168,6 +169,19 @@ def global_D_local(kind: StateKind, x: np.ndarray) -> np.ndarray:
     if kind is StateKind.ROT3:
         return rotation_of(kind, x).copy()
     return np.eye(kind.dim)
+
+
+def global_D_local_rows(kind: StateKind, x: np.ndarray) -> np.ndarray:
+    """:func:`global_D_local` of every row of the stacked states ``x`` ``(N, width)``."""
+    if kind in (StateKind.POSE3, StateKind.ROT3):
+        R = np.reshape(x[:, :9], (-1, 3, 3))
+        if kind is StateKind.ROT3:
+            return R.copy()
+        out = np.zeros((len(x), 6, 6))
+        out[:, :3, :3] = R
+        out[:, 3:, 3:] = R
+        return out
+    return np.array([global_D_local(kind, row) for row in x]).reshape(len(x), kind.dim, kind.dim)
 
 
 def chart_difference(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -> np.ndarray:

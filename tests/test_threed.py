@@ -79,6 +79,17 @@ def test_global_D_local_is_the_derivative_of_gtsams_retract(kind: StateKind, sca
         np.testing.assert_allclose(T, numeric, atol=1e-8)
 
 
+@pytest.mark.parametrize("kind", [*KINDS_3D, StateKind.POSE])
+def test_global_D_local_rows_is_global_D_local_per_row(kind: StateKind) -> None:
+    rng = np.random.default_rng(8)
+    x = np.zeros((4, 12))
+    for i in range(4):
+        x[i, : kind.width] = _random_value(kind, rng)
+    rows = value_types.global_D_local_rows(kind, x)
+    for i in range(4):
+        np.testing.assert_array_equal(rows[i], value_types.global_D_local(kind, x[i, : kind.width]))
+
+
 @pytest.mark.parametrize("kind", KINDS_3D)
 @pytest.mark.parametrize("scale", [1e-7, 0.4, 3.0])
 def test_chart_difference_D_global_is_its_derivative(kind: StateKind, scale: float) -> None:

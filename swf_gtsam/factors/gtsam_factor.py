@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import itertools
 import weakref
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
@@ -196,6 +197,11 @@ class GtsamFactor(PlanarFactor):
         """
         return self._unit is not None or self.noise.robust is None
 
+    @property
+    def linearized_factor(self) -> Any:
+        """The factor :func:`_evaluate_graph` puts into GTSAM's graph (unit clone or itself)."""
+        return self._unit if self._unit is not None else self.factor
+
     @classmethod
     def evaluate(
         cls,
@@ -234,21 +240,6 @@ class GtsamFactor(PlanarFactor):
         return r, jacs
 
 
-def _values_of_rows(
-    keys: np.ndarray, states: Sequence[np.ndarray], kinds: Sequence[StateKind]
-) -> gtsam.Values:
-    """One ``gtsam.Values`` holding the states of every row (a key once)."""
-    values = gtsam.Values()
-    seen: set[int] = set()
-    for j, kind in enumerate(kinds):
-        for key, x in zip(keys[:, j].tolist(), states[j], strict=True):
-            if key in seen:
-                continue
-            seen.add(key)
-            _insert(values, key, kind, x)
-    return values
-
-
 def _insert(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
     """Insert a stored state as its GTSAM type (:func:`swf_gtsam.value_types.to_gtsam`)."""
     if kind is StateKind.POSE:
@@ -257,6 +248,63 @@ def _insert(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> N
         values.insert(key, np.asarray(x[:2], dtype=float))
     else:
         values.insert(key, value_types.to_gtsam(kind, x))
+
+
+class _GraphPlan(NamedTuple):
+    """A group's rows as one GTSAM graph, and where each row's blocks sit in its Jacobian."""
+
+    graph: gtsam.NonlinearFactorGraph
+    ordering: gtsam.Ordering
+    #: per key of the ordering, in order: (key, slot, first row) to read its state from
+    first_rows: list[tuple[int, int, int]]
+    #: (N, d, D): the columns of each row's slots in ``GaussianFactorGraph.jacobian(ordering)``
+    columns: np.ndarray
+    #: rows whose whitening GTSAM applied and the window undoes, and their ``R``
+    undo: np.ndarray
+    sqrt_information: np.ndarray
+
+
+#: Plans of the last groups linearized (a window's groups repeat over an update's iterations).
+_PLANS: OrderedDict[tuple[int, ...], _GraphPlan] = OrderedDict()
+_MAX_PLANS = 64
+
+
+def _plan(factors: list[GtsamFactor], row_keys: np.ndarray) -> _GraphPlan:
+    """The :class:`_GraphPlan` of ``factors`` (made once, kept for the last groups)."""
+    handles = tuple(f.handle for f in factors)
+    plan = _PLANS.get(handles)
+    if plan is not None:
+        _PLANS.move_to_end(handles)
+        return plan
+    kinds = factors[0].state_kinds
+    graph = gtsam.NonlinearFactorGraph()
+    for f in factors:
+        graph.push_back(f.linearized_factor)
+    ordering = gtsam.Ordering()
+    first_rows: list[tuple[int, int, int]] = []
+    offset: dict[int, int] = {}
+    width = 0
+    for j, kind in enumerate(kinds):
+        for i, key in enumerate(row_keys[:, j].tolist()):
+            if key not in offset:
+                offset[key] = width
+                width += kind.dim
+                ordering.push_back(key)
+                first_rows.append((key, j, i))
+    slot_cols = [
+        np.array([offset[k] for k in row_keys[:, j].tolist()])[:, None] + np.arange(kind.dim)
+        for j, kind in enumerate(kinds)
+    ]
+    cols = np.concatenate(slot_cols, axis=1)  # (N, D)
+    d = factors[0].dim
+    undo = np.array([i for i, f in enumerate(factors) if f._unit is None], dtype=np.int64)
+    R = np.array([factors[i].noise.sqrt_information for i in undo.tolist()]).reshape(-1, d, d)
+    columns = np.repeat(cols[:, None, :], d, axis=1)
+    plan = _GraphPlan(graph, ordering, first_rows, columns, undo, R)
+    _PLANS[handles] = plan
+    if len(_PLANS) > _MAX_PLANS:
+        _PLANS.popitem(last=False)
+    return plan
 
 
 def _evaluate_graph(
@@ -268,25 +316,29 @@ def _evaluate_graph(
     r: np.ndarray,
     jacs: list[np.ndarray] | None,
 ) -> None:
-    """:meth:`GtsamFactor.evaluate` of the ``rows`` whose factors are :attr:`in_one_graph`."""
+    """:meth:`GtsamFactor.evaluate` of the ``rows`` whose factors are :attr:`in_one_graph`.
+
+    The rows go to GTSAM as one graph (:class:`_GraphPlan`, kept across calls), linearized at
+    a ``gtsam.Values`` of their states; all blocks are read off one dense
+    ``GaussianFactorGraph.jacobian(ordering)`` (the same numbers as each factor's own
+    ``jacobian()``, in one call).
+    """
     kinds = factors[0].state_kinds
-    graph = gtsam.NonlinearFactorGraph()
-    for f in factors:
-        graph.push_back(f._unit if f._unit is not None else f.factor)
-    undo = [f._unit is None for f in factors]  # un-whiten GTSAM's whitened system
-    row_keys = keys[rows]
+    n, d = len(factors), factors[0].dim
+    plan = _plan(factors, keys[rows])
     hat = [s[rows] for s in states_hat]
 
     def linearized(states: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        linear = graph.linearize(_values_of_rows(row_keys, states, kinds))
-        systems = [linear.at(i).jacobian() for i in range(len(factors))]
-        A = np.array([np.asarray(a, dtype=float) for a, _ in systems])
-        b = np.array([np.asarray(v, dtype=float).reshape(-1) for _, v in systems])
-        if any(undo):
-            at = np.flatnonzero(undo)
-            R = np.array([factors[i].noise.sqrt_information for i in at])
-            A[at] = np.linalg.solve(R, A[at])
-            b[at] = np.linalg.solve(R, b[at][:, :, None])[:, :, 0]
+        values = gtsam.Values()
+        for key, j, i in plan.first_rows:
+            _insert(values, key, kinds[j], states[j][i])
+        A_full, b_full = plan.graph.linearize(values).jacobian(plan.ordering)
+        A = np.take_along_axis(np.reshape(A_full, (n, d, -1)), plan.columns, axis=2)
+        b = np.reshape(b_full, (n, d))
+        if plan.undo.size:  # un-whiten GTSAM's whitened system
+            R = plan.sqrt_information
+            A[plan.undo] = np.linalg.solve(R, A[plan.undo])
+            b[plan.undo] = np.linalg.solve(R, b[plan.undo][:, :, None])[:, :, 0]
         return A, b
 
     A_hat, b_hat = linearized(hat)
@@ -303,7 +355,7 @@ def _evaluate_graph(
         if kind is StateKind.POSE:
             block = np.matmul(block, np.swapaxes(global_D_local(star[j][:, 2]), 1, 2))
         elif not kind.planar:  # T(x*)^-1 = T(x*)^T (rotation blocks)
-            T = np.array([value_types.global_D_local(kind, x) for x in star[j]])
+            T = value_types.global_D_local_rows(kind, star[j])
             block = np.matmul(block, np.swapaxes(T, 1, 2))
         jacs[j][rows] = block
 

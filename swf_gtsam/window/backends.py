@@ -101,7 +101,7 @@ def evaluate_whitened(
             if kind is StateKind.POSE:
                 jw[j] = jw[j] @ global_D_local(hat[j][:, 2])
             elif not kind.planar:
-                jw[j] = jw[j] @ np.array([value_types.global_D_local(kind, x) for x in hat[j]])
+                jw[j] = jw[j] @ value_types.global_D_local_rows(kind, hat[j])
     errors, sqrt_w = robust_errors(group, e)
     if sqrt_w is not None:
         e = e * sqrt_w[:, None]
