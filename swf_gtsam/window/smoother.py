@@ -223,7 +223,6 @@ class SlidingWindowSmoother:
         """
         factors = admission.parse_factors(newFactors)
         values = admission.parse_values(newTheta)
-        self._check_value_types(values)
         bind_state_kinds(factors, values, self._state.kinds, self._state.estimate)
         stamps = admission.parse_timestamps(timestamps)
         remove = admission.parse_factor_indices(factorsToRemove)
@@ -238,6 +237,7 @@ class SlidingWindowSmoother:
             offsets = admission.admit(
                 work, factors, values, stamps, remove, timestamps_required=config.lag is not None
             )
+            self._check_value_types(values)  # after admission's type checks (rolled back)
             result, solved = solver.optimize(config, policy, work, self._groups, kept, factors)
             check_finite_state(work, "after the solve")
             in_map = set(work.map_keys)
