@@ -216,17 +216,15 @@ class GtsamFactor(PlanarFactor):
         ``x_hat`` (residuals, and Jacobians where ``x* = x_hat``) and once at ``x*`` if it
         differs; the others (a robust ``CustomFactor``) one by one.
         """
-        handles = np.asarray(params["handle"]).reshape(-1)
-        factors = [_BY_HANDLE[int(h)] for h in handles]
+        factors, rows, plan = _members(np.asarray(params["handle"]).reshape(-1), keys)
         kinds = factors[0].state_kinds
         n, d = len(factors), factors[0].dim
         r = np.empty((n, d))
         jacs = None if states_star is None else [np.empty((n, d, k.dim)) for k in kinds]
-        rows = np.array([i for i, f in enumerate(factors) if f.in_one_graph], dtype=np.int64)
-        if rows.size:
-            _evaluate_graph(
-                [factors[i] for i in rows], rows, keys, states_hat, states_star, r, jacs
-            )
+        if plan is not None:
+            _evaluate_graph(plan, kinds, d, rows, states_hat, states_star, r, jacs)
+        if rows.size == n:
+            return r, jacs
         for i, f in enumerate(factors):
             if f.in_one_graph:
                 continue
@@ -264,18 +262,35 @@ class _GraphPlan(NamedTuple):
     sqrt_information: np.ndarray
 
 
-#: Plans of the last groups linearized (a window's groups repeat over an update's iterations).
-_PLANS: OrderedDict[tuple[int, ...], _GraphPlan] = OrderedDict()
-_MAX_PLANS = 64
+#: The members of the last groups evaluated, by their handles (a window's groups repeat over
+#: an update's iterations): the factors, the rows in one graph and that graph's plan.
+_MEMBERS: OrderedDict[bytes, tuple[list[GtsamFactor], np.ndarray, _GraphPlan | None]] = (
+    OrderedDict()
+)
+_MAX_MEMBERS = 64
+
+
+def _members(
+    handles: np.ndarray, keys: np.ndarray
+) -> tuple[list[GtsamFactor], np.ndarray, _GraphPlan | None]:
+    """The factors of a group's ``handles``, the rows :attr:`in_one_graph` and their plan."""
+    tag = handles.tobytes()
+    cached = _MEMBERS.get(tag)
+    if cached is not None:
+        _MEMBERS.move_to_end(tag)
+        return cached
+    factors = [_BY_HANDLE[int(h)] for h in handles]
+    rows = np.array([i for i, f in enumerate(factors) if f.in_one_graph], dtype=np.int64)
+    plan = _plan([factors[i] for i in rows.tolist()], keys[rows]) if rows.size else None
+    cached = (factors, rows, plan)
+    _MEMBERS[tag] = cached
+    if len(_MEMBERS) > _MAX_MEMBERS:
+        _MEMBERS.popitem(last=False)
+    return cached
 
 
 def _plan(factors: list[GtsamFactor], row_keys: np.ndarray) -> _GraphPlan:
-    """The :class:`_GraphPlan` of ``factors`` (made once, kept for the last groups)."""
-    handles = tuple(f.handle for f in factors)
-    plan = _PLANS.get(handles)
-    if plan is not None:
-        _PLANS.move_to_end(handles)
-        return plan
+    """The :class:`_GraphPlan` of ``factors`` (all :attr:`~GtsamFactor.in_one_graph`)."""
     kinds = factors[0].state_kinds
     graph = gtsam.NonlinearFactorGraph()
     for f in factors:
@@ -300,17 +315,14 @@ def _plan(factors: list[GtsamFactor], row_keys: np.ndarray) -> _GraphPlan:
     undo = np.array([i for i, f in enumerate(factors) if f._unit is None], dtype=np.int64)
     R = np.array([factors[i].noise.sqrt_information for i in undo.tolist()]).reshape(-1, d, d)
     columns = np.repeat(cols[:, None, :], d, axis=1)
-    plan = _GraphPlan(graph, ordering, first_rows, columns, undo, R)
-    _PLANS[handles] = plan
-    if len(_PLANS) > _MAX_PLANS:
-        _PLANS.popitem(last=False)
-    return plan
+    return _GraphPlan(graph, ordering, first_rows, columns, undo, R)
 
 
 def _evaluate_graph(
-    factors: list[GtsamFactor],
+    plan: _GraphPlan,
+    kinds: Sequence[StateKind],
+    d: int,
     rows: np.ndarray,
-    keys: np.ndarray,
     states_hat: Sequence[np.ndarray],
     states_star: Sequence[np.ndarray] | None,
     r: np.ndarray,
@@ -323,10 +335,9 @@ def _evaluate_graph(
     ``GaussianFactorGraph.jacobian(ordering)`` (the same numbers as each factor's own
     ``jacobian()``, in one call).
     """
-    kinds = factors[0].state_kinds
-    n, d = len(factors), factors[0].dim
-    plan = _plan(factors, keys[rows])
-    hat = [s[rows] for s in states_hat]
+    n = rows.size
+    whole = n == len(r)  # every row in the graph: no copies of the states
+    hat = list(states_hat) if whole else [s[rows] for s in states_hat]
 
     def linearized(states: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         values = gtsam.Values()
@@ -345,8 +356,8 @@ def _evaluate_graph(
     r[rows] = -b_hat
     if states_star is None or jacs is None:
         return
-    star = [s[rows] for s in states_star]
-    same = all(np.array_equal(a, b) for a, b in zip(hat, star, strict=True))
+    star = list(states_star) if whole else [s[rows] for s in states_star]
+    same = all(a is b or np.array_equal(a, b) for a, b in zip(hat, star, strict=True))
     A = A_hat if same else linearized(star)[0]
     col = 0
     for j, kind in enumerate(kinds):
