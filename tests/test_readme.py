@@ -7,6 +7,7 @@ import io
 import re
 import shlex
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -72,24 +73,25 @@ def test_readme_command_lines_parse() -> None:
         parser.parse_args(words)  # raises SystemExit on an option that does not exist
 
 
-def test_custom_factor_example_runs_as_written() -> None:
-    (example,) = [b for b in _python_blocks() if "gtsam.CustomFactor(gps_noise" in b]
-    namespace: dict[str, object] = {}
+def _run_example(marker: str, what: str) -> tuple[dict[str, Any], str]:
+    """Run the one README block containing ``marker``; its namespace and printed text."""
+    (example,) = [b for b in _python_blocks() if marker in b]
+    namespace: dict[str, Any] = {}
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        exec(compile(example, "README.md (custom factor example)", "exec"), namespace)
-    assert out.getvalue() == "True\n"
-    smoother = namespace["smoother"]
-    assert smoother.is_marginalized(namespace["X"](0))  # type: ignore[attr-defined,operator]
+        exec(compile(example, f"README.md ({what})", "exec"), namespace)
+    return namespace, out.getvalue()
+
+
+def test_custom_factor_example_runs_as_written() -> None:
+    namespace, printed = _run_example("gtsam.CustomFactor(gps_noise", "custom factor example")
+    assert printed == "True\n"
+    assert namespace["smoother"].is_marginalized(namespace["X"](0))
 
 
 def test_pose3_example_runs_as_written() -> None:
     """The Pose3 example, and GTSAM's smoother swapped in as the README says, agree."""
-    (example,) = [b for b in _python_blocks() if "pose3example.txt" in b]
-    namespace: dict[str, object] = {}
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out):
-        exec(compile(example, "README.md (Pose3 example)", "exec"), namespace)
-    assert out.getvalue() == "True True\n"
+    namespace, printed = _run_example("pose3example.txt", "Pose3 example")
+    assert printed == "True True\n"
     ours = namespace["ours"]
-    assert 0 not in ours.keys() and 4 in ours.keys()  # type: ignore[attr-defined]
+    assert 0 not in ours.keys() and 4 in ours.keys()
