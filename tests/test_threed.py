@@ -428,3 +428,25 @@ def test_a_factor_on_a_marginalized_pose3_names_that_key() -> None:
     with pytest.raises(MarginalizedKeyError, match="key x0 was marginalized"):
         smoother.update(late)
     assert smoother.calculateEstimate().equals(before, 0.0)
+
+
+def test_a_point3_seen_by_one_bearing_is_held_out_until_a_second() -> None:
+    """A Point3 with one ``BearingFactor3D`` (rank 2) waits; a second bearing admits it."""
+    smoother = SlidingWindowSmoother(10.0, linearization="pl")
+    pose_noise = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    bearing_noise = gtsam.noiseModel.Isotropic.Sigma(2, 0.01)
+    p0, p1 = gtsam.Pose3(), gtsam.Pose3(gtsam.Rot3(), np.array([1.0, 0.0, 0.0]))
+    point = np.array([3.0, 2.0, 1.0])
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    g.add(gtsam.PriorFactorPose3(X(0), p0, pose_noise))
+    g.add(gtsam.BearingFactor3D(X(0), L(0), p0.bearing(point), bearing_noise))
+    v.insert(X(0), p0)
+    v.insert(L(0), point + 0.3)
+    assert smoother.update(g, v, {X(0): 0.0, L(0): 0.0}).held_out_keys == (L(0),)
+    np.testing.assert_array_equal(smoother.calculateEstimatePoint3(L(0)), point + 0.3)
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    g.add(gtsam.BetweenFactorPose3(X(0), X(1), p0.between(p1), pose_noise))
+    g.add(gtsam.BearingFactor3D(X(1), L(0), p1.bearing(point), bearing_noise))
+    v.insert(X(1), p1)
+    assert smoother.update(g, v, {X(1): 1.0}).held_out_keys == ()
+    np.testing.assert_allclose(smoother.calculateEstimatePoint3(L(0)), point, atol=1e-6)
