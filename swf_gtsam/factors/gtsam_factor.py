@@ -20,8 +20,11 @@
   points, ``Rot2`` and vectors.
 
 A factor without a noise model (not a ``NoiseModelFactor``) is linearized as GTSAM whitens it
-(its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. Factors are
-evaluated one by one (GTSAM calls), so this path costs more per factor than the compiled kernels.
+(its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. A group's
+factors go to GTSAM as one graph (kept across calls), linearized once per point, all blocks read
+off one dense Jacobian; a robust ``CustomFactor`` goes alone. The Python around the GTSAM calls
+makes this path cost more per factor than the compiled kernels
+(``benchmarks/bench_gtsam_backend.py``).
 """
 
 from __future__ import annotations
@@ -63,8 +66,8 @@ class GtsamFactor(PlanarFactor):
     an absolute factor under OC is linearized at OC's points, not PL's. For the absolute
     factors above the global-frame Jacobian is constant, so the point does not matter.
 
-    The kinds of its states (``Pose2`` / ``Point2``) come from the values when the factor is
-    admitted (:func:`bind_state_kinds`).
+    The kinds of its states (``Pose2``, ``Point2``, ``Pose3``, ...) come from the values when
+    the factor is admitted (:func:`bind_state_kinds`).
     """
 
     def __init__(self, factor: Any) -> None:
