@@ -23,7 +23,8 @@ loop closure every 3rd step, ``BearingRangeFactor3D`` to 30 landmarks; every fac
 GTSAM; a landmark stamped whenever it is measured, re-entering with a new value after it
 left) through our window (``std``, ``pl``) and GTSAM's ``BatchFixedLagSmoother`` (LM) and
 ``IncrementalFixedLagSmoother`` (iSAM2) with the same lag, and prints each one's median and total
-``update`` time per step, the median ratio to ``BatchFixedLagSmoother`` and the largest
+``update`` time per step (wall clock and, robust to a shared machine's load, CPU time of the
+process), the median ratios to ``BatchFixedLagSmoother`` and the largest
 difference of its last estimate to ``BatchFixedLagSmoother``'s (rad / m).
 """
 
@@ -132,21 +133,26 @@ def pose3_row(steps: int = 200, lag: float = 10.0) -> dict[str, float]:
     out: dict[str, float] = {}
     for name, make in engines.items():
         engine = make()
-        times = []
+        times, cpu = [], []
         for step in data.steps:
             stamps: Any = step.timestamps
             if name.startswith("gtsam"):
                 stamps = gtsam.FixedLagSmootherKeyTimestampMap()
                 for stamped, t in step.timestamps.items():
                     stamps.insert((stamped, t))
-            start = time.perf_counter()
+            start, start_cpu = time.perf_counter(), time.process_time()
             engine.update(step.graph, step.values, stamps)
             times.append(time.perf_counter() - start)
+            cpu.append(time.process_time() - start_cpu)
         estimates[name] = engine.calculateEstimate()
         out[f"{name}_median_ms"] = 1e3 * float(np.median(times))
+        out[f"{name}_cpu_median_ms"] = 1e3 * float(np.median(cpu))
         out[f"{name}_total_s"] = float(np.sum(times))
     for name in engines:
         out[f"{name}_ratio_median"] = out[f"{name}_median_ms"] / out["gtsam_batch_fls_median_ms"]
+        out[f"{name}_cpu_ratio_median"] = (
+            out[f"{name}_cpu_median_ms"] / out["gtsam_batch_fls_cpu_median_ms"]
+        )
         out[f"{name}_max_difference"] = _largest_difference(
             estimates[name], estimates["gtsam_batch_fls"]
         )
