@@ -263,6 +263,9 @@ class _GraphPlan(NamedTuple):
     #: rows whose whitening GTSAM applied and the window undoes, and their ``R``
     undo: np.ndarray
     sqrt_information: np.ndarray
+    #: the last linearization: ``[states as bytes, A, b]`` (LM evaluates the error at a trial
+    #: point and, if it takes the step, linearizes there again)
+    last: list[Any]
 
 
 #: The members of the last groups evaluated, by their handles (a window's groups repeat over
@@ -318,7 +321,7 @@ def _plan(factors: list[GtsamFactor], row_keys: np.ndarray) -> _GraphPlan:
     undo = np.array([i for i, f in enumerate(factors) if f._unit is None], dtype=np.int64)
     R = np.array([factors[i].noise.sqrt_information for i in undo.tolist()]).reshape(-1, d, d)
     columns = np.repeat(cols[:, None, :], d, axis=1)
-    return _GraphPlan(graph, ordering, first_rows, columns, undo, R)
+    return _GraphPlan(graph, ordering, first_rows, columns, undo, R, [None, None, None])
 
 
 def _evaluate_graph(
@@ -343,6 +346,9 @@ def _evaluate_graph(
     hat = list(states_hat) if whole else [s[rows] for s in states_hat]
 
     def linearized(states: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        tag = b"".join(np.ascontiguousarray(x).tobytes() for x in states)
+        if plan.last[0] == tag:
+            return plan.last[1], plan.last[2]  # read only below
         values = gtsam.Values()
         for key, j, i in plan.first_rows:
             _insert(values, key, kinds[j], states[j][i])
@@ -353,6 +359,7 @@ def _evaluate_graph(
             R = plan.sqrt_information
             A[plan.undo] = np.linalg.solve(R, A[plan.undo])
             b[plan.undo] = np.linalg.solve(R, b[plan.undo][:, :, None])[:, :, 0]
+        plan.last[:] = [tag, A, b]
         return A, b
 
     A_hat, b_hat = linearized(hat)
