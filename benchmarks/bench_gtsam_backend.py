@@ -13,7 +13,8 @@ factor at a time) of
   the odometry (equal to the package's residual to first order only, so its estimates differ
   slightly), the ``CustomFactor`` for the anchoring prior.
 
-Prints the median and total ``update`` time per step, the ratios to the compiled run, and the
+Prints the median (wall clock and CPU time of the process, the latter robust to a shared
+machine's load) and total ``update`` time per step, the ratios to the compiled run, and the
 largest difference of the newest pose to the compiled run (``custom``: the same math, ~1e-9 or
 less; ``native``: the odometry residual's first-order difference).
 
@@ -61,7 +62,20 @@ def _native(f: PlanarFactor) -> GtsamFactor:
     return _custom(f)
 
 
-class ThroughGtsam(SlidingWindowSmoother):
+class CpuTimed(SlidingWindowSmoother):
+    """A smoother that appends the CPU time of every ``update`` to its class's ``cpu`` list."""
+
+    cpu: list[float] = []
+
+    def update(self, *args: Any, **kwargs: Any) -> Any:
+        start = time.process_time()
+        try:
+            return super().update(*args, **kwargs)
+        finally:
+            type(self).cpu.append(time.process_time() - start)
+
+
+class ThroughGtsam(CpuTimed):
     """A smoother that receives every package factor as a GTSAM factor (``wrap``)."""
 
     wrap: Callable[[PlanarFactor], GtsamFactor] = staticmethod(_custom)
@@ -83,22 +97,30 @@ def main(steps: int = 200, policy: str = "oc") -> dict[str, float]:
     stream = simulate(SimulationConfig(n_steps=steps, seed=0))
     records = {}
     original = runner.make_smoother
-    makers = {"compiled": None, "custom": ThroughGtsam, "native": ThroughNative}
-    for name, cls in makers.items():
-        if cls is not None:
-            runner.make_smoother = lambda p, c, cls=cls: cls(config=c.smoother_config(p))  # type: ignore[misc]
+    makers: dict[str, type[CpuTimed]] = {
+        "compiled": CpuTimed, "custom": ThroughGtsam, "native": ThroughNative
+    }
+    cpu: dict[str, list[float]] = {}
+    for name, parent in makers.items():
+        timed: type[CpuTimed] = type(f"Timed_{name}", (parent,), {"cpu": []})
+        runner.make_smoother = lambda p, c, cls=timed: cls(config=c.smoother_config(p))  # type: ignore[misc]
         try:
             records[name] = runner.run_smoother(stream, policy)
         finally:
             runner.make_smoother = original
+        cpu[name] = timed.cpu
     out: dict[str, float] = {}
     base = np.asarray(records["compiled"].pose_estimates, dtype=float)
     for name, rec in records.items():
         t = np.asarray(rec.step_times, dtype=float)
         out[f"{name}_median_ms"] = 1e3 * float(np.median(t))
+        out[f"{name}_cpu_median_ms"] = 1e3 * float(np.median(cpu[name]))
         out[f"{name}_total_s"] = float(t.sum())
     for name in ("custom", "native"):
         out[f"{name}_ratio_median"] = out[f"{name}_median_ms"] / out["compiled_median_ms"]
+        out[f"{name}_cpu_ratio_median"] = (
+            out[f"{name}_cpu_median_ms"] / out["compiled_cpu_median_ms"]
+        )
         out[f"{name}_ratio_total"] = out[f"{name}_total_s"] / out["compiled_total_s"]
         poses = np.asarray(records[name].pose_estimates, dtype=float)
         out[f"{name}_max_pose_difference"] = float(np.max(np.abs(poses - base)))
