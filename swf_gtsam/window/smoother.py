@@ -322,24 +322,19 @@ class SlidingWindowSmoother:
 
     def calculateEstimatePose2(self, key: int) -> gtsam.Pose2:  # noqa: N802
         """The current estimate of a pose."""
-        key = self._require(key)
-        if self._state.kinds[key] is not StateKind.POSE:
-            raise ValueTypeError(f"key {key_name(key)} is a point, not a Pose2")
-        return gtsam.Pose2(*self._state.estimate[key])
+        return self._estimate_as(key, StateKind.POSE)
 
     def calculateEstimatePoint2(self, key: int) -> np.ndarray:  # noqa: N802
         """The current estimate of a landmark."""
-        key = self._require(key)
-        if self._state.kinds[key] is not StateKind.POINT:
-            raise ValueTypeError(f"key {key_name(key)} is a pose, not a Point2")
-        return self._state.estimate[key].copy()
+        return self._estimate_as(key, StateKind.POINT)  # type: ignore[no-any-return]
 
     def _estimate_as(self, key: int, kind: StateKind) -> Any:
         key = self._require(key)
         have = self._state.kinds[key]
         if have is not kind:
             raise ValueTypeError(f"key {key_name(key)} is a {have.value}, not a {kind.value}")
-        return value_types.to_gtsam(kind, self._state.estimate[key])
+        value = value_types.to_gtsam(kind, self._state.estimate[key])
+        return value.copy() if isinstance(value, np.ndarray) else value  # never a view
 
     def calculateEstimatePose3(self, key: int) -> gtsam.Pose3:  # noqa: N802
         """The current estimate of a ``Pose3``."""
