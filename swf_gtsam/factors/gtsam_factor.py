@@ -1,4 +1,4 @@
-"""Any ``gtsam.NonlinearFactor`` on planar states, linearized by GTSAM itself.
+"""Any ``gtsam.NonlinearFactor`` on the window's states, linearized by GTSAM itself.
 
 :class:`GtsamFactor` wraps a factor the package has no kernel for (a user's ``CustomFactor``,
 ``BetweenFactorPoint2``, ``RangeFactorPose2``, an expression factor, ...). Its
@@ -14,23 +14,31 @@
 
       error_D_global(x*) = A_local(x*) blockdiag(C(phi*), 1)^T          (points: A_local),
 
-  and the window converts it to its increment at ``x_hat`` like every other Jacobian.
+  and the window converts it to its increment at ``x_hat`` like every other Jacobian. For the
+  other value types (:mod:`swf_gtsam.value_types`) ``blockdiag(C(phi*), 1)`` becomes their
+  ``T(x*)``: ``blockdiag(R*, R*)`` for a ``Pose3``, ``R*`` for a ``Rot3``, the identity for
+  points, ``Rot2`` and vectors.
 
 A factor without a noise model (not a ``NoiseModelFactor``) is linearized as GTSAM whitens it
-(its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. Factors are
-evaluated one by one (GTSAM calls), so this path costs more per factor than the compiled kernels.
+(its ``-b`` at ``x_hat`` is the whitened residual) and gets a unit noise model here. A group's
+factors go to GTSAM as one graph (kept across calls), linearized once per point, all blocks read
+off one dense Jacobian; a robust ``CustomFactor`` goes alone. The Python around the GTSAM calls
+makes this path cost more per factor than the compiled kernels
+(``benchmarks/bench_gtsam_backend.py``).
 """
 
 from __future__ import annotations
 
 import itertools
 import weakref
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
 
+from swf_gtsam import value_types
 from swf_gtsam.errors import UnsupportedFactorError
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.geometry import global_D_local
@@ -58,8 +66,8 @@ class GtsamFactor(PlanarFactor):
     an absolute factor under OC is linearized at OC's points, not PL's. For the absolute
     factors above the global-frame Jacobian is constant, so the point does not matter.
 
-    The kinds of its states (``Pose2`` / ``Point2``) come from the values when the factor is
-    admitted (:func:`bind_state_kinds`).
+    The kinds of its states (``Pose2``, ``Point2``, ``Pose3``, ...) come from the values when
+    the factor is admitted (:func:`bind_state_kinds`).
     """
 
     def __init__(self, factor: Any) -> None:
@@ -115,10 +123,7 @@ class GtsamFactor(PlanarFactor):
     def _values(self, states: Sequence[np.ndarray]) -> gtsam.Values:
         values = gtsam.Values()
         for key, kind, x in zip(self.keys, self.state_kinds, states, strict=True):
-            if kind is StateKind.POSE:
-                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
-            else:
-                values.insert(key, np.asarray(x[:2], dtype=float))
+            _insert(values, key, kind, x)
         return values
 
     def residual_at(self, states: Sequence[np.ndarray]) -> np.ndarray:
@@ -171,6 +176,8 @@ class GtsamFactor(PlanarFactor):
             col += kind.dim
             if kind is StateKind.POSE:
                 block = block @ global_D_local(float(x[2])).T
+            elif not kind.planar:  # T(x)^-1 = T(x)^T (rotation blocks)
+                block = block @ value_types.global_D_local(kind, x).T
             out.append(block)
         return out
 
@@ -193,6 +200,11 @@ class GtsamFactor(PlanarFactor):
         """
         return self._unit is not None or self.noise.robust is None
 
+    @property
+    def linearized_factor(self) -> Any:
+        """The factor :func:`_evaluate_graph` puts into GTSAM's graph (unit clone or itself)."""
+        return self._unit if self._unit is not None else self.factor
+
     @classmethod
     def evaluate(
         cls,
@@ -207,17 +219,15 @@ class GtsamFactor(PlanarFactor):
         ``x_hat`` (residuals, and Jacobians where ``x* = x_hat``) and once at ``x*`` if it
         differs; the others (a robust ``CustomFactor``) one by one.
         """
-        handles = np.asarray(params["handle"]).reshape(-1)
-        factors = [_BY_HANDLE[int(h)] for h in handles]
+        factors, rows, plan = _members(np.asarray(params["handle"]).reshape(-1), keys)
         kinds = factors[0].state_kinds
         n, d = len(factors), factors[0].dim
         r = np.empty((n, d))
         jacs = None if states_star is None else [np.empty((n, d, k.dim)) for k in kinds]
-        rows = np.array([i for i, f in enumerate(factors) if f.in_one_graph], dtype=np.int64)
-        if rows.size:
-            _evaluate_graph(
-                [factors[i] for i in rows], rows, keys, states_hat, states_star, r, jacs
-            )
+        if plan is not None:
+            _evaluate_graph(plan, kinds, d, rows, states_hat, states_star, r, jacs)
+        if rows.size == n:
+            return r, jacs
         for i, f in enumerate(factors):
             if f.in_one_graph:
                 continue
@@ -231,60 +241,133 @@ class GtsamFactor(PlanarFactor):
         return r, jacs
 
 
-def _values_of_rows(
-    keys: np.ndarray, states: Sequence[np.ndarray], kinds: Sequence[StateKind]
-) -> gtsam.Values:
-    """One ``gtsam.Values`` holding the states of every row (a key once)."""
-    values = gtsam.Values()
-    seen: set[int] = set()
+def _insert(values: gtsam.Values, key: int, kind: StateKind, x: np.ndarray) -> None:
+    """Insert a stored state as its GTSAM type (:func:`swf_gtsam.value_types.to_gtsam`)."""
+    if kind is StateKind.POSE:
+        values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
+    elif kind is StateKind.POINT:
+        values.insert(key, np.asarray(x[:2], dtype=float))
+    else:
+        values.insert(key, value_types.to_gtsam(kind, x))
+
+
+class _GraphPlan(NamedTuple):
+    """A group's rows as one GTSAM graph, and where each row's blocks sit in its Jacobian."""
+
+    graph: gtsam.NonlinearFactorGraph
+    ordering: gtsam.Ordering
+    #: per key of the ordering, in order: (key, slot, first row) to read its state from
+    first_rows: list[tuple[int, int, int]]
+    #: (N, d, D): the columns of each row's slots in ``GaussianFactorGraph.jacobian(ordering)``
+    columns: np.ndarray
+    #: rows whose whitening GTSAM applied and the window undoes, and their ``R``
+    undo: np.ndarray
+    sqrt_information: np.ndarray
+    #: the last linearization: ``[states as bytes, A, b]`` (LM evaluates the error at a trial
+    #: point and, if it takes the step, linearizes there again)
+    last: list[Any]
+
+
+#: The members of the last groups evaluated, by their handles (a window's groups repeat over
+#: an update's iterations): the factors, the rows in one graph and that graph's plan.
+_MEMBERS: OrderedDict[bytes, tuple[list[GtsamFactor], np.ndarray, _GraphPlan | None]] = (
+    OrderedDict()
+)
+_MAX_MEMBERS = 64
+
+
+def _members(
+    handles: np.ndarray, keys: np.ndarray
+) -> tuple[list[GtsamFactor], np.ndarray, _GraphPlan | None]:
+    """The factors of a group's ``handles``, the rows :attr:`in_one_graph` and their plan."""
+    tag = handles.tobytes()
+    cached = _MEMBERS.get(tag)
+    if cached is not None:
+        _MEMBERS.move_to_end(tag)
+        return cached
+    factors = [_BY_HANDLE[int(h)] for h in handles]
+    rows = np.array([i for i, f in enumerate(factors) if f.in_one_graph], dtype=np.int64)
+    plan = _plan([factors[i] for i in rows.tolist()], keys[rows]) if rows.size else None
+    cached = (factors, rows, plan)
+    _MEMBERS[tag] = cached
+    if len(_MEMBERS) > _MAX_MEMBERS:
+        _MEMBERS.popitem(last=False)
+    return cached
+
+
+def _plan(factors: list[GtsamFactor], row_keys: np.ndarray) -> _GraphPlan:
+    """The :class:`_GraphPlan` of ``factors`` (all :attr:`~GtsamFactor.in_one_graph`)."""
+    kinds = factors[0].state_kinds
+    graph = gtsam.NonlinearFactorGraph()
+    for f in factors:
+        graph.push_back(f.linearized_factor)
+    ordering = gtsam.Ordering()
+    first_rows: list[tuple[int, int, int]] = []
+    offset: dict[int, int] = {}
+    width = 0
     for j, kind in enumerate(kinds):
-        for key, x in zip(keys[:, j].tolist(), states[j], strict=True):
-            if key in seen:
-                continue
-            seen.add(key)
-            if kind is StateKind.POSE:
-                values.insert(key, gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
-            else:
-                values.insert(key, np.asarray(x[:2], dtype=float))
-    return values
+        for i, key in enumerate(row_keys[:, j].tolist()):
+            if key not in offset:
+                offset[key] = width
+                width += kind.dim
+                ordering.push_back(key)
+                first_rows.append((key, j, i))
+    slot_cols = [
+        np.array([offset[k] for k in row_keys[:, j].tolist()])[:, None] + np.arange(kind.dim)
+        for j, kind in enumerate(kinds)
+    ]
+    cols = np.concatenate(slot_cols, axis=1)  # (N, D)
+    d = factors[0].dim
+    undo = np.array([i for i, f in enumerate(factors) if f._unit is None], dtype=np.int64)
+    R = np.array([factors[i].noise.sqrt_information for i in undo.tolist()]).reshape(-1, d, d)
+    columns = np.repeat(cols[:, None, :], d, axis=1)
+    return _GraphPlan(graph, ordering, first_rows, columns, undo, R, [None, None, None])
 
 
 def _evaluate_graph(
-    factors: list[GtsamFactor],
+    plan: _GraphPlan,
+    kinds: Sequence[StateKind],
+    d: int,
     rows: np.ndarray,
-    keys: np.ndarray,
     states_hat: Sequence[np.ndarray],
     states_star: Sequence[np.ndarray] | None,
     r: np.ndarray,
     jacs: list[np.ndarray] | None,
 ) -> None:
-    """:meth:`GtsamFactor.evaluate` of the ``rows`` whose factors are :attr:`in_one_graph`."""
-    kinds = factors[0].state_kinds
-    graph = gtsam.NonlinearFactorGraph()
-    for f in factors:
-        graph.push_back(f._unit if f._unit is not None else f.factor)
-    undo = [f._unit is None for f in factors]  # un-whiten GTSAM's whitened system
-    row_keys = keys[rows]
-    hat = [s[rows] for s in states_hat]
+    """:meth:`GtsamFactor.evaluate` of the ``rows`` whose factors are :attr:`in_one_graph`.
+
+    The rows go to GTSAM as one graph (:class:`_GraphPlan`, kept across calls), linearized at
+    a ``gtsam.Values`` of their states; all blocks are read off one dense
+    ``GaussianFactorGraph.jacobian(ordering)`` (the same numbers as each factor's own
+    ``jacobian()``, in one call).
+    """
+    n = rows.size
+    whole = n == len(r)  # every row in the graph: no copies of the states
+    hat = list(states_hat) if whole else [s[rows] for s in states_hat]
 
     def linearized(states: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        linear = graph.linearize(_values_of_rows(row_keys, states, kinds))
-        systems = [linear.at(i).jacobian() for i in range(len(factors))]
-        A = np.array([np.asarray(a, dtype=float) for a, _ in systems])
-        b = np.array([np.asarray(v, dtype=float).reshape(-1) for _, v in systems])
-        if any(undo):
-            at = np.flatnonzero(undo)
-            R = np.array([factors[i].noise.sqrt_information for i in at])
-            A[at] = np.linalg.solve(R, A[at])
-            b[at] = np.linalg.solve(R, b[at][:, :, None])[:, :, 0]
+        tag = b"".join(np.ascontiguousarray(x).tobytes() for x in states)
+        if plan.last[0] == tag:
+            return plan.last[1], plan.last[2]  # read only below
+        values = gtsam.Values()
+        for key, j, i in plan.first_rows:
+            _insert(values, key, kinds[j], states[j][i])
+        A_full, b_full = plan.graph.linearize(values).jacobian(plan.ordering)
+        A = np.take_along_axis(np.reshape(A_full, (n, d, -1)), plan.columns, axis=2)
+        b = np.reshape(b_full, (n, d))
+        if plan.undo.size:  # un-whiten GTSAM's whitened system
+            R = plan.sqrt_information
+            A[plan.undo] = np.linalg.solve(R, A[plan.undo])
+            b[plan.undo] = np.linalg.solve(R, b[plan.undo][:, :, None])[:, :, 0]
+        plan.last[:] = [tag, A, b]
         return A, b
 
     A_hat, b_hat = linearized(hat)
     r[rows] = -b_hat
     if states_star is None or jacs is None:
         return
-    star = [s[rows] for s in states_star]
-    same = all(np.array_equal(a, b) for a, b in zip(hat, star, strict=True))
+    star = list(states_star) if whole else [s[rows] for s in states_star]
+    same = all(a is b or np.array_equal(a, b) for a, b in zip(hat, star, strict=True))
     A = A_hat if same else linearized(star)[0]
     col = 0
     for j, kind in enumerate(kinds):
@@ -292,6 +375,9 @@ def _evaluate_graph(
         col += kind.dim
         if kind is StateKind.POSE:
             block = np.matmul(block, np.swapaxes(global_D_local(star[j][:, 2]), 1, 2))
+        elif not kind.planar:  # T(x*)^-1 = T(x*)^T (rotation blocks)
+            T = value_types.global_D_local_rows(kind, star[j])
+            block = np.matmul(block, np.swapaxes(T, 1, 2))
         jacs[j][rows] = block
 
 
@@ -310,16 +396,22 @@ def bind_state_kinds(
     for f in factors:
         if not isinstance(f, GtsamFactor):
             continue
+        known = [
+            new_values[k][0] if k in new_values else window_kinds.get(k, placeholder)
+            for k, placeholder in zip(f.keys, f.state_kinds, strict=True)
+        ]
+        f.bind(known)  # the known keys' kinds, so that admission names the unknown key
         if not all(k in new_values or k in window_kinds for k in f.keys):
             continue
-        f.bind([new_values[k][0] if k in new_values else window_kinds[k] for k in f.keys])
         states = [new_values[k][1] if k in new_values else window_estimate[k] for k in f.keys]
         try:
             r = f.residual_at(states)
         except RuntimeError as exc:
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else repr(exc)
+            kinds = ", ".join(k.value for k in f.state_kinds)
             raise UnsupportedFactorError(
-                f"{f.describe()}: GTSAM cannot evaluate it on the window's Pose2 / Point2 "
-                f"values ({str(exc).strip().splitlines()[0] if str(exc).strip() else exc!r})"
+                f"{f.describe()}: GTSAM cannot evaluate it on the values of its keys "
+                f"({kinds}): {reason}"
             ) from exc
         if r.shape != (f.dim,):
             raise UnsupportedFactorError(
