@@ -92,12 +92,37 @@ class StateLayout:
         i = self.index[key]
         return slice(self._bounds[i], self._bounds[i + 1])
 
+    @functools.cached_property
+    def _by_dim(self) -> tuple[tuple[int, np.ndarray, list[int]], ...]:
+        """Per tangent dimension: ``(dim, rows, keys)`` of the states of that dimension."""
+        out = []
+        for dim in sorted({k.dim for k in self.kinds}):
+            rows = [i for i, k in enumerate(self.kinds) if k.dim == dim]
+            out.append((dim, np.array(rows, dtype=np.int64), [self.keys[i] for i in rows]))
+        return tuple(out)
+
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
         """``(n, 3)`` array of the states (points padded with a zero third column)."""
         out = np.zeros((len(self.keys), 3))
-        for i, (key, kind) in enumerate(zip(self.keys, self.kinds, strict=True)):
-            out[i, : kind.dim] = states[key]
+        for dim, rows, keys in self._by_dim:
+            # one copy per dimension instead of one per state
+            out[rows, :dim] = np.concatenate([states[k] for k in keys]).reshape(-1, dim)
         return out
+
+    def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:
+        """The states of an ``(n, 3)`` array (:meth:`stack`'s inverse).
+
+        Each is a row of a new array (none shares memory with ``x``).
+        """
+        out: dict[int, np.ndarray] = {}
+        for dim, rows, keys in self._by_dim:
+            out.update(zip(keys, list(x[rows, :dim]), strict=True))
+        return out
+
+    def split(self, dx: np.ndarray) -> dict[int, np.ndarray]:
+        """The states' blocks of a tangent vector ``dx`` (``size``), each its own copy."""
+        bounds = self._bounds
+        return {k: dx[bounds[i] : bounds[i + 1]].copy() for i, k in enumerate(self.keys)}
 
 
 @compiled

@@ -131,16 +131,17 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
     on the window states with the same expansion point and prior estimates. Map landmarks that
     are not states of ``prior`` are ignored.
     """
-    in_map = set(map_keys)
-    offsets = list(itertools.accumulate(prior.dims, initial=0))
-    dormant = tuple(sorted(k for k in prior.keys if k in in_map))
-    position = {k: i for i, k in enumerate(prior.keys)}
-    drop = np.array(
-        [c for k in dormant for c in range(offsets[position[k]], offsets[position[k] + 1])],
-        dtype=np.int64,
-    )
-    kept = [i for i, k in enumerate(prior.keys) if k not in in_map]
-    keep = np.array([c for i in kept for c in range(offsets[i], offsets[i + 1])], dtype=np.int64)
+    in_map = frozenset(map_keys)
+    offsets = np.array(list(itertools.accumulate(prior.dims, initial=0)), dtype=np.int64)
+    is_map = np.fromiter((k in in_map for k in prior.keys), bool, len(prior.keys))
+    at = np.flatnonzero(is_map)
+    # the map landmarks' columns by key, the other states' in prior order
+    positions = at[np.argsort(np.array(prior.keys, dtype=np.uint64)[at], kind="stable")]
+    dormant = tuple(prior.keys[i] for i in positions.tolist())
+    lens = np.diff(offsets)[positions]
+    drop = np.repeat(offsets[positions] - np.cumsum(lens) + lens, lens) + np.arange(lens.sum())
+    kept = np.flatnonzero(~is_map).tolist()
+    keep = np.flatnonzero(~np.repeat(is_map, np.diff(offsets)))
     A_w, b_w, dc, gain = schur_complement_with_gain(prior.information, prior.gradient, keep, drop)
     window_keys = tuple(prior.keys[i] for i in kept)
     reduced = MarginalPrior(
@@ -164,7 +165,7 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
         point,
         gain,
         prior.information[np.ix_(drop, drop)].copy(),
-        frozenset(in_map),
+        in_map,
     )
 
 

@@ -45,7 +45,10 @@ def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.n
 def _block(H: np.ndarray, rows: np.ndarray | slice, cols: np.ndarray | slice) -> np.ndarray:
     if isinstance(rows, slice) and isinstance(cols, slice):
         return H[rows, cols]
-    return H[np.ix_(np.arange(H.shape[0])[rows], np.arange(H.shape[1])[cols])]
+    # index arrays (or a slice) gathered by one fancy index (a copy, as np.ix_ gives)
+    r = np.arange(H.shape[0])[rows] if isinstance(rows, slice) else rows
+    c = np.arange(H.shape[1])[cols] if isinstance(cols, slice) else cols
+    return H[r[:, None], c]
 
 
 def schur_complement(

@@ -273,9 +273,8 @@ def optimize(
         ):
             break
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
-    for i, key in enumerate(layout.keys):
-        st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
-    st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
+    st.estimate.update(layout.unstack(x_hat))
+    st.delta = layout.split(dx)
     eliminated = st.window_elimination()
     if eliminated is not None:
         st.estimate.update(back_substitute(eliminated, st.estimate))
@@ -296,13 +295,16 @@ def check_touched(layout: StateLayout, H: np.ndarray) -> None:
     Such a state is touched by no factor and no prior: even a damped solve leaves it where
     it was, and GTSAM's optimizers would not have it in their ordering.
     """
-    touched = np.any(H != 0.0, axis=1)
-    for i, key in enumerate(layout.keys):
-        if not touched[layout.columns(key)].any():
-            raise SolverError(
-                f"indeterminate system: {key_of_column(layout, int(layout.offsets[i]))} is not "
-                "constrained (no factor or prior touches it)"
-            )
+    if not layout.keys:
+        return
+    # per state: whether any of its rows of H is nonzero
+    touched = np.logical_or.reduceat(np.any(H != 0.0, axis=1), layout.offsets)
+    untouched = np.flatnonzero(~touched)
+    if untouched.size:
+        raise SolverError(
+            f"indeterminate system: {key_of_column(layout, int(layout.offsets[untouched[0]]))} "
+            "is not constrained (no factor or prior touches it)"
+        )
 
 
 def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
