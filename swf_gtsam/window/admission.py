@@ -9,7 +9,6 @@ new track; a factor on a map landmark re-activates it (:func:`reactivate`, desig
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -289,10 +288,9 @@ def update_held_out(st: WindowState) -> None:
     keys = tuple(dict.fromkeys(k for f in touching for k in f.keys))
     layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
     x = layout.stack(st.estimate)
-    groups = [
-        dataclasses.replace(g, robust=[None] * len(g.factors))
-        for g in group_factors(touching, layout)
-    ]
+    groups = group_factors(touching, layout)
+    for g in groups:  # fresh groups (no cache): made Gaussian in place
+        g.robust, g.gaussian = [None] * len(g.factors), True
     H = accumulate(groups, layout, x, x, local=False)[0]
     for key in list(held):
         if key in layout.index:

@@ -130,7 +130,7 @@ def marginalize(
     if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
-    points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
+    points = layout_all.unstack(x_star_all)
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
     new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups)
