@@ -136,3 +136,21 @@ def test_bench_replay_detects_a_replay_that_leaves_the_path(bench, monkeypatch) 
     monkeypatch.setattr(SlidingWindowSmoother, "__deepcopy__", perturbed)
     out = bench.replay_child("sim", 40, 1)
     assert out["error"] is not None and "left the recorded path" in out["error"]
+
+
+def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # the script itself: it records every estimator's run, then replays them in lockstep and
+    # raises if a replay does not reproduce its recorded run
+    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "40",
+         "--repeats", "2", "--ours", "oc,std", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, env=env,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "lockstep.json").read_text())
+    assert set(result["scores"]) == {"oc", "std", "gtsam_incremental_fls", "isam2"}
+    assert all(s["median_s"] > 0 for s in result["scores"].values())
+    labels = [label for label, _ in result["ratios"]]
+    assert "oc / gtsam_incremental_fls" in labels and "std / isam2" in labels
+    assert (tmp_path / "lockstep.md").read_text().startswith("# Lockstep: sim (40 steps)")
