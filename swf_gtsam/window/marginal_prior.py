@@ -123,13 +123,11 @@ class MarginalPrior:
             if self.keys
             else np.zeros(0)
         )
-        state = [i for i, d in enumerate(dims) for _ in range(d)]
-        within = [j for d in dims for j in range(d)]
-        return (
-            x_lin,
-            np.array(poses, dtype=np.int64),
-            np.array([state, within], dtype=np.int64).reshape(2, -1),
-        )
+        sizes = np.array(dims, dtype=np.int64)
+        state = np.repeat(np.arange(len(dims), dtype=np.int64), sizes)
+        starts = np.repeat(np.array(offsets, dtype=np.int64), sizes)
+        within = np.arange(state.size, dtype=np.int64) - starts
+        return x_lin, np.array(poses, dtype=np.int64), np.stack([state, within])
 
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
