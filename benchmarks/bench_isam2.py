@@ -82,8 +82,9 @@ import resource
 import sys
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -366,32 +367,47 @@ def run_gtsam_robust(stream: Stream, name: str, config: WindowConfig) -> dict[st
 # ---------------------------------------------------------------------------------- ours
 
 
+@contextmanager
+def wrapped_update(
+    wrap: Callable[[Callable[..., Any]], Callable[..., Any]], method: str = "update"
+) -> Iterator[None]:
+    """Within the block, ``SlidingWindowSmoother.<method>`` is ``wrap(the plain method)``.
+
+    How the benchmarks observe our smoother inside the runner (timings, recorded inputs).
+    """
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    plain = getattr(SlidingWindowSmoother, method)
+    setattr(SlidingWindowSmoother, method, wrap(plain))
+    try:
+        yield
+    finally:
+        setattr(SlidingWindowSmoother, method, plain)
+
+
 def run_ours(stream: Stream, policy: str, config: WindowConfig) -> dict[str, Any]:
     """Our smoother through the runner (update times as the runner records them).
 
     Also records the solver iterations of every update (by wrapping ``update`` in this
     benchmark process), so that a growing step time can be told from a growing iteration count.
     """
-    from swf_gtsam.window.smoother import SlidingWindowSmoother
-
     iterations: list[int] = []
     cpu: list[float] = []
-    plain = SlidingWindowSmoother.update
 
-    def counted(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
-        c0 = time.process_time()
-        result = plain(self, *args, **kwargs)
-        cpu.append(time.process_time() - c0)
-        iterations.append(result.iterations)
-        return result
+    def counted(plain: Callable[..., Any]) -> Callable[..., Any]:
+        def update(self: Any, *args: Any, **kwargs: Any) -> Any:
+            c0 = time.process_time()
+            result = plain(self, *args, **kwargs)
+            cpu.append(time.process_time() - c0)
+            iterations.append(result.iterations)
+            return result
 
-    SlidingWindowSmoother.update = counted  # type: ignore[method-assign]
-    try:
+        return update
+
+    with wrapped_update(counted):
         start = time.perf_counter()
         record = run_smoother(stream, policy, config)
         wall = time.perf_counter() - start
-    finally:
-        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
     return {
         "step_times": record.step_times,
         "latest": record.pose_estimates,
@@ -495,28 +511,25 @@ def _record_segments(
 ) -> tuple[list[tuple[Any, Any]], dict[str, Any], dict[str, list[np.ndarray]]]:
     """One run of ``policy``: every ``update``'s inputs, a copy of the smoother at the start
     of each segment and its :func:`_end_state` after the segment's last step."""
-    from swf_gtsam.window.smoother import SlidingWindowSmoother
-
     inputs: list[tuple[Any, Any]] = []
     starts: dict[str, Any] = {}
     ends: dict[str, list[np.ndarray]] = {}
-    plain = SlidingWindowSmoother.update
 
-    def recording(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
-        k = len(inputs)
-        starts.update({name: copy.deepcopy(self) for name, seg in segments.items()
-                       if k == seg.start})
-        inputs.append((args, kwargs))
-        result = plain(self, *args, **kwargs)
-        ends.update({name: _end_state(self) for name, seg in segments.items()
-                     if k == seg.stop - 1})
-        return result
+    def recording(plain: Callable[..., Any]) -> Callable[..., Any]:
+        def update(self: Any, *args: Any, **kwargs: Any) -> Any:
+            k = len(inputs)
+            starts.update({name: copy.deepcopy(self) for name, seg in segments.items()
+                           if k == seg.start})
+            inputs.append((args, kwargs))
+            result = plain(self, *args, **kwargs)
+            ends.update({name: _end_state(self) for name, seg in segments.items()
+                         if k == seg.stop - 1})
+            return result
 
-    SlidingWindowSmoother.update = recording  # type: ignore[method-assign]
-    try:
+        return update
+
+    with wrapped_update(recording):
         run_smoother(stream, policy, config)
-    finally:
-        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
     return inputs, starts, ends
 
 

@@ -73,20 +73,18 @@ class Recorded:
 def record_ours(stream: Stream, policy: str, config: WindowConfig) -> Recorded:
     """Our smoother's run through the runner, every ``update``'s arguments recorded."""
     inputs: list[tuple[tuple[Any, ...], dict[str, Any]]] = []
-    plain = SlidingWindowSmoother.update
     final: dict[str, Any] = {}
 
-    def recording(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
-        inputs.append((args, kwargs))
-        result = plain(self, *args, **kwargs)
-        final["smoother"] = self
-        return result
+    def recording(plain: Callable[..., Any]) -> Callable[..., Any]:
+        def update(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
+            inputs.append((args, kwargs))
+            final["smoother"] = self
+            return plain(self, *args, **kwargs)
 
-    SlidingWindowSmoother.update = recording  # type: ignore[method-assign]
-    try:
+        return update
+
+    with bench.wrapped_update(recording):
         run_smoother(stream, policy, config)
-    finally:
-        SlidingWindowSmoother.update = plain  # type: ignore[method-assign]
     expected = _estimates(final["smoother"])
 
     def step(args: tuple[Any, ...], kwargs: dict[str, Any]) -> Replay:

@@ -4,13 +4,15 @@ Run: ``PYTHONPATH=. python benchmarks/profile_update.py [--data sim|victoria-par
 [--policy oc] [--steps N] [--out DIR]``.
 
 Each stream is run once through :func:`~swf_gtsam.experiments.runner.run_smoother` while every
-``update``'s arguments are recorded; the recorded updates are then replayed on a fresh smoother
-(the same inputs give bitwise the same run) twice: once timed per step without a profiler (the
-per-step medians, all steps and the steps that bring only an odometry factor), once under
-``cProfile``. The profile's inclusive times of the update's phases (input parsing, admission,
-grouping, linearization, solve, error evaluations, marginalization, ...) are printed as a table
-in ms per step; the covariance the runner records after each update is profiled apart
-(``marginal_covariances``, outside ``update``). Streams: the paper's simulation (1000 steps,
+``update``'s arguments are recorded; the recorded updates are then replayed on fresh smoothers
+(the same inputs give bitwise the same run): 3 replays timed per step without instrumentation
+(per step the smallest time; medians over all steps, the first / last 10% and the steps that
+bring only an odometry factor), 3 replays with ``perf_counter`` timers around the update's
+phases (input parsing, admission, grouping, linearization, solve, error evaluations, map
+elimination, marginalization; inclusive times, per phase the smallest total) and one under
+``cProfile`` (the largest own times; its overhead inflates small Python calls). The covariance
+the runner records after each update (``marginal_covariances``, outside ``update``) is timed
+apart. Streams: the paper's simulation (1000 steps,
 seed 0, the paper's window) and Victoria Park's first half with every map landmark kept
 (``map_size=None``).
 """
@@ -22,11 +24,12 @@ import cProfile
 import pstats
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from bench_isam2 import wrapped_update
 
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
 from swf_gtsam.factors.odometry import OdometryFactor
@@ -81,26 +84,25 @@ def record_updates(
     """Every ``update``'s arguments of one runner run, and the covariance keys asked after it."""
     inputs: list[tuple[tuple[Any, ...], dict[str, Any]]] = []
     asked: list[list[int]] = []
-    plain_update = SlidingWindowSmoother.update
-    plain_cov = SlidingWindowSmoother.marginal_covariances
 
-    def recording(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
-        inputs.append((args, kwargs))
-        return plain_update(self, *args, **kwargs)
+    def recording(plain: Callable[..., Any]) -> Callable[..., Any]:
+        def update(self: SlidingWindowSmoother, *args: Any, **kwargs: Any) -> Any:
+            inputs.append((args, kwargs))
+            return plain(self, *args, **kwargs)
 
-    def covariances(self: SlidingWindowSmoother, keys: Any) -> Any:
-        keys = list(keys)
-        if len(asked) < len(inputs):
-            asked.append(keys)
-        return plain_cov(self, keys)
+        return update
 
-    SlidingWindowSmoother.update = recording  # type: ignore[method-assign]
-    SlidingWindowSmoother.marginal_covariances = covariances  # type: ignore[method-assign]
-    try:
+    def covariances(plain: Callable[..., Any]) -> Callable[..., Any]:
+        def marginal_covariances(self: SlidingWindowSmoother, keys: Any) -> Any:
+            keys = list(keys)
+            if len(asked) < len(inputs):
+                asked.append(keys)
+            return plain(self, keys)
+
+        return marginal_covariances
+
+    with wrapped_update(recording), wrapped_update(covariances, "marginal_covariances"):
         run_smoother(stream, policy, config)
-    finally:
-        SlidingWindowSmoother.update = plain_update  # type: ignore[method-assign]
-        SlidingWindowSmoother.marginal_covariances = plain_cov  # type: ignore[method-assign]
     return inputs, asked
 
 
@@ -241,8 +243,15 @@ def profile_stream(data: str, policy: str, steps: int | None, top: int) -> str:
     t_cov = np.min(np.stack([c for _, c in timed]), axis=0)
     odo = odometry_only(inputs)
     tenth = max(1, n // 10)
-    with PhaseTimers() as timers:
-        replay(policy, config, inputs, asked)
+    # per phase the smallest total of 3 timed replays (a shared machine's spikes fall on one)
+    timers = PhaseTimers()
+    for _ in range(3):
+        with PhaseTimers() as one:
+            replay(policy, config, inputs, asked)
+        for label in timers.total:
+            if not timers.calls[label] or one.total[label] < timers.total[label]:
+                timers.total[label], timers.calls[label] = one.total[label], one.calls[label]
+    whole = timers.total["update (total)"]
     profiler = cProfile.Profile()
     profiler.enable()
     replay(policy, config, inputs, asked)
@@ -272,12 +281,14 @@ def profile_stream(data: str, policy: str, steps: int | None, top: int) -> str:
         + other_part
         + f"runner covariance median {1e3 * np.median(t_cov):.3f}.",
         "",
-        "Phase timers (one replay, `perf_counter` wrappers, inclusive time, ms per step):",
+        "Phase timers (`perf_counter` wrappers, inclusive time; per phase the smallest total "
+        "of 3 replays; mean ms per step, share of the update's total):",
         "",
-        "| phase | ms / step | calls |",
-        "|---|---|---|",
+        "| phase | ms / step | share | calls |",
+        "|---|---|---|---|",
         *[
-            f"| `{label}` | {1e3 * timers.total[label] / n:.3f} | {timers.calls[label]} |"
+            f"| `{label}` | {1e3 * timers.total[label] / n:.3f} | "
+            f"{100 * timers.total[label] / whole:.1f}% | {timers.calls[label]} |"
             for label, *_ in TIMED
             if timers.calls[label]
         ],
