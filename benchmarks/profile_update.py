@@ -111,12 +111,15 @@ def replay(
     config: WindowConfig,
     inputs: Sequence[tuple[tuple[Any, ...], dict[str, Any]]],
     asked: Sequence[list[int]],
+    timers: PhaseTimers | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per step the ``update`` time and the covariance time (s) on a fresh smoother."""
     smoother = SlidingWindowSmoother(config=config.smoother_config(policy))
     t_update = np.zeros(len(inputs))
     t_cov = np.zeros(len(inputs))
     for k, (args, kwargs) in enumerate(inputs):
+        if timers is not None:
+            timers.step = k
         t0 = time.perf_counter()
         smoother.update(*args, **kwargs)
         t1 = time.perf_counter()
@@ -159,20 +162,31 @@ TIMED: tuple[tuple[str, str, str, str], ...] = (
     ("    window_error", "swf_gtsam.window.solver", "", "window_error"),
     ("    window_elimination (map)", "swf_gtsam.window.state", "WindowState",
      "window_elimination"),
+    ("      eliminate_map", "swf_gtsam.window.state", "", "eliminate_map"),
     ("    back_substitute (map)", "swf_gtsam.window.solver", "", "back_substitute"),
     ("  check_finite_state", "swf_gtsam.window.smoother", "", "check_finite_state"),
     ("  marginalize", "swf_gtsam.window.marginalization", "", "marginalize"),
     ("    leaving_states", "swf_gtsam.window.marginalization", "", "leaving_states"),
     ("    fold_priors", "swf_gtsam.window.marginalization", "", "fold_priors"),
+    ("      accumulate_row_subsets", "swf_gtsam.window.marginalization", "",
+     "accumulate_row_subsets"),
+    ("      schur_complement", "swf_gtsam.window.marginalization", "", "schur_complement"),
+    ("runner covariance (outside update)", "swf_gtsam.window.smoother",
+     "SlidingWindowSmoother", "marginal_covariances"),
 )
 
 
 class PhaseTimers:
-    """Wrap the :data:`TIMED` functions with ``perf_counter`` timers (inclusive times)."""
+    """Wrap the :data:`TIMED` functions with ``perf_counter`` timers (inclusive times).
 
-    def __init__(self) -> None:
-        self.total: dict[str, float] = {label: 0.0 for label, *_ in TIMED}
+    Times are kept per step (``step``, set by the replay): on a shared machine a step is now
+    and then preempted for milliseconds, so per step the smallest of several replays counts.
+    """
+
+    def __init__(self, n_steps: int) -> None:
+        self.total = {label: np.zeros(n_steps) for label, *_ in TIMED}
         self.calls: dict[str, int] = {label: 0 for label, *_ in TIMED}
+        self.step = 0
         self._saved: list[tuple[Any, str, Any]] = []
 
     def __enter__(self) -> PhaseTimers:
@@ -188,14 +202,14 @@ class PhaseTimers:
         return self
 
     def _wrap(self, label: str, fn: Any) -> Any:
-        total, calls, clock = self.total, self.calls, time.perf_counter
+        total, calls, clock = self.total[label], self.calls, time.perf_counter
 
         def timed(*args: Any, **kwargs: Any) -> Any:
             t0 = clock()
             try:
                 return fn(*args, **kwargs)
             finally:
-                total[label] += clock() - t0
+                total[self.step] += clock() - t0
                 calls[label] += 1
 
         return timed
@@ -243,15 +257,14 @@ def profile_stream(data: str, policy: str, steps: int | None, top: int) -> str:
     t_cov = np.min(np.stack([c for _, c in timed]), axis=0)
     odo = odometry_only(inputs)
     tenth = max(1, n // 10)
-    # per phase the smallest total of 3 timed replays (a shared machine's spikes fall on one)
-    timers = PhaseTimers()
+    # per phase and step the smallest time of 3 timed replays
+    phase: dict[str, np.ndarray] = {}
     for _ in range(3):
-        with PhaseTimers() as one:
-            replay(policy, config, inputs, asked)
-        for label in timers.total:
-            if not timers.calls[label] or one.total[label] < timers.total[label]:
-                timers.total[label], timers.calls[label] = one.total[label], one.calls[label]
-    whole = timers.total["update (total)"]
+        with PhaseTimers(n) as timers:
+            replay(policy, config, inputs, asked, timers)
+        for label, t in timers.total.items():
+            phase[label] = np.minimum(phase[label], t) if label in phase else t
+    whole = float(phase["update (total)"].sum())
     profiler = cProfile.Profile()
     profiler.enable()
     replay(policy, config, inputs, asked)
@@ -281,14 +294,15 @@ def profile_stream(data: str, policy: str, steps: int | None, top: int) -> str:
         + other_part
         + f"runner covariance median {1e3 * np.median(t_cov):.3f}.",
         "",
-        "Phase timers (`perf_counter` wrappers, inclusive time; per phase the smallest total "
-        "of 3 replays; mean ms per step, share of the update's total):",
+        "Phase timers (`perf_counter` wrappers, inclusive time; per phase and step the "
+        "smallest of 3 replays; mean ms per step, share of the update's total, calls per "
+        "replay):",
         "",
         "| phase | ms / step | share | calls |",
         "|---|---|---|---|",
         *[
-            f"| `{label}` | {1e3 * timers.total[label] / n:.3f} | "
-            f"{100 * timers.total[label] / whole:.1f}% | {timers.calls[label]} |"
+            f"| `{label}` | {1e3 * phase[label].sum() / n:.3f} | "
+            f"{100 * phase[label].sum() / whole:.1f}% | {timers.calls[label]} |"
             for label, *_ in TIMED
             if timers.calls[label]
         ],
