@@ -1,7 +1,7 @@
 """Compare two ``results.json`` files number by number, timing fields aside.
 
-Ignored: ``wall_time_s``, ``total_s``, ``peak_mem_mb``, every ``step_*`` and ``cpu_*`` field,
-and ``data_file`` (a path). NaN equals NaN.
+Ignored: ``wall_time_s``, ``warm_up_s``, ``total_s``, ``peak_mem_mb``, every ``step_*`` and
+``cpu_*`` field, and ``data_file`` (a path). NaN equals NaN.
 
 Usage: ``python benchmarks/compare_results.py BEFORE/results.json AFTER/results.json``
 (exit code 1 if any number differs).
@@ -13,7 +13,7 @@ import json
 import sys
 from typing import Any
 
-IGNORED = ("wall_time_s", "total_s", "peak_mem_mb", "data_file")
+IGNORED = ("wall_time_s", "warm_up_s", "total_s", "peak_mem_mb", "data_file")
 
 
 def _kept(key: str) -> bool:
