@@ -11,9 +11,10 @@ values, exactly as in ``bench_isam2.py``), then replayed on fresh instances in l
 one ``update`` of each estimator, each timed alone, the order alternating from step to step;
 ``R`` such rounds, per step the smallest time of the rounds counts. A replay must reproduce the
 recorded run (ours: every final estimate bitwise; GTSAM's: the newest pose at every step), else
-the entry is an error. Printed: per-step medians, the ratios of ours to each peer, the growth
-(median of the last 10% of steps / the first 10%), and the medians over the steps whose only
-factor is the odometry (no observation).
+the entry is an error. Wall and CPU (``time.process_time``) times are both kept: on a loaded
+machine a step's wall time also holds its waits for a core. Printed: per-step medians, the
+ratios of ours to each peer, the growth (median of the last 10% of steps / the first 10%), and
+the medians over the steps whose only factor is the odometry (no observation).
 
 Defaults: the simulation with the paper's window (20 poses, 10 landmarks) against
 ``gtsam_incremental_fls`` (and ``isam2``); Victoria Park's first half keeps every map landmark
@@ -143,15 +144,19 @@ def record_gtsam(stream: Stream, name: str, config: WindowConfig) -> Recorded:
     )
 
 
-def lockstep(recorded: Sequence[Recorded], repeats: int, warmup: int) -> dict[str, np.ndarray]:
-    """Per estimator, per step the smallest ``update`` time of ``repeats`` lockstep rounds.
+def lockstep(
+    recorded: Sequence[Recorded], repeats: int, warmup: int
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """Per estimator, per step the smallest wall and CPU ``update`` time of ``repeats`` rounds.
 
     Each round replays every estimator on a fresh instance, one step of each at a time, in an
     order that alternates from step to step (and is reversed every other round). A warm-up
-    round over the first ``warmup`` steps runs first.
+    round over the first ``warmup`` steps runs first. The CPU time (``time.process_time``) is
+    the process's own: on a loaded machine a wall time also holds the waits for a core.
     """
     n = len(recorded[0].steps)
-    best = {r.name: np.full(n, np.inf) for r in recorded}
+    wall = {r.name: np.full(n, np.inf) for r in recorded}
+    cpu = {r.name: np.full(n, np.inf) for r in recorded}
     for rnd in range(repeats + 1):
         length = min(warmup, n) if rnd == 0 else n
         instances = [r.fresh() for r in recorded]
@@ -159,13 +164,14 @@ def lockstep(recorded: Sequence[Recorded], repeats: int, warmup: int) -> dict[st
         for k in range(length):
             order = pairs if (k + rnd) % 2 == 0 else pairs[::-1]
             for rec, inst in order:
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 rec.steps[k](inst)
-                dt = time.perf_counter() - t0
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
                 if rnd > 0:
-                    best[rec.name][k] = min(best[rec.name][k], dt)
+                    wall[rec.name][k] = min(wall[rec.name][k], dt)
+                    cpu[rec.name][k] = min(cpu[rec.name][k], dc)
                     rec.check(inst, k)
-    return best
+    return wall, cpu
 
 
 def odometry_only(stream: Stream) -> np.ndarray:
@@ -192,15 +198,25 @@ def summarize(times: dict[str, np.ndarray], odo: np.ndarray) -> dict[str, dict[s
 
 
 def markdown(result: dict[str, Any]) -> str:
-    """The table and the ratios of ours to each peer."""
-    s = result["scores"]
+    """The wall and CPU tables and the ratios of ours to each peer."""
     lines = [
         f"# Lockstep: {result['data']} ({result['steps']} steps), map size "
         f"{result['map_size']}",
         "",
         f"Per step the smallest `update` time of {result['repeats']} lockstep rounds (one process, "
-        "one update of each estimator per step, order alternating), ms.",
-        "",
+        "one update of each estimator per step, order alternating), ms: wall time, then the "
+        "process's CPU time (no waits for a core).",
+    ]
+    for title, key in (("Wall time", "scores"), ("CPU time", "cpu_scores")):
+        lines += ["", f"## {title}", ""]
+        lines += _table(result, result[key], result[key.replace("scores", "ratios")])
+    return "\n".join(lines) + "\n"
+
+
+def _table(
+    result: dict[str, Any], s: dict[str, dict[str, float]], ratio_rows: list[tuple[str, float]]
+) -> list[str]:
+    lines = [
         "| estimator | median | first 10% | last 10% | last/first | odometry-only steps "
         "| total (s) |",
         "|---|---|---|---|---|---|---|",
@@ -216,9 +232,9 @@ def markdown(result: dict[str, Any]) -> str:
             f"{v['total_s']:.2f} |"
         )
     lines += ["", "| ratio (medians) | value |", "|---|---|"]
-    for label, value in result["ratios"]:
+    for label, value in ratio_rows:
         lines.append(f"| {label} | {value:.2f} |")
-    return "\n".join(lines) + "\n"
+    return lines
 
 
 def ratios(scores: dict[str, dict[str, float]], ours: Sequence[str], peers: Sequence[str]
@@ -264,8 +280,9 @@ def main(argv: list[str] | None = None) -> int:
     recorded = [record_ours(stream, p, config) for p in ours]
     recorded += [record_gtsam(stream, p, config) for p in peers]
     print(f"[lockstep] {args.repeats} rounds ...", file=sys.stderr, flush=True)
-    times = lockstep(recorded, args.repeats, bench.WARMUP_STEPS)
-    scores = summarize(times, odometry_only(stream))
+    wall, cpu = lockstep(recorded, args.repeats, bench.WARMUP_STEPS)
+    odo = odometry_only(stream)
+    scores, cpu_scores = summarize(wall, odo), summarize(cpu, odo)
     result: dict[str, Any] = {
         "data": args.data,
         "steps": len(stream),
@@ -276,6 +293,8 @@ def main(argv: list[str] | None = None) -> int:
         "notes": {r.name: r.note for r in recorded if r.note},
         "scores": scores,
         "ratios": ratios(scores, ours, peers),
+        "cpu_scores": cpu_scores,
+        "cpu_ratios": ratios(cpu_scores, ours, peers),
     }
     text = markdown(result)
     print(text)
