@@ -147,3 +147,21 @@ def test_bench_gtsam_backend_pose3_row_runs(capsys) -> None:  # type: ignore[no-
     assert out["gtsam_batch_fls_max_difference"] < 1e-12  # against itself
     assert out["ours_pl_max_difference"] < 1e-2
     assert "ours_std_ratio_median" in capsys.readouterr().out
+
+
+def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # the script itself: it records every estimator's run, then replays them in lockstep and
+    # raises if a replay does not reproduce its recorded run
+    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "40",
+         "--repeats", "2", "--ours", "oc,std", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, env=env,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "lockstep.json").read_text())
+    assert set(result["scores"]) == {"oc", "std", "gtsam_incremental_fls", "isam2"}
+    assert all(s["median_s"] > 0 for s in result["scores"].values())
+    labels = [label for label, _ in result["ratios"]]
+    assert "oc / gtsam_incremental_fls" in labels and "std / isam2" in labels
+    assert (tmp_path / "lockstep.md").read_text().startswith("# Lockstep: sim (40 steps)")

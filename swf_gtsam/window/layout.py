@@ -107,15 +107,41 @@ class StateLayout:
         i = self.index[key]
         return slice(self._bounds[i], self._bounds[i + 1])
 
+    @functools.cached_property
+    def _by_width(self) -> tuple[tuple[int, np.ndarray, list[int]], ...]:
+        """Per stored width: ``(width, rows, keys)`` of the states stored with that many numbers
+        (a planar state's width is its tangent dimension; a ``Pose3`` is stored as 12)."""
+        out = []
+        for width in sorted({k.width for k in self.kinds}):
+            rows = [i for i, k in enumerate(self.kinds) if k.width == width]
+            out.append((width, np.array(rows, dtype=np.int64), [self.keys[i] for i in rows]))
+        return tuple(out)
+
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
         """``(n, width)`` array of the states (each padded with zeros to :attr:`width`).
 
         ``(n, 3)`` for a planar window (points with a zero third column).
         """
         out = np.zeros((len(self.keys), self.width))
-        for i, (key, kind) in enumerate(zip(self.keys, self.kinds, strict=True)):
-            out[i, : kind.width] = states[key]
+        for width, rows, keys in self._by_width:
+            # one copy per stored width instead of one per state
+            out[rows, :width] = np.concatenate([states[k] for k in keys]).reshape(-1, width)
         return out
+
+    def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:
+        """The states of an ``(n, width)`` array (:meth:`stack`'s inverse).
+
+        Each is a row of a new array (none shares memory with ``x``).
+        """
+        out: dict[int, np.ndarray] = {}
+        for width, rows, keys in self._by_width:
+            out.update(zip(keys, list(x[rows, :width]), strict=True))
+        return out
+
+    def split(self, dx: np.ndarray) -> dict[int, np.ndarray]:
+        """The states' blocks of a tangent vector ``dx`` (``size``), each its own copy."""
+        bounds = self._bounds
+        return {k: dx[bounds[i] : bounds[i + 1]].copy() for i, k in enumerate(self.keys)}
 
 
 @compiled

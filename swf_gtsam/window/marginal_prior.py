@@ -46,7 +46,10 @@ def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.n
 def _block(H: np.ndarray, rows: np.ndarray | slice, cols: np.ndarray | slice) -> np.ndarray:
     if isinstance(rows, slice) and isinstance(cols, slice):
         return H[rows, cols]
-    return H[np.ix_(np.arange(H.shape[0])[rows], np.arange(H.shape[1])[cols])]
+    # index arrays (or a slice) gathered by one fancy index (a copy, as np.ix_ gives)
+    r = np.arange(H.shape[0])[rows] if isinstance(rows, slice) else rows
+    c = np.arange(H.shape[1])[cols] if isinstance(cols, slice) else cols
+    return H[r[:, None], c]
 
 
 def schur_complement(
@@ -126,13 +129,11 @@ class MarginalPrior:
             if self.keys
             else np.zeros(0)
         )
-        state = [i for i, d in enumerate(dims) for _ in range(d)]
-        within = [j for d in dims for j in range(d)]
-        return (
-            x_lin,
-            np.array(poses, dtype=np.int64),
-            np.array([state, within], dtype=np.int64).reshape(2, -1),
-        )
+        sizes = np.array(dims, dtype=np.int64)
+        state = np.repeat(np.arange(len(dims), dtype=np.int64), sizes)
+        starts = np.repeat(np.array(offsets, dtype=np.int64), sizes)
+        within = np.arange(state.size, dtype=np.int64) - starts
+        return x_lin, np.array(poses, dtype=np.int64), np.stack([state, within])
 
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
