@@ -109,8 +109,10 @@ class StateLayout:
 
     @functools.cached_property
     def _by_width(self) -> tuple[tuple[int, np.ndarray, list[int]], ...]:
-        """Per stored width: ``(width, rows, keys)`` of the states stored with that many numbers
-        (a planar state's width is its tangent dimension; a ``Pose3`` is stored as 12)."""
+        """Per stored width: ``(width, rows, keys)`` of the states stored with that many numbers.
+
+        A planar state's width is its tangent dimension; a ``Pose3`` is stored as 12.
+        """
         out = []
         for width in sorted({k.width for k in self.kinds}):
             rows = [i for i, k in enumerate(self.kinds) if k.width == width]
