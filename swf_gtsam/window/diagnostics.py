@@ -13,7 +13,7 @@ covariances are the blocks of the inverse of the full (window + prior) Hessian
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -109,6 +109,8 @@ class WindowDiagnostics:
         kept, solve_layout = self.kept.rows, self.kept.layout
         st = self.state
         layout = st.solve_layout()
+        if self.policy.window_chart(st, layout) is not None:
+            return None  # a policy with its own increments builds its system itself
         in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
         to_window = np.full(len(solve_layout.keys), -1, dtype=np.int64)
         to_window[in_solve] = np.arange(len(layout.keys))
@@ -145,9 +147,15 @@ class WindowDiagnostics:
         return H.copy(), list(layout.keys)
 
     def covariance(self, key: int) -> np.ndarray:
-        """The ``key`` block of ``H^-1`` (anchored; the whole inverse is cached)."""
+        """The ``key`` block of ``H^-1`` (anchored; the whole inverse is cached).
+
+        For a policy with its own increments ``eps`` (``inv``) the block of ``K H^-1 K^T``
+        with ``K`` GTSAM's local increment per ``eps`` (:meth:`chart_covariances`).
+        """
         if key in self.state.map_keys:
             return self.map_covariances([key])[key]
+        if self.chart() is not None:
+            return self.chart_covariances([key])[key]
         if self._covariance is None:
             layout, H, _, _ = self.system(anchor=True)
             cov = inverse_columns(H, np.eye(layout.size))
@@ -169,6 +177,8 @@ class WindowDiagnostics:
             return {k: from_map[k] if k in from_map else rest[k] for k in wanted}
         if self._covariance is not None or not wanted:
             return {key: self.covariance(key) for key in wanted}
+        if self.chart() is not None:
+            return self.chart_covariances(wanted)
         layout, H, _, _ = self.system(anchor=True)
         picked = layout.column_indices(wanted)
         rhs = np.zeros((layout.size, picked.size))
@@ -179,6 +189,27 @@ class WindowDiagnostics:
         for key in wanted:
             dim = self.state.kinds[key].dim
             block = sol[start : start + dim, start : start + dim]
+            out[key] = 0.5 * (block + block.T)
+            start += dim
+        return out
+
+    def chart(self) -> Any:
+        """The policy's chart of the solve layout (None: GTSAM's local increments)."""
+        return self.policy.window_chart(self.state, self.state.solve_layout())
+
+    def chart_covariances(self, keys: list[int]) -> dict[int, np.ndarray]:
+        """Covariances in GTSAM's local frame of a window solved in a chart's increments.
+
+        ``K_w H^-1 K_w^T`` with ``K_w`` the rows of ``K`` of ``keys``: the full conversion
+        (a landmark's block needs its cross terms with the anchor's heading, design page 10).
+        """
+        layout, H, _, _ = self.system(anchor=True)
+        K_w = self.chart().local_rows(layout.stack(self.state.estimate), keys)
+        cov = K_w @ inverse_columns(H, K_w.T)
+        out, start = {}, 0
+        for key in keys:
+            dim = self.state.kinds[key].dim
+            block = cov[start : start + dim, start : start + dim]
             out[key] = 0.5 * (block + block.T)
             start += dim
         return out
@@ -196,8 +227,10 @@ class WindowDiagnostics:
             full[cols] = rhs
             return inverse_columns(H, full)[cols]
 
+        lever_of = getattr(eliminated.source, "map_lever", None)
+        lever = None if lever_of is None else lever_of(eliminated.prior.keys, keys, st.estimate)
         try:
-            return map_covariances(eliminated, st.estimate, keys, covariance_times)
+            return map_covariances(eliminated, st.estimate, keys, covariance_times, lever)
         except np.linalg.LinAlgError as exc:
             raise SolverError("map block of the prior is singular: covariance undefined") from exc
 

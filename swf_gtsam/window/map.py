@@ -25,6 +25,7 @@ needed.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
@@ -143,7 +144,8 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
     keep = np.array([c for i in kept for c in range(offsets[i], offsets[i + 1])], dtype=np.int64)
     A_w, b_w, dc, gain = schur_complement_with_gain(prior.information, prior.gradient, keep, drop)
     window_keys = tuple(prior.keys[i] for i in kept)
-    reduced = MarginalPrior(
+    reduced = dataclasses.replace(  # keeps the prior's type and chart (e.g. InvariantPrior)
+        prior,
         keys=window_keys,
         kinds=tuple(prior.kinds[i] for i in kept),
         information=A_w,
@@ -181,7 +183,7 @@ def back_substitute(
         return {}
     dx_w = wp.prior.delta(estimate)
     dx_d = -(wp.gain[:, -1] + wp.gain[:, :-1] @ dx_w)
-    x_d = wp.map_point + dx_d
+    x_d = wp.source.retract_points(wp.map_keys, dx_d, estimate)
     return {k: x_d[2 * i : 2 * i + 2].copy() for i, k in enumerate(wp.map_keys)}
 
 
@@ -190,6 +192,7 @@ def map_covariances(
     estimate: Mapping[int, np.ndarray],
     keys: Sequence[int],
     window_covariance_times: Callable[[np.ndarray], np.ndarray],
+    lever: np.ndarray | None = None,
 ) -> dict[int, np.ndarray]:
     """Marginal covariances of map landmarks under the full (window + prior) Hessian.
 
@@ -204,6 +207,10 @@ def map_covariances(
         window_covariance_times: ``R -> Sigma_w R`` with ``Sigma_w`` the window's covariance
             (inverse of its Hessian, reduced prior included, local increments) restricted to
             the window prior's states, in the prior's order.
+        lever: ``(2m, n_w)``, for a prior whose landmark error is not the additive one: the
+            additive error of the wanted map landmarks per window increment at fixed prior
+            coordinates (policy ``inv``: ``J (p_L - c)`` on the anchor's heading), so that
+            ``dp_d = -(G - lever) dx_w + noise``.
     """
     wp = window_prior
     if not keys:
@@ -215,6 +222,8 @@ def map_covariances(
     cov = cholesky_solve(wp.map_information, unit)[rows]
     if wp.prior.keys:
         G = wp.gain[rows, :-1] @ wp.prior.global_D_local(estimate)
+        if lever is not None:
+            G = G - lever
         cov = cov + G @ window_covariance_times(G.T)
     out = {}
     for i, k in enumerate(keys):

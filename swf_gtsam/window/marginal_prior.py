@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import functools
 import itertools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -278,3 +278,16 @@ class MarginalPrior:
             rows = np.swapaxes(cols, 1, 2)  # (N, 2, 1): o + i
             T[rows, cols] = rotation(x[pose_offsets + 2])
         return T
+
+    def retract_points(
+        self, keys: Sequence[int], dx: np.ndarray, estimate: Mapping[int, np.ndarray]
+    ) -> np.ndarray:
+        """Landmarks ``keys`` (of this prior) moved from the expansion point by ``dx`` (stacked).
+
+        The inverse of the prior's chart for points: ``x_lin + dx`` in the additive error
+        (``estimate`` is read by charts whose landmark error refers to a pose).
+        """
+        if not keys:
+            return np.zeros(0)
+        x_lin = np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in keys])
+        return x_lin + dx

@@ -23,6 +23,7 @@ from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
+from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
 from swf_gtsam.window.map import split_leaving
@@ -133,7 +134,8 @@ def marginalize(
     points = {k: x_star_all[i, : layout_all.kinds[i].dim] for i, k in enumerate(layout_all.keys)}
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
-    new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups)
+    frame = policy.fold_frame(st, x_m)
+    new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups, frame)
     kept = None
     if from_groups:
         kept = KeptRows([(g, ~m) for g, m in from_groups if not m.all()], layout_all)
@@ -165,6 +167,7 @@ def fold_priors(
     x_m: Sequence[int],
     points: Mapping[int, np.ndarray],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
+    frame: InvariantFrame | None = None,
 ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
     """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
@@ -172,13 +175,18 @@ def fold_priors(
     have the same states (the usual case) every dropped factor is linearized once and each
     prior sums its own subset of them. Without ``anchor_free_prior`` only the anchored prior
     is built. ``from_groups``: the dropped factors as rows of the solve's groups (optional).
+    ``frame``: the invariant coordinates of the new priors (policy ``inv``; None: additive).
     """
     keys_with = fold_keys(dropped, st.prior, x_m)
+    if frame is not None:
+        keys_with = with_anchor(keys_with, frame)
     if not config.anchor_free_prior:
-        folded = fold(st, keys_with, dropped, points, [(None, st.prior)], from_groups)
+        folded = fold(st, keys_with, dropped, points, [(None, st.prior)], from_groups, frame)
         return folded[0], None
     others = [f for f in dropped if not isinstance(f, PriorFactor)]
     keys_free = fold_keys(others, st.prior_free, x_m)
+    if frame is not None:
+        keys_free = with_anchor(keys_free, frame)
     if keys_with == keys_free:
         anchored, free = fold(
             st,
@@ -187,11 +195,12 @@ def fold_priors(
             points,
             [(None, st.prior), (PriorFactor, st.prior_free)],
             from_groups,
+            frame,
         )
         return anchored, free
     return (
-        fold(st, keys_with, dropped, points, [(None, st.prior)])[0],
-        fold(st, keys_free, others, points, [(None, st.prior_free)])[0],
+        fold(st, keys_with, dropped, points, [(None, st.prior)], frame=frame)[0],
+        fold(st, keys_free, others, points, [(None, st.prior_free)], frame=frame)[0],
     )
 
 
@@ -202,6 +211,7 @@ def fold(
     points: Mapping[int, np.ndarray],
     outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
+    frame: InvariantFrame | None = None,
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -209,6 +219,9 @@ def fold(
     (less those of the excluded type) and the old prior, linearized with residuals at the
     estimate and Jacobians at ``points``. Prior estimates of kept states come from the
     anchored chain (``st.prior``) if it has them, else from the current estimate.
+    With a ``frame`` (policy ``inv``) the system is moved into the invariant coordinates of
+    that frame, the old prior re-anchored (:func:`~swf_gtsam.window.invariant.fold_system`),
+    and the priors are :class:`~swf_gtsam.window.invariant.InvariantPrior` s.
     """
     x_m_here, x_r = keys
     layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
@@ -234,11 +247,17 @@ def fold(
             prior_estimates[k] = st.estimate[k].copy()
     out = []
     for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
-        if old is not None:
+        prior_type: type[MarginalPrior] = MarginalPrior
+        extra: dict[str, object] = {}
+        if frame is not None:
+            H, g, old_cost = fold_system(H, g, old, layout, x_hat, frame)
+            error += old_cost
+            prior_type, extra = InvariantPrior, {"anchor": frame.anchor, "centre": frame.centre}
+        elif old is not None:
             error += old.add_to(H, g, layout, x_hat, local=False)
         A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
         out.append(
-            MarginalPrior(
+            prior_type(
                 keys=x_r,
                 kinds=tuple(st.kinds[k] for k in x_r),
                 information=A_p,
@@ -246,6 +265,7 @@ def fold(
                 expansion_point={k: st.estimate[k].copy() for k in x_r},
                 prior_estimates=dict(prior_estimates),
                 constant=error + dc,
+                **extra,  # type: ignore[arg-type]
             )
         )
     return out

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from enum import Enum
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import MarginalPrior
+
+if TYPE_CHECKING:
+    from swf_gtsam.window.state import WindowState
 
 __all__ = [
     "Linearization",
@@ -52,6 +56,9 @@ class Linearization(str, Enum):
     STD = "std"
     PL = "pl"
     OC = "oc"
+    #: Invariant error coordinates, every Jacobian at the current estimate (design page
+    #: section 10, :mod:`swf_gtsam.window.invariant`).
+    INV = "inv"
 
 
 def parse_linearization(value: Linearization | str) -> Linearization:
@@ -265,6 +272,18 @@ class LinearizationPolicy:
         """``x*`` ``(n, 3)`` for the states of ``layout`` at the estimate ``x_hat``."""
         raise NotImplementedError
 
+    def window_chart(self, st: WindowState, layout: StateLayout) -> Any:
+        """The solver's increments if they are not GTSAM's local ones; None: GTSAM's.
+
+        A chart (e.g. :class:`~swf_gtsam.window.invariant.InvariantChart`) builds the window
+        system, retracts, limits steps and converts covariances in its own coordinates.
+        """
+        return None
+
+    def fold_frame(self, st: WindowState, x_m: Sequence[int]) -> Any:
+        """The coordinates of the next marginal prior if not the global additive error; None."""
+        return None
+
 
 class StandardPolicy(LinearizationPolicy):
     """``std``: ``x* = x_hat`` (relinearize everything)."""
@@ -326,7 +345,10 @@ def register_policy(policy: LinearizationPolicy) -> None:
 
 def policy_for(value: Linearization | str) -> LinearizationPolicy:
     """The policy unit of a name; ``ConfigurationError`` naming a bad one."""
-    return _POLICIES[parse_linearization(value)]
+    name = parse_linearization(value)
+    if name not in _POLICIES:  # inv lives in its own module, which registers it on import
+        import swf_gtsam.window.invariant  # noqa: F401
+    return _POLICIES[name]
 
 
 for _policy in (StandardPolicy(), PriorLinearizationPolicy(), ObservabilityConstrainedPolicy()):

@@ -163,8 +163,12 @@ def window_system(
     """Window ``H``, ``g`` (local increments), error and the Jacobian points used.
 
     ``anchor=False`` adds the anchor-free prior instead of the prior (design page section 3).
-    Map landmarks are eliminated from the prior (:meth:`WindowState.solve_prior`).
+    Map landmarks are eliminated from the prior (:meth:`WindowState.solve_prior`). A policy
+    with its own increments (:meth:`LinearizationPolicy.window_chart`) builds the system in them.
     """
+    chart = policy.window_chart(st, layout)
+    if chart is not None:
+        return chart.system(st, groups, x_hat, anchor=anchor)  # type: ignore[no-any-return]
     x_star = policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
     H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
     prior = st.solve_prior(anchor=anchor)
@@ -227,6 +231,8 @@ def optimize(
     lam = float(config.lambda_initial) if is_lm else 0.0
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
+    chart = policy.window_chart(st, layout)  # None: GTSAM's local increments
+    max_step = config.max_step if chart is None else None
     H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     if is_lm:
         # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
@@ -234,18 +240,25 @@ def optimize(
         check_system(layout, H, g)
         check_touched(layout, H)
     dx = np.zeros(layout.size)
+    x_base = x_hat
     for it in range(max_iter):
         result.iterations += 1
         while True:
             result.intermediate_steps += 1
             try:
-                dx = solve_step(layout, damped(H, lam) if is_lm else H, g, config.max_step)
+                dx = solve_step(layout, damped(H, lam) if is_lm else H, g, max_step)
             except SolverError:
                 if not is_lm or lam >= lam_max:
                     raise
                 lam *= lam_factor  # as GTSAM's LM: a failed damped solve raises lambda
                 continue
-            x_new = retract(layout, x_hat, dx)
+            x_base = x_hat
+            if chart is None:
+                x_new = retract(layout, x_hat, dx)
+            else:
+                if config.max_step is not None:
+                    dx = chart.limit_step(x_hat, dx, config.max_step)
+                x_new = chart.retract(x_hat, dx)
             new_error = window_error(st, layout, groups, x_new)
             if not np.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
@@ -275,6 +288,8 @@ def optimize(
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     for i, key in enumerate(layout.keys):
         st.estimate[key] = x_hat[i, : layout.kinds[i].dim].copy()
+    if chart is not None:
+        dx = chart.local_step(x_base, dx)  # getDelta: GTSAM's local increments
     st.delta = {key: dx[layout.columns(key)].copy() for key in layout.keys}
     eliminated = st.window_elimination()
     if eliminated is not None:

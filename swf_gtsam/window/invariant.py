@@ -1,0 +1,538 @@
+"""The invariant policy ``inv``: error coordinates whose unobservable directions never move.
+
+Design page section 10. The standard SWF loses the rotation direction of its nullspace because
+``N(x)`` of planar SLAM moves with the point it is evaluated at. In these error coordinates
+``eps`` the unobservable directions are constant, so every Jacobian is evaluated at the
+current estimate (std's accuracy) and the window Hessian keeps nullity 3:
+
+- a pose's error in the world frame, rotation about a centre ``c`` (fixed between
+  marginalizations): ``phi = phi_hat + dtheta``, ``p = c + C(dtheta) (p_hat - c) + rho``; to
+  first order ``dp = rho + J (p_hat - c) dtheta``, ``dphi = dtheta``;
+- a landmark's error relative to the rotation error of one **anchor pose** ``a`` of the
+  window: ``p_L = c + C(dtheta_a) (p_L_hat - c) + delta``; ``dp_L = delta + J (p_L_hat - c)
+  dtheta_a``.
+
+Property (the docstring's proof, checked by the tests): write the additive error as
+``dx = M(x_hat) eps``, ``M = I + E`` with ``E`` the levers ``J (p - c)`` into the heading
+columns (the pose's own, the anchor's for a landmark). A global rigid motion (rotation ``a``
+about ``c``, then a translation ``t``) is ``eps = (t, a)`` on every pose and ``delta = t`` on
+every landmark, whatever ``x_hat``: its columns ``N_inv`` (:func:`rigid_nullspace`) are
+constant, and ``M N_inv = N(x_hat)``, the additive nullspace of section 2 about ``c``. So for a
+factor invariant to rigid motions, ``H_add N(x_hat) = 0`` gives ``(H_add M) N_inv = 0`` at every
+``x_hat``; the marginal prior is a Schur complement of such terms and keeps ``N_inv`` (stored as
+it is, section 10's "chart Jacobian taken as identity"), and so does every re-anchoring, which
+maps ``N_inv`` into its own span (:func:`reanchor_map`).
+
+The pieces: the flat coordinate maps (:func:`additive_D_invariant`, :func:`local_D_invariant`,
+:func:`reanchor_map`, :func:`chart_difference`, :func:`chart_retract`); the prior in these
+coordinates (:class:`InvariantPrior`); the solver's increments (:class:`InvariantChart`); the
+fold's coordinate change (:func:`fold_system`); the policy (:class:`InvariantPolicy`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import scipy.sparse
+
+from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.factors.base import StateKind, key_name
+from swf_gtsam.geometry import rotation, wrap_angle
+from swf_gtsam.window.dense import scatter_add
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.linear_system import accumulate
+from swf_gtsam.window.marginal_prior import MarginalPrior
+from swf_gtsam.window.policies import (
+    Linearization,
+    StandardPolicy,
+    register_policy,
+)
+from swf_gtsam.window.solver import limit_step_per_state
+
+if TYPE_CHECKING:
+    from swf_gtsam.window.groups import FactorGroup
+    from swf_gtsam.window.state import WindowState
+
+__all__ = [
+    "InvariantFrame",
+    "Columns",
+    "columns_of",
+    "additive_D_invariant",
+    "local_D_invariant",
+    "reanchor_map",
+    "chart_difference",
+    "chart_retract",
+    "rigid_nullspace",
+    "InvariantPrior",
+    "InvariantChart",
+    "InvariantPolicy",
+    "fold_frame",
+    "fold_system",
+    "with_anchor",
+]
+
+
+@dataclass(frozen=True)
+class InvariantFrame:
+    """The coordinates' two choices: the anchor pose of every landmark and the centre ``c``.
+
+    ``anchor`` None: no pose to anchor to (landmarks then take plain additive errors).
+    """
+
+    anchor: int | None
+    centre: tuple[float, float]
+
+
+class Columns(NamedTuple):
+    """Where the states sit in a flat tangent vector."""
+
+    pose: np.ndarray  # (P,) first column of each pose
+    point: np.ndarray  # (Q,) first column of each landmark
+    anchor: int  # the anchor's heading column, -1 for none
+    size: int
+
+
+def columns_of(keys: Sequence[int], kinds: Sequence[StateKind], anchor: int | None) -> Columns:
+    """:class:`Columns` of states ``keys`` stacked in order; ``ConfigurationError`` if the
+    anchor is not one of them."""
+    dims = np.array([k.dim for k in kinds], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+    is_pose = np.array([k is StateKind.POSE for k in kinds], dtype=bool)
+    col = -1
+    if anchor is not None:
+        try:
+            i = list(keys).index(anchor)
+        except ValueError:
+            raise ConfigurationError(
+                f"inv: the anchor pose {key_name(anchor)} is not among the states"
+            ) from None
+        col = int(offsets[i]) + 2
+    return Columns(offsets[is_pose], offsets[~is_pose], col, int(dims.sum()))
+
+
+def _levers(cols: Columns, v: np.ndarray, centre: np.ndarray) -> scipy.sparse.csr_matrix:
+    """``E``: ``J (p - c)`` from each pose's heading column and the anchor's into each point."""
+    rows, cs, vals = [], [], []
+    for starts, heading in ((cols.pose, cols.pose + 2), (cols.point, None)):
+        if not starts.size:
+            continue
+        if heading is None:
+            if cols.anchor < 0:
+                continue
+            heading = np.full(starts.size, cols.anchor)
+        lever_x = -(v[starts + 1] - centre[1])  # J (p - c) = (-(y - c_y), x - c_x)
+        lever_y = v[starts] - centre[0]
+        rows += [starts, starts + 1]
+        cs += [heading, heading]
+        vals += [lever_x, lever_y]
+    if not rows:
+        return scipy.sparse.csr_matrix((cols.size, cols.size))
+    return scipy.sparse.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cs))),
+        shape=(cols.size, cols.size),
+    )
+
+
+def additive_D_invariant(
+    cols: Columns, v: np.ndarray, centre: np.ndarray, *, inverse: bool = False
+) -> scipy.sparse.csr_matrix:
+    """``M = d(additive error)/d(eps)`` at the flat estimate ``v``: ``dx = M eps``.
+
+    ``M = I + E``: pose rows ``[[I2, J (p - c)], [0, 1]]``, landmark rows ``I2`` on ``delta`` and
+    ``J (p_L - c)`` on the anchor's ``dtheta``. ``E`` maps heading columns into position rows,
+    so ``E E = 0`` and ``M^-1 = I - E`` (``inverse=True``).
+    """
+    E = _levers(cols, v, np.asarray(centre, dtype=float))
+    eye = scipy.sparse.identity(cols.size, format="csr")
+    return (eye - E if inverse else eye + E).tocsr()
+
+
+def local_D_invariant(cols: Columns, v: np.ndarray, centre: np.ndarray) -> scipy.sparse.csr_matrix:
+    """``K``: GTSAM's local increment per invariant increment, ``v_local = K eps``.
+
+    ``K = blockdiag(C(phi)^T, 1, ..., I2, ...) M``, exact at a zero increment (GTSAM's
+    ``Pose2`` increment is ``C(phi)^T dp``, ``dphi``; a landmark's is ``dp``).
+    """
+    M = additive_D_invariant(cols, v, centre)
+    rot = scipy.sparse.lil_matrix((cols.size, cols.size))
+    rot.setdiag(1.0)
+    if cols.pose.size:
+        C = rotation(v[cols.pose + 2])
+        for i, o in enumerate(cols.pose.tolist()):
+            rot[o : o + 2, o : o + 2] = C[i].T
+    return (rot.tocsr() @ M).tocsr()
+
+
+def reanchor_map(
+    cols_old: Columns,
+    centre_old: np.ndarray,
+    cols_new: Columns,
+    centre_new: np.ndarray,
+    v: np.ndarray,
+) -> scipy.sparse.csr_matrix:
+    """``L``: ``eps_old = L eps_new`` at the flat estimate ``v`` (same states, new frame).
+
+    ``L = M_old^-1 M_new = I + E_new - E_old`` (``E_old E_new = 0``): a pose's
+    ``rho_old = rho_new + J (c_old - c_new) dtheta``; a landmark's ``delta_old = delta_new +
+    J (p_L - c_new) dtheta_b - J (p_L - c_old) dtheta_a`` (section 10's ``delta' = delta +
+    J p_L (dtheta_a - dtheta_b)`` at ``c = 0``). It maps the span of ``N_inv`` onto itself for any
+    ``v``: the prior before and after describes the same Gaussian in the additive error.
+    """
+    E_new = _levers(cols_new, v, np.asarray(centre_new, dtype=float))
+    E_old = _levers(cols_old, v, np.asarray(centre_old, dtype=float))
+    return (scipy.sparse.identity(cols_new.size, format="csr") + E_new - E_old).tocsr()
+
+
+def chart_difference(cols: Columns, v: np.ndarray, v_e: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``eps`` with ``v = v_e (+) eps`` (section 10's chart; inverse of :func:`chart_retract`).
+
+    Poses: ``dtheta = wrap(phi - phi_e)``, ``rho = p - c - C(dtheta) (p_e - c)``; landmarks:
+    ``dtheta_a = wrap(phi_a - phi_a_e)``, ``delta = p_L - c - C(dtheta_a) (p_L_e - c)``.
+    """
+    c = np.asarray(centre, dtype=float)
+    eps = np.asarray(v, dtype=float) - v_e
+    if cols.pose.size:
+        dth = wrap_angle(eps[cols.pose + 2])
+        eps[cols.pose + 2] = dth
+        pos = cols.pose[:, None] + np.arange(2)
+        eps[pos] = v[pos] - c - np.einsum("nij,nj->ni", rotation(dth), v_e[pos] - c)
+    if cols.point.size and cols.anchor >= 0:
+        dth_a = float(wrap_angle(v[cols.anchor] - v_e[cols.anchor]))
+        pos = cols.point[:, None] + np.arange(2)
+        eps[pos] = v[pos] - c - (v_e[pos] - c) @ rotation(dth_a).T
+    return eps
+
+
+def chart_retract(cols: Columns, v: np.ndarray, eps: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """The flat estimate ``v (+) eps``: ``phi + dtheta`` (wrapped), ``c + C(dtheta) (p - c) + rho``.
+
+    Landmarks turn with the anchor's ``dtheta``. A rigid motion ``eps = N_inv w`` moves the
+    whole configuration rigidly.
+    """
+    c = np.asarray(centre, dtype=float)
+    out = np.asarray(v, dtype=float) + eps
+    if cols.pose.size:
+        dth = eps[cols.pose + 2]
+        out[cols.pose + 2] = wrap_angle(v[cols.pose + 2] + dth)
+        pos = cols.pose[:, None] + np.arange(2)
+        out[pos] = c + np.einsum("nij,nj->ni", rotation(dth), v[pos] - c) + eps[pos]
+    if cols.point.size and cols.anchor >= 0:
+        pos = cols.point[:, None] + np.arange(2)
+        out[pos] = c + (v[pos] - c) @ rotation(eps[cols.anchor]).T + eps[pos]
+    return out
+
+
+def rigid_nullspace(cols: Columns) -> np.ndarray:
+    """``N_inv`` ``(n, 3)``: translation x, y and rotation about ``c``, constant in ``eps``.
+
+    Translation ``e_j``: ``(e_j, 0)`` on every pose, ``e_j`` on every landmark; rotation:
+    ``(0, 0, 1)`` on every pose, ``0`` on every landmark (section 10).
+    """
+    N = np.zeros((cols.size, 3))
+    for j in range(2):
+        N[cols.pose + j, j] = 1.0
+        N[cols.point + j, j] = 1.0
+    N[cols.pose + 2, 2] = 1.0
+    return N
+
+
+def transform_system(
+    H: np.ndarray, g: np.ndarray, M: scipy.sparse.csr_matrix
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(M^T H M, M^T g)``: a system in the additive error moved to ``eps = M^-1 dx``."""
+    HM = np.asarray(H @ M)
+    out = np.asarray(M.T @ HM)
+    return 0.5 * (out + out.T), np.asarray(M.T @ g).reshape(-1)
+
+
+def _flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
+    """The ``(n, 3)`` stacked states of ``layout`` as one tangent-sized vector."""
+    poses, pose_cols, points, point_cols = layout.pose_point_columns
+    v = np.zeros(layout.size)
+    v[pose_cols] = x[poses]
+    v[point_cols] = x[points, :2]
+    return v
+
+
+def _unflat(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
+    poses, pose_cols, points, point_cols = layout.pose_point_columns
+    out = like.copy()
+    out[poses] = v[pose_cols]
+    out[points, :2] = v[point_cols]
+    return out
+
+
+# ----------------------------------------------------------------------------- the prior
+
+
+@dataclass(frozen=True)
+class InvariantPrior(MarginalPrior):
+    """A marginal prior ``c + b^T eps + 0.5 eps^T A eps`` in the invariant coordinates.
+
+    ``eps`` is :func:`chart_difference` of the estimate from the expansion point in the
+    prior's frame (``anchor``, ``centre``). In the solver's increments (the same frame) its
+    Hessian is ``A`` as stored and its gradient ``b + A eps``: the chart's exact Jacobian
+    ``D = [[I2, J rho], [0, 1]]`` per pose is taken as identity (design page section 10: with
+    ``D^T A D`` the nullity drops back to 2). :meth:`linearize` converts to GTSAM's local
+    increments (``local=True``) or the global additive error (``local=False``) exactly at the
+    estimate, for export and for comparing with the other policies' priors.
+    """
+
+    anchor: int | None = None
+    centre: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def frame(self) -> InvariantFrame:
+        """The prior's coordinates."""
+        return InvariantFrame(self.anchor, self.centre)
+
+    @functools.cached_property
+    def columns(self) -> Columns:
+        """:class:`Columns` of the prior's states (its anchor must be one of them)."""
+        return columns_of(self.keys, self.kinds, self.anchor if self.keys else None)
+
+    def _delta_flat(self, x: np.ndarray) -> np.ndarray:
+        return chart_difference(self.columns, x, self._flat[0], np.array(self.centre))
+
+    def _linearize_flat(
+        self, x: np.ndarray, *, local: bool
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        eps = self._delta_flat(x)
+        grad = self.gradient + self.information @ eps
+        cost = self._cost(eps)
+        # eps = K^-1 v (local) or M^-1 dx (additive): A' = K^-T A K^-1, g' = K^-T g
+        if local:
+            K = local_D_invariant(self.columns, x, np.array(self.centre)).toarray()
+            K_inv = np.linalg.inv(K)
+        else:
+            K_inv = additive_D_invariant(
+                self.columns, x, np.array(self.centre), inverse=True
+            ).toarray()
+        A = K_inv.T @ self.information @ K_inv
+        return 0.5 * (A + A.T), K_inv.T @ grad, cost
+
+    def add_invariant_to(
+        self, H: np.ndarray, g: np.ndarray, layout: StateLayout, x_hat: np.ndarray
+    ) -> float:
+        """Add ``A`` and ``b + A eps`` (the solver's increments) into ``layout``'s system."""
+        if not self.keys:
+            return self.constant
+        cols, x = self._in_layout(layout, x_hat)
+        eps = self._delta_flat(x)
+        scatter_add(H, g, cols, self.information, self.gradient + self.information @ eps)
+        return self._cost(eps)
+
+    def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
+        """The prior's increment per solver increment: the identity (see the class)."""
+        return np.eye(self.columns.size)
+
+    def retract_points(
+        self, keys: Sequence[int], dx: np.ndarray, estimate: Mapping[int, np.ndarray]
+    ) -> np.ndarray:
+        """Landmarks ``p = c + C(dtheta_a) (p_e - c) + delta`` from ``delta = dx`` (stacked)."""
+        c = np.array(self.centre)
+        p_e = np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in keys])
+        if self.anchor is None or not len(keys):
+            return p_e + dx
+        a = self.anchor
+        dth = float(wrap_angle(estimate[a][2] - self.expansion_point[a][2]))
+        turned = (p_e.reshape(-1, 2) - c) @ rotation(dth).T + c
+        return turned.reshape(-1) + dx
+
+    def map_lever(
+        self, wp_keys: Sequence[int], keys: Sequence[int], estimate: Mapping[int, np.ndarray]
+    ) -> np.ndarray:
+        """``(2m, n_w)``: ``J (p_L - c)`` of map landmarks ``keys`` at the anchor's heading.
+
+        ``wp_keys`` are the window states of the eliminated prior (the anchor among them):
+        a map landmark's additive error is ``delta + J (p_L - c) dtheta_a``.
+        """
+        kinds = [StateKind.POSE if len(estimate[k]) == 3 else StateKind.POINT for k in wp_keys]
+        cols = columns_of(wp_keys, kinds, self.anchor)
+        out = np.zeros((2 * len(keys), cols.size))
+        if cols.anchor >= 0:
+            c = np.array(self.centre)
+            for i, k in enumerate(keys):
+                p = np.asarray(estimate[k], dtype=float)
+                out[2 * i, cols.anchor] = -(p[1] - c[1])
+                out[2 * i + 1, cols.anchor] = p[0] - c[0]
+        return out
+
+
+# ----------------------------------------------------------------------------- the solver
+
+
+class InvariantChart:
+    """The solver's increments ``eps`` on a layout, in one frame (constant over a solve)."""
+
+    def __init__(self, layout: StateLayout, frame: InvariantFrame) -> None:
+        self.layout = layout
+        self.frame = frame
+        self.centre = np.array(frame.centre, dtype=float)
+        self.cols = columns_of(layout.keys, layout.kinds, frame.anchor)
+
+    def system(
+        self,
+        st: WindowState,
+        groups: Sequence[FactorGroup],
+        x_hat: np.ndarray,
+        *,
+        anchor: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
+        """Window ``H``, ``g`` in ``eps``, error, and the Jacobian points (``x_hat``).
+
+        Factors at the current estimate in the additive error, moved by ``M(x_hat)``
+        (:func:`transform_system`); the prior (``anchor=False``: its anchor-free copy) added as
+        stored (:meth:`InvariantPrior.add_invariant_to`).
+        """
+        H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
+        M = additive_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        H, g = transform_system(H, g, M)
+        prior = st.solve_prior(anchor=anchor)
+        if prior is not None:
+            error += _as_invariant(prior, self.frame).add_invariant_to(H, g, self.layout, x_hat)
+        return H, g, error, x_hat
+
+    def retract(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """``x_hat (+) eps`` (:func:`chart_retract`)."""
+        v = chart_retract(self.cols, _flat(self.layout, x_hat), eps, self.centre)
+        return _unflat(self.layout, v, x_hat)
+
+    def limit_step(self, x_hat: np.ndarray, eps: np.ndarray, max_step: float) -> np.ndarray:
+        """``eps`` whose additive change ``M eps`` is limited per state (section 10).
+
+        A heading step moves every position by ``|p - c| dtheta``: the limit of
+        :func:`~swf_gtsam.window.solver.limit_step_per_state` acts on ``dx = M eps`` and the
+        limited ``dx`` is taken back by ``M^-1``.
+        """
+        v = _flat(self.layout, x_hat)
+        dx = additive_D_invariant(self.cols, v, self.centre) @ eps
+        limited, which = limit_step_per_state(self.layout.offsets, dx, max_step)
+        if not which.any():
+            return eps
+        return np.asarray(additive_D_invariant(self.cols, v, self.centre, inverse=True) @ limited)
+
+    def local_rows(self, x_hat: np.ndarray, keys: Sequence[int]) -> np.ndarray:
+        """Rows of ``K`` (:func:`local_D_invariant`) of the states ``keys``, dense."""
+        K = local_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        return K[self.layout.column_indices(keys)].toarray()
+
+    def local_step(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """``K eps``: a step as GTSAM's local increments (for ``getDelta``)."""
+        K = local_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        return np.asarray(K @ eps)
+
+
+def _require_invariant(prior: MarginalPrior) -> InvariantPrior:
+    """``prior``, checked to be an :class:`InvariantPrior`."""
+    if not isinstance(prior, InvariantPrior):
+        raise ConfigurationError(
+            "inv: the marginal prior is not in the invariant coordinates (a state from another "
+            "policy cannot be continued with linearization='inv')"
+        )
+    return prior
+
+
+def _as_invariant(prior: MarginalPrior, frame: InvariantFrame) -> InvariantPrior:
+    """``prior``, checked to be an :class:`InvariantPrior` in ``frame``."""
+    prior = _require_invariant(prior)
+    if prior.keys and prior.frame != frame:
+        raise ConfigurationError(f"inv: prior frame {prior.frame} differs from {frame}")
+    return prior
+
+
+def _window_frame(st: WindowState, layout: StateLayout) -> InvariantFrame:
+    """The prior's frame, or (no prior yet) the oldest pose and its position."""
+    if st.prior is not None and st.prior.keys:
+        return _require_invariant(st.prior).frame
+    poses = [k for k, kind in zip(layout.keys, layout.kinds, strict=True) if kind is StateKind.POSE]
+    if not poses:
+        return InvariantFrame(None, (0.0, 0.0))
+    p = st.estimate[poses[0]]
+    return InvariantFrame(poses[0], (float(p[0]), float(p[1])))
+
+
+# ----------------------------------------------------------------------------- marginalization
+
+
+def fold_frame(st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
+    """The new prior's frame: anchor the oldest pose that stays, centre at its position.
+
+    Re-anchoring at every marginalization that drops the anchor, and moving the centre to
+    the anchor (design page section 10: it keeps the prior's residual, and with it the error of
+    the identity chart Jacobian, small).
+    """
+    leaving = set(x_m)
+    staying = [k for k in st.poses_oldest_first() if k not in leaving]
+    if not staying:
+        return InvariantFrame(None, (0.0, 0.0))
+    p = st.estimate[staying[0]]
+    return InvariantFrame(staying[0], (float(p[0]), float(p[1])))
+
+
+def with_anchor(
+    keys: tuple[tuple[int, ...], tuple[int, ...]], frame: InvariantFrame
+) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Fold keys whose kept states include the anchor (a landmark's error refers to it)."""
+    x_m, x_r = keys
+    if frame.anchor is None or frame.anchor in x_r or not x_r:
+        return keys
+    return x_m, (*x_r, frame.anchor)
+
+
+def fold_system(
+    H: np.ndarray,
+    g: np.ndarray,
+    old: MarginalPrior | None,
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    frame: InvariantFrame,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The fold's system in the new frame, old prior included; and the old prior's cost.
+
+    ``H``, ``g``: the dropped factors in the additive error at ``x_hat``, moved by
+    ``M_new(x_hat)``. The old prior (its own frame, Hessian as stored) is moved by the
+    re-anchoring map ``L`` (:func:`reanchor_map`): ``L^T A L``, ``L^T g``. Its Schur complement
+    is then the prior of the dropped terms in the new anchor's coordinates.
+    """
+    v = _flat(layout, x_hat)
+    cols_new = columns_of(layout.keys, layout.kinds, frame.anchor)
+    centre_new = np.array(frame.centre)
+    H, g = transform_system(H, g, additive_D_invariant(cols_new, v, centre_new))
+    if old is None or not old.keys:
+        return H, g, 0.0 if old is None else old.constant
+    prior = _require_invariant(old)
+    H_old, g_old = np.zeros_like(H), np.zeros_like(g)
+    cost = prior.add_invariant_to(H_old, g_old, layout, x_hat)
+    cols_old = columns_of(layout.keys, layout.kinds, prior.anchor)
+    L = reanchor_map(cols_old, np.array(prior.centre), cols_new, centre_new, v)
+    H_L, g_L = transform_system(H_old, g_old, L)
+    return H + H_L, g + g_L, cost
+
+
+# ----------------------------------------------------------------------------- the policy
+
+
+class InvariantPolicy(StandardPolicy):
+    """``inv``: every Jacobian at the current estimate, in the invariant coordinates.
+
+    The solver steps in ``eps`` (:class:`InvariantChart`), the prior is an
+    :class:`InvariantPrior`, every fold re-anchors (:func:`fold_frame`, :func:`fold_system`).
+    """
+
+    name = Linearization.INV
+
+    def window_chart(self, st: WindowState, layout: StateLayout) -> InvariantChart:
+        """The solver's increments on ``layout`` in the prior's frame."""
+        return InvariantChart(layout, _window_frame(st, layout))
+
+    def fold_frame(self, st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
+        """:func:`fold_frame`."""
+        return fold_frame(st, x_m)
+
+
+register_policy(InvariantPolicy())
