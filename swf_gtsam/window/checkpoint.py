@@ -17,7 +17,7 @@ Format (version :data:`FORMAT_VERSION` = 3)
         {"format": "swf_gtsam.checkpoint", "version": 3, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
-                    "linearization": "std" | "pl" | "oc", "max_step": float | null,
+                    "linearization": "std" | "pl" | "oc" | "inv", "max_step": float | null,
                     "anchor_free_prior": bool,   # version 2; version 1 files: true
                     "map_size": int | null,      # version 3; older files: 0
                     "params": {"type": "GaussNewton" | "LevenbergMarquardt",
@@ -55,7 +55,10 @@ insertion order, which the smoother's summation order depends on)
     ``held_out.keys``; ``map_keys.keys`` (version 3; the map landmarks, ascending);
     ``prior.*`` and ``prior_free.*`` (if present): ``.keys``, ``.kinds``, ``.information``,
     ``.gradient``, ``.constant`` (shape ``(1,)``), and the vector maps
-    ``.expansion_point.*``, ``.prior_estimates.*``.
+    ``.expansion_point.*``, ``.prior_estimates.*``; for the ``inv`` policy's priors (in its
+    invariant coordinates, :class:`~swf_gtsam.window.invariant.InvariantPrior`) also
+    ``.centre`` (``float64``, shape ``(2,)``) and ``.anchor`` (``uint64``, shape ``(1,)``, or
+    ``(0,)`` for none).
 
 Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
 read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
@@ -94,7 +97,9 @@ from swf_gtsam.factors.measurement import (
 from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.invariant import InvariantPrior
 from swf_gtsam.window.marginal_prior import MarginalPrior
+from swf_gtsam.window.policies import Linearization
 from swf_gtsam.window.staged import StagedMap
 from swf_gtsam.window.state import WindowState
 
@@ -273,6 +278,10 @@ def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
     w.arrays[f"{name}.constant"] = np.array([prior.constant], dtype=np.float64)
     w.vector_map(f"{name}.expansion_point", prior.expansion_point)
     w.vector_map(f"{name}.prior_estimates", prior.prior_estimates)
+    if isinstance(prior, InvariantPrior):
+        w.arrays[f"{name}.centre"] = np.array(prior.centre, dtype=np.float64)
+        anchor = [] if prior.anchor is None else [prior.anchor]
+        w.arrays[f"{name}.anchor"] = np.array(anchor, dtype=np.uint64)
 
 
 def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: WindowState) -> Path:
@@ -432,14 +441,25 @@ class _Reader:
         n = sum(k.dim for k in kinds)
         if len(kinds) != len(keys) or info.shape != (n, n) or grad.shape != (n,):
             raise CheckpointError(f"{name}: shapes do not match its keys")
-        return MarginalPrior(
-            keys=keys,
-            kinds=kinds,
-            information=info.copy(),
-            gradient=grad.copy(),
-            expansion_point=self.vector_map(f"{name}.expansion_point"),
-            prior_estimates=self.vector_map(f"{name}.prior_estimates"),
-            constant=float(self.get(f"{name}.constant")[0]),
+        fields = {
+            "keys": keys,
+            "kinds": kinds,
+            "information": info.copy(),
+            "gradient": grad.copy(),
+            "expansion_point": self.vector_map(f"{name}.expansion_point"),
+            "prior_estimates": self.vector_map(f"{name}.prior_estimates"),
+            "constant": float(self.get(f"{name}.constant")[0]),
+        }
+        if f"{name}.centre" not in self.data:
+            return MarginalPrior(**fields)  # type: ignore[arg-type]
+        centre = self.get(f"{name}.centre").astype(np.float64)
+        anchor = [int(k) for k in self.get(f"{name}.anchor").astype(np.uint64)]
+        if centre.shape != (2,) or len(anchor) > 1 or not set(anchor) <= set(keys):
+            raise CheckpointError(f"{name}: invariant frame (centre, anchor) is malformed")
+        return InvariantPrior(
+            **fields,  # type: ignore[arg-type]
+            anchor=anchor[0] if anchor else None,
+            centre=(float(centre[0]), float(centre[1])),
         )
 
 
@@ -533,6 +553,13 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[SmootherConfig, Windo
         st.prior_free = r.prior("prior_free") if meta["has_prior_free"] else None
         if st.prior_free is not None and not config.anchor_free_prior:
             raise CheckpointError("anchor-free prior stored, but anchor_free_prior is off")
+        invariant = config.linearization is Linearization.INV
+        for prior in (st.prior, st.prior_free):
+            if prior is not None and isinstance(prior, InvariantPrior) != invariant:
+                raise CheckpointError(
+                    f"marginal prior coordinates do not match linearization "
+                    f"{config.linearization.value!r}"
+                )
         _check_consistent(st)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: corrupted checkpoint: {exc}") from exc
