@@ -73,6 +73,7 @@ __all__ = [
     "fold_frame",
     "fold_system",
     "with_anchor",
+    "layout_flat",
 ]
 
 
@@ -249,7 +250,7 @@ def transform_system(
     return 0.5 * (out + out.T), np.asarray(M.T @ g).reshape(-1)
 
 
-def _flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
+def layout_flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
     """The ``(n, 3)`` stacked states of ``layout`` as one tangent-sized vector."""
     poses, pose_cols, points, point_cols = layout.pose_point_columns
     v = np.zeros(layout.size)
@@ -390,7 +391,7 @@ class InvariantChart:
         stored (:meth:`InvariantPrior.add_invariant_to`).
         """
         H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
-        M = additive_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        M = additive_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
         H, g = transform_system(H, g, M)
         prior = st.solve_prior(anchor=anchor)
         if prior is not None:
@@ -399,7 +400,7 @@ class InvariantChart:
 
     def retract(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``x_hat (+) eps`` (:func:`chart_retract`)."""
-        v = chart_retract(self.cols, _flat(self.layout, x_hat), eps, self.centre)
+        v = chart_retract(self.cols, layout_flat(self.layout, x_hat), eps, self.centre)
         return _unflat(self.layout, v, x_hat)
 
     def limit_step(self, x_hat: np.ndarray, eps: np.ndarray, max_step: float) -> np.ndarray:
@@ -409,7 +410,7 @@ class InvariantChart:
         :func:`~swf_gtsam.window.solver.limit_step_per_state` acts on ``dx = M eps`` and the
         limited ``dx`` is taken back by ``M^-1``.
         """
-        v = _flat(self.layout, x_hat)
+        v = layout_flat(self.layout, x_hat)
         dx = additive_D_invariant(self.cols, v, self.centre) @ eps
         limited, which = limit_step_per_state(self.layout.offsets, dx, max_step)
         if not which.any():
@@ -418,12 +419,12 @@ class InvariantChart:
 
     def local_rows(self, x_hat: np.ndarray, keys: Sequence[int]) -> np.ndarray:
         """Rows of ``K`` (:func:`local_D_invariant`) of the states ``keys``, dense."""
-        K = local_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        K = local_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
         return K[self.layout.column_indices(keys)].toarray()
 
     def local_step(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``K eps``: a step as GTSAM's local increments (for ``getDelta``)."""
-        K = local_D_invariant(self.cols, _flat(self.layout, x_hat), self.centre)
+        K = local_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
         return np.asarray(K @ eps)
 
 
@@ -499,7 +500,7 @@ def fold_system(
     re-anchoring map ``L`` (:func:`reanchor_map`): ``L^T A L``, ``L^T g``. Its Schur complement
     is then the prior of the dropped terms in the new anchor's coordinates.
     """
-    v = _flat(layout, x_hat)
+    v = layout_flat(layout, x_hat)
     cols_new = columns_of(layout.keys, layout.kinds, frame.anchor)
     centre_new = np.array(frame.centre)
     H, g = transform_system(H, g, additive_D_invariant(cols_new, v, centre_new))
