@@ -113,6 +113,7 @@ ESTIMATORS = (
     "std",
     "pl",
     "oc",
+    "inv",
     "batch",
 )
 #: GTSAM's fixed-lag smoothers, each also run keeping every landmark (suffix ``_keep``).
@@ -423,7 +424,7 @@ def run_reference(stream: Stream, config: WindowConfig) -> dict[str, Any]:
 def _runner(name: str) -> Callable[[Stream, WindowConfig], dict[str, Any]]:
     if name == "batch":
         return run_reference
-    if name in ("std", "pl", "oc"):
+    if name in ("std", "pl", "oc", "inv"):
         return lambda s, c: run_ours(s, name, c)
     return lambda s, c: run_gtsam_robust(s, name, c)
 
@@ -448,7 +449,7 @@ def child(name: str, data: str, steps: int | None, map_size: int | None = 0) -> 
 
 
 #: The policies timed side by side in one process.
-LOCKSTEP = ("std", "pl", "oc")
+LOCKSTEP = ("std", "pl", "oc", "inv")
 
 
 def lockstep_child(
@@ -598,6 +599,8 @@ def lockstep_ratios(scores: Mapping[str, Mapping[str, float]]) -> list[tuple[str
         ("lockstep: oc / std", _ratio(med["oc"], med["std"]), "<= 1.10"),
         ("lockstep: pl / std", _ratio(med["pl"], med["std"]), "(reported)"),
     ]
+    if "inv" in med:
+        out.append(("lockstep: inv / std", _ratio(med["inv"], med["std"]), "<= 1.5"))
     for p, s in scores.items():
         out.append((f"lockstep: {p} last10 / first10",
                     _ratio(s["last10_median_s"], s["first10_median_s"]), "<= 1.2"))
@@ -772,6 +775,7 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
         ("oc / gtsam_batch_fls", _ratio(get("oc", "step_median_s"),
                                         get("gtsam_batch_fls", "step_median_s")), "<= 3"),
         ("oc / std", _ratio(get("oc", "step_median_s"), get("std", "step_median_s")), "<= 1.10"),
+        ("inv / std", _ratio(get("inv", "step_median_s"), get("std", "step_median_s")), "<= 1.5"),
         ("oc / gtsam_batch_fls_keep", _ratio(get("oc", "step_median_s"),
                                              get("gtsam_batch_fls_keep", "step_median_s")),
          "(reported)"),

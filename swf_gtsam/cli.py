@@ -29,7 +29,8 @@ _DESCRIPTION = (
 )
 _EPILOG = (
     "Estimators: 'batch' is the batch MAP reference; 'std', 'pl', 'oc' are the window's "
-    "linearization policies (standard, prior linearization, observability-constrained). "
+    "linearization policies (standard, prior linearization, observability-constrained); 'inv' "
+    "(invariant error coordinates, not run by default) may be added to any list. "
     "Run 'swf-gtsam COMMAND --help' for a command's options."
 )
 
@@ -269,7 +270,7 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument(
         "--policies",
         default="std,pl,oc",
-        help="comma-separated window policies (std, pl, oc); the batch MAP always runs",
+        help="comma-separated window policies (std, pl, oc, inv); the batch MAP always runs",
     )
     ds.add_argument(
         "--data-file",
@@ -314,7 +315,9 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--out", type=Path, default=Path("out/longrun"), help="output directory")
     lr.add_argument("--steps", type=int, default=1000, help="time steps (poses) per run")
     lr.add_argument(
-        "--policies", default="std,pl,oc", help="comma-separated window policies (std, pl, oc)"
+        "--policies",
+        default="std,pl,oc",
+        help="comma-separated window policies (std, pl, oc, inv)",
     )
     lr.add_argument("--solver", **solver_option)
     map_size_option(lr, "0")

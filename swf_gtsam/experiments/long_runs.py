@@ -40,6 +40,8 @@ from swf_gtsam.simulation import SimulationConfig, simulate
 __all__ = ["run_one", "run_many", "summarize", "POLICIES"]
 
 POLICIES = ("std", "pl", "oc")
+#: Every window policy accepted: the defaults and the invariant policy (design page 10).
+KNOWN_POLICIES = (*POLICIES, "inv")
 
 
 def _config_dict(
@@ -188,9 +190,9 @@ def run_many(
         raise ConfigurationError(f"start must be an integer in [0, {n_runs}), got {start!r}")
     if not _is_int(stop) or not start < stop <= n_runs:
         raise ConfigurationError(f"stop must be an integer in ({start}, {n_runs}], got {stop!r}")
-    bad = [p for p in policies if p not in POLICIES]
+    bad = [p for p in policies if p not in KNOWN_POLICIES]
     if bad or not policies:
-        raise ConfigurationError(f"unknown policies {bad}; choose from {list(POLICIES)}")
+        raise ConfigurationError(f"unknown policies {bad}; choose from {list(KNOWN_POLICIES)}")
     sim = simulation or SimulationConfig()
     window = window or WindowConfig()
     out = prepare_output_dir(out_dir, ("config.json", "summary.json"))

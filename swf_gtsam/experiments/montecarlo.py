@@ -46,6 +46,8 @@ __all__ = [
 ]
 
 ESTIMATORS = ("batch", "std", "pl", "oc")
+#: Every estimator name a study accepts: the defaults and the invariant policy (design page 10).
+KNOWN_ESTIMATORS = (*ESTIMATORS, "inv")
 
 
 @dataclass(frozen=True)
@@ -62,9 +64,11 @@ class ExperimentConfig:
     def __post_init__(self) -> None:
         if self.runs < 1:
             raise ConfigurationError(f"runs must be >= 1, got {self.runs}")
-        bad = [e for e in self.estimators if e not in ESTIMATORS]
+        bad = [e for e in self.estimators if e not in KNOWN_ESTIMATORS]
         if bad:
-            raise ConfigurationError(f"unknown estimators {bad}; choose from {list(ESTIMATORS)}")
+            raise ConfigurationError(
+                f"unknown estimators {bad}; choose from {list(KNOWN_ESTIMATORS)}"
+            )
 
     def as_dict(self) -> dict[str, Any]:
         """All parameters as plain data."""
@@ -264,7 +268,7 @@ def aggregate(
         )
         n_tracks[name] = lms.n_tracks
     comparisons = {}
-    for a, b in (("std", "pl"), ("std", "oc"), ("pl", "oc")):
+    for a, b in (("std", "pl"), ("std", "oc"), ("pl", "oc"), ("std", "inv"), ("oc", "inv")):
         if a in estimators and b in estimators:
             for metric, per_run in (
                 ("pose_nees", per_run_nees),

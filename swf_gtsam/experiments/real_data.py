@@ -110,6 +110,8 @@ __all__ = [
 DATASETS = ("victoria-park", "utias")
 #: Window policies; batch MAP is always run as well.
 POLICIES = ("std", "pl", "oc")
+#: Every window policy accepted: the defaults and the invariant policy (design page 10).
+KNOWN_POLICIES = (*POLICIES, "inv")
 #: Gauss-Newton iterations at most for the final batch solve (the reference).
 REFERENCE_ITERATIONS = CONVERGE_ITERATIONS
 
@@ -147,10 +149,10 @@ def _canonical(name: str) -> str:
 
 def _policies(policies: Sequence[str]) -> tuple[str, ...]:
     out = tuple(p.strip().lower() for p in policies if p.strip())
-    bad = [p for p in out if p not in POLICIES]
+    bad = [p for p in out if p not in KNOWN_POLICIES]
     if bad or not out:
         raise ConfigurationError(
-            f"policies must be a non-empty subset of {list(POLICIES)}, got {list(policies)}"
+            f"policies must be a non-empty subset of {list(KNOWN_POLICIES)}, got {list(policies)}"
         )
     if len(set(out)) != len(out):
         raise ConfigurationError(f"duplicate policies in {list(policies)}")
