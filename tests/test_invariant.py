@@ -96,10 +96,10 @@ def test_change_of_variables_by_finite_differences(seed: int) -> None:
                 pose = gtsam.Pose2(*v[o : o + 3])
                 local[o : o + 3] = pose.localCoordinates(gtsam.Pose2(*x[o : o + 3]))
             K_num[:, j] += sign * local / (2 * h)
-    M = additive_D_invariant(cols, v, centre).toarray()
+    M = additive_D_invariant(cols, v, centre)
     np.testing.assert_allclose(M, M_num, atol=1e-7)
-    np.testing.assert_allclose(local_D_invariant(cols, v, centre).toarray(), K_num, atol=1e-7)
-    M_inv = additive_D_invariant(cols, v, centre, inverse=True).toarray()
+    np.testing.assert_allclose(local_D_invariant(cols, v, centre), K_num, atol=1e-7)
+    M_inv = additive_D_invariant(cols, v, centre, inverse=True)
     np.testing.assert_allclose(M_inv @ M, np.eye(cols.size), atol=1e-12)
 
 
@@ -168,7 +168,7 @@ def _invariant_jacobian(factor, layout: StateLayout, v: np.ndarray, centre: np.n
     for k, jac in zip(factor.keys, factor.jacobians_global(*states), strict=True):
         J_add[:, layout.columns(k)] += jac
     cols = columns_of(layout.keys, layout.kinds, anchor)
-    return J_add @ additive_D_invariant(cols, v, centre).toarray()
+    return J_add @ additive_D_invariant(cols, v, centre)
 
 
 @pytest.mark.parametrize("index", range(len(_factors())))
@@ -186,7 +186,7 @@ def test_invariant_factors_annihilate_the_constant_nullspace(index: int) -> None
         assert np.abs(J_inv @ N).max() < 1e-12 * scale, (type(factor).__name__, J_inv @ N)
         # the additive Jacobian does not annihilate N_inv (the nullspace is not constant there;
         # a range without sensor offset does not see headings at all)
-        J_add = J_inv @ additive_D_invariant(cols, v, centre, inverse=True).toarray()
+        J_add = J_inv @ additive_D_invariant(cols, v, centre, inverse=True)
         assert np.abs(J_add @ N).max() > 1e-6 or isinstance(factor, RangeFactor)
 
 
@@ -215,9 +215,9 @@ def test_reanchoring_keeps_the_gaussian_and_the_nullspace(seed: int) -> None:
     new = columns_of(KEYS, KINDS, 12)
     v = random_flat(rng)
     c_old, c_new = rng.uniform(-10, 10, 2), rng.uniform(-10, 10, 2)
-    L = reanchor_map(old, c_old, new, c_new, v).toarray()
-    M_old = additive_D_invariant(old, v, c_old).toarray()
-    M_new = additive_D_invariant(new, v, c_new).toarray()
+    L = reanchor_map(old, c_old, new, c_new, v).dense()
+    M_old = additive_D_invariant(old, v, c_old)
+    M_new = additive_D_invariant(new, v, c_new)
     np.testing.assert_allclose(L, np.linalg.solve(M_old, M_new), atol=1e-12)
     root = rng.normal(size=(old.size + 3, old.size))
     A = root.T @ root  # any prior in the old coordinates
@@ -231,7 +231,7 @@ def test_reanchoring_keeps_the_gaussian_and_the_nullspace(seed: int) -> None:
     residual = LN - N @ np.linalg.lstsq(N, LN, rcond=None)[0]
     assert np.abs(residual).max() < 1e-12
     # the design page's formula at c = 0: delta_old = delta_new + J p_L (dtheta_b - dtheta_a)
-    L0 = reanchor_map(old, np.zeros(2), new, np.zeros(2), v).toarray()
+    L0 = reanchor_map(old, np.zeros(2), new, np.zeros(2), v).dense()
     for o in old.point:
         p = v[o : o + 2]
         np.testing.assert_allclose(L0[o : o + 2, new.anchor], [-p[1], p[0]])
@@ -346,8 +346,8 @@ def test_invariant_prior_exports_the_same_gaussian_in_every_convention() -> None
     A_add, g_add, cost_add = prior.linearize(moved, local=False)
     cols = prior.columns
     flat = np.concatenate([moved[k] for k in prior.keys])
-    K = local_D_invariant(cols, flat, np.array(frame.centre)).toarray()
-    M = additive_D_invariant(cols, flat, np.array(frame.centre)).toarray()
+    K = local_D_invariant(cols, flat, np.array(frame.centre))
+    M = additive_D_invariant(cols, flat, np.array(frame.centre))
     eps = prior.delta(moved)
     grad = prior.gradient + prior.information @ eps
     np.testing.assert_allclose(K.T @ A_loc @ K, prior.information, atol=1e-9)
@@ -364,5 +364,31 @@ def test_pose_retract_agrees_with_the_chart_to_first_order() -> None:
     cols = columns_of((1,), kinds, 1)
     v, centre = random_flat(rng, kinds), rng.uniform(-10, 10, 2)
     eps = 1e-6 * rng.normal(size=3)
-    K = local_D_invariant(cols, v, centre).toarray()
+    K = local_D_invariant(cols, v, centre)
     np.testing.assert_allclose(pose_retract(v, K @ eps), chart_retract(cols, v, eps, centre), atol=1e-10)
+
+
+def test_fast_products_equal_the_dense_change_of_variables() -> None:
+    """:func:`transform_system`, ``local_rows``, ``local_step`` against dense ``M`` and ``K``."""
+    from swf_gtsam.window.invariant import InvariantChart, layout_flat, levers, transform_system
+
+    rng = np.random.default_rng(12)
+    layout = StateLayout(KEYS, KINDS)
+    cols = columns_of(KEYS, KINDS, 12)
+    v, centre = random_flat(rng), rng.uniform(-10, 10, 2)
+    root = rng.normal(size=(cols.size, cols.size))
+    H, g = root.T @ root, rng.normal(size=cols.size)
+    M = additive_D_invariant(cols, v, centre)
+    H_inv, g_inv = transform_system(H, g, levers(cols, v, centre))
+    np.testing.assert_allclose(H_inv, M.T @ H @ M, rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(g_inv, M.T @ g, rtol=1e-12, atol=1e-10)
+    x = np.zeros((len(KEYS), 3))
+    for i, k in enumerate(KEYS):
+        x[i, : KINDS[i].dim] = v[layout.columns(k)]
+    np.testing.assert_array_equal(layout_flat(layout, x), v)
+    chart = InvariantChart(layout, InvariantFrame(12, (float(centre[0]), float(centre[1]))))
+    K = local_D_invariant(cols, v, centre)
+    keys = [21, 11, 20]
+    np.testing.assert_allclose(chart.local_rows(x, keys), K[layout.column_indices(keys)], atol=1e-12)
+    eps = rng.normal(size=cols.size)
+    np.testing.assert_allclose(chart.local_step(x, eps), K @ eps, atol=1e-12)

@@ -201,7 +201,7 @@ def test_step_limit_acts_on_the_additive_change() -> None:
     eps = rng.normal(0, 0.05, layout.size)
     eps[2] = 0.2  # the anchor's heading turns: its landmark moves by ~|p - c| * 0.2 = 5 m
     limited = chart.limit_step(x, eps, 1.0)
-    M = additive_D_invariant(chart.cols, layout_flat(layout, x), chart.centre)
+    M = additive_D_invariant(chart.cols, layout_flat(layout, x), chart.centre)  # dense
     assert np.abs(M @ eps).max() > 4
     assert np.abs(M @ limited).max() <= 1.0 + 1e-12
     # a step within the limit is kept exactly

@@ -37,7 +37,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import scipy.sparse
 
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors.base import StateKind, key_name
@@ -61,6 +60,8 @@ __all__ = [
     "InvariantFrame",
     "Columns",
     "columns_of",
+    "Levers",
+    "levers",
     "additive_D_invariant",
     "local_D_invariant",
     "reanchor_map",
@@ -115,57 +116,82 @@ def columns_of(keys: Sequence[int], kinds: Sequence[StateKind], anchor: int | No
     return Columns(offsets[is_pose], offsets[~is_pose], col, int(dims.sum()))
 
 
-def _levers(cols: Columns, v: np.ndarray, centre: np.ndarray) -> scipy.sparse.csr_matrix:
-    """``E``: ``J (p - c)`` from each pose's heading column and the anchor's into each point."""
-    rows, cs, vals = [], [], []
-    for starts, heading in ((cols.pose, cols.pose + 2), (cols.point, None)):
-        if not starts.size:
-            continue
-        if heading is None:
-            if cols.anchor < 0:
-                continue
-            heading = np.full(starts.size, cols.anchor)
-        lever_x = -(v[starts + 1] - centre[1])  # J (p - c) = (-(y - c_y), x - c_x)
-        lever_y = v[starts] - centre[0]
-        rows += [starts, starts + 1]
-        cs += [heading, heading]
-        vals += [lever_x, lever_y]
-    if not rows:
-        return scipy.sparse.csr_matrix((cols.size, cols.size))
-    return scipy.sparse.csr_matrix(
-        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cs))),
-        shape=(cols.size, cols.size),
-    )
+class Levers(NamedTuple):
+    """A change of variables ``I + E`` whose ``E`` maps heading columns into position rows.
+
+    ``E = scatter(E_h)``: ``E[:, heading] = E_h``, every other column zero. Every map of this
+    module has that form (:func:`levers`), so ``E E' = 0`` for any two of them and products
+    with a dense ``H`` cost ``O(n^2 P)`` (``P`` poses) instead of ``O(n^3)``.
+    """
+
+    heading: np.ndarray  # (P,) the heading columns
+    E_h: np.ndarray  # (n, P)
+
+    def apply(self, eps: np.ndarray) -> np.ndarray:
+        """``(I + E) eps``."""
+        return eps + self.E_h @ eps[self.heading]
+
+    def dense(self) -> np.ndarray:
+        """``I + E`` as a dense matrix."""
+        out = np.eye(self.E_h.shape[0])
+        out[:, self.heading] += self.E_h
+        return out
+
+    def __neg__(self) -> Levers:  # the inverse: (I + E)^-1 = I - E since E E = 0
+        return Levers(self.heading, -self.E_h)
+
+    def __sub__(self, other: Levers) -> Levers:  # (I + E)(I - E') = I + E - E'
+        return Levers(self.heading, self.E_h - other.E_h)
+
+
+def levers(cols: Columns, v: np.ndarray, centre: np.ndarray) -> Levers:
+    """``M = I + E`` at the flat estimate ``v``: ``J (p - c)`` from each pose's heading into
+    its position rows, and from the anchor's heading into every landmark's."""
+    c = np.asarray(centre, dtype=float)
+    heading = cols.pose + 2
+    E_h = np.zeros((cols.size, heading.size))
+    j = np.arange(heading.size)
+    E_h[cols.pose, j] = -(v[cols.pose + 1] - c[1])  # J (p - c) = (-(y - c_y), x - c_x)
+    E_h[cols.pose + 1, j] = v[cols.pose] - c[0]
+    if cols.point.size and cols.anchor >= 0:
+        a = int(np.flatnonzero(heading == cols.anchor)[0])
+        E_h[cols.point, a] = -(v[cols.point + 1] - c[1])
+        E_h[cols.point + 1, a] = v[cols.point] - c[0]
+    return Levers(heading, E_h)
 
 
 def additive_D_invariant(
     cols: Columns, v: np.ndarray, centre: np.ndarray, *, inverse: bool = False
-) -> scipy.sparse.csr_matrix:
-    """``M = d(additive error)/d(eps)`` at the flat estimate ``v``: ``dx = M eps``.
+) -> np.ndarray:
+    """``M = d(additive error)/d(eps)`` at the flat estimate ``v``: ``dx = M eps`` (dense).
 
     ``M = I + E``: pose rows ``[[I2, J (p - c)], [0, 1]]``, landmark rows ``I2`` on ``delta`` and
     ``J (p_L - c)`` on the anchor's ``dtheta``. ``E`` maps heading columns into position rows,
     so ``E E = 0`` and ``M^-1 = I - E`` (``inverse=True``).
     """
-    E = _levers(cols, v, np.asarray(centre, dtype=float))
-    eye = scipy.sparse.identity(cols.size, format="csr")
-    return (eye - E if inverse else eye + E).tocsr()
+    M = levers(cols, v, centre)
+    return (-M if inverse else M).dense()
 
 
-def local_D_invariant(cols: Columns, v: np.ndarray, centre: np.ndarray) -> scipy.sparse.csr_matrix:
-    """``K``: GTSAM's local increment per invariant increment, ``v_local = K eps``.
+def _local_rotation(cols: Columns, v: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``blockdiag(C(phi)^T, 1, ..., I2, ...) x`` (``x`` a vector or rows): additive -> local."""
+    out = np.array(x, dtype=float)
+    if cols.pose.size:
+        C = rotation(v[cols.pose + 2])  # (P, 2, 2)
+        shape = (-1,) + (1,) * (out.ndim - 1)
+        px, py = out[cols.pose], out[cols.pose + 1]
+        out[cols.pose] = C[:, 0, 0].reshape(shape) * px + C[:, 1, 0].reshape(shape) * py
+        out[cols.pose + 1] = C[:, 0, 1].reshape(shape) * px + C[:, 1, 1].reshape(shape) * py
+    return out
+
+
+def local_D_invariant(cols: Columns, v: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """``K``: GTSAM's local increment per invariant increment, ``v_local = K eps`` (dense).
 
     ``K = blockdiag(C(phi)^T, 1, ..., I2, ...) M``, exact at a zero increment (GTSAM's
     ``Pose2`` increment is ``C(phi)^T dp``, ``dphi``; a landmark's is ``dp``).
     """
-    M = additive_D_invariant(cols, v, centre)
-    rot = scipy.sparse.lil_matrix((cols.size, cols.size))
-    rot.setdiag(1.0)
-    if cols.pose.size:
-        C = rotation(v[cols.pose + 2])
-        for i, o in enumerate(cols.pose.tolist()):
-            rot[o : o + 2, o : o + 2] = C[i].T
-    return (rot.tocsr() @ M).tocsr()
+    return _local_rotation(cols, v, levers(cols, v, centre).dense())
 
 
 def reanchor_map(
@@ -174,7 +200,7 @@ def reanchor_map(
     cols_new: Columns,
     centre_new: np.ndarray,
     v: np.ndarray,
-) -> scipy.sparse.csr_matrix:
+) -> Levers:
     """``L``: ``eps_old = L eps_new`` at the flat estimate ``v`` (same states, new frame).
 
     ``L = M_old^-1 M_new = I + E_new - E_old`` (``E_old E_new = 0``): a pose's
@@ -183,9 +209,7 @@ def reanchor_map(
     J p_L (dtheta_a - dtheta_b)`` at ``c = 0``). It maps the span of ``N_inv`` onto itself for any
     ``v``: the prior before and after describes the same Gaussian in the additive error.
     """
-    E_new = _levers(cols_new, v, np.asarray(centre_new, dtype=float))
-    E_old = _levers(cols_old, v, np.asarray(centre_old, dtype=float))
-    return (scipy.sparse.identity(cols_new.size, format="csr") + E_new - E_old).tocsr()
+    return levers(cols_new, v, centre_new) - levers(cols_old, v, centre_old)
 
 
 def chart_difference(cols: Columns, v: np.ndarray, v_e: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -241,13 +265,20 @@ def rigid_nullspace(cols: Columns) -> np.ndarray:
     return N
 
 
-def transform_system(
-    H: np.ndarray, g: np.ndarray, M: scipy.sparse.csr_matrix
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(M^T H M, M^T g)``: a system in the additive error moved to ``eps = M^-1 dx``."""
-    HM = np.asarray(H @ M)
-    out = np.asarray(M.T @ HM)
-    return 0.5 * (out + out.T), np.asarray(M.T @ g).reshape(-1)
+def transform_system(H: np.ndarray, g: np.ndarray, M: Levers) -> tuple[np.ndarray, np.ndarray]:
+    """``(M^T H M, M^T g)``: a system moved to the variables ``eps`` of ``dx = M eps``.
+
+    ``M = I + E``: ``H + E^T H + H E + E^T H E`` with ``E`` non-zero in the heading columns only.
+    """
+    h, E_h = M.heading, M.E_h
+    HE = H @ E_h  # (n, P)
+    out = H.copy()
+    out[:, h] += HE
+    out[h, :] += HE.T
+    out[np.ix_(h, h)] += E_h.T @ HE
+    g_out = np.array(g, dtype=float)
+    g_out[h] += E_h.T @ g
+    return 0.5 * (out + out.T), g_out
 
 
 def layout_flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
@@ -307,12 +338,9 @@ class InvariantPrior(MarginalPrior):
         cost = self._cost(eps)
         # eps = K^-1 v (local) or M^-1 dx (additive): A' = K^-T A K^-1, g' = K^-T g
         if local:
-            K = local_D_invariant(self.columns, x, np.array(self.centre)).toarray()
-            K_inv = np.linalg.inv(K)
+            K_inv = np.linalg.inv(local_D_invariant(self.columns, x, np.array(self.centre)))
         else:
-            K_inv = additive_D_invariant(
-                self.columns, x, np.array(self.centre), inverse=True
-            ).toarray()
+            K_inv = additive_D_invariant(self.columns, x, np.array(self.centre), inverse=True)
         A = K_inv.T @ self.information @ K_inv
         return 0.5 * (A + A.T), K_inv.T @ grad, cost
 
@@ -391,8 +419,7 @@ class InvariantChart:
         stored (:meth:`InvariantPrior.add_invariant_to`).
         """
         H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
-        M = additive_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
-        H, g = transform_system(H, g, M)
+        H, g = transform_system(H, g, levers(self.cols, layout_flat(self.layout, x_hat), self.centre))
         prior = st.solve_prior(anchor=anchor)
         if prior is not None:
             error += _as_invariant(prior, self.frame).add_invariant_to(H, g, self.layout, x_hat)
@@ -410,22 +437,33 @@ class InvariantChart:
         :func:`~swf_gtsam.window.solver.limit_step_per_state` acts on ``dx = M eps`` and the
         limited ``dx`` is taken back by ``M^-1``.
         """
-        v = layout_flat(self.layout, x_hat)
-        dx = additive_D_invariant(self.cols, v, self.centre) @ eps
-        limited, which = limit_step_per_state(self.layout.offsets, dx, max_step)
+        M = levers(self.cols, layout_flat(self.layout, x_hat), self.centre)
+        limited, which = limit_step_per_state(self.layout.offsets, M.apply(eps), max_step)
         if not which.any():
             return eps
-        return np.asarray(additive_D_invariant(self.cols, v, self.centre, inverse=True) @ limited)
+        return (-M).apply(limited)
 
     def local_rows(self, x_hat: np.ndarray, keys: Sequence[int]) -> np.ndarray:
         """Rows of ``K`` (:func:`local_D_invariant`) of the states ``keys``, dense."""
-        K = local_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
-        return K[self.layout.column_indices(keys)].toarray()
+        rows = self.layout.column_indices(keys)
+        v = layout_flat(self.layout, x_hat)
+        M = levers(self.cols, v, self.centre)
+        K = np.zeros((rows.size, self.layout.size))
+        K[np.arange(rows.size), rows] = 1.0
+        K[:, M.heading] += M.E_h[rows]
+        # rotate the position rows of poses into GTSAM's local frame
+        at = {int(r): i for i, r in enumerate(rows.tolist())}
+        C = rotation(v[self.cols.pose + 2])
+        for p, o in enumerate(self.cols.pose.tolist()):
+            if o in at:
+                i = at[o]
+                K[i : i + 2] = C[p].T @ K[i : i + 2]
+        return K
 
     def local_step(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``K eps``: a step as GTSAM's local increments (for ``getDelta``)."""
-        K = local_D_invariant(self.cols, layout_flat(self.layout, x_hat), self.centre)
-        return np.asarray(K @ eps)
+        v = layout_flat(self.layout, x_hat)
+        return _local_rotation(self.cols, v, levers(self.cols, v, self.centre).apply(eps))
 
 
 def _require_invariant(prior: MarginalPrior) -> InvariantPrior:
@@ -503,7 +541,7 @@ def fold_system(
     v = layout_flat(layout, x_hat)
     cols_new = columns_of(layout.keys, layout.kinds, frame.anchor)
     centre_new = np.array(frame.centre)
-    H, g = transform_system(H, g, additive_D_invariant(cols_new, v, centre_new))
+    H, g = transform_system(H, g, levers(cols_new, v, centre_new))
     if old is None or not old.keys:
         return H, g, 0.0 if old is None else old.constant
     prior = _require_invariant(old)
