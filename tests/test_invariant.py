@@ -116,7 +116,10 @@ def test_chart_jacobian_is_identity_only_up_to_the_residual() -> None:
     for j in range(3):
         e = np.zeros(3)
         e[j] = h
-        f = [chart_difference(cols, chart_retract(cols, v_hat, s * e, centre), v_e, centre) for s in (1, -1)]
+        f = [
+            chart_difference(cols, chart_retract(cols, v_hat, s * e, centre), v_e, centre)
+            for s in (1, -1)
+        ]
         D[:, j] = (f[0] - f[1]) / (2 * h)
     expected = np.eye(3)
     expected[:2, 2] = [-rho[1], rho[0]]
@@ -140,7 +143,9 @@ def test_rigid_nullspace_is_a_rigid_motion_at_every_estimate() -> None:
         C = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
         for o in np.r_[cols.pose, cols.point]:
             np.testing.assert_allclose(moved[o : o + 2], centre + C @ (v[o : o + 2] - centre) + t)
-        np.testing.assert_allclose(wrap_angle(moved[cols.pose + 2] - v[cols.pose + 2] - a), 0, atol=1e-12)
+        np.testing.assert_allclose(
+            wrap_angle(moved[cols.pose + 2] - v[cols.pose + 2] - a), 0, atol=1e-12
+        )
 
 
 def _factors() -> list:  # type: ignore[type-arg]
@@ -158,7 +163,9 @@ def _factors() -> list:  # type: ignore[type-arg]
     ]
 
 
-def _invariant_jacobian(factor, layout: StateLayout, v: np.ndarray, centre: np.ndarray, anchor: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _invariant_jacobian(
+    factor, layout: StateLayout, v: np.ndarray, centre: np.ndarray, anchor: int
+) -> np.ndarray:  # type: ignore[no-untyped-def]
     """The factor's Jacobian in ``eps`` on ``layout``: ``J_add M``."""
     x = np.zeros((len(layout.keys), 3))
     for i, k in enumerate(layout.keys):
@@ -192,7 +199,10 @@ def test_invariant_factors_annihilate_the_constant_nullspace(index: int) -> None
 
 @pytest.mark.parametrize(
     "factor",
-    [PriorFactor(11, [1.0, 2.0, 0.3], np.full(3, 0.1)), PriorFactor(20, [1.0, 2.0], np.full(2, 0.1))],
+    [
+        PriorFactor(11, [1.0, 2.0, 0.3], np.full(3, 0.1)),
+        PriorFactor(20, [1.0, 2.0], np.full(2, 0.1)),
+    ],
     ids=["pose prior", "point prior"],
 )
 def test_absolute_factors_are_not_invariant(factor) -> None:  # type: ignore[no-untyped-def]
@@ -257,7 +267,9 @@ def _stream_factors() -> tuple[list, np.ndarray]:  # type: ignore[type-arg]
     return factors, v
 
 
-def _system(factors, keys: tuple[int, ...], v_full: np.ndarray) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+def _system(
+    factors, keys: tuple[int, ...], v_full: np.ndarray
+) -> tuple[StateLayout, np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
     kinds_of = dict(zip(KEYS, KINDS, strict=True))
     full = StateLayout(KEYS, KINDS)
     layout = StateLayout(keys, tuple(kinds_of[k] for k in keys))
@@ -273,7 +285,9 @@ def _estimate(v_full: np.ndarray) -> dict[int, np.ndarray]:
     return {k: v_full[full.columns(k)].copy() for k in KEYS}
 
 
-def _prior(layout: StateLayout, A: np.ndarray, b: np.ndarray, n_m: int, est: dict, frame: InvariantFrame) -> InvariantPrior:  # type: ignore[type-arg]
+def _prior(
+    layout: StateLayout, A: np.ndarray, b: np.ndarray, n_m: int, est: dict, frame: InvariantFrame
+) -> InvariantPrior:  # type: ignore[type-arg]
     A_p, b_p, _ = schur_complement(A, b, slice(n_m, layout.size), slice(0, n_m))
     kept = tuple(layout.keys[i] for i in range(len(layout.keys)) if layout.offsets[i] >= n_m)
     return InvariantPrior(
@@ -329,7 +343,10 @@ def test_reanchored_fold_equals_the_schur_complement_built_in_the_new_coordinate
     lay2, x2, H2, g2 = _system(second, (10, 11, 20, 21, 22), v)
     H2, g2, _ = fold_system(H2, g2, stale, lay2, x2, new)
     wrong = _prior(lay2, H2, g2, 3, est, new)
-    assert np.abs(wrong.information - direct.information).max() > 0.1 * np.abs(direct.information).max()
+    assert (
+        np.abs(wrong.information - direct.information).max()
+        > 0.1 * np.abs(direct.information).max()
+    )
     assert np.abs(wrong.information @ N).max() < 1e-12 * scale
 
 
@@ -354,7 +371,16 @@ def test_invariant_prior_exports_the_same_gaussian_in_every_convention() -> None
     np.testing.assert_allclose(M.T @ A_add @ M, prior.information, atol=1e-9)
     np.testing.assert_allclose(K.T @ g_loc, grad, atol=1e-9)
     np.testing.assert_allclose(M.T @ g_add, grad, atol=1e-9)
-    assert cost == cost_add == pytest.approx(prior.cost_at(StateLayout(prior.keys, prior.kinds), StateLayout(prior.keys, prior.kinds).stack(moved)))
+    assert (
+        cost
+        == cost_add
+        == pytest.approx(
+            prior.cost_at(
+                StateLayout(prior.keys, prior.kinds),
+                StateLayout(prior.keys, prior.kinds).stack(moved),
+            )
+        )
+    )
 
 
 def test_pose_retract_agrees_with_the_chart_to_first_order() -> None:
@@ -365,7 +391,9 @@ def test_pose_retract_agrees_with_the_chart_to_first_order() -> None:
     v, centre = random_flat(rng, kinds), rng.uniform(-10, 10, 2)
     eps = 1e-6 * rng.normal(size=3)
     K = local_D_invariant(cols, v, centre)
-    np.testing.assert_allclose(pose_retract(v, K @ eps), chart_retract(cols, v, eps, centre), atol=1e-10)
+    np.testing.assert_allclose(
+        pose_retract(v, K @ eps), chart_retract(cols, v, eps, centre), atol=1e-10
+    )
 
 
 def test_fast_products_equal_the_dense_change_of_variables() -> None:
@@ -389,6 +417,8 @@ def test_fast_products_equal_the_dense_change_of_variables() -> None:
     chart = InvariantChart(layout, InvariantFrame(12, (float(centre[0]), float(centre[1]))))
     K = local_D_invariant(cols, v, centre)
     keys = [21, 11, 20]
-    np.testing.assert_allclose(chart.local_rows(x, keys), K[layout.column_indices(keys)], atol=1e-12)
+    np.testing.assert_allclose(
+        chart.local_rows(x, keys), K[layout.column_indices(keys)], atol=1e-12
+    )
     eps = rng.normal(size=cols.size)
     np.testing.assert_allclose(chart.local_step(x, eps), K @ eps, atol=1e-12)

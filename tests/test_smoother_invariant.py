@@ -16,9 +16,8 @@ import pytest
 from _streams import Driver, L, X, make_smoother, small_stream
 
 from swf_gtsam.errors import ConfigurationError
-from swf_gtsam.factors import MeasurementFactor
+from swf_gtsam.factors import MeasurementFactor, StateKind
 from swf_gtsam.window import SlidingWindowSmoother
-from swf_gtsam.factors import StateKind
 from swf_gtsam.window.invariant import (
     InvariantChart,
     InvariantFrame,
@@ -115,7 +114,9 @@ def test_without_marginalization_inv_is_std_to_first_order() -> None:
     b = _run("std", 15, params=params).smoother
     assert a.marginal_prior() is None and b.marginal_prior() is None
     for key in a.active_keys():
-        np.testing.assert_allclose(a.calculateEstimateVector(key), b.calculateEstimateVector(key), atol=1e-8)
+        np.testing.assert_allclose(
+            a.calculateEstimateVector(key), b.calculateEstimateVector(key), atol=1e-8
+        )
     for key in (X(14), L(0)) if L(0) in a.active_keys() else (X(14),):
         np.testing.assert_allclose(a.marginalCovariance(key), b.marginalCovariance(key), rtol=1e-5)
 
@@ -207,4 +208,3 @@ def test_step_limit_acts_on_the_additive_change() -> None:
     # a step within the limit is kept exactly
     small = 1e-3 * eps
     np.testing.assert_array_equal(chart.limit_step(x, small, 1.0), small)
-

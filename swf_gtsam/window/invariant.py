@@ -99,8 +99,10 @@ class Columns(NamedTuple):
 
 
 def columns_of(keys: Sequence[int], kinds: Sequence[StateKind], anchor: int | None) -> Columns:
-    """:class:`Columns` of states ``keys`` stacked in order; ``ConfigurationError`` if the
-    anchor is not one of them."""
+    """Where the states ``keys`` sit, stacked in order.
+
+    ``ConfigurationError`` if the anchor is not one of them.
+    """
     dims = np.array([k.dim for k in kinds], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
     is_pose = np.array([k is StateKind.POSE for k in kinds], dtype=bool)
@@ -145,8 +147,11 @@ class Levers(NamedTuple):
 
 
 def levers(cols: Columns, v: np.ndarray, centre: np.ndarray) -> Levers:
-    """``M = I + E`` at the flat estimate ``v``: ``J (p - c)`` from each pose's heading into
-    its position rows, and from the anchor's heading into every landmark's."""
+    """``M = I + E`` at the flat estimate ``v``.
+
+    ``E`` holds ``J (p - c)`` from each pose's heading into its position rows, and from the
+    anchor's heading into every landmark's.
+    """
     c = np.asarray(centre, dtype=float)
     heading = cols.pose + 2
     E_h = np.zeros((cols.size, heading.size))
@@ -212,7 +217,9 @@ def reanchor_map(
     return levers(cols_new, v, centre_new) - levers(cols_old, v, centre_old)
 
 
-def chart_difference(cols: Columns, v: np.ndarray, v_e: np.ndarray, centre: np.ndarray) -> np.ndarray:
+def chart_difference(
+    cols: Columns, v: np.ndarray, v_e: np.ndarray, centre: np.ndarray
+) -> np.ndarray:
     """``eps`` with ``v = v_e (+) eps`` (section 10's chart; inverse of :func:`chart_retract`).
 
     Poses: ``dtheta = wrap(phi - phi_e)``, ``rho = p - c - C(dtheta) (p_e - c)``; landmarks:
@@ -419,7 +426,9 @@ class InvariantChart:
         stored (:meth:`InvariantPrior.add_invariant_to`).
         """
         H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
-        H, g = transform_system(H, g, levers(self.cols, layout_flat(self.layout, x_hat), self.centre))
+        H, g = transform_system(
+            H, g, levers(self.cols, layout_flat(self.layout, x_hat), self.centre)
+        )
         prior = st.solve_prior(anchor=anchor)
         if prior is not None:
             error += _as_invariant(prior, self.frame).add_invariant_to(H, g, self.layout, x_hat)
