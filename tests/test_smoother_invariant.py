@@ -208,3 +208,65 @@ def test_step_limit_acts_on_the_additive_change() -> None:
     # a step within the limit is kept exactly
     small = 1e-3 * eps
     np.testing.assert_array_equal(chart.limit_step(x, small, 1.0), small)
+
+
+def test_window_plus_prior_reproduces_the_batch_solution_and_covariances() -> None:
+    """All data in one update, then marginalize: inv keeps the batch optimum and its
+    covariances (converted to GTSAM's local frame) are the batch marginals (to 1e-10)."""
+    from test_smoother_linear import _batch, _problem, _tight, _vec
+
+    factors, values, stamps = _problem(seed=4)
+    sm = SlidingWindowSmoother(None, _tight(), max_poses=5, max_landmarks=4, linearization="inv")
+    assert len(sm.update(factors, values, stamps).marginalized_keys) > 5
+    sm.update()  # a second solve with the prior in place: nothing may move
+    batch, marginals = _batch(factors, values)
+    keys = list(sm.state.solve_layout().keys)
+    covs = sm.marginal_covariances(keys)
+    scale = max(np.abs(marginals.marginalCovariance(k)).max() for k in keys)
+    for k in keys:
+        np.testing.assert_allclose(sm.calculateEstimateVector(k), _vec(batch, k), atol=1e-10)
+        np.testing.assert_allclose(covs[k], marginals.marginalCovariance(k), atol=1e-10 * scale)
+
+
+def test_noise_free_stream_covariances_equal_the_batch_at_every_step() -> None:
+    """Fed pose by pose (every fold re-anchors): each window's covariances are the batch's.
+
+    Skipping the re-anchoring keeps nullity 3 but breaks this (design page section 10)."""
+    from test_smoother_linear import _batch, _pose_index, _problem, _tight
+
+    from swf_gtsam.factors import BearingRangeFactor
+
+    factors, values, _ = _problem(seed=5, n=14, noise=False)
+    sm = SlidingWindowSmoother(None, _tight(), max_poses=4, max_landmarks=3, linearization="inv")
+    alias: dict[int, int] = {}
+    batch_factors: list = []  # type: ignore[type-arg]
+    batch_values: dict = {}  # type: ignore[type-arg]
+    n_marg = anchors = 0
+    last_anchor = None
+    for k in range(14):
+        new = [f for f in factors if _pose_index(f) == k]
+        new_values = {}
+        for f in new:
+            for key in f.keys:
+                if key not in alias or (sm.is_marginalized(key) and key not in new_values):
+                    alias[key] = key + 1000 * (sm.track(key) + (key in alias))
+                    new_values[key] = values[key]
+                    batch_values[alias[key]] = values[key]
+            if isinstance(f, BearingRangeFactor):
+                batch_factors.append(
+                    BearingRangeFactor(f.keys[0], alias[f.keys[1]], f.measured, f.noise.model)
+                )
+            else:
+                batch_factors.append(f)
+        n_marg += len(sm.update(new, new_values, {X(k): float(k)}).marginalized_keys)
+        prior = sm.state.prior
+        if isinstance(prior, InvariantPrior) and prior.anchor != last_anchor:
+            anchors += 1
+            last_anchor = prior.anchor
+        _, marginals = _batch(batch_factors, batch_values)
+        keys = list(sm.state.solve_layout().keys)
+        covs = sm.marginal_covariances(keys)
+        for q in keys:
+            ref = marginals.marginalCovariance(alias.get(q, q))
+            np.testing.assert_allclose(covs[q], ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
+    assert n_marg > 8 and anchors > 5
