@@ -24,6 +24,7 @@ from swf_gtsam.window.map import back_substitute, eliminate_map, parse_map_size,
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
 POLICIES = ("std", "pl", "oc")
+WITH_INV = (*POLICIES, "inv")  # the map tests the invariant policy passes as well
 
 
 class LagDriver(Driver):
@@ -157,7 +158,7 @@ def _window_estimates(sm: SlidingWindowSmoother) -> dict[int, np.ndarray]:
     return {k: v.copy() for k, v in st.estimate.items() if k not in st.map_keys}
 
 
-@pytest.mark.parametrize("policy", POLICIES)
+@pytest.mark.parametrize("policy", WITH_INV)
 def test_the_map_changes_no_other_estimate_until_a_map_landmark_is_seen_again(policy: str) -> None:
     stream = small_stream(200, seed=1)
     plain = Driver(stream, make_smoother(policy))
@@ -246,7 +247,7 @@ def _loop(
     return sm, info
 
 
-@pytest.mark.parametrize("policy", POLICIES)
+@pytest.mark.parametrize("policy", WITH_INV)
 def test_a_loop_closure_reactivates_the_same_key_and_lowers_the_error(policy: str) -> None:
     mapped, with_map = _loop(None, policy)
     plain, without = _loop(0, policy)
