@@ -410,6 +410,18 @@ class InvariantChart:
         self.frame = frame
         self.centre = np.array(frame.centre, dtype=float)
         self.cols = columns_of(layout.keys, layout.kinds, frame.anchor)
+        self._at: tuple[np.ndarray, np.ndarray, Levers] | None = None
+
+    def at(self, x_hat: np.ndarray) -> tuple[np.ndarray, Levers]:
+        """The flat estimate and ``M`` at ``x_hat``.
+
+        Kept for the last ``x_hat`` asked: an iteration's system, step limit and retraction
+        share them.
+        """
+        if self._at is None or self._at[0] is not x_hat:
+            v = layout_flat(self.layout, x_hat)
+            self._at = (x_hat, v, levers(self.cols, v, self.centre))
+        return self._at[1], self._at[2]
 
     def system(
         self,
@@ -426,9 +438,7 @@ class InvariantChart:
         stored (:meth:`InvariantPrior.add_invariant_to`).
         """
         H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
-        H, g = transform_system(
-            H, g, levers(self.cols, layout_flat(self.layout, x_hat), self.centre)
-        )
+        H, g = transform_system(H, g, self.at(x_hat)[1])
         prior = st.solve_prior(anchor=anchor)
         if prior is not None:
             error += _as_invariant(prior, self.frame).add_invariant_to(H, g, self.layout, x_hat)
@@ -436,7 +446,7 @@ class InvariantChart:
 
     def retract(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``x_hat (+) eps`` (:func:`chart_retract`)."""
-        v = chart_retract(self.cols, layout_flat(self.layout, x_hat), eps, self.centre)
+        v = chart_retract(self.cols, self.at(x_hat)[0], eps, self.centre)
         return _unflat(self.layout, v, x_hat)
 
     def limit_step(self, x_hat: np.ndarray, eps: np.ndarray, max_step: float) -> np.ndarray:
@@ -446,7 +456,7 @@ class InvariantChart:
         :func:`~swf_gtsam.window.solver.limit_step_per_state` acts on ``dx = M eps`` and the
         limited ``dx`` is taken back by ``M^-1``.
         """
-        M = levers(self.cols, layout_flat(self.layout, x_hat), self.centre)
+        M = self.at(x_hat)[1]
         limited, which = limit_step_per_state(self.layout.offsets, M.apply(eps), max_step)
         if not which.any():
             return eps
@@ -574,9 +584,16 @@ class InvariantPolicy(StandardPolicy):
 
     name = Linearization.INV
 
+    def __init__(self) -> None:
+        self._last: InvariantChart | None = None
+
     def window_chart(self, st: WindowState, layout: StateLayout) -> InvariantChart:
-        """The solver's increments on ``layout`` in the prior's frame."""
-        return InvariantChart(layout, _window_frame(st, layout))
+        """The solver's increments on ``layout`` in the prior's frame (the last one kept)."""
+        frame = _window_frame(st, layout)
+        last = self._last
+        if last is None or last.layout is not layout or last.frame != frame:
+            last = self._last = InvariantChart(layout, frame)
+        return last
 
     def fold_frame(self, st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
         """:func:`fold_frame`."""
