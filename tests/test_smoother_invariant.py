@@ -232,41 +232,21 @@ def test_noise_free_stream_covariances_equal_the_batch_at_every_step() -> None:
     """Fed pose by pose (every fold re-anchors): each window's covariances are the batch's.
 
     Skipping the re-anchoring keeps nullity 3 but breaks this (design page section 10)."""
-    from test_smoother_linear import _batch, _pose_index, _problem, _tight
-
-    from swf_gtsam.factors import BearingRangeFactor
+    from test_smoother_linear import _problem, _tight, feed_pose_by_pose
 
     factors, values, _ = _problem(seed=5, n=14, noise=False)
     sm = SlidingWindowSmoother(None, _tight(), max_poses=4, max_landmarks=3, linearization="inv")
-    alias: dict[int, int] = {}
-    batch_factors: list = []  # type: ignore[type-arg]
-    batch_values: dict = {}  # type: ignore[type-arg]
-    n_marg = anchors = 0
-    last_anchor = None
-    for k in range(14):
-        new = [f for f in factors if _pose_index(f) == k]
-        new_values = {}
-        for f in new:
-            for key in f.keys:
-                if key not in alias or (sm.is_marginalized(key) and key not in new_values):
-                    alias[key] = key + 1000 * (sm.track(key) + (key in alias))
-                    new_values[key] = values[key]
-                    batch_values[alias[key]] = values[key]
-            if isinstance(f, BearingRangeFactor):
-                batch_factors.append(
-                    BearingRangeFactor(f.keys[0], alias[f.keys[1]], f.measured, f.noise.model)
-                )
-            else:
-                batch_factors.append(f)
-        n_marg += len(sm.update(new, new_values, {X(k): float(k)}).marginalized_keys)
+    anchors: list[int | None] = []
+
+    def check(marginals: gtsam.Marginals, alias: dict[int, int]) -> None:
         prior = sm.state.prior
-        if isinstance(prior, InvariantPrior) and prior.anchor != last_anchor:
-            anchors += 1
-            last_anchor = prior.anchor
-        _, marginals = _batch(batch_factors, batch_values)
+        if isinstance(prior, InvariantPrior) and (not anchors or prior.anchor != anchors[-1]):
+            anchors.append(prior.anchor)
         keys = list(sm.state.solve_layout().keys)
         covs = sm.marginal_covariances(keys)
         for q in keys:
             ref = marginals.marginalCovariance(alias.get(q, q))
             np.testing.assert_allclose(covs[q], ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
-    assert n_marg > 8 and anchors > 5
+
+    n_marg, n_readmitted = feed_pose_by_pose(sm, factors, values, 14, check)
+    assert n_marg > 8 and n_readmitted > 0 and len(anchors) > 5

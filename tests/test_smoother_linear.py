@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import gtsam
 import numpy as np
 import pytest
@@ -368,11 +370,35 @@ def test_noise_free_stream_window_covariance_equals_batch(policy: str) -> None:
     smoother = SlidingWindowSmoother(
         None, _tight(), max_poses=4, max_landmarks=3, linearization=policy
     )
+
+    def check(marginals: gtsam.Marginals, alias: dict[int, int]) -> None:
+        H, order = smoother.window_hessian()
+        ref = marginals.jointMarginalCovariance(
+            gtsam.KeyVector([alias.get(q, q) for q in order])
+        ).fullMatrix()
+        np.testing.assert_allclose(np.linalg.inv(H), ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
+
+    n_marg, n_readmitted = feed_pose_by_pose(smoother, factors, values, 14, check)
+    assert n_marg > 8 and n_readmitted > 0
+
+
+def feed_pose_by_pose(
+    smoother: SlidingWindowSmoother,
+    factors: list,
+    values: dict,
+    n: int,
+    check: Callable[[gtsam.Marginals, dict[int, int]], None],
+) -> tuple[int, int]:
+    """Feed ``_problem``'s data pose by pose; after each update ``check(marginals, alias)``.
+
+    ``marginals`` are the batch's over the data so far, a re-admitted landmark a new batch
+    state (key ``alias[key]``). Returns the counts of marginalized and re-admitted keys.
+    """
     alias: dict[int, int] = {}
     batch_factors: list = []
     batch_values: dict = {}
     n_marg = n_readmitted = 0
-    for k in range(14):
+    for k in range(n):
         new = [f for f in factors if _pose_index(f) == k]
         new_values = {}
         for f in new:
@@ -389,13 +415,8 @@ def test_noise_free_stream_window_covariance_equals_batch(policy: str) -> None:
             else:
                 batch_factors.append(f)
         n_marg += len(smoother.update(new, new_values, {X(k): float(k)}).marginalized_keys)
-        _, marginals = _batch(batch_factors, batch_values)
-        H, order = smoother.window_hessian()
-        ref = marginals.jointMarginalCovariance(
-            gtsam.KeyVector([alias.get(q, q) for q in order])
-        ).fullMatrix()
-        np.testing.assert_allclose(np.linalg.inv(H), ref, atol=1e-10 * np.abs(ref).max(), rtol=0)
-    assert n_marg > 8 and n_readmitted > 0
+        check(_batch(batch_factors, batch_values)[1], alias)
+    return n_marg, n_readmitted
 
 
 def test_record_helper_catches_no_marginalization_when_window_is_large() -> None:

@@ -183,12 +183,15 @@ class WindowDiagnostics:
         picked = layout.column_indices(wanted)
         rhs = np.zeros((layout.size, picked.size))
         rhs[picked, np.arange(picked.size)] = 1.0
-        sol = inverse_columns(H, rhs)[picked]
+        return self._diagonal_blocks(inverse_columns(H, rhs)[picked], wanted)
+
+    def _diagonal_blocks(self, cov: np.ndarray, keys: list[int]) -> dict[int, np.ndarray]:
+        """The symmetrized diagonal blocks of the states ``keys`` of a stacked covariance."""
         out = {}
         start = 0
-        for key in wanted:
+        for key in keys:
             dim = self.state.kinds[key].dim
-            block = sol[start : start + dim, start : start + dim]
+            block = cov[start : start + dim, start : start + dim]
             out[key] = 0.5 * (block + block.T)
             start += dim
         return out
@@ -205,14 +208,7 @@ class WindowDiagnostics:
         """
         layout, H, _, _ = self.system(anchor=True)
         K_w = self.chart().local_rows(layout.stack(self.state.estimate), keys)
-        cov = K_w @ inverse_columns(H, K_w.T)
-        out, start = {}, 0
-        for key in keys:
-            dim = self.state.kinds[key].dim
-            block = cov[start : start + dim, start : start + dim]
-            out[key] = 0.5 * (block + block.T)
-            start += dim
-        return out
+        return self._diagonal_blocks(K_w @ inverse_columns(H, K_w.T), keys)
 
     def map_covariances(self, keys: list[int]) -> dict[int, np.ndarray]:
         """Covariances of map landmarks: blocks of the full (window + prior) Hessian's inverse."""
