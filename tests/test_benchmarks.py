@@ -100,12 +100,14 @@ def test_bench_batch_row_is_the_converged_reference(bench) -> None:  # type: ign
 def test_bench_lockstep_times_our_policies_side_by_side(bench) -> None:  # type: ignore[no-untyped-def]
     out = bench.lockstep_child("sim", 30, 2)
     assert out["error"] is None
-    assert set(out["step_times"]) == {"std", "pl", "oc"}
+    assert set(out["step_times"]) == {"std", "pl", "oc", "inv"}
     assert all(t.shape == (30,) and np.all(t > 0) for t in out["step_times"].values())
     scores = bench.lockstep_scores(out["step_times"])
     rows = dict((label, value) for label, value, _ in bench.lockstep_ratios(scores))
     ratio = scores["oc"]["step_median_s"] / scores["std"]["step_median_s"]
     assert rows["lockstep: oc / std"] == ratio
+    inv_ratio = scores["inv"]["step_median_s"] / scores["std"]["step_median_s"]
+    assert rows["lockstep: inv / std"] == inv_ratio
     assert set(rows) >= {f"lockstep: {p} last10 / first10" for p in ("std", "pl", "oc")}
 
 
