@@ -583,6 +583,8 @@ class InvariantPolicy(StandardPolicy):
     """
 
     name = Linearization.INV
+    #: The coordinates are written for Pose2 / Point2 (honoured where the base class reads it).
+    planar_only = True
 
     def __init__(self) -> None:
         self._last: InvariantChart | None = None
