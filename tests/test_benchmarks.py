@@ -115,12 +115,12 @@ def test_bench_replays_reproduce_the_recorded_segments(bench) -> None:  # type: 
     """Both segments are replayed from copies of the smoother and end in the recorded state."""
     out = bench.replay_child("sim", 40, 2)
     assert out["error"] is None, out["error"]
-    assert set(out["segments"]) == {"std", "pl", "oc"}
+    assert set(out["segments"]) == {"std", "pl", "oc", "inv"}
     for seg in out["segments"].values():
         assert seg["first10_median_s"] > 0 and seg["last10_median_s"] > 0
     rows = bench.replay_ratios(out["segments"])
     assert [label for label, _, _ in rows] == [
-        f"replay: {p} last10 / first10" for p in ("std", "pl", "oc")
+        f"replay: {p} last10 / first10" for p in ("std", "pl", "oc", "inv")
     ]
 
 
