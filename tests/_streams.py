@@ -193,3 +193,19 @@ __all__ = [
     "assert_same_snapshot",
     "StateKind",
 ]
+
+
+def hash_window_step(h: Any, smoother: Any, result: Any) -> None:
+    """Feed ``h`` (a ``hashlib`` hash) every estimate, the prior and the error after one update.
+
+    The bytes of a bitwise fingerprint of a run: keys in sorted order with their estimates, the
+    prior's information and gradient, the solve's error.
+    """
+    st = smoother.state
+    for key in sorted(st.estimate):
+        h.update(np.int64(key).tobytes())
+        h.update(st.estimate[key].tobytes())
+    if st.prior is not None:
+        h.update(st.prior.information.tobytes())
+        h.update(st.prior.gradient.tobytes())
+    h.update(np.float64(result.error).tobytes())

@@ -9,7 +9,7 @@ from typing import Any
 import gtsam
 import numpy as np
 import pytest
-from _streams import Driver, L, X, is_landmark, make_smoother, small_stream
+from _streams import Driver, L, X, hash_window_step, is_landmark, make_smoother, small_stream
 
 from swf_gtsam.errors import (
     ConfigurationError,
@@ -53,14 +53,7 @@ def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int]:
     def record(_k: int, result: Any) -> None:
         nonlocal marginalized
         marginalized += len(result.marginalized_keys)
-        st = sm.state
-        for key in sorted(st.estimate):
-            h.update(np.int64(key).tobytes())
-            h.update(st.estimate[key].tobytes())
-        if st.prior is not None:
-            h.update(st.prior.information.tobytes())
-            h.update(st.prior.gradient.tobytes())
-        h.update(np.float64(result.error).tobytes())
+        hash_window_step(h, sm, result)
 
     driver.run(callback=record)
     return h.hexdigest()[:16], marginalized

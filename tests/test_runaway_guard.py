@@ -21,6 +21,7 @@ from _streams import (
     L,
     X,
     assert_same_snapshot,
+    hash_window_step,
     is_landmark,
     make_smoother,
     small_stream,
@@ -353,13 +354,7 @@ def test_guard_never_fires_on_a_clean_stream_and_changes_nothing(policy: str) ->
 
         def record(_k: int, result: Any, sm: SlidingWindowSmoother = sm, h: Any = h) -> None:
             assert result.dropped_keys == ()
-            st = sm.state
-            for key in sorted(st.estimate):
-                h.update(np.int64(key).tobytes())
-                h.update(st.estimate[key].tobytes())
-            if st.prior is not None:
-                h.update(st.prior.information.tobytes())
-            h.update(np.float64(result.error).tobytes())
+            hash_window_step(h, sm, result)
 
         Driver(stream, sm).run(callback=record)
         digests[guard_on] = h.hexdigest()
