@@ -151,7 +151,8 @@ def _longrun(args: argparse.Namespace) -> int:
     for policy, entry in summary["policies"].items():
         print(
             f"{policy}: {entry['runs']} runs, {entry['failures']} failures "
-            f"{entry['failures_by_type']}, {entry['diverged']} diverged"
+            f"{entry['failures_by_type']}, {entry['diverged']} diverged, "
+            f"{entry['runaway_drops']} runaway drops in {entry['runs_with_runaway_drops']} runs"
         )
     return 0
 
@@ -283,7 +284,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--estimators",
         default="batch,std,pl,oc",
-        help="comma-separated subset of batch (batch MAP reference), std, pl, oc",
+        help="comma-separated subset of batch (batch MAP reference), std, pl, oc, inv",
     )
     map_size_option(sim, "0")
     runaway_guard_option(sim)

@@ -433,3 +433,37 @@ def test_study_outputs_say_the_guard_was_on_and_how_often_it_fired(tmp_path: Any
     assert results_off["config"]["window"]["runaway_guard"] is False
     write_simulation_outputs(results_off, tmp_path / "off")
     assert "Runaway guard" not in (tmp_path / "off" / "table1.md").read_text()
+
+
+def test_longrun_counts_the_guards_drops(
+    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A long run with the guard on records each policy's drops and the summary adds them up:
+    std drops the landmark it was given a bad first value for (as in the runner test above),
+    oc, given the good value, drops none."""
+    from swf_gtsam.experiments.long_runs import run_many
+    from swf_gtsam.simulation import SimulationConfig
+
+    original = EnteringLandmark.initial_value
+    calls: dict[tuple[int, int], int] = {}
+
+    def corrupted(self: EnteringLandmark, anchor_pose: Any) -> np.ndarray:
+        p = original(self, anchor_pose)
+        calls[self.landmark_id, self.track] = calls.get((self.landmark_id, self.track), 0) + 1
+        if self.landmark_id == 35 and self.track == 0 and calls[35, 0] == 1:
+            anchor = np.asarray(anchor_pose, dtype=float)[:2]
+            return p + BAD_OFFSET * (p - anchor) / np.linalg.norm(p - anchor)
+        return p
+
+    monkeypatch.setattr(EnteringLandmark, "initial_value", corrupted)
+    kw: dict[str, Any] = {
+        "simulation": SimulationConfig(n_steps=120),
+        "window": WindowConfig(runaway_guard=True),
+        "warm_up_first": False,
+    }
+    std = run_many(1, 0, tmp_path / "std", ("std",), **kw)["policies"]["std"]
+    # oc runs after std in the same process: its landmark 35 starts from the good value
+    oc = run_many(1, 0, tmp_path / "oc", ("oc",), **kw)["policies"]["oc"]
+    assert std["runaway_drops"] >= 1 and std["runs_with_runaway_drops"] == 1
+    assert oc["runaway_drops"] == 0 and oc["runs_with_runaway_drops"] == 0
+    assert oc["diverged"] == 0

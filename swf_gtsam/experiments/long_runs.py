@@ -8,9 +8,10 @@ configuration is kept in ``config.json``; resuming with a different configuratio
 
 Per policy a run records ``status`` (``"ok"`` or ``"error"``), the exception type and message
 if the smoother raised, the final and worst position error (m), the mean pose NEES, whether the
-run *diverged* (worst position error above ``divergence_threshold``) and the wall time.
-``summary.json`` counts, per policy, the runs done, failures by exception type and diverged
-runs, and the rate (runs per hour).
+run *diverged* (worst position error above ``divergence_threshold``), the landmarks the runaway
+guard took out (``runaway_drops``; 0 without the guard) and the wall time. ``summary.json``
+counts, per policy, the runs done, failures by exception type, diverged runs, the guard's drops
+and the runs with any, and the rate (runs per hour).
 
 Command line: ``swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR``.
 """
@@ -104,6 +105,7 @@ def run_one(
                 mean_pose_nees=float(np.mean(nees)),
                 finite=finite,
                 diverged=bool(not finite or np.max(pos) > divergence_threshold),
+                runaway_drops=len(record.dropped),
             )
         entry["wall_time_s"] = time.perf_counter() - start
         out["policies"][policy] = entry
@@ -267,6 +269,9 @@ def summarize(
             "failures": sum(failures.values()),
             "failures_by_type": dict(sorted(failures.items())),
             "diverged": sum(1 for e in ok if e.get("diverged")),
+            # the runaway guard's drops (runs recorded before the count existed count as 0)
+            "runaway_drops": sum(int(e.get("runaway_drops", 0)) for e in ok),
+            "runs_with_runaway_drops": sum(1 for e in ok if e.get("runaway_drops", 0)),
             "median_max_position_error": float(np.median([e["max_position_error"] for e in ok]))
             if ok
             else None,
