@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+from pathlib import Path
 from typing import Any
 
 import gtsam
@@ -39,7 +40,9 @@ class LagDriver(Driver):
         return factors, values, stamps
 
 
-def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int]:
+def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int, dict[str, np.ndarray]]:
+    """The run's bitwise digest, its marginalization count and the arrays of
+    :data:`BEFORE_THE_MAP` (per-step error and newest pose, last estimate, last prior)."""
     stream = small_stream(90, seed=4)
     if lag:
         sm = SlidingWindowSmoother(12.0, linearization=policy, max_step=1.0, **kw)
@@ -49,37 +52,48 @@ def _fingerprint(policy: str, lag: bool, **kw: Any) -> tuple[str, int]:
         driver = Driver(stream, sm)
     h = hashlib.sha256()
     marginalized = 0
+    errors: list[float] = []
+    newest: list[np.ndarray] = []
 
     def record(_k: int, result: Any) -> None:
         nonlocal marginalized
         marginalized += len(result.marginalized_keys)
         hash_window_step(h, sm, result)
+        errors.append(float(result.error))
+        newest.append(sm.state.estimate[max(sm.state.estimate)])  # x keys sort after l keys
 
     driver.run(callback=record)
-    return h.hexdigest()[:16], marginalized
+    st = sm.state
+    assert st.prior is not None
+    arrays = {
+        "err": np.array(errors),
+        "newest": np.array(newest),
+        "last": np.concatenate([st.estimate[k] for k in sorted(st.estimate)]),
+        "prior_information": st.prior.information,
+    }
+    return h.hexdigest()[:16], marginalized, arrays
 
 
-#: sha256 (first 16 hex digits) of every estimate, prior and error after every step, computed
-#: with the code without map landmarks: main at a0f506b (issues 18 and 20 changed the window's
-#: numbers; on f365764, before them, the map branch matched that commit's digests as well);
-#: 77 / 87 marginalizations.
-BEFORE_THE_MAP = {
-    ("std", False): "206e5d14efa752b6",
-    ("std", True): "b8cd5ac9e63cf713",
-    ("pl", False): "8f358423dd78f68d",
-    ("pl", True): "38623255df0b81da",
-    ("oc", False): "ccae94e82257171a",
-    ("oc", True): "03c49a2f4bdb7dd1",
-}
+#: Per-step error and newest pose, the last estimate and the last prior of the same runs,
+#: recorded in ``tests/data/map_size_zero_before_the_map.npz`` by running the code before map
+#: landmarks existed (main at a0f506b; issues 18 and 20 changed the window's numbers before
+#: it) on the same streams. Bitwise digests of these runs are not portable: a0f506b and the
+#: current code give equal digests on one machine and numpy build and other (again equal)
+#: digests elsewhere, so the recording is compared to rounding. 77 / 87 marginalizations.
+BEFORE_THE_MAP = np.load(Path(__file__).parent / "data" / "map_size_zero_before_the_map.npz")
 
 
 @pytest.mark.parametrize("policy", POLICIES)
 @pytest.mark.parametrize("lag", [False, True])
-def test_map_size_zero_is_bitwise_the_code_before_the_map(policy: str, lag: bool) -> None:
-    digest, marginalized = _fingerprint(policy, lag, map_size=0)
+def test_map_size_zero_is_the_code_before_the_map(policy: str, lag: bool) -> None:
+    digest, marginalized, arrays = _fingerprint(policy, lag, map_size=0)
     assert marginalized == (87 if lag else 77)
-    assert digest == BEFORE_THE_MAP[(policy, lag)]
-    assert _fingerprint(policy, lag)[0] == digest  # the default is 0
+    tag = f"{policy}_{'lag' if lag else 'count'}"
+    for name, value in arrays.items():
+        np.testing.assert_allclose(
+            value, BEFORE_THE_MAP[f"{tag}_{name}"], rtol=1e-9, atol=1e-12, err_msg=name
+        )
+    assert _fingerprint(policy, lag)[0] == digest  # the default is 0, bitwise
 
 
 def test_map_size_is_validated() -> None:
