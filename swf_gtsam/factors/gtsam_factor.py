@@ -43,7 +43,61 @@ from swf_gtsam.errors import UnsupportedFactorError
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name
 from swf_gtsam.geometry import global_D_local
 
-__all__ = ["GtsamFactor", "bind_state_kinds"]
+__all__ = [
+    "GtsamFactor",
+    "bind_state_kinds",
+    "classify_relative",
+    "rigid_motion_invariant",
+    "ABSOLUTE_TYPE_PREFIXES",
+    "ANCHORING_TYPE_PREFIXES",
+    "is_anchoring",
+    "RELATIVE_TYPES",
+    "PINNED_POINTS",
+]
+
+#: The stacked-parameter prefix (``<prefix>0``, ``<prefix>1``, ... per key slot) of a group's own
+#: Jacobian points: an absolute group under OC / ``inv`` carries PL's points in its parameters
+#: and :meth:`GtsamFactor.evaluate` takes them instead of the window's.
+PINNED_POINTS = "pinned_star"
+
+#: GTSAM types that fix (part of) the gauge: priors, GPS, world-frame differences of points and
+#: vectors (a translation leaves them unchanged, a rotation does not).
+ABSOLUTE_TYPE_PREFIXES = (
+    "PriorFactor",
+    "GPSFactor",
+    "PoseTranslationPrior",
+    "PoseRotationPrior",
+    "BetweenFactorPoint",
+    "BetweenFactorVector",
+    "BetweenFactorDouble",
+)
+#: GTSAM priors on one value (any value type): the anchoring terms that the anchor-free prior
+#: chain leaves out (design page section 3), as it leaves out the package's ``PriorFactor``.
+ANCHORING_TYPE_PREFIXES = ("PriorFactor", "PoseTranslationPrior", "PoseRotationPrior")
+#: GTSAM types whose error is invariant to a global rigid motion of all their values: relative
+#: poses and rotations, ranges and bearings measured from a pose.
+RELATIVE_TYPES = (
+    "BetweenFactorPose2",
+    "BetweenFactorPose3",
+    "BetweenFactorRot2",
+    "BetweenFactorRot3",
+    "RangeFactor2D",
+    "RangeFactor3D",
+    "RangeFactorPose2",
+    "RangeFactorPose3",
+    "BearingFactor2D",
+    "BearingFactor3D",
+    "BearingFactorPose2",
+    "BearingRangeFactor2D",
+    "BearingRangeFactor3D",
+    "BearingRangeFactorPose2",
+    "BearingRangeFactorPose3",
+)
+#: The numerical test: this many seeded random rigid motions, and the tolerance on the change of
+#: the unwhitened error, relative to the scale of the error and of the values.
+_TEST_MOTIONS = 2
+_TEST_SEED = 20
+_TEST_TOLERANCE = 1e-8
 
 _HANDLES = itertools.count(1)
 #: handle -> factor: :meth:`GtsamFactor.evaluate` reaches the GTSAM objects through its stacked
@@ -54,26 +108,34 @@ _BY_HANDLE: weakref.WeakValueDictionary[int, GtsamFactor] = weakref.WeakValueDic
 class GtsamFactor(PlanarFactor):
     """A ``gtsam.NonlinearFactor`` in the window, linearized through GTSAM.
 
+    Policies: std and PL (first estimates) for every factor. OC and ``inv`` choose their
+    Jacobian points (or coordinates) for factors invariant to a global rigid motion only
+    (design page sections 5 and 10): the window gives those points to *relative* factors and
+    PL's points (``x_breve``) to *absolute* ones (priors, GPS-like positions, world-frame
+    differences such as ``BetweenFactorPoint2``), which fix the gauge anyway
+    (:meth:`~swf_gtsam.window.policies.LinearizationPolicy.at_absolute_points`).
+    :attr:`relative` says which a factor is (:func:`classify_relative`): declared by the
+    user (``relative=True/False``), else by its GTSAM type, else by a numerical test at
+    admission.
+
     Args:
         factor: the GTSAM factor (kept, not copied; :meth:`as_gtsam` returns it).
-
-    Policies: std and PL (first estimates) for every factor. OC moves the Jacobian points of
-    every factor to its constraint-graph points (design page section 5), which keeps the
-    nullspace only for factors invariant to a global rigid motion (relative measurements:
-    ``RangeFactorPose2``, a relative-pose ``CustomFactor``). Absolute factors (priors,
-    GPS-like positions, world-frame differences such as ``BetweenFactorPoint2``) fix the gauge
-    and OC says nothing about them (section 10); the window does not tell the two apart, so
-    an absolute factor under OC is linearized at OC's points, not PL's. For the absolute
-    factors above the global-frame Jacobian is constant, so the point does not matter.
+        relative: whether its error is invariant to a global rigid motion of all its values;
+            None (default): decided at admission (:func:`classify_relative`).
 
     The kinds of its states (``Pose2``, ``Point2``, ``Pose3``, ...) come from the values when
     the factor is admitted (:func:`bind_state_kinds`).
     """
 
-    def __init__(self, factor: Any) -> None:
+    def __init__(self, factor: Any, relative: bool | None = None) -> None:
         if not isinstance(factor, gtsam.NonlinearFactor):
             raise UnsupportedFactorError(f"not a gtsam.NonlinearFactor: {type(factor).__name__}")
         self.factor: Any = factor
+        #: invariant to a global rigid motion (True), absolute (False), not yet known (None:
+        #: the window's points, as for the package's own factors)
+        self.relative: bool | None = None if relative is None else bool(relative)
+        #: how :attr:`relative` was decided: "declared", "type" or "test"
+        self.relative_source: str | None = None if relative is None else "declared"
         keys = [int(k) for k in factor.keys()]
         self.state_kinds = (StateKind.POSE,) * len(keys)  # placeholder until bound
         dim = int(factor.dim())
@@ -101,9 +163,26 @@ class GtsamFactor(PlanarFactor):
         return f"GtsamFactor[{type(self.factor).__name__}]({keys})"
 
     @property
-    def signature(self) -> tuple[type, int]:
-        """Generic factors of one residual dimension stack together (kinds split them)."""
-        return (type(self), self.dim)
+    def signature(self) -> tuple[type, tuple[int, int, int]]:
+        """Generic factors of one residual dimension, :attr:`relative` and :attr:`anchoring`.
+
+        The second entry (the residual dimension for the package's own types) is the
+        comparable ``(dim, relative: -1 unknown / 0 / 1, anchoring: 0 / 1)``: the window's
+        groups order and stack by ``(type, that entry, kinds)``.
+        """
+        rel = -1 if self.relative is None else int(self.relative)
+        return (type(self), (self.dim, rel, int(self.anchoring)))
+
+    @property
+    def anchoring(self) -> bool:
+        """A GTSAM prior (:data:`ANCHORING_TYPE_PREFIXES`): left out of the anchor-free prior."""
+        return type(self.factor).__name__.startswith(ANCHORING_TYPE_PREFIXES)
+
+    def set_relative(self, relative: bool, source: str) -> None:
+        """Record :attr:`relative` (and how it was decided); the stacking key follows."""
+        if relative != self.relative:
+            self.__dict__.pop("group_key", None)  # cached from the signature
+        self.relative, self.relative_source = bool(relative), source
 
     def bind(self, kinds: Sequence[StateKind]) -> None:
         """Set the kinds of the factor's states (read from the values at admission)."""
@@ -221,6 +300,8 @@ class GtsamFactor(PlanarFactor):
         """
         factors, rows, plan = _members(np.asarray(params["handle"]).reshape(-1), keys)
         kinds = factors[0].state_kinds
+        if states_star is not None and PINNED_POINTS + "0" in params:  # absolute, under OC/inv
+            states_star = [params[f"{PINNED_POINTS}{j}"] for j in range(len(kinds))]
         n, d = len(factors), factors[0].dim
         r = np.empty((n, d))
         jacs = None if states_star is None else [np.empty((n, d, k.dim)) for k in kinds]
@@ -417,3 +498,99 @@ def bind_state_kinds(
             raise UnsupportedFactorError(
                 f"{f.describe()}: error has shape {r.shape}, its dim() is {f.dim}"
             )
+        if f.relative is None:
+            f.set_relative(*classify_relative(f, states))
+
+
+def is_anchoring(f: PlanarFactor) -> bool:
+    """A prior that anchors the window: the package's ``PriorFactor`` or a GTSAM prior.
+
+    The anchor-free prior chain and the anchor-free window leave these out (design page
+    section 3); a GPS-like factor is a measurement and stays.
+    """
+    from swf_gtsam.factors.prior import PriorFactor
+
+    return isinstance(f, PriorFactor) or (isinstance(f, GtsamFactor) and f.anchoring)
+
+
+def classify_relative(f: GtsamFactor, states: Sequence[np.ndarray]) -> tuple[bool, str]:
+    """Whether ``f`` is invariant to a global rigid motion, and how that was decided.
+
+    The rule (README "Your own factors, 3D values"), in order:
+
+    1. declared by the user (``GtsamFactor(factor, relative=...)``): as declared;
+    2. a GTSAM type of :data:`ABSOLUTE_TYPE_PREFIXES` (priors, GPS, world-frame differences):
+       absolute; of :data:`RELATIVE_TYPES`: relative;
+    3. anything else (a ``CustomFactor``, an expression factor, ...): relative iff
+       :func:`rigid_motion_invariant` at the values it is admitted with (``states``), i.e. its
+       unwhitened error does not change when all its values move by a seeded random global
+       ``SE(2)`` (planar values) or ``SE(3)`` (3D values) motion. A factor on plain vectors,
+       on planar and 3D values at once, or that GTSAM cannot evaluate at the moved values is
+       absolute (a rigid motion of a vector is not defined; PL's points are valid for every
+       factor, so "absolute" is the safe answer).
+    """
+    name = type(f.factor).__name__
+    if name.startswith(ABSOLUTE_TYPE_PREFIXES):
+        return False, "type"
+    if name in RELATIVE_TYPES:
+        return True, "type"
+    return rigid_motion_invariant(f, states), "test"
+
+
+def rigid_motion_invariant(f: GtsamFactor, states: Sequence[np.ndarray]) -> bool:
+    """``|e(g . x) - e(x)|_inf <= 1e-8 (1 + |e(x)|_inf + |x|_inf)`` for seeded random ``g``.
+
+    ``g . x`` moves every value of the factor by one global rigid motion ``g`` (rotation ``R``,
+    translation ``t``): a pose to ``g x``, a point to ``R p + t``, a rotation to ``R R_x``.
+    ``g`` is ``SE(2)`` (angle uniform in ``[-pi, pi)``, ``t ~ N(0, 10^2 I)``) if every value is
+    planar, ``SE(3)`` (rotation ``Exp(w)``, ``w ~ N(0, I)``, same ``t``) if every value is
+    3D; :data:`_TEST_MOTIONS` motions from a fixed seed, so the answer is reproducible.
+    """
+    kinds = f.state_kinds
+    planar = {StateKind.POSE, StateKind.POINT, StateKind.ROT2}
+    spatial = {StateKind.POSE3, StateKind.POINT3, StateKind.ROT3}
+    if all(k in planar for k in kinds):
+        three_d = False
+    elif all(k in spatial for k in kinds):
+        three_d = True
+    else:
+        return False
+    e0 = f.residual_at(states)
+    scale = 1.0 + float(np.max(np.abs(e0), initial=0.0))
+    scale += max(float(np.max(np.abs(x), initial=0.0)) for x in states)
+    rng = np.random.default_rng(_TEST_SEED)
+    for _ in range(_TEST_MOTIONS):
+        t = rng.normal(0.0, 10.0, 3 if three_d else 2)
+        if three_d:
+            g3 = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(0.0, 1.0, 3)), t)
+            moved = [_moved3(g3, k, x) for k, x in zip(kinds, states, strict=True)]
+        else:
+            g2 = gtsam.Pose2(float(t[0]), float(t[1]), float(rng.uniform(-np.pi, np.pi)))
+            moved = [_moved2(g2, k, x) for k, x in zip(kinds, states, strict=True)]
+        try:
+            e1 = f.residual_at(moved)
+        except RuntimeError:
+            return False
+        if not np.all(np.abs(e1 - e0) <= _TEST_TOLERANCE * scale):
+            return False
+    return True
+
+
+def _moved2(g: gtsam.Pose2, kind: StateKind, x: np.ndarray) -> np.ndarray:
+    """A stored planar state moved by the global ``SE(2)`` motion ``g``."""
+    if kind is StateKind.POSE:
+        m = g.compose(gtsam.Pose2(float(x[0]), float(x[1]), float(x[2])))
+        return np.array([m.x(), m.y(), m.theta()])
+    if kind is StateKind.POINT:
+        return np.asarray(g.transformFrom(np.asarray(x[:2], dtype=float)), dtype=float)
+    rot = gtsam.Rot2.fromAngle(g.theta()).compose(gtsam.Rot2.fromAngle(float(x[0])))
+    return np.array([rot.theta()])
+
+
+def _moved3(g: gtsam.Pose3, kind: StateKind, x: np.ndarray) -> np.ndarray:
+    """A stored 3D state moved by the global ``SE(3)`` motion ``g``."""
+    if kind is StateKind.POINT3:
+        return np.asarray(g.transformFrom(np.asarray(x[:3], dtype=float)), dtype=float)
+    value = value_types.to_gtsam(kind, x)
+    moved = g.compose(value) if kind is StateKind.POSE3 else g.rotation().compose(value)
+    return value_types.from_gtsam_value(moved, 0)[1]

@@ -18,7 +18,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError, SolverError
-from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.groups import GroupCache, group_factors
 from swf_gtsam.window.layout import StateLayout
@@ -85,7 +85,7 @@ class WindowDiagnostics:
             layout = st.solve_layout()
             factors = st.solve_factors()
             if not anchor:
-                factors = [f for f in factors if not isinstance(f, PriorFactor)]
+                factors = [f for f in factors if not is_anchoring(f)]
             groups = group_factors(factors, layout, self.group_cache if anchor else None)
             labels = self.policy.components(len(layout.keys), [g.node for g in groups])
             x_hat = layout.stack(st.estimate)

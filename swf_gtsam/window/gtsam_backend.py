@@ -18,16 +18,52 @@ from __future__ import annotations
 
 import dataclasses
 import weakref
+from collections.abc import Mapping
 
 import numpy as np
 
 from swf_gtsam.factors.base import PlanarFactor
-from swf_gtsam.factors.gtsam_factor import GtsamFactor
+from swf_gtsam.factors.gtsam_factor import PINNED_POINTS, GtsamFactor
 from swf_gtsam.window.backends import REFERENCE, GroupBlocks
 from swf_gtsam.window.groups import FactorGroup
 from swf_gtsam.window.layout import StateLayout
 
-__all__ = ["GtsamBackend", "GTSAM"]
+__all__ = ["GtsamBackend", "GTSAM", "is_absolute", "pin_points", "pin_points_by_key"]
+
+
+def is_absolute(group: FactorGroup) -> bool:
+    """A group of :class:`GtsamFactor` s classified absolute (``relative`` False)."""
+    return group.cls is GtsamFactor and getattr(group.factors[0], "relative", None) is False
+
+
+def pin_points(group: FactorGroup, x_star: np.ndarray) -> FactorGroup:
+    """``group`` evaluating its Jacobians at its rows of ``x_star`` (its layout's stack).
+
+    The points ride in the stacked parameters (:data:`PINNED_POINTS`), so row subsets and
+    regrouping carry them; :meth:`GtsamFactor.evaluate` uses them instead of the window's.
+    """
+    rows = [x_star[group.node[:, j], : kind.width] for j, kind in enumerate(group.kinds)]
+    return _pinned(group, rows)
+
+
+def pin_points_by_key(group: FactorGroup, points: Mapping[int, np.ndarray]) -> FactorGroup:
+    """:func:`pin_points` from points by key (any layout)."""
+    rows = [
+        np.array([points[k][: kind.width] for k in group.keys[:, j].tolist()]).reshape(
+            len(group.factors), kind.width
+        )
+        for j, kind in enumerate(group.kinds)
+    ]
+    return _pinned(group, rows)
+
+
+def _pinned(group: FactorGroup, rows: list[np.ndarray]) -> FactorGroup:
+    params = dict(group.params)
+    for j, x in enumerate(rows):
+        params[f"{PINNED_POINTS}{j}"] = np.ascontiguousarray(x, dtype=float)
+    return dataclasses.replace(
+        group, params=params, _scatter=group._scatter, _columns=group._columns
+    )
 
 
 class GtsamBackend:
@@ -53,11 +89,12 @@ class GtsamBackend:
         """``group`` with its factors handed to GTSAM (same rows, keys and noise)."""
         wrapped = [self._through_gtsam(f) for f in group.factors]
         handles = np.array([[float(w.handle)] for w in wrapped])
+        pinned = {k: v for k, v in group.params.items() if k.startswith(PINNED_POINTS)}
         return dataclasses.replace(
             group,
             cls=GtsamFactor,
             factors=list(wrapped),
-            params={"handle": handles},
+            params={"handle": handles, **pinned},
             kernel=None,
             sig=None,
             _scatter={},

@@ -437,6 +437,7 @@ class InvariantChart:
         (:func:`transform_system`); the prior (``anchor=False``: its anchor-free copy) added as
         stored (:meth:`InvariantPrior.add_invariant_to`).
         """
+        groups = INVARIANT.at_absolute_points(groups, x_hat, st.solve_prior(), self.layout)
         H, g, error = accumulate(groups, self.layout, x_hat, x_hat, local=False)
         H, g = transform_system(H, g, self.at(x_hat)[1])
         prior = st.solve_prior(anchor=anchor)
@@ -585,6 +586,8 @@ class InvariantPolicy(StandardPolicy):
     name = Linearization.INV
     #: The coordinates are written for Pose2 / Point2 (honoured where the base class reads it).
     planar_only = True
+    #: absolute generic factors at PL's points (:meth:`LinearizationPolicy.at_absolute_points`)
+    relative_only = True
 
     def __init__(self) -> None:
         self._last: InvariantChart | None = None
@@ -602,4 +605,6 @@ class InvariantPolicy(StandardPolicy):
         return fold_frame(st, x_m)
 
 
-register_policy(InvariantPolicy())
+#: The registered ``inv`` policy.
+INVARIANT = InvariantPolicy()
+register_policy(INVARIANT)

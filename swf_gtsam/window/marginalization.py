@@ -20,9 +20,11 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from swf_gtsam.factors.base import PlanarFactor
+from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
+from swf_gtsam.window.gtsam_backend import is_absolute, pin_points_by_key
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
@@ -135,7 +137,11 @@ def marginalize(
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
     frame = policy.fold_frame(st, x_m)
-    new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups, frame)
+    # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
+    absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
+    new_prior, free_prior = fold_priors(
+        config, st, dropped, x_m, points, from_groups, frame, absolute_points=absolute
+    )
     kept = None
     if from_groups:
         kept = KeptRows([(g, ~m) for g, m in from_groups if not m.all()], layout_all)
@@ -152,6 +158,23 @@ def marginalize(
     return x_m, kept
 
 
+def _pl_points(
+    policy: LinearizationPolicy,
+    st: WindowState,
+    layout_all: StateLayout,
+    x_hat_all: np.ndarray,
+    dropped: Sequence[PlanarFactor],
+) -> dict[int, np.ndarray] | None:
+    """PL's points by key for the absolute generic factors of a fold; None if none needed."""
+    if not policy.relative_only or not any(getattr(f, "relative", None) is False for f in dropped):
+        return None
+    x_pl = policy_for("pl").jacobian_points(x_hat_all, st.solve_prior(), layout_all, None)
+    points = layout_all.unstack(x_pl)
+    for k in itertools.chain(st.held_out, st.map_keys):
+        points[k] = st.estimate[k]
+    return points
+
+
 def fold_priors(
     config: SmootherConfig,
     st: WindowState,
@@ -160,6 +183,8 @@ def fold_priors(
     points: Mapping[int, np.ndarray],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     frame: InvariantFrame | None = None,
+    *,
+    absolute_points: Mapping[int, np.ndarray] | None = None,
 ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
     """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
@@ -168,7 +193,9 @@ def fold_priors(
     prior sums its own subset of them. Without ``anchor_free_prior`` only the anchored prior
     is built. ``from_groups``: the dropped factors as rows of the solve's groups (optional).
     ``frame``: the invariant coordinates of the new priors (policy ``inv``; None: additive).
+    ``absolute_points``: the Jacobian points of absolute generic factors (OC / ``inv``: PL's).
     """
+    pin = {"absolute_points": absolute_points}
     keys_with = fold_keys(dropped, st.prior, x_m)
     chart = policy_for(config.linearization).prior_chart_at_estimate
     if frame is not None:
@@ -176,10 +203,10 @@ def fold_priors(
     if not config.anchor_free_prior:
         folded = fold(
             st, keys_with, dropped, points, [(None, st.prior)], from_groups, frame,
-            chart_at_estimate=chart,
+            chart_at_estimate=chart, **pin,
         )  # fmt: skip
         return folded[0], None
-    others = [f for f in dropped if not isinstance(f, PriorFactor)]
+    others = [f for f in dropped if not is_anchoring(f)]
     keys_free = fold_keys(others, st.prior_free, x_m)
     if frame is not None:
         keys_free = with_anchor(keys_free, frame)
@@ -193,16 +220,29 @@ def fold_priors(
             from_groups,
             frame,
             chart_at_estimate=chart,
+            **pin,
         )
         return anchored, free
     return (
         fold(
-            st, keys_with, dropped, points, [(None, st.prior)], frame=frame,
+            st,
+            keys_with,
+            dropped,
+            points,
+            [(None, st.prior)],
+            frame=frame,
             chart_at_estimate=chart,
+            **pin,
         )[0],
         fold(
-            st, keys_free, others, points, [(None, st.prior_free)], frame=frame,
+            st,
+            keys_free,
+            others,
+            points,
+            [(None, st.prior_free)],
+            frame=frame,
             chart_at_estimate=chart,
+            **pin,
         )[0],
     )
 
@@ -217,6 +257,7 @@ def fold(
     frame: InvariantFrame | None = None,
     *,
     chart_at_estimate: bool = True,
+    absolute_points: Mapping[int, np.ndarray] | None = None,
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -230,6 +271,9 @@ def fold(
     With a ``frame`` (policy ``inv``) the system is moved into the invariant coordinates of
     that frame, the old prior re-anchored (:func:`~swf_gtsam.window.invariant.fold_system`),
     and the priors are :class:`~swf_gtsam.window.invariant.InvariantPrior` s.
+    ``absolute_points``: the Jacobian points of absolute generic groups (OC / ``inv``: PL's,
+    :meth:`~swf_gtsam.window.policies.LinearizationPolicy.at_absolute_points`).
+    An excluded type ``PriorFactor`` stands for every anchoring prior (:func:`is_anchoring`).
     """
     x_m_here, x_r = keys
     layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
@@ -237,9 +281,11 @@ def fold(
     x_star = layout.stack(points)
     picks = [(g, rows) for g, rows in from_groups if rows.any()]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
+    if absolute_points is not None:
+        groups = [pin_points_by_key(g, absolute_points) if is_absolute(g) else g for g in groups]
+        picks = [(g, rows) for g, (_, rows) in zip(groups, picks, strict=False)]
     masks = [
-        [excluded is None or not issubclass(g.cls, excluded) for g in groups]
-        for excluded, _ in outputs
+        [excluded is None or not _excluded(g, excluded) for g in groups] for excluded, _ in outputs
     ]
     systems = (
         accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
@@ -279,6 +325,13 @@ def fold(
             )
         )
     return out
+
+
+def _excluded(group: FactorGroup, excluded: type[PlanarFactor]) -> bool:
+    """Whether ``group`` is of the ``excluded`` type (``PriorFactor``: any anchoring prior)."""
+    if issubclass(group.cls, excluded):
+        return True
+    return excluded is PriorFactor and is_anchoring(group.factors[0])
 
 
 def fold_keys(

@@ -32,6 +32,7 @@ from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
 if TYPE_CHECKING:
+    from swf_gtsam.window.groups import FactorGroup
     from swf_gtsam.window.state import WindowState
 
 __all__ = [
@@ -257,6 +258,34 @@ class LinearizationPolicy:
     #: at the current estimate (True) or at the prior's expansion point, the identity (False;
     #: :meth:`MarginalPrior._linearize_generic`). No effect on planar states.
     prior_chart_at_estimate: bool = True
+    #: Whether the policy's Jacobian points (or coordinates) are chosen for factors invariant to
+    #: a global rigid motion only (OC, ``inv``): absolute generic factors then take PL's points
+    #: (:meth:`at_absolute_points`).
+    relative_only: bool = False
+
+    def at_absolute_points(
+        self,
+        groups: Sequence[FactorGroup],
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+    ) -> Sequence[FactorGroup]:
+        """``groups`` with every absolute generic group pinned to PL's points ``x_breve``.
+
+        OC's constraints [27-33] and ``inv``'s coordinates keep the nullspace of factors
+        invariant to a global rigid motion; an absolute factor (prior, GPS-like position,
+        world-frame difference: :func:`~swf_gtsam.factors.gtsam_factor.classify_relative`)
+        fixes the gauge and is linearized as PL does (design page section 10). ``groups``
+        itself (the same object) for the other policies or without absolute groups.
+        """
+        if not self.relative_only:
+            return groups
+        from swf_gtsam.window.gtsam_backend import is_absolute, pin_points
+
+        if not any(is_absolute(g) for g in groups):
+            return groups
+        x_pl = _PL.jacobian_points(x_hat, prior, layout, None)
+        return [pin_points(g, x_pl) if is_absolute(g) else g for g in groups]
 
     def components(self, n_states: int, nodes: Sequence[np.ndarray]) -> np.ndarray | None:
         """Constraint-graph component of every state, or None if the policy does not use it.
@@ -349,6 +378,7 @@ class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
 
     name = Linearization.OC
     uses_components = True
+    relative_only = True
     #: the constraints [27-33] are written for planar positions and headings
     planar_only = True
 
@@ -369,5 +399,6 @@ def policy_for(value: Linearization | str) -> LinearizationPolicy:
     return _POLICIES[name]
 
 
-for _policy in (StandardPolicy(), PriorLinearizationPolicy(), ObservabilityConstrainedPolicy()):
+_PL = PriorLinearizationPolicy()
+for _policy in (StandardPolicy(), _PL, ObservabilityConstrainedPolicy()):
     register_policy(_policy)

@@ -178,6 +178,7 @@ def window_system(
     if chart is not None:
         return chart.system(st, groups, x_hat, anchor=anchor)  # type: ignore[no-any-return]
     x_star = policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
+    groups = policy.at_absolute_points(groups, x_hat, st.solve_prior(), layout)
     H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
     prior = st.solve_prior(anchor=anchor)
     if prior is not None:
