@@ -117,9 +117,7 @@ def _stream(
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), u, ODO))
             log = None if rel_log is None else rel_log.setdefault((k - 1, k), [])
             graph.add(
-                gtsam.CustomFactor(
-                    ODO, [X(k - 1), X(k)], _relative_pose(X(k - 1), X(k), u, log)
-                )
+                gtsam.CustomFactor(ODO, [X(k - 1), X(k)], _relative_pose(X(k - 1), X(k), u, log))
             )
         with_gps = (gps_every == 0 and k == 2) or (bool(gps_every) and k % gps_every == 0)
         if gps_every is not None and with_gps:
