@@ -268,10 +268,12 @@ def test_pose3_stream_matches_batch_fixed_lag_smoother() -> None:
     its local chart, ours re-linearizes (std) or keeps first estimates (PL) in the world-frame
     chart. Measured, largest / median difference after marginalization over 25 steps (rad or
     m; seed 0, lag 5.5): std 2.6e-3 / 5.7e-4, PL 1.2e-4 / 3.9e-5 (lag 3.5: std 4.5e-3 / 2.7e-3,
-    PL 1.9e-3 / 8.4e-4): PL is the closer one, as on the planar stream.
+    PL 1.9e-3 / 8.4e-4): PL is the closer one, as on the planar stream. OC (translations
+    constrained as the planar positions, rotations at the estimate): 1.1e-4 / 4.5e-5 (lag 3.5:
+    2.0e-3 / 9.6e-4), as close as PL.
     """
     results = {}
-    for policy in ("std", "pl"):
+    for policy in ("std", "pl", "oc"):
         diffs, marginalized = _against_batch_fixed_lag(policy, 5.5, n_steps=25, n_landmarks=8)
         before = [d for d, m in zip(diffs, marginalized, strict=True) if not m]
         after = [d for d, m in zip(diffs, marginalized, strict=True) if m]
@@ -280,7 +282,9 @@ def test_pose3_stream_matches_batch_fixed_lag_smoother() -> None:
         results[policy] = np.array(after)
     assert results["std"].max() < 1e-2
     assert results["pl"].max() < 5e-4
+    assert results["oc"].max() < 5e-4
     assert np.median(results["pl"]) < np.median(results["std"])
+    assert np.median(results["oc"]) < np.median(results["std"])
 
 
 def _nullities(policy: str, exact_pl_chart: bool = False) -> list[int]:
@@ -310,13 +314,17 @@ def test_nullspace_of_the_relative_only_3d_window() -> None:
     only (``t_i`` differs between the prior's point and the active terms' point), and so does PL
     with the exact chart derivative ``J_l^-1`` at the estimate: it turns each state's rotation
     direction by its own chart difference. At the first checked step the prior was just built
-    at the estimate every term uses, so all three have 6 there.
+    at the estimate every term uses, so all three have 6 there. OC keeps all 6 as PL: its
+    translations keep every edge's prior-estimate difference (the nullspace depends on the
+    translations only), its rotations sit at the estimate (``w`` is the same on every one).
     """
     pl = _nullities("pl")
+    oc = _nullities("oc")
     std = _nullities("std")
     pl_exact = _nullities("pl", exact_pl_chart=True)
     assert len(pl) >= 30
     assert pl == [6] * len(pl)
+    assert oc == [6] * len(oc)
     assert std == [6] + [3] * (len(std) - 1)
     assert pl_exact == [6] + [3] * (len(pl_exact) - 1)
 
@@ -388,11 +396,11 @@ def _first_step() -> Any:
     return pose3_stream(3).steps[0]
 
 
-def test_oc_refuses_a_pose3_value_and_nothing_changes() -> None:
-    smoother = SlidingWindowSmoother(5.0, linearization="oc")
+def test_inv_refuses_a_pose3_value_and_nothing_changes() -> None:
+    smoother = SlidingWindowSmoother(5.0, linearization="inv")
     step = _first_step()
     with pytest.raises(
-        ConfigurationError, match=r"x0: a pose3 value needs linearization 'std' or 'pl'"
+        ConfigurationError, match=r"x0: a pose3 value needs linearization 'std', 'pl' .FEJ. or 'oc'"
     ):
         smoother.update(step.graph, step.values, step.timestamps)
     assert smoother.active_keys() == [] and smoother.factor_indices() == []

@@ -28,6 +28,7 @@ import numpy as np
 
 from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
@@ -379,8 +380,62 @@ class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
     name = Linearization.OC
     uses_components = True
     relative_only = True
-    #: the constraints [27-33] are written for planar positions and headings
-    planar_only = True
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """Planar: :func:`jacobian_points` [34-44]. 3D: the same rule on the translations.
+
+        In the world-frame error state of :mod:`swf_gtsam.value_types` a global rigid motion
+        is ``dtheta_i = w``, ``dt_i = w x t_i + v``: like the planar nullspace it depends on
+        the positions only. So the planar construction carries over unchanged: translations
+        ``t*`` of :func:`oc_positions` ``(t_hat, t_breve, labels)`` (every edge keeps its
+        prior-estimate difference, [27-33]), rotations at their current estimates (as the
+        headings [42]; ``w`` is the same on every rotation whatever its point). Rows without
+        a position (``Rot2``, ``Rot3``, vectors) keep ``x_hat``.
+        """
+        if prior is None or all(k.planar for k in layout.kinds):
+            return super().jacobian_points(x_hat, prior, layout, labels)
+        assert labels is not None
+        x_breve = _PL.jacobian_points(x_hat, prior, layout, None)
+        blocks = _position_columns(layout)
+        n = len(layout.keys)
+        t_hat, t_breve = np.zeros((n, 3)), np.zeros((n, 3))
+        has = np.zeros(n, dtype=bool)
+        for rows, cols in blocks:
+            t_hat[rows, : cols.size] = x_hat[np.ix_(rows, cols)]
+            t_breve[rows, : cols.size] = x_breve[np.ix_(rows, cols)]
+            has[rows] = True
+        x_star = x_hat.copy()
+        if has.any():
+            t_star = np.zeros_like(t_hat)
+            t_star[has] = oc_positions(t_hat[has], t_breve[has], labels[has])
+            for rows, cols in blocks:
+                x_star[np.ix_(rows, cols)] = t_star[rows, : cols.size]
+        return x_star
+
+
+def _position_columns(layout: StateLayout) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(rows, stored columns)`` of the positions, per kind that has one.
+
+    ``Pose2`` / ``Point2``: columns 0-1; ``Pose3``: 9-11 (after the rotation); ``Point3``: 0-2.
+    """
+    where = {
+        StateKind.POSE: np.arange(2),
+        StateKind.POINT: np.arange(2),
+        StateKind.POSE3: np.arange(9, 12),
+        StateKind.POINT3: np.arange(3),
+    }
+    out = []
+    for kind, cols in where.items():
+        rows = np.array([i for i, k in enumerate(layout.kinds) if k is kind], dtype=np.int64)
+        if rows.size:
+            out.append((rows, cols))
+    return out
 
 
 _POLICIES: dict[Linearization, LinearizationPolicy] = {}

@@ -306,8 +306,8 @@ class SlidingWindowSmoother:
     def _check_value_types(self, values: Mapping[int, tuple[StateKind, np.ndarray]]) -> None:
         """``ConfigurationError`` for a value type the configuration cannot hold.
 
-        OC's constraints are planar (``planar_only`` policies), and map landmarks are planar
-        (the map's back-substitution is additive): both refuse a ``Pose3``, ``Rot3``, ...
+        ``inv``'s coordinates are planar (``planar_only`` policies), and map landmarks are
+        planar (the map's back-substitution is additive): both refuse a ``Pose3``, ``Rot3``, ...
         """
         other = next(((k, kind) for k, (kind, _) in values.items() if not kind.planar), None)
         if other is None:
@@ -315,8 +315,9 @@ class SlidingWindowSmoother:
         key, kind = other
         if policy_for(self.config.linearization).planar_only:
             raise ConfigurationError(
-                f"key {key_name(key)}: a {kind.value} value needs linearization 'std' or 'pl'; "
-                f"{self.config.linearization.value!r} is defined for Pose2 / Point2 states only"
+                f"key {key_name(key)}: a {kind.value} value needs linearization 'std', 'pl' "
+                f"(FEJ) or 'oc'; {self.config.linearization.value!r} is defined for Pose2 / "
+                "Point2 states only"
             )
         if self.config.map_size != 0:
             raise ConfigurationError(
