@@ -2,7 +2,8 @@
 
 Run: ``python benchmarks/bench_isam2.py --data sim|victoria-park|victoria-park-full|utias
 --out DIR`` (with ``PYTHONPATH=.`` from a checkout: the script's own folder, not the current
-one, comes first on ``sys.path``).
+one, comes first on ``sys.path``). ``--data pose3``: the 3D row (a Pose3 stream of GTSAM
+factors; ``benchmarks/isam2_pose3.py`` describes its engines and reference).
 
 Every estimator sees the **same stream**, step by step, with the same landmark front end
 (:class:`~swf_gtsam.front_end.LandmarkFrontEnd`, window = our pose window), and computes
@@ -827,7 +828,9 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--data", choices=("sim", "victoria-park", "victoria-park-full", "utias"), default="sim"
+        "--data",
+        choices=("sim", "victoria-park", "victoria-park-full", "utias", "pose3"),
+        default="sim",
     )
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--steps", type=int, default=None, help="use the first N steps")
@@ -845,9 +848,18 @@ def main(argv: list[str] | None = None) -> int:
         default="0",
         help="map landmarks our windows keep (N, or 'all' for no limit; 0: the paper's window)",
     )
+    parser.add_argument(
+        "--lag", type=float, default=10.0, help="--data pose3: the smoothers' lag (time units)"
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.data == "pose3":  # the 3D row: its own engines and reference (isam2_pose3.py)
+        import isam2_pose3
+
+        result = isam2_pose3.bench(args.steps or 100, args.repeats, args.lag, args.out)
+        print(isam2_pose3.markdown(result), end="")
+        return 0
     try:
         map_size = parse_map_size(args.map_size)
     except SwfError as exc:
