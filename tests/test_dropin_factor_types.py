@@ -1,0 +1,235 @@
+"""Every GTSAM factor type a planar or 3D user adds to ``gtsam.BatchFixedLagSmoother`` runs in ours.
+
+Issue 20's target, as a list: each case builds a small graph around one GTSAM factor type (plus
+weak priors on every value, so that any factor gives a well-posed problem), hands the same
+graph, values and timestamps to ours and to ``gtsam.BatchFixedLagSmoother`` (same lag, LM, nothing
+marginalized), and compares the estimates in GTSAM's local coordinates. The value types the
+window does not hold (a ``double``, ``Unit3``, ``SO3``, IMU biases, ``NavState``) raise a named
+``ValueTypeError`` and leave the smoother as it was (:data:`REFUSED`); the README's "Your own
+factors, 3D values" section lists both.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gtsam
+import numpy as np
+import pytest
+
+from swf_gtsam.errors import ValueTypeError
+from swf_gtsam.window import SlidingWindowSmoother
+from tests._streams import L, X
+
+N = gtsam.noiseModel
+V = gtsam.symbol_shorthand.V
+
+
+def _weak(key: int, value: Any) -> gtsam.NonlinearFactor:
+    """A weak prior of the value's own type (sigma 10)."""
+    if isinstance(value, gtsam.Pose2):
+        return gtsam.PriorFactorPose2(key, value, N.Isotropic.Sigma(3, 10.0))
+    if isinstance(value, gtsam.Pose3):
+        return gtsam.PriorFactorPose3(key, value, N.Isotropic.Sigma(6, 10.0))
+    if isinstance(value, gtsam.Rot2):
+        return gtsam.PriorFactorRot2(key, value, N.Isotropic.Sigma(1, 10.0))
+    if isinstance(value, gtsam.Rot3):
+        return gtsam.PriorFactorRot3(key, value, N.Isotropic.Sigma(3, 10.0))
+    v = np.asarray(value, dtype=float)
+    if v.size == 2:
+        return gtsam.PriorFactorPoint2(key, v, N.Isotropic.Sigma(2, 10.0))
+    if v.size == 3:
+        return gtsam.PriorFactorPoint3(key, v, N.Isotropic.Sigma(3, 10.0))
+    return gtsam.PriorFactorVector(key, v, N.Isotropic.Sigma(v.size, 10.0))
+
+
+def _gps2(measured: np.ndarray) -> Any:
+    """A user's planar GPS ``CustomFactor``: ``e = p - z``, GTSAM's chart."""
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: Any) -> np.ndarray:
+        pose = values.atPose2(this.keys()[0])
+        if H is not None:
+            c, s = np.cos(pose.theta()), np.sin(pose.theta())
+            H[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
+        return np.array([pose.x(), pose.y()]) - measured
+
+    return error
+
+
+P2A, P2B = gtsam.Pose2(0.0, 0.0, 0.1), gtsam.Pose2(1.2, 0.3, 0.4)
+PT2A, PT2B = np.array([2.0, 1.5]), np.array([2.5, 0.5])
+R2A, R2B = gtsam.Rot2.fromAngle(0.1), gtsam.Rot2.fromAngle(0.6)
+P3A = gtsam.Pose3(gtsam.Rot3.Ypr(0.1, 0.05, -0.02), np.array([0.0, 0.0, 0.0]))
+P3B = gtsam.Pose3(gtsam.Rot3.Ypr(0.3, -0.1, 0.08), np.array([1.0, 0.4, -0.2]))
+PT3A, PT3B = np.array([2.0, 1.0, 0.5]), np.array([2.5, 0.2, 1.0])
+R3A, R3B = gtsam.Rot3.Ypr(0.1, 0.0, 0.05), gtsam.Rot3.Ypr(0.4, -0.1, 0.1)
+VA, VB = np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.5, 0.0, -1.0, 2.0])
+S1, S2, S3 = N.Isotropic.Sigma(1, 0.1), N.Isotropic.Sigma(2, 0.1), N.Isotropic.Sigma(3, 0.1)
+S4, S6 = N.Isotropic.Sigma(4, 0.1), N.Isotropic.Sigma(6, 0.1)
+T2, T3 = P2B.translation(), P3B.translation()
+
+#: name -> (the factors under test, the true values of their keys). Measurements are exact at
+#: the true values, the solve starts from perturbed ones (:func:`_perturbed`).
+CASES: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
+    "BetweenFactorPose2": lambda: (
+        [gtsam.BetweenFactorPose2(X(0), X(1), P2A.between(P2B), S3)],
+        {X(0): P2A, X(1): P2B},
+    ),
+    "BetweenFactorPoint2": lambda: (
+        [gtsam.BetweenFactorPoint2(L(0), L(1), PT2B - PT2A, S2)],
+        {L(0): PT2A, L(1): PT2B},
+    ),
+    "BetweenFactorRot2": lambda: (
+        [gtsam.BetweenFactorRot2(V(0), V(1), R2A.between(R2B), S1)],
+        {V(0): R2A, V(1): R2B},
+    ),
+    "PriorFactorPose2": lambda: ([gtsam.PriorFactorPose2(X(0), P2A, S3)], {X(0): P2A}),
+    "PriorFactorPoint2": lambda: ([gtsam.PriorFactorPoint2(L(0), PT2A, S2)], {L(0): PT2A}),
+    "PriorFactorRot2": lambda: ([gtsam.PriorFactorRot2(V(0), R2A, S1)], {V(0): R2A}),
+    "RangeFactor2D": lambda: (
+        [gtsam.RangeFactor2D(X(0), L(0), P2A.range(PT2A), S1)],
+        {X(0): P2A, L(0): PT2A},
+    ),
+    "RangeFactorPose2": lambda: (
+        [gtsam.RangeFactorPose2(X(0), X(1), P2A.range(T2), S1)],
+        {X(0): P2A, X(1): P2B},
+    ),
+    "BearingFactor2D": lambda: (
+        [gtsam.BearingFactor2D(X(0), L(0), P2A.bearing(PT2A), S1)],
+        {X(0): P2A, L(0): PT2A},
+    ),
+    "BearingFactorPose2": lambda: (
+        [gtsam.BearingFactorPose2(X(0), X(1), P2A.bearing(T2), S1)],
+        {X(0): P2A, X(1): P2B},
+    ),
+    "BearingRangeFactor2D": lambda: (
+        [gtsam.BearingRangeFactor2D(X(0), L(0), P2A.bearing(PT2A), P2A.range(PT2A), S2)],
+        {X(0): P2A, L(0): PT2A},
+    ),
+    "BearingRangeFactorPose2": lambda: (
+        [gtsam.BearingRangeFactorPose2(X(0), X(1), P2A.bearing(T2), P2A.range(T2), S2)],
+        {X(0): P2A, X(1): P2B},
+    ),
+    "CustomFactor (planar GPS)": lambda: (
+        [gtsam.CustomFactor(S2, [X(1)], _gps2(np.asarray(T2)))],
+        {X(1): P2B},
+    ),
+    "BetweenFactorPose3": lambda: (
+        [gtsam.BetweenFactorPose3(X(0), X(1), P3A.between(P3B), S6)],
+        {X(0): P3A, X(1): P3B},
+    ),
+    "BetweenFactorPoint3": lambda: (
+        [gtsam.BetweenFactorPoint3(L(0), L(1), PT3B - PT3A, S3)],
+        {L(0): PT3A, L(1): PT3B},
+    ),
+    "BetweenFactorRot3": lambda: (
+        [gtsam.BetweenFactorRot3(V(0), V(1), R3A.between(R3B), S3)],
+        {V(0): R3A, V(1): R3B},
+    ),
+    "PriorFactorPose3": lambda: ([gtsam.PriorFactorPose3(X(0), P3A, S6)], {X(0): P3A}),
+    "PriorFactorPoint3": lambda: ([gtsam.PriorFactorPoint3(L(0), PT3A, S3)], {L(0): PT3A}),
+    "PriorFactorRot3": lambda: ([gtsam.PriorFactorRot3(V(0), R3A, S3)], {V(0): R3A}),
+    "RangeFactor3D": lambda: (
+        [gtsam.RangeFactor3D(X(0), L(0), P3A.range(PT3A), S1)],
+        {X(0): P3A, L(0): PT3A},
+    ),
+    "RangeFactorPose3": lambda: (
+        [gtsam.RangeFactorPose3(X(0), X(1), P3A.range(T3), S1)],
+        {X(0): P3A, X(1): P3B},
+    ),
+    "BearingFactor3D": lambda: (
+        [gtsam.BearingFactor3D(X(0), L(0), P3A.bearing(PT3A), S2)],
+        {X(0): P3A, L(0): PT3A},
+    ),
+    "BearingRangeFactor3D": lambda: (
+        [gtsam.BearingRangeFactor3D(X(0), L(0), P3A.bearing(PT3A), P3A.range(PT3A), S3)],
+        {X(0): P3A, L(0): PT3A},
+    ),
+    "BearingRangeFactorPose3": lambda: (
+        [gtsam.BearingRangeFactorPose3(X(0), X(1), P3A.bearing(T3), P3A.range(T3), S3)],
+        {X(0): P3A, X(1): P3B},
+    ),
+    "GPSFactor": lambda: ([gtsam.GPSFactor(X(0), P3A.translation(), S3)], {X(0): P3A}),
+    "PriorFactorVector": lambda: ([gtsam.PriorFactorVector(V(0), VA, S4)], {V(0): VA}),
+    "BetweenFactorVector": lambda: (
+        [gtsam.BetweenFactorVector(V(0), V(1), VB - VA, S4)],
+        {V(0): VA, V(1): VB},
+    ),
+}
+
+
+def _perturbed(value: Any, rng: np.random.Generator) -> Any:
+    """``value`` moved by a seeded random increment of 0.1 in its own chart."""
+    if isinstance(value, np.ndarray):
+        return value + 0.1 * rng.normal(size=value.size)
+    return value.retract(0.1 * rng.normal(size=value.localCoordinates(value).size))
+
+
+#: name -> (factors, values) whose value types the window does not hold: ``ValueTypeError``.
+REFUSED: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
+    "PriorFactorDouble": lambda: ([gtsam.PriorFactorDouble(V(0), 1.0, S1)], {V(0): 0.5}),
+    "PriorFactorUnit3": lambda: (
+        [gtsam.PriorFactorUnit3(V(0), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), S2)],
+        {V(0): gtsam.Unit3(np.array([0.0, 0.1, 1.0]))},
+    ),
+    "PriorFactorSO3": lambda: (
+        [gtsam.PriorFactorSO3(V(0), gtsam.SO3(), S3)],
+        {V(0): gtsam.SO3()},
+    ),
+    "PriorFactorConstantBias": lambda: (
+        [gtsam.PriorFactorConstantBias(V(0), gtsam.imuBias.ConstantBias(), S6)],
+        {V(0): gtsam.imuBias.ConstantBias()},
+    ),
+}
+
+
+def _graph(factors: list[Any], truth: dict[int, Any]) -> tuple[Any, gtsam.Values]:
+    """The factors, a weak prior at the truth on every key, values perturbed from the truth."""
+    rng = np.random.default_rng(20)
+    graph, theta = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for f in factors:
+        graph.add(f)
+    for key, value in truth.items():
+        theta.insert(key, _perturbed(value, rng))
+        graph.add(_weak(key, value))
+    return graph, theta
+
+
+def _tight() -> gtsam.LevenbergMarquardtParams:
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(1e-14)
+    params.setMaxIterations(100)
+    return params
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_factor_type_runs_unchanged_and_matches_batch_fixed_lag_smoother(name: str) -> None:
+    """Both converge to the truth (every residual zero there): equal to 1e-6."""
+    factors, truth = CASES[name]()
+    graph, theta = _graph(factors, truth)
+    gtsam_stamps = gtsam.FixedLagSmootherKeyTimestampMap()
+    for key in truth:
+        gtsam_stamps.insert((key, 0.0))
+    theirs = gtsam.BatchFixedLagSmoother(10.0, _tight())
+    theirs.update(graph, theta, gtsam_stamps)
+    ours = SlidingWindowSmoother(10.0, _tight(), linearization="std")
+    ours.update(graph, theta, {key: 0.0 for key in truth})
+    ref = theirs.calculateEstimate()
+    assert ref.localCoordinates(theta).norm() > 1e-2  # the solve moved the values
+    assert ref.localCoordinates(ours.calculateEstimate()).norm() < 1e-6, name
+
+
+@pytest.mark.parametrize("name", sorted(REFUSED))
+def test_value_types_the_window_does_not_hold_are_refused_by_name(name: str) -> None:
+    factors, values = REFUSED[name]()
+    graph, theta = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for f in factors:
+        graph.add(f)
+    for key, value in values.items():
+        theta.insert(key, value)
+    ours = SlidingWindowSmoother(10.0, linearization="std")
+    with pytest.raises(ValueTypeError, match=gtsam.DefaultKeyFormatter(V(0))):
+        ours.update(graph, theta, {V(0): 0.0})
+    assert ours.active_keys() == [] and ours.factor_indices() == []
