@@ -15,7 +15,11 @@ section 5):
   ``B B^T`` is singular whenever the graph has a cycle, and the minimum-norm solution is
   ``p_breve`` plus, per connected component of the constraint graph, the mean of
   ``p_hat - p_breve`` (:func:`oc_positions`, linear time). :func:`oc_positions_lagrange` keeps
-  the general multiplier solve for tests.
+  the general multiplier solve for tests. In 3D the same rule holds for the translations
+  (rotations at their current estimates; :meth:`ObservabilityConstrainedPolicy.jacobian_points`).
+
+OC and ``inv`` choose their points for relative factors; absolute generic factors take PL's
+(:meth:`LinearizationPolicy.at_absolute_points`).
 """
 
 from __future__ import annotations
