@@ -192,6 +192,7 @@ __all__ = [
     "snapshot",
     "assert_same_snapshot",
     "StateKind",
+    "gps_error",
 ]
 
 
@@ -209,3 +210,19 @@ def hash_window_step(h: Any, smoother: Any, result: Any) -> None:
         h.update(st.prior.information.tobytes())
         h.update(st.prior.gradient.tobytes())
     h.update(np.float64(result.error).tobytes())
+
+
+def gps_error(measured: np.ndarray) -> Any:
+    """A user's GPS-like position ``CustomFactor`` error on a Pose2 (``e = p - z``), GTSAM's chart.
+
+    With ``x Exp([du; dw])``: ``dp = C(phi) du``, so ``e_D_local = [C(phi), 0]``.
+    """
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: Any) -> np.ndarray:
+        pose = values.atPose2(this.keys()[0])
+        if H is not None:
+            c, s = np.cos(pose.theta()), np.sin(pose.theta())
+            H[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
+        return np.array([pose.x(), pose.y()]) - measured
+
+    return error

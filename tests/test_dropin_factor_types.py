@@ -20,7 +20,7 @@ import pytest
 
 from swf_gtsam.errors import ValueTypeError
 from swf_gtsam.window import SlidingWindowSmoother
-from tests._streams import L, X
+from tests._streams import L, X, gps_error
 
 N = gtsam.noiseModel
 V = gtsam.symbol_shorthand.V
@@ -42,19 +42,6 @@ def _weak(key: int, value: Any) -> gtsam.NonlinearFactor:
     if v.size == 3:
         return gtsam.PriorFactorPoint3(key, v, N.Isotropic.Sigma(3, 10.0))
     return gtsam.PriorFactorVector(key, v, N.Isotropic.Sigma(v.size, 10.0))
-
-
-def _gps2(measured: np.ndarray) -> Any:
-    """A user's planar GPS ``CustomFactor``: ``e = p - z``, GTSAM's chart."""
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: Any) -> np.ndarray:
-        pose = values.atPose2(this.keys()[0])
-        if H is not None:
-            c, s = np.cos(pose.theta()), np.sin(pose.theta())
-            H[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
-        return np.array([pose.x(), pose.y()]) - measured
-
-    return error
 
 
 P2A, P2B = gtsam.Pose2(0.0, 0.0, 0.1), gtsam.Pose2(1.2, 0.3, 0.4)
@@ -112,7 +99,7 @@ CASES: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
         {X(0): P2A, X(1): P2B},
     ),
     "CustomFactor (planar GPS)": lambda: (
-        [gtsam.CustomFactor(S2, [X(1)], _gps2(np.asarray(T2)))],
+        [gtsam.CustomFactor(S2, [X(1)], gps_error(np.asarray(T2)))],
         {X(1): P2B},
     ),
     "BetweenFactorPose3": lambda: (

@@ -29,7 +29,7 @@ from swf_gtsam.window.backends import COMPILED, REFERENCE
 from swf_gtsam.window.groups import group_factors
 from swf_gtsam.window.gtsam_backend import GTSAM
 from swf_gtsam.window.layout import StateLayout
-from tests._streams import L, X
+from tests._streams import L, X, gps_error
 
 N = gtsam.noiseModel
 ODO = N.Diagonal.Sigmas([0.05, 0.05, 0.02])
@@ -155,19 +155,6 @@ def test_a_custom_factor_equals_gtsams_twin(robust: bool, same_point: bool) -> N
     )
 
 
-def _gps_error(measured: np.ndarray) -> Any:
-    """A user's GPS-like position factor on a Pose2, in GTSAM's local chart."""
-
-    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: Any) -> np.ndarray:
-        pose = values.atPose2(this.keys()[0])
-        if H is not None:
-            c, s = np.cos(pose.theta()), np.sin(pose.theta())
-            H[0] = np.array([[c, -s, 0.0], [s, c, 0.0]])
-        return np.array([pose.x(), pose.y()]) - measured
-
-    return error
-
-
 def _mixed_stream(
     n: int, seed: int = 1
 ) -> list[tuple[gtsam.NonlinearFactorGraph, gtsam.Values, float, int]]:
@@ -184,7 +171,7 @@ def _mixed_stream(
             graph.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), u, ODO))
         if k % 3 == 0:
             gps = np.array([k, 0.3 * np.sin(k)]) + 0.2 * rng.normal(size=2)
-            graph.add(gtsam.CustomFactor(N.Isotropic.Sigma(2, 0.3), [X(k)], _gps_error(gps)))
+            graph.add(gtsam.CustomFactor(N.Isotropic.Sigma(2, 0.3), [X(k)], gps_error(gps)))
         values.insert(X(k), gtsam.Pose2(k + 0.1, 0.1, 0.0))
         if k % 2 == 0:
             values.insert(L(k), np.array([k, 2.0]) + 0.1)
