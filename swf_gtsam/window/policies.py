@@ -15,7 +15,11 @@ section 5):
   ``B B^T`` is singular whenever the graph has a cycle, and the minimum-norm solution is
   ``p_breve`` plus, per connected component of the constraint graph, the mean of
   ``p_hat - p_breve`` (:func:`oc_positions`, linear time). :func:`oc_positions_lagrange` keeps
-  the general multiplier solve for tests.
+  the general multiplier solve for tests. In 3D the same rule holds for the translations
+  (rotations at their current estimates; :meth:`ObservabilityConstrainedPolicy.jacobian_points`).
+
+OC and ``inv`` choose their points for relative factors; absolute generic factors take PL's
+(:meth:`LinearizationPolicy.at_absolute_points`).
 """
 
 from __future__ import annotations
@@ -28,10 +32,12 @@ import numpy as np
 
 from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import ConfigurationError
+from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import MarginalPrior
 
 if TYPE_CHECKING:
+    from swf_gtsam.window.groups import FactorGroup
     from swf_gtsam.window.state import WindowState
 
 __all__ = [
@@ -257,6 +263,34 @@ class LinearizationPolicy:
     #: at the current estimate (True) or at the prior's expansion point, the identity (False;
     #: :meth:`MarginalPrior._linearize_generic`). No effect on planar states.
     prior_chart_at_estimate: bool = True
+    #: Whether the policy's Jacobian points (or coordinates) are chosen for factors invariant to
+    #: a global rigid motion only (OC, ``inv``): absolute generic factors then take PL's points
+    #: (:meth:`at_absolute_points`).
+    relative_only: bool = False
+
+    def at_absolute_points(
+        self,
+        groups: Sequence[FactorGroup],
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+    ) -> Sequence[FactorGroup]:
+        """``groups`` with every absolute generic group pinned to PL's points ``x_breve``.
+
+        OC's constraints [27-33] and ``inv``'s coordinates keep the nullspace of factors
+        invariant to a global rigid motion; an absolute factor (prior, GPS-like position,
+        world-frame difference: :func:`~swf_gtsam.factors.gtsam_factor.classify_relative`)
+        fixes the gauge and is linearized as PL does (design page section 10). ``groups``
+        itself (the same object) for the other policies or without absolute groups.
+        """
+        if not self.relative_only:
+            return groups
+        from swf_gtsam.window.gtsam_backend import is_absolute, pin_points
+
+        if not any(is_absolute(g) for g in groups):
+            return groups
+        x_pl = _PL.jacobian_points(x_hat, prior, layout, None)
+        return [pin_points(g, x_pl) if is_absolute(g) else g for g in groups]
 
     def components(self, n_states: int, nodes: Sequence[np.ndarray]) -> np.ndarray | None:
         """Constraint-graph component of every state, or None if the policy does not use it.
@@ -349,8 +383,63 @@ class ObservabilityConstrainedPolicy(PriorLinearizationPolicy):
 
     name = Linearization.OC
     uses_components = True
-    #: the constraints [27-33] are written for planar positions and headings
-    planar_only = True
+    relative_only = True
+
+    def jacobian_points(
+        self,
+        x_hat: np.ndarray,
+        prior: MarginalPrior | None,
+        layout: StateLayout,
+        labels: np.ndarray | None,
+    ) -> np.ndarray:
+        """Planar: :func:`jacobian_points` [34-44]. 3D: the same rule on the translations.
+
+        In the world-frame error state of :mod:`swf_gtsam.value_types` a global rigid motion
+        is ``dtheta_i = w``, ``dt_i = w x t_i + v``: like the planar nullspace it depends on
+        the positions only. So the planar construction carries over unchanged: translations
+        ``t*`` of :func:`oc_positions` ``(t_hat, t_breve, labels)`` (every edge keeps its
+        prior-estimate difference, [27-33]), rotations at their current estimates (as the
+        headings [42]; ``w`` is the same on every rotation whatever its point). Rows without
+        a position (``Rot2``, ``Rot3``, vectors) keep ``x_hat``.
+        """
+        if prior is None or all(k.planar for k in layout.kinds):
+            return super().jacobian_points(x_hat, prior, layout, labels)
+        assert labels is not None
+        x_breve = _PL.jacobian_points(x_hat, prior, layout, None)
+        blocks = _position_columns(layout)
+        n = len(layout.keys)
+        t_hat, t_breve = np.zeros((n, 3)), np.zeros((n, 3))
+        has = np.zeros(n, dtype=bool)
+        for rows, cols in blocks:
+            t_hat[rows, : cols.size] = x_hat[np.ix_(rows, cols)]
+            t_breve[rows, : cols.size] = x_breve[np.ix_(rows, cols)]
+            has[rows] = True
+        x_star = x_hat.copy()
+        if has.any():
+            t_star = np.zeros_like(t_hat)
+            t_star[has] = oc_positions(t_hat[has], t_breve[has], labels[has])
+            for rows, cols in blocks:
+                x_star[np.ix_(rows, cols)] = t_star[rows, : cols.size]
+        return x_star
+
+
+def _position_columns(layout: StateLayout) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``(rows, stored columns)`` of the positions, per kind that has one.
+
+    ``Pose2`` / ``Point2``: columns 0-1; ``Pose3``: 9-11 (after the rotation); ``Point3``: 0-2.
+    """
+    where = {
+        StateKind.POSE: np.arange(2),
+        StateKind.POINT: np.arange(2),
+        StateKind.POSE3: np.arange(9, 12),
+        StateKind.POINT3: np.arange(3),
+    }
+    out = []
+    for kind, cols in where.items():
+        rows = np.array([i for i, k in enumerate(layout.kinds) if k is kind], dtype=np.int64)
+        if rows.size:
+            out.append((rows, cols))
+    return out
 
 
 _POLICIES: dict[Linearization, LinearizationPolicy] = {}
@@ -369,5 +458,6 @@ def policy_for(value: Linearization | str) -> LinearizationPolicy:
     return _POLICIES[name]
 
 
-for _policy in (StandardPolicy(), PriorLinearizationPolicy(), ObservabilityConstrainedPolicy()):
+_PL = PriorLinearizationPolicy()
+for _policy in (StandardPolicy(), _PL, ObservabilityConstrainedPolicy()):
     register_policy(_policy)
