@@ -14,7 +14,10 @@ goes, step by step and in one process, to
 - ``gtsam_batch_fls``: ``gtsam.BatchFixedLagSmoother(L)`` (LM);
 - ``gtsam_incremental_fls``: ``gtsam.IncrementalFixedLagSmoother(L)`` (iSAM2, fixed lag);
 - ``isam2``: ``gtsam.ISAM2`` (default parameters), full smoothing: a landmark's key keeps its
-  first value (a re-entering landmark is the same variable: loops are closed).
+  first value (a re-entering landmark is the same variable: loops are closed);
+- ``isam2_iterated``: the same with relinearization at every step (skip 1, threshold 0.01) and
+  two extra ``update()`` calls per step (iSAM2 does one Gauss-Newton iteration per update: with
+  the defaults it does not converge on this stream).
 
 Accuracy is measured against the **reference**: GTSAM's LM on the whole graph (every factor of
 the stream, every key at its first value) to convergence (relative and absolute tolerance
@@ -44,14 +47,17 @@ import numpy as np
 from swf_gtsam.simulation.pose3 import Pose3Stream, pose3_stream
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
-ENGINES = ("std", "pl", "oc", "gtsam_batch_fls", "gtsam_incremental_fls", "isam2")
+ENGINES = (
+    "std", "pl", "oc", "gtsam_batch_fls", "gtsam_incremental_fls", "isam2", "isam2_iterated"
+)
 
 
 class _Isam2:
     """``gtsam.ISAM2`` fed the stream: values of keys it already holds are left out."""
 
-    def __init__(self) -> None:
-        self.isam = gtsam.ISAM2()
+    def __init__(self, params: gtsam.ISAM2Params | None = None, extra_updates: int = 0) -> None:
+        self.isam = gtsam.ISAM2(params or gtsam.ISAM2Params())
+        self.extra_updates = extra_updates
         self.known: set[int] = set()
 
     def update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, _: Any) -> None:
@@ -63,6 +69,8 @@ class _Isam2:
                 )
                 self.known.add(key)
         self.isam.update(graph, fresh)
+        for _ in range(self.extra_updates):
+            self.isam.update()
 
     def calculateEstimate(self) -> gtsam.Values:  # noqa: N802 - GTSAM's name
         return self.isam.calculateEstimate()
@@ -85,7 +93,15 @@ def _makers(lag: float) -> dict[str, Callable[[], Any]]:
         "gtsam_batch_fls": lambda: gtsam.BatchFixedLagSmoother(lag, lm()),
         "gtsam_incremental_fls": lambda: gtsam.IncrementalFixedLagSmoother(lag),
         "isam2": _Isam2,
+        "isam2_iterated": lambda: _Isam2(_relinearize_every_step(), extra_updates=2),
     }
+
+
+def _relinearize_every_step() -> gtsam.ISAM2Params:
+    params = gtsam.ISAM2Params()
+    params.relinearizeSkip = 1
+    params.setRelinearizeThreshold(0.01)
+    return params
 
 
 def _stamps(name: str, stamps: dict[int, float]) -> Any:
