@@ -31,6 +31,7 @@ from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
 from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.prior_kernels import add_prior_terms, prior_cost
 
 __all__ = ["MarginalPrior", "schur_complement", "schur_complement_with_gain", "global_difference"]
 
@@ -134,6 +135,20 @@ class MarginalPrior:
         starts = np.repeat(np.array(offsets, dtype=np.int64), sizes)
         within = np.arange(state.size, dtype=np.int64) - starts
         return x_lin, np.array(poses, dtype=np.int64), np.stack([state, within])
+
+    @functools.cached_property
+    def _compiled_flat(self) -> bool:
+        """Whether :meth:`cost_at` and :meth:`add_to` take the compiled loops.
+
+        For planar states in the additive chart of this class (a subclass with its own
+        difference or linearization, such as the invariant prior, keeps the numpy path).
+        """
+        cls = type(self)
+        return (
+            self.planar
+            and cls._delta_flat is MarginalPrior._delta_flat
+            and cls._linearize_flat is MarginalPrior._linearize_flat
+        )
 
     def _stacked(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         return np.concatenate([np.asarray(estimate[k], dtype=float) for k in self.keys])
@@ -324,7 +339,13 @@ class MarginalPrior:
             return self.constant
         if not self.planar:
             return self._cost(self._delta_generic(self._states_in(layout, x_hat)))
-        return self._cost(self._delta_flat(self._in_layout(layout, x_hat)[1]))
+        x = self._in_layout(layout, x_hat)[1]
+        if self._compiled_flat:
+            x_lin, pose_offsets, _ = self._flat
+            return float(
+                prior_cost(x, x_lin, pose_offsets, self.constant, self.gradient, self.information)
+            )
+        return self._cost(self._delta_flat(x))
 
     def _states_in(self, layout: StateLayout, x_hat: np.ndarray) -> list[np.ndarray]:
         """The stored states of the prior's keys, read from the layout's stacked ``x_hat``."""
@@ -357,6 +378,14 @@ class MarginalPrior:
             scatter_add(H, g, cols, A, grad)
             return cost
         cols, x = self._in_layout(layout, x_hat)
+        if self._compiled_flat:
+            x_lin, pose_offsets, _ = self._flat
+            return float(
+                add_prior_terms(
+                    H, g, cols, x, x_lin, pose_offsets,
+                    self.constant, self.gradient, self.information, local,
+                )
+            )  # fmt: skip
         A, grad, cost = self._linearize_flat(x, local=local)
         scatter_add(H, g, cols, A, grad)
         return cost

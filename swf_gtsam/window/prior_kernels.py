@@ -1,0 +1,79 @@
+"""Compiled evaluation of a planar marginal prior (its cost, and its terms added into ``H``, ``g``).
+
+The prior is ``c + b_p^T d + 0.5 d^T A_p d`` with ``d = x - x_lin`` in the global additive error
+state, a pose's heading difference wrapped (design page section 3, paper eq. 21-23). Its terms
+at ``x_hat`` are ``A_p`` and ``b_p + A_p d``, converted to GTSAM's local increments by
+``T = blockdiag(C(phi_hat), 1, ..., I2, ...)`` (design page section 6). These loops do in one
+call what :class:`~swf_gtsam.window.marginal_prior.MarginalPrior`'s numpy path does in several
+(the same operations in the same order; the products by ``np.dot``, which numba hands to BLAS).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swf_gtsam.compiled import compiled
+from swf_gtsam.geometry import wrap_angle_scalar
+from swf_gtsam.window.dense import scatter_add, to_local
+
+__all__ = ["prior_difference", "prior_cost", "add_prior_terms"]
+
+
+@compiled(inline=True)
+def prior_difference(x: np.ndarray, x_lin: np.ndarray, pose_offsets: np.ndarray) -> np.ndarray:
+    """``d = x - x_lin``, each pose's heading (at its offset + 2) wrapped."""
+    d = x - x_lin
+    for p in range(pose_offsets.shape[0]):
+        h = pose_offsets[p] + 2
+        d[h] = wrap_angle_scalar(d[h])
+    return d
+
+
+@compiled(inline=True)
+def _cost(constant: float, b: np.ndarray, A: np.ndarray, d: np.ndarray) -> float:
+    return constant + np.dot(b, d) + 0.5 * np.dot(np.dot(d, A), d)
+
+
+@compiled
+def prior_cost(
+    x: np.ndarray,
+    x_lin: np.ndarray,
+    pose_offsets: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+) -> float:
+    """``c + b^T d + 0.5 d^T A d`` at the stacked tangent entries ``x``."""
+    return _cost(constant, b, A, prior_difference(x, x_lin, pose_offsets))
+
+
+@compiled
+def add_prior_terms(
+    H: np.ndarray,
+    g: np.ndarray,
+    cols: np.ndarray,
+    x: np.ndarray,
+    x_lin: np.ndarray,
+    pose_offsets: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    local: bool,
+) -> float:
+    """``H[cols, cols] += A'``, ``g[cols] += g'`` in place; returns the prior's cost.
+
+    ``A' = A``, ``g' = b + A d`` in the global error state; with ``local`` ``T^T A T`` and
+    ``T^T (b + A d)`` (:func:`~swf_gtsam.window.dense.to_local`, ``T`` at the headings of ``x``).
+    """
+    d = prior_difference(x, x_lin, pose_offsets)
+    grad = b + np.dot(A, d)
+    cost = _cost(constant, b, A, d)
+    if local:
+        headings = np.empty(pose_offsets.shape[0])
+        for p in range(pose_offsets.shape[0]):
+            headings[p] = x[pose_offsets[p] + 2]
+        A_local, grad_local = to_local(A, grad, pose_offsets, headings)
+        scatter_add(H, g, cols, A_local, grad_local)
+    else:
+        scatter_add(H, g, cols, A, grad)
+    return cost
