@@ -554,3 +554,92 @@ def test_prior_estimates_in_a_layout_with_all_or_some_of_its_states() -> None:
         assert pose_x.shape[1] == 3 and point_x.shape[1] == 2
         got = (pose_rows.tolist(), pose_x.tolist(), point_rows.tolist(), point_x.tolist())
         assert got == expected(layout)
+
+
+@pytest.mark.parametrize("local", [True, False])
+def test_compiled_prior_terms_are_bitwise_the_numpy_ones(local: bool) -> None:
+    """The planar prior's compiled cost and ``add_to`` equal its numpy path bit for bit.
+
+    Headings are put just beyond +-pi from the expansion point, so the wrap is exercised.
+    """
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.dense import scatter_add
+    from swf_gtsam.window.marginal_prior import MarginalPrior
+
+    rng = np.random.default_rng(11)
+    kinds = (StateKind.POSE, StateKind.POINT, StateKind.POSE, StateKind.POSE, StateKind.POINT)
+    keys = (3, 40, 5, 7, 41)
+    m = sum(k.dim for k in kinds)
+    a = rng.normal(size=(m, m))
+    x_lin = {k: rng.normal(size=kind.dim) for k, kind in zip(keys, kinds, strict=True)}
+    prior = MarginalPrior(keys, kinds, a @ a.T, rng.normal(size=m), x_lin, x_lin, constant=0.7)
+    assert prior._compiled_flat
+    layout_keys = (1, 3, 5, 7, 9, 40, 41, 42)
+    layout_kinds = tuple(
+        StateKind.POSE if k < 10 else StateKind.POINT for k in layout_keys
+    )
+    layout = StateLayout(layout_keys, layout_kinds)
+    for trial in range(20):
+        est = {
+            k: rng.normal(size=3) if k < 10 else rng.normal(size=2) for k in layout_keys
+        }
+        for k in keys:
+            est[k] = x_lin[k] + rng.normal(scale=0.5, size=x_lin[k].shape)
+            if est[k].size == 3 and trial % 2:
+                est[k][2] = x_lin[k][2] + rng.choice([-1.0, 1.0]) * (np.pi + 1e-3 * trial)
+        x_hat = layout.stack(est)
+        H0 = rng.normal(size=(layout.size, layout.size))
+        g0 = rng.normal(size=layout.size)
+        H, g = H0.copy(), g0.copy()
+        cost = prior.add_to(H, g, layout, x_hat, local=local)
+        cols, x = prior._in_layout(layout, x_hat)
+        A, grad, cost_ref = prior._linearize_flat(x, local=local)
+        H_ref, g_ref = H0.copy(), g0.copy()
+        scatter_add(H_ref, g_ref, cols, A, grad)
+        assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref)
+        assert cost == cost_ref
+        assert prior.cost_at(layout, x_hat) == prior._cost(prior._delta_flat(x))
+
+
+def test_invariant_prior_keeps_its_own_chart() -> None:
+    """A prior subclass with its own difference (``inv``) does not take the compiled path."""
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.invariant import InvariantPrior
+
+    kinds = (StateKind.POSE, StateKind.POINT)
+    x_lin = {1: np.array([0.1, 0.2, 0.3]), 2: np.array([1.0, -1.0])}
+    prior = InvariantPrior((1, 2), kinds, np.eye(5), np.zeros(5), x_lin, x_lin, anchor=1)
+    assert prior.planar and not prior._compiled_flat
+
+
+def test_rows_summed_into_chosen_columns_are_the_full_systems_block() -> None:
+    """``accumulate_rows(..., columns=c)`` is bitwise ``H[ix(c, c)]``, ``g[c]`` of the full sum;
+    a row on a column left out gives None (the caller then builds anew)."""
+    from swf_gtsam.factors import BearingFactor, OdometryFactor
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import accumulate_rows
+
+    keys = tuple(range(10))
+    kinds = tuple(StateKind.POSE if k < 6 else StateKind.POINT for k in keys)
+    layout = StateLayout(keys, kinds)
+    factors = [
+        OdometryFactor(k, k + 1, [1.0, 0.0, 0.1], np.diag([0.1, 0.1, 0.01])) for k in range(5)
+    ]
+    factors += [BearingFactor(k, 6 + k % 4, [0.1 * k], [0.2]) for k in range(6)]
+    groups = group_factors(factors, layout)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(len(keys), 3))
+    # keep the rows that touch neither pose 0 nor landmark 9
+    out = {0, 9}
+    picks = [(g, ~np.isin(g.node, list(out)).any(axis=1)) for g in groups]
+    full = accumulate_rows(picks, layout, x, x, local=True)
+    assert full is not None
+    H_full, g_full, e_full = full
+    cols = layout.column_indices([k for k in keys if k not in out])
+    part = accumulate_rows(picks, layout, x, x, local=True, columns=cols)
+    assert part is not None
+    H, g, e = part
+    assert np.array_equal(H, H_full[np.ix_(cols, cols)]) and np.array_equal(g, g_full[cols])
+    assert e == e_full
+    every = [(g, np.ones(len(g.factors), dtype=bool)) for g in groups]
+    assert accumulate_rows(every, layout, x, x, local=True, columns=cols) is None

@@ -214,15 +214,20 @@ class CompiledBackend:
         x_hat: np.ndarray,
         x_star: np.ndarray,
         local: bool,
+        column_map: np.ndarray | None = None,
+        size: int | None = None,
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Rows ``i`` of each ``(group, i)`` (None: all) summed straight into a dense ``H``, ``g``.
 
-        Group after group. None if a group is not compiled and Gaussian, or its geometry is
-        degenerate.
+        Group after group. ``column_map`` (with ``size``): the system is summed into ``size``
+        columns, layout column ``c`` going to ``column_map[c]`` (each entry receives the same
+        terms in the same order as its column of the full system). None if a group is not
+        compiled and Gaussian, its geometry is degenerate, or a row touches a column that
+        ``column_map`` leaves out (-1).
         """
         if not all(g.kernel is not None and g.gaussian for g, _ in picks):
             return None
-        n = layout.size
+        n = layout.size if size is None else size
         H = np.zeros((n, n))
         g_vec = np.zeros(n)
         error = 0.0
@@ -234,6 +239,10 @@ class CompiledBackend:
                 packed, node, sqrt_info, cols = (
                     packed[rows], node[rows], sqrt_info[rows], cols[rows]
                 )
+            if column_map is not None:
+                cols = column_map[cols]
+                if cols.size and cols.min() < 0:
+                    return None  # a row touches a column left out
             err, bad = kernels.group_accumulate(
                 code, packed, node, sqrt_info, x_hat, x_star, group.pose_columns, local, cols, H,
                 g_vec,

@@ -125,12 +125,13 @@ class WindowDiagnostics:
         if x_star is not x_hat:
             solve_star = np.zeros_like(solve_hat)
             solve_star[in_solve] = x_star
-        summed = accumulate_rows(kept, solve_layout, solve_hat, solve_star, local=True)
+        cols = solve_layout.column_indices(layout.keys)
+        summed = accumulate_rows(
+            kept, solve_layout, solve_hat, solve_star, local=True, columns=cols
+        )
         if summed is None:
             return None
-        H_solve, g_solve, _ = summed
-        cols = solve_layout.column_indices(layout.keys)
-        H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
+        H, g, _ = summed
         prior = st.solve_prior()
         if prior is not None:
             prior.add_to(

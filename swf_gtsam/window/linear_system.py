@@ -203,15 +203,22 @@ def accumulate_rows(
     x_star: np.ndarray,
     *,
     local: bool,
+    columns: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float] | None:
     """:func:`accumulate` of the rows ``mask`` of each ``(group, mask)``, on the groups' layout.
 
     Bitwise what :func:`accumulate` gives for ``[group.subset(mask, layout) ...]``, without
-    building those groups. None if a group is not compiled and Gaussian, or its geometry is
-    degenerate: the caller then takes the general path (which names the error).
+    building those groups. ``columns``: only the system's rows and columns ``columns`` (in that
+    order; the rows touch no other column), bitwise ``H[np.ix_(columns, columns)]`` and
+    ``g[columns]`` of the full one. None if a group is not compiled and Gaussian, or its
+    geometry is degenerate: the caller then takes the general path (which names the error).
     """
     rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
-    return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local)
+    if columns is None:
+        return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local)
+    column_map = np.full(layout.size, -1, dtype=np.int64)
+    column_map[columns] = np.arange(columns.size)
+    return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local, column_map, columns.size)
 
 
 def accumulate_sparse(
