@@ -643,3 +643,21 @@ def test_rows_summed_into_chosen_columns_are_the_full_systems_block() -> None:
     assert e == e_full
     every = [(g, np.ones(len(g.factors), dtype=bool)) for g in groups]
     assert accumulate_rows(every, layout, x, x, local=True, columns=cols) is None
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_layout_column_indices_are_the_states_column_spans(seed: int) -> None:
+    """``column_indices`` (vectorized) lists each state's ``columns`` span in the given order."""
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(seed)
+    choices = [StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.POINT3]
+    n = int(rng.integers(1, 15))
+    keys = tuple(int(k) for k in rng.permutation(100)[:n])
+    kinds = tuple(choices[int(i)] for i in rng.integers(0, len(choices), size=n))
+    layout = StateLayout(keys, kinds)
+    asked = [keys[int(i)] for i in rng.permutation(n)[: int(rng.integers(0, n + 1))]]
+    spans = [layout.columns(k) for k in asked]
+    expected = [c for span in spans for c in range(span.start, span.stop)]
+    got = layout.column_indices(asked)
+    assert got.dtype == np.int64 and got.tolist() == expected

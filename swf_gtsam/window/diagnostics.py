@@ -68,6 +68,14 @@ class WindowDiagnostics:
         self.anchor_free_prior = anchor_free_prior
         self._systems: dict[bool, WindowSystem] = {}
         self._covariance: tuple[StateLayout, np.ndarray] | None = None
+        self._layout: StateLayout | None = None
+
+    @property
+    def layout(self) -> StateLayout:
+        """The window's solve layout (:meth:`WindowState.solve_layout`, built once)."""
+        if self._layout is None:
+            self._layout = self.state.solve_layout()
+        return self._layout
 
     def system(self, *, anchor: bool) -> WindowSystem:
         """The window system (cached); ``anchor=False`` needs the anchor-free prior."""
@@ -82,7 +90,7 @@ class WindowDiagnostics:
                 self._systems[anchor] = from_kept
         if anchor not in self._systems:
             st = self.state
-            layout = st.solve_layout()
+            layout = self.layout
             factors = st.solve_factors()
             if not anchor:
                 factors = [f for f in factors if not isinstance(f, PriorFactor)]
@@ -108,7 +116,7 @@ class WindowDiagnostics:
             return None
         kept, solve_layout = self.kept.rows, self.kept.layout
         st = self.state
-        layout = st.solve_layout()
+        layout = self.layout
         if self.policy.window_chart(st, layout) is not None:
             return None  # a policy with its own increments builds its system itself
         in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
@@ -202,7 +210,7 @@ class WindowDiagnostics:
 
     def chart(self) -> Any:
         """The policy's chart of the solve layout (None: GTSAM's local increments)."""
-        return self.policy.window_chart(self.state, self.state.solve_layout())
+        return self.policy.window_chart(self.state, self.layout)
 
     def chart_covariances(self, keys: list[int]) -> dict[int, np.ndarray]:
         """Covariances in GTSAM's local frame of a window solved in a chart's increments.

@@ -99,8 +99,12 @@ class StateLayout:
 
     def column_indices(self, keys: Sequence[int]) -> np.ndarray:
         """The columns of the states ``keys``, one after the other."""
-        spans = [self.columns(k) for k in keys]
-        return np.array([c for span in spans for c in range(span.start, span.stop)], dtype=np.int64)
+        index = self.index
+        rows = np.fromiter((index[k] for k in keys), dtype=np.int64)
+        dims = self.dims[rows]
+        # column j of the result belongs to state rows[s]: offsets[rows[s]] + (j - start_s)
+        shift = self.offsets[rows] - (np.cumsum(dims) - dims)
+        return np.repeat(shift, dims) + np.arange(int(dims.sum()), dtype=np.int64)
 
     def columns(self, key: int) -> slice:
         """Columns of one state."""
