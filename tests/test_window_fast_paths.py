@@ -661,3 +661,38 @@ def test_layout_column_indices_are_the_states_column_spans(seed: int) -> None:
     expected = [c for span in spans for c in range(span.start, span.stop)]
     got = layout.column_indices(asked)
     assert got.dtype == np.int64 and got.tolist() == expected
+
+
+def _limit_step_numpy(
+    offsets: np.ndarray, dx: np.ndarray, max_step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The per-state step limit written with numpy reductions (the compiled loop's reference)."""
+    worst = np.maximum.reduceat(np.abs(dx), offsets)
+    limited = worst > max_step
+    if not limited.any():
+        return dx, limited
+    scale = np.where(limited, max_step / np.where(limited, worst, 1.0), 1.0)
+    with np.errstate(invalid="ignore"):  # an infinite entry scaled by 0 is NaN
+        return dx * np.repeat(scale, np.diff(np.append(offsets, dx.size))), limited
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_compiled_step_limit_is_bitwise_the_numpy_reductions(seed: int) -> None:
+    """``limit_step_per_state`` (one compiled pass) equals the numpy reductions bit for bit,
+    non-finite entries included; an unlimited step is returned as the same array."""
+    from swf_gtsam.window.solver import limit_step_per_state
+
+    rng = np.random.default_rng(seed)
+    dims = rng.choice([2, 3, 6], size=int(rng.integers(1, 12)))
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int)
+    dx = rng.normal(scale=float(rng.choice([0.1, 1.0, 5.0])), size=int(dims.sum()))
+    if seed % 3 == 0:
+        dx[int(rng.integers(dx.size))] = np.nan
+    if seed % 4 == 1:
+        dx[int(rng.integers(dx.size))] = -np.inf
+    for max_step in (0.05, 1.0, 100.0):
+        out, limited = limit_step_per_state(offsets, dx, max_step)
+        ref, ref_limited = _limit_step_numpy(offsets, dx, max_step)
+        assert np.array_equal(limited, ref_limited)
+        assert np.array_equal(out, ref, equal_nan=True)
+        assert (out is dx) == (not ref_limited.any())

@@ -17,6 +17,7 @@ import gtsam
 import numpy as np
 
 from swf_gtsam import value_types
+from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, key_name
 from swf_gtsam.geometry import retract_rows
@@ -397,12 +398,36 @@ def limit_step_per_state(
     """
     if not dx.size:
         return dx, np.zeros(0, dtype=bool)
-    worst = np.maximum.reduceat(np.abs(dx), offsets)
-    limited = worst > max_step
-    if not limited.any():
-        return dx, limited
-    scale = np.where(limited, max_step / np.where(limited, worst, 1.0), 1.0)
-    return dx * np.repeat(scale, np.diff(np.append(offsets, dx.size))), limited
+    limited = np.zeros(offsets.size, dtype=bool)
+    out = _limited_rows(dx, offsets, float(max_step), limited)
+    return (out if limited.any() else dx), limited
+
+
+@compiled
+def _limited_rows(
+    dx: np.ndarray, offsets: np.ndarray, max_step: float, limited: np.ndarray
+) -> np.ndarray:
+    """:func:`limit_step_per_state`'s scaled step, ``limited`` set in place (one pass).
+
+    A state's block is multiplied by ``max_step / max_j |dx_j|`` when that maximum exceeds
+    ``max_step`` (a NaN maximum as ``np.maximum`` gives it: not limited), else left as it is.
+    """
+    out = dx.copy()
+    n = offsets.shape[0]
+    for s in range(n):
+        start = offsets[s]
+        stop = offsets[s + 1] if s + 1 < n else dx.shape[0]
+        worst = np.abs(dx[start])
+        for j in range(start + 1, stop):
+            a = np.abs(dx[j])
+            if a > worst or np.isnan(a):
+                worst = a
+        if worst > max_step:
+            limited[s] = True
+            scale = max_step / worst
+            for j in range(start, stop):
+                out[j] = dx[j] * scale
+    return out
 
 
 def key_of_column(layout: StateLayout, col: int) -> str:
