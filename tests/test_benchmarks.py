@@ -167,3 +167,18 @@ def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  
     labels = [label for label, _ in result["ratios"]]
     assert "oc / gtsam_incremental_fls" in labels and "std / isam2" in labels
     assert (tmp_path / "lockstep.md").read_text().startswith("# Lockstep: sim (40 steps)")
+
+
+def test_study_profile_times_the_parts_of_a_run_and_restores_them() -> None:
+    study = _load("profile_study")
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    plain_update = SlidingWindowSmoother.update
+    parts, total = study.profile(1, 30)
+    assert SlidingWindowSmoother.update is plain_update  # the timers are taken off again
+    assert set(parts) == {label for label, _, _ in study.PARTS}
+    assert parts["  window update"] > 0 and parts["  window covariance (NEES)"] > 0
+    assert parts["batch MAP steps"] > 0 and parts["simulation"] > 0
+    # the window steps hold the updates and covariances; all parts fit in the run
+    assert parts["window steps (all three)"] >= parts["  window update"]
+    assert parts["window steps (all three)"] + parts["batch MAP steps"] <= total
