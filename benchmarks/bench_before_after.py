@@ -6,8 +6,8 @@ Run: ``python benchmarks/bench_before_after.py BEFORE_DIR AFTER_DIR [--data sim|
 Each directory is a checkout (it holds ``swf_gtsam/`` and ``benchmarks/``). Both packages are
 imported into this process under their own module objects; each records the runner's
 ``update`` inputs of the stream with its own code (``profile_update.record_updates``), then the
-two are replayed on ``R`` fresh smoothers each, alternating per step (``before`` rounds, then
-``after`` rounds, at every step), so that the machine's drift reaches both alike. Per step the
+two are replayed on ``R`` fresh smoothers each, alternating per step and round (``before``,
+``after``, ``before``, ... at every step), so that the machine's drift reaches both alike. Per step the
 smallest of the ``R`` times (``update``; the runner's covariance after it), then medians and
 the after / before ratios. The estimates after every step are compared bitwise and the largest
 difference printed.
@@ -72,9 +72,10 @@ def main() -> None:
     t_cov = {label: np.full((args.rounds, n), np.inf) for label in sides}
     worst = 0.0
     for k in range(n):
-        for label, side in sides.items():
-            args_k, kwargs_k = side["inputs"][k]
-            for r, sm in enumerate(side["smoothers"]):
+        for r in range(args.rounds):
+            for label, side in sides.items():
+                args_k, kwargs_k = side["inputs"][k]
+                sm = side["smoothers"][r]
                 t0 = time.perf_counter()
                 sm.update(*args_k, **kwargs_k)
                 t1 = time.perf_counter()

@@ -182,3 +182,17 @@ def test_study_profile_times_the_parts_of_a_run_and_restores_them() -> None:
     # the window steps hold the updates and covariances; all parts fit in the run
     assert parts["window steps (all three)"] >= parts["  window update"]
     assert parts["window steps (all three)"] + parts["batch MAP steps"] <= total
+
+
+def test_before_after_bench_loads_two_checkouts_side_by_side() -> None:
+    # the same checkout on both sides: two package objects, the same estimates bit for bit
+    root = str(BENCHMARKS.parent)
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_before_after.py"), root, root,
+         "--steps", "25", "--rounds", "1"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    out = done.stdout
+    assert "sim, oc, 25 steps, 1 rounds per side" in out
+    assert "largest estimate difference 0\n" in out
