@@ -107,8 +107,8 @@ class WindowDiagnostics:
         """The anchored window system from the last solve's kept rows, without regrouping them.
 
         The kept factors touch no marginalized state, so they are linearized on the solve's
-        layout (:func:`accumulate_rows`) and the window's rows and columns taken out; the same
-        sums in the same order as linearizing the kept factors regrouped for the window.
+        layout (:func:`accumulate_rows`) and summed straight into the window's columns; the
+        same sums in the same order as linearizing the kept factors regrouped for the window.
         None where that does not apply (no solve to start from, robust or non-compiled groups,
         a degenerate geometry): the window is then grouped anew.
         """
