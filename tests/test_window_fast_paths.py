@@ -554,3 +554,145 @@ def test_prior_estimates_in_a_layout_with_all_or_some_of_its_states() -> None:
         assert pose_x.shape[1] == 3 and point_x.shape[1] == 2
         got = (pose_rows.tolist(), pose_x.tolist(), point_rows.tolist(), point_x.tolist())
         assert got == expected(layout)
+
+
+@pytest.mark.parametrize("local", [True, False])
+def test_compiled_prior_terms_are_bitwise_the_numpy_ones(local: bool) -> None:
+    """The planar prior's compiled cost and ``add_to`` equal its numpy path bit for bit.
+
+    Headings are put just beyond +-pi from the expansion point, so the wrap is exercised.
+    """
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.dense import scatter_add
+    from swf_gtsam.window.marginal_prior import MarginalPrior
+
+    rng = np.random.default_rng(11)
+    kinds = (StateKind.POSE, StateKind.POINT, StateKind.POSE, StateKind.POSE, StateKind.POINT)
+    keys = (3, 40, 5, 7, 41)
+    m = sum(k.dim for k in kinds)
+    a = rng.normal(size=(m, m))
+    x_lin = {k: rng.normal(size=kind.dim) for k, kind in zip(keys, kinds, strict=True)}
+    prior = MarginalPrior(keys, kinds, a @ a.T, rng.normal(size=m), x_lin, x_lin, constant=0.7)
+    assert prior._compiled_flat
+    layout_keys = (1, 3, 5, 7, 9, 40, 41, 42)
+    layout_kinds = tuple(
+        StateKind.POSE if k < 10 else StateKind.POINT for k in layout_keys
+    )
+    layout = StateLayout(layout_keys, layout_kinds)
+    for trial in range(20):
+        est = {
+            k: rng.normal(size=3) if k < 10 else rng.normal(size=2) for k in layout_keys
+        }
+        for k in keys:
+            est[k] = x_lin[k] + rng.normal(scale=0.5, size=x_lin[k].shape)
+            if est[k].size == 3 and trial % 2:
+                est[k][2] = x_lin[k][2] + rng.choice([-1.0, 1.0]) * (np.pi + 1e-3 * trial)
+        x_hat = layout.stack(est)
+        H0 = rng.normal(size=(layout.size, layout.size))
+        g0 = rng.normal(size=layout.size)
+        H, g = H0.copy(), g0.copy()
+        cost = prior.add_to(H, g, layout, x_hat, local=local)
+        cols, x = prior._in_layout(layout, x_hat)
+        A, grad, cost_ref = prior._linearize_flat(x, local=local)
+        H_ref, g_ref = H0.copy(), g0.copy()
+        scatter_add(H_ref, g_ref, cols, A, grad)
+        assert np.array_equal(H, H_ref) and np.array_equal(g, g_ref)
+        assert cost == cost_ref
+        assert prior.cost_at(layout, x_hat) == prior._cost(prior._delta_flat(x))
+
+
+def test_invariant_prior_keeps_its_own_chart() -> None:
+    """A prior subclass with its own difference (``inv``) does not take the compiled path."""
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.invariant import InvariantPrior
+
+    kinds = (StateKind.POSE, StateKind.POINT)
+    x_lin = {1: np.array([0.1, 0.2, 0.3]), 2: np.array([1.0, -1.0])}
+    prior = InvariantPrior((1, 2), kinds, np.eye(5), np.zeros(5), x_lin, x_lin, anchor=1)
+    assert prior.planar and not prior._compiled_flat
+
+
+def test_rows_summed_into_chosen_columns_are_the_full_systems_block() -> None:
+    """``accumulate_rows(..., columns=c)`` is bitwise ``H[ix(c, c)]``, ``g[c]`` of the full sum;
+    a row on a column left out gives None (the caller then builds anew)."""
+    from swf_gtsam.factors import BearingFactor, OdometryFactor
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.linear_system import accumulate_rows
+
+    keys = tuple(range(10))
+    kinds = tuple(StateKind.POSE if k < 6 else StateKind.POINT for k in keys)
+    layout = StateLayout(keys, kinds)
+    factors = [
+        OdometryFactor(k, k + 1, [1.0, 0.0, 0.1], np.diag([0.1, 0.1, 0.01])) for k in range(5)
+    ]
+    factors += [BearingFactor(k, 6 + k % 4, [0.1 * k], [0.2]) for k in range(6)]
+    groups = group_factors(factors, layout)
+    rng = np.random.default_rng(4)
+    x = rng.normal(size=(len(keys), 3))
+    # keep the rows that touch neither pose 0 nor landmark 9
+    out = {0, 9}
+    picks = [(g, ~np.isin(g.node, list(out)).any(axis=1)) for g in groups]
+    full = accumulate_rows(picks, layout, x, x, local=True)
+    assert full is not None
+    H_full, g_full, e_full = full
+    cols = layout.column_indices([k for k in keys if k not in out])
+    part = accumulate_rows(picks, layout, x, x, local=True, columns=cols)
+    assert part is not None
+    H, g, e = part
+    assert np.array_equal(H, H_full[np.ix_(cols, cols)]) and np.array_equal(g, g_full[cols])
+    assert e == e_full
+    every = [(g, np.ones(len(g.factors), dtype=bool)) for g in groups]
+    assert accumulate_rows(every, layout, x, x, local=True, columns=cols) is None
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_layout_column_indices_are_the_states_column_spans(seed: int) -> None:
+    """``column_indices`` (vectorized) lists each state's ``columns`` span in the given order."""
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(seed)
+    choices = [StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.POINT3]
+    n = int(rng.integers(1, 15))
+    keys = tuple(int(k) for k in rng.permutation(100)[:n])
+    kinds = tuple(choices[int(i)] for i in rng.integers(0, len(choices), size=n))
+    layout = StateLayout(keys, kinds)
+    asked = [keys[int(i)] for i in rng.permutation(n)[: int(rng.integers(0, n + 1))]]
+    spans = [layout.columns(k) for k in asked]
+    expected = [c for span in spans for c in range(span.start, span.stop)]
+    got = layout.column_indices(asked)
+    assert got.dtype == np.int64 and got.tolist() == expected
+
+
+def _limit_step_numpy(
+    offsets: np.ndarray, dx: np.ndarray, max_step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The per-state step limit written with numpy reductions (the compiled loop's reference)."""
+    worst = np.maximum.reduceat(np.abs(dx), offsets)
+    limited = worst > max_step
+    if not limited.any():
+        return dx, limited
+    scale = np.where(limited, max_step / np.where(limited, worst, 1.0), 1.0)
+    with np.errstate(invalid="ignore"):  # an infinite entry scaled by 0 is NaN
+        return dx * np.repeat(scale, np.diff(np.append(offsets, dx.size))), limited
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_compiled_step_limit_is_bitwise_the_numpy_reductions(seed: int) -> None:
+    """``limit_step_per_state`` (one compiled pass) equals the numpy reductions bit for bit,
+    non-finite entries included; an unlimited step is returned as the same array."""
+    from swf_gtsam.window.solver import limit_step_per_state
+
+    rng = np.random.default_rng(seed)
+    dims = rng.choice([2, 3, 6], size=int(rng.integers(1, 12)))
+    offsets = np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(int)
+    dx = rng.normal(scale=float(rng.choice([0.1, 1.0, 5.0])), size=int(dims.sum()))
+    if seed % 3 == 0:
+        dx[int(rng.integers(dx.size))] = np.nan
+    if seed % 4 == 1:
+        dx[int(rng.integers(dx.size))] = -np.inf
+    for max_step in (0.05, 1.0, 100.0):
+        out, limited = limit_step_per_state(offsets, dx, max_step)
+        ref, ref_limited = _limit_step_numpy(offsets, dx, max_step)
+        assert np.array_equal(limited, ref_limited)
+        assert np.array_equal(out, ref, equal_nan=True)
+        assert (out is dx) == (not ref_limited.any())

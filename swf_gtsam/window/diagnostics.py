@@ -68,6 +68,14 @@ class WindowDiagnostics:
         self.anchor_free_prior = anchor_free_prior
         self._systems: dict[bool, WindowSystem] = {}
         self._covariance: tuple[StateLayout, np.ndarray] | None = None
+        self._layout: StateLayout | None = None
+
+    @property
+    def layout(self) -> StateLayout:
+        """The window's solve layout (:meth:`WindowState.solve_layout`, built once)."""
+        if self._layout is None:
+            self._layout = self.state.solve_layout()
+        return self._layout
 
     def system(self, *, anchor: bool) -> WindowSystem:
         """The window system (cached); ``anchor=False`` needs the anchor-free prior."""
@@ -82,7 +90,7 @@ class WindowDiagnostics:
                 self._systems[anchor] = from_kept
         if anchor not in self._systems:
             st = self.state
-            layout = st.solve_layout()
+            layout = self.layout
             factors = st.solve_factors()
             if not anchor:
                 factors = [f for f in factors if not is_anchoring(f)]
@@ -99,8 +107,8 @@ class WindowDiagnostics:
         """The anchored window system from the last solve's kept rows, without regrouping them.
 
         The kept factors touch no marginalized state, so they are linearized on the solve's
-        layout (:func:`accumulate_rows`) and the window's rows and columns taken out; the same
-        sums in the same order as linearizing the kept factors regrouped for the window.
+        layout (:func:`accumulate_rows`) and summed straight into the window's columns; the
+        same sums in the same order as linearizing the kept factors regrouped for the window.
         None where that does not apply (no solve to start from, robust or non-compiled groups,
         a degenerate geometry): the window is then grouped anew.
         """
@@ -108,7 +116,7 @@ class WindowDiagnostics:
             return None
         kept, solve_layout = self.kept.rows, self.kept.layout
         st = self.state
-        layout = st.solve_layout()
+        layout = self.layout
         if self.policy.window_chart(st, layout) is not None:
             return None  # a policy with its own increments builds its system itself
         in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
@@ -125,12 +133,13 @@ class WindowDiagnostics:
         if x_star is not x_hat:
             solve_star = np.zeros_like(solve_hat)
             solve_star[in_solve] = x_star
-        summed = accumulate_rows(kept, solve_layout, solve_hat, solve_star, local=True)
+        cols = solve_layout.column_indices(layout.keys)
+        summed = accumulate_rows(
+            kept, solve_layout, solve_hat, solve_star, local=True, columns=cols
+        )
         if summed is None:
             return None
-        H_solve, g_solve, _ = summed
-        cols = solve_layout.column_indices(layout.keys)
-        H, g = H_solve[np.ix_(cols, cols)], g_solve[cols]
+        H, g, _ = summed
         prior = st.solve_prior()
         if prior is not None:
             prior.add_to(
@@ -201,7 +210,7 @@ class WindowDiagnostics:
 
     def chart(self) -> Any:
         """The policy's chart of the solve layout (None: GTSAM's local increments)."""
-        return self.policy.window_chart(self.state, self.state.solve_layout())
+        return self.policy.window_chart(self.state, self.layout)
 
     def chart_covariances(self, keys: list[int]) -> dict[int, np.ndarray]:
         """Covariances in GTSAM's local frame of a window solved in a chart's increments.
