@@ -126,6 +126,51 @@ def test_chart_jacobian_is_identity_only_up_to_the_residual() -> None:
     np.testing.assert_allclose(D, expected, atol=1e-8)
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_gauss_newton_step_on_the_prior_reaches_its_minimizer_from_any_estimate(
+    seed: int,
+) -> None:
+    """The prior alone, ``A`` as stored (chart Jacobian as identity): one step is exact.
+
+    From an estimate moved far from the expansion point (a loop closure's metres and tenths of
+    a radian), the step ``-A^-1 g`` in the solver's increments lands on the prior's minimizer
+    ``x_e (+) mu`` (``mu = -A^-1 b``) to rounding: the gradient is taken about the minimizer
+    (:func:`about_mean`). With the plain chart difference (``b + A eps``) it lands ``~ J rho u``
+    away (checked here too), and the fold passed that into every prior (issue 19's bias with
+    the map).
+    """
+    rng = np.random.default_rng(seed)
+    cols = columns_of(KEYS, KINDS, 12)
+    v_e, centre = random_flat(rng, KINDS), rng.uniform(-10, 10, 2)
+    R = rng.normal(size=(cols.size, cols.size))
+    A = R @ R.T + 0.1 * np.eye(cols.size)
+    mu = rng.normal(0, 0.3, cols.size)
+    est = _estimate(v_e)
+    prior = InvariantPrior(
+        keys=KEYS, kinds=KINDS, information=A, gradient=-A @ mu,
+        expansion_point=est, prior_estimates=est, anchor=12, centre=tuple(centre),
+    )  # fmt: skip
+    np.testing.assert_allclose(prior.mean_headings, mu[cols.pose + 2], atol=1e-10)
+    x_m = chart_retract(cols, v_e, mu, centre)
+    layout = StateLayout(KEYS, KINDS)
+    v_hat = chart_retract(cols, v_e, rng.normal(0, 1.0, cols.size), centre)
+    x_hat = layout.stack(_estimate(v_hat))
+    H, g = np.zeros((cols.size, cols.size)), np.zeros(cols.size)
+    prior.add_invariant_to(H, g, layout, x_hat)
+    np.testing.assert_array_equal(H, A)
+    step = -np.linalg.solve(H, g)
+    reached = chart_retract(cols, v_hat, step, centre)
+    np.testing.assert_allclose(additive_difference(cols, reached, x_m), 0.0, atol=1e-9)
+    # the plain chart difference misses the minimizer by the turn of the residual
+    eps = chart_difference(cols, v_hat, v_e, centre)
+    plain = chart_retract(cols, v_hat, -np.linalg.solve(A, -A @ mu + A @ eps), centre)
+    assert np.abs(additive_difference(cols, plain, x_m)).max() > 1e-2
+    # the cost is the same quadratic about the minimizer: its minimum value at x_m
+    x_m_stacked = layout.stack(_estimate(x_m))
+    assert prior.cost_at(layout, x_m_stacked) == pytest.approx(-0.5 * mu @ A @ mu, abs=1e-9)
+    assert prior.cost_at(layout, x_hat) > prior.cost_at(layout, x_m_stacked)
+
+
 def rigid_motion(cols, v: np.ndarray, centre: np.ndarray, t: np.ndarray, a: float) -> np.ndarray:  # type: ignore[no-untyped-def]
     """Rotate every state by ``a`` about ``centre``, then translate by ``t`` (flat)."""
     eps = rigid_nullspace(cols) @ np.r_[t, a]

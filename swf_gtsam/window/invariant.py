@@ -41,7 +41,7 @@ import numpy as np
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors.base import StateKind, key_name
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.window.dense import scatter_add
+from swf_gtsam.window.dense import cholesky_solve, scatter_add
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate
 from swf_gtsam.window.marginal_prior import MarginalPrior
@@ -69,6 +69,8 @@ __all__ = [
     "chart_retract",
     "rigid_nullspace",
     "InvariantPrior",
+    "prior_minimizer",
+    "about_mean",
     "InvariantChart",
     "InvariantPolicy",
     "fold_frame",
@@ -305,6 +307,55 @@ def _unflat(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
     return out
 
 
+def prior_minimizer(information: np.ndarray, gradient: np.ndarray, cols: Columns) -> np.ndarray:
+    """``mu = -A^-1 b``, the minimizer of ``b^T eps + 0.5 eps^T A eps``.
+
+    Cholesky of ``A``; a prior without its anchoring terms (``A N_inv = 0``, the anchor-free
+    prior of the diagnostics, whose ``b`` is orthogonal to ``N_inv``) takes the minimizer
+    without a rigid-motion part, ``(A + s N N^T) mu = -b``; a prior that is singular otherwise
+    takes the least-squares minimum-norm solution.
+    """
+    if not gradient.size:
+        return np.zeros(0)
+    N = rigid_nullspace(cols)
+    scale = max(float(np.abs(information).max()), 1e-300)
+    A = information
+    if np.abs(information @ N).max() <= 1e-9 * scale:
+        A = information + (scale / 3.0) * (N @ N.T)
+    try:
+        return -cholesky_solve(A, gradient)
+    except np.linalg.LinAlgError:
+        return -np.linalg.lstsq(information, gradient, rcond=1e-12)[0]
+
+
+def about_mean(cols: Columns, eps: np.ndarray, mean_headings: np.ndarray) -> np.ndarray:
+    """``eps`` with its positions turned by the heading still to go, ``C(-(dtheta - mu_theta))``.
+
+    The prior's chart difference seen from its minimizer ``x_m = x_e (+) mu`` (design page
+    section 10, the prior's chart): with ``u = dtheta - mu_theta`` (a pose's own, the anchor's
+    for a landmark) the chart difference of ``x_m`` from the estimate is exactly
+    ``w = (mu_theta - dtheta, mu_rho - C(-u) rho)`` (``delta`` likewise), so with
+    ``eps~ = (dtheta, C(-u) rho, C(-u_a) delta)`` the prior ``Q(eps~) = c_m + 0.5 w^T A w`` has
+    its minimum at ``x_m`` exactly and its gradient ``b + A eps~ = -A w`` (``A`` as stored: the
+    chart Jacobian taken as identity, which keeps ``N_inv``) points at it. Without the turn
+    (``Q(eps)``) the gradient misses ``A (I - C(-u)) rho ~ A J rho u``: the movement since the
+    expansion point times the heading still to go, which after a loop closure is metres times
+    tenths of a radian, and the fold passes it into the next prior at every step
+    (``benchmarks/diagnose_inv.py``). Only ``mu``'s headings are needed.
+    """
+    out = np.array(eps, dtype=float)
+    if not cols.pose.size:
+        return out
+    C = rotation(-wrap_angle(out[cols.pose + 2] - mean_headings))  # (P, 2, 2)
+    pos = cols.pose[:, None] + np.arange(2)
+    out[pos] = np.einsum("nij,nj->ni", C, out[pos])
+    if cols.point.size and cols.anchor >= 0:
+        a = int(np.flatnonzero(cols.pose + 2 == cols.anchor)[0])
+        pts = cols.point[:, None] + np.arange(2)
+        out[pts] = out[pts] @ C[a].T
+    return out
+
+
 # ----------------------------------------------------------------------------- the prior
 
 
@@ -334,8 +385,21 @@ class InvariantPrior(MarginalPrior):
         """:class:`Columns` of the prior's states (its anchor must be one of them)."""
         return columns_of(self.keys, self.kinds, self.anchor if self.keys else None)
 
+    @functools.cached_property
+    def mean_headings(self) -> np.ndarray:
+        """``mu_theta``: the headings of the prior's minimizer ``mu`` (:func:`prior_minimizer`)."""
+        if not self.keys:
+            return np.zeros(0)
+        mu = prior_minimizer(self.information, self.gradient, self.columns)
+        return mu[self.columns.pose + 2]
+
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
-        return chart_difference(self.columns, x, self._flat[0], np.array(self.centre))
+        """``eps~``: the chart difference from the expansion point, seen from the minimizer.
+
+        :func:`chart_difference` turned by :func:`about_mean`; the prior is ``Q(eps~)``.
+        """
+        eps = chart_difference(self.columns, x, self._flat[0], np.array(self.centre))
+        return about_mean(self.columns, eps, self.mean_headings)
 
     def _linearize_flat(
         self, x: np.ndarray, *, local: bool
@@ -369,15 +433,22 @@ class InvariantPrior(MarginalPrior):
     def retract_points(
         self, keys: Sequence[int], dx: np.ndarray, estimate: Mapping[int, np.ndarray]
     ) -> np.ndarray:
-        """Landmarks ``p = c + C(dtheta_a) (p_e - c) + delta`` from ``delta = dx`` (stacked)."""
+        """Landmarks ``p = c + C(dtheta_a) (p_e - c) + delta`` from ``dx = eps~`` (stacked).
+
+        ``dx`` is the prior's ``eps~`` (:meth:`_delta_flat`): ``delta = C(u_a) dx`` with
+        ``u_a = dtheta_a - mu_theta_a`` (:func:`about_mean`).
+        """
         c = np.array(self.centre)
         p_e = np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in keys])
         if self.anchor is None or not len(keys):
             return p_e + dx
         a = self.anchor
         dth = float(wrap_angle(estimate[a][2] - self.expansion_point[a][2]))
+        i = int(np.flatnonzero(self.columns.pose + 2 == self.columns.anchor)[0])
+        u = float(wrap_angle(dth - self.mean_headings[i]))
         turned = (p_e.reshape(-1, 2) - c) @ rotation(dth).T + c
-        return turned.reshape(-1) + dx
+        delta = np.asarray(dx, dtype=float).reshape(-1, 2) @ rotation(u).T
+        return (turned + delta).reshape(-1)
 
     def map_lever(
         self, wp_keys: Sequence[int], keys: Sequence[int], estimate: Mapping[int, np.ndarray]

@@ -1,0 +1,282 @@
+"""Trace the ``inv`` policy's consistency on one simulated run (design page section 10).
+
+    PYTHONPATH=. python benchmarks/diagnose_inv.py --seed 2 [--map-size all] [--steps 1000]
+        [--estimators std,oc,inv] [--solver lm|gn] [--iterations 10] [--every 25]
+        [--null-every 10] [--no-null] [--exact-chart] [--out FILE.json]
+
+All estimators run in lockstep with the batch MAP (:func:`run_estimators`). Per step it records
+the latest pose's NEES of every window estimator and, for ``inv``:
+
+- at every batch re-solve (``--every``), the latest pose's window covariance against the batch
+  MAP's marginal: the eigenvalues of ``S_b^-1/2 S_inv S_b^-1/2`` (below 1: the window claims
+  more information than all the data hold) and the NEES of inv's error under both;
+- every ``--null-every`` steps and at every step with a re-activated map landmark, the scaled
+  spectrum of the anchor-free window Hessian: nullity (eigenvalues below 1e-13 of the largest)
+  and the gap ``eig[3] / eig[2]``;
+- at every fold, the old prior's residual at the fold's estimate (:func:`prior_residual`):
+  the largest pose ``|rho|``, landmark ``|delta|`` and heading, and the part of its gradient
+  that the plain chart difference leaves out (:func:`~swf_gtsam.window.invariant.about_mean`).
+
+Ablations (one suspect each, issue 19): ``--solver gn`` / ``--iterations 30`` (LM's damping and
+convergence), ``--exact-chart`` (the prior's exact chart Jacobian ``D^T A D``: nullity drops to
+2, as the design page says). Prints the worst steps and a summary; ``--out`` writes the
+per-step series (NEES, local errors) as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from typing import Any
+
+import gtsam
+import numpy as np
+
+from swf_gtsam.experiments import runner
+from swf_gtsam.experiments.runner import WindowConfig, run_estimators
+from swf_gtsam.metrics import nees, pose_error_local
+from swf_gtsam.simulation import SimulationConfig, simulate
+from swf_gtsam.window import marginalization
+from swf_gtsam.window.dense import scatter_add
+from swf_gtsam.window.invariant import (
+    InvariantPrior,
+    Levers,
+    chart_difference,
+    transform_system,
+)
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.map import parse_map_size
+
+ZERO = 1e-13  # tests/test_smoother_invariant.py's nullity threshold
+
+
+def prior_residual(old: InvariantPrior, layout: StateLayout, x_hat: np.ndarray) -> dict[str, float]:
+    """The old prior's residual at the fold's estimate and what the plain chart would miss.
+
+    ``eps`` (plain :func:`chart_difference` from the expansion point): the largest pose
+    ``|rho|``, landmark ``|delta|`` and heading. ``turn``: ``|A (eps - eps~)|``, the part of the
+    prior's gradient that the plain chart difference leaves out and :func:`about_mean` puts in
+    (``eps~`` the prior's own :meth:`InvariantPrior._delta_flat`).
+    """
+    if not old.keys or old.anchor is None:
+        return {}
+    _, x = old._in_layout(layout, x_hat)
+    cols = old.columns
+    eps = chart_difference(cols, x, old._flat[0], np.array(old.centre))
+    out = {"rho_max": float(np.hypot(eps[cols.pose], eps[cols.pose + 1]).max())}
+    if cols.point.size:
+        out["delta_max"] = float(np.hypot(eps[cols.point], eps[cols.point + 1]).max())
+    out["heading_max"] = float(np.abs(eps[cols.pose + 2]).max())
+    out["turn"] = float(np.linalg.norm(old.information @ (eps - old._delta_flat(x))))
+    return out
+
+
+def chart_D(cols: Any, eps: np.ndarray) -> Levers:
+    """The prior's exact chart Jacobian ``D = d eps_prior / d eps_solver`` at ``eps`` (Levers form).
+
+    ``[[I2, J rho], [0, 1]]`` per pose, ``J delta`` from the anchor's heading per landmark.
+    """
+    heading = cols.pose + 2
+    E_h = np.zeros((cols.size, heading.size))
+    j = np.arange(heading.size)
+    E_h[cols.pose, j] = -eps[cols.pose + 1]
+    E_h[cols.pose + 1, j] = eps[cols.pose]
+    if cols.point.size and cols.anchor >= 0:
+        a = int(np.flatnonzero(heading == cols.anchor)[0])
+        E_h[cols.point, a] = -eps[cols.point + 1]
+        E_h[cols.point + 1, a] = eps[cols.point]
+    return Levers(heading, E_h)
+
+
+def exact_chart_add(
+    self: InvariantPrior, H: np.ndarray, g: np.ndarray, layout: Any, x_hat: Any
+) -> float:
+    """:meth:`InvariantPrior.add_invariant_to` with ``D^T A D`` and ``D^T (b + A eps)``."""
+    if not self.keys:
+        return self.constant
+    cols, x = self._in_layout(layout, x_hat)
+    eps = self._delta_flat(x)
+    A, grad = transform_system(
+        self.information, self.gradient + self.information @ eps, chart_D(self.columns, eps)
+    )
+    scatter_add(H, g, cols, A, grad)
+    return self._cost(eps)
+
+
+def main() -> None:  # noqa: C901 - a script's one loop
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--map-size", default="all")
+    parser.add_argument("--estimators", default="std,oc,inv")
+    parser.add_argument("--solver", default="lm", choices=["gn", "lm"])
+    parser.add_argument("--iterations", type=int, default=10)
+    parser.add_argument("--every", type=int, default=25, help="batch re-solve period")
+    parser.add_argument("--null-every", type=int, default=10)
+    parser.add_argument("--no-null", action="store_true", help="skip the spectra")
+    parser.add_argument(
+        "--exact-chart",
+        action="store_true",
+        help="ablation: the prior's exact chart Jacobian D (D^T A D, D^T g) in solve and fold",
+    )
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args()
+    names = ["batch", *args.estimators.split(",")]
+    stream = simulate(SimulationConfig(seed=args.seed, n_steps=args.steps))
+    true = stream.true_poses()
+    config = WindowConfig(
+        map_size=parse_map_size(args.map_size),
+        solver=args.solver,
+        batch_every=args.every,
+        iterations=args.iterations,
+    )
+    inv_rows: dict[int, dict[str, Any]] = {}
+    watched: dict[str, Any] = {}
+
+    make = runner.make_smoother
+
+    def make_smoother(policy: str, cfg: WindowConfig) -> Any:  # the anchor-free prior for inv
+        sm = make(policy, cfg)
+        if policy == "inv" and not args.no_null:
+            sm = runner.SlidingWindowSmoother(
+                config=dataclasses.replace(cfg.smoother_config(policy), anchor_free_prior=True)
+            )
+        if policy == "inv":
+            watched["inv"] = sm
+        return sm
+
+    if args.exact_chart:
+        InvariantPrior.add_invariant_to = exact_chart_add  # type: ignore[method-assign]
+    runner.make_smoother = make_smoother  # type: ignore[assignment]
+    step = runner._WindowRun.step
+
+    def traced(self: Any, k: int, fe: Any, shared: Any) -> Any:
+        sm = self.smoother
+        folds.clear()
+        out = step(self, k, fe, shared)
+        if sm is not watched.get("inv"):
+            return out
+        row: dict[str, Any] = dict(folds[0]) if folds else {}
+        reactivated = any(r[0] == k for r in self.record.reactivations[-5:])
+        row["reactivated"] = reactivated
+        if (
+            not args.no_null
+            and sm.marginal_prior() is not None
+            and (reactivated or k % args.null_every == 0)
+        ):
+            eig = sm.scaled_spectrum(anchor=False)
+            eig = eig / eig[-1]
+            row["nullity"] = int(np.sum(eig < ZERO))
+            row["gap"] = float(eig[3] / max(abs(eig[2]), 1e-300))
+        inv_rows[k] = row
+        return out
+
+    fold_system = marginalization.fold_system
+    folds: list[dict[str, float]] = []
+
+    def traced_fold(H, g, old, layout, x_hat, frame):  # type: ignore[no-untyped-def]
+        if isinstance(old, InvariantPrior) and not folds:
+            folds.append(prior_residual(old, layout, x_hat))
+        return fold_system(H, g, old, layout, x_hat, frame)
+
+    marginalization.fold_system = traced_fold  # type: ignore[assignment]
+    runner._WindowRun.step = traced  # type: ignore[method-assign]
+    t0 = time.perf_counter()
+    records = run_estimators(stream, names, config, record_failures=False)
+    wall = time.perf_counter() - t0
+    series: dict[str, list[float]] = {}
+    errors: dict[str, list[list[float]]] = {}
+    for name in names:
+        r = records[name]
+        e = pose_error_local(r.pose_estimates, true)
+        ok = np.isfinite(r.pose_covariances).all(axis=(1, 2))
+        ns = np.full(len(true), np.nan)
+        ns[ok] = nees(e[ok], r.pose_covariances[ok])
+        series[name] = ns.tolist()
+        errors[name] = np.nan_to_num(e).tolist()
+    b = records["batch"]
+    inv = records.get("inv")
+    compare = []
+    if inv is not None:
+        for k in range(len(true)):
+            if not np.isfinite(b.pose_covariances[k]).all() or k == 0:
+                continue
+            S_b, S_i = b.pose_covariances[k], inv.pose_covariances[k]
+            w, V = np.linalg.eigh(S_b)
+            half = V @ np.diag(w**-0.5) @ V.T
+            lam = np.linalg.eigvalsh(half @ S_i @ half)
+            e = pose_error_local(inv.pose_estimates[k], true[k])
+            compare.append(
+                {
+                    "step": k,
+                    "ratio_eig": lam.tolist(),
+                    "nees_inv": float(nees(e, S_i)),
+                    "nees_inv_under_batch_cov": float(nees(e, S_b)),
+                    "nees_batch": series["batch"][k],
+                }
+            )
+    print(f"seed {args.seed}, {args.steps} steps, map {args.map_size}, wall {wall:.0f} s")
+    for name in names:
+        s = np.array(series[name])
+        print(f"  {name:5s} pose NEES mean {np.nanmean(s):7.2f} median {np.nanmedian(s):6.2f}")
+    if compare:
+        lam_min = np.array([c["ratio_eig"][0] for c in compare])
+        print(
+            f"  inv / batch covariance, smallest eigenvalue of S_b^-1/2 S_inv S_b^-1/2 over "
+            f"{len(compare)} re-solves: min {lam_min.min():.3f}, median {np.median(lam_min):.3f}, "
+            f"below 1 at {int(np.sum(lam_min < 1))}"
+        )
+        print("  step  nees_inv  nees_inv(S_batch)  nees_batch  ratio eigenvalues")
+        for c in sorted(compare, key=lambda c: -c["nees_inv"])[:8]:
+            print(
+                f"  {c['step']:4d}  {c['nees_inv']:8.2f}  {c['nees_inv_under_batch_cov']:8.2f}"
+                f"  {c['nees_batch']:8.2f}  {np.round(c['ratio_eig'], 3).tolist()}"
+            )
+    nulls = [(k, r["nullity"], r["gap"]) for k, r in inv_rows.items() if "nullity" in r]
+    if nulls:
+        bad = [n for n in nulls if n[1] != 3]
+        print(
+            f"  inv anchor-free nullity: {len(nulls) - len(bad)} of {len(nulls)} checked steps "
+            f"are 3 (reactivation steps {sum(inv_rows[k]['reactivated'] for k, _, _ in nulls)}); "
+            f"min gap {min(g for _, _, g in nulls):.2e}; not 3: {bad[:5]}"
+        )
+    res = [(k, r) for k, r in inv_rows.items() if "rho_max" in r]
+    if res:
+        for field in ("rho_max", "delta_max", "heading_max", "turn"):
+            vals = np.array([r.get(field, 0.0) for _, r in res])
+            k_max = res[int(vals.argmax())][0]
+            print(
+                f"  fold residual {field}: median {np.median(vals):.3g}, p99 "
+                f"{np.quantile(vals, 0.99):.3g}, max {vals.max():.3g} at step {k_max}"
+            )
+        s = np.array(series["inv"])
+        top = np.argsort(-np.nan_to_num(s))[:10]
+        print("  worst inv NEES steps:", [(int(k), round(float(s[k]), 1)) for k in top])
+        lo = np.array([r.get("turn", 0.0) for _, r in res])
+        ks = np.array([k for k, _ in res])
+        nn = np.array([s[k] for k in ks])
+        big = lo > np.quantile(lo, 0.9)
+        print(
+            f"  inv NEES at folds with the largest 10% turn: mean {np.nanmean(nn[big]):.2f}; "
+            f"other folds {np.nanmean(nn[~big]):.2f}"
+        )
+    if args.out:
+        with open(args.out, "w") as fh:
+            json.dump(
+                {
+                    "args": vars(args),
+                    "nees": series,
+                    "errors_local": errors,
+                    "inv": {str(k): r for k, r in inv_rows.items()},
+                    "compare": compare,
+                    "reactivations": [list(r) for r in (inv.reactivations if inv else [])],
+                },
+                fh,
+            )
+
+
+if __name__ == "__main__":
+    gtsam  # noqa: B018 - imported before the smoother for the bindings
+    main()
