@@ -16,6 +16,9 @@ machine a step's wall time also holds its waits for a core. Printed: per-step me
 ratios of ours to each peer, the growth (median of the last 10% of steps / the first 10%), and
 the medians over the steps whose only factor is the odometry (no observation).
 
+``--ours std,inv`` times several policies side by side (each later one is also divided by the
+first); ``--peers ,`` times ours alone.
+
 Defaults: the simulation with the paper's window (20 poses, 10 landmarks) against
 ``gtsam_incremental_fls`` (and ``isam2``); Victoria Park's first half keeps every map landmark
 (``--map-size all``) against ``gtsam_incremental_fls_keep`` (lag 19, every landmark re-stamped at
@@ -239,8 +242,14 @@ def _table(
 
 def ratios(scores: dict[str, dict[str, float]], ours: Sequence[str], peers: Sequence[str]
            ) -> list[tuple[str, float]]:
-    """Ours / each peer (all steps and odometry-only steps), and every growth ratio."""
+    """Ours / each peer (all steps and odometry-only steps), ours / the first of ours, growth.
+
+    With several of ours (e.g. ``--ours std,inv``) each later one is also divided by the first
+    (issue 19's cost target is inv's median over std's, in the same run).
+    """
     out = []
+    for o in ours[1:]:
+        out.append((f"{o} / {ours[0]}", scores[o]["median_s"] / scores[ours[0]]["median_s"]))
     for o in ours:
         for p in peers:
             out.append((f"{o} / {p}", scores[o]["median_s"] / scores[p]["median_s"]))
