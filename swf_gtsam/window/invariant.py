@@ -37,11 +37,12 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
+import scipy.linalg
 
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors.base import StateKind, key_name
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.window.dense import cholesky_solve, scatter_add
+from swf_gtsam.window.dense import scatter_add
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate
 from swf_gtsam.window.marginal_prior import MarginalPrior
@@ -308,12 +309,14 @@ def _unflat(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
 
 
 def prior_minimizer(information: np.ndarray, gradient: np.ndarray, cols: Columns) -> np.ndarray:
-    """``mu = -A^-1 b``, the minimizer of ``b^T eps + 0.5 eps^T A eps``.
+    """``mu = -A^-1 b``, the minimizer of ``b^T eps + 0.5 eps^T A eps`` (minimum norm).
 
-    Cholesky of ``A``; a prior without its anchoring terms (``A N_inv = 0``, the anchor-free
-    prior of the diagnostics, whose ``b`` is orthogonal to ``N_inv``) takes the minimizer
-    without a rigid-motion part, ``(A + s N N^T) mu = -b``; a prior that is singular otherwise
-    takes the least-squares minimum-norm solution.
+    A least-squares solve by rank-revealing QR (LAPACK ``gelsy``): a prior holding landmarks
+    seen from one direction only is singular or nearly so, and a Cholesky solve there moved
+    the headings of ``mu`` enough (1e-6 m in the window) that keeping map landmarks no longer
+    left the window's estimates alone (``tests/test_map.py``). A prior without its anchoring
+    terms (``A N_inv = 0``: the anchor-free prior of the diagnostics, whose ``b`` is orthogonal
+    to ``N_inv``) takes the minimizer without a rigid-motion part, ``(A + s N N^T) mu = -b``.
     """
     if not gradient.size:
         return np.zeros(0)
@@ -322,10 +325,7 @@ def prior_minimizer(information: np.ndarray, gradient: np.ndarray, cols: Columns
     A = information
     if np.abs(information @ N).max() <= 1e-9 * scale:
         A = information + (scale / 3.0) * (N @ N.T)
-    try:
-        return -cholesky_solve(A, gradient)
-    except np.linalg.LinAlgError:
-        return -np.linalg.lstsq(information, gradient, rcond=1e-12)[0]
+    return -scipy.linalg.lstsq(A, gradient, lapack_driver="gelsy", check_finite=False)[0]
 
 
 def about_mean(cols: Columns, eps: np.ndarray, mean_headings: np.ndarray) -> np.ndarray:
