@@ -14,7 +14,7 @@ Format (version :data:`FORMAT_VERSION` = 3)
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 3, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 4, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc" | "inv", "max_step": float | null,
@@ -59,7 +59,9 @@ insertion order, which the smoother's summation order depends on)
     ``.expansion_point.*``, ``.prior_estimates.*``; for the ``inv`` policy's priors (in its
     invariant coordinates, :class:`~swf_gtsam.window.invariant.InvariantPrior`) also
     ``.centre`` (``float64``, shape ``(2,)``) and ``.anchor`` (``uint64``, shape ``(1,)``, or
-    ``(0,)`` for none).
+    ``(0,)`` for none). Version 4: a prior whose map is held as a conditional
+    (:class:`~swf_gtsam.window.map_conditional.MappedPrior`) writes its window's prior in these
+    arrays and the map in ``.map.*`` (:func:`~swf_gtsam.window.map_conditional.checkpoint_arrays`).
 
 Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
 read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
@@ -99,6 +101,7 @@ from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.invariant import InvariantPrior
+from swf_gtsam.window.map_conditional import MappedPrior, checkpoint_arrays, from_checkpoint_arrays
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.policies import Linearization
 from swf_gtsam.window.staged import StagedMap
@@ -116,7 +119,7 @@ __all__ = [
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -272,6 +275,9 @@ def _factor_json(w: _Writer, slot: int, factor: PlanarFactor) -> dict[str, Any]:
 
 
 def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
+    if isinstance(prior, MappedPrior):  # the window's prior here, the map's conditional apart
+        w.arrays.update(checkpoint_arrays(prior, name))
+        prior = prior.window
     w.arrays[f"{name}.keys"] = np.array(prior.keys, dtype=np.uint64)
     w.arrays[f"{name}.kinds"] = np.array([_KIND_CODE[k] for k in prior.kinds], dtype=np.uint8)
     w.arrays[f"{name}.information"] = np.asarray(prior.information, dtype=np.float64)
@@ -458,6 +464,11 @@ class _Reader:
             "prior_estimates": self.vector_map(f"{name}.prior_estimates"),
             "constant": float(self.get(f"{name}.constant")[0]),
         }
+        if f"{name}.map.keys" in self.data:  # version 4: the map held as a conditional
+            try:
+                return from_checkpoint_arrays(self.data, name, MarginalPrior(**fields))  # type: ignore[arg-type]
+            except (KeyError, ValueError) as exc:
+                raise CheckpointError(f"{name}: map conditional is malformed ({exc})") from exc
         if f"{name}.centre" not in self.data:
             return MarginalPrior(**fields)  # type: ignore[arg-type]
         centre = self.get(f"{name}.centre").astype(np.float64)

@@ -28,12 +28,12 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from collections.abc import Callable, Collection, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.window.dense import cholesky_solve
+from swf_gtsam.window.map_conditional import MappedPrior, WindowPrior
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement_with_gain
 
 __all__ = [
@@ -100,29 +100,6 @@ def split_leaving(
     return to_map, for_good, evicted
 
 
-@dataclass(frozen=True)
-class WindowPrior:
-    """The full prior with its map block eliminated (:func:`eliminate_map`).
-
-    Attributes:
-        source: the full prior (window states and map landmarks).
-        map_keys: the eliminated map landmarks, in the order of their columns in the gain.
-        prior: the window's prior, over ``source``'s other states in ``source``'s order.
-        map_point: ``(2D,)`` the map landmarks' expansion point, stacked.
-        gain: ``(2D, n_w + 1)``: ``A_dd^-1 [A_dw, b_d]``.
-        map_information: ``(2D, 2D)``: ``A_dd``.
-        requested: the map landmarks asked to eliminate (those not in ``source`` ignored).
-    """
-
-    source: MarginalPrior
-    map_keys: tuple[int, ...]
-    prior: MarginalPrior
-    map_point: np.ndarray
-    gain: np.ndarray
-    map_information: np.ndarray
-    requested: frozenset[int]
-
-
 def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrior:
     """Eliminate the map landmarks' columns of ``prior`` (Schur complement, exact).
 
@@ -133,6 +110,8 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
     are not states of ``prior`` are ignored.
     """
     in_map = frozenset(map_keys)
+    if isinstance(prior, MappedPrior):
+        return prior.eliminated(in_map)
     offsets = np.array(list(itertools.accumulate(prior.dims, initial=0)), dtype=np.int64)
     is_map = np.fromiter((k in in_map for k in prior.keys), bool, len(prior.keys))
     at = np.flatnonzero(is_map)
@@ -218,13 +197,22 @@ def map_covariances(
         return {}
     index = {k: i for i, k in enumerate(wp.map_keys)}
     rows = np.array([2 * index[k] + j for k in keys for j in range(2)], dtype=np.int64)
-    unit = np.zeros((wp.map_information.shape[0], rows.size))
-    unit[rows, np.arange(rows.size)] = 1.0
-    cov = cholesky_solve(wp.map_information, unit)[rows]
+    G = None
     if wp.prior.keys:
         G = wp.gain[rows, :-1] @ wp.prior.global_D_local(estimate)
         if lever is not None:
             G = G - lever
+    if wp.map_information is None:  # the map's conditional: only the diagonal blocks
+        blocks = wp.covariance.diagonal_blocks([index[k] for k in keys])
+        if G is not None:
+            S = window_covariance_times(G.T)  # (n_w, 2m)
+            m = len(keys)
+            blocks = blocks + np.einsum("lir,rlj->lij", G.reshape(m, 2, -1), S.reshape(-1, m, 2))
+        return {k: 0.5 * (b + b.T) for k, b in zip(keys, blocks, strict=True)}
+    unit = np.zeros((wp.map_information.shape[0], rows.size))
+    unit[rows, np.arange(rows.size)] = 1.0
+    cov = cholesky_solve(wp.map_information, unit)[rows]
+    if G is not None:
         cov = cov + G @ window_covariance_times(G.T)
     out = {}
     for i, k in enumerate(keys):

@@ -32,7 +32,13 @@ from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
 from swf_gtsam.window.layout import StateLayout
 
-__all__ = ["MarginalPrior", "schur_complement", "schur_complement_with_gain", "global_difference"]
+__all__ = [
+    "MarginalPrior",
+    "schur_complement",
+    "schur_complement_with_gain",
+    "solve_dropped",
+    "global_difference",
+]
 
 
 def global_difference(x: np.ndarray, x_lin: np.ndarray, kind: StateKind) -> np.ndarray:
@@ -80,15 +86,23 @@ def schur_complement_with_gain(
         A = _block(H, keep, keep)
         return 0.5 * (A + A.T), np.array(g[keep], dtype=float), 0.0, np.zeros((0, A.shape[0] + 1))
     H_mr = _block(H, drop, keep)
-    rhs = np.column_stack([H_mr, g[drop]])
-    try:
-        sol = cholesky_solve(H_mm, rhs)
-    except np.linalg.LinAlgError:
-        sol = np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
+    sol = solve_dropped(H_mm, np.column_stack([H_mr, g[drop]]))
     A_p = _block(H, keep, keep) - H_mr.T @ sol[:, :-1]
     b_p = g[keep] - H_mr.T @ sol[:, -1]
     dc = -0.5 * float(g[drop] @ sol[:, -1])
     return 0.5 * (A_p + A_p.T), b_p, dc, sol
+
+
+def solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``A_MM^-1 rhs`` as :func:`schur_complement` takes it: Cholesky, else the pseudo-inverse.
+
+    The pseudo-inverse is exact for right-hand sides in the range of a positive semi-definite
+    ``A_MM`` (see :func:`schur_complement`).
+    """
+    try:
+        return cholesky_solve(H_mm, rhs)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
 
 
 @dataclass(frozen=True)
@@ -107,6 +121,10 @@ class MarginalPrior:
     def dims(self) -> list[int]:
         """Tangent dimension of each state."""
         return [k.dim for k in self.kinds]
+
+    def is_finite(self) -> bool:
+        """Whether the information and the gradient are finite (the divergence guard)."""
+        return bool(np.isfinite(self.information).all() and np.isfinite(self.gradient).all())
 
     @functools.cached_property
     def planar(self) -> bool:

@@ -9,7 +9,11 @@ complement (paper eq. 21-23, design page section 4). The kept states' prior esti
 With a map (``map_size``, design page section 9) a leaving landmark may go to the map
 (:func:`~swf_gtsam.window.map.split_leaving`): it is folded like a leaving one but kept in
 ``x_R``; a map landmark beyond the budget is one more state of ``x_M`` (only the old prior has
-it), so leaving for good needs no step of its own.
+it), so leaving for good needs no step of its own. The map is carried through the fold as
+the conditional of :class:`~swf_gtsam.window.map_conditional.MappedPrior` (the fold eliminates
+only the window's leaving states; the map's gain and covariance follow by low-rank terms,
+:func:`~swf_gtsam.window.map_conditional.fold_map`) unless ``map_conditional.FACTORED_MAP`` is
+off (the full prior, map block included, folded and eliminated every step).
 """
 
 from __future__ import annotations
@@ -19,14 +23,15 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from swf_gtsam.factors.base import PlanarFactor
+from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.prior import PriorFactor
+from swf_gtsam.window import map_conditional
 from swf_gtsam.window.config import SmootherConfig
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
-from swf_gtsam.window.map import split_leaving
+from swf_gtsam.window.map import WindowPrior, split_leaving
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import LinearizationPolicy, policy_for
 from swf_gtsam.window.selection import (
@@ -46,9 +51,7 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     A held-out landmark whose observing pose leaves leaves with it.
     """
     poses = st.poses_oldest_first()
-    landmarks = [
-        k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys
-    ]
+    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -96,6 +99,7 @@ def marginalize(
     """
     leaving_poses, leaving_points = leaving_states(config, st)
     to_map: list[int] = []
+    evicted: list[int] = []
     if config.map_size != 0:
         to_map, leaving_points, evicted = split_leaving(
             leaving_points,
@@ -135,7 +139,9 @@ def marginalize(
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
     frame = policy.fold_frame(st, x_m)
-    new_prior, free_prior = fold_priors(config, st, dropped, x_m, points, from_groups, frame)
+    new_prior, free_prior = fold_priors(
+        config, st, dropped, x_m, points, from_groups, frame, to_map=to_map, evicted=evicted
+    )
     kept = None
     if from_groups:
         kept = KeptRows([(g, ~m) for g, m in from_groups if not m.all()], layout_all)
@@ -160,6 +166,9 @@ def fold_priors(
     points: Mapping[int, np.ndarray],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     frame: InvariantFrame | None = None,
+    *,
+    to_map: Sequence[int] = (),
+    evicted: Sequence[int] = (),
 ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
     """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
@@ -168,19 +177,30 @@ def fold_priors(
     prior sums its own subset of them. Without ``anchor_free_prior`` only the anchored prior
     is built. ``from_groups``: the dropped factors as rows of the solve's groups (optional).
     ``frame``: the invariant coordinates of the new priors (policy ``inv``; None: additive).
+    ``to_map``, ``evicted``: landmarks that join the map and map landmarks that leave for good
+    (with :func:`carries_map`, the map is carried as a conditional, not folded).
     """
-    keys_with = fold_keys(dropped, st.prior, x_m)
+    old_with, old_free = st.prior, st.prior_free
+    maps: tuple[WindowPrior | None, WindowPrior | None] | None = None
+    if carries_map(config, st, to_map, frame):
+        maps = (st.window_elimination(), st.window_elimination(anchor=False))
+        old_with, old_free = (
+            old if wp is None else wp.prior
+            for old, wp in zip((old_with, old_free), maps, strict=True)
+        )
+    map_args = {"to_map": frozenset(to_map), "evicted": frozenset(evicted)}
+    keys_with = fold_keys(dropped, old_with, x_m)
     chart = policy_for(config.linearization).prior_chart_at_estimate
     if frame is not None:
         keys_with = with_anchor(keys_with, frame)
     if not config.anchor_free_prior:
         folded = fold(
-            st, keys_with, dropped, points, [(None, st.prior)], from_groups, frame,
-            chart_at_estimate=chart,
+            st, keys_with, dropped, points, [(None, old_with)], from_groups, frame,
+            chart_at_estimate=chart, maps=None if maps is None else maps[:1], **map_args,
         )  # fmt: skip
         return folded[0], None
     others = [f for f in dropped if not isinstance(f, PriorFactor)]
-    keys_free = fold_keys(others, st.prior_free, x_m)
+    keys_free = fold_keys(others, old_free, x_m)
     if frame is not None:
         keys_free = with_anchor(keys_free, frame)
     if keys_with == keys_free:
@@ -189,22 +209,56 @@ def fold_priors(
             keys_with,
             dropped,
             points,
-            [(None, st.prior), (PriorFactor, st.prior_free)],
+            [(None, old_with), (PriorFactor, old_free)],
             from_groups,
             frame,
             chart_at_estimate=chart,
+            maps=maps,
+            **map_args,
         )
         return anchored, free
     return (
         fold(
-            st, keys_with, dropped, points, [(None, st.prior)], frame=frame,
+            st,
+            keys_with,
+            dropped,
+            points,
+            [(None, old_with)],
+            frame=frame,
             chart_at_estimate=chart,
+            maps=None if maps is None else maps[:1],
+            **map_args,
         )[0],
         fold(
-            st, keys_free, others, points, [(None, st.prior_free)], frame=frame,
+            st,
+            keys_free,
+            others,
+            points,
+            [(None, old_free)],
+            frame=frame,
             chart_at_estimate=chart,
+            maps=None if maps is None else maps[1:],
+            **map_args,
         )[0],
     )
+
+
+def carries_map(
+    config: SmootherConfig, st: WindowState, to_map: Sequence[int], frame: InvariantFrame | None
+) -> bool:
+    """Whether the fold carries the map as a conditional (``map_conditional.fold_map``).
+
+    With a map (or landmarks joining it), planar priors in the additive chart (not ``inv``)
+    and ``map_conditional.FACTORED_MAP`` on; otherwise the full prior is folded.
+    """
+    if not map_conditional.FACTORED_MAP or frame is not None or config.map_size == 0:
+        return False
+    if not st.map_keys and not to_map:
+        return False
+    priors = [p for p in (st.prior, st.prior_free) if p is not None]
+    if any(isinstance(p, InvariantPrior) or not p.planar for p in priors):
+        return False
+    return all(st.kinds[k] is StateKind.POINT for k in itertools.chain(st.map_keys, to_map))
 
 
 def fold(
@@ -217,6 +271,9 @@ def fold(
     frame: InvariantFrame | None = None,
     *,
     chart_at_estimate: bool = True,
+    maps: Sequence[WindowPrior | None] | None = None,
+    to_map: frozenset[int] = frozenset(),
+    evicted: frozenset[int] = frozenset(),
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -230,6 +287,10 @@ def fold(
     With a ``frame`` (policy ``inv``) the system is moved into the invariant coordinates of
     that frame, the old prior re-anchored (:func:`~swf_gtsam.window.invariant.fold_system`),
     and the priors are :class:`~swf_gtsam.window.invariant.InvariantPrior` s.
+    With ``maps`` (one per output: the old prior's map eliminated, or None) the old priors are
+    the window's priors and the map is carried as a conditional
+    (:func:`~swf_gtsam.window.map_conditional.fold_map`, landmarks ``to_map`` join it, map
+    landmarks ``evicted`` leave it).
     """
     x_m_here, x_r = keys
     layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
@@ -248,13 +309,14 @@ def fold(
     )
     n_m = int(sum(layout.dims[: len(x_m_here)]))
     prior_estimates = {}
+    chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
     for k in x_r:
-        if st.prior is not None and k in st.prior.prior_estimates:
-            prior_estimates[k] = st.prior.prior_estimates[k]
+        if chain is not None and k in chain.prior_estimates:
+            prior_estimates[k] = chain.prior_estimates[k]
         else:
             prior_estimates[k] = st.estimate[k].copy()
     out = []
-    for (H, g, error), (_, old) in zip(systems, outputs, strict=True):
+    for i, ((H, g, error), (_, old)) in enumerate(zip(systems, outputs, strict=True)):
         prior_type: type[MarginalPrior] = MarginalPrior
         extra: dict[str, object] = {}
         if frame is not None:
@@ -265,6 +327,22 @@ def fold(
             error += old.add_to(
                 H, g, layout, x_hat, local=False, chart_at_estimate=chart_at_estimate
             )
+        if maps is not None:
+            out.append(
+                map_conditional.fold_map(
+                    H,
+                    g,
+                    layout,
+                    len(x_m_here),
+                    maps[i],
+                    to_map,
+                    evicted,
+                    st.estimate,
+                    prior_estimates,
+                    error,
+                )  # fmt: skip
+            )
+            continue
         A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
         out.append(
             prior_type(

@@ -197,9 +197,7 @@ def check_finite_state(st: WindowState, when: str) -> None:
                     f"estimate of key {key_name(key)} is not finite {when} (diverged)"
                 )
     for prior in (st.prior, st.prior_free):
-        if prior is not None and not (
-            np.isfinite(prior.information).all() and np.isfinite(prior.gradient).all()
-        ):
+        if prior is not None and not prior.is_finite():
             bad = next(
                 (k for k in prior.keys if not np.isfinite(prior.expansion_point[k]).all()),
                 prior.keys[0] if prior.keys else 0,
