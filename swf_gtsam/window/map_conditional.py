@@ -189,6 +189,8 @@ class WindowPrior:
             return self.covariance_held
         assert self.map_information is not None
         n = self.map_information.shape[0]
+        if n == 0:
+            return MapCovariance.of(np.zeros((0, 0)))
         return MapCovariance.of(cholesky_solve(self.map_information, np.eye(n)))
 
     @property
