@@ -164,7 +164,7 @@ def back_substitute(
     dx_w = wp.prior.delta(estimate)
     dx_d = -(wp.gain[:, -1] + wp.gain[:, :-1] @ dx_w)
     x_d = wp.source.retract_points(wp.map_keys, dx_d, estimate)
-    return {k: x_d[2 * i : 2 * i + 2].copy() for i, k in enumerate(wp.map_keys)}
+    return dict(zip(wp.map_keys, x_d.reshape(-1, 2), strict=True))  # rows: one array each
 
 
 def map_covariances(

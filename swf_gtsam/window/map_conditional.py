@@ -62,22 +62,26 @@ class MapCovariance:
     """The map's covariance given the window, ``P = P_0 + sum_i U_i C_i U_i^T``, formed when read.
 
     Every fold adds a term of rank ``n_m`` and every landmark joining the map one of rank 2
-    (module docstring); they are kept as terms (``O(D k)`` a step) and summed only when ``P``
-    is read (a re-activation, a covariance, a checkpoint) or when their ranks add up to more
-    than :data:`_MAX_PENDING` times ``P``'s size (memory bounded). Rows are only appended
-    between sums: ``P_0`` and every ``U_i`` are zero below their rows.
+    (module docstring); they are kept as terms (``O(D k)`` a step) and summed (``O(D^2 r)``,
+    one product) only when their ranks ``r`` add up to more than :data:`_MAX_PENDING` times
+    ``P``'s size (memory bounded; amortized ``O(D^2 k)`` flops per step of rank ``k``, in one
+    BLAS product every ``~D / k`` steps) or when the whole ``P`` is read (the full prior); a
+    re-activation reads its columns and a covariance its diagonal blocks from the terms. Rows
+    are only appended between sums: ``P_0`` and every ``U_i`` are zero below their rows.
 
     Attributes:
         base: ``P_0``, ``(n_0, n_0)``.
         terms: ``(U_i, C_i)``, ``U_i`` ``(n_i, r_i)`` with ``n_0 <= n_1 <= ... <= size``.
         size: rows of ``P``.
         finite: whether every entry of the base and the terms is finite.
+        rank: the terms' ranks added up.
     """
 
     base: np.ndarray
     terms: tuple[tuple[np.ndarray, np.ndarray], ...]
     size: int
     finite: bool
+    rank: int = 0
 
     @classmethod
     def of(cls, P: np.ndarray) -> MapCovariance:
@@ -86,10 +90,10 @@ class MapCovariance:
 
     def plus(self, U: np.ndarray, C: np.ndarray) -> MapCovariance:
         """``P + U C U^T`` (``U`` has at least ``size`` rows; new rows are zero in ``P``)."""
-        terms = (*self.terms, (U, C))
         finite = self.finite and bool(np.isfinite(U).all() and np.isfinite(C).all())
-        out = MapCovariance(self.base, terms, U.shape[0], finite)
-        if sum(c.shape[0] for _, c in terms) > _MAX_PENDING * max(out.size, 32):
+        rank = self.rank + C.shape[0]
+        out = MapCovariance(self.base, (*self.terms, (U, C)), U.shape[0], finite, rank)
+        if rank > _MAX_PENDING * max(out.size, 32):
             return MapCovariance.of(out.matrix)
         return out
 
@@ -101,8 +105,7 @@ class MapCovariance:
             return self.base
         P = np.zeros((n, n))
         P[:n_0, :n_0] = self.base
-        r = sum(c.shape[0] for _, c in self.terms)
-        U_all, UC_all = np.zeros((n, r)), np.zeros((n, r))
+        U_all, UC_all = np.zeros((n, self.rank)), np.zeros((n, self.rank))
         at = 0
         for U, C in self.terms:
             cols = slice(at, at + C.shape[0])
@@ -119,7 +122,7 @@ class MapCovariance:
         n_0 = self.base.shape[0]
         terms = tuple((U[keep[keep < U.shape[0]]], C) for U, C in self.terms)
         base = self.base[np.ix_(keep[keep < n_0], keep[keep < n_0])]
-        return MapCovariance(base, terms, keep.size, self.finite)
+        return MapCovariance(base, terms, keep.size, self.finite, self.rank)
 
     def _at(self, U: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Rows ``rows`` of ``U`` zero-padded to ``size`` rows."""
@@ -154,7 +157,7 @@ class MapCovariance:
 
 
 #: Pending ranks of a :class:`MapCovariance` beyond which its terms are summed (times its size).
-_MAX_PENDING = 4
+_MAX_PENDING = 1
 
 
 @dataclass(frozen=True)
@@ -538,7 +541,8 @@ def from_checkpoint_arrays(
     finite = bool(np.isfinite(base).all()) and all(
         bool(np.isfinite(u).all() and np.isfinite(c).all()) for u, c in terms
     )
-    cov = MapCovariance(base, tuple(terms), n if terms else base.shape[0], finite)
+    size = n if terms else base.shape[0]
+    cov = MapCovariance(base, tuple(terms), size, finite, int(sum(ranks)))
     if cov.size != n:
         raise ValueError(f"{p}: covariance of {cov.size} rows for {len(keys)} landmarks")
     x_breve = {k: estimates[i].copy() for i, k in enumerate(keys)}
