@@ -48,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
             prior = st.solve_prior()
             cols = 0 if prior is None else prior.information.shape[0]
             lines.append(
-                f"map landmarks at the tail's start: {len(st.map_keys)}; window prior {cols} columns"
+                f"map landmarks at the tail's start: {len(st.map_keys)}; "
+                f"window prior {cols} columns"
             )
             c0 = time.process_time()
             for step in rec.steps[start:]:
