@@ -196,3 +196,25 @@ def test_before_after_bench_loads_two_checkouts_side_by_side() -> None:
     out = done.stdout
     assert "sim, oc, 25 steps, 1 rounds per side" in out
     assert "largest estimate difference 0\n" in out
+
+
+def test_pair_runs_pairs_two_studies_by_seed(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """Runs are paired by seed, not by file order; the interval is the metrics module's."""
+    from swf_gtsam.metrics import bootstrap_mean_diff_ci
+
+    pair = _load("pair_runs")
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(3.0, 1.0, 6), rng.normal(3.5, 1.0, 6)
+    for name, values, order in (("one", a, range(6)), ("two", b, reversed(range(6)))):
+        (tmp_path / name / "runs").mkdir(parents=True)
+        for file_index, seed in enumerate(order):  # "two" numbers its files backwards
+            entry = {f: float(values[seed]) for f in pair.FIELDS}
+            run = {"run": file_index, "seed": seed, "estimators": {name: entry, "other": entry}}
+            path = tmp_path / name / "runs" / f"run_{file_index:05d}.json"
+            path.write_text(json.dumps(run))
+    table = pair.paired(tmp_path / "one", "one", tmp_path / "two", "two")
+    expected = bootstrap_mean_diff_ci(a, b)
+    for field in pair.FIELDS:
+        assert table[field]["runs"] == 6
+        assert table[field]["mean_diff"] == pytest.approx(float(np.mean(a - b)), abs=1e-15)
+        assert (table[field]["lo"], table[field]["hi"]) == (expected.lo, expected.hi)
