@@ -16,6 +16,8 @@ kind       stored as                           global error ``d`` (first order)
 ``ROT3``   ``R`` row-major (9)                 ``dtheta``: ``R = Exp(dtheta) R_e``
 ``ROT2``   ``[theta]``                         ``dtheta`` additive (wrapped)
 vectors    the vector (``POINT3``, ``VECTORn``) additive
+``DOUBLE`` ``[value]``                         additive
+``BIAS``   ``[accelerometer (3), gyro (3)]``   additive (``ConstantBias.vector()``)
 =========  ==================================  ======================================
 
 Why the world frame for SO(3): its basis is the same at every estimate, as the paper's global
@@ -66,6 +68,13 @@ _ACCESSORS = (
     ("atPoint3", StateKind.POINT3),
     ("atRot2", StateKind.ROT2),
     ("atRot3", StateKind.ROT3),
+    ("atConstantBias", StateKind.BIAS),
+    ("atDouble", StateKind.DOUBLE),
+)
+#: Kinds whose GTSAM retraction is vector addition.
+_ADDITIVE = frozenset(
+    {StateKind.POINT3, StateKind.DOUBLE, StateKind.BIAS}
+    | {k for k in StateKind if k.value.startswith("vector")}
 )
 
 
@@ -79,6 +88,12 @@ def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
         return gtsam.Rot3(np.reshape(x[:9], (3, 3)))
     if kind is StateKind.ROT2:
         return gtsam.Rot2(float(x[0]))
+    if kind is StateKind.DOUBLE:
+        return float(x[0])
+    if kind is StateKind.BIAS:
+        return gtsam.imuBias.ConstantBias(
+            np.asarray(x[:3], dtype=float), np.asarray(x[3:6], dtype=float)
+        )
     return np.asarray(x[: kind.dim], dtype=float)
 
 
@@ -91,6 +106,8 @@ def _stored(value: Any, kind: StateKind) -> np.ndarray:
         return np.array([value.theta()])
     if kind is StateKind.POSE:
         return np.array([value.x(), value.y(), value.theta()])
+    if kind is StateKind.BIAS:
+        return np.asarray(value.vector(), dtype=float).reshape(-1)
     return np.asarray(value, dtype=float).reshape(-1)
 
 
@@ -98,7 +115,8 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
     """The kind and stored array of a GTSAM value object or a numpy vector.
 
     A vector of length 2 / 3 is a ``Point2`` / ``Point3`` (GTSAM's point types). A length-3
-    array is *not* read as a ``Pose2`` here (the mapping form of ``newTheta`` does that).
+    array is *not* read as a ``Pose2`` here (the mapping form of ``newTheta`` does that). A
+    Python ``float`` is a ``DOUBLE`` (GTSAM's ``double`` values), a 1-vector a ``VECTOR1``.
 
     Raises:
         ValueTypeError: not a value type the window holds.
@@ -109,6 +127,8 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         gtsam.Pose3: StateKind.POSE3,
         gtsam.Rot2: StateKind.ROT2,
         gtsam.Rot3: StateKind.ROT3,
+        gtsam.imuBias.ConstantBias: StateKind.BIAS,
+        float: StateKind.DOUBLE,
     }
     kind = kinds.get(type(value))
     if kind is None:
@@ -117,7 +137,7 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         except (TypeError, ValueError) as exc:
             raise ValueTypeError(
                 f"key {key_name(key)}: cannot hold a {type(value).__name__} (Pose2, Point2, "
-                "Pose3, Point3, Rot2, Rot3 or a vector)"
+                "Pose3, Point3, Rot2, Rot3, double, imuBias.ConstantBias or a vector)"
             ) from exc
         kind = StateKind.vector(arr.size)
     out = _stored(value, kind)
@@ -139,13 +159,13 @@ def read_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
     except RuntimeError as exc:
         raise ValueTypeError(
             f"key {key_name(key)}: value is none of Pose2, Point2, Pose3, Point3, Rot2, Rot3, "
-            "Vector"
+            "double, imuBias.ConstantBias, Vector"
         ) from exc
 
 
 def retract(kind: StateKind, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     """``x.retract(v)`` by GTSAM (stored array in, stored array out)."""
-    if kind in (StateKind.POINT3,) or kind.value.startswith("vector"):
+    if kind in _ADDITIVE:
         return np.asarray(x, dtype=float) + v
     return _stored(to_gtsam(kind, x).retract(np.asarray(v, dtype=float)), kind)
 

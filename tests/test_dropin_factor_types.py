@@ -4,7 +4,7 @@ Issue 20's target, as a list: each case builds a small graph around one GTSAM fa
 weak priors on every value, so that any factor gives a well-posed problem), hands the same
 graph, values and timestamps to ours and to ``gtsam.BatchFixedLagSmoother`` (same lag, LM, nothing
 marginalized), and compares the estimates in GTSAM's local coordinates. The value types the
-window does not hold (a ``double``, ``Unit3``, ``SO3``, IMU biases, ``NavState``) raise a named
+window does not hold (``Unit3``, ``SO3``, ``NavState``) raise a named
 ``ValueTypeError`` and leave the smoother as it was (:data:`REFUSED`); the README's "Your own
 factors, 3D values" section lists both.
 """
@@ -28,6 +28,10 @@ V = gtsam.symbol_shorthand.V
 
 def _weak(key: int, value: Any) -> gtsam.NonlinearFactor:
     """A weak prior of the value's own type (sigma 10)."""
+    if isinstance(value, float):
+        return gtsam.PriorFactorDouble(key, value, N.Isotropic.Sigma(1, 10.0))
+    if isinstance(value, gtsam.imuBias.ConstantBias):
+        return gtsam.PriorFactorConstantBias(key, value, N.Isotropic.Sigma(6, 10.0))
     if isinstance(value, gtsam.Pose2):
         return gtsam.PriorFactorPose2(key, value, N.Isotropic.Sigma(3, 10.0))
     if isinstance(value, gtsam.Pose3):
@@ -55,6 +59,8 @@ VA, VB = np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.5, 0.0, -1.0, 2.0])
 S1, S2, S3 = N.Isotropic.Sigma(1, 0.1), N.Isotropic.Sigma(2, 0.1), N.Isotropic.Sigma(3, 0.1)
 S4, S6 = N.Isotropic.Sigma(4, 0.1), N.Isotropic.Sigma(6, 0.1)
 T2, T3 = P2B.translation(), P3B.translation()
+BA = gtsam.imuBias.ConstantBias(np.array([0.01, -0.02, 0.03]), np.array([0.001, 0.002, -0.001]))
+BB = gtsam.imuBias.ConstantBias(np.array([0.02, -0.01, 0.03]), np.array([0.0, 0.002, 0.001]))
 
 #: name -> (the factors under test, the true values of their keys). Measurements are exact at
 #: the true values, the solve starts from perturbed ones (:func:`_perturbed`).
@@ -143,19 +149,49 @@ CASES: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
         [gtsam.BetweenFactorVector(V(0), V(1), VB - VA, S4)],
         {V(0): VA, V(1): VB},
     ),
+    "PriorFactorDouble": lambda: ([gtsam.PriorFactorDouble(V(0), 1.0, S1)], {V(0): 1.0}),
+    "BetweenFactorDouble": lambda: (
+        [gtsam.BetweenFactorDouble(V(0), V(1), 0.75, S1)],
+        {V(0): 1.0, V(1): 1.75},
+    ),
+    "PriorFactorConstantBias": lambda: ([gtsam.PriorFactorConstantBias(V(0), BA, S6)], {V(0): BA}),
+    "BetweenFactorConstantBias": lambda: (
+        [gtsam.BetweenFactorConstantBias(V(0), V(1), BB - BA, S6)],
+        {V(0): BA, V(1): BB},
+    ),
 }
+
+
+def _imu_case() -> tuple[list[Any], dict[int, Any]]:
+    """An ``ImuFactor`` (Pose3, velocity, Pose3, velocity, bias) exact at its true values."""
+    params = gtsam.PreintegrationParams.MakeSharedU(9.81)
+    params.setAccelerometerCovariance(1e-4 * np.eye(3))
+    params.setGyroscopeCovariance(1e-5 * np.eye(3))
+    params.setIntegrationCovariance(1e-8 * np.eye(3))
+    pim = gtsam.PreintegratedImuMeasurements(params, BA)
+    for k in range(20):
+        pim.integrateMeasurement(
+            np.array([0.3, 0.1 * np.sin(k / 5.0), 9.81]), np.array([0.01, -0.02, 0.05]), 0.01
+        )
+    v0 = np.array([0.5, 0.1, 0.0])
+    state_j = pim.predict(gtsam.NavState(P3A, v0), BA)
+    factor = gtsam.ImuFactor(X(0), V(0), X(1), V(1), V(2), pim)
+    return [factor], {
+        X(0): P3A, V(0): v0, X(1): state_j.pose(), V(1): state_j.velocity(), V(2): BA
+    }  # fmt: skip
 
 
 def _perturbed(value: Any, rng: np.random.Generator) -> Any:
     """``value`` moved by a seeded random increment of 0.1 in its own chart."""
     if isinstance(value, np.ndarray):
         return value + 0.1 * rng.normal(size=value.size)
+    if isinstance(value, float):
+        return value + 0.1 * float(rng.normal())
     return value.retract(0.1 * rng.normal(size=value.localCoordinates(value).size))
 
 
 #: name -> (factors, values) whose value types the window does not hold: ``ValueTypeError``.
 REFUSED: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
-    "PriorFactorDouble": lambda: ([gtsam.PriorFactorDouble(V(0), 1.0, S1)], {V(0): 0.5}),
     "PriorFactorUnit3": lambda: (
         [gtsam.PriorFactorUnit3(V(0), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), S2)],
         {V(0): gtsam.Unit3(np.array([0.0, 0.1, 1.0]))},
@@ -163,10 +199,6 @@ REFUSED: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
     "PriorFactorSO3": lambda: (
         [gtsam.PriorFactorSO3(V(0), gtsam.SO3(), S3)],
         {V(0): gtsam.SO3()},
-    ),
-    "PriorFactorConstantBias": lambda: (
-        [gtsam.PriorFactorConstantBias(V(0), gtsam.imuBias.ConstantBias(), S6)],
-        {V(0): gtsam.imuBias.ConstantBias()},
     ),
 }
 
@@ -220,3 +252,31 @@ def test_value_types_the_window_does_not_hold_are_refused_by_name(name: str) -> 
     with pytest.raises(ValueTypeError, match=gtsam.DefaultKeyFormatter(V(0))):
         ours.update(graph, theta, {V(0): 0.0})
     assert ours.active_keys() == [] and ours.factor_indices() == []
+
+
+def test_imu_factor_runs_and_reaches_the_minimum_gtsams_levenberg_marquardt_approaches() -> None:
+    """An ``ImuFactor`` with its ``ConstantBias`` key: ours reaches the exact minimum (the true
+    values: every residual zero there); GTSAM's LM approaches the same point.
+
+    ``gtsam.BatchFixedLagSmoother`` itself raises an indeterminate system on this graph (GTSAM
+    4.3), so the comparison is with ``gtsam.LevenbergMarquardtOptimizer``, which converges
+    slowly on it (the velocities and the bias are weakly observed over 0.2 s): its error is
+    7.6e-5 after 100 iterations and 1.3e-12 after 1000, 1.6e-5 from the truth.
+    """
+    factors, truth = _imu_case()
+    graph, theta = _graph(factors, truth)
+    at_truth = gtsam.Values()
+    for key, value in truth.items():
+        at_truth.insert(key, value)
+    assert graph.error(at_truth) < 1e-20
+    ours = SlidingWindowSmoother(10.0, _tight(), linearization="std")
+    ours.update(graph, theta, {key: 0.0 for key in truth})
+    estimate = ours.calculateEstimate()
+    assert at_truth.localCoordinates(theta).norm() > 1e-2  # the solve moved the values
+    assert at_truth.localCoordinates(estimate).norm() < 1e-6
+    params = _tight()
+    params.setMaxIterations(1000)
+    ref = gtsam.LevenbergMarquardtOptimizer(graph, theta, params).optimize()
+    assert ref.localCoordinates(estimate).norm() < 1e-4
+    assert graph.error(estimate) <= graph.error(ref)
+    assert estimate.atConstantBias(V(2)).vector().shape == (6,)

@@ -59,8 +59,9 @@ class StateKind(str, Enum):
 
     The planar SLAM states of the paper, ``POSE`` (``Pose2``, ``[x, y, phi]``) and ``POINT``
     (``Point2``), and the generic value types of GTSAM factors (:mod:`swf_gtsam.value_types`):
-    ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3`` and plain vectors ``VECTOR<n>`` (a 2- or 3-vector
-    is a ``Point2`` / ``Point3``: GTSAM's point types are its 2- and 3-vectors).
+    ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3``, plain vectors ``VECTOR<n>`` (a 2- or 3-vector
+    is a ``Point2`` / ``Point3``: GTSAM's point types are its 2- and 3-vectors), ``DOUBLE`` (a
+    scalar) and ``BIAS`` (``gtsam.imuBias.ConstantBias``, ``[accelerometer, gyroscope]``).
 
     Plain attributes (read in the window's inner loop):
 
@@ -78,6 +79,8 @@ class StateKind(str, Enum):
     POINT3 = "point3"
     ROT2 = "rot2"
     ROT3 = "rot3"
+    DOUBLE = "double"
+    BIAS = "bias"
     VECTOR1 = "vector1"
     VECTOR4 = "vector4"
     VECTOR5 = "vector5"
@@ -96,7 +99,10 @@ class StateKind(str, Enum):
     is_landmark: bool
 
     def __init__(self, value: str) -> None:
-        dims = {"pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3}
+        dims = {
+            "pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3, "double": 1,
+            "bias": 6,
+        }  # fmt: skip
         widths = {"pose3": 12, "rot3": 9}
         self.dim = dims[value] if value in dims else int(value.removeprefix("vector"))
         self.width = widths.get(value, self.dim)
