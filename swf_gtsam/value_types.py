@@ -5,20 +5,23 @@ GTSAM's local increments at the current estimate (``value.retract(v)``, GTSAM's 
 Jacobians and its marginal prior live in one **global error state** per kind, the paper's
 global additive error for planar SLAM extended to 3D as a world-frame perturbation:
 
-=========  ==================================  ======================================
-kind       stored as                           global error ``d`` (first order)
-=========  ==================================  ======================================
-``POSE``   ``[x, y, phi]``                     ``[dp; dphi]`` additive (the paper)
-``POINT``  ``[x, y]``                          ``dp`` additive
-``POSE3``  ``[R row-major (9), t (3)]``        ``[dtheta; dt]``: ``R = Exp(dtheta) R_e``,
-                                               ``t = t_e + dt`` (world frame, GTSAM's
-                                               ``[rotation; translation]`` order)
-``ROT3``   ``R`` row-major (9)                 ``dtheta``: ``R = Exp(dtheta) R_e``
-``ROT2``   ``[theta]``                         ``dtheta`` additive (wrapped)
-vectors    the vector (``POINT3``, ``VECTORn``) additive
-``DOUBLE`` ``[value]``                         additive
-``BIAS``   ``[accelerometer (3), gyro (3)]``   additive (``ConstantBias.vector()``)
-=========  ==================================  ======================================
+============  ==================================  ======================================
+kind          stored as                           global error ``d`` (first order)
+============  ==================================  ======================================
+``POSE``      ``[x, y, phi]``                     ``[dp; dphi]`` additive (the paper)
+``POINT``     ``[x, y]``                          ``dp`` additive
+``POSE3``     ``[R row-major (9), t (3)]``        ``[dtheta; dt]``: ``R = Exp(dtheta) R_e``,
+                                                  ``t = t_e + dt`` (world frame, GTSAM's
+                                                  ``[rotation; translation]`` order)
+``ROT3``      ``R`` row-major (9)                 ``dtheta``: ``R = Exp(dtheta) R_e``
+``SO3``       ``R`` row-major (9)                 as ``ROT3`` (``gtsam.SO3``)
+``NAVSTATE``  ``[R (9), p (3), v (3)]``           ``[dtheta; dp; dv]``: as ``POSE3``, the
+                                                  velocity additive in the world frame
+``ROT2``      ``[theta]``                         ``dtheta`` additive (wrapped)
+vectors       ``POINT3``, ``VECTORn``             additive
+``DOUBLE``    ``[value]``                         additive
+``BIAS``      ``[accelerometer (3), gyro (3)]``   additive (``ConstantBias.vector()``)
+============  ==================================  ======================================
 
 Why the world frame for SO(3): its basis is the same at every estimate, as the paper's global
 error state is, so a Jacobian taken at a policy's point ``x*`` and one taken at ``x_hat`` act on
@@ -33,7 +36,9 @@ not the identity. It is the identity only at ``R = R_e``.
 GTSAM's local increment at ``x`` relates to the global error as ``d = T(x) v`` to first order
 (:func:`global_D_local`): ``blockdiag(C(phi), 1)`` for a ``Pose2`` (design page section 6),
 ``blockdiag(R, R)`` for a ``Pose3`` (``x Exp(v)`` moves the rotation by ``R w`` in the world
-frame and the translation by ``R u``), ``R`` for a ``Rot3``, the identity otherwise.
+frame and the translation by ``R u``), ``blockdiag(R, R, R)`` for a ``NavState`` (GTSAM's
+``NavState.retract([w, u, n])`` moves the attitude by ``R w``, the position by ``R u`` and the
+velocity by ``R n`` to first order), ``R`` for a ``Rot3`` / ``SO3``, the identity otherwise.
 """
 
 from __future__ import annotations
@@ -68,6 +73,8 @@ _ACCESSORS = (
     ("atPoint3", StateKind.POINT3),
     ("atRot2", StateKind.ROT2),
     ("atRot3", StateKind.ROT3),
+    ("atSO3", StateKind.SO3),
+    ("atNavState", StateKind.NAVSTATE),
     ("atConstantBias", StateKind.BIAS),
     ("atDouble", StateKind.DOUBLE),
 )
@@ -76,6 +83,8 @@ _ADDITIVE = frozenset(
     {StateKind.POINT3, StateKind.DOUBLE, StateKind.BIAS}
     | {k for k in StateKind if k.value.startswith("vector")}
 )
+#: Kinds stored with a rotation matrix first (row-major, 9 entries), world-frame rotation error.
+_ROTATION_FIRST = frozenset({StateKind.POSE3, StateKind.ROT3, StateKind.SO3, StateKind.NAVSTATE})
 
 
 def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
@@ -86,6 +95,14 @@ def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
         return gtsam.Pose3(gtsam.Rot3(np.reshape(x[:9], (3, 3))), np.asarray(x[9:12], dtype=float))
     if kind is StateKind.ROT3:
         return gtsam.Rot3(np.reshape(x[:9], (3, 3)))
+    if kind is StateKind.SO3:
+        return gtsam.SO3(np.reshape(np.asarray(x[:9], dtype=float), (3, 3)))
+    if kind is StateKind.NAVSTATE:
+        return gtsam.NavState(
+            gtsam.Rot3(np.reshape(x[:9], (3, 3))),
+            np.asarray(x[9:12], dtype=float),
+            np.asarray(x[12:15], dtype=float),
+        )
     if kind is StateKind.ROT2:
         return gtsam.Rot2(float(x[0]))
     if kind is StateKind.DOUBLE:
@@ -100,8 +117,12 @@ def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
 def _stored(value: Any, kind: StateKind) -> np.ndarray:
     if kind is StateKind.POSE3:
         return np.concatenate([value.rotation().matrix().ravel(), value.translation()])
-    if kind is StateKind.ROT3:
+    if kind in (StateKind.ROT3, StateKind.SO3):
         return np.asarray(value.matrix(), dtype=float).ravel()
+    if kind is StateKind.NAVSTATE:
+        return np.concatenate(
+            [value.attitude().matrix().ravel(), value.position(), value.velocity()]
+        )
     if kind is StateKind.ROT2:
         return np.array([value.theta()])
     if kind is StateKind.POSE:
@@ -127,6 +148,8 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         gtsam.Pose3: StateKind.POSE3,
         gtsam.Rot2: StateKind.ROT2,
         gtsam.Rot3: StateKind.ROT3,
+        gtsam.SO3: StateKind.SO3,
+        gtsam.NavState: StateKind.NAVSTATE,
         gtsam.imuBias.ConstantBias: StateKind.BIAS,
         float: StateKind.DOUBLE,
     }
@@ -137,7 +160,8 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         except (TypeError, ValueError) as exc:
             raise ValueTypeError(
                 f"key {key_name(key)}: cannot hold a {type(value).__name__} (Pose2, Point2, "
-                "Pose3, Point3, Rot2, Rot3, double, imuBias.ConstantBias or a vector)"
+                "Pose3, Point3, Rot2, Rot3, SO3, NavState, double, imuBias.ConstantBias or "
+                "a vector)"
             ) from exc
         kind = StateKind.vector(arr.size)
     out = _stored(value, kind)
@@ -159,7 +183,7 @@ def read_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
     except RuntimeError as exc:
         raise ValueTypeError(
             f"key {key_name(key)}: value is none of Pose2, Point2, Pose3, Point3, Rot2, Rot3, "
-            "double, imuBias.ConstantBias, Vector"
+            "SO3, NavState, double, imuBias.ConstantBias, Vector"
         ) from exc
 
 
@@ -171,8 +195,8 @@ def retract(kind: StateKind, x: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def rotation_of(kind: StateKind, x: np.ndarray) -> np.ndarray:
-    """The rotation matrix of a stored ``POSE3`` / ``ROT3``."""
-    assert kind in (StateKind.POSE3, StateKind.ROT3)
+    """The rotation matrix of a stored ``POSE3`` / ``ROT3`` / ``SO3`` / ``NAVSTATE``."""
+    assert kind in _ROTATION_FIRST
     return np.reshape(np.asarray(x[:9], dtype=float), (3, 3))
 
 
@@ -180,26 +204,18 @@ def global_D_local(kind: StateKind, x: np.ndarray) -> np.ndarray:
     """``T(x)``: the global error per GTSAM local increment at ``x`` (module docstring)."""
     if kind is StateKind.POSE:
         return pose2_global_D_local(float(x[2]))
-    if kind is StateKind.POSE3:
-        R = rotation_of(kind, x)
-        out = np.zeros((6, 6))
-        out[:3, :3] = R
-        out[3:, 3:] = R
-        return out
-    if kind is StateKind.ROT3:
-        return rotation_of(kind, x).copy()
+    if kind in _ROTATION_FIRST:
+        return np.kron(np.eye(kind.dim // 3), rotation_of(kind, x))
     return np.eye(kind.dim)
 
 
 def global_D_local_rows(kind: StateKind, x: np.ndarray) -> np.ndarray:
     """:func:`global_D_local` of every row of the stacked states ``x`` ``(N, width)``."""
-    if kind in (StateKind.POSE3, StateKind.ROT3):
+    if kind in _ROTATION_FIRST:
         R = np.reshape(x[:, :9], (-1, 3, 3))
-        if kind is StateKind.ROT3:
-            return R.copy()
-        out = np.zeros((len(x), 6, 6))
-        out[:, :3, :3] = R
-        out[:, 3:, 3:] = R
+        out = np.zeros((len(x), kind.dim, kind.dim))
+        for b in range(0, kind.dim, 3):
+            out[:, b : b + 3, b : b + 3] = R
         return out
     return np.array([global_D_local(kind, row) for row in x]).reshape(len(x), kind.dim, kind.dim)
 
@@ -207,15 +223,15 @@ def global_D_local_rows(kind: StateKind, x: np.ndarray) -> np.ndarray:
 def chart_difference(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -> np.ndarray:
     """The global error of ``x`` from ``x_e``: ``d`` with ``x = x_e (+) d`` (module docstring).
 
-    ``Log(R R_e^T)`` for the rotations of ``POSE3`` / ``ROT3``, a wrapped difference for the
-    angles of ``POSE`` / ``ROT2``, a plain difference otherwise.
+    ``Log(R R_e^T)`` for the rotations of ``POSE3`` / ``ROT3`` / ``SO3`` / ``NAVSTATE``, a
+    wrapped difference for the angles of ``POSE`` / ``ROT2``, a plain difference otherwise.
     """
     x = np.asarray(x, dtype=float)
     x_e = np.asarray(x_e, dtype=float)
-    if kind in (StateKind.POSE3, StateKind.ROT3):
+    if kind in _ROTATION_FIRST:
         R, R_e = rotation_of(kind, x), rotation_of(kind, x_e)
         w = gtsam.Rot3.Logmap(gtsam.Rot3(R @ R_e.T))
-        return w if kind is StateKind.ROT3 else np.concatenate([w, x[9:12] - x_e[9:12]])
+        return np.concatenate([w, x[9 : kind.width] - x_e[9 : kind.width]])
     d = x[: kind.dim] - x_e[: kind.dim]
     if kind is StateKind.POSE:
         d[2] = wrap_angle(d[2])
@@ -229,9 +245,10 @@ def chart_difference_D_global(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -
 
     ``Log(Exp(e) Exp(w)) = w + J_l^-1(w) e + O(e^2)`` with ``w = Log(R R_e^T)``; GTSAM's
     ``Rot3.LogmapDerivative(w)`` is ``J_r^-1(w)`` and ``J_l^-1(w) = J_r^-1(-w)``. The identity
-    for every other kind (and for the translation of a ``POSE3``).
+    for every other kind (and for the translation of a ``POSE3``, the position and velocity
+    of a ``NAVSTATE``).
     """
-    if kind not in (StateKind.POSE3, StateKind.ROT3):
+    if kind not in _ROTATION_FIRST:
         return np.eye(kind.dim)
     w = chart_difference(StateKind.ROT3, x[:9], x_e[:9])
     out = np.eye(kind.dim)

@@ -4,7 +4,7 @@ Issue 20's target, as a list: each case builds a small graph around one GTSAM fa
 weak priors on every value, so that any factor gives a well-posed problem), hands the same
 graph, values and timestamps to ours and to ``gtsam.BatchFixedLagSmoother`` (same lag, LM, nothing
 marginalized), and compares the estimates in GTSAM's local coordinates. The value types the
-window does not hold (``Unit3``, ``SO3``, ``NavState``) raise a named
+window does not hold (``Unit3``) raise a named
 ``ValueTypeError`` and leave the smoother as it was (:data:`REFUSED`); the README's "Your own
 factors, 3D values" section lists both.
 """
@@ -40,6 +40,10 @@ def _weak(key: int, value: Any) -> gtsam.NonlinearFactor:
         return gtsam.PriorFactorRot2(key, value, N.Isotropic.Sigma(1, 10.0))
     if isinstance(value, gtsam.Rot3):
         return gtsam.PriorFactorRot3(key, value, N.Isotropic.Sigma(3, 10.0))
+    if isinstance(value, gtsam.SO3):
+        return gtsam.PriorFactorSO3(key, value, N.Isotropic.Sigma(3, 10.0))
+    if isinstance(value, gtsam.NavState):
+        return gtsam.PriorFactorNavState(key, value, N.Isotropic.Sigma(9, 10.0))
     v = np.asarray(value, dtype=float)
     if v.size == 2:
         return gtsam.PriorFactorPoint2(key, v, N.Isotropic.Sigma(2, 10.0))
@@ -59,6 +63,10 @@ VA, VB = np.array([1.0, 2.0, 3.0, 4.0]), np.array([0.5, 0.0, -1.0, 2.0])
 S1, S2, S3 = N.Isotropic.Sigma(1, 0.1), N.Isotropic.Sigma(2, 0.1), N.Isotropic.Sigma(3, 0.1)
 S4, S6 = N.Isotropic.Sigma(4, 0.1), N.Isotropic.Sigma(6, 0.1)
 T2, T3 = P2B.translation(), P3B.translation()
+SO3A, SO3B = gtsam.SO3(R3A.matrix()), gtsam.SO3(R3B.matrix())
+NSA = gtsam.NavState(R3A, np.array([0.0, 0.5, 0.2]), np.array([1.0, 0.0, 0.1]))
+NSB = gtsam.NavState(R3B, np.array([1.0, 0.6, 0.0]), np.array([0.9, 0.2, 0.0]))
+S9 = N.Isotropic.Sigma(9, 0.1)
 BA = gtsam.imuBias.ConstantBias(np.array([0.01, -0.02, 0.03]), np.array([0.001, 0.002, -0.001]))
 BB = gtsam.imuBias.ConstantBias(np.array([0.02, -0.01, 0.03]), np.array([0.0, 0.002, 0.001]))
 
@@ -149,6 +157,16 @@ CASES: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
         [gtsam.BetweenFactorVector(V(0), V(1), VB - VA, S4)],
         {V(0): VA, V(1): VB},
     ),
+    "PriorFactorSO3": lambda: ([gtsam.PriorFactorSO3(V(0), SO3A, S3)], {V(0): SO3A}),
+    "BetweenFactorSO3": lambda: (
+        [gtsam.BetweenFactorSO3(V(0), V(1), SO3A.between(SO3B), S3)],
+        {V(0): SO3A, V(1): SO3B},
+    ),
+    "PriorFactorNavState": lambda: ([gtsam.PriorFactorNavState(X(0), NSA, S9)], {X(0): NSA}),
+    "BetweenFactorNavState": lambda: (
+        [gtsam.BetweenFactorNavState(X(0), X(1), NSA.between(NSB), S9)],
+        {X(0): NSA, X(1): NSB},
+    ),
     "PriorFactorDouble": lambda: ([gtsam.PriorFactorDouble(V(0), 1.0, S1)], {V(0): 1.0}),
     "BetweenFactorDouble": lambda: (
         [gtsam.BetweenFactorDouble(V(0), V(1), 0.75, S1)],
@@ -195,10 +213,6 @@ REFUSED: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
     "PriorFactorUnit3": lambda: (
         [gtsam.PriorFactorUnit3(V(0), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), S2)],
         {V(0): gtsam.Unit3(np.array([0.0, 0.1, 1.0]))},
-    ),
-    "PriorFactorSO3": lambda: (
-        [gtsam.PriorFactorSO3(V(0), gtsam.SO3(), S3)],
-        {V(0): gtsam.SO3()},
     ),
 }
 

@@ -1,4 +1,4 @@
-"""3D windows (issue 20 part 2): Pose3 / Point3 / Rot2 / Rot3 / vector states, GTSAM factors.
+"""3D windows (issue 20 part 2): Pose3 / Point3 / Rot2 / Rot3 / SO3 / NavState / vector states.
 
 The chart Jacobians of :mod:`swf_gtsam.value_types` against central differences; GTSAM's
 factors on 3D values linearized through GTSAM in the world-frame error state; a Pose3 stream
@@ -38,6 +38,12 @@ def _random_value(kind: StateKind, rng: np.random.Generator, scale: float = 1.0)
         )
     elif kind is StateKind.ROT3:
         value = gtsam.Rot3.Expmap(rng.normal(size=3) * scale)
+    elif kind is StateKind.SO3:
+        value = gtsam.SO3(gtsam.Rot3.Expmap(rng.normal(size=3) * scale).matrix())
+    elif kind is StateKind.NAVSTATE:
+        value = gtsam.NavState(
+            gtsam.Rot3.Expmap(rng.normal(size=3) * scale), rng.normal(size=3) * 3, rng.normal(size=3)
+        )
     elif kind is StateKind.ROT2:
         value = gtsam.Rot2(float(rng.uniform(-np.pi, np.pi)))
     elif kind is StateKind.POSE:
@@ -50,11 +56,9 @@ def _random_value(kind: StateKind, rng: np.random.Generator, scale: float = 1.0)
 
 def _retract_global(kind: StateKind, x: np.ndarray, e: np.ndarray) -> np.ndarray:
     """``x`` moved by the global error ``e`` (the definition, not the code under test)."""
-    if kind in (StateKind.POSE3, StateKind.ROT3):
+    if kind in (StateKind.POSE3, StateKind.ROT3, StateKind.SO3, StateKind.NAVSTATE):
         R = gtsam.Rot3.Expmap(e[:3]).matrix() @ np.reshape(x[:9], (3, 3))
-        return (
-            np.concatenate([R.ravel(), x[9:12] + e[3:6]]) if kind is StateKind.POSE3 else R.ravel()
-        )
+        return np.concatenate([R.ravel(), x[9 : kind.width] + e[3 : kind.dim]])
     return x + e
 
 
@@ -62,7 +66,10 @@ def _central(f: Any, dim: int) -> np.ndarray:
     return np.column_stack([(f(H * e) - f(-H * e)) / (2 * H) for e in np.eye(dim)])
 
 
-KINDS_3D = [StateKind.POSE3, StateKind.POINT3, StateKind.ROT2, StateKind.ROT3, StateKind.VECTOR6]
+KINDS_3D = [
+    StateKind.POSE3, StateKind.POINT3, StateKind.ROT2, StateKind.ROT3, StateKind.SO3,
+    StateKind.NAVSTATE, StateKind.VECTOR6,
+]  # fmt: skip
 
 
 @pytest.mark.parametrize("kind", [*KINDS_3D, StateKind.POSE])
@@ -82,7 +89,7 @@ def test_global_D_local_is_the_derivative_of_gtsams_retract(kind: StateKind, sca
 @pytest.mark.parametrize("kind", [*KINDS_3D, StateKind.POSE])
 def test_global_D_local_rows_is_global_D_local_per_row(kind: StateKind) -> None:
     rng = np.random.default_rng(8)
-    x = np.zeros((4, 12))
+    x = np.zeros((4, 15))  # the widest stored state (a NavState)
     for i in range(4):
         x[i, : kind.width] = _random_value(kind, rng)
     rows = value_types.global_D_local_rows(kind, x)
@@ -390,6 +397,124 @@ def test_other_value_types_match_batch_fixed_lag_smoother() -> None:
     assert isinstance(ours.calculateEstimateRot3(T(2)), gtsam.Rot3)
     with pytest.raises(ValueTypeError, match="rot3, not a pose3"):
         ours.calculateEstimatePose3(T(2))
+
+
+def test_so3_and_navstate_chains_match_batch_fixed_lag_smoother_through_marginalization() -> None:
+    """``SO3`` and ``NavState`` chains (between factors, a prior on the first), lag 2.5 over 8
+    steps: PL (FEJ) and OC against ``gtsam.BatchFixedLagSmoother`` after every update, to 1e-6.
+
+    Both smoothers marginalize the same states; without landmarks the separator priors of the
+    two agree to first order (the Pose3 stream's PL stays within 2e-9 of GTSAM's), so any
+    error in the NavState / SO3 chart, its global error state or the fold shows here.
+    The NavState factors are absolute for OC (:func:`~swf_gtsam.factors.gtsam_factor.
+    classify_relative`): OC gives PL's points for them.
+    """
+    S, N = gtsam.symbol_shorthand.S, gtsam.symbol_shorthand.N
+    iso = gtsam.noiseModel.Isotropic.Sigma
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(0.0)
+    params.setMaxIterations(50)
+    for linearization in ("pl", "oc"):
+        rng = np.random.default_rng(4)
+        ours = SlidingWindowSmoother(2.5, params, linearization=linearization)
+        theirs = gtsam.BatchFixedLagSmoother(2.5, params)
+        truth_s = gtsam.SO3(gtsam.Rot3.Ypr(0.1, 0.2, -0.1).matrix())
+        truth_n = gtsam.NavState(gtsam.Rot3.Ypr(0.3, 0.0, 0.1), np.zeros(3), np.array([1.0, 0, 0]))
+        for i in range(8):
+            g, v, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+            if i == 0:
+                g.add(gtsam.PriorFactorSO3(S(0), truth_s, iso(3, 0.05)))
+                g.add(gtsam.PriorFactorNavState(N(0), truth_n, iso(9, 0.05)))
+            else:
+                step_s = gtsam.SO3(gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2).matrix())
+                step_n = gtsam.NavState(
+                    gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2), rng.normal(size=3), rng.normal(size=3)
+                )
+                g.add(gtsam.BetweenFactorSO3(S(i - 1), S(i), step_s, iso(3, 0.1)))
+                g.add(gtsam.BetweenFactorNavState(N(i - 1), N(i), step_n, iso(9, 0.1)))
+                truth_s, truth_n = truth_s.compose(step_s), truth_n.compose(step_n)
+            v.insert(S(i), truth_s.retract(rng.normal(size=3) * 0.1))
+            v.insert(N(i), truth_n.retract(rng.normal(size=9) * 0.1))
+            stamps[S(i)] = stamps[N(i)] = float(i)
+            ours.update(g, v, stamps)
+            theirs.update(g, v, _gtsam_stamps(stamps))
+            a, b = ours.calculateEstimate(), theirs.calculateEstimate()
+            assert sorted(a.keys()) == sorted(b.keys())
+            assert b.localCoordinates(a).norm() < 1e-6, (linearization, i)
+        assert not a.exists(S(0)) and not a.exists(N(4))  # both chains were marginalized
+        assert isinstance(ours.calculateEstimateNavState(N(7)), gtsam.NavState)
+        assert isinstance(ours.calculateEstimateSO3(S(7)), gtsam.SO3)
+        with pytest.raises(ValueTypeError, match="navstate, not a so3"):
+            ours.calculateEstimateSO3(N(7))
+
+
+def test_rotations_vectors_doubles_and_biases_leave_by_their_timestamps() -> None:
+    """States that are neither poses nor landmarks leave when their timestamps expire, as in
+    ``gtsam.BatchFixedLagSmoother`` (before, they were never marginalized: the window grew).
+
+    Rot2, Rot3, 4-vector, double and bias chains, lag 2.5 over 7 steps, PL: the same keys as
+    GTSAM's smoother after every update and the same estimates to 1e-6.
+    """
+    R, T, V, D, B = (gtsam.symbol_shorthand.R, gtsam.symbol_shorthand.T, gtsam.symbol_shorthand.V,
+                     gtsam.symbol_shorthand.D, gtsam.symbol_shorthand.B)  # fmt: skip
+    iso = gtsam.noiseModel.Isotropic.Sigma
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-14)
+    params.setAbsoluteErrorTol(0.0)
+    params.setMaxIterations(50)
+    rng = np.random.default_rng(6)
+    ours = SlidingWindowSmoother(2.5, params, linearization="pl")
+    theirs = gtsam.BatchFixedLagSmoother(2.5, params)
+    zero_bias = gtsam.imuBias.ConstantBias()
+    for i in range(7):
+        g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        if i == 0:
+            g.add(gtsam.PriorFactorRot2(R(0), gtsam.Rot2(0.1), iso(1, 0.1)))
+            g.add(gtsam.PriorFactorRot3(T(0), gtsam.Rot3(), iso(3, 0.1)))
+            g.add(gtsam.PriorFactorVector(V(0), np.zeros(4), iso(4, 0.1)))
+            g.add(gtsam.PriorFactorDouble(D(0), 0.0, iso(1, 0.1)))
+            g.add(gtsam.PriorFactorConstantBias(B(0), zero_bias, iso(6, 0.1)))
+        else:
+            g.add(gtsam.BetweenFactorRot2(R(i - 1), R(i), gtsam.Rot2(0.3), iso(1, 0.1)))
+            g.add(gtsam.BetweenFactorRot3(
+                T(i - 1), T(i), gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2), iso(3, 0.1)))
+            g.add(gtsam.BetweenFactorVector(V(i - 1), V(i), rng.normal(size=4), iso(4, 0.1)))
+            g.add(gtsam.BetweenFactorDouble(D(i - 1), D(i), float(rng.normal()), iso(1, 0.1)))
+            g.add(gtsam.BetweenFactorConstantBias(B(i - 1), B(i), zero_bias, iso(6, 0.1)))
+        v.insert(R(i), gtsam.Rot2(0.3 * i + 0.05))
+        v.insert(T(i), gtsam.Rot3.Expmap(rng.normal(size=3)))
+        v.insert(V(i), rng.normal(size=4))
+        v.insert(D(i), float(rng.normal()))
+        v.insert(B(i), gtsam.imuBias.ConstantBias(rng.normal(size=3), rng.normal(size=3)))
+        stamps = {key: float(i) for key in (R(i), T(i), V(i), D(i), B(i))}
+        ours.update(g, v, stamps)
+        theirs.update(g, v, _gtsam_stamps(stamps))
+        a, b = ours.calculateEstimate(), theirs.calculateEstimate()
+        assert sorted(a.keys()) == sorted(b.keys()), i
+        assert b.localCoordinates(a).norm() < 1e-6, i
+    assert len(a.keys()) == 5 * 3  # three steps of each chain are left
+
+
+def test_double_and_bias_estimates_have_gtsams_accessors() -> None:
+    """``calculateEstimateDouble`` / ``calculateEstimateConstantBias``, as GTSAM's smoother has."""
+    B, D = gtsam.symbol_shorthand.B, gtsam.symbol_shorthand.D
+    bias = gtsam.imuBias.ConstantBias(np.array([0.1, 0.2, 0.3]), np.array([0.01, 0.02, 0.03]))
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    g.add(gtsam.PriorFactorConstantBias(B(0), bias, gtsam.noiseModel.Isotropic.Sigma(6, 0.1)))
+    g.add(gtsam.PriorFactorDouble(D(0), 2.5, gtsam.noiseModel.Isotropic.Sigma(1, 0.1)))
+    v.insert(B(0), gtsam.imuBias.ConstantBias())
+    v.insert(D(0), 1.0)
+    ours = SlidingWindowSmoother(10.0, linearization="std")
+    ours.update(g, v, {B(0): 0.0, D(0): 0.0})
+    estimate = ours.calculateEstimate()
+    assert isinstance(ours.calculateEstimateDouble(D(0)), float)
+    assert ours.calculateEstimateDouble(D(0)) == estimate.atDouble(D(0))
+    assert abs(ours.calculateEstimateDouble(D(0)) - 2.5) < 1e-5  # moved from 1.0 to the prior
+    got = ours.calculateEstimateConstantBias(B(0))
+    assert isinstance(got, gtsam.imuBias.ConstantBias)
+    np.testing.assert_array_equal(got.vector(), estimate.atConstantBias(B(0)).vector())
+    np.testing.assert_allclose(got.vector(), bias.vector(), atol=1e-5)
 
 
 def _first_step() -> Any:

@@ -59,7 +59,8 @@ class StateKind(str, Enum):
 
     The planar SLAM states of the paper, ``POSE`` (``Pose2``, ``[x, y, phi]``) and ``POINT``
     (``Point2``), and the generic value types of GTSAM factors (:mod:`swf_gtsam.value_types`):
-    ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3``, plain vectors ``VECTOR<n>`` (a 2- or 3-vector
+    ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3``, ``SO3``, ``NAVSTATE`` (``gtsam.NavState``:
+    attitude, position, velocity), plain vectors ``VECTOR<n>`` (a 2- or 3-vector
     is a ``Point2`` / ``Point3``: GTSAM's point types are its 2- and 3-vectors), ``DOUBLE`` (a
     scalar) and ``BIAS`` (``gtsam.imuBias.ConstantBias``, ``[accelerometer, gyroscope]``).
 
@@ -79,6 +80,8 @@ class StateKind(str, Enum):
     POINT3 = "point3"
     ROT2 = "rot2"
     ROT3 = "rot3"
+    SO3 = "so3"
+    NAVSTATE = "navstate"
     DOUBLE = "double"
     BIAS = "bias"
     VECTOR1 = "vector1"
@@ -100,14 +103,14 @@ class StateKind(str, Enum):
 
     def __init__(self, value: str) -> None:
         dims = {
-            "pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3, "double": 1,
-            "bias": 6,
+            "pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3, "so3": 3,
+            "navstate": 9, "double": 1, "bias": 6,
         }  # fmt: skip
-        widths = {"pose3": 12, "rot3": 9}
+        widths = {"pose3": 12, "rot3": 9, "so3": 9, "navstate": 15}
         self.dim = dims[value] if value in dims else int(value.removeprefix("vector"))
         self.width = widths.get(value, self.dim)
         self.planar = value in ("pose", "point")
-        self.is_pose = value in ("pose", "pose3")
+        self.is_pose = value in ("pose", "pose3", "navstate")
         self.is_landmark = value in ("point", "point3")
 
     @classmethod

@@ -81,6 +81,7 @@ RELATIVE_TYPES = (
     "BetweenFactorPose3",
     "BetweenFactorRot2",
     "BetweenFactorRot3",
+    "BetweenFactorSO3",
     "RangeFactor2D",
     "RangeFactor3D",
     "RangeFactorPose2",
@@ -527,7 +528,9 @@ def classify_relative(f: GtsamFactor, states: Sequence[np.ndarray]) -> tuple[boo
        ``SE(2)`` (planar values) or ``SE(3)`` (3D values) motion. A factor on plain vectors,
        on planar and 3D values at once, or that GTSAM cannot evaluate at the moved values is
        absolute (a rigid motion of a vector is not defined; PL's points are valid for every
-       factor, so "absolute" is the safe answer).
+       factor, so "absolute" is the safe answer). So is a factor on a ``NavState`` unless
+       declared: a global rotation ``w`` moves a velocity by ``w x v``, a direction that depends
+       on the estimate and that OC's constraint does not cover; PL's points keep it.
     """
     name = type(f.factor).__name__
     if name.startswith(ABSOLUTE_TYPE_PREFIXES):
@@ -548,7 +551,7 @@ def rigid_motion_invariant(f: GtsamFactor, states: Sequence[np.ndarray]) -> bool
     """
     kinds = f.state_kinds
     planar = {StateKind.POSE, StateKind.POINT, StateKind.ROT2}
-    spatial = {StateKind.POSE3, StateKind.POINT3, StateKind.ROT3}
+    spatial = {StateKind.POSE3, StateKind.POINT3, StateKind.ROT3, StateKind.SO3}
     if all(k in planar for k in kinds):
         three_d = False
     elif all(k in spatial for k in kinds):
@@ -591,6 +594,8 @@ def _moved3(g: gtsam.Pose3, kind: StateKind, x: np.ndarray) -> np.ndarray:
     """A stored 3D state moved by the global ``SE(3)`` motion ``g``."""
     if kind is StateKind.POINT3:
         return np.asarray(g.transformFrom(np.asarray(x[:3], dtype=float)), dtype=float)
+    if kind is StateKind.SO3:
+        return (g.rotation().matrix() @ value_types.rotation_of(kind, x)).ravel()
     value = value_types.to_gtsam(kind, x)
     moved = g.compose(value) if kind is StateKind.POSE3 else g.rotation().compose(value)
     return value_types.from_gtsam_value(moved, 0)[1]

@@ -48,7 +48,8 @@ __all__ = ["leaving_states", "marginalize", "fold_priors", "fold", "fold_keys"]
 
 
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
-    """The poses (oldest first) and landmarks that leave the window now.
+    """The states that leave the window now: poses (oldest first), then the other timed states
+    (rotations, vectors, biases: by their timestamps only, sorted by key); and the landmarks.
 
     A held-out landmark whose observing pose leaves leaves with it.
     """
@@ -75,6 +76,9 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
             )
         )
     leaving_poses = [k for k in poses if k in leave]
+    leaving_poses += sorted(
+        k for k in leave if k in st.kinds and not (st.kinds[k].is_pose or st.kinds[k].is_landmark)
+    )
     leaving_points = sorted(k for k in landmarks if k in leave)
     for f in st.factors.values() if st.held_out else ():
         if any(k in leave for k in f.keys):

@@ -390,6 +390,22 @@ class SlidingWindowSmoother:
         """The current estimate of a ``Rot3``."""
         return self._estimate_as(key, StateKind.ROT3)
 
+    def calculateEstimateSO3(self, key: int) -> gtsam.SO3:  # noqa: N802
+        """The current estimate of an ``SO3``."""
+        return self._estimate_as(key, StateKind.SO3)
+
+    def calculateEstimateNavState(self, key: int) -> gtsam.NavState:  # noqa: N802
+        """The current estimate of a ``NavState``."""
+        return self._estimate_as(key, StateKind.NAVSTATE)
+
+    def calculateEstimateDouble(self, key: int) -> float:  # noqa: N802
+        """The current estimate of a ``double``."""
+        return self._estimate_as(key, StateKind.DOUBLE)  # type: ignore[no-any-return]
+
+    def calculateEstimateConstantBias(self, key: int) -> gtsam.imuBias.ConstantBias:  # noqa: N802
+        """The current estimate of an ``imuBias.ConstantBias``."""
+        return self._estimate_as(key, StateKind.BIAS)
+
     def calculateEstimateVector(self, key: int) -> np.ndarray:  # noqa: N802
         """The current estimate as stored (``[x, y, theta]``, ``[x, y]``, a vector, ...).
 
