@@ -42,7 +42,7 @@ import scipy.linalg
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors.base import StateKind, key_name
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.window.dense import scatter_add
+from swf_gtsam.window import invariant_kernels as kernels
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate
 from swf_gtsam.window.marginal_prior import MarginalPrior
@@ -156,16 +156,9 @@ def levers(cols: Columns, v: np.ndarray, centre: np.ndarray) -> Levers:
     anchor's heading into every landmark's.
     """
     c = np.asarray(centre, dtype=float)
-    heading = cols.pose + 2
-    E_h = np.zeros((cols.size, heading.size))
-    j = np.arange(heading.size)
-    E_h[cols.pose, j] = -(v[cols.pose + 1] - c[1])  # J (p - c) = (-(y - c_y), x - c_x)
-    E_h[cols.pose + 1, j] = v[cols.pose] - c[0]
-    if cols.point.size and cols.anchor >= 0:
-        a = int(np.flatnonzero(heading == cols.anchor)[0])
-        E_h[cols.point, a] = -(v[cols.point + 1] - c[1])
-        E_h[cols.point + 1, a] = v[cols.point] - c[0]
-    return Levers(heading, E_h)
+    v = np.asarray(v, dtype=float)
+    E_h = kernels.lever_columns(cols.pose, cols.point, cols.anchor, cols.size, v, c)
+    return Levers(cols.pose + 2, E_h)
 
 
 def additive_D_invariant(
@@ -281,23 +274,15 @@ def transform_system(H: np.ndarray, g: np.ndarray, M: Levers) -> tuple[np.ndarra
     ``M = I + E``: ``H + E^T H + H E + E^T H E`` with ``E`` non-zero in the heading columns only.
     """
     h, E_h = M.heading, M.E_h
-    HE = H @ E_h  # (n, P)
-    out = H.copy()
-    out[:, h] += HE
-    out[h, :] += HE.T
-    out[np.ix_(h, h)] += E_h.T @ HE
+    out = kernels.transform_hessian(np.ascontiguousarray(H, dtype=float), h, E_h)
     g_out = np.array(g, dtype=float)
     g_out[h] += E_h.T @ g
-    return 0.5 * (out + out.T), g_out
+    return out, g_out
 
 
 def layout_flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
     """The ``(n, 3)`` stacked states of ``layout`` as one tangent-sized vector."""
-    poses, pose_cols, points, point_cols = layout.pose_point_columns
-    v = np.zeros(layout.size)
-    v[pose_cols] = x[poses]
-    v[point_cols] = x[points, :2]
-    return v
+    return kernels.flat_states(x, *layout.pose_point_columns, layout.size)
 
 
 def _unflat(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
@@ -398,8 +383,11 @@ class InvariantPrior(MarginalPrior):
 
         :func:`chart_difference` turned by :func:`about_mean`; the prior is ``Q(eps~)``.
         """
-        eps = chart_difference(self.columns, x, self._flat[0], np.array(self.centre))
-        return about_mean(self.columns, eps, self.mean_headings)
+        cols = self.columns
+        return kernels.prior_difference(
+            x, self._flat[0], cols.pose, cols.point, cols.anchor, np.array(self.centre),
+            self.mean_headings,
+        )
 
     def _linearize_flat(
         self, x: np.ndarray, *, local: bool
@@ -423,8 +411,9 @@ class InvariantPrior(MarginalPrior):
             return self.constant
         cols, x = self._in_layout(layout, x_hat)
         eps = self._delta_flat(x)
-        scatter_add(H, g, cols, self.information, self.gradient + self.information @ eps)
-        return self._cost(eps)
+        return kernels.add_prior_terms(
+            H, g, cols, self.constant, self.gradient, self.information, eps
+        )
 
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """The prior's increment per solver increment: the identity (see the class)."""
@@ -518,7 +507,9 @@ class InvariantChart:
 
     def retract(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``x_hat (+) eps`` (:func:`chart_retract`)."""
-        v = chart_retract(self.cols, self.at(x_hat)[0], eps, self.centre)
+        cols = self.cols
+        v = kernels.chart_retract(self.at(x_hat)[0], eps, cols.pose, cols.point, cols.anchor,
+                                  self.centre)
         return _unflat(self.layout, v, x_hat)
 
     def limit_step(self, x_hat: np.ndarray, eps: np.ndarray, max_step: float) -> np.ndarray:
