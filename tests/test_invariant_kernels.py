@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import StateKind
 from swf_gtsam.geometry import wrap_angle
 from swf_gtsam.window import invariant_kernels as kernels
@@ -22,6 +23,7 @@ from swf_gtsam.window.invariant import (
     about_mean,
     chart_difference,
     chart_retract,
+    columns_in,
     columns_of,
     layout_flat,
     levers,
@@ -162,6 +164,24 @@ def test_layout_flat_equals_the_numpy_reference(
     np.testing.assert_array_equal(layout_flat(layout, x), _layout_flat_reference(layout, x))
 
 
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize(("n_pose", "n_point", "anchored"), [*CASES, (0, 0, False)])
+def test_columns_in_equals_columns_of(seed: int, n_pose: int, n_point: int, anchored: bool) -> None:
+    rng = np.random.default_rng(25 + seed)
+    cols, keys, kinds, _, _ = random_case(rng, n_pose, n_point, anchored=anchored)
+    layout = StateLayout(tuple(keys), tuple(kinds))
+    at = {int(o) + 2: k for k, o in zip(keys, layout.offsets, strict=True)}
+    anchor = at[cols.anchor] if cols.anchor >= 0 else None
+    got = columns_in(layout, anchor)
+    want = columns_of(keys, kinds, anchor)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a, b)
+        assert np.asarray(a).dtype == np.asarray(b).dtype
+    if keys:
+        with pytest.raises(ConfigurationError, match="anchor pose"):
+            columns_in(layout, 99)
+
+
 @pytest.mark.parametrize("near_pi", [False, True])
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize(("n_pose", "n_point", "anchored"), CASES)
@@ -261,3 +281,28 @@ def test_transform_hessian_is_the_dense_change_of_variables() -> None:
     M[:, cols.pose + 2] += E_h
     got = kernels.transform_hessian(H, cols.pose + 2, E_h)
     np.testing.assert_allclose(got, M.T @ H @ M, rtol=1e-12, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- the warm-up
+
+
+def test_the_warm_up_of_inv_runs_every_kernel() -> None:
+    """A fresh process that warms up ``inv`` has compiled (or loaded) every kernel.
+
+    :func:`~swf_gtsam.experiments.warmup.warm_up` runs the estimators on a short stream so that
+    no timed step loads a kernel; a kernel it does not reach has no signature afterwards.
+    """
+    import subprocess
+    import sys
+
+    script = (
+        "from swf_gtsam.experiments.runner import WindowConfig\n"
+        "from swf_gtsam.experiments.warmup import warm_up\n"
+        "from swf_gtsam.window import invariant_kernels as k\n"
+        "warm_up(WindowConfig(), ['inv'])\n"
+        "print(' '.join(n for n in k.__all__ if not getattr(k, n).signatures))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=600
+    )
+    assert out.stdout.strip() == "", f"kernels not run by the warm-up: {out.stdout.strip()}"

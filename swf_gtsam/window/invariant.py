@@ -61,6 +61,7 @@ __all__ = [
     "InvariantFrame",
     "Columns",
     "columns_of",
+    "columns_in",
     "Levers",
     "levers",
     "additive_D_invariant",
@@ -119,6 +120,22 @@ def columns_of(keys: Sequence[int], kinds: Sequence[StateKind], anchor: int | No
             ) from None
         col = int(offsets[i]) + 2
     return Columns(offsets[is_pose], offsets[~is_pose], col, int(dims.sum()))
+
+
+def columns_in(layout: StateLayout, anchor: int | None) -> Columns:
+    """:func:`columns_of` ``(layout.keys, layout.kinds, anchor)``, from the layout's offsets."""
+    if not layout.keys:
+        return columns_of(layout.keys, layout.kinds, anchor)
+    offsets, is_pose = layout.offsets, layout.is_pose
+    col = -1
+    if anchor is not None:
+        i = layout.index.get(anchor)
+        if i is None:
+            raise ConfigurationError(
+                f"inv: the anchor pose {key_name(anchor)} is not among the states"
+            )
+        col = int(offsets[i]) + 2
+    return Columns(offsets[is_pose], offsets[~is_pose], col, layout.size)
 
 
 class Levers(NamedTuple):
@@ -469,7 +486,7 @@ class InvariantChart:
         self.layout = layout
         self.frame = frame
         self.centre = np.array(frame.centre, dtype=float)
-        self.cols = columns_of(layout.keys, layout.kinds, frame.anchor)
+        self.cols = columns_in(layout, frame.anchor)
         self._at: tuple[np.ndarray, np.ndarray, Levers] | None = None
 
     def at(self, x_hat: np.ndarray) -> tuple[np.ndarray, Levers]:
@@ -621,7 +638,7 @@ def fold_system(
     is then the prior of the dropped terms in the new anchor's coordinates.
     """
     v = layout_flat(layout, x_hat)
-    cols_new = columns_of(layout.keys, layout.kinds, frame.anchor)
+    cols_new = columns_in(layout, frame.anchor)
     centre_new = np.array(frame.centre)
     H, g = transform_system(H, g, levers(cols_new, v, centre_new))
     if old is None or not old.keys:
@@ -629,7 +646,7 @@ def fold_system(
     prior = _require_invariant(old)
     H_old, g_old = np.zeros_like(H), np.zeros_like(g)
     cost = prior.add_invariant_to(H_old, g_old, layout, x_hat)
-    cols_old = columns_of(layout.keys, layout.kinds, prior.anchor)
+    cols_old = columns_in(layout, prior.anchor)
     L = reanchor_map(cols_old, np.array(prior.centre), cols_new, centre_new, v)
     H_L, g_L = transform_system(H_old, g_old, L)
     return H + H_L, g + g_L, cost
