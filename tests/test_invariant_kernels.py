@@ -20,6 +20,7 @@ from swf_gtsam.window.dense import scatter_add
 from swf_gtsam.window.invariant import (
     Columns,
     Levers,
+    _unflat,
     about_mean,
     chart_difference,
     chart_retract,
@@ -74,9 +75,22 @@ def _layout_flat_reference(layout: StateLayout, x: np.ndarray) -> np.ndarray:
     return v
 
 
+def _unflat_reference(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
+    poses, pose_cols, points, point_cols = layout.pose_point_columns
+    out = like.copy()
+    out[poses] = v[pose_cols]
+    out[points, :2] = v[point_cols]
+    return out
+
+
 def _prior_terms_reference(
-    H: np.ndarray, g: np.ndarray, cols: np.ndarray, constant: float, b: np.ndarray,
-    A: np.ndarray, eps: np.ndarray,
+    H: np.ndarray,
+    g: np.ndarray,
+    cols: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    eps: np.ndarray,
 ) -> float:
     scatter_add(H, g, cols, A, b + A @ eps)
     return constant + float(b @ eps) + 0.5 * float(eps @ A @ eps)
@@ -86,7 +100,11 @@ def _prior_terms_reference(
 
 
 def random_case(
-    rng: np.random.Generator, n_pose: int, n_point: int, *, anchored: bool = True,
+    rng: np.random.Generator,
+    n_pose: int,
+    n_point: int,
+    *,
+    anchored: bool = True,
     near_pi: bool = False,
 ) -> tuple[Columns, list[int], list[StateKind], np.ndarray, np.ndarray]:
     """Random states in a random order, their columns (anchor: a random pose) and centre."""
@@ -96,23 +114,36 @@ def random_case(
     poses = [k for k, kind in zip(keys, kinds, strict=True) if kind is P]
     anchor = int(rng.choice(poses)) if anchored and poses else None
     cols = columns_of(keys, kinds, anchor)
-    v = np.concatenate(
-        [
-            np.r_[rng.uniform(-50, 50, 2), rng.uniform(-np.pi, np.pi)]
-            if k is P
-            else rng.uniform(-50, 50, 2)
-            for k in kinds
-        ]
-    ) if kinds else np.zeros(0)
+    v = (
+        np.concatenate(
+            [
+                np.r_[rng.uniform(-50, 50, 2), rng.uniform(-np.pi, np.pi)]
+                if k is P
+                else rng.uniform(-50, 50, 2)
+                for k in kinds
+            ]
+        )
+        if kinds
+        else np.zeros(0)
+    )
     if near_pi and cols.pose.size:  # headings within a few ulps of +-pi
-        v[cols.pose + 2] = rng.choice([-1.0, 1.0], cols.pose.size) * np.nextafter(
-            np.pi, 0.0
-        ) * (1.0 - rng.integers(0, 3, cols.pose.size) * 1e-16)
+        v[cols.pose + 2] = (
+            rng.choice([-1.0, 1.0], cols.pose.size)
+            * np.nextafter(np.pi, 0.0)
+            * (1.0 - rng.integers(0, 3, cols.pose.size) * 1e-16)
+        )
     return cols, keys, kinds, v, rng.uniform(-20, 20, 2)
 
 
-CASES = [(6, 5, True), (1, 0, True), (1, 4, True), (20, 10, True), (4, 3, False), (3, 0, False),
-         (0, 3, False)]
+CASES = [
+    (6, 5, True),
+    (1, 0, True),
+    (1, 4, True),
+    (20, 10, True),
+    (4, 3, False),
+    (3, 0, False),
+    (0, 3, False),
+]
 
 
 def perturbed(rng: np.random.Generator, cols: Columns, v: np.ndarray, scale: float) -> np.ndarray:
@@ -154,7 +185,7 @@ def test_transform_system_equals_the_numpy_reference(
 
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize(("n_pose", "n_point", "anchored"), CASES)
-def test_layout_flat_equals_the_numpy_reference(
+def test_layout_flat_and_back_equal_the_numpy_reference(
     seed: int, n_pose: int, n_point: int, anchored: bool
 ) -> None:
     rng = np.random.default_rng(20 + seed)
@@ -162,6 +193,8 @@ def test_layout_flat_equals_the_numpy_reference(
     layout = StateLayout(tuple(keys), tuple(kinds))
     x = rng.normal(size=(len(keys), 3))
     np.testing.assert_array_equal(layout_flat(layout, x), _layout_flat_reference(layout, x))
+    v = rng.normal(size=layout.size)
+    np.testing.assert_array_equal(_unflat(layout, v, x), _unflat_reference(layout, v, x))
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -189,9 +222,7 @@ def test_prior_difference_equals_chart_difference_about_mean(
     seed: int, n_pose: int, n_point: int, anchored: bool, near_pi: bool
 ) -> None:
     rng = np.random.default_rng(30 + seed)
-    cols, _, _, v_e, centre = random_case(
-        rng, n_pose, n_point, anchored=anchored, near_pi=near_pi
-    )
+    cols, _, _, v_e, centre = random_case(rng, n_pose, n_point, anchored=anchored, near_pi=near_pi)
     for scale in (1e-7, 0.3, 20.0):
         v = perturbed(rng, cols, v_e, scale)
         mean_headings = rng.uniform(-4, 4, cols.pose.size)

@@ -303,11 +303,7 @@ def layout_flat(layout: StateLayout, x: np.ndarray) -> np.ndarray:
 
 
 def _unflat(layout: StateLayout, v: np.ndarray, like: np.ndarray) -> np.ndarray:
-    poses, pose_cols, points, point_cols = layout.pose_point_columns
-    out = like.copy()
-    out[poses] = v[pose_cols]
-    out[points, :2] = v[point_cols]
-    return out
+    return kernels.stacked_states(v, like, *layout.pose_point_columns)
 
 
 def prior_minimizer(information: np.ndarray, gradient: np.ndarray, cols: Columns) -> np.ndarray:
@@ -402,7 +398,12 @@ class InvariantPrior(MarginalPrior):
         """
         cols = self.columns
         return kernels.prior_difference(
-            x, self._flat[0], cols.pose, cols.point, cols.anchor, np.array(self.centre),
+            x,
+            self._flat[0],
+            cols.pose,
+            cols.point,
+            cols.anchor,
+            np.array(self.centre),
             self.mean_headings,
         )
 
@@ -525,8 +526,9 @@ class InvariantChart:
     def retract(self, x_hat: np.ndarray, eps: np.ndarray) -> np.ndarray:
         """``x_hat (+) eps`` (:func:`chart_retract`)."""
         cols = self.cols
-        v = kernels.chart_retract(self.at(x_hat)[0], eps, cols.pose, cols.point, cols.anchor,
-                                  self.centre)
+        v = kernels.chart_retract(
+            self.at(x_hat)[0], eps, cols.pose, cols.point, cols.anchor, self.centre
+        )
         return _unflat(self.layout, v, x_hat)
 
     def limit_step(self, x_hat: np.ndarray, eps: np.ndarray, max_step: float) -> np.ndarray:

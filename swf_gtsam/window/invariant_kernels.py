@@ -21,6 +21,7 @@ from swf_gtsam.geometry import wrap_angle_scalar
 
 __all__ = [
     "flat_states",
+    "stacked_states",
     "lever_columns",
     "transform_hessian",
     "prior_difference",
@@ -31,8 +32,12 @@ __all__ = [
 
 @compiled
 def flat_states(
-    x: np.ndarray, pose_rows: np.ndarray, pose_cols: np.ndarray, point_rows: np.ndarray,
-    point_cols: np.ndarray, size: int,
+    x: np.ndarray,
+    pose_rows: np.ndarray,
+    pose_cols: np.ndarray,
+    point_rows: np.ndarray,
+    point_cols: np.ndarray,
+    size: int,
 ) -> np.ndarray:
     """The ``(n, 3)`` stacked states ``x`` as one flat vector of length ``size``.
 
@@ -50,8 +55,35 @@ def flat_states(
 
 
 @compiled
+def stacked_states(
+    v: np.ndarray,
+    like: np.ndarray,
+    pose_rows: np.ndarray,
+    pose_cols: np.ndarray,
+    point_rows: np.ndarray,
+    point_cols: np.ndarray,
+) -> np.ndarray:
+    """:func:`flat_states` undone: a copy of ``like`` ``(n, 3)`` with the entries of ``v``.
+
+    A landmark's third column keeps ``like``'s value (:func:`.invariant._unflat`).
+    """
+    out = like.copy()
+    for i in range(pose_rows.shape[0]):
+        for k in range(3):
+            out[pose_rows[i], k] = v[pose_cols[i, k]]
+    for j in range(point_rows.shape[0]):
+        for k in range(2):
+            out[point_rows[j], k] = v[point_cols[j, k]]
+    return out
+
+
+@compiled
 def lever_columns(
-    pose: np.ndarray, point: np.ndarray, anchor: int, size: int, v: np.ndarray,
+    pose: np.ndarray,
+    point: np.ndarray,
+    anchor: int,
+    size: int,
+    v: np.ndarray,
     centre: np.ndarray,
 ) -> np.ndarray:
     """``E_h`` ``(n, P)`` of ``M = I + E`` at ``v``: ``J (p - c) = (-(y - c_y), x - c_x)``.
@@ -90,16 +122,17 @@ def transform_hessian(H: np.ndarray, heading: np.ndarray, E_h: np.ndarray) -> np
     for i in range(n):
         for j in range(m):
             out[i, heading[j]] += HE[i, j]
-    for j in range(m):
-        for i in range(n):
+    for i in range(n):
+        for j in range(m):
             out[heading[j], i] += HE[i, j]
     for j in range(m):
         for k in range(m):
             out[heading[j], heading[k]] += EHE[j, k]
     sym = np.empty_like(out)
-    for i in range(n):
-        for k in range(n):
+    for i in range(n):  # 0.5 (a + b) = 0.5 (b + a) exactly: one half, mirrored
+        for k in range(i, n):
             sym[i, k] = 0.5 * (out[i, k] + out[k, i])
+            sym[k, i] = sym[i, k]
     return sym
 
 
@@ -116,8 +149,13 @@ def _turn_points(out: np.ndarray, w: np.ndarray, point: np.ndarray, cos: float, 
 
 @compiled
 def prior_difference(
-    v: np.ndarray, v_e: np.ndarray, pose: np.ndarray, point: np.ndarray, anchor: int,
-    centre: np.ndarray, mean_headings: np.ndarray,
+    v: np.ndarray,
+    v_e: np.ndarray,
+    pose: np.ndarray,
+    point: np.ndarray,
+    anchor: int,
+    centre: np.ndarray,
+    mean_headings: np.ndarray,
 ) -> np.ndarray:
     """``eps~``: the chart difference of ``v`` from ``v_e``, turned about the prior's minimizer.
 
@@ -175,11 +213,19 @@ def prior_difference(
 
 @compiled
 def add_prior_terms(
-    H: np.ndarray, g: np.ndarray, cols: np.ndarray, constant: float, b: np.ndarray,
-    A: np.ndarray, eps: np.ndarray,
+    H: np.ndarray,
+    g: np.ndarray,
+    cols: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    eps: np.ndarray,
 ) -> float:
-    """``H[cols, cols] += A``, ``g[cols] += b + A eps`` in place; returns ``c + b^T eps +
-    0.5 eps^T A eps`` (:meth:`.invariant.InvariantPrior.add_invariant_to`)."""
+    """``H[cols, cols] += A``, ``g[cols] += b + A eps`` in place; returns the prior's cost.
+
+    The cost is ``c + b^T eps + 0.5 eps^T A eps``
+    (:meth:`.invariant.InvariantPrior.add_invariant_to`).
+    """
     grad = b + np.dot(A, eps)
     for i in range(cols.shape[0]):
         g[cols[i]] += grad[i]
@@ -190,7 +236,11 @@ def add_prior_terms(
 
 @compiled
 def chart_retract(
-    v: np.ndarray, eps: np.ndarray, pose: np.ndarray, point: np.ndarray, anchor: int,
+    v: np.ndarray,
+    eps: np.ndarray,
+    pose: np.ndarray,
+    point: np.ndarray,
+    anchor: int,
     centre: np.ndarray,
 ) -> np.ndarray:
     """``v (+) eps``: ``phi + dtheta`` (wrapped), ``c + C(dtheta) (p - c) + rho``.
