@@ -696,3 +696,29 @@ def test_compiled_step_limit_is_bitwise_the_numpy_reductions(seed: int) -> None:
         assert np.array_equal(limited, ref_limited)
         assert np.array_equal(out, ref, equal_nan=True)
         assert (out is dx) == (not ref_limited.any())
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_layout_gather_is_bitwise_the_stack_of_the_unstacked_states(seed: int) -> None:
+    """``gather`` copies rows of another layout's stack: bitwise ``stack(source.unstack(x))``."""
+    from swf_gtsam.factors.base import StateKind
+
+    rng = np.random.default_rng(seed)
+    choices = [StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.POINT3]
+    n = int(rng.integers(2, 15))
+    keys = tuple(int(k) for k in rng.permutation(100)[:n])
+    kinds = tuple(choices[int(i)] for i in rng.integers(0, len(choices), size=n))
+    source = StateLayout(keys, kinds)
+    x = source.stack({k: rng.normal(size=kind.width) for k, kind in zip(keys, kinds, strict=True)})
+    x[0, : kinds[0].width] = -0.0
+    picked = [int(i) for i in rng.permutation(n)[: int(rng.integers(1, n + 1))]]
+    target = StateLayout(tuple(keys[i] for i in picked), tuple(kinds[i] for i in picked))
+    expected = target.stack(source.unstack(x))
+    got = target.gather(source, x)
+    assert got is not None and got.shape == expected.shape
+    assert got.tobytes() == expected.tobytes()  # signed zeros included
+    rows = source.nodes(np.array(target.keys, dtype=np.int64))
+    assert target.gather_rows(rows, x).tobytes() == expected.tobytes()
+    assert np.array_equal(source.row_columns(rows), source.column_indices(target.keys))
+    stranger = StateLayout((*target.keys, 1000), (*target.kinds, StateKind.POINT))
+    assert stranger.gather(source, x) is None

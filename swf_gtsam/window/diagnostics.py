@@ -125,7 +125,11 @@ class WindowDiagnostics:
         labels = self.policy.components(
             len(layout.keys), [to_window[g.node[rows]] for g, rows in kept]
         )
-        x_hat = layout.stack(st.estimate)
+        # the window's states are the solve's final estimate (the fold moves none of them)
+        x_solve = self.kept.x_hat
+        x_hat = (
+            layout.stack(st.estimate) if x_solve is None else layout.gather_rows(in_solve, x_solve)
+        )
         x_star = self.policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
         solve_hat = np.zeros((len(solve_layout.keys), x_hat.shape[1]))
         solve_hat[in_solve] = x_hat
@@ -133,7 +137,7 @@ class WindowDiagnostics:
         if x_star is not x_hat:
             solve_star = np.zeros_like(solve_hat)
             solve_star[in_solve] = x_star
-        cols = solve_layout.column_indices(layout.keys)
+        cols = solve_layout.row_columns(in_solve)
         summed = accumulate_rows(
             kept, solve_layout, solve_hat, solve_star, local=True, columns=cols
         )

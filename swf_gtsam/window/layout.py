@@ -100,7 +100,10 @@ class StateLayout:
     def column_indices(self, keys: Sequence[int]) -> np.ndarray:
         """The columns of the states ``keys``, one after the other."""
         index = self.index
-        rows = np.fromiter((index[k] for k in keys), dtype=np.int64)
+        return self.row_columns(np.fromiter((index[k] for k in keys), dtype=np.int64))
+
+    def row_columns(self, rows: np.ndarray) -> np.ndarray:
+        """The columns of the states in the rows ``rows`` (int64), one after the other."""
         dims = self.dims[rows]
         # column j of the result belongs to state rows[s]: offsets[rows[s]] + (j - start_s)
         shift = self.offsets[rows] - (np.cumsum(dims) - dims)
@@ -132,6 +135,25 @@ class StateLayout:
         for width, rows, keys in self._by_width:
             # one copy per stored width instead of one per state
             out[rows, :width] = np.concatenate([states[k] for k in keys]).reshape(-1, width)
+        return out
+
+    def gather(self, source: StateLayout, x: np.ndarray) -> np.ndarray | None:
+        """:meth:`stack` of the states of ``source``'s stacked ``x``, without unstacking them.
+
+        Bitwise ``self.stack(source.unstack(x))`` (each state's stored entries copied, zeros
+        beyond its width); None if ``source`` lacks a state of this layout.
+        """
+        try:
+            rows = source.nodes(np.array(self.keys, dtype=np.int64))
+        except KeyError:
+            return None
+        return self.gather_rows(rows, x)
+
+    def gather_rows(self, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """:meth:`gather` with the states' rows ``rows`` of ``x`` (one per state) given."""
+        out = np.zeros((len(self.keys), self.width))
+        for width, mine, _ in self._by_width:
+            out[mine, :width] = x[rows[mine], :width]
         return out
 
     def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:

@@ -18,8 +18,11 @@ off (the full prior, map block included, folded and eliminated every step).
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +47,32 @@ from swf_gtsam.window.selection import (
 from swf_gtsam.window.solver import KeptRows, Solved
 from swf_gtsam.window.state import WindowState
 
-__all__ = ["leaving_states", "marginalize", "fold_priors", "fold", "fold_keys"]
+__all__ = ["leaving_states", "marginalize", "fold_priors", "fold", "fold_keys", "SolvedStates"]
+
+
+@dataclass(frozen=True)
+class SolvedStates:
+    """States stacked on the solve's layout, and the mapping of all of them built on demand.
+
+    ``x`` is ``layout``'s stacked array (:meth:`StateLayout.stack`); ``states()`` returns the
+    mapping of every state the fold may ask for, equal to ``layout.unstack(x)`` on the keys
+    of ``layout``. :meth:`on` stacks them onto a fold's layout by copying rows of ``x``
+    (bitwise the stack of the mapping) and builds the mapping only for a layout with a key
+    that ``layout`` lacks (a held-out or map landmark).
+    """
+
+    layout: StateLayout
+    x: np.ndarray
+    states: Callable[[], Mapping[int, np.ndarray]]
+
+    def on(self, layout: StateLayout) -> np.ndarray:
+        """``layout.stack(self.states())``."""
+        out = layout.gather(self.layout, self.x)
+        return layout.stack(self.states()) if out is None else out
+
+
+def _stack(layout: StateLayout, states: Mapping[int, np.ndarray] | SolvedStates) -> np.ndarray:
+    return states.on(layout) if isinstance(states, SolvedStates) else layout.stack(states)
 
 
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
@@ -116,9 +144,13 @@ def marginalize(
         if solved is None:
             return [], None
         all_rows = [(g, np.ones(len(g.factors), dtype=bool)) for g in solved.groups]
-        return [], KeptRows(all_rows, solved.layout)
+        return [], KeptRows(all_rows, solved.layout, solved.x_hat)
     drop = set(x_m).union(to_map)
-    dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
+    if len(drop) == 1:  # the usual step (one pose leaves): a tuple's ``in`` is the cheaper test
+        (gone,) = drop
+        dropped_slots = [s for s, f in st.factors.items() if gone in f.keys]
+    else:
+        dropped_slots = [s for s, f in st.factors.items() if not drop.isdisjoint(f.keys)]
     dropped = [st.factors[s] for s in dropped_slots]
     # Jacobian points of the policy over the whole active window at the final estimate
     if solved is None:
@@ -137,19 +169,27 @@ def marginalize(
     if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
-    points = layout_all.unstack(x_star_all)
-    for k in itertools.chain(st.held_out, st.map_keys):
-        points[k] = st.estimate[k]
+
+    def all_points() -> dict[int, np.ndarray]:
+        points = layout_all.unstack(x_star_all)
+        for k in itertools.chain(st.held_out, st.map_keys):
+            points[k] = st.estimate[k]
+        return points
+
+    points = SolvedStates(layout_all, x_star_all, functools.cache(all_points))
     frame = policy.fold_frame(st, x_m)
     # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
     absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
     new_prior, free_prior = fold_priors(
         config, st, dropped, x_m, points, from_groups, frame, absolute_points=absolute,
         to_map=to_map, evicted=evicted,
+        estimate=SolvedStates(layout_all, x_hat_all, lambda: st.estimate),
     )
     kept = None
     if from_groups:
-        kept = KeptRows([(g, ~m) for g, m in from_groups if not m.all()], layout_all)
+        kept = KeptRows(
+            [(g, ~m) for g, m in from_groups if not m.all()], layout_all, x_hat_all
+        )
     for s in dropped_slots:
         del st.factors[s]
     for k in x_m:
@@ -185,13 +225,14 @@ def fold_priors(
     st: WindowState,
     dropped: Sequence[PlanarFactor],
     x_m: Sequence[int],
-    points: Mapping[int, np.ndarray],
+    points: Mapping[int, np.ndarray] | SolvedStates,
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     frame: InvariantFrame | None = None,
     *,
     absolute_points: Mapping[int, np.ndarray] | None = None,
     to_map: Sequence[int] = (),
     evicted: Sequence[int] = (),
+    estimate: SolvedStates | None = None,
 ) -> tuple[MarginalPrior | None, MarginalPrior | None]:
     """The new prior and its anchor-free copy (no ``PriorFactor`` terms, design page 3).
 
@@ -203,8 +244,10 @@ def fold_priors(
     ``absolute_points``: the Jacobian points of absolute generic factors (OC / ``inv``: PL's).
     ``to_map``, ``evicted``: landmarks that join the map and map landmarks that leave for good
     (with :func:`carries_map`, the map is carried as a conditional, not folded).
+    ``points`` and ``estimate`` (``st.estimate`` stacked on the solve's layout; None: stacked
+    from ``st.estimate``) may be :class:`SolvedStates` (the same values, stacked by rows).
     """
-    pin = {"absolute_points": absolute_points}
+    pin: dict[str, Any] = {"absolute_points": absolute_points, "estimate": estimate}
     old_with, old_free = st.prior, st.prior_free
     maps: tuple[WindowPrior | None, WindowPrior | None] | None = None
     if carries_map(config, st, to_map, frame):
@@ -213,7 +256,7 @@ def fold_priors(
             old if wp is None else wp.prior
             for old, wp in zip((old_with, old_free), maps, strict=True)
         )
-    map_args = {"to_map": frozenset(to_map), "evicted": frozenset(evicted)}
+    map_args: dict[str, Any] = {"to_map": frozenset(to_map), "evicted": frozenset(evicted)}
     keys_with = fold_keys(dropped, old_with, x_m)
     chart = policy_for(config.linearization).prior_chart_at_estimate
     if frame is not None:
@@ -294,7 +337,7 @@ def fold(
     st: WindowState,
     keys: tuple[tuple[int, ...], tuple[int, ...]],
     dropped: Sequence[PlanarFactor],
-    points: Mapping[int, np.ndarray],
+    points: Mapping[int, np.ndarray] | SolvedStates,
     outputs: Sequence[tuple[type[PlanarFactor] | None, MarginalPrior | None]],
     from_groups: Sequence[tuple[FactorGroup, np.ndarray]] = (),
     frame: InvariantFrame | None = None,
@@ -304,6 +347,7 @@ def fold(
     maps: Sequence[WindowPrior | None] | None = None,
     to_map: frozenset[int] = frozenset(),
     evicted: frozenset[int] = frozenset(),
+    estimate: SolvedStates | None = None,
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -324,11 +368,14 @@ def fold(
     the window's priors and the map is carried as a conditional
     (:func:`~swf_gtsam.window.map_conditional.fold_map`, landmarks ``to_map`` join it, map
     landmarks ``evicted`` leave it).
+    ``points`` and ``estimate`` (``st.estimate``; None: read from it) may be
+    :class:`SolvedStates` (stacked on the fold's layout by rows, the same values).
     """
     x_m_here, x_r = keys
-    layout = StateLayout(x_m_here + x_r, tuple(st.kinds[k] for k in x_m_here + x_r))
-    x_hat = layout.stack(st.estimate)
-    x_star = layout.stack(points)
+    kinds = st.kinds
+    layout = StateLayout(x_m_here + x_r, tuple(kinds[k] for k in x_m_here + x_r))
+    x_hat = _stack(layout, st.estimate if estimate is None else estimate)
+    x_star = _stack(layout, points)
     picks = [(g, rows) for g, rows in from_groups if rows.any()]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
     if absolute_points is not None:
@@ -342,7 +389,7 @@ def fold(
         if picks
         else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
     )
-    n_m = int(sum(layout.dims[: len(x_m_here)]))
+    n_m = int(layout.dims[: len(x_m_here)].sum())
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
     for k in x_r:
@@ -382,7 +429,7 @@ def fold(
         out.append(
             prior_type(
                 keys=x_r,
-                kinds=tuple(st.kinds[k] for k in x_r),
+                kinds=layout.kinds[len(x_m_here) :],
                 information=A_p,
                 gradient=b_p,
                 expansion_point={k: st.estimate[k].copy() for k in x_r},

@@ -153,10 +153,13 @@ class KeptRows:
     ``rows`` pairs each group with a boolean mask of the factors that stayed; ``layout`` is
     the solve's layout the groups belong to. The next update groups its window from them
     without stacking those factors again (:func:`~swf_gtsam.window.groups.extend_groups`).
+    ``x_hat``: the solve's final estimate stacked on ``layout`` (None: not known), which the
+    window's covariance reads its states from.
     """
 
     rows: list[tuple[FactorGroup, np.ndarray]]
     layout: StateLayout
+    x_hat: np.ndarray | None = None
 
 
 def window_system(
