@@ -10,8 +10,9 @@ carries it into its own frame through its estimate of the anchor pose
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -107,6 +108,38 @@ class _WindowStep:
     odometry: Odometry | None  # from the previous step; unused for the oldest in the window
 
 
+@dataclass
+class _StepWork:
+    """The dead-reckoned geometry and admission tests of one step, shared with the forks.
+
+    A front end and its forks (:meth:`LandmarkFrontEnd.fork`) process the same steps: the
+    geometry depends only on the window's odometry and an admission only on its observations
+    and that geometry, so what one of them computed at a step is what the others would
+    compute. ``window`` is the ``(index, odometry)`` of each window step it was computed on
+    (compared by identity); ``geometry`` holds the steps from position ``start`` on.
+    """
+
+    window: tuple[tuple[int, Odometry | None], ...] = ()
+    start: int = 0
+    geometry: dict[int, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
+    settings: InitializationSettings | None = None
+    #: by the candidates' ``(step index, id(observation))``: the observations and the result
+    admissions: dict[
+        tuple[tuple[int, int], ...], tuple[tuple[Observation, ...], Admission | None]
+    ] = field(default_factory=dict)
+
+    def holds(self, steps: deque[_WindowStep], settings: InitializationSettings) -> bool:
+        """Whether this work was done on the window ``steps`` with ``settings``."""
+        return (
+            settings is self.settings
+            and len(steps) == len(self.window)
+            and all(
+                s.index == i and s.odometry is odo
+                for s, (i, odo) in zip(steps, self.window, strict=True)
+            )
+        )
+
+
 class LandmarkFrontEnd:
     """Decides from the stream alone when each landmark (track) enters the estimators.
 
@@ -172,6 +205,8 @@ class LandmarkFrontEnd:
         self._in_map: set[int] = set()  # active landmarks the window holds as map landmarks
         self._entries = 0
         self._tracks: dict[int, int] = {}
+        # this step's geometry and admissions, shared with the forks (one list for all of them)
+        self._work: list[_StepWork] = [_StepWork()]
 
     @classmethod
     def run(
@@ -195,6 +230,7 @@ class LandmarkFrontEnd:
         other._in_map = set(self._in_map)
         other._entries = self._entries
         other._tracks = dict(self._tracks)
+        other._work = self._work
         return other
 
     @property
@@ -236,6 +272,64 @@ class LandmarkFrontEnd:
         poses, cov = poses_in_newest_frame(increments, covariances)
         return {s.index: (poses[j], cov[j]) for j, s in enumerate(steps)}
 
+    def _step_work(self) -> _StepWork:
+        """The shared work of the current step (:class:`_StepWork`), anew for a new window."""
+        work = self._work[0]
+        if not work.holds(self._steps, self.settings):
+            window = tuple((s.index, s.odometry) for s in self._steps)
+            work = _StepWork(window=window, start=len(window), settings=self.settings)
+            self._work[0] = work
+        return work
+
+    def _geometry_from(self, oldest: int) -> dict[int, tuple[FloatArray, FloatArray]]:
+        """:meth:`relative_geometry` of the window's steps from index ``oldest`` on.
+
+        The recursion runs from the newest step back only as far as ``oldest`` (its values
+        for those steps are those of the whole window's recursion, term by term).
+        """
+        work = self._step_work()
+        steps = list(self._steps)
+        start = next((j for j, s in enumerate(steps) if s.index >= oldest), len(steps) - 1)
+        if start < work.start:
+            span = steps[start:]
+            increments = [np.asarray(s.odometry.u, dtype=float) for s in span[1:]]  # type: ignore[union-attr]
+            covariances = [np.asarray(s.odometry.Q, dtype=float) for s in span[1:]]  # type: ignore[union-attr]
+            poses, cov = poses_in_newest_frame(increments, covariances)
+            work.geometry = {s.index: (poses[j], cov[j]) for j, s in enumerate(span)}
+            work.start = start
+        return work.geometry
+
+    def _admission(
+        self,
+        candidates: list[tuple[int, Observation]],
+        geometry: dict[int, tuple[FloatArray, FloatArray]],
+    ) -> Admission | None:
+        """:func:`admit_landmark` of ``candidates``, once per step for this front end and forks.
+
+        A fork asking for the same observations at the same step gets its own copy.
+        """
+        work = self._step_work()
+        key = tuple((i, id(obs)) for i, obs in candidates)
+        observations = tuple(obs for _, obs in candidates)
+        done = work.admissions.get(key)
+        if done is not None and all(a is b for a, b in zip(done[0], observations, strict=True)):
+            admission = done[1]
+            if admission is None:
+                return None
+            return dataclasses.replace(
+                admission,
+                position=admission.position.copy(),
+                covariance=None if admission.covariance is None else admission.covariance.copy(),
+            )
+        admission = admit_landmark(
+            np.array([geometry[i][0] for i, _ in candidates]),
+            list(observations),
+            pose_covariances=np.array([geometry[i][1] for i, _ in candidates]),
+            settings=self.settings,
+        )
+        work.admissions[key] = (observations, admission)
+        return admission
+
     def _advance_window(self, step: Step) -> None:
         if self._steps:
             last = self._steps[-1].index
@@ -260,22 +354,20 @@ class LandmarkFrontEnd:
             by_landmark.setdefault(obs.landmark_id, []).append(obs)
         self._in_map.difference_update(by_landmark)  # seen again: back in the window
         admissible: list[tuple[int, list[tuple[int, Observation]], Admission]] = []
-        geometry: dict[int, tuple[FloatArray, FloatArray]] | None = None
+        tested: list[tuple[int, list[tuple[int, Observation]]]] = []
         for landmark_id, current in by_landmark.items():
             if landmark_id in self._active:
                 continue
             candidates = self._buffer.get(landmark_id, []) + [(step.index, o) for o in current]
             self._buffer[landmark_id] = candidates  # held out unless it enters below
-            if geometry is None:
-                geometry = self.relative_geometry()
-            admission = admit_landmark(
-                np.array([geometry[i][0] for i, _ in candidates]),
-                [obs for _, obs in candidates],
-                pose_covariances=np.array([geometry[i][1] for i, _ in candidates]),
-                settings=self.settings,
-            )
-            if admission is not None:
-                admissible.append((landmark_id, candidates, admission))
+            tested.append((landmark_id, candidates))
+        if tested:
+            # the geometry of the observing steps only: from the oldest candidate on
+            geometry = self._geometry_from(min(i for _, c in tested for i, _ in c))
+            for landmark_id, candidates in tested:
+                admission = self._admission(candidates, geometry)
+                if admission is not None:
+                    admissible.append((landmark_id, candidates, admission))
         room = self._room(set(by_landmark))
         waiting: list[int] = []
         if room is not None and len(admissible) > room:
