@@ -41,7 +41,9 @@ def test_solved_states_stack_bitwise_as_the_mapping(
     fast = _fingerprint(policy, map_size, 60)
     calls = []
 
-    def by_mapping(self: marginalization.SolvedStates, layout: object) -> np.ndarray:
+    def by_mapping(
+        self: marginalization.SolvedStates, layout: object, rows: object = None
+    ) -> np.ndarray:
         calls.append(1)
         return layout.stack(self.states())  # type: ignore[attr-defined, no-any-return]
 

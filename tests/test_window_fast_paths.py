@@ -699,8 +699,8 @@ def test_compiled_step_limit_is_bitwise_the_numpy_reductions(seed: int) -> None:
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_layout_gather_is_bitwise_the_stack_of_the_unstacked_states(seed: int) -> None:
-    """``gather`` copies rows of another layout's stack: bitwise ``stack(source.unstack(x))``."""
+def test_layout_gather_rows_is_bitwise_the_stack_of_the_unstacked_states(seed: int) -> None:
+    """``gather_rows`` copies rows of another layout's stack: ``stack(source.unstack(x))``."""
     from swf_gtsam.factors.base import StateKind
 
     rng = np.random.default_rng(seed)
@@ -714,11 +714,15 @@ def test_layout_gather_is_bitwise_the_stack_of_the_unstacked_states(seed: int) -
     picked = [int(i) for i in rng.permutation(n)[: int(rng.integers(1, n + 1))]]
     target = StateLayout(tuple(keys[i] for i in picked), tuple(kinds[i] for i in picked))
     expected = target.stack(source.unstack(x))
-    got = target.gather(source, x)
-    assert got is not None and got.shape == expected.shape
+    rows = target.rows_in(source)
+    assert rows is not None
+    got = target.gather_rows(rows, x)
+    assert got.shape == expected.shape and got.flags.c_contiguous
     assert got.tobytes() == expected.tobytes()  # signed zeros included
-    rows = source.nodes(np.array(target.keys, dtype=np.int64))
-    assert target.gather_rows(rows, x).tobytes() == expected.tobytes()
+    wide = np.zeros((n, 12))  # a wider source (a Pose3 elsewhere): the first columns only
+    wide[:, : x.shape[1]] = x
+    wide[:, x.shape[1] :] = 7.0
+    assert target.gather_rows(rows, wide).tobytes() == expected.tobytes()
     assert np.array_equal(source.row_columns(rows), source.column_indices(target.keys))
     stranger = StateLayout((*target.keys, 1000), (*target.kinds, StateKind.POINT))
-    assert stranger.gather(source, x) is None
+    assert stranger.rows_in(source) is None

@@ -120,11 +120,14 @@ class StateLayout:
 
         A planar state's width is its tangent dimension; a ``Pose3`` is stored as 12.
         """
-        out = []
-        for width in sorted({k.width for k in self.kinds}):
-            rows = [i for i, k in enumerate(self.kinds) if k.width == width]
-            out.append((width, np.array(rows, dtype=np.int64), [self.keys[i] for i in rows]))
-        return tuple(out)
+        by_width: dict[int, list[int]] = {}
+        for i, k in enumerate(self.kinds):
+            by_width.setdefault(k.width, []).append(i)
+        keys = self.keys
+        return tuple(
+            (width, np.array(rows, dtype=np.int64), [keys[i] for i in rows])
+            for width, rows in sorted(by_width.items())
+        )
 
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
         """``(n, width)`` array of the states (each padded with zeros to :attr:`width`).
@@ -137,23 +140,32 @@ class StateLayout:
             out[rows, :width] = np.concatenate([states[k] for k in keys]).reshape(-1, width)
         return out
 
-    def gather(self, source: StateLayout, x: np.ndarray) -> np.ndarray | None:
-        """:meth:`stack` of the states of ``source``'s stacked ``x``, without unstacking them.
+    def rows_in(self, source: StateLayout) -> np.ndarray | None:
+        """The rows of this layout's states in ``source`` (for :meth:`gather_rows`).
 
-        Bitwise ``self.stack(source.unstack(x))`` (each state's stored entries copied, zeros
-        beyond its width); None if ``source`` lacks a state of this layout.
+        None if ``source`` lacks one of them.
         """
         try:
-            rows = source.nodes(np.array(self.keys, dtype=np.int64))
+            return source.nodes(np.array(self.keys, dtype=np.int64))
         except KeyError:
             return None
-        return self.gather_rows(rows, x)
 
     def gather_rows(self, rows: np.ndarray, x: np.ndarray) -> np.ndarray:
-        """:meth:`gather` with the states' rows ``rows`` of ``x`` (one per state) given."""
-        out = np.zeros((len(self.keys), self.width))
-        for width, mine, _ in self._by_width:
-            out[mine, :width] = x[rows[mine], :width]
+        """:meth:`stack` of the states in the rows ``rows`` of another layout's stacked ``x``.
+
+        Bitwise ``self.stack(source.unstack(x))`` with ``rows = self.rows_in(source)`` (each
+        state's stored entries copied, zeros beyond its width), without unstacking them.
+        """
+        width = self.width
+        if x.shape[1] < width:
+            out = np.zeros((len(self.keys), width))
+            for w, mine, _ in self._by_width:
+                out[mine, :w] = x[rows[mine], :w]
+            return out
+        out = x[rows, :width]  # a new array; entries beyond a state's width are set to zero
+        for w, mine, _ in self._by_width:
+            if w < width:
+                out[mine, w:] = 0.0
         return out
 
     def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:

@@ -65,14 +65,30 @@ class SolvedStates:
     x: np.ndarray
     states: Callable[[], Mapping[int, np.ndarray]]
 
-    def on(self, layout: StateLayout) -> np.ndarray:
-        """``layout.stack(self.states())``."""
-        out = layout.gather(self.layout, self.x)
-        return layout.stack(self.states()) if out is None else out
+    def on(self, layout: StateLayout, rows: np.ndarray | None = None) -> np.ndarray:
+        """``layout.stack(self.states())``; ``rows``: ``layout.rows_in(self.layout)`` if known."""
+        if rows is None:
+            rows = layout.rows_in(self.layout)
+        return layout.stack(self.states()) if rows is None else layout.gather_rows(rows, self.x)
 
 
-def _stack(layout: StateLayout, states: Mapping[int, np.ndarray] | SolvedStates) -> np.ndarray:
-    return states.on(layout) if isinstance(states, SolvedStates) else layout.stack(states)
+def _stack_pair(
+    layout: StateLayout,
+    first: Mapping[int, np.ndarray] | SolvedStates,
+    second: Mapping[int, np.ndarray] | SolvedStates,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``layout.stack`` of both (the rows looked up once when they share a layout)."""
+    rows = None
+    if (
+        isinstance(first, SolvedStates)
+        and isinstance(second, SolvedStates)
+        and first.layout is second.layout
+    ):
+        rows = layout.rows_in(first.layout)
+    return tuple(  # type: ignore[return-value]
+        s.on(layout, rows) if isinstance(s, SolvedStates) else layout.stack(s)
+        for s in (first, second)
+    )
 
 
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
@@ -374,8 +390,7 @@ def fold(
     x_m_here, x_r = keys
     kinds = st.kinds
     layout = StateLayout(x_m_here + x_r, tuple(kinds[k] for k in x_m_here + x_r))
-    x_hat = _stack(layout, st.estimate if estimate is None else estimate)
-    x_star = _stack(layout, points)
+    x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
     picks = [(g, rows) for g, rows in from_groups if rows.any()]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
     if absolute_points is not None:
