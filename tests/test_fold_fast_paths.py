@@ -50,3 +50,56 @@ def test_solved_states_stack_bitwise_as_the_mapping(
     monkeypatch.setattr(marginalization.SolvedStates, "on", by_mapping)
     assert _fingerprint(policy, map_size, 60) == fast
     assert calls  # the fast path was taken
+
+
+@pytest.mark.parametrize(
+    ("policy", "kw"),
+    [("std", {}), ("oc", {"map_size": 4}), ("inv", {}), ("pl", {"map_size": None})],
+)
+def test_covariance_layout_from_the_kept_rows_is_the_solve_layout(policy: str, kw: dict) -> None:
+    """After every update the diagnostics' layout read off the kept rows is the state's
+    ``solve_layout`` (same keys, same kinds, same order)."""
+    from swf_gtsam.window.diagnostics import WindowDiagnostics
+    from swf_gtsam.window.policies import policy_for
+
+    stream = small_stream(60, seed=5)
+    d = Driver(stream, make_smoother(policy, **kw))
+    checked = 0
+    for step in stream.steps:
+        d.step(step)
+        sm = d.smoother
+        if sm.kept_rows is None:
+            continue
+        got = WindowDiagnostics(policy_for(policy), sm.state, None, sm.kept_rows).layout
+        fresh = sm.state.solve_layout()
+        assert got.keys == fresh.keys and got.kinds == fresh.kinds
+        checked += 1
+    assert checked > 40
+
+
+def test_diagonal_blocks_are_bitwise_the_blocks_symmetrized_one_by_one() -> None:
+    """The blocks of one size symmetrized at once equal ``0.5 (B + B^T)`` of each block."""
+    from swf_gtsam.factors.base import StateKind
+    from swf_gtsam.window.diagnostics import WindowDiagnostics
+    from swf_gtsam.window.policies import policy_for
+    from swf_gtsam.window.state import WindowState
+
+    rng = np.random.default_rng(7)
+    choices = [StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.DOUBLE]
+    for _ in range(20):
+        n = int(rng.integers(1, 12))
+        kinds = {100 + i: choices[int(j)] for i, j in enumerate(rng.integers(0, 4, size=n))}
+        keys = [int(k) for k in rng.permutation(list(kinds))]
+        size = sum(kinds[k].dim for k in keys)
+        cov = rng.normal(size=(size, size))
+        cov[0, 0] = -0.0
+        st = WindowState()
+        st.kinds.update(kinds)
+        got = WindowDiagnostics(policy_for("std"), st)._diagonal_blocks(cov, keys)
+        start = 0
+        assert list(got) == keys
+        for key in keys:
+            dim = kinds[key].dim
+            block = cov[start : start + dim, start : start + dim]
+            assert got[key].tobytes() == (0.5 * (block + block.T)).tobytes()
+            start += dim

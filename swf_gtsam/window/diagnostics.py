@@ -12,6 +12,7 @@ covariances are the blocks of the inverse of the full (window + prior) Hessian
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from typing import Any, NamedTuple
 
@@ -72,9 +73,26 @@ class WindowDiagnostics:
 
     @property
     def layout(self) -> StateLayout:
-        """The window's solve layout (:meth:`WindowState.solve_layout`, built once)."""
+        """The window's solve layout (:meth:`WindowState.solve_layout`, built once).
+
+        After an update it is the last solve's layout less the states the fold took out (it
+        adds none and reorders none), read off the kept rows' layout without sorting anew.
+        """
         if self._layout is None:
-            self._layout = self.state.solve_layout()
+            st = self.state
+            if self.kept is None:
+                self._layout = st.solve_layout()
+            else:
+                kinds, in_map, held = st.kinds, st.map_keys, st.held_out
+                solved = self.kept.layout
+                here = [
+                    i
+                    for i, k in enumerate(solved.keys)
+                    if k in kinds and k not in in_map and k not in held
+                ]
+                self._layout = StateLayout(
+                    tuple(solved.keys[i] for i in here), tuple(solved.kinds[i] for i in here)
+                )
         return self._layout
 
     def system(self, *, anchor: bool) -> WindowSystem:
@@ -202,15 +220,26 @@ class WindowDiagnostics:
         return self._diagonal_blocks(inverse_columns(H, rhs)[picked], wanted)
 
     def _diagonal_blocks(self, cov: np.ndarray, keys: list[int]) -> dict[int, np.ndarray]:
-        """The symmetrized diagonal blocks of the states ``keys`` of a stacked covariance."""
-        out = {}
-        start = 0
-        for key in keys:
-            dim = self.state.kinds[key].dim
-            block = cov[start : start + dim, start : start + dim]
-            out[key] = 0.5 * (block + block.T)
-            start += dim
-        return out
+        """The symmetrized diagonal blocks ``0.5 (B + B^T)`` of the states ``keys``.
+
+        ``cov`` is the stacked covariance of ``keys``; the blocks of one size are taken and
+        symmetrized at once.
+        """
+        kinds = self.state.kinds
+        dims = [kinds[key].dim for key in keys]
+        starts = list(itertools.accumulate(dims, initial=0))
+        by_dim: dict[int, list[int]] = {}
+        for i, dim in enumerate(dims):
+            by_dim.setdefault(dim, []).append(i)
+        blocks: list[np.ndarray | None] = [None] * len(keys)
+        for dim, which in by_dim.items():
+            span = np.arange(dim)
+            first = np.array([starts[i] for i in which], dtype=np.int64)
+            stacked = cov[first[:, None, None] + span[:, None], first[:, None, None] + span]
+            symmetric = 0.5 * (stacked + stacked.transpose(0, 2, 1))
+            for j, i in enumerate(which):
+                blocks[i] = symmetric[j]
+        return dict(zip(keys, blocks, strict=True))  # type: ignore[arg-type]
 
     def chart(self) -> Any:
         """The policy's chart of the solve layout (None: GTSAM's local increments)."""
