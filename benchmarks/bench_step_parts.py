@@ -67,6 +67,27 @@ def timed(totals: dict[str, float], calls: dict[str, int]) -> Iterator[None]:
             setattr(owner, name, plain)
 
 
+def measure(runs: int, steps: int, repeats: int) -> tuple[dict[str, float], dict[str, int], float]:
+    """Per part the smallest CPU seconds over the repeats and its calls, and the whole task's."""
+    config = montecarlo.ExperimentConfig(runs=runs)
+    config = dataclasses.replace(config, simulation=SimulationConfig(n_steps=steps))
+    best: dict[str, float] = {}
+    n_calls: dict[str, int] = {}
+    best_total = float("inf")
+    for _ in range(repeats):
+        totals: dict[str, float] = defaultdict(float)
+        calls: dict[str, int] = defaultdict(int)
+        t0 = time.process_time()
+        with timed(totals, calls):
+            for run in range(runs):
+                montecarlo.simulate_and_score(run, config)
+        best_total = min(best_total, time.process_time() - t0)
+        for label, _, _ in PARTS:
+            best[label] = min(best.get(label, float("inf")), totals[label])
+            n_calls[label] = calls[label]
+    return best, n_calls, best_total
+
+
 def main() -> None:
     """Print the table (ms per step and per call, smallest of the repeats)."""
     parser = argparse.ArgumentParser(description=__doc__)
@@ -74,24 +95,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    config = montecarlo.ExperimentConfig(runs=args.runs)
-    config = dataclasses.replace(config, simulation=SimulationConfig(n_steps=args.steps))
-    montecarlo.simulate_and_score(0, dataclasses.replace(
-        config, simulation=SimulationConfig(n_steps=60)))  # fmt: skip
-    best: dict[str, float] = {}
-    n_calls: dict[str, int] = {}
-    best_total = float("inf")
-    for _ in range(args.repeats):
-        totals: dict[str, float] = defaultdict(float)
-        calls: dict[str, int] = defaultdict(int)
-        t0 = time.process_time()
-        with timed(totals, calls):
-            for run in range(args.runs):
-                montecarlo.simulate_and_score(run, config)
-        best_total = min(best_total, time.process_time() - t0)
-        for label, _, _ in PARTS:
-            best[label] = min(best.get(label, float("inf")), totals[label])
-            n_calls[label] = calls[label]
+    measure(1, 60, 1)  # compiled kernels loaded, caches warm
+    best, n_calls, best_total = measure(args.runs, args.steps, args.repeats)
     steps = args.runs * args.steps
     per_step = 1e3 * best_total / steps
     print(f"simulate_and_score, runs 0..{args.runs - 1}, {args.steps} steps, best of "

@@ -218,3 +218,29 @@ def test_pair_runs_pairs_two_studies_by_seed(tmp_path) -> None:  # type: ignore[
         assert table[field]["runs"] == 6
         assert table[field]["mean_diff"] == pytest.approx(float(np.mean(a - b)), abs=1e-15)
         assert (table[field]["lo"], table[field]["hi"]) == (expected.lo, expected.hi)
+
+
+def test_step_parts_bench_times_the_parts_and_restores_them() -> None:
+    parts = _load("bench_step_parts")
+    from swf_gtsam.window import marginalization
+    from swf_gtsam.window.smoother import SlidingWindowSmoother
+
+    plain_update, plain_fold = SlidingWindowSmoother.update, marginalization.marginalize
+    best, calls, total = parts.measure(1, 30, 1)
+    assert SlidingWindowSmoother.update is plain_update  # the timers are taken off again
+    assert marginalization.marginalize is plain_fold
+    assert set(best) == {label for label, _, _ in parts.PARTS}
+    assert calls["window update"] == 3 * 30 and calls["batch MAP steps"] == 30
+    assert 0 < best["  fold (marginalize)"] <= best["window update"]
+    assert best["window update"] + best["front end (process)"] <= total
+
+
+def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-untyped-def]
+    fingerprint = _load("fingerprint_records")
+    fingerprint.main(["30", "0", "batch,oc"])
+    first = capsys.readouterr().out
+    fingerprint.main(["30", "0", "batch,oc"])
+    assert capsys.readouterr().out == first
+    assert [line.split()[:2] for line in first.splitlines()] == [
+        ["0", "batch"], ["0", "oc"], ["1", "batch"], ["1", "oc"]
+    ]
