@@ -65,6 +65,7 @@ def _simulate(args: argparse.Namespace) -> int:
         map_size=args.map_size,
         hold_new_landmarks=args.hold_new_landmarks,
         runaway_guard=args.runaway_guard,
+        solver_switches=tuple(args.solver_switch),
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -88,7 +89,10 @@ def _dataset_window(args: argparse.Namespace) -> Any:
     from swf_gtsam.experiments.real_data import default_window
 
     window = dataclasses.replace(
-        default_window(args.name), map_size=args.map_size, runaway_guard=args.runaway_guard
+        default_window(args.name),
+        map_size=args.map_size,
+        runaway_guard=args.runaway_guard,
+        solver_switches=tuple(args.solver_switch),
     )
     if args.window_poses is not None:
         window = dataclasses.replace(window, max_poses=args.window_poses)
@@ -239,6 +243,18 @@ def build_parser() -> argparse.ArgumentParser:
             "iterations); it may re-enter as a new track",
         )
 
+    def solver_switch_option(p: argparse.ArgumentParser) -> None:
+        from swf_gtsam.window.config import SOLVER_SWITCHES
+
+        p.add_argument(
+            "--solver-switch",
+            action="append",
+            default=[],
+            choices=SOLVER_SWITCHES,
+            help="turn a per-step solver switch of SmootherConfig on in the windows "
+            "(repeatable; off by default, they move results at the solver's tolerance)",
+        )
+
     sim = _command(
         sub,
         "simulate",
@@ -288,6 +304,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     map_size_option(sim, "0")
     runaway_guard_option(sim)
+    solver_switch_option(sim)
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -345,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     ds.add_argument("--quiet", action="store_true", help=quiet_help)
     map_size_option(ds, "all")
     runaway_guard_option(ds)
+    solver_switch_option(ds)
     ds.set_defaults(func=_dataset)
 
     lr = _command(

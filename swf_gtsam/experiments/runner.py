@@ -50,13 +50,14 @@ from swf_gtsam.factors import (
 from swf_gtsam.front_end import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.stream import Observation, Stream
-from swf_gtsam.window.config import SmootherConfig, Solver, parse_solver
+from swf_gtsam.window.config import SOLVER_SWITCHES, SmootherConfig, Solver, parse_solver
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
 __all__ = [
     "WindowConfig",
+    "parse_solver_switches",
     "RunRecord",
     "pose_key",
     "landmark_key",
@@ -78,6 +79,24 @@ def pose_key(k: int) -> int:
 def landmark_key(landmark_id: int) -> int:
     """Key of landmark ``i``: ``l i``."""
     return int(gtsam.symbol("l", landmark_id))
+
+
+def parse_solver_switches(value: Sequence[str]) -> tuple[str, ...]:
+    """Names of :data:`~swf_gtsam.window.config.SOLVER_SWITCHES`, sorted, each once.
+
+    ``ConfigurationError`` naming ``solver_switches`` and the bad value (a single string is
+    refused: it is not a sequence of names).
+    """
+    if isinstance(value, str) or not isinstance(value, Sequence | set | frozenset):
+        raise ConfigurationError(
+            f"solver_switches must be a sequence of names from {SOLVER_SWITCHES}, got {value!r}"
+        )
+    bad = [name for name in value if name not in SOLVER_SWITCHES]
+    if bad:
+        raise ConfigurationError(
+            f"solver_switches: unknown switch {bad[0]!r} (known: {', '.join(SOLVER_SWITCHES)})"
+        )
+    return tuple(sorted(set(value)))
 
 
 @dataclass(frozen=True)
@@ -112,6 +131,11 @@ class WindowConfig:
             default ``False``). The runner then ends its track in that window's front end (the
             front end is forked when the windows' reports differ), so a later sighting enters
             as a new track in that window only.
+        solver_switches: names of the per-step boolean switches of
+            :class:`~swf_gtsam.window.config.SmootherConfig` turned on in the windows
+            (``stop_on_predicted_decrease``, ``stop_on_model_agreement``,
+            ``skip_solve_for_odometry``; default none). Recorded in results.json only when
+            some are on.
     """
 
     max_poses: int = 20
@@ -126,12 +150,16 @@ class WindowConfig:
     map_size: int | None = 0
     hold_new_landmarks: bool = False
     runaway_guard: bool = False
+    solver_switches: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
         )
         object.__setattr__(self, "solver", parse_solver(self.solver))
+        object.__setattr__(
+            self, "solver_switches", parse_solver_switches(self.solver_switches)
+        )
 
     def smoother_config(self, policy: Linearization | str) -> SmootherConfig:
         """The window smoother's config of ``policy`` with these settings.
@@ -152,6 +180,7 @@ class WindowConfig:
             absolute_error_tol=0.0,
             map_size=self.map_size,
             runaway_guard=self.runaway_guard,
+            **{name: True for name in self.solver_switches},
         )
 
     def front_end(self, *, window_estimators: bool = True) -> LandmarkFrontEnd:
@@ -167,10 +196,15 @@ class WindowConfig:
 
     def as_dict(self) -> dict[str, Any]:
         """The settings as plain data (for results.json; Enums by value)."""
-        return {
+        out = {
             name: value.value if isinstance(value, Enum) else value
             for name, value in self.__dict__.items()
         }
+        if not self.solver_switches:  # results.json as before the switches existed
+            del out["solver_switches"]
+        else:
+            out["solver_switches"] = list(self.solver_switches)
+        return out
 
 
 @dataclass

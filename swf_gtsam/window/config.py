@@ -24,7 +24,7 @@ from swf_gtsam.window.map import parse_map_size
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 
-__all__ = ["Solver", "parse_solver", "SmootherConfig"]
+__all__ = ["Solver", "parse_solver", "SmootherConfig", "SOLVER_SWITCHES"]
 
 GtsamParams = gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams
 
@@ -47,6 +47,13 @@ def parse_solver(value: Solver | str) -> Solver:
 
 
 _DEFAULT_LM = gtsam.LevenbergMarquardtParams()
+
+#: The per-step work switches of :class:`SmootherConfig` (booleans, off by default).
+SOLVER_SWITCHES = (
+    "stop_on_predicted_decrease",
+    "stop_on_model_agreement",
+    "skip_solve_for_odometry",
+)
 
 
 @dataclass(frozen=True)
@@ -93,6 +100,38 @@ class SmootherConfig:
         lambda_lower_bound, diagonal_damping, use_fixed_lambda_factor: carried into
             :meth:`gtsam_params` (the solver damps with ``lambda I``).
 
+    Per-step work (off by default: each moves results at the level of
+    ``relative_error_tol``, so every recorded result stays bitwise as it was; the measurements
+    are in ``benchmarks/results/README.md``, "Solver stopping rules and the odometry step"):
+        stop_on_predicted_decrease: before a trial step is evaluated, stop the solve if the
+            decrease the quadratic model predicts for it (``-g.dx - 1/2 dx.H.dx``,
+            :func:`~swf_gtsam.window.solver.predicted_decrease`, free once ``dx`` is solved)
+            is at most ``relative_error_tol * error``; the step is not taken. The trial GTSAM's
+            convergence test would judge converged (accepted, relative decrease below the
+            tolerance) or end the lambda search on (rejected, error change below it) is then
+            not evaluated, nor are the damped retries of a near-converged rejected step:
+            measured, most rejected LM trials are such final trials whose error rises by
+            rounding noise. Differs from GTSAM where the model is wrong by more than the
+            tolerance about that last step.
+        stop_on_model_agreement: after an accepted step that no ``max_step`` limit shortened,
+            taken with lambda at most ``lambda_initial`` (a Gauss-Newton step up to negligible
+            damping), stop if its actual decrease agrees with the predicted one within
+            ``relative_error_tol * error``. Near a minimum the model's error after a full
+            Gauss-Newton step is third order in the step, the decrease still available after
+            it fourth order (the remaining gradient is second order), so agreement within the
+            tolerance says the next step would decrease by less than it: the system at the new
+            estimate is not built and the final near-zero trial not solved. A heuristic bound,
+            not GTSAM's test; measured against GTSAM's LM minimum in the results README.
+        skip_solve_for_odometry: an update that brings exactly one ``OdometryFactor`` from a
+            pose in the solve to a new pose (its only value), nothing removed, no landmark
+            re-activated, after an update whose solve converged, is not solved: the new pose
+            is composed from the odometry (zero residual) and every other state keeps its
+            estimate (:mod:`~swf_gtsam.window.odometry_shortcut`, which gives the argument for
+            std, PL, OC and ``inv``). ``UpdateResult.solve_skipped`` says when. Whether the
+            last solve converged is not saved in a checkpoint nor kept by a copy: a loaded or
+            copied smoother solves its first odometry step, so a resumed run can differ from
+            an uninterrupted one at the tolerance's level.
+
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """
 
@@ -106,6 +145,9 @@ class SmootherConfig:
     anchor_free_prior: bool = False
     map_size: int | None = 0
     runaway_guard: bool = False
+    stop_on_predicted_decrease: bool = False
+    stop_on_model_agreement: bool = False
+    skip_solve_for_odometry: bool = False
     solver: Solver = Solver.LM
     max_iterations: int = int(_DEFAULT_LM.getMaxIterations())
     relative_error_tol: float = float(_DEFAULT_LM.getRelativeErrorTol())
@@ -146,6 +188,11 @@ class SmootherConfig:
             raise ConfigurationError(
                 f"runaway_guard must be True or False, got {self.runaway_guard!r}"
             )
+        for name in SOLVER_SWITCHES:
+            if not isinstance(getattr(self, name), bool | np.bool_):
+                raise ConfigurationError(
+                    f"{name} must be True or False, got {getattr(self, name)!r}"
+                )
         normal = {
             "lag": None if lag is None else float(lag),
             "max_poses": None if max_poses is None else int(max_poses),
@@ -156,6 +203,7 @@ class SmootherConfig:
             "anchor_free_prior": bool(self.anchor_free_prior),
             "map_size": parse_map_size(self.map_size),
             "runaway_guard": bool(self.runaway_guard),
+            **{name: bool(getattr(self, name)) for name in SOLVER_SWITCHES},
             "solver": parse_solver(self.solver),
             "max_iterations": int(self.max_iterations),
         }
@@ -238,6 +286,7 @@ class SmootherConfig:
             "anchor_free_prior": self.anchor_free_prior,
             "map_size": self.map_size,
             "runaway_guard": self.runaway_guard,
+            **{name: getattr(self, name) for name in SOLVER_SWITCHES},
             "params": params,
         }
 
@@ -248,7 +297,9 @@ class SmootherConfig:
         ``anchor_free_prior`` may be missing (checkpoint format version 1, whose smoothers
         always kept the anchor-free prior): then it is True. ``map_size`` may be missing
         (versions 1 and 2 had no map): then it is 0. ``runaway_guard`` may be missing (files
-        written before the guard existed): then it is False.
+        written before the guard existed): then it is False; so are the per-step switches
+        (``stop_on_predicted_decrease``, ``stop_on_model_agreement``,
+        ``skip_solve_for_odometry``) of files written before them.
         """
         p = data["params"]
         lm: dict[str, Any] = {}
@@ -277,6 +328,7 @@ class SmootherConfig:
             anchor_free_prior=data.get("anchor_free_prior", True),
             map_size=data.get("map_size", 0),
             runaway_guard=data.get("runaway_guard", False),
+            **{name: bool(data.get(name, False)) for name in SOLVER_SWITCHES},
             solver=solver,
             max_iterations=int(p["max_iterations"]),
             relative_error_tol=float(p["relative_error_tol"]),

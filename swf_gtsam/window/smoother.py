@@ -55,6 +55,7 @@ from swf_gtsam.window.diagnostics import WindowDiagnostics, scaled_spectrum
 from swf_gtsam.window.groups import GroupCache
 from swf_gtsam.window.gtsam_export import insert_value, prior_as_gtsam
 from swf_gtsam.window.marginal_prior import MarginalPrior
+from swf_gtsam.window.odometry_shortcut import odometry_only_pose
 from swf_gtsam.window.policies import Linearization, policy_for
 from swf_gtsam.window.selection import OldLandmarkRule
 from swf_gtsam.window.solver import KeptRows, UpdateResult
@@ -74,6 +75,9 @@ _KEYWORD_DEFAULTS = {
     "anchor_free_prior": False,
     "map_size": 0,
     "runaway_guard": False,
+    "stop_on_predicted_decrease": False,
+    "stop_on_model_agreement": False,
+    "skip_solve_for_odometry": False,
 }
 _NUMERICAL_FAILURES = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError)
 
@@ -99,7 +103,8 @@ class SlidingWindowSmoother:
             weakly anchored or gauge-free window through, as GTSAM's; a state that no factor
             touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
-        max_step, anchor_free_prior, map_size, runaway_guard: see :class:`SmootherConfig`.
+        max_step, anchor_free_prior, map_size, runaway_guard, stop_on_predicted_decrease,
+        stop_on_model_agreement, skip_solve_for_odometry: see :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
     """
 
@@ -117,6 +122,9 @@ class SlidingWindowSmoother:
         anchor_free_prior: bool = False,
         map_size: int | None = 0,
         runaway_guard: bool = False,
+        stop_on_predicted_decrease: bool = False,
+        stop_on_model_agreement: bool = False,
+        skip_solve_for_odometry: bool = False,
         config: SmootherConfig | None = None,
     ) -> None:
         window = {
@@ -130,6 +138,9 @@ class SlidingWindowSmoother:
             "anchor_free_prior": anchor_free_prior,
             "map_size": map_size,
             "runaway_guard": runaway_guard,
+            "stop_on_predicted_decrease": stop_on_predicted_decrease,
+            "stop_on_model_agreement": stop_on_model_agreement,
+            "skip_solve_for_odometry": skip_solve_for_odometry,
         }
         if config is None:
             if lag is None and max_poses is None:
@@ -144,6 +155,8 @@ class SlidingWindowSmoother:
         # the active factors as rows of the last solve's groups (derived data, see KeptRows)
         self._kept: KeptRows | None = None
         self._diagnosis: WindowDiagnostics | None = None
+        # whether the last update's solve converged (skip_solve_for_odometry's precondition)
+        self._converged = False
         # stacked factor parameters reused across updates (derived data, keyed by identity)
         self._groups = GroupCache()
 
@@ -238,8 +251,10 @@ class SlidingWindowSmoother:
         saved = self._state
         work = saved.begin()
         kept = None if remove else self._kept
+        converged_before = self._converged
+        held_out_before = set(work.held_out) if config.skip_solve_for_odometry else set()
         # derived data describes the work state from here on
-        self._kept, self._diagnosis = None, None
+        self._kept, self._diagnosis, self._converged = None, None, False
         try:
             self._state = work
             offsets = admission.admit(
@@ -248,7 +263,15 @@ class SlidingWindowSmoother:
             slots = set(work.factors)
             start = dict(work.estimate) if config.runaway_guard else {}
             self._check_value_types(values)  # after admission's type checks (rolled back)
-            result, solved = solver.optimize(config, policy, work, self._groups, kept, factors)
+            skip = False
+            if config.skip_solve_for_odometry and kept is not None and converged_before:
+                shortcut = odometry_only_pose(work, factors, values, offsets, held_out_before)
+                if shortcut is not None:
+                    work.estimate[shortcut[0]] = shortcut[1]
+                    skip = True
+            result, solved = solver.optimize(
+                config, policy, work, self._groups, kept, factors, skip_solve=skip
+            )
             if result.dropped_keys:
                 result, solved = self._drop_runaways(work, result, start)
             check_finite_state(work, "after the solve")
@@ -276,6 +299,7 @@ class SlidingWindowSmoother:
             self._abort(saved)
             raise
         work.commit()
+        self._converged = result.converged
         return result
 
     def _drop_runaways(
@@ -329,7 +353,7 @@ class SlidingWindowSmoother:
         """Roll back to ``saved`` (the state before the update)."""
         saved.rollback()
         self._state = saved
-        self._kept, self._diagnosis = None, None
+        self._kept, self._diagnosis, self._converged = None, None, False
 
     # ------------------------------------------------------------------ estimates
 
@@ -610,6 +634,6 @@ class SlidingWindowSmoother:
     def __deepcopy__(self, memo: dict[int, Any]) -> SlidingWindowSmoother:
         other = copy.copy(self)
         other._state = self._state.copy()
-        other._kept, other._diagnosis = None, None
+        other._kept, other._diagnosis, other._converged = None, None, False
         other._groups = GroupCache()
         return other

@@ -36,6 +36,8 @@ __all__ = [
     "Solved",
     "KeptRows",
     "optimize",
+    "solve_groups",
+    "predicted_decrease",
     "window_system",
     "window_error",
     "solve_step",
@@ -72,6 +74,18 @@ class UpdateResult:
     #: landmarks the runaway guard took out of the window with their factors in this update
     #: (ascending; ``SmootherConfig.runaway_guard``, :mod:`swf_gtsam.window.guard`)
     dropped_keys: tuple[int, ...] = ()
+    #: whether the solve met its tolerances (GTSAM's convergence test, a rejected LM step
+    #: whose error change is below ``relative_error_tol * error``, or one of the stopping
+    #: rules of :class:`~swf_gtsam.window.config.SmootherConfig`); False when it stopped at
+    #: ``max_iterations``, at ``lambda_upper_bound`` or at a runaway
+    converged: bool = False
+    #: the stopping rule that ended the solve early: ``"predicted_decrease"``
+    #: (``SmootherConfig.stop_on_predicted_decrease``), ``"model_agreement"``
+    #: (``SmootherConfig.stop_on_model_agreement``) or ``""`` (none)
+    stop_rule: str = ""
+    #: whether the solve was skipped (``SmootherConfig.skip_solve_for_odometry``,
+    #: :mod:`swf_gtsam.window.odometry_shortcut`): the new pose composed from its odometry
+    solve_skipped: bool = False
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -209,6 +223,8 @@ def optimize(
     group_cache: GroupCache | None = None,
     kept: KeptRows | None = None,
     new: Sequence[PlanarFactor] = (),
+    *,
+    skip_solve: bool = False,
 ) -> tuple[UpdateResult, Solved | None]:
     """Solve the window in place (estimates and ``delta`` of ``st``); also the solved window.
 
@@ -223,27 +239,28 @@ def optimize(
     With ``config.runaway_guard`` the accepted iterations are watched
     (:class:`~swf_gtsam.window.guard.RunawayWatch`); the solve stops at the first runaway and
     ``result.dropped_keys`` names the runaways (the caller takes them out and solves again).
+    ``config.stop_on_predicted_decrease`` / ``config.stop_on_model_agreement`` end the solve
+    by the model's predicted decrease (:func:`predicted_decrease`; ``result.stop_rule``).
+    ``skip_solve``: the caller established that the estimate already is the window's solution
+    (:mod:`~swf_gtsam.window.odometry_shortcut`); only the error is evaluated, the estimate,
+    the map landmarks and ``delta`` (zero) are not solved for.
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
     result = UpdateResult(nonlinear_variables=len(layout.keys))
     if not layout.keys:
         return result, None
-    groups = None
-    if kept is not None:
-        new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
-        n_kept = sum(int(rows.sum()) for _, rows in kept.rows)
-        if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
-            groups = extend_groups(kept.rows, new_solve, layout)
-    if groups is None:
-        groups = group_factors(factors, layout, group_cache)
+    groups = solve_groups(st, layout, factors, group_cache, kept, new)
     labels = policy.components(len(layout.keys), [g.node for g in groups])
     x_hat = layout.stack(st.estimate)
+    if skip_solve:
+        return _skipped(st, layout, groups, labels, x_hat, result)
     is_lm = config.solver is Solver.LM
     max_iter = int(config.max_iterations)
     rel_tol = float(config.relative_error_tol)
     abs_tol = float(config.absolute_error_tol)
-    lam = float(config.lambda_initial) if is_lm else 0.0
+    lam_initial = float(config.lambda_initial) if is_lm else 0.0
+    lam = lam_initial
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     chart = policy.window_chart(st, layout)  # None: GTSAM's local increments
@@ -257,24 +274,36 @@ def optimize(
         check_touched(layout, H)
     dx = np.zeros(layout.size)
     x_base = x_hat
+    # the stopping rules need the step as limited and whether a limit acted
+    by_prediction = config.stop_on_predicted_decrease or config.stop_on_model_agreement
     for it in range(max_iter):
         result.iterations += 1
+        rule = ""
         while True:
             result.intermediate_steps += 1
+            limited = False
             try:
-                dx = solve_step(layout, damped(H, lam) if is_lm else H, g, max_step)
+                if by_prediction and chart is None and max_step is not None:
+                    full = solve_step(layout, damped(H, lam) if is_lm else H, g)
+                    dx = limit_step_per_state(layout.offsets, full, max_step)[0]
+                    limited = dx is not full
+                else:
+                    dx = solve_step(layout, damped(H, lam) if is_lm else H, g, max_step)
             except SolverError:
                 if not is_lm or lam >= lam_max:
                     raise
                 lam *= lam_factor  # as GTSAM's LM: a failed damped solve raises lambda
                 continue
+            if chart is not None and config.max_step is not None:
+                full = dx
+                dx = chart.limit_step(x_hat, dx, config.max_step)
+                limited = dx is not full
             x_base = x_hat
-            if chart is None:
-                x_new = retract(layout, x_hat, dx)
-            else:
-                if config.max_step is not None:
-                    dx = chart.limit_step(x_hat, dx, config.max_step)
-                x_new = chart.retract(x_hat, dx)
+            predicted = predicted_decrease(H, g, dx) if by_prediction else 0.0
+            if config.stop_on_predicted_decrease and predicted <= rel_tol * error:
+                rule = "predicted_decrease"
+                break
+            x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
             new_error = window_error(st, layout, groups, x_new)
             if not np.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
@@ -283,10 +312,17 @@ def optimize(
             if abs(error - new_error) < rel_tol * error:
                 # as GTSAM's LevenbergMarquardtOptimizer: a rejected step that changes the
                 # error by less than relativeErrorTol * error ends the lambda search
+                result.converged = True
                 break
             lam *= lam_factor
+        if rule:
+            # the step is not taken: it would change the error by at most the tolerance
+            result.converged, result.stop_rule = True, rule
+            break
         if is_lm and new_error > error:
             break
+        result.converged = False
+        lam_used = lam
         if is_lm:
             lam = max(lam / lam_factor, 1e-12)
         x_hat = x_new
@@ -297,15 +333,25 @@ def optimize(
                 error = new_error
                 break
         decrease = error - new_error
+        if (
+            config.stop_on_model_agreement
+            and not limited
+            and lam_used <= lam_initial
+            and abs(decrease - predicted) <= rel_tol * error
+        ):
+            error = new_error
+            result.converged, result.stop_rule = True, "model_agreement"
+            break
         # new_error is bitwise the error the system at x_hat would report (same residuals,
         # same sums), so convergence is decided before building a system that would go unused
         error = new_error
-        if (
+        converged = (
             np.max(np.abs(dx)) < 1e-10
             or abs(decrease) <= rel_tol * max(abs(error + decrease), 1e-300)
             or error <= abs_tol
-            or it == max_iter - 1
-        ):
+        )
+        if converged or it == max_iter - 1:
+            result.converged = bool(converged)
             break
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     st.estimate.update(layout.unstack(x_hat))
@@ -316,6 +362,60 @@ def optimize(
     if eliminated is not None:
         st.estimate.update(back_substitute(eliminated, st.estimate))
     result.error = error
+    return result, Solved(layout, labels, x_hat, groups)
+
+
+def solve_groups(
+    st: WindowState,
+    layout: StateLayout,
+    factors: Sequence[PlanarFactor],
+    group_cache: GroupCache | None,
+    kept: KeptRows | None,
+    new: Sequence[PlanarFactor],
+) -> list[FactorGroup]:
+    """The solve's factor groups: ``kept`` extended by ``new`` when they are the solve's factors.
+
+    ``kept`` (the factors before this update, as rows of the last solve's groups) is used when
+    the solve's factors are exactly those followed by the new ones (no landmark left the
+    held-out set); otherwise the factors are grouped anew (:func:`group_factors`).
+    """
+    if kept is not None:
+        new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
+        n_kept = sum(int(rows.sum()) for _, rows in kept.rows)
+        if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
+            return extend_groups(kept.rows, new_solve, layout)
+    return group_factors(factors, layout, group_cache)
+
+
+def predicted_decrease(H: np.ndarray, g: np.ndarray, dx: np.ndarray) -> float:
+    """The error decrease the window's quadratic model predicts for the step ``dx``.
+
+    With the error ``e(x) = 1/2 sum |r|^2`` and ``g = J^T r``, ``H = J^T J`` (undamped) at the
+    current estimate, ``e(x + dx) ~ e + g.dx + 1/2 dx.H.dx``, so the decrease is
+    ``-g.dx - 1/2 dx.H.dx``: GTSAM's ``linearizedCostChange`` of
+    ``LevenbergMarquardtOptimizer::tryLambda``, free once the step is solved (no error
+    evaluation). Non-negative for an LM step ``-(H + lambda I)^-1 g`` up to rounding.
+    """
+    return float(-(g @ dx) - 0.5 * (dx @ (H @ dx)))
+
+
+def _skipped(
+    st: WindowState,
+    layout: StateLayout,
+    groups: list[FactorGroup],
+    labels: np.ndarray | None,
+    x_hat: np.ndarray,
+    result: UpdateResult,
+) -> tuple[UpdateResult, Solved]:
+    """:func:`optimize`'s result when the estimate already is the solution (no solve).
+
+    The error at ``x_hat``, no iteration, ``delta`` zero; the map landmarks stay where the
+    last solve put them (the window did not move, and the fold that followed that solve keeps
+    its stationary point: :mod:`~swf_gtsam.window.odometry_shortcut`).
+    """
+    result.error = window_error(st, layout, groups, x_hat)
+    result.converged, result.solve_skipped = True, True
+    st.delta = layout.split(np.zeros(layout.size))
     return result, Solved(layout, labels, x_hat, groups)
 
 
