@@ -177,15 +177,19 @@ def _report(driver: Driver, result: Any) -> None:
     driver.results.append(result)
 
 
+@pytest.mark.parametrize("map_size", [0, None])
 @pytest.mark.parametrize("policy", POLICIES)
-def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(policy: str) -> None:
+def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(
+    policy: str, map_size: int | None
+) -> None:
     """Lockstep: at every step the skipping window skips, a copy solves the same update in
     full. The skipped estimate's error exceeds the full solve's by at most
     ``relative_error_tol`` of it (the solver's own tolerance: the full solve stops on a
     relative decrease below it), and the skip happens on every odometry step after a
-    converged solve."""
+    converged solve. With the map (``map_size=None``) the skip leaves the map landmarks where
+    the last back-substitution put them; the full solve moves them."""
     stream = sparse_stream(90)
-    sm = make_smoother(policy, skip_solve_for_odometry=True)
+    sm = make_smoother(policy, skip_solve_for_odometry=True, map_size=map_size)
     tol = sm.config.relative_error_tol
     driver = Driver(stream, sm)
     odometry_steps = skipped = 0
@@ -219,8 +223,12 @@ def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(policy: str)
         assert a.keys() == b.keys()
         d = np.concatenate([b[k] - a[k] for k in sorted(a)])
         moves.append(float(np.max(np.abs(d))))
-    print(f"{policy}: {skipped} of {odometry_steps} odometry steps skipped; relative error gap "
-          f"max {max(gaps):.3g}; largest estimate change {max(moves):.3g}")
+    if map_size is None:
+        assert sm.state.map_keys  # the map was in use
+    print(
+        f"{policy} map_size={map_size}: {skipped} of {odometry_steps} odometry steps skipped; "
+        f"relative error gap max {max(gaps):.3g}; largest estimate change {max(moves):.3g}"
+    )
     assert odometry_steps > 40 and skipped >= odometry_steps - 2
 
 
