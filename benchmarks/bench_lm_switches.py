@@ -1,7 +1,7 @@
 """Per-step update time with the solver switches of ``SmootherConfig`` off and on, side by side.
 
 Run: ``PYTHONPATH=.:benchmarks python benchmarks/bench_lm_switches.py [--data sim|victoria-park]
-[--policy oc] [--steps N] [--repeats 5] [--out DIR]``.
+[--policy oc] [--steps N] [--repeats 5] [--clock wall|cpu] [--out DIR]``.
 
 The stream is recorded once through the runner with the default window (as
 :mod:`profile_update`: the paper's simulation, seed 0, or Victoria Park's first half with every
@@ -14,7 +14,9 @@ others; linear solves per step; solves skipped; solves ended by a stopping rule.
 odometry-only steps, the phase timers of :class:`profile_update.PhaseTimers` (median over those
 steps of the per-step smallest of 3 timed replays) for the default and for all switches on:
 where the time of an odometry step goes. The runner's covariance query after each update
-(outside ``update``) is not replayed.
+(outside ``update``) is not replayed. ``--clock cpu`` times the variants' steps by the thread's
+CPU time (``time.thread_time``: a step preempted by another process does not count, on a
+shared machine the steadier clock); the phase timers are wall time either way.
 """
 
 from __future__ import annotations
@@ -50,8 +52,9 @@ def replay(
     inputs: Inputs,
     switches: Sequence[str],
     timers: PhaseTimers | None = None,
+    clock: Any = time.perf_counter,
 ) -> tuple[np.ndarray, list[Any]]:
-    """Per step the ``update`` time (s) and the results, on a fresh smoother."""
+    """Per step the ``update`` time (s, by ``clock``) and the results, on a fresh smoother."""
     cfg = dataclasses.replace(config.smoother_config(policy), **{s: True for s in switches})
     smoother = SlidingWindowSmoother(config=cfg)
     times = np.zeros(len(inputs))
@@ -59,14 +62,17 @@ def replay(
     for k, (args, kwargs) in enumerate(inputs):
         if timers is not None:
             timers.step = k
-        t0 = time.perf_counter()
+        t0 = clock()
         results.append(smoother.update(*args, **kwargs))
-        times[k] = time.perf_counter() - t0
+        times[k] = clock() - t0
     return times, results
 
 
-def measure(data: str, policy: str, steps: int | None, repeats: int) -> dict[str, Any]:
-    """Timings and solver counts of every variant on one stream."""
+def measure(
+    data: str, policy: str, steps: int | None, repeats: int, clock: str = "wall"
+) -> dict[str, Any]:
+    """Timings and solver counts of every variant on one stream (``clock``: wall or cpu)."""
+    timer = time.thread_time if clock == "cpu" else time.perf_counter
     stream = load(data, steps)
     config = WindowConfig(map_size=None) if data == "victoria-park" else WindowConfig()
     inputs, _ = record_updates(stream, policy, config)
@@ -79,7 +85,7 @@ def measure(data: str, policy: str, steps: int | None, repeats: int) -> dict[str
     for r in range(repeats):
         order = VARIANTS[r % len(VARIANTS):] + VARIANTS[: r % len(VARIANTS)]
         for name, switches in order:
-            t, res = replay(policy, config, inputs, switches)
+            t, res = replay(policy, config, inputs, switches, clock=timer)
             best[name] = np.minimum(best[name], t)
             results[name] = res
     rows = {}
@@ -119,6 +125,7 @@ def measure(data: str, policy: str, steps: int | None, repeats: int) -> dict[str
         "steps": n,
         "odometry_only_steps": int(odo.sum()),
         "repeats": repeats,
+        "clock": clock,
         "variants": rows,
         "odometry_step_phases_ms": phases,
     }
@@ -132,7 +139,7 @@ def markdown(result: dict[str, Any]) -> str:
     lines = [
         f"## {result['data']}, {result['policy']}, {result['steps']} steps "
         f"({result['odometry_only_steps']} odometry-only), per step the smallest of "
-        f"{result['repeats']} interleaved replays",
+        f"{result['repeats']} interleaved replays, {result.get('clock', 'wall')} clock",
         "",
         "| switches | all steps median ms | odometry-only median ms | other median ms | "
         "mean ms | solves/step | solves/odometry step | solves/other step | skipped | "
@@ -170,14 +177,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policy", default="oc")
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall")
     parser.add_argument("--out", type=Path, default=None, help="write <data>_<policy>.md/.json")
     args = parser.parse_args(argv)
-    result = measure(args.data, args.policy, args.steps, args.repeats)
+    result = measure(args.data, args.policy, args.steps, args.repeats, args.clock)
     text = markdown(result)
     print(text)
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        stem = f"{args.data}_{args.policy}"
+        stem = f"{args.data}_{args.policy}" + ("_cpu" if args.clock == "cpu" else "")
         (args.out / f"{stem}.md").write_text(text)
         (args.out / f"{stem}.json").write_text(json.dumps(result, indent=1) + "\n")
     return 0
