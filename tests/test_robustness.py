@@ -405,8 +405,8 @@ def test_non_finite_solution_is_a_solver_error(monkeypatch: pytest.MonkeyPatch) 
     before = full_state(sm)
     real = solver_module.optimize
 
-    def diverging(config: Any, policy: Any, st: Any, *args: Any) -> Any:
-        result = real(config, policy, st, *args)
+    def diverging(config: Any, policy: Any, st: Any, *args: Any, **kw: Any) -> Any:
+        result = real(config, policy, st, *args, **kw)
         st.estimate[X(1)] = np.array([np.inf, 0.0, 0.0])  # a solve that ran away
         return result
 
