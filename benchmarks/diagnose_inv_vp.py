@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -49,7 +50,11 @@ from swf_gtsam.experiments.real_data import (  # noqa: E402
 from swf_gtsam.experiments.runner import landmark_key, pose_key, run_estimators  # noqa: E402
 from swf_gtsam.geometry import wrap_angle  # noqa: E402
 from swf_gtsam.window import marginalization  # noqa: E402
-from swf_gtsam.window.invariant import InvariantPrior  # noqa: E402
+from swf_gtsam.window.invariant import (  # noqa: E402
+    InvariantPrior,
+    chart_difference,
+    prior_minimizer,
+)
 
 
 def reference(path: Path) -> tuple[np.ndarray, dict[int, np.ndarray]]:
@@ -73,6 +78,15 @@ def main() -> None:  # noqa: C901 - a script's one loop
     parser.add_argument("--reference", default="/tmp/vp_half_reference.npz")
     parser.add_argument("--from-step", type=int, default=1400)
     parser.add_argument("--every", type=int, default=20)
+    parser.add_argument("--map-every", type=int, default=50, help="map RMSE every N steps")
+    parser.add_argument(
+        "--ablation",
+        default="none",
+        choices=["none", "plain", "about-minimizer"],
+        help="inv's prior residual: plain (chart difference, no turn) or about-minimizer (turned "
+        "by the heading still to go to the prior's minimizer, u = dtheta - mu_theta: the code "
+        "before issue 19's Victoria Park fix); none: the code as it is",
+    )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
     ref_poses, ref_lm = reference(Path(args.reference))
@@ -127,7 +141,13 @@ def main() -> None:  # noqa: C901 - a script's one loop
         row["react"] = react
         if folds:
             row.update(folds[0])
-        if k % 50 == 0:
+        moved = [
+            np.hypot(*(sm.calculateEstimateVector(key) - x)) for key, x in map_before.items()
+            if key in set(sm.map_keys())
+        ]
+        row["map_moved_mean"] = float(np.mean(moved)) if moved else 0.0
+        row["map_moved_max"] = float(np.max(moved)) if moved else 0.0
+        if k % args.map_every == 0:
             mk = sm.map_keys()
             errs = [
                 np.hypot(*(sm.calculateEstimateVector(key) - ref_lm[int(gtsam.Symbol(key).index())]))
@@ -150,9 +170,34 @@ def main() -> None:  # noqa: C901 - a script's one loop
 
     def traced_fold(H, g, old, layout, x_hat, frame):  # type: ignore[no-untyped-def]
         if isinstance(old, InvariantPrior) and not folds:
-            folds.append(prior_residual(old, layout, x_hat))
+            row = prior_residual(old, layout, x_hat)
+            if old.keys and old.anchor is not None:
+                _, x = old._in_layout(layout, x_hat)
+                cols = old.columns
+                dth = wrap_angle(x[cols.pose + 2] - old._flat[0][cols.pose + 2])
+                mu = prior_minimizer(old.information, old.gradient, cols)
+                row["u_max"] = float(np.abs(wrap_angle(dth - old.turn_headings)).max())
+                row["mu_heading_max"] = float(np.abs(mu[cols.pose + 2]).max())
+            folds.append(row)
         return fold_system(H, g, old, layout, x_hat, frame)
 
+    if args.ablation == "plain":
+
+        def plain(self: InvariantPrior, x: np.ndarray) -> np.ndarray:
+            cols = self.columns
+            return chart_difference(cols, x, self._flat[0], np.array(self.centre))
+
+        InvariantPrior._delta_flat = plain  # type: ignore[method-assign]
+    elif args.ablation == "about-minimizer":
+
+        def mean_headings(self: InvariantPrior) -> np.ndarray:
+            if not self.keys:
+                return np.zeros(0)
+            mu = prior_minimizer(self.information, self.gradient, self.columns)
+            return mu[self.columns.pose + 2]
+
+        InvariantPrior.turn_headings = functools.cached_property(mean_headings)  # type: ignore[assignment]
+        InvariantPrior.turn_headings.__set_name__(InvariantPrior, "turn_headings")
     marginalization.fold_system = traced_fold  # type: ignore[assignment]
     runner._WindowRun.step = traced  # type: ignore[method-assign]
     t0 = time.perf_counter()

@@ -25,6 +25,7 @@ from swf_gtsam.geometry import pose_retract, wrap_angle
 from swf_gtsam.window.invariant import (
     InvariantFrame,
     InvariantPrior,
+    about_mean,
     additive_D_invariant,
     chart_difference,
     chart_retract,
@@ -126,49 +127,104 @@ def test_chart_jacobian_is_identity_only_up_to_the_residual() -> None:
     np.testing.assert_allclose(D, expected, atol=1e-8)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_a_gauss_newton_step_on_the_prior_reaches_its_minimizer_from_any_estimate(
-    seed: int,
-) -> None:
-    """The prior alone, ``A`` as stored (chart Jacobian as identity): one step is exact.
-
-    From an estimate moved far from the expansion point (a loop closure's metres and tenths of
-    a radian), the step ``-A^-1 g`` in the solver's increments lands on the prior's minimizer
-    ``x_e (+) mu`` (``mu = -A^-1 b``) to rounding: the gradient is taken about the minimizer
-    (:func:`about_mean`). With the plain chart difference (``b + A eps``) it lands ``~ J rho u``
-    away (checked here too), and the fold passed that into every prior (issue 19's bias with
-    the map).
-    """
-    rng = np.random.default_rng(seed)
-    cols = columns_of(KEYS, KINDS, 12)
-    v_e, centre = random_flat(rng, KINDS), rng.uniform(-10, 10, 2)
+def _random_prior(rng: np.random.Generator, keys, kinds, anchor: int):  # type: ignore[no-untyped-def]
+    """An :class:`InvariantPrior` with a random ``A`` and a minimizer ``mu`` of ~0.3 (rad, m)."""
+    cols = columns_of(keys, kinds, anchor)
+    v_e, centre = random_flat(rng, kinds), rng.uniform(-10, 10, 2)
     R = rng.normal(size=(cols.size, cols.size))
     A = R @ R.T + 0.1 * np.eye(cols.size)
     mu = rng.normal(0, 0.3, cols.size)
-    est = _estimate(v_e)
+    est = {k: v_e[o : o + kind.dim] for k, kind, o in zip(keys, kinds, _offsets(kinds), strict=True)}
     prior = InvariantPrior(
-        keys=KEYS, kinds=KINDS, information=A, gradient=-A @ mu,
-        expansion_point=est, prior_estimates=est, anchor=12, centre=tuple(centre),
+        keys=keys, kinds=kinds, information=A, gradient=-A @ mu,
+        expansion_point=est, prior_estimates=est, anchor=anchor, centre=tuple(centre),
     )  # fmt: skip
-    np.testing.assert_allclose(prior.mean_headings, mu[cols.pose + 2], atol=1e-10)
-    x_m = chart_retract(cols, v_e, mu, centre)
-    layout = StateLayout(KEYS, KINDS)
-    v_hat = chart_retract(cols, v_e, rng.normal(0, 1.0, cols.size), centre)
-    x_hat = layout.stack(_estimate(v_hat))
-    H, g = np.zeros((cols.size, cols.size)), np.zeros(cols.size)
-    prior.add_invariant_to(H, g, layout, x_hat)
+    return prior, cols, v_e, centre, A, mu
+
+
+def _offsets(kinds) -> list[int]:  # type: ignore[no-untyped-def]
+    return np.concatenate([[0], np.cumsum([k.dim for k in kinds])[:-1]]).astype(int).tolist()
+
+
+def _prior_system(prior: InvariantPrior, keys, kinds, v: np.ndarray):  # type: ignore[no-untyped-def]
+    layout = StateLayout(keys, kinds)
+    est = {k: v[o : o + kind.dim] for k, kind, o in zip(keys, kinds, _offsets(kinds), strict=True)}
+    x = layout.stack(est)
+    H, g = np.zeros((layout.size, layout.size)), np.zeros(layout.size)
+    cost = prior.add_invariant_to(H, g, layout, x)
+    return H, g, cost
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_prior_residual_is_not_turned_by_the_heading_still_to_go(seed: int) -> None:
+    """Positions moved, headings at the expansion point's: the stored quadratic, ``b + A eps``.
+
+    The prior's residual is the chart difference turned by the heading moved since the
+    expansion point (:attr:`InvariantPrior.turn_headings` zero), so a move that leaves every
+    heading where it was gives exactly the gradient of ``Q(eps)`` in the chart, whatever the
+    prior's minimizer ``mu`` (here 0.3 rad away). About the minimizer (issue 19's first fix)
+    the positions were turned by ``mu_theta``: checked here to differ, which on Victoria Park
+    turned the map landmarks' gradients by the prior's heading tension at every fold.
+    """
+    rng = np.random.default_rng(seed)
+    prior, cols, v_e, centre, A, mu = _random_prior(rng, KEYS, KINDS, 12)
+    np.testing.assert_array_equal(prior.turn_headings, np.zeros(cols.pose.size))
+    v = v_e.copy()
+    positions = np.r_[cols.pose, cols.pose + 1, cols.point, cols.point + 1]
+    v[positions] += rng.normal(0, 1.0, positions.size)
+    eps = chart_difference(cols, v, v_e, centre)
+    np.testing.assert_allclose(eps[cols.pose + 2], 0.0, atol=1e-15)
+    H, g, cost = _prior_system(prior, KEYS, KINDS, v)
     np.testing.assert_array_equal(H, A)
-    step = -np.linalg.solve(H, g)
-    reached = chart_retract(cols, v_hat, step, centre)
-    np.testing.assert_allclose(additive_difference(cols, reached, x_m), 0.0, atol=1e-9)
-    # the plain chart difference misses the minimizer by the turn of the residual
-    eps = chart_difference(cols, v_hat, v_e, centre)
-    plain = chart_retract(cols, v_hat, -np.linalg.solve(A, -A @ mu + A @ eps), centre)
-    assert np.abs(additive_difference(cols, plain, x_m)).max() > 1e-2
-    # the cost is the same quadratic about the minimizer: its minimum value at x_m
-    x_m_stacked = layout.stack(_estimate(x_m))
-    assert prior.cost_at(layout, x_m_stacked) == pytest.approx(-0.5 * mu @ A @ mu, abs=1e-9)
-    assert prior.cost_at(layout, x_hat) > prior.cost_at(layout, x_m_stacked)
+    np.testing.assert_allclose(g, -A @ mu + A @ eps, rtol=1e-12, atol=1e-12)
+    assert cost == pytest.approx(-(A @ mu) @ eps + 0.5 * eps @ A @ eps, rel=1e-12, abs=1e-12)
+    # about the minimizer the same move's residual is turned by -mu_theta (not what is used)
+    turned = about_mean(cols, eps, mu[cols.pose + 2])
+    assert np.abs(A @ (turned - eps)).max() > 1e-2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_prior_residual_is_the_chart_difference_turned_by_its_own_heading(seed: int) -> None:
+    """``eps^ = (dtheta, C(-dtheta) rho, C(-dtheta_a) delta)`` at an estimate moved anywhere.
+
+    And, for a prior on one pose (the anchor) and landmarks whose ``A`` and ``b`` have the
+    rigid-motion nullspace, the cost is the same after a rigid motion about ``c`` of the
+    estimate: the turn is what makes ``Q`` invariant (the plain chart difference is not).
+    """
+    rng = np.random.default_rng(seed)
+    prior, cols, v_e, centre, A, _ = _random_prior(rng, KEYS, KINDS, 12)
+    v = chart_retract(cols, v_e, rng.normal(0, 0.5, cols.size), centre)
+    eps = chart_difference(cols, v, v_e, centre)
+    want = eps.copy()
+    for o in cols.pose.tolist():
+        th = eps[o + 2]
+        C = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])  # C(-th)
+        want[o : o + 2] = C @ eps[o : o + 2]
+    th = eps[cols.anchor]
+    C = np.array([[np.cos(th), np.sin(th)], [-np.sin(th), np.cos(th)]])
+    for o in cols.point.tolist():
+        want[o : o + 2] = C @ eps[o : o + 2]
+    _, g, _ = _prior_system(prior, KEYS, KINDS, v)
+    np.testing.assert_allclose(g, prior.gradient + A @ want, rtol=1e-11, atol=1e-11)
+    # one pose and landmarks, A and b with the nullspace N_inv: a rigid motion keeps the cost
+    keys, kinds = (12, 20, 21), (P, Q, Q)
+    prior1, cols1, v1_e, c1, _, _ = _random_prior(rng, keys, kinds, 12)
+    N = rigid_nullspace(cols1)
+    F = np.linalg.svd(N.T)[2][3:]  # rows spanning the complement of N
+    A1 = F.T @ (F @ prior1.information @ F.T) @ F
+    b1 = F.T @ F @ prior1.gradient
+    free = InvariantPrior(
+        keys=keys, kinds=kinds, information=A1, gradient=b1,
+        expansion_point=prior1.expansion_point, prior_estimates=prior1.prior_estimates,
+        anchor=12, centre=prior1.centre,
+    )  # fmt: skip
+    v1 = chart_retract(cols1, v1_e, rng.normal(0, 0.5, cols1.size), c1)
+    moved = rigid_motion(cols1, v1, c1, rng.normal(0, 2.0, 2), float(rng.normal(0, 0.5)))
+    cost, cost_moved = (_prior_system(free, keys, kinds, x)[2] for x in (v1, moved))
+    assert cost_moved == pytest.approx(cost, rel=1e-10, abs=1e-10)
+    plain = [chart_difference(cols1, x, v1_e, c1) for x in (v1, moved)]
+    q = [b1 @ e + 0.5 * e @ A1 @ e for e in plain]
+    assert abs(q[1] - q[0]) > 1e-3
 
 
 def rigid_motion(cols, v: np.ndarray, centre: np.ndarray, t: np.ndarray, a: float) -> np.ndarray:  # type: ignore[no-untyped-def]

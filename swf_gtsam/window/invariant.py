@@ -327,19 +327,17 @@ def prior_minimizer(information: np.ndarray, gradient: np.ndarray, cols: Columns
 
 
 def about_mean(cols: Columns, eps: np.ndarray, mean_headings: np.ndarray) -> np.ndarray:
-    """``eps`` with its positions turned by the heading still to go, ``C(-(dtheta - mu_theta))``.
+    """``eps`` with its positions turned by ``C(-(dtheta - mean_headings))``.
 
-    The prior's chart difference seen from its minimizer ``x_m = x_e (+) mu`` (design page
-    section 10, the prior's chart): with ``u = dtheta - mu_theta`` (a pose's own, the anchor's
-    for a landmark) the chart difference of ``x_m`` from the estimate is exactly
-    ``w = (mu_theta - dtheta, mu_rho - C(-u) rho)`` (``delta`` likewise), so with
-    ``eps~ = (dtheta, C(-u) rho, C(-u_a) delta)`` the prior ``Q(eps~) = c_m + 0.5 w^T A w`` has
-    its minimum at ``x_m`` exactly and its gradient ``b + A eps~ = -A w`` (``A`` as stored: the
-    chart Jacobian taken as identity, which keeps ``N_inv``) points at it. Without the turn
-    (``Q(eps)``) the gradient misses ``A (I - C(-u)) rho ~ A J rho u``: the movement since the
-    expansion point times the heading still to go, which after a loop closure is metres times
-    tenths of a radian, and the fold passes it into the next prior at every step
-    (``benchmarks/diagnose_inv.py``). Only ``mu``'s headings are needed.
+    ``u = dtheta - mean_headings`` (a pose's own, the anchor's for a landmark): ``eps~ =
+    (dtheta, C(-u) rho, C(-u_a) delta)``. The prior (:class:`InvariantPrior`) takes
+    ``mean_headings = 0``, the turn by the heading moved since its expansion point
+    (:attr:`InvariantPrior.turn_headings`): ``Q(eps~)`` is then invariant to a rotation about
+    ``c`` and equal to the stored quadratic up to ``dtheta rho``. With the headings of the
+    prior's minimizer ``mu`` (:func:`prior_minimizer`; issue 19's first fix) a Gauss-Newton
+    step on the prior alone lands on ``x_e (+) mu`` exactly, but every residual is turned by the
+    heading tension ``mu_theta``; on Victoria Park with the map that made inv the least accurate
+    window (``benchmarks/diagnose_inv_vp.py``).
     """
     out = np.array(eps, dtype=float)
     if not cols.pose.size:
@@ -384,17 +382,25 @@ class InvariantPrior(MarginalPrior):
         return columns_of(self.keys, self.kinds, self.anchor if self.keys else None)
 
     @functools.cached_property
-    def mean_headings(self) -> np.ndarray:
-        """``mu_theta``: the headings of the prior's minimizer ``mu`` (:func:`prior_minimizer`)."""
-        if not self.keys:
-            return np.zeros(0)
-        mu = prior_minimizer(self.information, self.gradient, self.columns)
-        return mu[self.columns.pose + 2]
+    def turn_headings(self) -> np.ndarray:
+        """The headings the residual's turn is measured from: ``0``, the expansion point's.
+
+        With ``u = dtheta`` (:func:`about_mean` about zero) the positions of the residual are
+        turned by the heading moved since the expansion point, ``eps^ = (dtheta, C(-dtheta)
+        rho, C(-dtheta_a) delta)``: invariant to a rotation about ``c`` (as ``Q(eps~)`` about
+        the minimizer, which it replaces) and equal to the plain ``eps`` up to ``dtheta rho``.
+        About the minimizer (``u = dtheta - mu_theta``) the turn was the prior's heading
+        tension ``mu_theta`` times ``rho``: on Victoria Park ``mu_theta`` reached 0.1 rad for
+        tens of steps of a loop closure and the map landmarks' gradients were turned by it at
+        every fold (issue 19, ``benchmarks/results/README.md``, "inv on Victoria Park").
+        """
+        return np.zeros(len(self.columns.pose) if self.keys else 0)
 
     def _delta_flat(self, x: np.ndarray) -> np.ndarray:
-        """``eps~``: the chart difference from the expansion point, seen from the minimizer.
+        """``eps^``: the chart difference from the expansion point, turned by its own heading.
 
-        :func:`chart_difference` turned by :func:`about_mean`; the prior is ``Q(eps~)``.
+        :func:`chart_difference` turned by :func:`about_mean` about :attr:`turn_headings`; the
+        prior is ``Q(eps^)``.
         """
         cols = self.columns
         return kernels.prior_difference(
@@ -404,7 +410,7 @@ class InvariantPrior(MarginalPrior):
             cols.point,
             cols.anchor,
             np.array(self.centre),
-            self.mean_headings,
+            self.turn_headings,
         )
 
     def _linearize_flat(
@@ -440,10 +446,10 @@ class InvariantPrior(MarginalPrior):
     def retract_points(
         self, keys: Sequence[int], dx: np.ndarray, estimate: Mapping[int, np.ndarray]
     ) -> np.ndarray:
-        """Landmarks ``p = c + C(dtheta_a) (p_e - c) + delta`` from ``dx = eps~`` (stacked).
+        """Landmarks ``p = c + C(dtheta_a) (p_e - c) + delta`` from ``dx = eps^`` (stacked).
 
-        ``dx`` is the prior's ``eps~`` (:meth:`_delta_flat`): ``delta = C(u_a) dx`` with
-        ``u_a = dtheta_a - mu_theta_a`` (:func:`about_mean`).
+        ``dx`` is the prior's ``eps^`` (:meth:`_delta_flat`): ``delta = C(u_a) dx`` with
+        ``u_a = dtheta_a`` less the anchor's :attr:`turn_headings` (:func:`about_mean`).
         """
         c = np.array(self.centre)
         p_e = np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in keys])
@@ -452,7 +458,7 @@ class InvariantPrior(MarginalPrior):
         a = self.anchor
         dth = float(wrap_angle(estimate[a][2] - self.expansion_point[a][2]))
         i = int(np.flatnonzero(self.columns.pose + 2 == self.columns.anchor)[0])
-        u = float(wrap_angle(dth - self.mean_headings[i]))
+        u = float(wrap_angle(dth - self.turn_headings[i]))
         turned = (p_e.reshape(-1, 2) - c) @ rotation(dth).T + c
         delta = np.asarray(dx, dtype=float).reshape(-1, 2) @ rotation(u).T
         return (turned + delta).reshape(-1)

@@ -157,12 +157,12 @@ def prior_difference(
     centre: np.ndarray,
     mean_headings: np.ndarray,
 ) -> np.ndarray:
-    """``eps~``: the chart difference of ``v`` from ``v_e``, turned about the prior's minimizer.
+    """``eps~``: the chart difference of ``v`` from ``v_e``, turned about ``mean_headings``.
 
     :func:`.invariant.chart_difference` (``dtheta = wrap(phi - phi_e)``, ``rho = p - c -
     C(dtheta) (p_e - c)``, landmarks with the anchor's ``dtheta_a``), then
-    :func:`.invariant.about_mean` (positions turned by ``C(-wrap(dtheta - mu_theta))``, the
-    pose's own or the anchor's).
+    :func:`.invariant.about_mean` (positions turned by ``C(-wrap(dtheta - mean_headings))``,
+    the pose's own or the anchor's; the prior passes zeros, its ``turn_headings``).
     """
     c0, c1 = centre[0], centre[1]
     eps = v - v_e
@@ -193,7 +193,7 @@ def prior_difference(
     if n_pose == 0:
         return eps
     ca, sa = 0.0, 0.0
-    for i in range(n_pose):  # about the minimizer's headings
+    for i in range(n_pose):  # about mean_headings
         o = pose[i]
         turn = -wrap_angle_scalar(eps[o + 2] - mean_headings[i])
         ct, st = np.cos(turn), np.sin(turn)
