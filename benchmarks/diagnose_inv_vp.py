@@ -47,7 +47,7 @@ from swf_gtsam.experiments.real_data import (  # noqa: E402
     default_window,
     load_dataset,
 )
-from swf_gtsam.experiments.runner import landmark_key, pose_key, run_estimators  # noqa: E402
+from swf_gtsam.experiments.runner import pose_key, run_estimators  # noqa: E402
 from swf_gtsam.geometry import wrap_angle  # noqa: E402
 from swf_gtsam.window import marginalization  # noqa: E402
 from swf_gtsam.window.invariant import (  # noqa: E402
@@ -150,7 +150,7 @@ def main() -> None:  # noqa: C901 - a script's one loop
         if k % args.map_every == 0:
             mk = sm.map_keys()
             errs = [
-                np.hypot(*(sm.calculateEstimateVector(key) - ref_lm[int(gtsam.Symbol(key).index())]))
+                np.hypot(*(sm.calculateEstimateVector(key) - ref_lm[gtsam.Symbol(key).index()]))
                 for key in mk
             ]
             row["map_rmse"] = float(np.sqrt(np.mean(np.square(errs)))) if errs else float("nan")
@@ -234,7 +234,8 @@ def main() -> None:  # noqa: C901 - a script's one loop
                 nm
                 + ":"
                 + ",".join(
-                    f"l{x['lid']}(off {x['offset']:.2f} e {x['err_before']:.2f}->{x['err_after']:.2f})"
+                    f"l{x['lid']}(off {x['offset']:.2f} "
+                    f"e {x['err_before']:.2f}->{x['err_after']:.2f})"
                     for x in rows[nm][k]["react"]
                 )
             )

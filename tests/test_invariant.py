@@ -134,7 +134,8 @@ def _random_prior(rng: np.random.Generator, keys, kinds, anchor: int):  # type: 
     R = rng.normal(size=(cols.size, cols.size))
     A = R @ R.T + 0.1 * np.eye(cols.size)
     mu = rng.normal(0, 0.3, cols.size)
-    est = {k: v_e[o : o + kind.dim] for k, kind, o in zip(keys, kinds, _offsets(kinds), strict=True)}
+    offsets = _offsets(kinds)
+    est = {k: v_e[o : o + kind.dim] for k, kind, o in zip(keys, kinds, offsets, strict=True)}
     prior = InvariantPrior(
         keys=keys, kinds=kinds, information=A, gradient=-A @ mu,
         expansion_point=est, prior_estimates=est, anchor=anchor, centre=tuple(centre),
