@@ -467,3 +467,47 @@ def test_fast_products_equal_the_dense_change_of_variables() -> None:
     )
     eps = rng.normal(size=cols.size)
     np.testing.assert_allclose(chart.local_step(x, eps), K @ eps, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_fold_keeps_the_prior_minimizer_in_its_frame_and_to_second_order_when_reanchored(
+    seed: int,
+) -> None:
+    """The old prior alone through :func:`fold_system`: where its minimizer point goes.
+
+    Re-expanded at another estimate in the same frame, the prior's minimizer ``x_e (+) mu`` is
+    the same point to rounding (the gradient is taken about the minimizer). Re-anchored to a
+    pose whose heading still to go ``u`` equals the old anchor's (consecutive poses), with the
+    centre moved by ~1 m, the linear map ``L`` keeps it only to second order, ``~u^2 |dc|``
+    (issue 19: the bias with the map was suspected here).
+    """
+    rng = np.random.default_rng(seed)
+    old_cols, new_cols = columns_of(KEYS, KINDS, 10), columns_of(KEYS, KINDS, 11)
+    layout = StateLayout(KEYS, KINDS)
+    v_e = random_flat(rng)
+    c_old = v_e[:2].copy()
+    c_new = c_old + rng.normal(0, 1.0, 2)
+    R = rng.normal(size=(old_cols.size, old_cols.size))
+    A = R @ R.T + 0.1 * np.eye(old_cols.size)
+    est = _estimate(v_e)
+    for scale, tol_same, tol_new in ((0.01, 1e-12, 1e-3), (0.1, 1e-11, 3e-2)):
+        mu = rng.normal(0, scale, old_cols.size)
+        mu[5] = mu[2]  # the new anchor 11 wants the old anchor 10's heading
+        step = rng.normal(0, scale, old_cols.size)
+        step[5] = step[2]
+        prior = InvariantPrior(
+            keys=KEYS, kinds=KINDS, information=A, gradient=-A @ mu, expansion_point=est,
+            prior_estimates=est, anchor=10, centre=tuple(c_old),
+        )  # fmt: skip
+        x_m = chart_retract(old_cols, v_e, mu, c_old)
+        v_hat = chart_retract(old_cols, v_e, step, c_old)
+        x_hat = layout.stack(_estimate(v_hat))
+        zero_H, zero_g = np.zeros_like(A), np.zeros(old_cols.size)
+        for frame, cols, tol in (
+            (InvariantFrame(10, tuple(c_old)), old_cols, tol_same),
+            (InvariantFrame(11, tuple(c_new)), new_cols, tol_new),
+        ):
+            H, g, _ = fold_system(zero_H, zero_g, prior, layout, x_hat, frame)
+            reached = chart_retract(cols, v_hat, -np.linalg.solve(H, g), np.array(frame.centre))
+            moved = np.abs(additive_difference(cols, reached, x_m)).max()
+            assert moved < tol, (scale, frame, moved)
