@@ -2,7 +2,7 @@
 
     PYTHONPATH=. python benchmarks/diagnose_inv.py --seed 2 [--map-size all] [--steps 1000]
         [--estimators std,oc,inv] [--solver lm|gn] [--iterations 10] [--every 25]
-        [--null-every 10] [--no-null] [--exact-chart] [--out FILE.json]
+        [--null-every 10] [--no-null] [--exact-chart] [--turn-chart] [--out FILE.json]
 
 All estimators run in lockstep with the batch MAP (:func:`run_estimators`). Per step it records
 the latest pose's NEES of every window estimator and, for ``inv``:
@@ -17,9 +17,15 @@ the latest pose's NEES of every window estimator and, for ``inv``:
   the largest pose ``|rho|``, landmark ``|delta|`` and heading, and the part of its gradient
   that the plain chart difference leaves out (:func:`~swf_gtsam.window.invariant.about_mean`).
 
+And for every window estimator, at every batch re-solve: the rigid motion that best maps its
+states (window and map) onto the batch MAP's (:func:`rigid_fit`: a drift of the gauge against a
+wrong shape of the map), and where its marginal prior puts the batch MAP's estimate
+(:func:`prior_chi2`).
+
 Ablations (one suspect each, issue 19): ``--solver gn`` / ``--iterations 30`` (LM's damping and
 convergence), ``--exact-chart`` (the prior's exact chart Jacobian ``D^T A D``: nullity drops to
-2, as the design page says). Prints the worst steps and a summary; ``--out`` writes the
+2, as the design page says), ``--turn-chart`` (the exact chart Jacobian about the prior's
+minimizer, :func:`turn_chart`). Prints the worst steps and a summary; ``--out`` writes the
 per-step series (NEES, local errors) as JSON.
 """
 
@@ -36,6 +42,7 @@ import numpy as np
 
 from swf_gtsam.experiments import runner
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
+from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.metrics import nees, pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.window import marginalization
@@ -90,6 +97,51 @@ def chart_D(cols: Any, eps: np.ndarray) -> Levers:
     return Levers(heading, E_h)
 
 
+def rigid_fit(window: dict[int, np.ndarray], batch: dict[int, np.ndarray], latest: int) -> dict:
+    """The rigid motion that best maps a window's states onto the batch MAP's (Procrustes).
+
+    Over the positions of every state both hold (window poses, active and map landmarks):
+    the rotation ``angle`` and the displacement it gives the latest pose (``shift``: how much of
+    the window's offset from the batch MAP a rigid motion explains, i.e. a drift of the gauge),
+    the RMS difference before (``rms``) and after the fit (``rms_aligned``: the map's shape).
+    """
+    keys = sorted(set(window) & set(batch))
+    a = np.array([np.asarray(window[k], dtype=float)[:2] for k in keys])
+    b = np.array([np.asarray(batch[k], dtype=float)[:2] for k in keys])
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    R = (U @ Vt).T
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = (U @ Vt).T
+    aligned = (a - ca) @ R.T + cb
+    p = np.asarray(window[latest], dtype=float)[:2]
+    return {
+        "n": len(keys),
+        "angle": float(np.arctan2(R[1, 0], R[0, 0])),
+        "shift": float(np.linalg.norm((p - ca) @ R.T + cb - p)),
+        "rms": float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1)))),
+        "rms_aligned": float(np.sqrt(np.mean(np.sum((aligned - b) ** 2, axis=1)))),
+    }
+
+
+def prior_chi2(prior: Any, batch: dict[int, np.ndarray]) -> float:
+    """``2 (Q(x_batch) - min Q)``: how far the window's prior puts the batch MAP's estimate.
+
+    ``Q`` is the window's full marginal prior (map included) as a function of its states,
+    evaluated at the batch MAP's estimate of those states (each policy's own chart); its
+    minimum ``c - 0.5 b^T A^+ b`` is that of the stored quadratic. A prior that models the
+    marginal well puts the batch MAP's estimate (the same data and more) at a chi-square of
+    about its dimension at most; much more means its shape is wrong where the batch went.
+    """
+    if prior is None or not prior.keys or any(k not in batch for k in prior.keys):
+        return float("nan")
+    A, b = prior.information, prior.gradient
+    cost = prior.linearize({k: batch[k] for k in prior.keys}, local=False)[2]
+    mu = np.linalg.lstsq(A, -b, rcond=None)[0]
+    return float(2.0 * (cost - (prior.constant + 0.5 * b @ mu)))
+
+
 def exact_chart_add(
     self: InvariantPrior, H: np.ndarray, g: np.ndarray, layout: Any, x_hat: Any
 ) -> float:
@@ -102,6 +154,45 @@ def exact_chart_add(
         self.information, self.gradient + self.information @ eps, chart_D(self.columns, eps)
     )
     scatter_add(H, g, cols, A, grad)
+    return self._cost(eps)
+
+
+def turn_chart(cols: Any, eps: np.ndarray, mean_headings: np.ndarray) -> np.ndarray:
+    """The prior's exact chart Jacobian about its minimizer, ``d eps~ / d eps`` (dense).
+
+    With ``eps~ = (dtheta, C(-u) rho, C(-u_a) delta)`` (:func:`about_mean`, ``u`` the heading
+    still to go) a solver increment ``e`` gives ``rho' = C(e_theta) rho + e_rho`` and
+    ``u' = u + e_theta``, so ``eps~' = C(-u) rho + C(-u - e_theta) e_rho``: the Jacobian is
+    ``C(-u)`` on each position (the pose's own ``u``, the anchor's for a landmark), the
+    identity on headings, and nothing from a heading into a position (``eps``: the prior's
+    ``eps~``, whose headings are ``dtheta``).
+    """
+    D = np.eye(cols.size)
+    if not cols.pose.size:
+        return D
+    u = wrap_angle(eps[cols.pose + 2] - mean_headings)
+    C = rotation(-u)
+    for i, o in enumerate(cols.pose.tolist()):
+        D[o : o + 2, o : o + 2] = C[i]
+    if cols.point.size and cols.anchor >= 0:
+        a = int(np.flatnonzero(cols.pose + 2 == cols.anchor)[0])
+        for o in cols.point.tolist():
+            D[o : o + 2, o : o + 2] = C[a]
+    return D
+
+
+def turn_chart_add(
+    self: InvariantPrior, H: np.ndarray, g: np.ndarray, layout: Any, x_hat: Any
+) -> float:
+    """:meth:`InvariantPrior.add_invariant_to` with ``D^T A D``, ``D^T (b + A eps~)``, ``D``
+    the rotation by the heading still to go (:func:`turn_chart`)."""
+    if not self.keys:
+        return self.constant
+    cols, x = self._in_layout(layout, x_hat)
+    eps = self._delta_flat(x)
+    D = turn_chart(self.columns, eps, self.mean_headings)
+    A = D.T @ self.information @ D
+    scatter_add(H, g, cols, 0.5 * (A + A.T), D.T @ (self.gradient + self.information @ eps))
     return self._cost(eps)
 
 
@@ -120,6 +211,12 @@ def main() -> None:  # noqa: C901 - a script's one loop
         "--exact-chart",
         action="store_true",
         help="ablation: the prior's exact chart Jacobian D (D^T A D, D^T g) in solve and fold",
+    )
+    parser.add_argument(
+        "--turn-chart",
+        action="store_true",
+        help="ablation: the prior's exact chart Jacobian about its minimizer (rotations by the"
+        " heading still to go) in solve and fold",
     )
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
@@ -149,13 +246,35 @@ def main() -> None:  # noqa: C901 - a script's one loop
 
     if args.exact_chart:
         InvariantPrior.add_invariant_to = exact_chart_add  # type: ignore[method-assign]
+    if args.turn_chart:
+        InvariantPrior.add_invariant_to = turn_chart_add  # type: ignore[method-assign]
     runner.make_smoother = make_smoother  # type: ignore[assignment]
     step = runner._WindowRun.step
+    batch_step = runner.BatchRun.step
+    solved: dict[int, dict[int, np.ndarray]] = {}
+    rigid: dict[str, dict[int, dict[str, float]]] = {}
+
+    def traced_batch(self: Any, k: int, fe: Any, shared: Any) -> Any:
+        out = batch_step(self, k, fe, shared)
+        if np.isfinite(self.record.pose_covariances[k]).all():
+            solved[k] = {key: np.array(v, dtype=float) for key, v in self.batch.estimate.items()}
+        return out
 
     def traced(self: Any, k: int, fe: Any, shared: Any) -> Any:
         sm = self.smoother
         folds.clear()
         out = step(self, k, fe, shared)
+        if k in solved:
+            latest = int(gtsam.symbol("x", k))
+            rigid.setdefault(self.record.name, {})[k] = rigid_fit(
+                sm.state.estimate,
+                solved[k],
+                latest,
+            )
+            rigid[self.record.name][k]["chi2"] = prior_chi2(sm.state.prior, solved[k])
+            rigid[self.record.name][k]["dim"] = (
+                0 if sm.state.prior is None else int(sm.state.prior.information.shape[0])
+            )
         if sm is not watched.get("inv"):
             return out
         row: dict[str, Any] = dict(folds[0]) if folds else {}
@@ -183,6 +302,7 @@ def main() -> None:  # noqa: C901 - a script's one loop
 
     marginalization.fold_system = traced_fold  # type: ignore[assignment]
     runner._WindowRun.step = traced  # type: ignore[method-assign]
+    runner.BatchRun.step = traced_batch  # type: ignore[method-assign]
     t0 = time.perf_counter()
     records = run_estimators(stream, names, config, record_failures=False)
     wall = time.perf_counter() - t0
@@ -234,6 +354,23 @@ def main() -> None:  # noqa: C901 - a script's one loop
                 f"  {c['step']:4d}  {c['nees_inv']:8.2f}  {c['nees_inv_under_batch_cov']:8.2f}"
                 f"  {c['nees_batch']:8.2f}  {np.round(c['ratio_eig'], 3).tolist()}"
             )
+    if rigid:
+        print("  against the batch MAP at its re-solves (Procrustes over common states):")
+        print(
+            "  step  "
+            + "  ".join(f"{n:>5s}: angle  shift   rms  rms_al  prior chi2 (dim)" for n in rigid)
+        )
+        steps = sorted(set.intersection(*(set(r) for r in rigid.values())))
+        for k in steps:
+            cells = [rigid[n][k] for n in rigid]
+            print(
+                f"  {k:4d}  "
+                + "  ".join(
+                    f"{c['angle']:+.4f} {c['shift']:6.3f} {c['rms']:5.3f} {c['rms_aligned']:5.3f}"
+                    f" {c['chi2']:10.1f} ({c['dim']:3d})"
+                    for c in cells
+                )
+            )
     nulls = [(k, r["nullity"], r["gap"]) for k, r in inv_rows.items() if "nullity" in r]
     if nulls:
         bad = [n for n in nulls if n[1] != 3]
@@ -271,6 +408,7 @@ def main() -> None:  # noqa: C901 - a script's one loop
                     "errors_local": errors,
                     "inv": {str(k): r for k, r in inv_rows.items()},
                     "compare": compare,
+                    "rigid": {n: {str(k): c for k, c in r.items()} for n, r in rigid.items()},
                     "reactivations": [list(r) for r in (inv.reactivations if inv else [])],
                 },
                 fh,
