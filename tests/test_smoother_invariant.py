@@ -127,7 +127,14 @@ def test_the_prior_is_invariant_and_anchored_to_a_window_pose() -> None:
         assert isinstance(prior, InvariantPrior)
         assert prior.anchor == sm.state.solve_layout().keys[0]  # the oldest pose of the window
         assert prior.anchor in prior.keys
-        np.testing.assert_allclose(prior.centre, prior.expansion_point[prior.anchor][:2])
+    # the centre: the centroid of every state that stayed at the last fold (issue 19), which
+    # left the estimates as they are; far from the anchor once landmarks surround the path
+    st = sm.state
+    kept = [k for k in st.kinds if k not in st.held_out]
+    centroid = np.mean([st.estimate[k][:2] for k in kept], axis=0)
+    for prior in (st.prior, st.prior_free):
+        np.testing.assert_allclose(prior.centre, centroid, rtol=0, atol=1e-12)
+    assert np.linalg.norm(centroid - st.estimate[st.prior.anchor][:2]) > 1.0
 
 
 def test_checkpoint_round_trip_continues_bitwise(tmp_path) -> None:  # type: ignore[no-untyped-def]

@@ -590,18 +590,24 @@ def _window_frame(st: WindowState, layout: StateLayout) -> InvariantFrame:
 
 
 def fold_frame(st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
-    """The new prior's frame: anchor the oldest pose that stays, centre at its position.
+    """The new prior's frame: anchor the oldest pose that stays, centre at the staying centroid.
 
-    Re-anchoring at every marginalization that drops the anchor, and moving the centre to
-    the anchor (design page section 10: it keeps the prior's residual, and with it the error of
-    the identity chart Jacobian, small).
+    Re-anchoring at every marginalization that drops the anchor. The centre ``c`` is the
+    centroid of the positions of every state that stays (poses, landmarks, map landmarks; not
+    the held-out ones), ``c = argmin sum_i |p_i - c|^2``: the levers ``|p_i - c|`` set the
+    chart's curvature (a heading turn ``u`` of the window against a fixed state costs
+    ``~u^2 |p_i - c| / 2`` of position that the quadratic prior does not see; design page
+    section 10 moved the centre to the anchor for the poses' levers), and with a map the map
+    landmarks are most of the states, tens of metres from the anchor (issue 19,
+    ``benchmarks/results/README.md``). Any constant centre keeps ``N_inv``.
     """
     leaving = set(x_m)
     staying = [k for k in st.poses_oldest_first() if k not in leaving]
     if not staying:
         return InvariantFrame(None, (0.0, 0.0))
-    p = st.estimate[staying[0]]
-    return InvariantFrame(staying[0], (float(p[0]), float(p[1])))
+    keys = [k for k in st.kinds if k not in leaving and k not in st.held_out]
+    c = np.mean([np.asarray(st.estimate[k], dtype=float)[:2] for k in keys], axis=0)
+    return InvariantFrame(staying[0], (float(c[0]), float(c[1])))
 
 
 def with_anchor(
