@@ -127,10 +127,10 @@ def test_the_prior_is_invariant_and_anchored_to_a_window_pose() -> None:
         assert isinstance(prior, InvariantPrior)
         assert prior.anchor == sm.state.solve_layout().keys[0]  # the oldest pose of the window
         assert prior.anchor in prior.keys
-    # the centre: the centroid of every state that stayed at the last fold (issue 19), which
-    # left the estimates as they are; far from the anchor once landmarks surround the path
+    # the centre: the centroid of the window's states that stayed at the last fold (issue 19;
+    # map landmarks left out), which left the estimates as they are; away from the anchor
     st = sm.state
-    kept = [k for k in st.kinds if k not in st.held_out]
+    kept = [k for k in st.kinds if k not in st.held_out and k not in st.map_keys]
     centroid = np.mean([st.estimate[k][:2] for k in kept], axis=0)
     for prior in (st.prior, st.prior_free):
         np.testing.assert_allclose(prior.centre, centroid, rtol=0, atol=1e-12)

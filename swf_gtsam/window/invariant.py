@@ -592,20 +592,24 @@ def _window_frame(st: WindowState, layout: StateLayout) -> InvariantFrame:
 def fold_frame(st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
     """The new prior's frame: anchor the oldest pose that stays, centre at the staying centroid.
 
+    ``x_m``: the states that leave the window, landmarks that go to the map included.
+
     Re-anchoring at every marginalization that drops the anchor. The centre ``c`` is the
-    centroid of the positions of every state that stays (poses, landmarks, map landmarks; not
-    the held-out ones), ``c = argmin sum_i |p_i - c|^2``: the levers ``|p_i - c|`` set the
+    centroid of the positions of the window's states that stay (poses and active landmarks;
+    not the held-out ones), ``c = argmin sum_i |p_i - c|^2``: the levers ``|p_i - c|`` set the
     chart's curvature (a heading turn ``u`` of the window against a fixed state costs
     ``~u^2 |p_i - c| / 2`` of position that the quadratic prior does not see; design page
-    section 10 moved the centre to the anchor for the poses' levers), and with a map the map
-    landmarks are most of the states, tens of metres from the anchor (issue 19,
-    ``benchmarks/results/README.md``). Any constant centre keeps ``N_inv``.
+    section 10 moved the centre to the anchor for the poses' levers), and the anchor is at one
+    end of the window (issue 19, ``benchmarks/results/README.md``). Map landmarks are left out
+    so that keeping them changes no estimate of the others (design page section 9). Any
+    constant centre keeps ``N_inv``.
     """
     leaving = set(x_m)
     staying = [k for k in st.poses_oldest_first() if k not in leaving]
     if not staying:
         return InvariantFrame(None, (0.0, 0.0))
-    keys = [k for k in st.kinds if k not in leaving and k not in st.held_out]
+    out = leaving | st.held_out | st.map_keys
+    keys = [k for k in st.kinds if k not in out]
     c = np.mean([np.asarray(st.estimate[k], dtype=float)[:2] for k in keys], axis=0)
     return InvariantFrame(staying[0], (float(c[0]), float(c[1])))
 

@@ -140,7 +140,7 @@ def marginalize(
     points = layout_all.unstack(x_star_all)
     for k in itertools.chain(st.held_out, st.map_keys):
         points[k] = st.estimate[k]
-    frame = policy.fold_frame(st, x_m)
+    frame = policy.fold_frame(st, [*x_m, *to_map])  # inv: map-bound landmarks leave its centroid
     # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
     absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
     new_prior, free_prior = fold_priors(
