@@ -19,9 +19,9 @@ import argparse
 import dataclasses
 import time
 from collections import defaultdict
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from typing import Any
+
+from profile_study import timed  # the script's folder is first on sys.path
 
 from swf_gtsam.batch import BatchMap
 from swf_gtsam.experiments import montecarlo, runner
@@ -41,32 +41,6 @@ PARTS: tuple[tuple[str, Any, str], ...] = (
 )
 
 
-@contextmanager
-def timed(totals: dict[str, float], calls: dict[str, int]) -> Iterator[None]:
-    """Wrap every part of :data:`PARTS` with a CPU timer adding into ``totals`` (then restore)."""
-    saved = []
-    for label, owner, name in PARTS:
-        plain = getattr(owner, name)
-        saved.append((owner, name, plain))
-
-        def wrapper(
-            *args: Any, _plain: Callable[..., Any] = plain, _label: str = label, **kw: Any
-        ) -> Any:
-            t0 = time.process_time()
-            try:
-                return _plain(*args, **kw)
-            finally:
-                totals[_label] += time.process_time() - t0
-                calls[_label] += 1
-
-        setattr(owner, name, wrapper)
-    try:
-        yield
-    finally:
-        for owner, name, plain in saved:
-            setattr(owner, name, plain)
-
-
 def measure(runs: int, steps: int, repeats: int) -> tuple[dict[str, float], dict[str, int], float]:
     """Per part the smallest CPU seconds over the repeats and its calls, and the whole task's."""
     config = montecarlo.ExperimentConfig(runs=runs)
@@ -78,7 +52,7 @@ def measure(runs: int, steps: int, repeats: int) -> tuple[dict[str, float], dict
         totals: dict[str, float] = defaultdict(float)
         calls: dict[str, int] = defaultdict(int)
         t0 = time.process_time()
-        with timed(totals, calls):
+        with timed(totals, PARTS, time.process_time, calls):
             for run in range(runs):
                 montecarlo.simulate_and_score(run, config)
         best_total = min(best_total, time.process_time() - t0)

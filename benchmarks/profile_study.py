@@ -42,21 +42,31 @@ PARTS: tuple[tuple[str, Any, str], ...] = (
 
 
 @contextmanager
-def timed(totals: dict[str, float]) -> Iterator[None]:
-    """Wrap every part of :data:`PARTS` with a timer adding into ``totals`` (then restore)."""
+def timed(
+    totals: dict[str, float],
+    parts: tuple[tuple[str, Any, str], ...] = PARTS,
+    clock: Callable[[], float] = time.perf_counter,
+    calls: dict[str, int] | None = None,
+) -> Iterator[None]:
+    """Wrap every part of ``parts`` with a ``clock`` timer adding into ``totals`` (then restore).
+
+    ``calls``, if given, counts the calls of each part.
+    """
     saved = []
-    for label, owner, name in PARTS:
+    for label, owner, name in parts:
         plain = getattr(owner, name)
         saved.append((owner, name, plain))
 
         def wrapper(
             *args: Any, _plain: Callable[..., Any] = plain, _label: str = label, **kw: Any
         ) -> Any:
-            t0 = time.perf_counter()
+            t0 = clock()
             try:
                 return _plain(*args, **kw)
             finally:
-                totals[_label] += time.perf_counter() - t0
+                totals[_label] += clock() - t0
+                if calls is not None:
+                    calls[_label] += 1
 
         setattr(owner, name, wrapper)
     try:

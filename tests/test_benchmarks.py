@@ -20,6 +20,8 @@ STEPS_KEEP = 250
 
 
 def _load(name: str):  # type: ignore[no-untyped-def]
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS))  # the scripts import each other (profile_study)
     spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
