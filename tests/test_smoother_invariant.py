@@ -13,7 +13,7 @@ import copy
 import gtsam
 import numpy as np
 import pytest
-from _streams import Driver, L, X, make_smoother, small_stream
+from _streams import Driver, L, X, is_landmark, make_smoother, small_stream
 
 from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.factors import MeasurementFactor, StateKind
@@ -122,17 +122,26 @@ def test_without_marginalization_inv_is_std_to_first_order() -> None:
 
 
 def test_the_prior_is_invariant_and_anchored_to_a_window_pose() -> None:
-    sm = _run("inv", 60, anchor_free_prior=True).smoother
+    driver = Driver(small_stream(60, seed=3), make_smoother("inv", anchor_free_prior=True))
+    left: list[int] = []
+    driver.run(
+        callback=lambda k, r: left.extend(key for key in r.marginalized_keys if is_landmark(key))
+    )
+    sm = driver.smoother
     for prior in (sm.state.prior, sm.state.prior_free):
         assert isinstance(prior, InvariantPrior)
         assert prior.anchor == sm.state.solve_layout().keys[0]  # the oldest pose of the window
         assert prior.anchor in prior.keys
-    # the centre: the centroid of the window's states that stayed at the last fold (issue 19;
-    # map landmarks left out), which left the estimates as they are; away from the anchor
+    # the centre: the centroid of the window's states that stayed at the last fold (map
+    # landmarks left out) and of every landmark that left, at its position then (issue 19),
+    # which left the estimates as they are; away from the anchor
     st = sm.state
     kept = [k for k in st.kinds if k not in st.held_out and k not in st.map_keys]
-    centroid = np.mean([st.estimate[k][:2] for k in kept], axis=0)
     for prior in (st.prior, st.prior_free):
+        sx, sy, n = prior.departed
+        assert n == len(left) > 0  # one entry per landmark that left the window
+        total = np.sum([st.estimate[k][:2] for k in kept], axis=0) + np.array([sx, sy])
+        centroid = total / (len(kept) + n)
         np.testing.assert_allclose(prior.centre, centroid, rtol=0, atol=1e-12)
     assert np.linalg.norm(centroid - st.estimate[st.prior.anchor][:2]) > 1.0
 

@@ -289,6 +289,7 @@ def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
         w.arrays[f"{name}.centre"] = np.array(prior.centre, dtype=np.float64)
         anchor = [] if prior.anchor is None else [prior.anchor]
         w.arrays[f"{name}.anchor"] = np.array(anchor, dtype=np.uint64)
+        w.arrays[f"{name}.departed"] = np.array(prior.departed, dtype=np.float64)
 
 
 def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: WindowState) -> Path:
@@ -475,10 +476,17 @@ class _Reader:
         anchor = [int(k) for k in self.get(f"{name}.anchor").astype(np.uint64)]
         if centre.shape != (2,) or len(anchor) > 1 or not set(anchor) <= set(keys):
             raise CheckpointError(f"{name}: invariant frame (centre, anchor) is malformed")
+        departed = (0.0, 0.0, 0.0)  # files written before the running sum existed
+        if f"{name}.departed" in self.data:
+            d = self.get(f"{name}.departed").astype(np.float64)
+            if d.shape != (3,):
+                raise CheckpointError(f"{name}: invariant frame (departed) is malformed")
+            departed = (float(d[0]), float(d[1]), float(d[2]))
         return InvariantPrior(
             **fields,  # type: ignore[arg-type]
             anchor=anchor[0] if anchor else None,
             centre=(float(centre[0]), float(centre[1])),
+            departed=departed,
         )
 
 

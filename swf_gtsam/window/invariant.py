@@ -91,6 +91,9 @@ class InvariantFrame:
 
     anchor: int | None
     centre: tuple[float, float]
+    #: ``(sum x, sum y, count)`` of the positions landmarks had when they left the window, over
+    #: every fold so far (:func:`fold_frame`; carried by the prior)
+    departed: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 class Columns(NamedTuple):
@@ -370,11 +373,12 @@ class InvariantPrior(MarginalPrior):
 
     anchor: int | None = None
     centre: tuple[float, float] = (0.0, 0.0)
+    departed: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def frame(self) -> InvariantFrame:
         """The prior's coordinates."""
-        return InvariantFrame(self.anchor, self.centre)
+        return InvariantFrame(self.anchor, self.centre, self.departed)
 
     @functools.cached_property
     def columns(self) -> Columns:
@@ -606,28 +610,39 @@ def _window_frame(st: WindowState, layout: StateLayout) -> InvariantFrame:
 
 
 def fold_frame(st: WindowState, x_m: Sequence[int]) -> InvariantFrame:
-    """The new prior's frame: anchor the oldest pose that stays, centre at the staying centroid.
+    """The new prior's frame: anchor the oldest pose that stays, centre at a centroid.
 
     ``x_m``: the states that leave the window, landmarks that go to the map included.
 
     Re-anchoring at every marginalization that drops the anchor. The centre ``c`` is the
     centroid of the positions of the window's states that stay (poses and active landmarks;
-    not the held-out ones), ``c = argmin sum_i |p_i - c|^2``: the levers ``|p_i - c|`` set the
-    chart's curvature (a heading turn ``u`` of the window against a fixed state costs
-    ``~u^2 |p_i - c| / 2`` of position that the quadratic prior does not see; design page
-    section 10 moved the centre to the anchor for the poses' levers), and the anchor is at one
-    end of the window (issue 19, ``benchmarks/results/README.md``). Map landmarks are left out
-    so that keeping them changes no estimate of the others (design page section 9). Any
-    constant centre keeps ``N_inv``.
+    not the held-out ones) and of every landmark that has left the window, at the position it
+    had when it left (a running sum carried by the prior, ``InvariantFrame.departed``):
+    ``c = argmin sum_i |p_i - c|^2``. The levers ``|p_i - c|`` set the chart's curvature (a
+    heading turn ``u`` of the window against a fixed state costs ``~u^2 |p_i - c| / 2`` of
+    position that the quadratic prior does not see; design page section 10 moved the centre
+    to the anchor for the poses' levers), and the departed landmarks are what a loop closure
+    turns the window against (issue 19, ``benchmarks/results/README.md``). Their positions are
+    taken when they leave, whether they go to the map or are dropped, so keeping the map
+    changes no estimate of the others (design page section 9). Any constant centre keeps
+    ``N_inv``.
     """
     leaving = set(x_m)
     staying = [k for k in st.poses_oldest_first() if k not in leaving]
+    old = st.prior
+    sx, sy, n = old.departed if isinstance(old, InvariantPrior) else (0.0, 0.0, 0.0)
+    for k in x_m:
+        if st.kinds[k].is_landmark:
+            p = np.asarray(st.estimate[k], dtype=float)
+            sx, sy, n = sx + float(p[0]), sy + float(p[1]), n + 1.0
+    departed = (sx, sy, n)
     if not staying:
-        return InvariantFrame(None, (0.0, 0.0))
+        return InvariantFrame(None, (0.0, 0.0), departed)
     out = leaving | st.held_out | st.map_keys
     keys = [k for k in st.kinds if k not in out]
-    c = np.mean([np.asarray(st.estimate[k], dtype=float)[:2] for k in keys], axis=0)
-    return InvariantFrame(staying[0], (float(c[0]), float(c[1])))
+    total = np.sum([np.asarray(st.estimate[k], dtype=float)[:2] for k in keys], axis=0)
+    c = (total + np.array([sx, sy])) / (len(keys) + n)
+    return InvariantFrame(staying[0], (float(c[0]), float(c[1])), departed)
 
 
 def with_anchor(

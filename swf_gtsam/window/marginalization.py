@@ -423,7 +423,11 @@ def fold(
         if frame is not None:
             H, g, old_cost = fold_system(H, g, old, layout, x_hat, frame)
             error += old_cost
-            prior_type, extra = InvariantPrior, {"anchor": frame.anchor, "centre": frame.centre}
+            prior_type, extra = InvariantPrior, {
+                "anchor": frame.anchor,
+                "centre": frame.centre,
+                "departed": frame.departed,
+            }
         elif old is not None:
             error += old.add_to(
                 H, g, layout, x_hat, local=False, chart_at_estimate=chart_at_estimate
