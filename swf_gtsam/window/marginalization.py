@@ -92,10 +92,10 @@ def _stack_pair(
 
 
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
-    """The states that leave the window now: poses (oldest first), then the other timed states
-    (rotations, vectors, biases: by their timestamps only, sorted by key); and the landmarks.
+    """The states that leave the window now, and the landmarks that leave.
 
-    A held-out landmark whose observing pose leaves leaves with it.
+    The first list: the poses (oldest first), then the other timed states (rotations, vectors,
+    biases: by their timestamps only, sorted by key). A held-out landmark whose observing pose leaves leaves with it.
     """
     poses = st.poses_oldest_first()
     landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys]
