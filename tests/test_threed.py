@@ -42,7 +42,9 @@ def _random_value(kind: StateKind, rng: np.random.Generator, scale: float = 1.0)
         value = gtsam.SO3(gtsam.Rot3.Expmap(rng.normal(size=3) * scale).matrix())
     elif kind is StateKind.NAVSTATE:
         value = gtsam.NavState(
-            gtsam.Rot3.Expmap(rng.normal(size=3) * scale), rng.normal(size=3) * 3, rng.normal(size=3)
+            gtsam.Rot3.Expmap(rng.normal(size=3) * scale),
+            rng.normal(size=3) * 3,
+            rng.normal(size=3),
         )
     elif kind is StateKind.ROT2:
         value = gtsam.Rot2(float(rng.uniform(-np.pi, np.pi)))
@@ -429,7 +431,9 @@ def test_so3_and_navstate_chains_match_batch_fixed_lag_smoother_through_marginal
             else:
                 step_s = gtsam.SO3(gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2).matrix())
                 step_n = gtsam.NavState(
-                    gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2), rng.normal(size=3), rng.normal(size=3)
+                    gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2),
+                    rng.normal(size=3),
+                    rng.normal(size=3),
                 )
                 g.add(gtsam.BetweenFactorSO3(S(i - 1), S(i), step_s, iso(3, 0.1)))
                 g.add(gtsam.BetweenFactorNavState(N(i - 1), N(i), step_n, iso(9, 0.1)))
@@ -477,8 +481,11 @@ def test_rotations_vectors_doubles_and_biases_leave_by_their_timestamps() -> Non
             g.add(gtsam.PriorFactorConstantBias(B(0), zero_bias, iso(6, 0.1)))
         else:
             g.add(gtsam.BetweenFactorRot2(R(i - 1), R(i), gtsam.Rot2(0.3), iso(1, 0.1)))
-            g.add(gtsam.BetweenFactorRot3(
-                T(i - 1), T(i), gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2), iso(3, 0.1)))
+            g.add(
+                gtsam.BetweenFactorRot3(
+                    T(i - 1), T(i), gtsam.Rot3.Expmap(rng.normal(size=3) * 0.2), iso(3, 0.1)
+                )
+            )
             g.add(gtsam.BetweenFactorVector(V(i - 1), V(i), rng.normal(size=4), iso(4, 0.1)))
             g.add(gtsam.BetweenFactorDouble(D(i - 1), D(i), float(rng.normal()), iso(1, 0.1)))
             g.add(gtsam.BetweenFactorConstantBias(B(i - 1), B(i), zero_bias, iso(6, 0.1)))

@@ -95,7 +95,8 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     """The states that leave the window now, and the landmarks that leave.
 
     The first list: the poses (oldest first), then the other timed states (rotations, vectors,
-    biases: by their timestamps only, sorted by key). A held-out landmark whose observing pose leaves leaves with it.
+    biases: by their timestamps only, sorted by key). A held-out landmark whose observing pose
+    leaves leaves with it.
     """
     poses = st.poses_oldest_first()
     landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys]
