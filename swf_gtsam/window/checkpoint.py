@@ -58,8 +58,9 @@ insertion order, which the smoother's summation order depends on)
     ``.gradient``, ``.constant`` (shape ``(1,)``), and the vector maps
     ``.expansion_point.*``, ``.prior_estimates.*``; for the ``inv`` policy's priors (in its
     invariant coordinates, :class:`~swf_gtsam.window.invariant.InvariantPrior`) also
-    ``.centre`` (``float64``, shape ``(2,)``) and ``.anchor`` (``uint64``, shape ``(1,)``, or
-    ``(0,)`` for none). Version 4: a prior whose map is held as a conditional
+    ``.centre`` (``float64``, shape ``(2,)``), ``.anchor`` (``uint64``, shape ``(1,)``, or
+    ``(0,)`` for none) and ``.departed`` (``float64``, shape ``(3,)``: the centre's running sum of
+    the landmarks that left; read as zeros when missing). Version 4: a prior whose map is held as a conditional
     (:class:`~swf_gtsam.window.map_conditional.MappedPrior`) writes its window's prior in these
     arrays and the map in ``.map.*`` (:func:`~swf_gtsam.window.map_conditional.checkpoint_arrays`).
 
