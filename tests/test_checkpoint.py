@@ -113,6 +113,26 @@ def test_version_2_checkpoint_loads_without_a_map(tmp_path: Path) -> None:
     assert _picture(old) == _picture(sm.smoother)
 
 
+def test_inv_checkpoint_without_the_departed_sum_loads_with_zeros(tmp_path: Path) -> None:
+    """Files written before ``InvariantPrior.departed`` existed read it as zeros; a bad shape
+    is refused."""
+    driver = Driver(small_stream(60, seed=3), make_smoother("inv"))
+    driver.run()
+    prior = driver.smoother.state.prior
+    assert prior.departed[2] > 0  # type: ignore[union-attr]
+    path = driver.smoother.save(tmp_path / "inv.npz")
+    old = _rewrite(path, tmp_path / "old.npz", lambda a: a.pop("prior.departed"))
+    loaded = SlidingWindowSmoother.load(old).state.prior
+    assert loaded.departed == (0.0, 0.0, 0.0)  # type: ignore[union-attr]
+    assert loaded.centre == prior.centre  # type: ignore[union-attr]
+
+    def bad(arrays: dict) -> None:
+        arrays["prior.departed"] = np.zeros(2)
+
+    with pytest.raises(CheckpointError, match="departed"):
+        SlidingWindowSmoother.load(_rewrite(path, tmp_path / "bad.npz", bad))
+
+
 def test_inconsistent_map_in_a_checkpoint_is_refused(tmp_path: Path) -> None:
     driver = Driver(small_stream(140, seed=1), make_smoother("std", map_size=None))
     driver.run()
