@@ -61,8 +61,9 @@ insertion order, which the smoother's summation order depends on)
     ``.centre`` (``float64``, shape ``(2,)``), ``.anchor`` (``uint64``, shape ``(1,)``, or
     ``(0,)`` for none) and ``.departed`` (``float64``, shape ``(3,)``: the centre's running sum
     of the landmarks that left; read as zeros when missing). Version 4: a prior whose map is
-    held as a conditional (:class:`~swf_gtsam.window.map_conditional.MappedPrior`) writes its window's prior in these
-    arrays and the map in ``.map.*`` (:func:`~swf_gtsam.window.map_conditional.checkpoint_arrays`).
+    held as a conditional (:class:`~swf_gtsam.window.map_conditional.MappedPrior`) writes its
+    window's prior in these arrays and the map in ``.map.*``
+    (:func:`~swf_gtsam.window.map_conditional.checkpoint_arrays`).
 
 Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
 read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
