@@ -267,7 +267,6 @@ def optimize(
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     chart = policy.window_chart(st, layout)  # None: GTSAM's local increments
-    max_step = config.max_step if chart is None else None
     H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
     watch = RunawayWatch(layout, groups, config.max_step) if config.runaway_guard else None
     if is_lm:
@@ -277,30 +276,28 @@ def optimize(
         check_touched(layout, H)
     dx = np.zeros(layout.size)
     x_base = x_hat
-    # the stopping rules need the step as limited and whether a limit acted
+    # the stopping rules need whether a limit acted on the step
     by_prediction = config.stop_on_predicted_decrease or config.stop_on_model_agreement
     for it in range(max_iter):
         result.iterations += 1
         rule = ""
         while True:
             result.intermediate_steps += 1
-            limited = False
             try:
-                if by_prediction and chart is None and max_step is not None:
-                    full = solve_step(layout, damped(H, lam) if is_lm else H, g)
-                    dx = limit_step_per_state(layout.offsets, full, max_step)[0]
-                    limited = dx is not full
-                else:
-                    dx = solve_step(layout, damped(H, lam) if is_lm else H, g, max_step)
+                full = solve_step(layout, damped(H, lam) if is_lm else H, g)
             except SolverError:
                 if not is_lm or lam >= lam_max:
                     raise
                 lam *= lam_factor  # as GTSAM's LM: a failed damped solve raises lambda
                 continue
-            if chart is not None and config.max_step is not None:
-                full = dx
-                dx = chart.limit_step(x_hat, dx, config.max_step)
-                limited = dx is not full
+            # the step limit (solve_step's, or the policy's chart's), applied here to see it act
+            if config.max_step is None:
+                dx = full
+            elif chart is None:
+                dx = limit_step_per_state(layout.offsets, full, config.max_step)[0]
+            else:
+                dx = chart.limit_step(x_hat, full, config.max_step)
+            limited = dx is not full
             x_base = x_hat
             predicted = predicted_decrease(H, g, dx) if by_prediction else 0.0
             if config.stop_on_predicted_decrease and predicted <= rel_tol * error:
