@@ -2,30 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import pathlib
 import re
-import sys
-from typing import Any
 
 import pytest
-
-BENCHMARKS = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _load(name: str) -> Any:
-    if str(BENCHMARKS) not in sys.path:
-        sys.path.insert(0, str(BENCHMARKS))  # the scripts import profile_update
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+from _benchmarks import load_benchmark
 
 
 def test_switch_bench_replays_every_variant() -> None:
-    bench = _load("bench_lm_switches")
+    bench = load_benchmark("bench_lm_switches")
     result = bench.measure("sim", "oc", 40, 1)
     rows = result["variants"]
     assert list(rows) == [name for name, _ in bench.VARIANTS]
@@ -40,7 +24,7 @@ def test_switch_bench_replays_every_variant() -> None:
 
 
 def test_lm_trials_counts_trials_and_skips(capsys: pytest.CaptureFixture[str]) -> None:
-    trials = _load("lm_trials")
+    trials = load_benchmark("lm_trials")
     assert trials.main(["--data", "sim", "--steps", "40", "--option",
                         "skip_solve_for_odometry"]) == 0
     out = capsys.readouterr().out

@@ -2,37 +2,24 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
-import pathlib
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from _benchmarks import BENCHMARKS, load_benchmark
 
 from swf_gtsam.experiments.runner import WindowConfig
 
-BENCHMARKS = pathlib.Path(__file__).resolve().parents[1] / "benchmarks"
 #: Steps of the simulated stream on which a window's landmarks leave and are seen again.
 STEPS_KEEP = 250
 
 
-def _load(name: str):  # type: ignore[no-untyped-def]
-    if str(BENCHMARKS) not in sys.path:
-        sys.path.insert(0, str(BENCHMARKS))  # the scripts import each other (profile_study)
-    spec = importlib.util.spec_from_file_location(f"bench_{name}", BENCHMARKS / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.fixture(scope="module")
 def bench():  # type: ignore[no-untyped-def]
-    return _load("bench_isam2")
+    return load_benchmark("bench_isam2")
 
 
 @pytest.mark.parametrize(
@@ -144,7 +131,7 @@ def test_bench_replay_detects_a_replay_that_leaves_the_path(bench, monkeypatch) 
 
 def test_bench_gtsam_backend_pose3_row_runs(capsys) -> None:  # type: ignore[no-untyped-def]
     """The 3D row: all four engines on the same stream, ours close to BatchFixedLagSmoother."""
-    out = _load("bench_gtsam_backend").pose3_row(12, 3.0)
+    out = load_benchmark("bench_gtsam_backend").pose3_row(12, 3.0)
     for name in ("ours_std", "ours_pl", "gtsam_batch_fls", "gtsam_incremental_fls"):
         assert out[f"{name}_median_ms"] > 0
         assert np.isfinite(out[f"{name}_max_difference"])
@@ -172,7 +159,7 @@ def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  
 
 
 def test_study_profile_times_the_parts_of_a_run_and_restores_them() -> None:
-    study = _load("profile_study")
+    study = load_benchmark("profile_study")
     from swf_gtsam.window.smoother import SlidingWindowSmoother
 
     plain_update = SlidingWindowSmoother.update
@@ -204,7 +191,7 @@ def test_pair_runs_pairs_two_studies_by_seed(tmp_path) -> None:  # type: ignore[
     """Runs are paired by seed, not by file order; the interval is the metrics module's."""
     from swf_gtsam.metrics import bootstrap_mean_diff_ci
 
-    pair = _load("pair_runs")
+    pair = load_benchmark("pair_runs")
     rng = np.random.default_rng(3)
     a, b = rng.normal(3.0, 1.0, 6), rng.normal(3.5, 1.0, 6)
     for name, values, order in (("one", a, range(6)), ("two", b, reversed(range(6)))):
@@ -223,7 +210,7 @@ def test_pair_runs_pairs_two_studies_by_seed(tmp_path) -> None:  # type: ignore[
 
 
 def test_step_parts_bench_times_the_parts_and_restores_them() -> None:
-    parts = _load("bench_step_parts")
+    parts = load_benchmark("bench_step_parts")
     from swf_gtsam.window import marginalization
     from swf_gtsam.window.smoother import SlidingWindowSmoother
 
@@ -238,7 +225,7 @@ def test_step_parts_bench_times_the_parts_and_restores_them() -> None:
 
 
 def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-untyped-def]
-    fingerprint = _load("fingerprint_records")
+    fingerprint = load_benchmark("fingerprint_records")
     fingerprint.main(["30", "0", "batch,oc"])
     first = capsys.readouterr().out
     fingerprint.main(["30", "0", "batch,oc"])
