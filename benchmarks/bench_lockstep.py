@@ -1,7 +1,7 @@
 """Our window against GTSAM's incremental smoothers in lockstep, in one process.
 
 Run: ``PYTHONPATH=. python benchmarks/bench_lockstep.py --data sim|victoria-park [--steps N]
-[--repeats R] [--ours oc] [--peers NAMES] [--map-size 0|all] [--out DIR]``.
+[--repeats R] [--ours oc] [--peers NAMES] [--map-size 0|all] [--solver-switch NAME] [--out DIR]``.
 
 Separate processes run minutes apart on a shared machine whose speed drifts, so a ratio of
 their medians carries that drift (:mod:`bench_isam2`). Here every estimator's ``update`` inputs
@@ -28,6 +28,7 @@ every step: none expires) and ``isam2``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -42,6 +43,7 @@ import numpy as np
 from swf_gtsam.errors import SwfError
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
 from swf_gtsam.stream import Stream
+from swf_gtsam.window.config import SOLVER_SWITCHES
 from swf_gtsam.window.map import parse_map_size
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
@@ -270,6 +272,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ours", default="oc", help="comma-separated policies")
     parser.add_argument("--peers", default=None, help="comma-separated GTSAM estimators")
     parser.add_argument("--map-size", default=None, help="ours: N or 'all' (default per data)")
+    parser.add_argument(
+        "--solver-switch",
+        action="append",
+        default=[],
+        choices=SOLVER_SWITCHES,
+        help="turn a per-step solver switch of SmootherConfig on in our windows (repeatable)",
+    )
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.repeats < 1:
@@ -284,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
         if name not in bench.ESTIMATORS or name in ("std", "pl", "oc", "batch"):
             parser.error(f"unknown GTSAM estimator {name!r}")
     stream = bench.load_stream(args.data, args.steps)
-    config = bench.bench_config(map_size)
+    config = dataclasses.replace(
+        bench.bench_config(map_size), solver_switches=tuple(args.solver_switch)
+    )
     print(f"[lockstep] recording {', '.join(ours + peers)} ...", file=sys.stderr, flush=True)
     recorded = [record_ours(stream, p, config) for p in ours]
     recorded += [record_gtsam(stream, p, config) for p in peers]

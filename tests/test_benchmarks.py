@@ -233,3 +233,18 @@ def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-
     assert [line.split()[:2] for line in first.splitlines()] == [
         ["0", "batch"], ["0", "oc"], ["1", "batch"], ["1", "oc"]
     ]
+
+
+def test_lockstep_bench_passes_solver_switches_to_our_windows(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # a switch given on the command line reaches our windows' config and the written record
+    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "20",
+         "--repeats", "1", "--ours", "oc", "--peers", ",",
+         "--solver-switch", "skip_solve_for_odometry", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600, env=env,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "lockstep.json").read_text())
+    assert result["window"]["solver_switches"] == ["skip_solve_for_odometry"]
+    assert set(result["scores"]) == {"oc"}
