@@ -63,7 +63,19 @@ def turn_D(prior: InvariantPrior, eps: np.ndarray) -> np.ndarray:
     return D
 
 
-def ablation_add(hessian: bool):  # type: ignore[no-untyped-def]
+def uniform_D(prior: InvariantPrior, eps: np.ndarray) -> np.ndarray:
+    """:func:`turn_D` with every position block turned by the anchor's ``C(-dtheta_a)``."""
+    cols = prior.columns
+    D = np.eye(cols.size)
+    if not cols.pose.size or cols.anchor < 0:
+        return D
+    C = rotation(-eps[cols.anchor])
+    for o in np.concatenate([cols.pose, cols.point]).tolist():
+        D[o : o + 2, o : o + 2] = C
+    return D
+
+
+def ablation_add(hessian: bool, uniform: bool = False):  # type: ignore[no-untyped-def]
     """``add_invariant_to`` with the exact chart gradient ``D^T (b + A eps^)`` (and ``D^T A D``)."""
 
     def add(self, H, g, layout, x_hat):  # type: ignore[no-untyped-def]
@@ -71,7 +83,7 @@ def ablation_add(hessian: bool):  # type: ignore[no-untyped-def]
             return self.constant
         cols, x = self._in_layout(layout, x_hat)
         eps = self._delta_flat(x)
-        D = turn_D(self, eps)
+        D = uniform_D(self, eps) if uniform else turn_D(self, eps)
         A = D.T @ self.information @ D if hessian else self.information
         scatter_add(H, g, cols, 0.5 * (A + A.T), D.T @ (self.gradient + self.information @ eps))
         return self._cost(eps)
@@ -202,12 +214,14 @@ def main() -> None:
     parser.add_argument(
         "--ablation",
         default="none",
-        choices=["none", "gradient", "chart"],
+        choices=["none", "gradient", "chart", "uniform", "uniform-gradient"],
         help="inv's prior with the exact chart gradient D^T g (gradient) or D^T A D too (chart)",
     )
     args = parser.parse_args()
     if args.ablation != "none":
-        InvariantPrior.add_invariant_to = ablation_add(args.ablation == "chart")  # type: ignore
+        InvariantPrior.add_invariant_to = ablation_add(  # type: ignore[method-assign]
+            args.ablation in ("chart", "uniform"), args.ablation.startswith("uniform")
+        )
     names = args.estimators.split(",")
     config = WindowConfig(map_size=parse_map_size(args.map_size))
     rows: list[dict[str, Any]] = []
