@@ -16,6 +16,9 @@ estimator ``w`` (error ``e_w = p_true - p_w``, covariance ``P_w``) beside the ba
   information than all the data hold);
 - ``offset_chi2``: ``(p_w - p_b)^T P_b^-1 (p_w - p_b)``, the window's estimate from the batch
   MAP's;
+- ``aligned``: (:func:`aligned_nees`, per seed) ``e^T P_w^-1 e`` of the window's landmarks after
+  the rigid motion that best maps them onto the batch MAP's (Procrustes): the NEES the shape
+  alone would give, without the offset of the gauge;
 - ``where``: ``map`` (a map landmark at the end) or ``window``; ``reactivations``: how often it
   was seen again after leaving the window.
 
@@ -33,7 +36,7 @@ import numpy as np
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
-from swf_gtsam.metrics import landmark_error
+from swf_gtsam.metrics import landmark_error, nees, pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.geometry import rotation
 from swf_gtsam.window.dense import scatter_add
@@ -118,10 +121,14 @@ def decompose_seed(seed: int, names: list[str], config: WindowConfig, steps: int
         stream, ["batch", *names], config, final_iterations=CONVERGE_ITERATIONS
     )
     truth = stream.true_landmarks
+    true_poses = stream.true_poses()
     batch = {lid: (est, cov) for (lid, _), (est, cov) in records["batch"].tracks.items()}
     rows = []
     for name in names:
         rec = records[name]
+        pose_nees = float(
+            np.nanmean(nees(pose_error_local(rec.pose_estimates, true_poses), rec.pose_covariances))
+        )
         react: dict[int, int] = {}
         for _, lid, _ in rec.reactivations:
             react[lid] = react.get(lid, 0) + 1
@@ -143,6 +150,7 @@ def decompose_seed(seed: int, names: list[str], config: WindowConfig, steps: int
                     "tracks_of_landmark": n_tracks[lid],
                     "where": "window" if lid in in_window else "map",
                     "reactivations": react.get(lid, 0),
+                    "run_pose_nees": pose_nees,
                     "nees": quad(e_w, cov),
                     "nees_under_batch": quad(e_w, b_cov),
                     "batch_nees": quad(e_b, b_cov),
@@ -150,11 +158,37 @@ def decompose_seed(seed: int, names: list[str], config: WindowConfig, steps: int
                     "offset_chi2": quad(d, b_cov),
                     "offset": d.tolist(),
                     "batch_estimate": np.asarray(b_est, dtype=float).tolist(),
+                    "true": np.asarray(truth[lid], dtype=float).tolist(),
+                    "covariance": np.asarray(cov, dtype=float).tolist(),
+                    "batch_covariance": np.asarray(b_cov, dtype=float).tolist(),
                     "error": float(np.linalg.norm(e_w)),
                     "batch_error": float(np.linalg.norm(e_b)),
                 }
             )
     return rows
+
+
+def rigid_fit(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
+    """Rows ``w`` moved by the rigid motion that best maps them onto ``b``; its angle."""
+    cw, cb = w.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((w - cw).T @ (b - cb))
+    R = (U @ Vt).T
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = (U @ Vt).T
+    return (w - cw) @ R.T + cb, float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def aligned_nees(rows: list[dict[str, Any]]) -> tuple[list[float], float]:
+    """Per track of one seed and estimator, the NEES after the rigid fit onto the batch MAP."""
+    b = np.array([x["batch_estimate"] for x in rows])
+    w = b + np.array([x["offset"] for x in rows])
+    fit, angle = rigid_fit(w, b)
+    out = [
+        quad(np.asarray(x["true"]) - f, np.asarray(x["covariance"]))
+        for x, f in zip(rows, fit, strict=True)
+    ]
+    return out, angle
 
 
 def summarize(rows: list[dict[str, Any]], name: str) -> None:
@@ -185,8 +219,20 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
     line("never re-observed", [x for x in r if x["reactivations"] == 0])
     line("map, never re-observed", [x for x in r if x["reactivations"] == 0 and x["where"] == "map"])
     seeds = sorted({x["seed"] for x in r})
-    per_seed = {s: np.mean([x["nees"] for x in r if x["seed"] == s]) for s in seeds}
-    print("  per seed:", ", ".join(f"{s}: {v:.2f}" for s, v in per_seed.items()))
+    print("  per seed: nees / after the rigid fit onto the batch MAP / batch; fit angle (mrad)")
+    al_all = []
+    for s in seeds:
+        sel = [x for x in r if x["seed"] == s]
+        al, angle = aligned_nees(sel)
+        al_all.extend(al)
+        print(
+            f"    seed {s}: {np.mean([x['nees'] for x in sel]):5.2f} / {np.mean(al):5.2f} /"
+            f" {np.mean([x['batch_nees'] for x in sel]):5.2f}; {1e3 * angle:+6.2f}"
+        )
+    print(f"  all seeds after the rigid fit: {np.mean(al_all):.2f}")
+    pose = [next(x["run_pose_nees"] for x in r if x["seed"] == s) for s in seeds if "run_pose_nees" in r[0]]
+    if pose:
+        print(f"  latest-pose NEES, mean of runs: {np.mean(pose):.2f}")
     q = np.array([x["nees"] for x in r])
     order = np.argsort(-q)
     top = order[: max(1, len(q) // 20)]

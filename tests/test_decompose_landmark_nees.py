@@ -56,3 +56,18 @@ def test_ratio_eigs_and_quad() -> None:
     assert decompose.quad(e, P_b) == np.float64(e @ np.linalg.solve(P_b, e))
     assert decompose.seeds_of("2-4") == [2, 3, 4]
     assert decompose.seeds_of("1,5") == [1, 5]
+
+
+def test_uniform_D_is_turn_D_when_every_heading_moved_alike() -> None:
+    """The uniform turn (the anchor's on every position) equals the exact one for equal turns."""
+    rng = np.random.default_rng(8)
+    prior, v_e, centre = _prior(rng)
+    cols = prior.columns
+    e = rng.normal(0, 0.3, cols.size)
+    e[cols.pose + 2] = 0.2  # every pose's heading moved by the same angle
+    eps = prior._delta_flat(chart_retract(cols, v_e, e, centre))
+    np.testing.assert_allclose(decompose.uniform_D(prior, eps), decompose.turn_D(prior, eps))
+    e[cols.pose[1] + 2] = -0.1  # a pose that is not the anchor turned otherwise
+    eps = prior._delta_flat(chart_retract(cols, v_e, e, centre))
+    gap = decompose.uniform_D(prior, eps) - decompose.turn_D(prior, eps)
+    assert np.abs(gap[3:5, 3:5]).max() > 0.1 and np.abs(gap[:3]).max() < 1e-15
