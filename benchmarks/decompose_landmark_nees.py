@@ -2,6 +2,7 @@
 
     PYTHONPATH=. python benchmarks/decompose_landmark_nees.py --seeds 0-9 [--map-size all]
         [--estimators inv,oc] [--steps 1000] [--out FILE.json]
+        [--ablation none|gradient|chart|uniform|uniform-gradient]
 
 Every seed runs the batch MAP and the window estimators in lockstep (:func:`run_estimators`,
 the simulation study's settings), and every landmark track is scored as the study scores it
@@ -22,7 +23,19 @@ estimator ``w`` (error ``e_w = p_true - p_w``, covariance ``P_w``) beside the ba
 - ``where``: ``map`` (a map landmark at the end) or ``window``; ``reactivations``: how often it
   was seen again after leaving the window.
 
-Prints the means by class and the runs and tracks that carry the mean.
+Prints the means by class, per seed (with the NEES after the rigid fit), the latest-pose NEES
+of the runs and the tracks that carry the mean.
+
+Ablations of inv's prior (one suspect: the chart Jacobian the prior is re-expanded with, which
+the policy takes as the identity). The prior is ``Q(eps^)`` with ``eps^ = (dtheta, C(-dtheta)
+rho, C(-dtheta_a) delta)``; its exact Jacobian in the solver's increments is ``D`` =
+:func:`turn_D` (a rotation ``C(-dtheta_i)`` per position block). ``gradient``: ``D^T (b + A
+eps^)`` with the Hessian ``A``; ``chart``: ``D^T A D`` too (``D N_inv`` leaves the span of
+``N_inv`` where the turns differ: nullity lost); ``uniform``: every position block turned by
+the anchor's ``C(-dtheta_a)`` (:func:`uniform_D`; exact for the landmarks and for every pose
+that turned with the anchor, and ``D N_inv = N_inv T`` with ``T`` a rotation of the translation
+columns, so ``A N_inv = 0`` gives ``D^T A D N_inv = 0``: nullity kept); ``uniform-gradient``:
+that turn on the gradient only. The patch applies in the solve, the covariances and the folds.
 """
 
 from __future__ import annotations

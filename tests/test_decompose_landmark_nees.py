@@ -71,3 +71,22 @@ def test_uniform_D_is_turn_D_when_every_heading_moved_alike() -> None:
     eps = prior._delta_flat(chart_retract(cols, v_e, e, centre))
     gap = decompose.uniform_D(prior, eps) - decompose.turn_D(prior, eps)
     assert np.abs(gap[3:5, 3:5]).max() > 0.1 and np.abs(gap[:3]).max() < 1e-15
+
+
+def test_the_uniform_turn_keeps_the_rigid_nullspace_and_the_exact_turn_does_not() -> None:
+    """``A N_inv = 0`` gives ``D^T A D N_inv = 0`` for the uniform turn, not for ``turn_D``."""
+    from swf_gtsam.window.invariant import rigid_nullspace
+
+    rng = np.random.default_rng(9)
+    prior, v_e, centre = _prior(rng)
+    cols = prior.columns
+    N = rigid_nullspace(cols)
+    F = np.linalg.svd(N.T)[2][3:]  # rows spanning the complement of N
+    R = rng.normal(size=(F.shape[0], F.shape[0]))
+    A = F.T @ (R @ R.T) @ F
+    e = rng.normal(0, 0.3, cols.size)
+    eps = prior._delta_flat(chart_retract(cols, v_e, e, centre))
+    D = decompose.uniform_D(prior, eps)
+    assert np.abs(D.T @ A @ D @ N).max() < 1e-12 * np.abs(A).max()
+    D = decompose.turn_D(prior, eps)
+    assert np.abs(D.T @ A @ D @ N).max() > 1e-3 * np.abs(A).max()
