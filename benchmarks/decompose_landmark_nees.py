@@ -20,6 +20,8 @@ estimator ``w`` (error ``e_w = p_true - p_w``, covariance ``P_w``) beside the ba
 - ``aligned``: (:func:`aligned_nees`, per seed) ``e^T P_w^-1 e`` of the window's landmarks after
   the rigid motion that best maps them onto the batch MAP's (Procrustes): the NEES the shape
   alone would give, without the offset of the gauge;
+- ``ellipse turn`` (per seed): the median angle between the window's and the batch MAP's major
+  axes (:func:`ellipse_turn`): a common turn is the information rotated as a whole;
 - ``where``: ``map`` (a map landmark at the end) or ``window``; ``reactivations``: how often it
   was seen again after leaving the window.
 
@@ -192,6 +194,29 @@ def rigid_fit(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
     return (w - cw) @ R.T + cb, float(np.arctan2(R[1, 0], R[0, 0]))
 
 
+def axis_turn(P_w: np.ndarray, P_b: np.ndarray) -> float:
+    """The angle from ``P_b``'s major axis to ``P_w``'s, wrapped to ``[-pi/2, pi/2)``."""
+    angles = []
+    for P in (P_w, P_b):
+        v = np.linalg.eigh(np.asarray(P, dtype=float))[1][:, 1]
+        angles.append(np.arctan2(v[1], v[0]))
+    return float((angles[0] - angles[1] + np.pi / 2) % np.pi - np.pi / 2)
+
+
+def ellipse_turn(rows: list[dict[str, Any]], elongation: float = 2.0) -> float:
+    """Median :func:`axis_turn` over tracks whose batch ellipse has axes squared >= 2:1.
+
+    A common turn of all ellipses of a run is information rotated as a whole; the ratio 2 only
+    skips nearly round ellipses, whose axes are not defined.
+    """
+    turns = []
+    for x in rows:
+        w = np.linalg.eigvalsh(np.asarray(x["batch_covariance"], dtype=float))
+        if w[1] >= elongation * w[0]:
+            turns.append(axis_turn(x["covariance"], x["batch_covariance"]))
+    return float(np.median(turns)) if turns else float("nan")
+
+
 def aligned_nees(rows: list[dict[str, Any]]) -> tuple[list[float], float]:
     """Per track of one seed and estimator, the NEES after the rigid fit onto the batch MAP."""
     b = np.array([x["batch_estimate"] for x in rows])
@@ -232,7 +257,10 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
     line("never re-observed", [x for x in r if x["reactivations"] == 0])
     line("map, never re-observed", [x for x in r if x["reactivations"] == 0 and x["where"] == "map"])
     seeds = sorted({x["seed"] for x in r})
-    print("  per seed: nees / after the rigid fit onto the batch MAP / batch; fit angle (mrad)")
+    print(
+        "  per seed: nees / after the rigid fit onto the batch MAP / batch; fit angle (mrad);"
+        " ellipse turn against the batch MAP's (median, mrad)"
+    )
     al_all = []
     for s in seeds:
         sel = [x for x in r if x["seed"] == s]
@@ -240,7 +268,8 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
         al_all.extend(al)
         print(
             f"    seed {s}: {np.mean([x['nees'] for x in sel]):5.2f} / {np.mean(al):5.2f} /"
-            f" {np.mean([x['batch_nees'] for x in sel]):5.2f}; {1e3 * angle:+6.2f}"
+            f" {np.mean([x['batch_nees'] for x in sel]):5.2f}; {1e3 * angle:+6.2f};"
+            f" {1e3 * ellipse_turn(sel):+6.1f}"
         )
     print(f"  all seeds after the rigid fit: {np.mean(al_all):.2f}")
     pose = [next(x["run_pose_nees"] for x in r if x["seed"] == s) for s in seeds if "run_pose_nees" in r[0]]

@@ -90,3 +90,19 @@ def test_the_uniform_turn_keeps_the_rigid_nullspace_and_the_exact_turn_does_not(
     assert np.abs(D.T @ A @ D @ N).max() < 1e-12 * np.abs(A).max()
     D = decompose.turn_D(prior, eps)
     assert np.abs(D.T @ A @ D @ N).max() > 1e-3 * np.abs(A).max()
+
+
+def test_axis_turn_of_a_rotated_ellipse() -> None:
+    """An ellipse turned by 0.05 rad is found turned by 0.05 rad; a round one is skipped."""
+    from swf_gtsam.geometry import rotation
+
+    P_b = np.diag([4.0, 1.0])
+    R = rotation(0.05)
+    P_w = R @ P_b @ R.T
+    assert abs(decompose.axis_turn(P_w, P_b) - 0.05) < 1e-12
+    assert abs(decompose.axis_turn(P_b, P_w) + 0.05) < 1e-12
+    rows = [
+        {"covariance": P_w.tolist(), "batch_covariance": P_b.tolist()},
+        {"covariance": np.eye(2).tolist(), "batch_covariance": np.eye(2).tolist()},
+    ]
+    assert abs(decompose.ellipse_turn(rows) - 0.05) < 1e-12
