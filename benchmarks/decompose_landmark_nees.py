@@ -51,9 +51,9 @@ import numpy as np
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
+from swf_gtsam.geometry import rotation
 from swf_gtsam.metrics import landmark_error, nees, pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
-from swf_gtsam.geometry import rotation
 from swf_gtsam.window.dense import scatter_add
 from swf_gtsam.window.invariant import InvariantPrior
 from swf_gtsam.window.map import parse_map_size
@@ -239,11 +239,12 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
         if not sel:
             print(f"  {label:34s} n=0")
             return
-        a = np.array([[x["nees"], x["nees_under_batch"], x["batch_nees"], x["offset_chi2"]]
-                      for x in sel])
+        fields = ("nees", "nees_under_batch", "batch_nees", "offset_chi2")
+        a = np.array([[x[f] for f in fields] for x in sel])
         eig = np.array([x["eig"] for x in sel])
         print(
-            f"  {label:34s} n={len(sel):4d} nees {a[:, 0].mean():6.2f} (med {np.median(a[:, 0]):5.2f})"
+            f"  {label:34s} n={len(sel):4d} nees {a[:, 0].mean():6.2f}"
+            f" (med {np.median(a[:, 0]):5.2f})"
             f"  under batch P {a[:, 1].mean():6.2f}  batch {a[:, 2].mean():5.2f}"
             f"  offset chi2 {a[:, 3].mean():6.2f}  eig(P_b^-1 P) med min/max "
             f"{np.median(eig[:, 0]):.3f}/{np.median(eig[:, 1]):.3f}"
@@ -255,7 +256,10 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
     line("window at the end", [x for x in r if x["where"] == "window"])
     line("re-observed after leaving", [x for x in r if x["reactivations"] > 0])
     line("never re-observed", [x for x in r if x["reactivations"] == 0])
-    line("map, never re-observed", [x for x in r if x["reactivations"] == 0 and x["where"] == "map"])
+    line(
+        "map, never re-observed",
+        [x for x in r if x["reactivations"] == 0 and x["where"] == "map"],
+    )
     seeds = sorted({x["seed"] for x in r})
     print(
         "  per seed: nees / after the rigid fit onto the batch MAP / batch; fit angle (mrad);"
@@ -272,7 +276,11 @@ def summarize(rows: list[dict[str, Any]], name: str) -> None:
             f" {1e3 * ellipse_turn(sel):+6.1f}"
         )
     print(f"  all seeds after the rigid fit: {np.mean(al_all):.2f}")
-    pose = [next(x["run_pose_nees"] for x in r if x["seed"] == s) for s in seeds if "run_pose_nees" in r[0]]
+    pose = [
+        next(x["run_pose_nees"] for x in r if x["seed"] == s)
+        for s in seeds
+        if "run_pose_nees" in r[0]
+    ]
     if pose:
         print(f"  latest-pose NEES, mean of runs: {np.mean(pose):.2f}")
     q = np.array([x["nees"] for x in r])
