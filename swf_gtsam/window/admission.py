@@ -147,11 +147,12 @@ def admit(
     """
     st.sequence += 1
     seq = st.sequence
+    kinds = st.kinds
     newest_pose_time = max(
         (
-            st.timestamps[k]
-            for k in st.kinds
-            if st.kinds[k].is_pose and k in st.timestamps
+            t
+            for k, t in st.timestamps.items()
+            if (kind := kinds.get(k)) is not None and kind.is_pose
         ),
         default=-np.inf,
     )

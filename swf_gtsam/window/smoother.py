@@ -285,7 +285,7 @@ class SlidingWindowSmoother:
             result.expired_pending_keys = tuple(k for k in gone if k in pending)
             if gone and work.prior is not None and work.prior.keys:
                 result.marginal_factor_indices = (len(work.factors),)
-            check_finite_state(work, "after marginalization")
+            check_finite_state(work, "after marginalization", estimates=False)
             result.held_out_keys = tuple(sorted(work.held_out))
             result.map_entered_keys = tuple(sorted(work.map_keys - in_map))
             result.reactivated_keys = tuple(sorted(offsets))

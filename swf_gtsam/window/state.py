@@ -133,21 +133,26 @@ class WindowState:
     # -- what the solve sees ---------------------------------------------------------------
 
     def poses_oldest_first(self) -> list[int]:
-        """The active poses by ``pose_order`` (then key)."""
+        """The active poses by ``pose_order`` (then key).
+
+        Read from ``pose_order``, which holds every active pose (admission writes it with the
+        pose's kind, :meth:`leave` removes it), so that the map's landmarks are not scanned.
+        """
+        kinds, order = self.kinds, self.pose_order
         return sorted(
-            (k for k, kind in self.kinds.items() if kind.is_pose),
-            key=lambda k: (self.pose_order[k], k),
+            (k for k in order if (kind := kinds.get(k)) is not None and kind.is_pose),
+            key=lambda k: (order[k], k),
         )
 
     def solve_layout(self) -> StateLayout:
         """The states of the solve: poses oldest first, then the others (landmarks) by key.
 
-        Held-out landmarks and map landmarks are not in the solve.
+        Held-out landmarks and map landmarks are not in the solve (taken out as sets first:
+        the map may hold many more landmarks than the window).
         """
+        kinds = self.kinds
         points = sorted(
-            k
-            for k, kind in self.kinds.items()
-            if not kind.is_pose and k not in self.held_out and k not in self.map_keys
+            k for k in kinds.keys() - self.map_keys - self.held_out if not kinds[k].is_pose
         )
         keys = tuple(self.poses_oldest_first() + points)
         return StateLayout(keys, tuple(self.kinds[k] for k in keys))
@@ -188,9 +193,17 @@ class WindowState:
         return [f for f in self.factors.values() if held.isdisjoint(f.keys)]
 
 
-def check_finite_state(st: WindowState, when: str) -> None:
-    """Divergence guard: every estimate and the marginal prior are finite."""
-    if st.estimate and not np.isfinite(np.concatenate(list(st.estimate.values()))).all():
+def check_finite_state(st: WindowState, when: str, *, estimates: bool = True) -> None:
+    """Divergence guard: every estimate and the marginal prior are finite.
+
+    ``estimates=False``: the priors only (the caller checked the estimates and nothing has
+    written them since: the fold only removes states).
+    """
+    if (
+        estimates
+        and st.estimate
+        and not np.isfinite(np.concatenate(list(st.estimate.values()))).all()
+    ):
         for key, x in st.estimate.items():
             if not np.isfinite(x).all():
                 raise SolverError(
