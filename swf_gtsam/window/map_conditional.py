@@ -202,9 +202,18 @@ class WindowPrior:
         return self.covariance.matrix
 
     @functools.cached_property
-    def map_estimates(self) -> dict[int, np.ndarray]:
-        """The map landmarks' prior estimates ``x_breve``."""
-        return {k: self.source.prior_estimates[k] for k in self.map_keys}
+    def map_estimates(self) -> Mapping[int, np.ndarray]:
+        """The map landmarks' prior estimates ``x_breve`` (read only), in ``map_keys`` order.
+
+        The source's own map estimates when it is a :class:`MappedPrior` whose map landmarks
+        are exactly these, in this order (every map landmark eliminated: the usual step).
+        """
+        source = self.source
+        if isinstance(source, MappedPrior) and source.map_keys == self.map_keys:
+            held = source.map_estimates
+            if tuple(held) == self.map_keys:
+                return held
+        return {k: source.prior_estimates[k] for k in self.map_keys}
 
 
 def _pairs(at: Sequence[int]) -> np.ndarray:
@@ -262,6 +271,11 @@ class MappedPrior(MarginalPrior):
     def kinds(self) -> tuple[StateKind, ...]:  # type: ignore[override]
         """Their kinds (map landmarks: points)."""
         return self.window.kinds + (StateKind.POINT,) * len(self.map_keys)
+
+    @functools.cached_property
+    def planar(self) -> bool:
+        """Whether every state is planar: the window prior's are (map landmarks are points)."""
+        return self.window.planar and (StateKind.POINT.planar or not self.map_keys)
 
     @functools.cached_property  # type: ignore[override]
     def expansion_point(self) -> dict[int, np.ndarray]:  # type: ignore[override]
@@ -322,8 +336,7 @@ class MappedPrior(MarginalPrior):
         others are conditioned on them (module docstring). Requested keys that are not map
         landmarks of this prior are ignored.
         """
-        here = [i for i, k in enumerate(self.map_keys) if k in requested]
-        if len(here) == len(self.map_keys):
+        if requested.issuperset(self.map_keys):
             return WindowPrior(
                 self,
                 self.map_keys,
@@ -334,6 +347,7 @@ class MappedPrior(MarginalPrior):
                 requested,
                 self.covariance,
             )
+        here = [i for i, k in enumerate(self.map_keys) if k in requested]
         out = [i for i, k in enumerate(self.map_keys) if k not in requested]
         d, r = _pairs(here), _pairs(out)
         gain = self.gain
