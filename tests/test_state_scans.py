@@ -2,9 +2,10 @@
 
 ``WindowState.poses_oldest_first`` reads ``pose_order``, ``solve_layout`` takes the map and the
 held-out landmarks out as sets, admission's newest pose time reads ``timestamps``, and
-``split_leaving`` without a budget does not rank the map: each must give exactly what a scan of
-every state (``kinds``, the map's landmarks included) gives, after accepted and after rejected
-updates, on runs whose map grows.
+``split_leaving`` without a budget does not rank the map, and the map's conditional reuses its
+map estimates and reads ``planar`` off the window's prior: each must give exactly what a scan
+of every state (``kinds``, the map's landmarks included) gives, after accepted and after
+rejected updates, on runs whose map grows.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ from typing import Any
 import gtsam
 import numpy as np
 import pytest
-from _streams import Driver, X, assert_same_snapshot, make_smoother, small_stream, snapshot
+from _streams import Driver, L, X, assert_same_snapshot, make_smoother, small_stream, snapshot
 
 from swf_gtsam.errors import DuplicateKeyError, SolverError, TimestampError
-from swf_gtsam.factors import OdometryFactor
+from swf_gtsam.factors import BearingFactor, OdometryFactor
 from swf_gtsam.window.map import split_leaving
+from swf_gtsam.window.map_conditional import MappedPrior
 from swf_gtsam.window.state import WindowState, check_finite_state
 
 
@@ -54,6 +56,15 @@ def _assert_scans(st: WindowState) -> None:
     eligible = set(window_points[::2])
     got = split_leaving(window_points, eligible, st.map_keys, st.last_seen, None)
     assert got == _ranked_split(window_points, eligible, st.map_keys, st.last_seen)
+    for prior in (st.prior, st.prior_free):
+        if isinstance(prior, MappedPrior):
+            assert prior.planar == all(k.planar for k in prior.kinds)
+    for anchor in (True, False):
+        wp = st.window_elimination(anchor=anchor)
+        if wp is not None:
+            by_scan = {k: wp.source.prior_estimates[k] for k in wp.map_keys}
+            assert list(wp.map_estimates) == list(by_scan)
+            assert all(wp.map_estimates[k] is by_scan[k] for k in by_scan)
 
 
 @pytest.mark.parametrize("policy", ["std", "oc"])
@@ -67,7 +78,8 @@ def test_scans_equal_full_scans_as_the_map_grows(policy: str) -> None:
         sizes.append(len(sm.state.map_keys))
 
     driver.run(callback=check)
-    assert max(sizes) >= 4  # the map grew: the scans skipped something
+    assert max(sizes) >= 4
+    assert isinstance(sm.state.prior, MappedPrior)  # the map grew: the scans skipped something
 
 
 def test_scans_after_rejected_updates() -> None:
@@ -91,6 +103,16 @@ def test_scans_after_rejected_updates() -> None:
     for name in ("pose_order", "map_keys", "kinds", "timestamps", "held_out", "last_seen"):
         assert getattr(sm.state, name) == getattr(state_before, name), name
     _assert_scans(sm.state)
+    # an accepted update with a landmark that one bearing does not fix: held out
+    newest_x = sm.state.estimate[newest]
+    held = L(900)
+    sm.update(
+        [BearingFactor(newest, held, [0.2], [0.05])],
+        {held: gtsam.Point2(newest_x[0] + 5.0, newest_x[1] + 1.0)},
+    )
+    assert held in sm.state.held_out and sm.state.map_keys
+    _assert_scans(sm.state)
+    assert held not in sm.state.solve_layout().keys
     driver.run()  # and it goes on as before
     _assert_scans(sm.state)
 
