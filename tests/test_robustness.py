@@ -611,8 +611,8 @@ def test_failure_after_marginalization_rolls_back_the_run_long_maps(
     check = smoother_module.check_finite_state
     seen: list[int] = []
 
-    def failing_after_marginalization(st: Any, when: str) -> None:
-        check(st, when)
+    def failing_after_marginalization(st: Any, when: str, **kw: Any) -> None:
+        check(st, when, **kw)
         if when == "after marginalization":
             seen.extend(k for k in st.marginalized if k not in sm_before_marginalized)
             raise SolverError("simulated divergence after marginalization")

@@ -9,7 +9,7 @@ new track; a factor on a map landmark re-activates it (:func:`reactivate`, desig
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gtsam
@@ -42,6 +42,7 @@ __all__ = [
     "parse_key",
     "is_key",
     "check_factor",
+    "check_factors",
     "read_gtsam_value",
     "admit",
     "update_held_out",
@@ -70,8 +71,7 @@ def parse_factors(new_factors: Any) -> list[PlanarFactor]:
                 f"{type(new_factors).__name__}"
             ) from exc
     out = [from_gtsam(f) for f in items if f is not None]
-    for f in out:
-        check_factor(f)
+    check_factors(out)
     return out
 
 
@@ -160,9 +160,7 @@ def admit(
         if key in st.kinds:
             where = "as a map landmark" if key in st.map_keys else "in the window"
             raise DuplicateKeyError(f"key {key_name(key)} already has a value {where}")
-        if key in st.marginalized and (
-            kind.is_pose or st.marginalized[key].is_pose
-        ):
+        if key in st.marginalized and (kind.is_pose or st.marginalized[key].is_pose):
             raise MarginalizedKeyError(
                 f"key {key_name(key)}: pose was marginalized and cannot be re-admitted"
             )
@@ -344,6 +342,34 @@ def parse_factor_indices(indices: Any) -> list[int]:
             raise FactorIndexError(f"factorsToRemove: {i!r} is not a factor index")
         out.append(int(i))
     return out
+
+
+def check_factors(factors: Sequence[PlanarFactor]) -> None:
+    """:func:`check_factor` of every factor, in order: the first failure's named error.
+
+    One test of all the factors' parameters and noise together first (one finiteness test of
+    their entries, shapes and keys); only when it fails, or cannot be made, are the factors
+    checked one by one, which names the first bad one.
+    """
+    if len(factors) > 1 and _all_well_formed(factors):
+        return
+    for f in factors:
+        check_factor(f)
+
+
+def _all_well_formed(factors: Sequence[PlanarFactor]) -> bool:
+    """Whether :func:`check_factor` passes for every factor (False: any doubt)."""
+    try:
+        arrays = []
+        for f in factors:
+            R = f.noise.sqrt_information
+            if R.shape != (f.dim, f.dim) or not all(map(is_key, f.keys)):
+                return False
+            arrays.extend(np.ravel(value) for value in f.parameters().values())
+            arrays.append(np.ravel(R))
+        return bool(np.isfinite(np.concatenate(arrays)).all())
+    except Exception:  # noqa: BLE001 - the one-by-one checks decide and name the error
+        return False
 
 
 def check_factor(f: PlanarFactor) -> None:
