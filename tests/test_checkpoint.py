@@ -154,6 +154,21 @@ def test_inconsistent_map_in_a_checkpoint_is_refused(tmp_path: Path) -> None:
         SlidingWindowSmoother.load(_rewrite(path, tmp_path / "zero.npz", no_map))
 
 
+def test_a_pose_without_its_order_in_a_checkpoint_is_refused(tmp_path: Path) -> None:
+    """The solve reads the poses from ``pose_order``: a file that drops one is garbled."""
+    driver = Driver(small_stream(40, seed=3), make_smoother("oc", map_size=None))
+    driver.run()
+    path = driver.smoother.save(tmp_path / "poses.npz")
+    SlidingWindowSmoother.load(path)  # as written: loads
+
+    def drop_first(arrays: dict) -> None:
+        for name in ("pose_order.keys", "pose_order.time", "pose_order.seq"):
+            arrays[name] = arrays[name][1:]
+
+    with pytest.raises(CheckpointError, match="pose_order"):
+        SlidingWindowSmoother.load(_rewrite(path, tmp_path / "bad.npz", drop_first))
+
+
 def _lm_huber_smoother() -> SlidingWindowSmoother:
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(7)

@@ -612,6 +612,9 @@ def _check_consistent(st: WindowState) -> None:
                 raise CheckpointError(f"{f.describe()} refers to a key not in the window")
     if not set(st.pose_order) <= set(st.kinds) or not st.held_out <= set(st.kinds):
         raise CheckpointError("window bookkeeping names keys not in the window")
+    if any(kind.is_pose and k not in st.pose_order for k, kind in st.kinds.items()):
+        # the solve orders the poses by pose_order alone (WindowState.poses_oldest_first)
+        raise CheckpointError("a pose of the window has no pose_order entry")
     if any(s >= st.next_slot for s in st.factors):
         raise CheckpointError("factor slot beyond next_slot")
     for prior in (st.prior, st.prior_free):
