@@ -316,3 +316,23 @@ def test_step_names_the_state_of_a_bad_system(where: str, message: str) -> None:
         H[6:, :] = H[:, 6:] = 0.0
     with pytest.raises(SolverError, match=message):
         solve_step(layout, H, g)
+
+
+@pytest.mark.parametrize("key", [-1, 3.7, True, 2**64, "x1"])
+def test_factor_constructor_refuses_a_non_key_by_name(key: object) -> None:
+    # an int() of the key would truncate 3.7 to 3 and keep -1; both must be refused
+    with pytest.raises(ValueTypeError, match=r"OdometryFactor: .* is not a GTSAM key"):
+        OdometryFactor(key, X(1), [1.0, 0.0, 0.0], [0.1, 0.1, 0.05])  # type: ignore[arg-type]
+
+
+def test_update_names_a_factor_whose_key_was_mutated_negative(
+    running: SlidingWindowSmoother,
+) -> None:
+    sm = running
+    before = snapshot(sm)
+    newest = _newest(sm)
+    odo = OdometryFactor(newest, X(999), [1.0, 0.0, 0.0], [0.1, 0.1, 0.05])
+    odo.keys = (newest, -5)  # after construction: the message must still be written
+    with pytest.raises(ValueTypeError, match=r"OdometryFactor\(x\d+, -5\): -5 is not a GTSAM key"):
+        sm.update(newFactors=[odo], newTheta={X(999): gtsam.Pose2()}, timestamps={X(999): 1e6})
+    assert_same_snapshot(before, snapshot(sm))

@@ -27,7 +27,7 @@ import numpy as np
 
 from swf_gtsam.errors import NonFiniteError, UnknownKeyError, ValueTypeError
 from swf_gtsam.geometry import global_D_local
-from swf_gtsam.keys import format_key
+from swf_gtsam.keys import format_key, parse_key
 from swf_gtsam.noise import Noise, as_noise
 
 __all__ = [
@@ -184,7 +184,7 @@ class PlanarFactor(ABC):
     state_kinds: tuple[StateKind, ...]
 
     def __init__(self, keys: Sequence[int], noise_model: Any, dim: int) -> None:
-        self.keys: tuple[int, ...] = tuple(int(k) for k in keys)
+        self.keys: tuple[int, ...] = tuple(parse_key(k, type(self).__name__) for k in keys)
         if len(self.keys) != len(self.state_kinds):
             raise ValueTypeError(
                 f"{type(self).__name__} takes {len(self.state_kinds)} keys, got {len(self.keys)}"

@@ -29,6 +29,7 @@ from swf_gtsam.errors import (
 )
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
 from swf_gtsam.factors.convert import from_gtsam
+from swf_gtsam.keys import is_key, parse_key
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate, group_factors
 from swf_gtsam.window.state import WindowState
@@ -309,23 +310,6 @@ def update_held_out(st: WindowState) -> None:
 def read_gtsam_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
     """The kind and stored array of a value in ``values`` (:func:`value_types.read_value`)."""
     return value_types.read_value(values, key)
-
-
-MAX_KEY = 2**64
-
-
-def is_key(key: Any) -> bool:
-    """Whether ``key`` is a GTSAM key: an integer in ``[0, 2^64)`` (not a bool, not a float)."""
-    return (
-        not isinstance(key, bool) and isinstance(key, int | np.integer) and 0 <= int(key) < MAX_KEY
-    )
-
-
-def parse_key(key: Any, where: str) -> int:
-    """A GTSAM key as an ``int``; ``ValueTypeError`` naming ``where`` for anything else."""
-    if not is_key(key):
-        raise ValueTypeError(f"{where}: {key!r} is not a GTSAM key (an integer in [0, 2^64))")
-    return int(key)
 
 
 def parse_factor_indices(indices: Any) -> list[int]:
