@@ -168,6 +168,21 @@ class StateLayout:
                 out[mine, w:] = 0.0
         return out
 
+    def columns_in(self, source: StateLayout) -> np.ndarray:
+        """Per column of ``source``, the column of the same state's entry here; -1 elsewhere.
+
+        For summing terms linearized on ``source`` into a system of this layout (a state of
+        this layout that ``source`` lacks has no column of ``source``).
+        """
+        rows = self.rows_in(source)
+        mine = np.arange(len(self.keys), dtype=np.int64)
+        if rows is None:
+            index = source.index
+            here = [i for i, k in enumerate(self.keys) if k in index]
+            mine = np.array(here, dtype=np.int64)
+            rows = np.array([index[self.keys[i]] for i in here], dtype=np.int64)
+        return _column_map(source.offsets, rows, self.offsets, self.dims, mine, source.size)
+
     def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:
         """The states of an ``(n, width)`` array (:meth:`stack`'s inverse).
 
@@ -201,3 +216,20 @@ def _find_keys(
         rows[i] = order[j]
     return rows, -1
 
+
+@compiled
+def _column_map(
+    source_offsets: np.ndarray,
+    source_rows: np.ndarray,
+    offsets: np.ndarray,
+    dims: np.ndarray,
+    mine: np.ndarray,
+    size: int,
+) -> np.ndarray:
+    """``out[source_offsets[source_rows[i]] + j] = offsets[mine[i]] + j``, -1 elsewhere."""
+    out = np.full(size, -1, dtype=np.int64)
+    for i in range(mine.size):
+        r = mine[i]
+        for j in range(dims[r]):
+            out[source_offsets[source_rows[i]] + j] = offsets[r] + j
+    return out

@@ -37,6 +37,7 @@ __all__ = [
     "accumulate_gradient",
     "accumulate_subsets",
     "accumulate_row_subsets",
+    "accumulate_row_subsets_on",
     "accumulate_rows",
     "SparsePattern",
 ]
@@ -158,6 +159,44 @@ def accumulate_row_subsets(
             block = _group_blocks(group.subset(mask, layout), layout, x_hat, x_star, local)
         blocks.append(block)
     return _subset_systems(blocks, subsets, layout.size)
+
+
+def accumulate_row_subsets_on(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    source: StateLayout,
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    subsets: Sequence[Sequence[bool]],
+    *,
+    local: bool,
+) -> list[tuple[np.ndarray, np.ndarray, float]] | None:
+    """:func:`accumulate_row_subsets` on ``layout``, evaluated on the groups' own layout.
+
+    ``x_hat`` and ``x_star`` are stacked on ``source`` (the groups' layout); the rows are
+    linearized there and summed straight into the columns of ``layout`` (a column map), so
+    neither the points are stacked on ``layout`` nor the rows' blocks scattered. Bitwise the
+    result of :func:`accumulate_row_subsets` with the points stacked on ``layout``: every entry
+    of ``H`` and ``g`` receives the same terms in the same order (group after group, row after
+    row) and a group's error is summed in row order, which is ``np.sum``'s order below 8 terms
+    (its pairwise sum starts at 8). None (take :func:`accumulate_row_subsets`) if a group has 8
+    or more rows picked, is not compiled and Gaussian, has a degenerate geometry, or a row
+    touches a state ``layout`` lacks.
+    """
+    rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
+    if any(r.size >= 8 for _, r in rows):
+        return None
+    column_map = layout.columns_in(source)
+    out = []
+    for mask in subsets:
+        chosen = [pick for pick, keep in zip(rows, mask, strict=True) if keep]
+        system = COMPILED.add_to_dense(
+            chosen, source, x_hat, x_star, local, column_map, layout.size
+        )
+        if system is None:
+            return None
+        out.append(system)
+    return out
 
 
 def _subset_systems(

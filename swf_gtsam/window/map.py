@@ -89,6 +89,8 @@ def split_leaving(
     """
     if map_size == 0:
         return [], list(leaving), []
+    if map_size is None:  # no budget: nothing is evicted, so the ranking is not needed
+        return [k for k in leaving if k in eligible], [k for k in leaving if k not in eligible], []
     candidates = sorted(
         [k for k in leaving if k in eligible] + list(map_keys), key=lambda k: (last_seen[k], k)
     )

@@ -45,6 +45,7 @@ from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
+    schur_complement_with_covariance,
     schur_complement_with_gain,
     solve_dropped,
 )
@@ -204,6 +205,8 @@ class WindowPrior:
     @functools.cached_property
     def map_estimates(self) -> dict[int, np.ndarray]:
         """The map landmarks' prior estimates ``x_breve``."""
+        if isinstance(self.source, MappedPrior):  # its map's, without forming every state's
+            return {k: self.source.map_estimates[k] for k in self.map_keys}
         return {k: self.source.prior_estimates[k] for k in self.map_keys}
 
 
@@ -262,6 +265,11 @@ class MappedPrior(MarginalPrior):
     def kinds(self) -> tuple[StateKind, ...]:  # type: ignore[override]
         """Their kinds (map landmarks: points)."""
         return self.window.kinds + (StateKind.POINT,) * len(self.map_keys)
+
+    @functools.cached_property
+    def planar(self) -> bool:
+        """The window prior's (map landmarks are planar points)."""
+        return self.window.planar
 
     @functools.cached_property  # type: ignore[override]
     def expansion_point(self) -> dict[int, np.ndarray]:  # type: ignore[override]
@@ -388,6 +396,7 @@ def fold_map(
     estimate: Mapping[int, np.ndarray],
     prior_estimates: Mapping[int, np.ndarray],
     constant: float,
+    x_hat: np.ndarray | None = None,
 ) -> MarginalPrior:
     """The fold's new prior with the map carried as a conditional (module docstring).
 
@@ -404,6 +413,7 @@ def fold_map(
         estimate: the current estimate (the new expansion point of the window's states).
         prior_estimates: ``x_breve`` of the kept states.
         constant: the fold's cost at ``estimate`` (factors and old prior).
+        x_hat: ``estimate`` stacked on ``layout`` (None: stacked here).
 
     Returns:
         a :class:`MappedPrior`, or the window's prior if no map landmark is left.
@@ -411,13 +421,16 @@ def fold_map(
     n = layout.size
     x_r = layout.keys[n_leaving:]
     n_m = int(sum(layout.dims[:n_leaving]))
-    A_p, b_p, dc, sol = schur_complement_with_gain(H, g, slice(n_m, n), slice(0, n_m))
-    keys: tuple[int, ...] = ()
-    G, h = np.zeros((0, n - n_m)), np.zeros(0)
-    P = MapCovariance.of(np.zeros((0, 0)))
-    point: np.ndarray = np.zeros(0)
-    estimates: Mapping[int, np.ndarray] = {}
-    if old is not None and old.map_keys:
+    carried = old is not None and bool(old.map_keys)
+    kept_cols, left_cols = slice(n_m, n), slice(0, n_m)
+    Sigma_m: np.ndarray | None = None  # A_mm^-1, for the map's covariance
+    if carried and n_m:
+        A_p, b_p, dc, sol, Sigma_m = schur_complement_with_covariance(H, g, kept_cols, left_cols)
+    else:
+        A_p, b_p, dc, sol = schur_complement_with_gain(H, g, kept_cols, left_cols)
+    estimates: Mapping[int, np.ndarray]
+    if carried:
+        assert old is not None
         keys, gain, P = old.map_keys, old.gain, old.covariance
         point, estimates = old.map_point, old.map_estimates
         if not evicted.isdisjoint(keys):
@@ -427,14 +440,22 @@ def fold_map(
             gain, P, point = gain[rows], P.rows(rows), point[rows]
             estimates = {k: estimates[k] for k in keys}
         # h at the fold's point (dx_w = (x - x_hat) + (x_hat - x_lin)), G on the layout's columns
-        h = gain[:, -1] + gain[:, :-1] @ old.prior.delta(estimate)
+        if x_hat is None:
+            x_hat = layout.stack(estimate)
+        cols, delta = old.prior.delta_in(layout, x_hat)
+        h = gain[:, -1] + gain[:, :-1] @ delta
         G_all = np.zeros((gain.shape[0], n))
-        G_all[:, layout.column_indices(old.prior.keys)] = gain[:, :-1]
+        G_all[:, cols] = gain[:, :-1]
         G_m, G = G_all[:, :n_m], G_all[:, n_m:]
         if n_m:
+            assert Sigma_m is not None
             h = h - G_m @ sol[:, -1]
             G = G - G_m @ sol[:, :-1]
-            P = P.plus(G_m, _symmetric(solve_dropped(H[:n_m, :n_m], np.eye(n_m))))
+            P = P.plus(G_m, _symmetric(Sigma_m))
+    else:
+        keys, point, estimates = (), np.zeros(0), {}
+        G, h = np.zeros((0, n - n_m)), np.zeros(0)
+        P = MapCovariance.of(np.zeros((0, 0)))
     joining = [k for k in x_r if k in to_map]
     window_keys = x_r
     if joining:
@@ -455,10 +476,13 @@ def fold_map(
         estimates = {**estimates, **{k: prior_estimates[k] for k in joining}}
         gone = set(joining)
         window_keys = tuple(k for k in x_r if k not in gone)
-    kind_of = dict(zip(layout.keys, layout.kinds, strict=True))
+    kinds = layout.kinds[n_leaving:]
+    if joining:
+        kind_of = dict(zip(x_r, kinds, strict=True))
+        kinds = tuple(kind_of[k] for k in window_keys)
     window = MarginalPrior(
         keys=window_keys,
-        kinds=tuple(kind_of[k] for k in window_keys),
+        kinds=kinds,
         information=A_p,
         gradient=b_p,
         expansion_point={k: estimate[k].copy() for k in window_keys},

@@ -29,7 +29,7 @@ import numpy as np
 from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.window.dense import cholesky_solve, scatter_add, to_local
+from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.prior_kernels import add_prior_terms, prior_cost
 
@@ -37,6 +37,7 @@ __all__ = [
     "MarginalPrior",
     "schur_complement",
     "schur_complement_with_gain",
+    "schur_complement_with_covariance",
     "solve_dropped",
     "global_difference",
 ]
@@ -81,17 +82,51 @@ def schur_complement_with_gain(
     The minimiser of the dropped states given the kept ones is
     ``dx_M = -A_MM^-1 (b_M + A_MR dx_R)``: the last column of the gain is ``A_MM^-1 b_M``.
     """
+    return _schur(H, g, keep, drop, with_covariance=False)[:4]
+
+
+def schur_complement_with_covariance(
+    H: np.ndarray, g: np.ndarray, keep: np.ndarray | slice, drop: np.ndarray | slice
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+    """:func:`schur_complement_with_gain` and ``Sigma_M = A_MM^-1`` (the dropped covariance).
+
+    ``Sigma_M`` is ``solve_dropped(A_MM, I)``, bitwise: the Cholesky factor of the gain's solve
+    is used for it too (the same ``dpotrf`` of the same block), the pseudo-inverse if there was
+    none.
+    """
+    return _schur(H, g, keep, drop, with_covariance=True)  # type: ignore[return-value]
+
+
+def _schur(
+    H: np.ndarray,
+    g: np.ndarray,
+    keep: np.ndarray | slice,
+    drop: np.ndarray | slice,
+    *,
+    with_covariance: bool,
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray | None]:
+    """``(A_p, b_p, dc, gain, Sigma_M or None)`` (:func:`schur_complement_with_covariance`)."""
     H_mm = _block(H, drop, drop)
     if H_mm.shape[0] == 0:
         # nothing to eliminate (a fold that only sends landmarks to the map): the terms as they are
         A = _block(H, keep, keep)
-        return 0.5 * (A + A.T), np.array(g[keep], dtype=float), 0.0, np.zeros((0, A.shape[0] + 1))
+        return (
+            0.5 * (A + A.T),
+            np.array(g[keep], dtype=float),
+            0.0,
+            np.zeros((0, A.shape[0] + 1)),
+            np.zeros((0, 0)) if with_covariance else None,
+        )
     H_mr = _block(H, drop, keep)
-    sol = solve_dropped(H_mm, np.column_stack([H_mr, g[drop]]))
+    sol, factor = _solve_dropped(H_mm, np.column_stack([H_mr, g[drop]]))
     A_p = _block(H, keep, keep) - H_mr.T @ sol[:, :-1]
     b_p = g[keep] - H_mr.T @ sol[:, -1]
     dc = -0.5 * float(g[drop] @ sol[:, -1])
-    return 0.5 * (A_p + A_p.T), b_p, dc, sol
+    sigma = None
+    if with_covariance:
+        eye = np.eye(H_mm.shape[0])
+        sigma = _pinv_solve(H_mm, eye) if factor is None else factored_solve(factor, eye)
+    return 0.5 * (A_p + A_p.T), b_p, dc, sol, sigma
 
 
 def solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -100,10 +135,25 @@ def solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     The pseudo-inverse is exact for right-hand sides in the range of a positive semi-definite
     ``A_MM`` (see :func:`schur_complement`).
     """
+    return _solve_dropped(H_mm, rhs)[0]
+
+
+def _solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`solve_dropped` and the Cholesky factor it used (None: the pseudo-inverse).
+
+    The steps of :func:`~swf_gtsam.window.dense.cholesky_solve` (the same checks and errors).
+    """
+    if not np.isfinite(rhs).all():
+        raise ValueError("array must not contain infs or NaNs")
     try:
-        return cholesky_solve(H_mm, rhs)
+        factor = cholesky_factor(H_mm)
     except np.linalg.LinAlgError:
-        return np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
+        return _pinv_solve(H_mm, rhs), None
+    return factored_solve(factor, rhs), factor
+
+
+def _pinv_solve(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    return np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
 
 
 @dataclass(frozen=True)
@@ -273,6 +323,24 @@ class MarginalPrior:
         if not self.planar:
             return self._delta_generic([estimate[k] for k in self.keys])
         return self._delta_flat(self._stacked(estimate))
+
+    def delta_in(self, layout: StateLayout, x_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(columns, delta)``: the layout's columns of the prior's states and :meth:`delta`.
+
+        ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`) of the
+        estimate mapping :meth:`delta` would read: the same values (the columns are
+        ``layout.column_indices(self.keys)``). For a planar prior the rows are those of
+        :meth:`add_to` (kept for the last layout).
+        """
+        if not self.planar:
+            cols = layout.column_indices(self.keys)
+            if not self.keys:
+                return cols, np.zeros(0)
+            return cols, self._delta_generic(self._states_in(layout, x_hat))
+        if not self.keys:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        cols, x = self._in_layout(layout, x_hat)
+        return cols, self._delta_flat(x)
 
     def linearize(
         self, estimate: Mapping[int, np.ndarray], *, local: bool, chart_at_estimate: bool = True

@@ -35,7 +35,11 @@ from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.gtsam_backend import is_absolute, pin_points_by_key
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
+from swf_gtsam.window.linear_system import (
+    accumulate_row_subsets,
+    accumulate_row_subsets_on,
+    accumulate_subsets,
+)
 from swf_gtsam.window.map import WindowPrior, split_leaving
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import LinearizationPolicy, policy_for
@@ -99,7 +103,8 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     leaves leaves with it.
     """
     poses = st.poses_oldest_first()
-    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys]
+    map_keys = st.map_keys
+    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in map_keys]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -351,7 +356,9 @@ def carries_map(
     priors = [p for p in (st.prior, st.prior_free) if p is not None]
     if any(isinstance(p, InvariantPrior) or not p.planar for p in priors):
         return False
-    return all(st.kinds[k] is StateKind.POINT for k in itertools.chain(st.map_keys, to_map))
+    # every map landmark's kind looked up (a KeyError for one without a state, as before)
+    kinds = set(map(st.kinds.__getitem__, itertools.chain(st.map_keys, to_map)))
+    return kinds <= {StateKind.POINT}
 
 
 def fold(
@@ -395,7 +402,6 @@ def fold(
     x_m_here, x_r = keys
     kinds = st.kinds
     layout = StateLayout(x_m_here + x_r, tuple(kinds[k] for k in x_m_here + x_r))
-    x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
     picks = [(g, rows) for g, rows in from_groups if rows.any()]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
     if absolute_points is not None:
@@ -404,11 +410,27 @@ def fold(
     masks = [
         [excluded is None or not _excluded(g, excluded) for g in groups] for excluded, _ in outputs
     ]
-    systems = (
-        accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
-        if picks
-        else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
-    )
+    systems = None
+    if (
+        picks
+        and absolute_points is None
+        and isinstance(estimate, SolvedStates)
+        and isinstance(points, SolvedStates)
+        and estimate.layout is points.layout
+    ):
+        # the rows on the solve's layout, summed into the fold's columns: x* is not restacked
+        systems = accumulate_row_subsets_on(
+            picks, points.layout, layout, estimate.x, points.x, masks, local=False
+        )
+        if systems is not None:
+            x_hat = estimate.on(layout)
+    if systems is None:
+        x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
+        systems = (
+            accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
+            if picks
+            else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+        )
     n_m = int(layout.dims[: len(x_m_here)].sum())
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
@@ -446,6 +468,7 @@ def fold(
                     st.estimate,
                     prior_estimates,
                     error,
+                    x_hat,
                 )  # fmt: skip
             )
             continue
