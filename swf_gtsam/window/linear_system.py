@@ -164,35 +164,37 @@ def accumulate_row_subsets(
 def accumulate_row_subsets_on(
     picks: Sequence[tuple[FactorGroup, np.ndarray]],
     source: StateLayout,
-    layout: StateLayout,
+    column_map: np.ndarray,
+    size: int,
     x_hat: np.ndarray,
     x_star: np.ndarray,
     subsets: Sequence[Sequence[bool]],
     *,
     local: bool,
 ) -> list[tuple[np.ndarray, np.ndarray, float]] | None:
-    """:func:`accumulate_row_subsets` on ``layout``, evaluated on the groups' own layout.
+    """:func:`accumulate_row_subsets` on another layout, the rows evaluated on their own.
 
     ``x_hat`` and ``x_star`` are stacked on ``source`` (the groups' layout); the rows are
-    linearized there and summed straight into the columns of ``layout`` (a column map), so
-    neither the points are stacked on ``layout`` nor the rows' blocks scattered. Bitwise the
-    result of :func:`accumulate_row_subsets` with the points stacked on ``layout``: every entry
-    of ``H`` and ``g`` receives the same terms in the same order (group after group, row after
-    row) and a group's error is summed in row order, which is ``np.sum``'s order below 8 terms
-    (its pairwise sum starts at 8). None (take :func:`accumulate_row_subsets`) if a group has 8
-    or more rows picked, is not compiled and Gaussian, has a degenerate geometry, or a row
-    touches a state ``layout`` lacks.
+    linearized there and summed straight into a system of ``size`` columns, column ``c`` of
+    ``source`` going to ``column_map[c]`` (:meth:`StateLayout.columns_in` of the other layout),
+    so the points are not stacked on the other layout nor the rows' blocks scattered. Bitwise
+    the result of :func:`accumulate_row_subsets` there: every entry of ``H`` and ``g`` receives
+    the same terms in the same order (group after group, row after row) and a group's error is
+    summed in row order, which is ``np.sum``'s order below 8 terms (its pairwise sum starts at
+    8). None (take :func:`accumulate_row_subsets`) if a group has 8 or more rows picked, is
+    not compiled and Gaussian, has a degenerate geometry, or a row touches a column the map
+    leaves out.
     """
-    rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
-    if any(r.size >= 8 for _, r in rows):
-        return None
-    column_map = layout.columns_in(source)
+    rows = []
+    for group, mask in picks:
+        picked = np.flatnonzero(mask)
+        if picked.size >= 8:
+            return None
+        rows.append((group, picked))
     out = []
-    for mask in subsets:
-        chosen = [pick for pick, keep in zip(rows, mask, strict=True) if keep]
-        system = COMPILED.add_to_dense(
-            chosen, source, x_hat, x_star, local, column_map, layout.size
-        )
+    for subset in subsets:
+        chosen = [pick for pick, keep in zip(rows, subset, strict=True) if keep]
+        system = COMPILED.add_to_dense(chosen, source, x_hat, x_star, local, column_map, size)
         if system is None:
             return None
         out.append(system)

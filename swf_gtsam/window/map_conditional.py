@@ -206,7 +206,8 @@ class WindowPrior:
     def map_estimates(self) -> dict[int, np.ndarray]:
         """The map landmarks' prior estimates ``x_breve``."""
         if isinstance(self.source, MappedPrior):  # its map's, without forming every state's
-            return {k: self.source.map_estimates[k] for k in self.map_keys}
+            keys, estimates = self.map_keys, self.source.map_estimates
+            return dict(zip(keys, map(estimates.__getitem__, keys), strict=True))
         return {k: self.source.prior_estimates[k] for k in self.map_keys}
 
 
@@ -396,6 +397,8 @@ def fold_map(
     estimate: Mapping[int, np.ndarray],
     prior_estimates: Mapping[int, np.ndarray],
     constant: float,
+    *,
+    old_terms: tuple[np.ndarray, np.ndarray] | None = None,
     x_hat: np.ndarray | None = None,
 ) -> MarginalPrior:
     """The fold's new prior with the map carried as a conditional (module docstring).
@@ -413,7 +416,9 @@ def fold_map(
         estimate: the current estimate (the new expansion point of the window's states).
         prior_estimates: ``x_breve`` of the kept states.
         constant: the fold's cost at ``estimate`` (factors and old prior).
-        x_hat: ``estimate`` stacked on ``layout`` (None: stacked here).
+        old_terms: ``old.prior.delta_in(layout, x_hat)`` if known (the old window prior's
+            columns in ``layout`` and its difference at ``estimate``).
+        x_hat: ``estimate`` stacked on ``layout`` (None: stacked here if needed).
 
     Returns:
         a :class:`MappedPrior`, or the window's prior if no map landmark is left.
@@ -440,9 +445,10 @@ def fold_map(
             gain, P, point = gain[rows], P.rows(rows), point[rows]
             estimates = {k: estimates[k] for k in keys}
         # h at the fold's point (dx_w = (x - x_hat) + (x_hat - x_lin)), G on the layout's columns
-        if x_hat is None:
-            x_hat = layout.stack(estimate)
-        cols, delta = old.prior.delta_in(layout, x_hat)
+        if old_terms is None:
+            stacked = layout.stack(estimate) if x_hat is None else x_hat
+            old_terms = old.prior.delta_in(layout, stacked)
+        cols, delta = old_terms
         h = gain[:, -1] + gain[:, :-1] @ delta
         G_all = np.zeros((gain.shape[0], n))
         G_all[:, cols] = gain[:, :-1]
@@ -463,7 +469,9 @@ def fold_map(
             zip(x_r, itertools.accumulate(layout.dims[n_leaving:], initial=0), strict=False)
         )
         drop = np.array([offsets[k] + j for k in joining for j in range(2)], dtype=np.int64)
-        keep = np.setdiff1d(np.arange(n - n_m), drop)
+        stays = np.ones(n - n_m, dtype=bool)
+        stays[drop] = False
+        keep = np.flatnonzero(stays)  # np.setdiff1d(np.arange(n - n_m), drop)
         Sigma_n = _symmetric(solve_dropped(A_p[np.ix_(drop, drop)], np.eye(drop.size)))
         A_p, b_p, dc_n, sol_n = schur_complement_with_gain(A_p, b_p, keep, drop)
         dc += dc_n

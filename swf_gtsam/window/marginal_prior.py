@@ -476,6 +476,43 @@ class MarginalPrior:
         scatter_add(H, g, cols, A, grad)
         return cost
 
+    def add_to_mapped(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        source: StateLayout,
+        x_source: np.ndarray,
+        column_map: np.ndarray,
+        *,
+        local: bool,
+    ) -> float | None:
+        """:meth:`add_to` into a system whose columns ``column_map`` maps ``source``'s onto.
+
+        The states are read off ``source``'s stacked ``x_source`` (the same values as that
+        system's layout holds); column ``c`` of ``source`` is column ``column_map[c]`` of ``H``
+        (:meth:`StateLayout.columns_in`). Bitwise :meth:`add_to` on that layout (the same
+        values into the same entries). None (nothing added) unless the prior takes the
+        compiled path (planar, this class's chart) and every state has a column there.
+        """
+        if not self.keys:
+            return 0.0
+        if not self._compiled_flat:
+            return None
+        try:
+            cols, x = self._in_layout(source, x_source)
+        except KeyError:  # a state that ``source`` lacks
+            return None
+        mapped = column_map[cols]
+        if mapped.min() < 0:
+            return None
+        x_lin, pose_offsets, _ = self._flat
+        return float(
+            add_prior_terms(
+                H, g, mapped, x, x_lin, pose_offsets,
+                self.constant, self.gradient, self.information, local,
+            )
+        )  # fmt: skip
+
     def global_D_local(self, estimate: Mapping[int, np.ndarray]) -> np.ndarray:
         """Block-diagonal ``T`` of the prior's states at the estimate."""
         return self._global_D_local_flat(self._stacked(estimate))

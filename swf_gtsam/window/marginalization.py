@@ -22,7 +22,7 @@ import functools
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -74,6 +74,14 @@ class SolvedStates:
         if rows is None:
             rows = layout.rows_in(self.layout)
         return layout.stack(self.states()) if rows is None else layout.gather_rows(rows, self.x)
+
+
+class _OnSolve(NamedTuple):
+    """The solve's layout, its stacked estimate and, per column, the fold's column (-1: none)."""
+
+    layout: StateLayout
+    x_hat: np.ndarray
+    column_map: np.ndarray
 
 
 def _stack_pair(
@@ -410,7 +418,7 @@ def fold(
     masks = [
         [excluded is None or not _excluded(g, excluded) for g in groups] for excluded, _ in outputs
     ]
-    systems = None
+    systems, on_solve = None, None
     if (
         picks
         and absolute_points is None
@@ -418,12 +426,16 @@ def fold(
         and isinstance(points, SolvedStates)
         and estimate.layout is points.layout
     ):
-        # the rows on the solve's layout, summed into the fold's columns: x* is not restacked
+        # the rows linearized on the solve's layout and summed into the fold's columns: the
+        # points are not restacked on the fold's layout (bitwise the same sums)
+        on_solve = _OnSolve(points.layout, estimate.x, layout.columns_in(points.layout))
         systems = accumulate_row_subsets_on(
-            picks, points.layout, layout, estimate.x, points.x, masks, local=False
-        )
-        if systems is not None:
-            x_hat = estimate.on(layout)
+            picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x, masks,
+            local=False,
+        )  # fmt: skip
+        if systems is None:
+            on_solve = None
+    x_hat: np.ndarray | None = None
     if systems is None:
         x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
         systems = (
@@ -431,6 +443,17 @@ def fold(
             if picks
             else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
         )
+
+    def stacked() -> np.ndarray:
+        """The estimate on the fold's layout (stacked once, when a step needs it)."""
+        nonlocal x_hat
+        if x_hat is None:
+            if isinstance(estimate, SolvedStates):
+                x_hat = estimate.on(layout)
+            else:
+                x_hat = layout.stack(st.estimate if estimate is None else estimate)
+        return x_hat
+
     n_m = int(layout.dims[: len(x_m_here)].sum())
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
@@ -443,8 +466,9 @@ def fold(
     for i, ((H, g, error), (_, old)) in enumerate(zip(systems, outputs, strict=True)):
         prior_type: type[MarginalPrior] = MarginalPrior
         extra: dict[str, object] = {}
+        old_terms = None  # the old prior's columns here and its difference (fold_map)
         if frame is not None:
-            H, g, old_cost = fold_system(H, g, old, layout, x_hat, frame)
+            H, g, old_cost = fold_system(H, g, old, layout, stacked(), frame)
             error += old_cost
             prior_type, extra = InvariantPrior, {
                 "anchor": frame.anchor,
@@ -452,9 +476,17 @@ def fold(
                 "departed": frame.departed,
             }
         elif old is not None:
-            error += old.add_to(
-                H, g, layout, x_hat, local=False, chart_at_estimate=chart_at_estimate
-            )
+            cost = None
+            if on_solve is not None:
+                cost = old.add_to_mapped(H, g, *on_solve, local=False)
+                if cost is not None and maps is not None:
+                    cols, delta = old.delta_in(on_solve.layout, on_solve.x_hat)
+                    old_terms = (on_solve.column_map[cols], delta)
+            if cost is None:
+                cost = old.add_to(
+                    H, g, layout, stacked(), local=False, chart_at_estimate=chart_at_estimate
+                )
+            error += cost
         if maps is not None:
             out.append(
                 map_conditional.fold_map(
@@ -468,7 +500,8 @@ def fold(
                     st.estimate,
                     prior_estimates,
                     error,
-                    x_hat,
+                    old_terms=old_terms,
+                    x_hat=x_hat,
                 )  # fmt: skip
             )
             continue
