@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 import scipy.sparse
 
+from swf_gtsam.factors import kernels
 from swf_gtsam.window.backends import COMPILED, REFERENCE, GroupBlocks, evaluate_whitened
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.layout import StateLayout
@@ -179,26 +180,42 @@ def accumulate_row_subsets_on(
     ``source`` going to ``column_map[c]`` (:meth:`StateLayout.columns_in` of the other layout),
     so the points are not stacked on the other layout nor the rows' blocks scattered. Bitwise
     the result of :func:`accumulate_row_subsets` there: every entry of ``H`` and ``g`` receives
-    the same terms in the same order (group after group, row after row) and a group's error is
-    summed in row order, which is ``np.sum``'s order below 8 terms (its pairwise sum starts at
-    8). None (take :func:`accumulate_row_subsets`) if a group has 8 or more rows picked, is
-    not compiled and Gaussian, has a degenerate geometry, or a row touches a column the map
-    leaves out.
+    the same terms in the same order (group after group, row after row). A group's error is
+    its rows' errors summed by ``np.sum`` there; the compiled accumulation sums them in row
+    order, which is ``np.sum``'s order below 8 terms (its pairwise sum starts at 8), so with a
+    group of 8 or more rows the groups' errors are evaluated once more and summed by ``np.sum``
+    (:func:`_row_error`). None (take :func:`accumulate_row_subsets`) if a group is not compiled
+    and Gaussian, has a degenerate geometry, or a row touches a column the map leaves out.
     """
-    rows = []
-    for group, mask in picks:
-        picked = np.flatnonzero(mask)
-        if picked.size >= 8:
-            return None
-        rows.append((group, picked))
+    rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
     out = []
     for subset in subsets:
         chosen = [pick for pick, keep in zip(rows, subset, strict=True) if keep]
         system = COMPILED.add_to_dense(chosen, source, x_hat, x_star, local, column_map, size)
         if system is None:
             return None
+        if any(r.size >= 8 for _, r in chosen):
+            error = 0.0
+            for group, r in chosen:
+                error += _row_error(group, r, x_hat)
+            system = (system[0], system[1], error)
         out.append(system)
     return out
+
+
+def _row_error(group: FactorGroup, rows: np.ndarray, x_hat: np.ndarray) -> float:
+    """The error of the rows ``rows`` of a compiled Gaussian group, summed by ``np.sum``.
+
+    Bitwise the error :meth:`~swf_gtsam.window.backends.CompiledBackend.row_blocks` reports
+    (the same per-row errors: the residual kernel shares the linearization's arithmetic).
+    """
+    assert group.kernel is not None
+    code, packed = group.kernel
+    _, errors, _ = kernels.group_errors(
+        code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat,
+        group.pose_columns,
+    )  # fmt: skip
+    return float(errors.sum())
 
 
 def _subset_systems(
