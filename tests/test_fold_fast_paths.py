@@ -37,7 +37,11 @@ def test_solved_states_stack_bitwise_as_the_mapping(
     policy: str, map_size: int | None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Estimates, priors and covariances of a run with the fold's row gathers equal a run with
-    every fold layout stacked from the mapping of states (``SolvedStates.on``'s definition)."""
+    every fold layout stacked from the mapping of states (``SolvedStates.on``'s definition).
+
+    The one-pose fold's rows on the solve's layout (``test_fold_one_pose.py``) are turned off:
+    with them most folds stack nothing on the fold's layout."""
+    monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
     fast = _fingerprint(policy, map_size, 60)
     calls = []
 

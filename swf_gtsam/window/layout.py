@@ -77,6 +77,10 @@ class StateLayout:
         """Total tangent dimension."""
         return self._bounds[-1]
 
+    def start(self, i: int) -> int:
+        """First column of the state in row ``i`` (the size for ``i = len(keys)``)."""
+        return self._bounds[i]
+
     def nodes(self, keys: np.ndarray) -> np.ndarray:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
         flat = keys.astype(np.int64, copy=False).reshape(-1)

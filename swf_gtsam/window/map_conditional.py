@@ -425,7 +425,7 @@ def fold_map(
     """
     n = layout.size
     x_r = layout.keys[n_leaving:]
-    n_m = int(sum(layout.dims[:n_leaving]))
+    n_m = layout.start(n_leaving)
     carried = old is not None and bool(old.map_keys)
     kept_cols, left_cols = slice(n_m, n), slice(0, n_m)
     Sigma_m: np.ndarray | None = None  # A_mm^-1, for the map's covariance

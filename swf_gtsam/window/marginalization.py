@@ -197,10 +197,13 @@ def marginalize(
     # the dropped factors as rows of the solve's groups, if they are all there (a factor
     # on a held-out landmark is not)
     leaving = np.zeros(len(layout_all.keys), dtype=bool)
-    leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
+    try:  # the usual case: every leaving state is in the solve
+        leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
+    except KeyError:
+        leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
     dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
-    if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
+    if sum(np.count_nonzero(m) for m in dropped_rows) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
 
@@ -410,7 +413,7 @@ def fold(
     x_m_here, x_r = keys
     kinds = st.kinds
     layout = StateLayout(x_m_here + x_r, tuple(kinds[k] for k in x_m_here + x_r))
-    picks = [(g, rows) for g, rows in from_groups if rows.any()]
+    picks = [(g, rows) for g, rows in from_groups if np.count_nonzero(rows)]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
     if absolute_points is not None:
         groups = [pin_points_by_key(g, absolute_points) if is_absolute(g) else g for g in groups]
@@ -454,7 +457,7 @@ def fold(
                 x_hat = layout.stack(st.estimate if estimate is None else estimate)
         return x_hat
 
-    n_m = int(layout.dims[: len(x_m_here)].sum())
+    n_m = layout.start(len(x_m_here))
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
     for k in x_r:
