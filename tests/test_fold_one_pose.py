@@ -48,8 +48,8 @@ def _prior_bytes(prior: Any) -> list[bytes]:
     return out
 
 
-def _fingerprint(policy: str, map_size: int | None, steps: int = 70) -> str:
-    d = Driver(small_stream(steps, seed=3), make_smoother(policy, map_size=map_size))
+def _fingerprint(policy: str, map_size: int | None, steps: int = 70, **kw: Any) -> str:
+    d = Driver(small_stream(steps, seed=3), make_smoother(policy, map_size=map_size, **kw))
     h = hashlib.sha256()
 
     def record(_: int, result: Any) -> None:
@@ -57,8 +57,9 @@ def _fingerprint(policy: str, map_size: int | None, steps: int = 70) -> str:
         for key in sorted(st.estimate):
             h.update(np.int64(key).tobytes())
             h.update(st.estimate[key].tobytes())
-        for b in _prior_bytes(st.prior):
-            h.update(b)
+        for prior in (st.prior, st.prior_free):
+            for b in _prior_bytes(prior):
+                h.update(b)
         h.update(np.float64(result.error).tobytes())
         h.update(repr(result.marginalized_keys).encode())
 
@@ -106,6 +107,20 @@ def test_fast_fold_is_the_general_fold_bitwise(
     with monkeypatch.context() as m:
         m.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
         assert _fingerprint(policy, map_size) == fast
+
+
+@pytest.mark.parametrize(("policy", "map_size"), [("oc", None), ("std", 0), ("inv", None)])
+def test_fast_fold_with_the_anchor_free_prior(
+    policy: str, map_size: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With ``anchor_free_prior`` (two outputs per fold, each its own subset of the rows and
+    its own old prior) the fast fold is the general fold too, both priors bit for bit."""
+    with monkeypatch.context() as m:
+        taken = _counting(m)
+        fast = _fingerprint(policy, map_size, anchor_free_prior=True)
+    assert len(taken) > 40 and all(taken)
+    monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
+    assert _fingerprint(policy, map_size, anchor_free_prior=True) == fast
 
 
 @pytest.mark.parametrize(("policy", "map_size"), [("oc", None), ("std", 4)])
