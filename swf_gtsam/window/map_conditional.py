@@ -45,6 +45,7 @@ from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
+    schur_complement_with_covariance,
     schur_complement_with_gain,
     solve_dropped,
 )
@@ -206,13 +207,16 @@ class WindowPrior:
         """The map landmarks' prior estimates ``x_breve`` (read only), in ``map_keys`` order.
 
         The source's own map estimates when it is a :class:`MappedPrior` whose map landmarks
-        are exactly these, in this order (every map landmark eliminated: the usual step).
+        are exactly these, in this order (every map landmark eliminated: the usual step); else
+        read off the source's map, without forming every state's, when it holds them all.
         """
         source = self.source
-        if isinstance(source, MappedPrior) and source.map_keys == self.map_keys:
+        if isinstance(source, MappedPrior):
             held = source.map_estimates
-            if tuple(held) == self.map_keys:
+            if source.map_keys == self.map_keys and tuple(held) == self.map_keys:
                 return held
+            if all(k in held for k in self.map_keys):
+                return {k: held[k] for k in self.map_keys}
         return {k: source.prior_estimates[k] for k in self.map_keys}
 
 
@@ -274,8 +278,8 @@ class MappedPrior(MarginalPrior):
 
     @functools.cached_property
     def planar(self) -> bool:
-        """Whether every state is planar: the window prior's are (map landmarks are points)."""
-        return self.window.planar and (StateKind.POINT.planar or not self.map_keys)
+        """The window prior's (map landmarks are planar points)."""
+        return self.window.planar
 
     @functools.cached_property  # type: ignore[override]
     def expansion_point(self) -> dict[int, np.ndarray]:  # type: ignore[override]
@@ -402,6 +406,9 @@ def fold_map(
     estimate: Mapping[int, np.ndarray],
     prior_estimates: Mapping[int, np.ndarray],
     constant: float,
+    *,
+    old_terms: tuple[np.ndarray, np.ndarray] | None = None,
+    x_hat: np.ndarray | None = None,
 ) -> MarginalPrior:
     """The fold's new prior with the map carried as a conditional (module docstring).
 
@@ -418,20 +425,26 @@ def fold_map(
         estimate: the current estimate (the new expansion point of the window's states).
         prior_estimates: ``x_breve`` of the kept states.
         constant: the fold's cost at ``estimate`` (factors and old prior).
+        old_terms: ``old.prior.delta_in(layout, x_hat)`` if known (the old window prior's
+            columns in ``layout`` and its difference at ``estimate``).
+        x_hat: ``estimate`` stacked on ``layout`` (None: stacked here if needed).
 
     Returns:
         a :class:`MappedPrior`, or the window's prior if no map landmark is left.
     """
     n = layout.size
     x_r = layout.keys[n_leaving:]
-    n_m = int(sum(layout.dims[:n_leaving]))
-    A_p, b_p, dc, sol = schur_complement_with_gain(H, g, slice(n_m, n), slice(0, n_m))
-    keys: tuple[int, ...] = ()
-    G, h = np.zeros((0, n - n_m)), np.zeros(0)
-    P = MapCovariance.of(np.zeros((0, 0)))
-    point: np.ndarray = np.zeros(0)
-    estimates: Mapping[int, np.ndarray] = {}
-    if old is not None and old.map_keys:
+    n_m = layout.start(n_leaving)
+    carried = old is not None and bool(old.map_keys)
+    kept_cols, left_cols = slice(n_m, n), slice(0, n_m)
+    Sigma_m: np.ndarray | None = None  # A_mm^-1, for the map's covariance
+    if carried and n_m:
+        A_p, b_p, dc, sol, Sigma_m = schur_complement_with_covariance(H, g, kept_cols, left_cols)
+    else:
+        A_p, b_p, dc, sol = schur_complement_with_gain(H, g, kept_cols, left_cols)
+    estimates: Mapping[int, np.ndarray]
+    if carried:
+        assert old is not None
         keys, gain, P = old.map_keys, old.gain, old.covariance
         point, estimates = old.map_point, old.map_estimates
         if not evicted.isdisjoint(keys):
@@ -441,14 +454,23 @@ def fold_map(
             gain, P, point = gain[rows], P.rows(rows), point[rows]
             estimates = {k: estimates[k] for k in keys}
         # h at the fold's point (dx_w = (x - x_hat) + (x_hat - x_lin)), G on the layout's columns
-        h = gain[:, -1] + gain[:, :-1] @ old.prior.delta(estimate)
+        if old_terms is None:
+            stacked = layout.stack(estimate) if x_hat is None else x_hat
+            old_terms = old.prior.delta_in(layout, stacked)
+        cols, delta = old_terms
+        h = gain[:, -1] + gain[:, :-1] @ delta
         G_all = np.zeros((gain.shape[0], n))
-        G_all[:, layout.column_indices(old.prior.keys)] = gain[:, :-1]
+        G_all[:, cols] = gain[:, :-1]
         G_m, G = G_all[:, :n_m], G_all[:, n_m:]
         if n_m:
+            assert Sigma_m is not None
             h = h - G_m @ sol[:, -1]
             G = G - G_m @ sol[:, :-1]
-            P = P.plus(G_m, _symmetric(solve_dropped(H[:n_m, :n_m], np.eye(n_m))))
+            P = P.plus(G_m, _symmetric(Sigma_m))
+    else:
+        keys, point, estimates = (), np.zeros(0), {}
+        G, h = np.zeros((0, n - n_m)), np.zeros(0)
+        P = MapCovariance.of(np.zeros((0, 0)))
     joining = [k for k in x_r if k in to_map]
     window_keys = x_r
     if joining:
@@ -456,7 +478,9 @@ def fold_map(
             zip(x_r, itertools.accumulate(layout.dims[n_leaving:], initial=0), strict=False)
         )
         drop = np.array([offsets[k] + j for k in joining for j in range(2)], dtype=np.int64)
-        keep = np.setdiff1d(np.arange(n - n_m), drop)
+        stays = np.ones(n - n_m, dtype=bool)
+        stays[drop] = False
+        keep = np.flatnonzero(stays)  # np.setdiff1d(np.arange(n - n_m), drop)
         Sigma_n = _symmetric(solve_dropped(A_p[np.ix_(drop, drop)], np.eye(drop.size)))
         A_p, b_p, dc_n, sol_n = schur_complement_with_gain(A_p, b_p, keep, drop)
         dc += dc_n
@@ -469,10 +493,13 @@ def fold_map(
         estimates = {**estimates, **{k: prior_estimates[k] for k in joining}}
         gone = set(joining)
         window_keys = tuple(k for k in x_r if k not in gone)
-    kind_of = dict(zip(layout.keys, layout.kinds, strict=True))
+    kinds = layout.kinds[n_leaving:]
+    if joining:
+        kind_of = dict(zip(x_r, kinds, strict=True))
+        kinds = tuple(kind_of[k] for k in window_keys)
     window = MarginalPrior(
         keys=window_keys,
-        kinds=tuple(kind_of[k] for k in window_keys),
+        kinds=kinds,
         information=A_p,
         gradient=b_p,
         expansion_point={k: estimate[k].copy() for k in window_keys},

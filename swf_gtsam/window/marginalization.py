@@ -22,7 +22,7 @@ import functools
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -35,7 +35,11 @@ from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.gtsam_backend import is_absolute, pin_points_by_key
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.linear_system import accumulate_row_subsets, accumulate_subsets
+from swf_gtsam.window.linear_system import (
+    accumulate_row_subsets,
+    accumulate_row_subsets_on,
+    accumulate_subsets,
+)
 from swf_gtsam.window.map import WindowPrior, split_leaving
 from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
 from swf_gtsam.window.policies import LinearizationPolicy, policy_for
@@ -72,6 +76,14 @@ class SolvedStates:
         return layout.stack(self.states()) if rows is None else layout.gather_rows(rows, self.x)
 
 
+class _OnSolve(NamedTuple):
+    """The solve's layout, its stacked estimate and, per column, the fold's column (-1: none)."""
+
+    layout: StateLayout
+    x_hat: np.ndarray
+    column_map: np.ndarray
+
+
 def _stack_pair(
     layout: StateLayout,
     first: Mapping[int, np.ndarray] | SolvedStates,
@@ -99,7 +111,8 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     leaves leaves with it.
     """
     poses = st.poses_oldest_first()
-    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in st.map_keys]
+    map_keys = st.map_keys
+    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in map_keys]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -184,10 +197,13 @@ def marginalize(
     # the dropped factors as rows of the solve's groups, if they are all there (a factor
     # on a held-out landmark is not)
     leaving = np.zeros(len(layout_all.keys), dtype=bool)
-    leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
+    try:  # the usual case: every leaving state is in the solve
+        leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
+    except KeyError:
+        leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
     dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
-    if sum(int(m.sum()) for m in dropped_rows) != len(dropped):
+    if sum(np.count_nonzero(m) for m in dropped_rows) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
 
@@ -351,7 +367,9 @@ def carries_map(
     priors = [p for p in (st.prior, st.prior_free) if p is not None]
     if any(isinstance(p, InvariantPrior) or not p.planar for p in priors):
         return False
-    return all(st.kinds[k] is StateKind.POINT for k in itertools.chain(st.map_keys, to_map))
+    # every map landmark's kind looked up (a KeyError for one without a state, as before)
+    kinds = set(map(st.kinds.__getitem__, itertools.chain(st.map_keys, to_map)))
+    return kinds <= {StateKind.POINT}
 
 
 def fold(
@@ -395,8 +413,7 @@ def fold(
     x_m_here, x_r = keys
     kinds = st.kinds
     layout = StateLayout(x_m_here + x_r, tuple(kinds[k] for k in x_m_here + x_r))
-    x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
-    picks = [(g, rows) for g, rows in from_groups if rows.any()]
+    picks = [(g, rows) for g, rows in from_groups if np.count_nonzero(rows)]
     groups = [g for g, _ in picks] if picks else group_factors(list(dropped), layout)
     if absolute_points is not None:
         groups = [pin_points_by_key(g, absolute_points) if is_absolute(g) else g for g in groups]
@@ -404,12 +421,43 @@ def fold(
     masks = [
         [excluded is None or not _excluded(g, excluded) for g in groups] for excluded, _ in outputs
     ]
-    systems = (
-        accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
-        if picks
-        else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
-    )
-    n_m = int(layout.dims[: len(x_m_here)].sum())
+    systems, on_solve = None, None
+    if (
+        picks
+        and absolute_points is None
+        and isinstance(estimate, SolvedStates)
+        and isinstance(points, SolvedStates)
+        and estimate.layout is points.layout
+    ):
+        # the rows linearized on the solve's layout and summed into the fold's columns: the
+        # points are not restacked on the fold's layout (bitwise the same sums)
+        on_solve = _OnSolve(points.layout, estimate.x, layout.columns_in(points.layout))
+        systems = accumulate_row_subsets_on(
+            picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x, masks,
+            local=False,
+        )  # fmt: skip
+        if systems is None:
+            on_solve = None
+    x_hat: np.ndarray | None = None
+    if systems is None:
+        x_hat, x_star = _stack_pair(layout, st.estimate if estimate is None else estimate, points)
+        systems = (
+            accumulate_row_subsets(picks, layout, x_hat, x_star, masks, local=False)
+            if picks
+            else accumulate_subsets(groups, layout, x_hat, x_star, masks, local=False)
+        )
+
+    def stacked() -> np.ndarray:
+        """The estimate on the fold's layout (stacked once, when a step needs it)."""
+        nonlocal x_hat
+        if x_hat is None:
+            if isinstance(estimate, SolvedStates):
+                x_hat = estimate.on(layout)
+            else:
+                x_hat = layout.stack(st.estimate if estimate is None else estimate)
+        return x_hat
+
+    n_m = layout.start(len(x_m_here))
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
     for k in x_r:
@@ -421,8 +469,9 @@ def fold(
     for i, ((H, g, error), (_, old)) in enumerate(zip(systems, outputs, strict=True)):
         prior_type: type[MarginalPrior] = MarginalPrior
         extra: dict[str, object] = {}
+        old_terms = None  # the old prior's columns here and its difference (fold_map)
         if frame is not None:
-            H, g, old_cost = fold_system(H, g, old, layout, x_hat, frame)
+            H, g, old_cost = fold_system(H, g, old, layout, stacked(), frame)
             error += old_cost
             prior_type, extra = InvariantPrior, {
                 "anchor": frame.anchor,
@@ -430,9 +479,17 @@ def fold(
                 "departed": frame.departed,
             }
         elif old is not None:
-            error += old.add_to(
-                H, g, layout, x_hat, local=False, chart_at_estimate=chart_at_estimate
-            )
+            cost = None
+            if on_solve is not None:
+                cost = old.add_to_mapped(H, g, *on_solve, local=False)
+                if cost is not None and maps is not None:
+                    cols, delta = old.delta_in(on_solve.layout, on_solve.x_hat)
+                    old_terms = (on_solve.column_map[cols], delta)
+            if cost is None:
+                cost = old.add_to(
+                    H, g, layout, stacked(), local=False, chart_at_estimate=chart_at_estimate
+                )
+            error += cost
         if maps is not None:
             out.append(
                 map_conditional.fold_map(
@@ -446,6 +503,8 @@ def fold(
                     st.estimate,
                     prior_estimates,
                     error,
+                    old_terms=old_terms,
+                    x_hat=x_hat,
                 )  # fmt: skip
             )
             continue
