@@ -30,8 +30,6 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swf_gtsam.geometry import apply_odometry
-
 __all__ = ["compose_D", "inverse", "inverse_D_pose", "poses_in_newest_frame"]
 
 FloatArray = NDArray[np.float64]
@@ -81,10 +79,25 @@ def poses_in_newest_frame(
     poses = np.zeros((m + 1, 3))
     cov = np.zeros((m + 1, 3, 3))
     for j in range(m - 1, -1, -1):
-        u_inv = inverse(increments[j])
-        composed_D_a, composed_D_b = compose_D(poses[j + 1], u_inv)
-        noise_D_u = composed_D_b @ inverse_D_pose(increments[j])
-        poses[j] = apply_odometry(poses[j + 1], u_inv)
+        # inverse, compose_D, inverse_D_pose and apply_odometry inlined, term by term the same
+        u = np.asarray(increments[j], dtype=float)
+        u0, u1, u2 = u[0], u[1], u[2]
+        c_u, s_u = math.cos(u2), math.sin(u2)
+        b0, b1 = -c_u * u0 - s_u * u1, s_u * u0 - c_u * u1
+        a = poses[j + 1]
+        c_a, s_a = math.cos(a[2]), math.sin(a[2])
+        composed_D_a = np.array(
+            [[1.0, 0.0, -s_a * b0 - c_a * b1], [0.0, 1.0, c_a * b0 - s_a * b1], [0.0, 0.0, 1.0]]
+        )
+        composed_D_b = np.array([[c_a, -s_a, 0.0], [s_a, c_a, 0.0], [0.0, 0.0, 1.0]])
+        u_inv_D_u = np.array(
+            [[-c_u, -s_u, s_u * u0 - c_u * u1], [s_u, -c_u, c_u * u0 + s_u * u1], [0.0, 0.0, -1.0]]
+        )
+        noise_D_u = composed_D_b @ u_inv_D_u
+        cos_phi, sin_phi = np.cos(a[..., 2]), np.sin(a[..., 2])
+        poses[j, 0] = a[0] + cos_phi * b0 - sin_phi * b1
+        poses[j, 1] = a[1] + sin_phi * b0 + cos_phi * b1
+        poses[j, 2] = a[2] + -u2
         cov[j] = (
             composed_D_a @ cov[j + 1] @ composed_D_a.T
             + noise_D_u @ np.asarray(covariances[j], dtype=float) @ noise_D_u.T

@@ -19,6 +19,7 @@ The landmark front end that uses these tests is :mod:`swf_gtsam.front_end`.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,6 +51,18 @@ FloatArray = NDArray[np.float64]
 
 # Reject a least-squares solve whose normal matrix has eigenvalue ratio below this.
 _MIN_CONDITION = 1e-9
+
+
+@functools.lru_cache(maxsize=256)
+def chi2_quantile(confidence: float, dof: int) -> float:
+    """``chi2_dof^-1(confidence)`` (``scipy.stats.chi2.ppf``), cached per argument pair.
+
+    The admission test asks for the same few quantiles thousands of times per run, and
+    ``ppf`` costs far more than the test's arithmetic; the cached value is ``ppf``'s own.
+    """
+    from scipy.stats import chi2 as chi2_distribution
+
+    return chi2_distribution.ppf(confidence, dof)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -424,8 +437,6 @@ def admit_bearings(
         pose_covariances: ``(n, 3, 3)`` covariances of ``poses``, or ``None`` for exact poses.
         settings: the thresholds (:class:`InitializationSettings`).
     """
-    from scipy.stats import chi2 as chi2_distribution
-
     cfg = settings or InitializationSettings()
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
     n = pose_arr.shape[0]
@@ -461,7 +472,7 @@ def admit_bearings(
     sigma2 = variances + np.einsum("ni,nij,nj->n", h, pose_cov, h)
     statistic = float(np.sum(residuals**2 / sigma2))
     dof = n - 2
-    if dof > 0 and statistic > chi2_distribution.ppf(cfg.confidence, dof):
+    if dof > 0 and statistic > chi2_quantile(cfg.confidence, dof):
         return None
     information = np.einsum("ni,nj->ij", bearing_D_point / sigma2[:, None], bearing_D_point)
     if not _well_conditioned(information):
@@ -469,7 +480,7 @@ def admit_bearings(
     covariance = np.linalg.inv(information)
     line_of_sight = delta / np.sqrt(dist2)[:, None]
     depth_variance = np.einsum("ni,ij,nj->n", line_of_sight, covariance, line_of_sight)
-    if np.any(dist2 < chi2_distribution.ppf(cfg.confidence, 2) * depth_variance):
+    if np.any(dist2 < chi2_quantile(cfg.confidence, 2) * depth_variance):
         return None
     return Admission(point, covariance, statistic, dof)
 
