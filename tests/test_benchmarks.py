@@ -224,6 +224,21 @@ def test_step_parts_bench_times_the_parts_and_restores_them() -> None:
     assert best["window update"] + best["front end (process)"] <= total
 
 
+def test_study_account_rows_add_up_and_timers_come_off() -> None:
+    account = load_benchmark("bench_study_account")
+    from swf_gtsam.experiments import montecarlo, runner
+
+    plain_simulate, plain_step = montecarlo.simulate, runner._WindowRun.step
+    best, total = account.measure(1, 30, 1)
+    assert montecarlo.simulate is plain_simulate and runner._WindowRun.step is plain_step
+    top = sum(best.get(label, 0.0) for label, _, _, is_top in account.PARTS if is_top)
+    assert 0 < top <= total  # the top-level rows do not overlap
+    assert best["  window update"] + best["  window covariance (runner)"] <= best[
+        "window steps (runner, 3 windows)"
+    ]
+    assert best["  batch optimize"] <= best["batch MAP steps"]
+
+
 def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-untyped-def]
     fingerprint = load_benchmark("fingerprint_records")
     fingerprint.main(["30", "0", "batch,oc"])
