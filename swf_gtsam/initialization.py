@@ -200,6 +200,21 @@ def triangulate_bearings(
         min_observations, min_parallax_deg, max_range, gauss_newton_steps
     )
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
+    return _triangulate_from_sensors(pose_arr, sensors, bearings, settings, weights)
+
+
+def _triangulate_from_sensors(
+    pose_arr: FloatArray,
+    sensors: FloatArray,
+    bearings: ArrayLike,
+    settings: InitializationSettings,
+    weights: FloatArray | None,
+) -> FloatArray | None:
+    """:func:`triangulate_bearings` from the validated poses and their sensor positions.
+
+    ``pose_arr`` and ``sensors`` as :func:`_sensor_positions` returns them; the bearings are
+    validated here. :func:`admit_bearings` has them at hand already.
+    """
     b = _per_pose(bearings, pose_arr.shape[0], "bearings")
     if b.size < settings.min_observations:
         return None
@@ -452,16 +467,8 @@ def admit_bearings(
             f"pose_covariances must have shape ({n}, 3, 3) and be finite, got {pose_cov.shape}"
         )
     offsets = np.zeros((n, 2)) if sensor_offsets is None else np.asarray(sensor_offsets, float)
-    point = triangulate_bearings(
-        pose_arr,
-        b,
-        offsets,
-        min_observations=cfg.min_observations,
-        min_parallax_deg=cfg.min_parallax_deg,
-        max_range=cfg.max_range,
-        gauss_newton_steps=cfg.gauss_newton_steps,
-        weights=1.0 / variances,
-    )
+    # the sensors of the poses above: what triangulate_bearings would compute again
+    point = _triangulate_from_sensors(pose_arr, sensors, b, cfg, 1.0 / variances)
     if point is None:
         return None
     delta = point - sensors

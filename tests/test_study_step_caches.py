@@ -64,3 +64,49 @@ def test_chi2_quantile_is_scipys_value(confidence: float, dof: int) -> None:
     want = chi2.ppf(confidence, dof)
     assert np.float64(first).tobytes() == np.float64(want).tobytes()
     assert np.float64(again).tobytes() == np.float64(want).tobytes()
+
+
+def test_admission_triangulates_as_triangulate_bearings_bitwise() -> None:
+    from swf_gtsam.initialization import (
+        InitializationSettings,
+        _sensor_positions,
+        _triangulate_from_sensors,
+        admit_bearings,
+        triangulate_bearings,
+    )
+
+    rng = np.random.default_rng(7)
+    settings = InitializationSettings()
+    admitted = triangulated = 0
+    for trial in range(400):
+        n = int(rng.integers(1, 9))
+        landmark = rng.uniform(-6.0, 6.0, 2)
+        poses = np.column_stack([rng.uniform(-8.0, 8.0, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+        offsets = None if trial % 2 else rng.normal(scale=0.3, size=(n, 2))
+        sensors = _sensor_positions(poses, offsets)[1]
+        d = landmark - sensors
+        bearings = np.arctan2(d[:, 1], d[:, 0]) - poses[:, 2] + rng.normal(scale=0.01, size=n)
+        variances = np.full(n, 0.01**2)
+        weights = 1.0 / variances
+        want = triangulate_bearings(poses, bearings, offsets, weights=weights)
+        got = _triangulate_from_sensors(
+            *_sensor_positions(poses, offsets), bearings, settings, weights
+        )
+        assert (want is None) == (got is None)
+        if want is not None:
+            triangulated += 1
+            assert got.tobytes() == want.tobytes()
+        admission = admit_bearings(poses, bearings, variances, offsets, settings=settings)
+        if admission is not None:
+            admitted += 1
+            assert want is not None and admission.position.tobytes() == want.tobytes()
+    assert triangulated > 20 and admitted > 10  # both paths were exercised
+
+
+def test_triangulation_still_names_bad_bearings() -> None:
+    from swf_gtsam.errors import NonFiniteError
+    from swf_gtsam.initialization import admit_bearings
+
+    poses = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    with pytest.raises(NonFiniteError, match="bearings"):
+        admit_bearings(poses, np.array([0.1, np.nan, 0.2]), np.full(3, 1e-4))
