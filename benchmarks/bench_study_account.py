@@ -48,6 +48,7 @@ PARTS: tuple[tuple[str, Any, str, bool], ...] = (
     ("window steps (runner, 3 windows)", runner._WindowRun, "step", True),
     ("  window update", SlidingWindowSmoother, "update", False),
     ("    fold (marginalize)", marginalization, "marginalize", False),
+    # also the final windows' covariances (in "window finish")
     ("  window covariance (runner)", SlidingWindowSmoother, "marginal_covariances", False),
     ("  step inputs (in the batch MAP's and the windows' steps)", runner, "step_inputs", False),
     ("batch finish", runner.BatchRun, "finish", True),
@@ -95,10 +96,11 @@ def main() -> None:
         seconds = best.get(label, 0.0)
         top += seconds if is_top else 0.0
         print(f"| {label} | {1e3 * seconds / steps:.3f} | {100 * seconds / total:.1f}% |")
-    window = best.get("window steps (runner, 3 windows)", 0.0)
+    # the runner's covariance calls are in its window steps and in the final windows' finish
+    window = best.get("window steps (runner, 3 windows)", 0.0) + best.get("window finish", 0.0)
     inside = best.get("  window update", 0.0) + best.get("  window covariance (runner)", 0.0)
     own = window - inside
-    print(f"|   the runner's own work in the window steps (step inputs included) | "
+    print(f"|   the runner's own work in the window steps and finish (step inputs included) | "
           f"{1e3 * own / steps:.3f} | {100 * own / total:.1f}% |")  # fmt: skip
     rest = total - top
     print(f"| outside the rows above (run_estimators' loop, forks, records) | "

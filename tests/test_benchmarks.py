@@ -233,9 +233,9 @@ def test_study_account_rows_add_up_and_timers_come_off() -> None:
     assert montecarlo.simulate is plain_simulate and runner._WindowRun.step is plain_step
     top = sum(best.get(label, 0.0) for label, _, _, is_top in account.PARTS if is_top)
     assert 0 < top <= total  # the top-level rows do not overlap
-    assert best["  window update"] + best["  window covariance (runner)"] <= best[
-        "window steps (runner, 3 windows)"
-    ]
+    # the covariance is asked in the window steps and in the final windows' finish
+    inside = best["  window update"] + best["  window covariance (runner)"]
+    assert inside <= best["window steps (runner, 3 windows)"] + best["window finish"]
     assert best["  batch optimize"] <= best["batch MAP steps"]
 
 
