@@ -19,6 +19,7 @@ The landmark front end that uses these tests is :mod:`swf_gtsam.front_end`.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,6 +51,18 @@ FloatArray = NDArray[np.float64]
 
 # Reject a least-squares solve whose normal matrix has eigenvalue ratio below this.
 _MIN_CONDITION = 1e-9
+
+
+@functools.lru_cache(maxsize=256)
+def chi2_quantile(confidence: float, dof: int) -> float:
+    """``chi2_dof^-1(confidence)`` (``scipy.stats.chi2.ppf``), cached per argument pair.
+
+    The admission test asks for the same few quantiles thousands of times per run, and
+    ``ppf`` costs far more than the test's arithmetic; the cached value is ``ppf``'s own.
+    """
+    from scipy.stats import chi2 as chi2_distribution
+
+    return chi2_distribution.ppf(confidence, dof)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True)
@@ -187,6 +200,21 @@ def triangulate_bearings(
         min_observations, min_parallax_deg, max_range, gauss_newton_steps
     )
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
+    return _triangulate_from_sensors(pose_arr, sensors, bearings, settings, weights)
+
+
+def _triangulate_from_sensors(
+    pose_arr: FloatArray,
+    sensors: FloatArray,
+    bearings: ArrayLike,
+    settings: InitializationSettings,
+    weights: FloatArray | None,
+) -> FloatArray | None:
+    """:func:`triangulate_bearings` from the validated poses and their sensor positions.
+
+    ``pose_arr`` and ``sensors`` as :func:`_sensor_positions` returns them; the bearings are
+    validated here. :func:`admit_bearings` has them at hand already.
+    """
     b = _per_pose(bearings, pose_arr.shape[0], "bearings")
     if b.size < settings.min_observations:
         return None
@@ -424,8 +452,6 @@ def admit_bearings(
         pose_covariances: ``(n, 3, 3)`` covariances of ``poses``, or ``None`` for exact poses.
         settings: the thresholds (:class:`InitializationSettings`).
     """
-    from scipy.stats import chi2 as chi2_distribution
-
     cfg = settings or InitializationSettings()
     pose_arr, sensors = _sensor_positions(poses, sensor_offsets)
     n = pose_arr.shape[0]
@@ -441,16 +467,8 @@ def admit_bearings(
             f"pose_covariances must have shape ({n}, 3, 3) and be finite, got {pose_cov.shape}"
         )
     offsets = np.zeros((n, 2)) if sensor_offsets is None else np.asarray(sensor_offsets, float)
-    point = triangulate_bearings(
-        pose_arr,
-        b,
-        offsets,
-        min_observations=cfg.min_observations,
-        min_parallax_deg=cfg.min_parallax_deg,
-        max_range=cfg.max_range,
-        gauss_newton_steps=cfg.gauss_newton_steps,
-        weights=1.0 / variances,
-    )
+    # the sensors of the poses above: what triangulate_bearings would compute again
+    point = _triangulate_from_sensors(pose_arr, sensors, b, cfg, 1.0 / variances)
     if point is None:
         return None
     delta = point - sensors
@@ -461,7 +479,7 @@ def admit_bearings(
     sigma2 = variances + np.einsum("ni,nij,nj->n", h, pose_cov, h)
     statistic = float(np.sum(residuals**2 / sigma2))
     dof = n - 2
-    if dof > 0 and statistic > chi2_distribution.ppf(cfg.confidence, dof):
+    if dof > 0 and statistic > chi2_quantile(cfg.confidence, dof):
         return None
     information = np.einsum("ni,nj->ij", bearing_D_point / sigma2[:, None], bearing_D_point)
     if not _well_conditioned(information):
@@ -469,7 +487,7 @@ def admit_bearings(
     covariance = np.linalg.inv(information)
     line_of_sight = delta / np.sqrt(dist2)[:, None]
     depth_variance = np.einsum("ni,ij,nj->n", line_of_sight, covariance, line_of_sight)
-    if np.any(dist2 < chi2_distribution.ppf(cfg.confidence, 2) * depth_variance):
+    if np.any(dist2 < chi2_quantile(cfg.confidence, 2) * depth_variance):
         return None
     return Admission(point, covariance, statistic, dof)
 
