@@ -67,9 +67,10 @@ def apply_odometry(pose: ArrayLike, u: ArrayLike) -> np.ndarray:
     """Dead reckoning: odometry ``u`` applied to ``pose`` with the motion model (paper eq. 2-4).
 
     ``p_k = p_(k-1) + C(phi_(k-1)) u_p``, ``phi_k = phi_(k-1) + u_phi``. The heading is
-    returned unwrapped (``phi_(k-1) + u_phi``). Broadcasts over leading axes. The one
-    dead-reckoning step of the package: the front end's poses, the estimators' initial values
-    of new poses and the benchmarks' dead-reckoned tracks all come from it.
+    returned unwrapped (``phi_(k-1) + u_phi``). Broadcasts over leading axes. The
+    estimators' initial values of new poses and the benchmarks' dead-reckoned tracks come from
+    it; the front end's recursion (:func:`~swf_gtsam.dead_reckoning.poses_in_newest_frame`)
+    writes the same step out term by term, tested bitwise against it.
     """
     start = np.asarray(pose, dtype=float)
     inc = np.asarray(u, dtype=float)
