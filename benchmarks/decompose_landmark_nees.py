@@ -48,6 +48,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
+from diagnose_inv import position_turns
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
@@ -68,17 +69,9 @@ def turn_D(prior: InvariantPrior, eps: np.ndarray) -> np.ndarray:
     expansion point, the anchor's for a landmark), identity on headings, nothing else.
     """
     cols = prior.columns
-    D = np.eye(cols.size)
     if not cols.pose.size:
-        return D
-    C = rotation(-eps[cols.pose + 2])
-    for i, o in enumerate(cols.pose.tolist()):
-        D[o : o + 2, o : o + 2] = C[i]
-    if cols.point.size and cols.anchor >= 0:
-        a = int(np.flatnonzero(cols.pose + 2 == cols.anchor)[0])
-        for o in cols.point.tolist():
-            D[o : o + 2, o : o + 2] = C[a]
-    return D
+        return np.eye(cols.size)
+    return position_turns(cols, rotation(-eps[cols.pose + 2]))
 
 
 def uniform_D(prior: InvariantPrior, eps: np.ndarray) -> np.ndarray:

@@ -167,11 +167,15 @@ def turn_chart(cols: Any, eps: np.ndarray, mean_headings: np.ndarray) -> np.ndar
     identity on headings, and nothing from a heading into a position (``eps``: the prior's
     ``eps~``, whose headings are ``dtheta``).
     """
-    D = np.eye(cols.size)
     if not cols.pose.size:
-        return D
-    u = wrap_angle(eps[cols.pose + 2] - mean_headings)
-    C = rotation(-u)
+        return np.eye(cols.size)
+    return position_turns(cols, rotation(-wrap_angle(eps[cols.pose + 2] - mean_headings)))
+
+
+def position_turns(cols: Any, C: np.ndarray) -> np.ndarray:
+    """The identity of the prior's columns with ``C[i]`` on pose ``i``'s position block and the
+    anchor's ``C`` on every landmark's (``C``: one 2x2 rotation per pose of ``cols``)."""
+    D = np.eye(cols.size)
     for i, o in enumerate(cols.pose.tolist()):
         D[o : o + 2, o : o + 2] = C[i]
     if cols.point.size and cols.anchor >= 0:
