@@ -308,7 +308,8 @@ def test_covariance_from_the_solves_groups_equals_a_fresh_build(policy: str) -> 
             assert np.array_equal(c, sm.marginalCovariance(k))
         (layout, H, g, x_star) = systems[1]
         assert layout.keys == systems[0][0].keys
-        assert np.array_equal(H, systems[0][1]) and np.array_equal(g, systems[0][2])
+        # the kept rows' system is Hessian-only (its users need no gradient)
+        assert np.array_equal(H, systems[0][1]) and systems[0][2] is None and g is not None
         assert np.array_equal(x_star, systems[0][3])
         for a, c in zip(reused, fresh, strict=True):
             assert np.array_equal(a, c)

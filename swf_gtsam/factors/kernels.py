@@ -411,6 +411,7 @@ def _linearize_rows(
     x_star: np.ndarray,
     local: bool,
     with_h: bool,
+    with_g: bool,
     dense: bool,
     cols: np.ndarray,
     H: np.ndarray,
@@ -420,7 +421,9 @@ def _linearize_rows(
 
     Returns ``(e, g, h, err, error, bad)``: per-factor outputs (empty if ``dense``), the
     group's error and ``bad``. ``dense``: ``J^T e`` and ``J^T J`` go straight into ``g``,
-    ``H`` at the columns ``cols``; else into the per-factor ``g``, ``h``.
+    ``H`` at the columns ``cols``; else into the per-factor ``g``, ``h``. ``with_g=False``
+    (``dense`` only): ``J^T J`` alone (``g`` untouched, the error 0); ``H`` receives the
+    same terms in the same order.
     """
     n_f = sqrt_info.shape[0]
     d, width = _dims(kind)
@@ -443,23 +446,25 @@ def _linearize_rows(
         )
         if not ok:
             return e_out, g_out, h_out, err, error, i
-        sq = 0.0
-        for k in range(d):
-            sq += e[k] * e[k]
-        if dense:
-            error += 0.5 * sq
-        else:
-            err[i] = 0.5 * sq
+        if with_g:
+            sq = 0.0
             for k in range(d):
-                e_out[i, k] = e[k]
-        for a in range(width):
-            acc = 0.0
-            for k in range(d):
-                acc += jw[k, a] * e[k]
+                sq += e[k] * e[k]
             if dense:
-                g[cols[i, a]] += acc
+                error += 0.5 * sq
             else:
-                g_out[i, a] = acc
+                err[i] = 0.5 * sq
+                for k in range(d):
+                    e_out[i, k] = e[k]
+        for a in range(width):
+            if with_g:
+                acc = 0.0
+                for k in range(d):
+                    acc += jw[k, a] * e[k]
+                if dense:
+                    g[cols[i, a]] += acc
+                else:
+                    g_out[i, a] = acc
             if not with_h:
                 continue
             for b in range(a, width):
@@ -509,38 +514,38 @@ def _errors_rows(
 # time a group of that type is evaluated; arguments as ``_linearize_rows``, ``_errors_rows``.
 # fmt: off
 @_jit
-def _odometry_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_odometry_residual, _odometry_jacobian, ODOMETRY, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _odometry_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_odometry_residual, _odometry_jacobian, ODOMETRY, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _bearing_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _bearing_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _range_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_measurement_residual, _measurement_jacobian, RANGE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _range_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RANGE, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _bearing_range_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING_RANGE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _bearing_range_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING_RANGE, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _relative_position_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_measurement_residual, _measurement_jacobian, RELATIVE_POSITION, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _relative_position_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RELATIVE_POSITION, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _prior_pose_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_prior_pose_residual, _prior_pose_jacobian, PRIOR_POSE, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _prior_pose_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_pose_residual, _prior_pose_jacobian, PRIOR_POSE, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
-def _prior_point_linearize(p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
-    return _linearize_rows(_prior_point_residual, _prior_point_jacobian, PRIOR_POINT, p, node, R, x_hat, x_star, local, with_h, dense, cols, H, g)  # noqa: E501
+def _prior_point_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_point_residual, _prior_point_jacobian, PRIOR_POINT, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
 
 
 @_jit
@@ -625,7 +630,7 @@ def group_blocks(
         the first factor whose sensor and landmark coincide, or -1.
     """
     e, g, h, err, _, bad = _LOOPS[kind][0](
-        params, node, sqrt_info, x_hat, x_star, bool(local), bool(with_h), False,
+        params, node, sqrt_info, x_hat, x_star, bool(local), bool(with_h), True, False,
         _NO_COLS, _NO_H, _NO_G,
     )
     return e, g, h, err, bad
@@ -643,14 +648,17 @@ def group_accumulate(
     cols: np.ndarray,
     H: np.ndarray,
     g: np.ndarray,
+    with_g: bool = True,
 ) -> tuple[float, int]:
     """:func:`group_blocks` of a Gaussian group summed straight into a dense ``H``, ``g``.
 
     ``cols`` ``(N, D)`` are the layout columns of each factor's ``J`` columns. Returns the
     group's error and ``bad`` (as :func:`group_blocks`; ``H``, ``g`` are then incomplete).
+    ``with_g=False``: ``H`` alone, bitwise the ``H`` of the full call (``g`` is not written,
+    the error returned is 0).
     """
     _, _, _, _, error, bad = _LOOPS[kind][0](
-        params, node, sqrt_info, x_hat, x_star, bool(local), True, True, cols, H, g
+        params, node, sqrt_info, x_hat, x_star, bool(local), True, bool(with_g), True, cols, H, g
     )
     return error, bad
 

@@ -216,6 +216,8 @@ class CompiledBackend:
         local: bool,
         column_map: np.ndarray | None = None,
         size: int | None = None,
+        *,
+        gradient: bool = True,
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """Rows ``i`` of each ``(group, i)`` (None: all) summed straight into a dense ``H``, ``g``.
 
@@ -223,7 +225,8 @@ class CompiledBackend:
         columns, layout column ``c`` going to ``column_map[c]`` (each entry receives the same
         terms in the same order as its column of the full system). None if a group is not
         compiled and Gaussian, its geometry is degenerate, or a row touches a column that
-        ``column_map`` leaves out (-1).
+        ``column_map`` leaves out (-1). ``gradient=False``: ``H`` alone (bitwise the same),
+        ``g`` left zero and the error 0.
         """
         if not all(g.kernel is not None and g.gaussian for g, _ in picks):
             return None
@@ -245,7 +248,7 @@ class CompiledBackend:
                     return None  # a row touches a column left out
             err, bad = kernels.group_accumulate(
                 code, packed, node, sqrt_info, x_hat, x_star, group.pose_columns, local, cols, H,
-                g_vec,
+                g_vec, gradient,
             )  # fmt: skip
             if bad >= 0:
                 return None

@@ -23,7 +23,7 @@ from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.groups import GroupCache, group_factors
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.linear_system import accumulate_rows
+from swf_gtsam.window.linear_system import accumulate_rows_hessian
 from swf_gtsam.window.map import map_covariances
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.solver import KeptRows, window_system
@@ -33,11 +33,15 @@ __all__ = ["WindowSystem", "WindowDiagnostics", "inverse_columns", "scaled_spect
 
 
 class WindowSystem(NamedTuple):
-    """The window's normal equations and the Jacobian points they were built at."""
+    """The window's normal equations and the Jacobian points they were built at.
+
+    ``g`` is None where the system was summed from the kept rows (:meth:`WindowDiagnostics.
+    kept_system`): its users need ``H`` only.
+    """
 
     layout: StateLayout
     H: np.ndarray
-    g: np.ndarray
+    g: np.ndarray | None
     x_star: np.ndarray
 
 
@@ -125,8 +129,11 @@ class WindowDiagnostics:
         """The anchored window system from the last solve's kept rows, without regrouping them.
 
         The kept factors touch no marginalized state, so they are linearized on the solve's
-        layout (:func:`accumulate_rows`) and summed straight into the window's columns; the
-        same sums in the same order as linearizing the kept factors regrouped for the window.
+        layout and summed straight into the window's columns; the same sums in the same order
+        as linearizing the kept factors regrouped for the window. Only ``H = sum J^T J`` (plus
+        the prior's ``A``) is formed (:func:`accumulate_rows_hessian`,
+        :meth:`MarginalPrior.add_hessian_to`; bitwise the ``H`` of the full system): the
+        system's ``g`` is None, its users (covariances, Hessian, Jacobian points) need none.
         None where that does not apply (no solve to start from, robust or non-compiled groups,
         a degenerate geometry): the window is then grouped anew.
         """
@@ -156,19 +163,18 @@ class WindowDiagnostics:
             solve_star = np.zeros_like(solve_hat)
             solve_star[in_solve] = x_star
         cols = solve_layout.row_columns(in_solve)
-        summed = accumulate_rows(
+        H = accumulate_rows_hessian(
             kept, solve_layout, solve_hat, solve_star, local=True, columns=cols
         )
-        if summed is None:
+        if H is None:
             return None
-        H, g, _ = summed
         prior = st.solve_prior()
         if prior is not None:
-            prior.add_to(
-                H, g, layout, x_hat, local=True,
+            prior.add_hessian_to(
+                H, layout, x_hat, local=True,
                 chart_at_estimate=self.policy.prior_chart_at_estimate,
             )  # fmt: skip
-        return WindowSystem(layout, H, g, x_star)
+        return WindowSystem(layout, H, None, x_star)
 
     def jacobian_points(self) -> dict[int, np.ndarray]:
         """The policy's ``x*`` of the solve's states at the current estimate."""

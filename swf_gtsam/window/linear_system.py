@@ -40,6 +40,7 @@ __all__ = [
     "accumulate_row_subsets",
     "accumulate_row_subsets_on",
     "accumulate_rows",
+    "accumulate_rows_hessian",
     "SparsePattern",
 ]
 
@@ -271,12 +272,45 @@ def accumulate_rows(
     ``g[columns]`` of the full one. None if a group is not compiled and Gaussian, or its
     geometry is degenerate: the caller then takes the general path (which names the error).
     """
+    return _rows_dense(picks, layout, x_hat, x_star, local, columns, True)
+
+
+def accumulate_rows_hessian(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    *,
+    local: bool,
+    columns: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """The ``H`` of :func:`accumulate_rows` alone, bitwise (no gradient, no error summed).
+
+    For callers that use only ``H = sum J^T J`` (the window's covariance); None where
+    :func:`accumulate_rows` gives None.
+    """
+    summed = _rows_dense(picks, layout, x_hat, x_star, local, columns, False)
+    return None if summed is None else summed[0]
+
+
+def _rows_dense(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    layout: StateLayout,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+    local: bool,
+    columns: np.ndarray | None,
+    gradient: bool,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """:func:`accumulate_rows`; ``gradient=False``: ``g`` left zero and the error 0."""
     rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
     if columns is None:
-        return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local)
+        return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local, gradient=gradient)
     column_map = np.full(layout.size, -1, dtype=np.int64)
     column_map[columns] = np.arange(columns.size)
-    return COMPILED.add_to_dense(rows, layout, x_hat, x_star, local, column_map, columns.size)
+    return COMPILED.add_to_dense(
+        rows, layout, x_hat, x_star, local, column_map, columns.size, gradient=gradient
+    )
 
 
 def accumulate_sparse(

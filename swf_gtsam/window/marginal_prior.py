@@ -31,7 +31,7 @@ from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.prior_kernels import add_prior_terms, prior_cost
+from swf_gtsam.window.prior_kernels import add_prior_hessian, add_prior_terms, prior_cost
 
 __all__ = [
     "MarginalPrior",
@@ -475,6 +475,33 @@ class MarginalPrior:
         A, grad, cost = self._linearize_flat(x, local=local)
         scatter_add(H, g, cols, A, grad)
         return cost
+
+    def add_hessian_to(
+        self,
+        H: np.ndarray,
+        layout: StateLayout,
+        x_hat: np.ndarray,
+        *,
+        local: bool,
+        chart_at_estimate: bool = True,
+    ) -> None:
+        """Add this prior's ``A`` alone into ``H``: bitwise the ``H`` of :meth:`add_to`.
+
+        For callers that use only the Hessian (the window's covariance): the compiled path
+        forms neither the gradient nor the cost; the others take :meth:`add_to` with a
+        scratch gradient.
+        """
+        if not self.keys:
+            return
+        if self._compiled_flat:
+            cols, x = self._in_layout(layout, x_hat)
+            _, pose_offsets, _ = self._flat
+            add_prior_hessian(H, cols, x, pose_offsets, self.information, local)
+            return
+        self.add_to(
+            H, np.zeros(H.shape[0]), layout, x_hat, local=local,
+            chart_at_estimate=chart_at_estimate,
+        )  # fmt: skip
 
     def add_to_mapped(
         self,

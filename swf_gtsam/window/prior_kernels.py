@@ -16,7 +16,7 @@ from swf_gtsam.compiled import compiled
 from swf_gtsam.geometry import wrap_angle_scalar
 from swf_gtsam.window.dense import scatter_add, to_local
 
-__all__ = ["prior_difference", "prior_cost", "add_prior_terms"]
+__all__ = ["prior_difference", "prior_cost", "add_prior_terms", "add_prior_hessian"]
 
 
 @compiled(inline=True)
@@ -77,3 +77,23 @@ def add_prior_terms(
     else:
         scatter_add(H, g, cols, A, grad)
     return cost
+
+
+@compiled
+def add_prior_hessian(
+    H: np.ndarray, cols: np.ndarray, x: np.ndarray, pose_offsets: np.ndarray, A: np.ndarray,
+    local: bool,
+) -> None:
+    """``H[cols, cols] += A'`` in place: the ``H`` of :func:`add_prior_terms` alone, bitwise.
+
+    ``A' = A``; with ``local`` ``T^T A T`` (``T`` at the headings of ``x``). No gradient, no cost.
+    """
+    m = cols.shape[0]
+    if local:
+        headings = np.empty(pose_offsets.shape[0])
+        for p in range(pose_offsets.shape[0]):
+            headings[p] = x[pose_offsets[p] + 2]
+        A, _ = to_local(A, np.zeros(m), pose_offsets, headings)
+    for i in range(m):
+        for j in range(m):
+            H[cols[i], cols[j]] += A[i, j]
