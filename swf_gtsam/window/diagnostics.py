@@ -147,9 +147,11 @@ class WindowDiagnostics:
         in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
         to_window = np.full(len(solve_layout.keys), -1, dtype=np.int64)
         to_window[in_solve] = np.arange(len(layout.keys))
-        labels = self.policy.components(
-            len(layout.keys), [to_window[g.node[rows]] for g, rows in kept]
-        )
+        labels = None  # the constraint graph's components, for a policy that uses them
+        if self.policy.uses_components:
+            labels = self.policy.components(
+                len(layout.keys), [to_window[g.node[rows]] for g, rows in kept]
+            )
         # the window's states are the solve's final estimate (the fold moves none of them)
         x_solve = self.kept.x_hat
         x_hat = (
