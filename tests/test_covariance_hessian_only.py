@@ -55,9 +55,7 @@ def test_row_hessian_is_bitwise_the_full_accumulations_h(policy: str, kw: dict[s
                 assert np.abs(H).max() > 0
         cols = kept.layout.row_columns(in_solve)
         full = accumulate_rows(kept.rows, kept.layout, x_hat, x_star, local=True, columns=cols)
-        H = accumulate_rows_hessian(
-            kept.rows, kept.layout, x_hat, x_star, local=True, columns=cols
-        )
+        H = accumulate_rows_hessian(kept.rows, kept.layout, x_hat, x_star, local=True, columns=cols)
         assert (H is None) == (full is None)
         if full is not None:
             assert np.array_equal(H, full[0])

@@ -81,7 +81,11 @@ def add_prior_terms(
 
 @compiled
 def add_prior_hessian(
-    H: np.ndarray, cols: np.ndarray, x: np.ndarray, pose_offsets: np.ndarray, A: np.ndarray,
+    H: np.ndarray,
+    cols: np.ndarray,
+    x: np.ndarray,
+    pose_offsets: np.ndarray,
+    A: np.ndarray,
     local: bool,
 ) -> None:
     """``H[cols, cols] += A'`` in place: the ``H`` of :func:`add_prior_terms` alone, bitwise.
