@@ -465,13 +465,7 @@ class MarginalPrior:
             return cost
         cols, x = self._in_layout(layout, x_hat)
         if self._compiled_flat:
-            x_lin, pose_offsets, _ = self._flat
-            return float(
-                add_prior_terms(
-                    H, g, cols, x, x_lin, pose_offsets,
-                    self.constant, self.gradient, self.information, local,
-                )
-            )  # fmt: skip
+            return self._add_compiled(H, g, cols, x, local)
         A, grad, cost = self._linearize_flat(x, local=local)
         scatter_add(H, g, cols, A, grad)
         return cost
@@ -532,10 +526,16 @@ class MarginalPrior:
         mapped = column_map[cols]
         if mapped.min() < 0:
             return None
+        return self._add_compiled(H, g, mapped, x, local)
+
+    def _add_compiled(
+        self, H: np.ndarray, g: np.ndarray, cols: np.ndarray, x: np.ndarray, local: bool
+    ) -> float:
+        """:meth:`add_to`'s compiled path at the stacked states ``x``, into columns ``cols``."""
         x_lin, pose_offsets, _ = self._flat
         return float(
             add_prior_terms(
-                H, g, mapped, x, x_lin, pose_offsets,
+                H, g, cols, x, x_lin, pose_offsets,
                 self.constant, self.gradient, self.information, local,
             )
         )  # fmt: skip

@@ -30,6 +30,15 @@ def prior_difference(x: np.ndarray, x_lin: np.ndarray, pose_offsets: np.ndarray)
 
 
 @compiled(inline=True)
+def _headings(x: np.ndarray, pose_offsets: np.ndarray) -> np.ndarray:
+    """The poses' headings in the stacked tangent entries ``x`` (at each offset + 2)."""
+    headings = np.empty(pose_offsets.shape[0])
+    for p in range(pose_offsets.shape[0]):
+        headings[p] = x[pose_offsets[p] + 2]
+    return headings
+
+
+@compiled(inline=True)
 def _cost(constant: float, b: np.ndarray, A: np.ndarray, d: np.ndarray) -> float:
     return constant + np.dot(b, d) + 0.5 * np.dot(np.dot(d, A), d)
 
@@ -69,10 +78,7 @@ def add_prior_terms(
     grad = b + np.dot(A, d)
     cost = _cost(constant, b, A, d)
     if local:
-        headings = np.empty(pose_offsets.shape[0])
-        for p in range(pose_offsets.shape[0]):
-            headings[p] = x[pose_offsets[p] + 2]
-        A_local, grad_local = to_local(A, grad, pose_offsets, headings)
+        A_local, grad_local = to_local(A, grad, pose_offsets, _headings(x, pose_offsets))
         scatter_add(H, g, cols, A_local, grad_local)
     else:
         scatter_add(H, g, cols, A, grad)
@@ -94,10 +100,7 @@ def add_prior_hessian(
     """
     m = cols.shape[0]
     if local:
-        headings = np.empty(pose_offsets.shape[0])
-        for p in range(pose_offsets.shape[0]):
-            headings[p] = x[pose_offsets[p] + 2]
-        A, _ = to_local(A, np.zeros(m), pose_offsets, headings)
+        A, _ = to_local(A, np.zeros(m), pose_offsets, _headings(x, pose_offsets))
     for i in range(m):
         for j in range(m):
             H[cols[i], cols[j]] += A[i, j]
