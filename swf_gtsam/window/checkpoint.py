@@ -8,13 +8,13 @@ configuration (:meth:`SmootherConfig.to_dict`) and the whole
 bookkeeping). Nothing in it is executable. Factor types are written and rebuilt through a
 registry (:func:`register_factor_type`: type name -> class and constructor from parameters).
 
-Format (version :data:`FORMAT_VERSION` = 3)
+Format (version :data:`FORMAT_VERSION` = 5)
 -------------------------------------------
 
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 4, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 5, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc" | "inv", "max_step": float | null,
@@ -30,6 +30,7 @@ Format (version :data:`FORMAT_VERSION` = 3)
                                "use_fixed_lambda_factor": bool}},
          "state": {"next_slot": int, "sequence": int, "has_prior": bool,
                    "has_prior_free": bool},
+         "solve": {"converged": bool, "kept_rows": bool},   # version 5 (see below)
          "factors": [{"slot": int, "type": a registered type name (the package's:
                               "OdometryFactor" | "BearingFactor" | "RangeFactor"
                               | "BearingRangeFactor" | "RelativePositionFactor" | "PriorFactor"),
@@ -65,6 +66,21 @@ insertion order, which the smoother's summation order depends on)
     window's prior in these arrays and the map in ``.map.*``
     (:func:`~swf_gtsam.window.map_conditional.checkpoint_arrays`).
 
+The last solve (``solve``, version 5; :class:`SolveRecord`)
+    ``converged``: whether the last update's solve converged (``UpdateResult.converged``; the
+    precondition of ``SmootherConfig.skip_solve_for_odometry``); ``kept_rows``: whether the
+    smoother held the active factors as rows of that solve (``SlidingWindowSmoother.kept_rows``,
+    which the next update groups its window from and the covariances sum the window system
+    from). The rows themselves are not stored: they are the window's solve factors grouped on
+    its solve layout, rebuilt on load (:func:`rebuild_kept_rows`), which gives the same groups
+    in the same order as the rows the uninterrupted smoother kept, so the next update and every
+    covariance continue bit for bit. A value other than ``true`` / ``false``, or ``kept_rows``
+    on a window with no state to solve, is refused naming the field. Files of versions 1-4 do
+    not know whether the last solve converged: they load as not converged (the first odometry
+    step after the restore is solved in full, as before version 5) with the kept rows rebuilt
+    when the window has states to solve; everything but the shortcut's first step continues bit
+    for bit.
+
 Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
 read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
 ``Type.Create(parameter, reweight)`` and its ``serialize()`` compared with the original. If they
@@ -85,7 +101,7 @@ import os
 import zipfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
@@ -102,10 +118,12 @@ from swf_gtsam.factors.measurement import (
 from swf_gtsam.factors.odometry import OdometryFactor
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.groups import GroupCache, group_factors
 from swf_gtsam.window.invariant import InvariantPrior
 from swf_gtsam.window.map_conditional import MappedPrior, checkpoint_arrays, from_checkpoint_arrays
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.policies import Linearization
+from swf_gtsam.window.solver import KeptRows
 from swf_gtsam.window.staged import StagedMap
 from swf_gtsam.window.state import WindowState
 
@@ -113,15 +131,38 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "FactorBuilder",
+    "SolveRecord",
+    "Restored",
     "register_factor_type",
     "save_checkpoint",
     "load_checkpoint",
+    "restore_checkpoint",
+    "rebuild_kept_rows",
 ]
 
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
+
+
+class SolveRecord(NamedTuple):
+    """What a smoother knows about its last solve beyond its state (header field ``solve``).
+
+    ``converged``: the last update's solve converged; ``kept_rows``: its active factors are
+    held as rows of that solve (:class:`~swf_gtsam.window.solver.KeptRows`).
+    """
+
+    converged: bool = False
+    kept_rows: bool = False
+
+
+class Restored(NamedTuple):
+    """A checkpoint's contents: configuration, window state and the last solve's record."""
+
+    config: SmootherConfig
+    state: WindowState
+    solve: SolveRecord
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -294,8 +335,16 @@ def _write_prior(w: _Writer, name: str, prior: MarginalPrior) -> None:
         w.arrays[f"{name}.departed"] = np.array(prior.departed, dtype=np.float64)
 
 
-def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: WindowState) -> Path:
+def save_checkpoint(
+    path: str | os.PathLike[str],
+    config: SmootherConfig,
+    st: WindowState,
+    solve: SolveRecord = SolveRecord(),
+) -> Path:
     """Write a window to ``path`` (see the module docstring); returns the path written.
+
+    ``solve``: the smoother's record of its last solve (default: none, as a smoother that
+    has not updated).
 
     The file is written to a temporary name and renamed, so an interrupted save never leaves
     a half-written checkpoint under ``path``.
@@ -348,6 +397,7 @@ def save_checkpoint(path: str | os.PathLike[str], config: SmootherConfig, st: Wi
             "has_prior": st.prior is not None,
             "has_prior_free": st.prior_free is not None,
         },
+        "solve": {"converged": bool(solve.converged), "kept_rows": bool(solve.kept_rows)},
         "factors": factors,
     }
     text = json.dumps(header, allow_nan=False)
@@ -542,6 +592,58 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[SmootherConfig, Windo
         CheckpointError: the file is unreadable, truncated, garbled, foreign, of a newer
             version, or inconsistent.
     """
+    restored = restore_checkpoint(path)
+    return restored.config, restored.state
+
+
+def _solve_record(header: Mapping[str, Any], st: WindowState) -> SolveRecord:
+    """The header's ``solve`` field; files before version 5: not converged (module docstring)."""
+    if header["version"] < 5:
+        return SolveRecord(converged=False, kept_rows=bool(st.solve_layout().keys))
+    entry = header.get("solve")
+    if not isinstance(entry, dict) or set(entry) != set(SolveRecord._fields):
+        raise CheckpointError(
+            f"field 'solve' must be an object with the fields {list(SolveRecord._fields)}, "
+            f"got {entry!r}"
+        )
+    for name in SolveRecord._fields:
+        if not isinstance(entry[name], bool):
+            raise CheckpointError(
+                f"field 'solve.{name}' must be true or false, got {entry[name]!r}"
+            )
+    record = SolveRecord(converged=entry["converged"], kept_rows=entry["kept_rows"])
+    if record.kept_rows and not st.solve_layout().keys:
+        raise CheckpointError(
+            "field 'solve.kept_rows' is true, but the window has no state to solve"
+        )
+    return record
+
+
+def rebuild_kept_rows(st: WindowState, group_cache: GroupCache | None = None) -> KeptRows:
+    """The kept rows of a restored window: its solve factors grouped on its solve layout.
+
+    Every row kept (the fold that followed the last solve already removed the others), the
+    layout the window's solve layout and ``x_hat`` its estimates stacked on it (the solve's
+    final estimate: the fold moves no window state). The groups are those the next update
+    would make by grouping the window anew (:func:`~swf_gtsam.window.groups.group_factors`
+    puts any subset of factors in the same canonical order), which is what extending the
+    uninterrupted smoother's rows gives.
+    """
+    layout = st.solve_layout()
+    groups = group_factors(st.solve_factors(), layout, group_cache)
+    rows = [(g, np.ones(len(g.factors), dtype=bool)) for g in groups]
+    return KeptRows(rows, layout, layout.stack(st.estimate))
+
+
+def restore_checkpoint(path: str | os.PathLike[str]) -> Restored:
+    """The config, window state and last solve's record of a file (:func:`save_checkpoint`).
+
+    Nothing outside the returned objects is touched, so a refused file changes no smoother.
+
+    Raises:
+        CheckpointError: the file is unreadable, truncated, garbled, foreign, of a newer
+            version, or inconsistent (a bad ``solve`` field is named).
+    """
     path = Path(path)
     data = _read_npz(path)
     header = _header(path, data)
@@ -590,13 +692,14 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[SmootherConfig, Windo
                     f"{config.linearization.value!r}"
                 )
         _check_consistent(st)
+        solve = _solve_record(header, st)
     except CheckpointError as exc:
         raise CheckpointError(f"{path}: corrupted checkpoint: {exc}") from exc
     except (SwfError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise CheckpointError(
             f"{path}: corrupted checkpoint ({type(exc).__name__}: {exc})"
         ) from exc
-    return config, st
+    return Restored(config, st, solve)
 
 
 def _check_consistent(st: WindowState) -> None:

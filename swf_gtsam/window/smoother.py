@@ -636,16 +636,23 @@ class SlidingWindowSmoother:
         See :mod:`swf_gtsam.window.checkpoint` for the format. Raises ``CheckpointError`` if a
         factor or noise model cannot be saved exactly.
         """
-        return checkpoint.save_checkpoint(path, self.config, self._state)
+        solve = checkpoint.SolveRecord(self._converged, self._kept is not None)
+        return checkpoint.save_checkpoint(path, self.config, self._state, solve)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SlidingWindowSmoother:
         """A smoother from :meth:`save`; it continues bit-identically.
 
-        Raises ``CheckpointError`` for a corrupted, foreign or newer-version file.
+        With whether the last solve converged and its kept rows (rebuilt from the state), as
+        the saved smoother had them. Raises ``CheckpointError`` for a corrupted, foreign or
+        newer-version file.
         """
-        config, state = checkpoint.load_checkpoint(path)
-        return cls.from_state(config, state)
+        config, state, solve = checkpoint.restore_checkpoint(path)
+        smoother = cls.from_state(config, state)
+        smoother._converged = solve.converged
+        if solve.kept_rows:
+            smoother._kept = checkpoint.rebuild_kept_rows(state, smoother._groups)
+        return smoother
 
     def __deepcopy__(self, memo: dict[int, Any]) -> SlidingWindowSmoother:
         other = copy.copy(self)
