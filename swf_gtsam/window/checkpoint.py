@@ -157,12 +157,17 @@ class SolveRecord(NamedTuple):
     kept_rows: bool = False
 
 
+#: The record of a smoother that has not solved (or whose last update failed).
+NO_SOLVE = SolveRecord()
+
+
 class Restored(NamedTuple):
     """A checkpoint's contents: configuration, window state and the last solve's record."""
 
     config: SmootherConfig
     state: WindowState
     solve: SolveRecord
+
 
 _KIND_CODE = {StateKind.POSE: 0, StateKind.POINT: 1}
 _CODE_KIND = {0: StateKind.POSE, 1: StateKind.POINT}
@@ -339,7 +344,7 @@ def save_checkpoint(
     path: str | os.PathLike[str],
     config: SmootherConfig,
     st: WindowState,
-    solve: SolveRecord = SolveRecord(),
+    solve: SolveRecord = NO_SOLVE,
 ) -> Path:
     """Write a window to ``path`` (see the module docstring); returns the path written.
 

@@ -128,9 +128,9 @@ class SmootherConfig:
             is composed from the odometry (zero residual) and every other state keeps its
             estimate (:mod:`~swf_gtsam.window.odometry_shortcut`, which gives the argument for
             std, PL, OC and ``inv``). ``UpdateResult.solve_skipped`` says when. Whether the
-            last solve converged is not saved in a checkpoint nor kept by a copy: a loaded or
-            copied smoother solves its first odometry step, so a resumed run can differ from
-            an uninterrupted one at the tolerance's level.
+            last solve converged is saved in a checkpoint (format version 5; a loaded older
+            file, like a copied smoother, does not know it and solves its first odometry
+            step, so that run can differ from an uninterrupted one at the tolerance's level).
 
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """
