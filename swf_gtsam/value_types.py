@@ -18,6 +18,8 @@ kind          stored as                           global error ``d`` (first orde
 ``NAVSTATE``  ``[R (9), p (3), v (3)]``           ``[dtheta; dp; dv]``: as ``POSE3``, the
                                                   velocity additive in the world frame
 ``ROT2``      ``[theta]``                         ``dtheta`` additive (wrapped)
+``UNIT3``     unit vector ``p`` (3)               none: GTSAM's local increment at the
+                                                  state itself (below); ``std`` only
 vectors       ``POINT3``, ``VECTORn``             additive
 ``DOUBLE``    ``[value]``                         additive
 ``BIAS``      ``[accelerometer (3), gyro (3)]``   additive (``ConstantBias.vector()``)
@@ -39,6 +41,19 @@ GTSAM's local increment at ``x`` relates to the global error as ``d = T(x) v`` t
 frame and the translation by ``R u``), ``blockdiag(R, R, R)`` for a ``NavState`` (GTSAM's
 ``NavState.retract([w, u, n])`` moves the attitude by ``R w``, the position by ``R u`` and the
 velocity by ``R n`` to first order), ``R`` for a ``Rot3`` / ``SO3``, the identity otherwise.
+
+``Unit3`` (a direction on the sphere S^2, tangent dimension 2) has no global error state: a
+2-dimensional basis of the tangent planes that is the same (or even continuous) at every point
+does not exist (the hairy ball theorem), and GTSAM's own basis ``B(p)`` (``Unit3.basis()``) jumps
+where the smallest component of ``p`` changes. Its "global" error at ``x`` is GTSAM's local
+increment at ``x`` itself (``T = I``), which is only right where every Jacobian is taken at the
+current estimate: the ``std`` policy (the smoother refuses a ``Unit3`` under ``pl`` / ``oc`` /
+``inv``, whose Jacobian points differ from the estimate, in a basis the solve does not use).
+Its chart difference from ``x_e`` is GTSAM's ``Unit3(x_e).localCoordinates(Unit3(x))``,
+``d = y(c) B_e^T q`` with ``q = x``, ``c = p_e . q``, ``y(c) = acos(c) / sqrt(1 - c^2)`` (and
+``B_e^T p_e = 0``); its derivative along the local increment ``v`` at ``q`` (``dq = B(q) v``,
+GTSAM's retraction to first order) is ``B_e^T (y I + y'(c) q p_e^T) B(q)`` with ``y'(c) =
+(c y - 1) / (1 - c^2)`` (:func:`chart_difference_D_global`).
 """
 
 from __future__ import annotations
@@ -74,6 +89,7 @@ _ACCESSORS = (
     ("atRot2", StateKind.ROT2),
     ("atRot3", StateKind.ROT3),
     ("atSO3", StateKind.SO3),
+    ("atUnit3", StateKind.UNIT3),
     ("atNavState", StateKind.NAVSTATE),
     ("atConstantBias", StateKind.BIAS),
     ("atDouble", StateKind.DOUBLE),
@@ -105,6 +121,8 @@ def to_gtsam(kind: StateKind, x: np.ndarray) -> Any:
         )
     if kind is StateKind.ROT2:
         return gtsam.Rot2(float(x[0]))
+    if kind is StateKind.UNIT3:
+        return gtsam.Unit3(np.asarray(x[:3], dtype=float))
     if kind is StateKind.DOUBLE:
         return float(x[0])
     if kind is StateKind.BIAS:
@@ -125,6 +143,8 @@ def _stored(value: Any, kind: StateKind) -> np.ndarray:
         )
     if kind is StateKind.ROT2:
         return np.array([value.theta()])
+    if kind is StateKind.UNIT3:
+        return np.asarray(value.point3(), dtype=float).reshape(-1)
     if kind is StateKind.POSE:
         return np.array([value.x(), value.y(), value.theta()])
     if kind is StateKind.BIAS:
@@ -150,6 +170,7 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         gtsam.Rot3: StateKind.ROT3,
         gtsam.SO3: StateKind.SO3,
         gtsam.NavState: StateKind.NAVSTATE,
+        gtsam.Unit3: StateKind.UNIT3,
         gtsam.imuBias.ConstantBias: StateKind.BIAS,
         float: StateKind.DOUBLE,
     }
@@ -160,8 +181,8 @@ def from_gtsam_value(value: Any, key: int) -> tuple[StateKind, np.ndarray]:
         except (TypeError, ValueError) as exc:
             raise ValueTypeError(
                 f"key {key_name(key)}: cannot hold a {type(value).__name__} (Pose2, Point2, "
-                "Pose3, Point3, Rot2, Rot3, SO3, NavState, double, imuBias.ConstantBias or "
-                "a vector)"
+                "Pose3, Point3, Rot2, Rot3, SO3, NavState, Unit3, double, "
+                "imuBias.ConstantBias or a vector)"
             ) from exc
         kind = StateKind.vector(arr.size)
     out = _stored(value, kind)
@@ -183,7 +204,7 @@ def read_value(values: gtsam.Values, key: int) -> tuple[StateKind, np.ndarray]:
     except RuntimeError as exc:
         raise ValueTypeError(
             f"key {key_name(key)}: value is none of Pose2, Point2, Pose3, Point3, Rot2, Rot3, "
-            "SO3, NavState, double, imuBias.ConstantBias, Vector"
+            "SO3, NavState, Unit3, double, imuBias.ConstantBias, Vector"
         ) from exc
 
 
@@ -224,10 +245,15 @@ def chart_difference(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -> np.ndar
     """The global error of ``x`` from ``x_e``: ``d`` with ``x = x_e (+) d`` (module docstring).
 
     ``Log(R R_e^T)`` for the rotations of ``POSE3`` / ``ROT3`` / ``SO3`` / ``NAVSTATE``, a
-    wrapped difference for the angles of ``POSE`` / ``ROT2``, a plain difference otherwise.
+    wrapped difference for the angles of ``POSE`` / ``ROT2``, GTSAM's local coordinates at
+    ``x_e`` for a ``UNIT3``, a plain difference otherwise.
     """
     x = np.asarray(x, dtype=float)
     x_e = np.asarray(x_e, dtype=float)
+    if kind is StateKind.UNIT3:
+        return np.asarray(
+            gtsam.Unit3(x_e[:3]).localCoordinates(gtsam.Unit3(x[:3])), dtype=float
+        ).reshape(2)
     if kind in _ROTATION_FIRST:
         R, R_e = rotation_of(kind, x), rotation_of(kind, x_e)
         w = gtsam.Rot3.Logmap(gtsam.Rot3(R @ R_e.T))
@@ -246,11 +272,44 @@ def chart_difference_D_global(kind: StateKind, x: np.ndarray, x_e: np.ndarray) -
     ``Log(Exp(e) Exp(w)) = w + J_l^-1(w) e + O(e^2)`` with ``w = Log(R R_e^T)``; GTSAM's
     ``Rot3.LogmapDerivative(w)`` is ``J_r^-1(w)`` and ``J_l^-1(w) = J_r^-1(-w)``. The identity
     for every other kind (and for the translation of a ``POSE3``, the position and velocity
-    of a ``NAVSTATE``).
+    of a ``NAVSTATE``) but ``UNIT3``, whose ``e`` is the local increment at ``x`` (module
+    docstring): ``B_e^T (y I + y'(c) q p_e^T) B(q)``.
+
+    Raises:
+        FloatingPointError: a ``UNIT3`` at the antipode of ``x_e``, where the chart is not
+            differentiable (GTSAM returns a constant there).
     """
+    if kind is StateKind.UNIT3:
+        return _unit3_difference_D_local(np.asarray(x[:3], dtype=float), x_e[:3])
     if kind not in _ROTATION_FIRST:
         return np.eye(kind.dim)
     w = chart_difference(StateKind.ROT3, x[:9], x_e[:9])
     out = np.eye(kind.dim)
     out[:3, :3] = gtsam.Rot3.LogmapDerivative(-w)
     return out
+
+
+def _unit3_difference_D_local(x: np.ndarray, x_e: np.ndarray) -> np.ndarray:
+    """``d localCoordinates(x_e, retract(x, v)) / d v`` at ``v = 0`` (module docstring).
+
+    The branches follow GTSAM's ``Unit3::localCoordinates``: ``y(c) = acos(c) / sqrt(1 - c^2)``,
+    its first-order expansion ``1 - (c - 1) / 3`` (``y' = -1/3``) when ``1 - c^2`` is below
+    the machine epsilon and ``c > 0``.
+    """
+    q_unit, e_unit = gtsam.Unit3(x), gtsam.Unit3(np.asarray(x_e, dtype=float))
+    q = np.asarray(q_unit.point3(), dtype=float)
+    p_e = np.asarray(e_unit.point3(), dtype=float)
+    c = float(p_e @ q)
+    z = 1.0 - c * c
+    if z < np.finfo(float).eps:
+        if c <= 0.0:
+            raise FloatingPointError(
+                "Unit3 chart difference at the antipode of its expansion point is undefined"
+            )
+        y, dy = 1.0 - (c - 1.0) / 3.0, -1.0 / 3.0
+    else:
+        y = float(np.arccos(c)) / np.sqrt(z)
+        dy = (c * y - 1.0) / z
+    B_e = np.asarray(e_unit.basis(), dtype=float)
+    B_q = np.asarray(q_unit.basis(), dtype=float)
+    return B_e.T @ (y * B_q + dy * np.outer(q, p_e @ B_q))  # type: ignore[no-any-return]

@@ -4,7 +4,7 @@ Issue 20's target, as a list: each case builds a small graph around one GTSAM fa
 weak priors on every value, so that any factor gives a well-posed problem), hands the same
 graph, values and timestamps to ours and to ``gtsam.BatchFixedLagSmoother`` (same lag, LM, nothing
 marginalized), and compares the estimates in GTSAM's local coordinates. The value types the
-window does not hold (``Unit3``) raise a named
+window does not hold (a ``Cal3_S2`` calibration) raise a named
 ``ValueTypeError`` and leave the smoother as it was (:data:`REFUSED`); the README's "Your own
 factors, 3D values" section lists both.
 """
@@ -44,6 +44,8 @@ def _weak(key: int, value: Any) -> gtsam.NonlinearFactor:
         return gtsam.PriorFactorSO3(key, value, N.Isotropic.Sigma(3, 10.0))
     if isinstance(value, gtsam.NavState):
         return gtsam.PriorFactorNavState(key, value, N.Isotropic.Sigma(9, 10.0))
+    if isinstance(value, gtsam.Unit3):
+        return gtsam.PriorFactorUnit3(key, value, N.Isotropic.Sigma(2, 10.0))
     v = np.asarray(value, dtype=float)
     if v.size == 2:
         return gtsam.PriorFactorPoint2(key, v, N.Isotropic.Sigma(2, 10.0))
@@ -67,6 +69,8 @@ SO3A, SO3B = gtsam.SO3(R3A.matrix()), gtsam.SO3(R3B.matrix())
 NSA = gtsam.NavState(R3A, np.array([0.0, 0.5, 0.2]), np.array([1.0, 0.0, 0.1]))
 NSB = gtsam.NavState(R3B, np.array([1.0, 0.6, 0.0]), np.array([0.9, 0.2, 0.0]))
 S9 = N.Isotropic.Sigma(9, 0.1)
+S5 = N.Isotropic.Sigma(5, 0.1)
+UA = gtsam.Unit3(np.array([0.2, -0.1, 1.0]))
 BA = gtsam.imuBias.ConstantBias(np.array([0.01, -0.02, 0.03]), np.array([0.001, 0.002, -0.001]))
 BB = gtsam.imuBias.ConstantBias(np.array([0.02, -0.01, 0.03]), np.array([0.0, 0.002, 0.001]))
 
@@ -131,6 +135,7 @@ CASES: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
     "PriorFactorPose3": lambda: ([gtsam.PriorFactorPose3(X(0), P3A, S6)], {X(0): P3A}),
     "PriorFactorPoint3": lambda: ([gtsam.PriorFactorPoint3(L(0), PT3A, S3)], {L(0): PT3A}),
     "PriorFactorRot3": lambda: ([gtsam.PriorFactorRot3(V(0), R3A, S3)], {V(0): R3A}),
+    "PriorFactorUnit3": lambda: ([gtsam.PriorFactorUnit3(V(0), UA, S2)], {V(0): UA}),
     "RangeFactor3D": lambda: (
         [gtsam.RangeFactor3D(X(0), L(0), P3A.range(PT3A), S1)],
         {X(0): P3A, L(0): PT3A},
@@ -210,9 +215,9 @@ def _perturbed(value: Any, rng: np.random.Generator) -> Any:
 
 #: name -> (factors, values) whose value types the window does not hold: ``ValueTypeError``.
 REFUSED: dict[str, Callable[[], tuple[list[Any], dict[int, Any]]]] = {
-    "PriorFactorUnit3": lambda: (
-        [gtsam.PriorFactorUnit3(V(0), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), S2)],
-        {V(0): gtsam.Unit3(np.array([0.0, 0.1, 1.0]))},
+    "PriorFactorCal3_S2": lambda: (
+        [gtsam.PriorFactorCal3_S2(V(0), gtsam.Cal3_S2(500.0, 500.0, 0.0, 320.0, 240.0), S5)],
+        {V(0): gtsam.Cal3_S2(510.0, 495.0, 0.0, 322.0, 238.0)},
     ),
 }
 

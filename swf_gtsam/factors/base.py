@@ -60,9 +60,10 @@ class StateKind(str, Enum):
     The planar SLAM states of the paper, ``POSE`` (``Pose2``, ``[x, y, phi]``) and ``POINT``
     (``Point2``), and the generic value types of GTSAM factors (:mod:`swf_gtsam.value_types`):
     ``POSE3``, ``POINT3``, ``ROT2``, ``ROT3``, ``SO3``, ``NAVSTATE`` (``gtsam.NavState``:
-    attitude, position, velocity), plain vectors ``VECTOR<n>`` (a 2- or 3-vector
-    is a ``Point2`` / ``Point3``: GTSAM's point types are its 2- and 3-vectors), ``DOUBLE`` (a
-    scalar) and ``BIAS`` (``gtsam.imuBias.ConstantBias``, ``[accelerometer, gyroscope]``).
+    attitude, position, velocity), ``UNIT3`` (``gtsam.Unit3``: a direction), plain vectors
+    ``VECTOR<n>`` (a 2- or 3-vector is a ``Point2`` / ``Point3``: GTSAM's point types are its
+    2- and 3-vectors), ``DOUBLE`` (a scalar) and ``BIAS`` (``gtsam.imuBias.ConstantBias``,
+    ``[accelerometer, gyroscope]``).
 
     Plain attributes (read in the window's inner loop):
 
@@ -82,6 +83,7 @@ class StateKind(str, Enum):
     ROT3 = "rot3"
     SO3 = "so3"
     NAVSTATE = "navstate"
+    UNIT3 = "unit3"
     DOUBLE = "double"
     BIAS = "bias"
     VECTOR1 = "vector1"
@@ -104,9 +106,9 @@ class StateKind(str, Enum):
     def __init__(self, value: str) -> None:
         dims = {
             "pose": 3, "point": 2, "pose3": 6, "point3": 3, "rot2": 1, "rot3": 3, "so3": 3,
-            "navstate": 9, "double": 1, "bias": 6,
+            "navstate": 9, "unit3": 2, "double": 1, "bias": 6,
         }  # fmt: skip
-        widths = {"pose3": 12, "rot3": 9, "so3": 9, "navstate": 15}
+        widths = {"pose3": 12, "rot3": 9, "so3": 9, "navstate": 15, "unit3": 3}
         self.dim = dims[value] if value in dims else int(value.removeprefix("vector"))
         self.width = widths.get(value, self.dim)
         self.planar = value in ("pose", "point")

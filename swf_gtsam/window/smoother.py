@@ -332,6 +332,7 @@ class SlidingWindowSmoother:
 
         ``inv``'s coordinates are planar (``planar_only`` policies), and map landmarks are
         planar (the map's back-substitution is additive): both refuse a ``Pose3``, ``Rot3``, ...
+        A ``Unit3`` needs ``std`` (:mod:`swf_gtsam.value_types`: the sphere has no global chart).
         """
         other = next(((k, kind) for k, (kind, _) in values.items() if not kind.planar), None)
         if other is None:
@@ -347,6 +348,12 @@ class SlidingWindowSmoother:
             raise ConfigurationError(
                 f"key {key_name(key)}: a {kind.value} value needs map_size=0 (map landmarks "
                 "are Point2 only)"
+            )
+        direction = next((k for k, (kd, _) in values.items() if kd is StateKind.UNIT3), None)
+        if direction is not None and self.config.linearization is not Linearization.STD:
+            raise ConfigurationError(  # no global chart on the sphere (value_types docstring)
+                f"key {key_name(direction)}: a unit3 value needs linearization 'std' (Jacobians "
+                f"at the estimate); {self.config.linearization.value!r} takes them elsewhere"
             )
 
     def _abort(self, saved: WindowState) -> None:
