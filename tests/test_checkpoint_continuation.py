@@ -67,6 +67,7 @@ def _picture(sm: SlidingWindowSmoother) -> dict[str, Any]:
         "delta": {k: _bits(v) for k, v in st.delta.items()},
         "map": sorted(st.map_keys),
         "summary": sm.summary(),
+        "has_kept_rows": sm.kept_rows is not None,
     }
 
 
