@@ -18,7 +18,6 @@ off (the full prior, map block included, folded and eliminated every step).
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -101,6 +100,18 @@ def _stack_pair(
         s.on(layout, rows) if isinstance(s, SolvedStates) else layout.stack(s)
         for s in (first, second)
     )
+
+
+def _once(build: Callable[[], Mapping[int, np.ndarray]]) -> Callable[[], Mapping[int, np.ndarray]]:
+    """``build`` called on the first call only; later calls return that result."""
+    held: list[Mapping[int, np.ndarray]] = []
+
+    def get() -> Mapping[int, np.ndarray]:
+        if not held:
+            held.append(build())
+        return held[0]
+
+    return get
 
 
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
@@ -213,7 +224,7 @@ def marginalize(
             points[k] = st.estimate[k]
         return points
 
-    points = SolvedStates(layout_all, x_star_all, functools.cache(all_points))
+    points = SolvedStates(layout_all, x_star_all, _once(all_points))
     frame = policy.fold_frame(st, [*x_m, *to_map])  # inv: map-bound landmarks leave its centroid
     # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
     absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
