@@ -42,10 +42,11 @@ import numpy as np
 
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
+from swf_gtsam.window.fold_kernels import gain_rows, map_columns, symmetrized
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
-    schur_complement_with_covariance,
+    schur_complement_leading,
     schur_complement_with_gain,
     solve_dropped,
 )
@@ -89,9 +90,14 @@ class MapCovariance:
         """``P`` itself (no terms)."""
         return cls(P, (), P.shape[0], bool(np.isfinite(P).all()))
 
-    def plus(self, U: np.ndarray, C: np.ndarray) -> MapCovariance:
-        """``P + U C U^T`` (``U`` has at least ``size`` rows; new rows are zero in ``P``)."""
-        finite = self.finite and bool(np.isfinite(U).all() and np.isfinite(C).all())
+    def plus(self, U: np.ndarray, C: np.ndarray, *, finite: bool | None = None) -> MapCovariance:
+        """``P + U C U^T`` (``U`` has at least ``size`` rows; new rows are zero in ``P``).
+
+        ``finite``: whether ``U`` and ``C`` are finite, if the caller knows (else checked).
+        """
+        if finite is None:
+            finite = bool(np.isfinite(U).all() and np.isfinite(C).all())
+        finite = self.finite and finite
         rank = self.rank + C.shape[0]
         out = MapCovariance(self.base, (*self.terms, (U, C)), U.shape[0], finite, rank)
         if rank > _MAX_PENDING * max(out.size, 32):
@@ -438,8 +444,9 @@ def fold_map(
     carried = old is not None and bool(old.map_keys)
     kept_cols, left_cols = slice(n_m, n), slice(0, n_m)
     Sigma_m: np.ndarray | None = None  # A_mm^-1, for the map's covariance
+    gain_kept: np.ndarray | None = None  # [G, h] when formed at once
     if carried and n_m:
-        A_p, b_p, dc, sol, Sigma_m = schur_complement_with_covariance(H, g, kept_cols, left_cols)
+        A_p, b_p, dc, sol, Sigma_m = schur_complement_leading(H, g, n_m, with_covariance=True)
     else:
         A_p, b_p, dc, sol = schur_complement_with_gain(H, g, kept_cols, left_cols)
     estimates: Mapping[int, np.ndarray]
@@ -459,20 +466,25 @@ def fold_map(
             old_terms = old.prior.delta_in(layout, stacked)
         cols, delta = old_terms
         h = gain[:, -1] + gain[:, :-1] @ delta
-        G_all = np.zeros((gain.shape[0], n))
-        G_all[:, cols] = gain[:, :-1]
+        # G_all[:, cols] = gain[:, :-1] into zeros, and whether its leaving columns are finite
+        G_all, finite_m = map_columns(gain, np.asarray(cols, dtype=np.int64), n, n_m)
         G_m, G = G_all[:, :n_m], G_all[:, n_m:]
         if n_m:
             assert Sigma_m is not None
             h = h - G_m @ sol[:, -1]
-            G = G - G_m @ sol[:, :-1]
-            P = P.plus(G_m, _symmetric(Sigma_m))
+            # [G - G_m S, h]: the gain's columns and its last column, formed at once
+            gain_kept = gain_rows(G_all, n_m, G_m @ sol[:, :-1], h)
+            C, finite_c = symmetrized(Sigma_m)
+            P = P.plus(G_m, C, finite=finite_m and finite_c)
     else:
         keys, point, estimates = (), np.zeros(0), {}
         G, h = np.zeros((0, n - n_m)), np.zeros(0)
         P = MapCovariance.of(np.zeros((0, 0)))
     joining = [k for k in x_r if k in to_map]
     window_keys = x_r
+    if joining and gain_kept is not None:
+        G, h = gain_kept[:, :-1], gain_kept[:, -1]
+        gain_kept = None
     if joining:
         offsets = dict(
             zip(x_r, itertools.accumulate(layout.dims[n_leaving:], initial=0), strict=False)
@@ -508,7 +520,9 @@ def fold_map(
     )
     if not keys:
         return window
-    return MappedPrior(window, keys, point, np.column_stack([G, h]), P, estimates)
+    if gain_kept is None:
+        gain_kept = np.column_stack([G, h])
+    return MappedPrior(window, keys, point, gain_kept, P, estimates)
 
 
 def checkpoint_arrays(prior: MappedPrior, name: str) -> dict[str, np.ndarray]:

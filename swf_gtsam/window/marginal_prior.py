@@ -30,14 +30,21 @@ from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
+from swf_gtsam.window.fold_kernels import dropped_rhs, symmetrized_difference
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.prior_kernels import add_prior_hessian, add_prior_terms, prior_cost
+from swf_gtsam.window.prior_kernels import (
+    add_prior_hessian,
+    add_prior_terms,
+    add_prior_terms_delta,
+    prior_cost,
+)
 
 __all__ = [
     "MarginalPrior",
     "schur_complement",
     "schur_complement_with_gain",
     "schur_complement_with_covariance",
+    "schur_complement_leading",
     "solve_dropped",
     "global_difference",
 ]
@@ -127,6 +134,37 @@ def _schur(
         eye = np.eye(H_mm.shape[0])
         sigma = _pinv_solve(H_mm, eye) if factor is None else factored_solve(factor, eye)
     return 0.5 * (A_p + A_p.T), b_p, dc, sol, sigma
+
+
+def schur_complement_leading(
+    H: np.ndarray, g: np.ndarray, n_m: int, *, with_covariance: bool
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray | None]:
+    """``_schur(H, g, slice(n_m, n), slice(0, n_m))``: the leading ``n_m`` columns eliminated.
+
+    ``(A_p, b_p, dc, A_MM^-1 [H_MR, g_M], Sigma_M or None)`` as
+    :func:`schur_complement_with_covariance` (``with_covariance``) or
+    :func:`schur_complement_with_gain` (``Sigma_M`` None) return them for those slices, bitwise:
+    the same LAPACK and BLAS calls on the same operands, the element work by compiled loops
+    (:mod:`~swf_gtsam.window.fold_kernels`); the same checks and errors. ``n_m >= 1``.
+    """
+    rhs, finite = dropped_rhs(H, g, n_m)
+    if not finite:  # _solve_dropped's and cholesky_factor's check (rhs, then A_MM)
+        raise ValueError("array must not contain infs or NaNs")
+    H_mm = H[:n_m, :n_m]
+    try:
+        factor: np.ndarray | None = cholesky_factor(H_mm, check_finite=False)
+    except np.linalg.LinAlgError:
+        factor = None
+    sol = _pinv_solve(H_mm, rhs) if factor is None else factored_solve(factor, rhs)
+    H_mr = H[:n_m, n_m:]
+    A_p = symmetrized_difference(H, n_m, H_mr.T @ sol[:, :-1])
+    b_p = g[n_m:] - H_mr.T @ sol[:, -1]
+    dc = -0.5 * float(g[:n_m] @ sol[:, -1])
+    sigma = None
+    if with_covariance:
+        eye = np.eye(n_m)
+        sigma = _pinv_solve(H_mm, eye) if factor is None else factored_solve(factor, eye)
+    return A_p, b_p, dc, sol, sigma
 
 
 def solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -517,7 +555,28 @@ class MarginalPrior:
         """
         if not self.keys:
             return 0.0
-        if not self._compiled_flat:
+        added = self.add_to_mapped_delta(H, g, source, x_source, column_map, local=local)
+        return None if added is None else added[0]
+
+    def add_to_mapped_delta(
+        self,
+        H: np.ndarray,
+        g: np.ndarray,
+        source: StateLayout,
+        x_source: np.ndarray,
+        column_map: np.ndarray,
+        *,
+        local: bool,
+    ) -> tuple[float, np.ndarray, np.ndarray] | None:
+        """:meth:`add_to_mapped` and the prior's columns in ``H`` and its difference there.
+
+        ``(cost, columns, delta)``: ``columns`` are ``column_map`` of :meth:`delta_in`'s
+        columns on ``source`` and ``delta`` its difference (bitwise: the compiled loop's
+        :func:`~swf_gtsam.window.prior_kernels.prior_difference`, numpy's
+        :meth:`_delta_flat` entry by entry). None as :meth:`add_to_mapped` (also for a prior
+        without states).
+        """
+        if not self.keys or not self._compiled_flat:
             return None
         try:
             cols, x = self._in_layout(source, x_source)
@@ -526,7 +585,12 @@ class MarginalPrior:
         mapped = column_map[cols]
         if mapped.min() < 0:
             return None
-        return self._add_compiled(H, g, mapped, x, local)
+        x_lin, pose_offsets, _ = self._flat
+        cost, delta = add_prior_terms_delta(
+            H, g, mapped, x, x_lin, pose_offsets,
+            self.constant, self.gradient, self.information, local,
+        )  # fmt: skip
+        return float(cost), mapped, delta
 
     def _add_compiled(
         self, H: np.ndarray, g: np.ndarray, cols: np.ndarray, x: np.ndarray, local: bool

@@ -40,7 +40,11 @@ from swf_gtsam.window.linear_system import (
     accumulate_subsets,
 )
 from swf_gtsam.window.map import WindowPrior, split_leaving
-from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
+from swf_gtsam.window.marginal_prior import (
+    MarginalPrior,
+    schur_complement,
+    schur_complement_leading,
+)
 from swf_gtsam.window.policies import LinearizationPolicy, policy_for
 from swf_gtsam.window.selection import (
     expired_by_lag,
@@ -491,11 +495,13 @@ def fold(
             }
         elif old is not None:
             cost = None
-            if on_solve is not None:
+            if on_solve is not None and maps is None:
                 cost = old.add_to_mapped(H, g, *on_solve, local=False)
-                if cost is not None and maps is not None:
-                    cols, delta = old.delta_in(on_solve.layout, on_solve.x_hat)
-                    old_terms = (on_solve.column_map[cols], delta)
+            elif on_solve is not None:  # and its columns here and difference for fold_map
+                added = old.add_to_mapped_delta(H, g, *on_solve, local=False)
+                if added is not None:
+                    cost, cols, delta = added
+                    old_terms = (cols, delta)
             if cost is None:
                 cost = old.add_to(
                     H, g, layout, stacked(), local=False, chart_at_estimate=chart_at_estimate
@@ -519,7 +525,10 @@ def fold(
                 )  # fmt: skip
             )
             continue
-        A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
+        if n_m:
+            A_p, b_p, dc, _, _ = schur_complement_leading(H, g, n_m, with_covariance=False)
+        else:
+            A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
         out.append(
             prior_type(
                 keys=x_r,

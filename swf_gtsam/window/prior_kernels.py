@@ -16,7 +16,13 @@ from swf_gtsam.compiled import compiled
 from swf_gtsam.geometry import wrap_angle_scalar
 from swf_gtsam.window.dense import scatter_add, to_local
 
-__all__ = ["prior_difference", "prior_cost", "add_prior_terms", "add_prior_hessian"]
+__all__ = [
+    "prior_difference",
+    "prior_cost",
+    "add_prior_terms",
+    "add_prior_terms_delta",
+    "add_prior_hessian",
+]
 
 
 @compiled(inline=True)
@@ -74,6 +80,40 @@ def add_prior_terms(
     ``A' = A``, ``g' = b + A d`` in the global error state; with ``local`` ``T^T A T`` and
     ``T^T (b + A d)`` (:func:`~swf_gtsam.window.dense.to_local`, ``T`` at the headings of ``x``).
     """
+    return _add_terms(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)[0]
+
+
+@compiled
+def add_prior_terms_delta(
+    H: np.ndarray,
+    g: np.ndarray,
+    cols: np.ndarray,
+    x: np.ndarray,
+    x_lin: np.ndarray,
+    pose_offsets: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    local: bool,
+) -> tuple[float, np.ndarray]:
+    """:func:`add_prior_terms` and the difference ``d`` it was evaluated at (:func:`prior_difference`)."""
+    return _add_terms(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)
+
+
+@compiled(inline=True)
+def _add_terms(
+    H: np.ndarray,
+    g: np.ndarray,
+    cols: np.ndarray,
+    x: np.ndarray,
+    x_lin: np.ndarray,
+    pose_offsets: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    local: bool,
+) -> tuple[float, np.ndarray]:
+    """:func:`add_prior_terms_delta`'s loop (inlined into both callers)."""
     d = prior_difference(x, x_lin, pose_offsets)
     grad = b + np.dot(A, d)
     cost = _cost(constant, b, A, d)
@@ -82,7 +122,7 @@ def add_prior_terms(
         scatter_add(H, g, cols, A_local, grad_local)
     else:
         scatter_add(H, g, cols, A, grad)
-    return cost
+    return cost, d
 
 
 @compiled

@@ -1,0 +1,108 @@
+"""Compiled element loops of the fold's Schur complement and of the map's gain update.
+
+The fold eliminates the leading ``n_m`` columns of ``0.5 x^T H x + g^T x`` (paper eq. 21-23):
+``A_p = sym(H_RR - H_MR^T A_MM^-1 H_MR)``, ``b_p = g_R - H_MR^T A_MM^-1 g_M``, and carries the
+map's gain through it (:func:`~swf_gtsam.window.map_conditional.fold_map`): ``G' = G_R - G_M
+S``, ``h' = h - G_M s``. The products stay numpy's (BLAS) and the factorization LAPACK's; these
+loops do the element work around them (gathers, differences, symmetrization, finiteness)
+that numpy does in several calls, with the same operations on the same operands: bitwise the
+same arrays (``sym(M) = 0.5 (M + M^T)`` entry by entry; no product is fused into a sum).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from swf_gtsam.compiled import compiled
+
+__all__ = ["dropped_rhs", "symmetrized_difference", "symmetrized", "map_columns", "gain_rows"]
+
+
+@compiled
+def dropped_rhs(H: np.ndarray, g: np.ndarray, n_m: int) -> tuple[np.ndarray, bool]:
+    """``([H_MR, g_M], finite)``: the right-hand side of ``A_MM^-1 [H_MR, g_M]``.
+
+    ``H_MR = H[:n_m, n_m:]``, ``g_M = g[:n_m]`` side by side (``np.column_stack``'s array);
+    ``finite``: whether ``H[:n_m]`` (``A_MM`` and ``H_MR``) and ``g_M`` are finite.
+    """
+    n = H.shape[0]
+    k = n - n_m
+    rhs = np.empty((n_m, k + 1))
+    finite = True
+    for i in range(n_m):
+        for j in range(n_m):
+            if not math.isfinite(H[i, j]):
+                finite = False
+        for j in range(k):
+            v = H[i, n_m + j]
+            if not math.isfinite(v):
+                finite = False
+            rhs[i, j] = v
+        v = g[i]
+        if not math.isfinite(v):
+            finite = False
+        rhs[i, k] = v
+    return rhs, finite
+
+
+@compiled
+def symmetrized_difference(H: np.ndarray, n_m: int, X: np.ndarray) -> np.ndarray:
+    """``0.5 (D + D^T)`` with ``D = H[n_m:, n_m:] - X`` (numpy's ``A - X``, then ``sym``)."""
+    k = H.shape[0] - n_m
+    out = np.empty((k, k))
+    for i in range(k):
+        for j in range(k):
+            a = H[n_m + i, n_m + j] - X[i, j]
+            b = H[n_m + j, n_m + i] - X[j, i]
+            out[i, j] = 0.5 * (a + b)
+    return out
+
+
+@compiled
+def symmetrized(M: np.ndarray) -> tuple[np.ndarray, bool]:
+    """``(0.5 (M + M^T), finite)``: the symmetric part and whether it is finite."""
+    n = M.shape[0]
+    out = np.empty((n, n))
+    finite = True
+    for i in range(n):
+        for j in range(n):
+            v = 0.5 * (M[i, j] + M[j, i])
+            if not math.isfinite(v):
+                finite = False
+            out[i, j] = v
+    return out, finite
+
+
+@compiled
+def map_columns(gain: np.ndarray, cols: np.ndarray, n: int, n_m: int) -> tuple[np.ndarray, bool]:
+    """``(G_all, finite)``: the gain's columns ``gain[:, :-1]`` at columns ``cols`` of ``n``.
+
+    ``G_all`` is zero elsewhere (numpy's ``G_all[:, cols] = gain[:, :-1]`` into zeros);
+    ``finite``: whether ``G_all[:, :n_m]`` (the leaving columns) is finite.
+    """
+    rows = gain.shape[0]
+    G_all = np.zeros((rows, n))
+    for i in range(rows):
+        for j in range(cols.shape[0]):
+            G_all[i, cols[j]] = gain[i, j]
+    finite = True
+    for i in range(rows):
+        for j in range(n_m):
+            if not math.isfinite(G_all[i, j]):
+                finite = False
+    return G_all, finite
+
+
+@compiled
+def gain_rows(G_all: np.ndarray, n_m: int, M: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """``[G_all[:, n_m:] - M, h]``: the new gain (numpy's difference, then ``column_stack``)."""
+    rows = G_all.shape[0]
+    k = G_all.shape[1] - n_m
+    out = np.empty((rows, k + 1))
+    for i in range(rows):
+        for j in range(k):
+            out[i, j] = G_all[i, n_m + j] - M[i, j]
+        out[i, k] = h[i]
+    return out
