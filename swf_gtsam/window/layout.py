@@ -178,13 +178,16 @@ class StateLayout:
         For summing terms linearized on ``source`` into a system of this layout (a state of
         this layout that ``source`` lacks has no column of ``source``).
         """
-        rows = self.rows_in(source)
-        mine = np.arange(len(self.keys), dtype=np.int64)
-        if rows is None:
-            index = source.index
-            here = [i for i, k in enumerate(self.keys) if k in index]
-            mine = np.array(here, dtype=np.int64)
-            rows = np.array([index[self.keys[i]] for i in here], dtype=np.int64)
+        out, missing = _columns_of_keys(
+            *source._sorted, source.offsets, np.array(self.keys, dtype=np.int64), self.dims,
+            source.size,
+        )  # fmt: skip
+        if missing < 0:  # the usual case: ``source`` holds every state here
+            return out
+        index = source.index
+        here = [i for i, k in enumerate(self.keys) if k in index]
+        mine = np.array(here, dtype=np.int64)
+        rows = np.array([index[self.keys[i]] for i in here], dtype=np.int64)
         return _column_map(source.offsets, rows, self.offsets, self.dims, mine, source.size)
 
     def unstack(self, x: np.ndarray) -> dict[int, np.ndarray]:
@@ -237,3 +240,32 @@ def _column_map(
         for j in range(dims[r]):
             out[source_offsets[source_rows[i]] + j] = offsets[r] + j
     return out
+
+
+@compiled
+def _columns_of_keys(
+    sorted_keys: np.ndarray,
+    order: np.ndarray,
+    source_offsets: np.ndarray,
+    keys: np.ndarray,
+    dims: np.ndarray,
+    size: int,
+) -> tuple[np.ndarray, int]:
+    """``(out, missing)``: :func:`_column_map` of ``keys`` found by :func:`_find_keys`, at once.
+
+    ``out[source_offsets[row of keys[i]] + j] = offsets[i] + j`` (``offsets`` the running sum of
+    ``dims``), -1 elsewhere; ``missing`` is the position of the first key ``source`` lacks (the
+    map then incomplete), -1 when all are there.
+    """
+    out = np.full(size, -1, dtype=np.int64)
+    n = sorted_keys.size
+    at = 0
+    for i in range(keys.size):
+        j = np.searchsorted(sorted_keys, keys[i])
+        if j >= n or sorted_keys[j] != keys[i]:
+            return out, i
+        start = source_offsets[order[j]]
+        for d in range(dims[i]):
+            out[start + d] = at + d
+        at += dims[i]
+    return out, -1
