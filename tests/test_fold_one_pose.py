@@ -68,17 +68,32 @@ def _fingerprint(policy: str, map_size: int | None, steps: int = 70, **kw: Any) 
 
 
 def _counting(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
-    """Record whether each fold's rows took the fast path."""
+    """Record whether each fold's rows took a fast path (``_rows_on``, else
+    ``accumulate_row_subsets_on``: one entry per fold)."""
     taken: list[bool] = []
     plain = marginalization.accumulate_row_subsets_on
+    plain_rows = marginalization._rows_on
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         out = plain(*args, **kwargs)
         taken.append(out is not None)
         return out
 
+    def counted_rows(*args: Any, **kwargs: Any) -> Any:
+        out = plain_rows(*args, **kwargs)
+        if out is not None:
+            taken.append(True)
+        return out
+
     monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", counted)
+    monkeypatch.setattr(marginalization, "_rows_on", counted_rows)
     return taken
+
+
+def _general_rows(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every fold's rows on the general path (stacked on the fold's layout)."""
+    monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
+    monkeypatch.setattr(marginalization, "_rows_on", lambda *a, **k: None)
 
 
 CASES = [
@@ -105,7 +120,7 @@ def test_fast_fold_is_the_general_fold_bitwise(
         fast = _fingerprint(policy, map_size)
     assert len(taken) > 40 and all(taken)
     with monkeypatch.context() as m:
-        m.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
+        _general_rows(m)
         assert _fingerprint(policy, map_size) == fast
 
 
@@ -119,7 +134,7 @@ def test_fast_fold_with_the_anchor_free_prior(
         taken = _counting(m)
         fast = _fingerprint(policy, map_size, anchor_free_prior=True)
     assert len(taken) > 40 and all(taken)
-    monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
+    _general_rows(monkeypatch)
     assert _fingerprint(policy, map_size, anchor_free_prior=True) == fast
 
 
@@ -131,6 +146,7 @@ def test_fast_rows_with_the_prior_on_the_fold_layout(
     the map's difference read there) is the same run too."""
     fast = _fingerprint(policy, map_size)
     monkeypatch.setattr(MarginalPrior, "add_to_mapped", lambda *a, **k: None)
+    monkeypatch.setattr(MarginalPrior, "add_to_mapped_delta", lambda *a, **k: None)
     assert _fingerprint(policy, map_size) == fast
 
 
@@ -142,16 +158,27 @@ def test_rows_on_the_solve_layout_are_the_rows_on_the_fold_layout(
     ``accumulate_row_subsets`` with the points stacked on the fold's layout (groups of fewer
     than 8 rows and of more, whose error is summed apart)."""
     plain = marginalization.accumulate_row_subsets_on
+    plain_rows = marginalization._rows_on
     plain_columns = StateLayout.columns_in
-    checked, many = [0], [0]
+    checked, many, lean = [0], [0], [0]
     fold_layouts: list[StateLayout] = []
 
     def columns_in(self: StateLayout, source: StateLayout) -> np.ndarray:
         fold_layouts.append(self)
         return plain_columns(self, source)
 
-    def compared(picks, source, column_map, size, x_hat, x_star, subsets, *, local):  # type: ignore[no-untyped-def]
-        out = plain(picks, source, column_map, size, x_hat, x_star, subsets, local=local)
+    def compared_rows(picks, source, column_map, size, x_hat, x_star):  # type: ignore[no-untyped-def]
+        out = plain_rows(picks, source, column_map, size, x_hat, x_star)
+        if out is None:
+            return None
+        lean[0] += 1
+        subsets = [[True] * len(picks)]
+        return compared(picks, source, column_map, size, x_hat, x_star, subsets, local=False,
+                        out=[out])[0]  # fmt: skip
+
+    def compared(picks, source, column_map, size, x_hat, x_star, subsets, *, local, out=None):  # type: ignore[no-untyped-def]
+        if out is None:
+            out = plain(picks, source, column_map, size, x_hat, x_star, subsets, local=local)
         if out is None:
             return None
         layout = fold_layouts[-1]
@@ -171,8 +198,10 @@ def test_rows_on_the_solve_layout_are_the_rows_on_the_fold_layout(
 
     monkeypatch.setattr(StateLayout, "columns_in", columns_in)
     monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", compared)
+    monkeypatch.setattr(marginalization, "_rows_on", compared_rows)
     Driver(small_stream(70, seed=3), make_smoother(policy, map_size=None)).run()
     assert many[0] > 5 and checked[0] - many[0] > 5  # groups of 8 or more rows, and fewer
+    assert lean[0] > 5  # folds whose rows took the lean loop
 
 
 def test_numpy_sums_fewer_than_8_terms_in_order() -> None:
