@@ -162,9 +162,17 @@ def schur_complement_leading(
     dc = -0.5 * float(g[:n_m] @ sol[:, -1])
     sigma = None
     if with_covariance:
-        eye = np.eye(n_m)
+        eye = _identity(n_m)
         sigma = _pinv_solve(H_mm, eye) if factor is None else factored_solve(factor, eye)
     return A_p, b_p, dc, sol, sigma
+
+
+@functools.cache
+def _identity(n: int) -> np.ndarray:
+    """``np.eye(n)``, read only (kept: the fold asks for the same small sizes every step)."""
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
 
 
 def solve_dropped(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:

@@ -128,7 +128,7 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     """
     poses = st.poses_oldest_first()
     map_keys = st.map_keys
-    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in map_keys]
+    landmarks = [k for k, kind in st.kinds.items() if k not in map_keys and kind.is_landmark]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -573,7 +573,7 @@ def _rows_on(
     for group, mask in picks:
         if group.kernel is None or not group.gaussian:
             return None
-        rows: np.ndarray | slice = np.flatnonzero(mask)
+        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
         n = rows.size  # type: ignore[union-attr]
         if n >= 8:
             return None
@@ -607,8 +607,8 @@ def fold_keys(
     """The leaving states a fold eliminates and the states it keeps, in first-seen order."""
     involved = [k for f in dropped for k in f.keys]
     if old is not None:
-        involved += list(old.keys)
+        involved += old.keys
     drop = set(x_m)
     present = set(involved)
-    x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
+    x_r = tuple(dict.fromkeys([k for k in involved if k not in drop]))
     return tuple(k for k in x_m if k in present), x_r
