@@ -17,7 +17,9 @@ import numpy as np
 
 from swf_gtsam.compiled import compiled
 
-__all__ = ["dropped_rhs", "symmetrized_difference", "symmetrized", "map_columns", "gain_rows"]
+__all__ = [
+    "rows_touching",
+    "dropped_rhs", "symmetrized_difference", "symmetrized", "map_columns", "gain_rows"]
 
 
 @compiled
@@ -105,4 +107,17 @@ def gain_rows(G_all: np.ndarray, n_m: int, M: np.ndarray, h: np.ndarray) -> np.n
         for j in range(k):
             out[i, j] = G_all[i, n_m + j] - M[i, j]
         out[i, k] = h[i]
+    return out
+
+
+@compiled
+def rows_touching(node: np.ndarray, leaving: np.ndarray) -> np.ndarray:
+    """Per row of ``node`` (a group's factors' layout rows), whether it touches a ``leaving``
+    row: numpy's ``leaving[node].any(axis=1)``."""
+    out = np.zeros(node.shape[0], dtype=np.bool_)
+    for i in range(node.shape[0]):
+        for j in range(node.shape[1]):
+            if leaving[node[i, j]]:
+                out[i] = True
+                break
     return out

@@ -31,6 +31,7 @@ from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window import map_conditional
 from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.fold_kernels import rows_touching
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.gtsam_backend import is_absolute, pin_points_by_key
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
@@ -135,20 +136,23 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     if config.max_poses is not None:
         leave.update(poses_over_count(poses, config.max_poses))
     if config.max_landmarks is not None:
-        candidates = [k for k in landmarks if k not in st.held_out]
-        with_prior = set(st.prior.keys) if st.prior is not None else set()
-        leave.update(
-            landmarks_over_count(
-                candidates,
-                st.last_seen,
-                st.entry_order,
-                with_prior,
-                leave,
-                config.max_landmarks,
-                config.min_old_landmarks,
-                config.old_landmark_rule,
+        held_out = st.held_out
+        candidates = [k for k in landmarks if k not in held_out] if held_out else landmarks
+        # none leaves unless more than max_landmarks stay (landmarks_over_count's first test)
+        if len(candidates) - len(leave.intersection(candidates)) > config.max_landmarks:
+            with_prior = set(st.prior.keys) if st.prior is not None else set()
+            leave.update(
+                landmarks_over_count(
+                    candidates,
+                    st.last_seen,
+                    st.entry_order,
+                    with_prior,
+                    leave,
+                    config.max_landmarks,
+                    config.min_old_landmarks,
+                    config.old_landmark_rule,
+                )
             )
-        )
     leaving_poses = [k for k in poses if k in leave]
     leaving_poses += sorted(
         k for k in leave if k in st.kinds and not (st.kinds[k].is_pose or st.kinds[k].is_landmark)
@@ -214,10 +218,13 @@ def marginalize(
     # on a held-out landmark is not)
     leaving = np.zeros(len(layout_all.keys), dtype=bool)
     try:  # the usual case: every leaving state is in the solve
-        leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
+        if len(drop) == 1:
+            leaving[layout_all.index[gone]] = True
+        else:
+            leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
     except KeyError:
         leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
-    dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
+    dropped_rows = [rows_touching(g.node, leaving) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
     if sum(np.count_nonzero(m) for m in dropped_rows) != len(dropped):
         from_groups = []
