@@ -112,8 +112,10 @@ def gain_rows(G_all: np.ndarray, n_m: int, M: np.ndarray, h: np.ndarray) -> np.n
 
 @compiled
 def rows_touching(node: np.ndarray, leaving: np.ndarray) -> np.ndarray:
-    """Per row of ``node`` (a group's factors' layout rows), whether it touches a ``leaving``
-    row: numpy's ``leaving[node].any(axis=1)``."""
+    """Per row of ``node``, whether it touches a ``leaving`` row: ``leaving[node].any(axis=1)``.
+
+    ``node``: a group's factors' layout rows (one row per factor, one column per slot).
+    """
     out = np.zeros(node.shape[0], dtype=np.bool_)
     for i in range(node.shape[0]):
         for j in range(node.shape[1]):

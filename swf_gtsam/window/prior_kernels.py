@@ -96,7 +96,7 @@ def add_prior_terms_delta(
     A: np.ndarray,
     local: bool,
 ) -> tuple[float, np.ndarray]:
-    """:func:`add_prior_terms` and the difference ``d`` it was evaluated at (:func:`prior_difference`)."""
+    """:func:`add_prior_terms` and the difference ``d`` (:func:`prior_difference`) it used."""
     return _add_terms(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)
 
 
