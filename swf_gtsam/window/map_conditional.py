@@ -480,7 +480,7 @@ def fold_map(
         keys, point, estimates = (), np.zeros(0), {}
         G, h = np.zeros((0, n - n_m)), np.zeros(0)
         P = MapCovariance.of(np.zeros((0, 0)))
-    joining = [k for k in x_r if k in to_map]
+    joining = [k for k in x_r if k in to_map] if to_map else []
     window_keys = x_r
     if joining and gain_kept is not None:
         G, h = gain_kept[:, :-1], gain_kept[:, -1]

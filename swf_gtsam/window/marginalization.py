@@ -226,7 +226,8 @@ def marginalize(
         leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
     dropped_rows = [rows_touching(g.node, leaving) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
-    if sum(np.count_nonzero(m) for m in dropped_rows) != len(dropped):
+    counts = [np.count_nonzero(m) for m in dropped_rows]
+    if sum(counts) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
 
@@ -247,8 +248,10 @@ def marginalize(
     )
     kept = None
     if from_groups:
-        kept = KeptRows(
-            [(g, ~m) for g, m in from_groups if not m.all()], layout_all, x_hat_all
+        kept = KeptRows(  # the groups that keep a row (fewer rows dropped than it has)
+            [(g, ~m) for (g, m), c in zip(from_groups, counts, strict=True) if c != m.size],
+            layout_all,
+            x_hat_all,
         )
     for s in dropped_slots:
         del st.factors[s]
