@@ -577,10 +577,8 @@ def _rows_on(
     has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
     row touching a column that ``column_map`` leaves out.
     """
-    H = np.zeros((size, size))
-    g = np.zeros(size)
-    error = 0.0
-    for group, mask in picks:
+    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    for group, mask in picks:  # every group checked before any is evaluated
         if group.kernel is None or not group.gaussian:
             return None
         rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
@@ -588,8 +586,12 @@ def _rows_on(
         if n >= 8:
             return None
         first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
-        if last - first + 1 == n:
-            rows = slice(first, last + 1)
+        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
+    H = np.zeros((size, size))
+    g = np.zeros(size)
+    error = 0.0
+    for group, rows in chosen:
+        assert group.kernel is not None
         code, packed = group.kernel
         cols = column_map[group.column_block(source)[rows]]
         if cols.min() < 0:
