@@ -18,7 +18,6 @@ off (the full prior, map block included, folded and eliminated every step).
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -26,11 +25,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.factors.prior import PriorFactor
 from swf_gtsam.window import map_conditional
 from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.fold_kernels import rows_touching
 from swf_gtsam.window.groups import FactorGroup, GroupCache, group_factors
 from swf_gtsam.window.gtsam_backend import is_absolute, pin_points_by_key
 from swf_gtsam.window.invariant import InvariantFrame, InvariantPrior, fold_system, with_anchor
@@ -41,7 +42,11 @@ from swf_gtsam.window.linear_system import (
     accumulate_subsets,
 )
 from swf_gtsam.window.map import WindowPrior, split_leaving
-from swf_gtsam.window.marginal_prior import MarginalPrior, schur_complement
+from swf_gtsam.window.marginal_prior import (
+    MarginalPrior,
+    schur_complement,
+    schur_complement_leading,
+)
 from swf_gtsam.window.policies import LinearizationPolicy, policy_for
 from swf_gtsam.window.selection import (
     expired_by_lag,
@@ -103,6 +108,18 @@ def _stack_pair(
     )
 
 
+def _once(build: Callable[[], Mapping[int, np.ndarray]]) -> Callable[[], Mapping[int, np.ndarray]]:
+    """``build`` called on the first call only; later calls return that result."""
+    held: list[Mapping[int, np.ndarray]] = []
+
+    def get() -> Mapping[int, np.ndarray]:
+        if not held:
+            held.append(build())
+        return held[0]
+
+    return get
+
+
 def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
     """The states that leave the window now, and the landmarks that leave.
 
@@ -112,27 +129,30 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     """
     poses = st.poses_oldest_first()
     map_keys = st.map_keys
-    landmarks = [k for k, kind in st.kinds.items() if kind.is_landmark and k not in map_keys]
+    landmarks = [k for k, kind in st.kinds.items() if k not in map_keys and kind.is_landmark]
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
     if config.max_poses is not None:
         leave.update(poses_over_count(poses, config.max_poses))
     if config.max_landmarks is not None:
-        candidates = [k for k in landmarks if k not in st.held_out]
-        with_prior = set(st.prior.keys) if st.prior is not None else set()
-        leave.update(
-            landmarks_over_count(
-                candidates,
-                st.last_seen,
-                st.entry_order,
-                with_prior,
-                leave,
-                config.max_landmarks,
-                config.min_old_landmarks,
-                config.old_landmark_rule,
+        held_out = st.held_out
+        candidates = [k for k in landmarks if k not in held_out] if held_out else landmarks
+        # none leaves unless more than max_landmarks stay (landmarks_over_count's first test)
+        if len(candidates) - len(leave.intersection(candidates)) > config.max_landmarks:
+            with_prior = set(st.prior.keys) if st.prior is not None else set()
+            leave.update(
+                landmarks_over_count(
+                    candidates,
+                    st.last_seen,
+                    st.entry_order,
+                    with_prior,
+                    leave,
+                    config.max_landmarks,
+                    config.min_old_landmarks,
+                    config.old_landmark_rule,
+                )
             )
-        )
     leaving_poses = [k for k in poses if k in leave]
     leaving_poses += sorted(
         k for k in leave if k in st.kinds and not (st.kinds[k].is_pose or st.kinds[k].is_landmark)
@@ -198,12 +218,16 @@ def marginalize(
     # on a held-out landmark is not)
     leaving = np.zeros(len(layout_all.keys), dtype=bool)
     try:  # the usual case: every leaving state is in the solve
-        leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
+        if len(drop) == 1:
+            leaving[layout_all.index[gone]] = True
+        else:
+            leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
     except KeyError:
         leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
-    dropped_rows = [leaving[g.node].any(axis=1) for g in groups]
+    dropped_rows = [rows_touching(g.node, leaving) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
-    if sum(np.count_nonzero(m) for m in dropped_rows) != len(dropped):
+    counts = [np.count_nonzero(m) for m in dropped_rows]
+    if sum(counts) != len(dropped):
         from_groups = []
     x_star_all = policy.jacobian_points(x_hat_all, st.solve_prior(), layout_all, labels)
 
@@ -213,7 +237,7 @@ def marginalize(
             points[k] = st.estimate[k]
         return points
 
-    points = SolvedStates(layout_all, x_star_all, functools.cache(all_points))
+    points = SolvedStates(layout_all, x_star_all, _once(all_points))
     frame = policy.fold_frame(st, [*x_m, *to_map])  # inv: map-bound landmarks leave its centroid
     # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
     absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
@@ -224,8 +248,10 @@ def marginalize(
     )
     kept = None
     if from_groups:
-        kept = KeptRows(
-            [(g, ~m) for g, m in from_groups if not m.all()], layout_all, x_hat_all
+        kept = KeptRows(  # the groups that keep a row (fewer rows dropped than it has)
+            [(g, ~m) for (g, m), c in zip(from_groups, counts, strict=True) if c != m.size],
+            layout_all,
+            x_hat_all,
         )
     for s in dropped_slots:
         del st.factors[s]
@@ -432,10 +458,15 @@ def fold(
         # the rows linearized on the solve's layout and summed into the fold's columns: the
         # points are not restacked on the fold's layout (bitwise the same sums)
         on_solve = _OnSolve(points.layout, estimate.x, layout.columns_in(points.layout))
-        systems = accumulate_row_subsets_on(
-            picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x, masks,
-            local=False,
-        )  # fmt: skip
+        if len(masks) == 1 and all(masks[0]):  # one output of every row (the usual fold)
+            one = _rows_on(picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x,
+                           points.x)  # fmt: skip
+            systems = None if one is None else [one]
+        if systems is None:
+            systems = accumulate_row_subsets_on(
+                picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x,
+                masks, local=False,
+            )  # fmt: skip
         if systems is None:
             on_solve = None
     x_hat: np.ndarray | None = None
@@ -480,11 +511,13 @@ def fold(
             }
         elif old is not None:
             cost = None
-            if on_solve is not None:
+            if on_solve is not None and maps is None:
                 cost = old.add_to_mapped(H, g, *on_solve, local=False)
-                if cost is not None and maps is not None:
-                    cols, delta = old.delta_in(on_solve.layout, on_solve.x_hat)
-                    old_terms = (on_solve.column_map[cols], delta)
+            elif on_solve is not None:  # and its columns here and difference for fold_map
+                added = old.add_to_mapped_delta(H, g, *on_solve, local=False)
+                if added is not None:
+                    cost, cols, delta = added
+                    old_terms = (cols, delta)
             if cost is None:
                 cost = old.add_to(
                     H, g, layout, stacked(), local=False, chart_at_estimate=chart_at_estimate
@@ -508,7 +541,10 @@ def fold(
                 )  # fmt: skip
             )
             continue
-        A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
+        if n_m:
+            A_p, b_p, dc, _, _ = schur_complement_leading(H, g, n_m, with_covariance=False)
+        else:
+            A_p, b_p, dc = schur_complement(H, g, slice(n_m, layout.size), slice(0, n_m))
         out.append(
             prior_type(
                 keys=x_r,
@@ -524,6 +560,52 @@ def fold(
     return out
 
 
+def _rows_on(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    source: StateLayout,
+    column_map: np.ndarray,
+    size: int,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """``accumulate_row_subsets_on(picks, ..., [[True, ...]], local=False)[0]``, leaner.
+
+    The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
+    columns through ``column_map``, group after group, by the same compiled accumulation
+    on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
+    ``(H, g, error)``. None (take the general call) if a group is not compiled and Gaussian,
+    has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
+    row touching a column that ``column_map`` leaves out.
+    """
+    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    for group, mask in picks:  # every group checked before any is evaluated
+        if group.kernel is None or not group.gaussian:
+            return None
+        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
+        n = rows.size  # type: ignore[union-attr]
+        if n >= 8:
+            return None
+        first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
+        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
+    H = np.zeros((size, size))
+    g = np.zeros(size)
+    error = 0.0
+    for group, rows in chosen:
+        assert group.kernel is not None
+        code, packed = group.kernel
+        cols = column_map[group.column_block(source)[rows]]
+        if cols.min() < 0:
+            return None
+        err, bad = kernels.group_accumulate(
+            code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
+            group.pose_columns, False, cols, H, g, True,
+        )  # fmt: skip
+        if bad >= 0:
+            return None
+        error += err
+    return H, g, error
+
+
 def _excluded(group: FactorGroup, excluded: type[PlanarFactor]) -> bool:
     """Whether ``group`` is of the ``excluded`` type (``PriorFactor``: any anchoring prior)."""
     if issubclass(group.cls, excluded):
@@ -537,8 +619,8 @@ def fold_keys(
     """The leaving states a fold eliminates and the states it keeps, in first-seen order."""
     involved = [k for f in dropped for k in f.keys]
     if old is not None:
-        involved += list(old.keys)
+        involved += old.keys
     drop = set(x_m)
     present = set(involved)
-    x_r = tuple(dict.fromkeys(k for k in involved if k not in drop))
+    x_r = tuple(dict.fromkeys([k for k in involved if k not in drop]))
     return tuple(k for k in x_m if k in present), x_r
