@@ -60,6 +60,12 @@ class FactorGroup:
     sig: tuple[Any, ...] | None = field(default=None, repr=False)
     #: Column offset in the per-factor ``J`` of each pose slot (-1 for a point).
     pose_columns: np.ndarray = field(init=False, default=None, repr=False)  # type: ignore
+    #: ``(buffer, lo, hi)``: the stacked arrays are rows ``lo:hi`` of ``buffer``, which has
+    #: room to append (:func:`extend_groups`); None: the arrays are not a buffer's views.
+    #: Not an init field, so a ``dataclasses.replace`` of the group (other arrays) drops it.
+    backing: tuple[_RowBuffer, int, int] | None = field(
+        init=False, default=None, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         self.gaussian = _no_robust(self.robust)
@@ -318,6 +324,120 @@ def _group_of(
     )
 
 
+class _RowBuffer:
+    """Preallocated rows of one signature's stacked arrays, viewed by successive groups.
+
+    ``arrays`` maps a name (:func:`_row_arrays`) to an array of ``capacity`` rows; rows
+    ``0:used`` have been written and are never written again, so every group viewing rows
+    below ``used`` keeps its values; appending writes rows ``used:`` only.
+    """
+
+    __slots__ = ("arrays", "used")
+
+    def __init__(self, arrays: dict[str, np.ndarray], used: int) -> None:
+        self.arrays = arrays
+        self.used = used
+
+    @property
+    def capacity(self) -> int:
+        """Rows each array has room for."""
+        return int(next(iter(self.arrays.values())).shape[0])
+
+
+def _row_arrays(source: FactorGroup | _Stack) -> dict[str, np.ndarray]:
+    """The stacked per-factor arrays of a group or a stack, by name."""
+    out = {"keys": source.keys, "sqrt_information": source.sqrt_information}
+    if source.kernel is not None:
+        out["kernel"] = source.kernel[1]
+    for name, a in source.params.items():
+        out["param:" + name] = a
+    return out
+
+
+def _buffered(arrays: dict[str, np.ndarray], n: int) -> tuple[_RowBuffer, dict[str, np.ndarray]]:
+    """A buffer with room for about as many rows again holding ``arrays`` (``n`` rows each).
+
+    Returns the buffer and the views of its first ``n`` rows (the same values).
+    """
+    capacity = 2 * n + 16
+    stored = {}
+    for name, a in arrays.items():
+        buf = np.empty((capacity,) + a.shape[1:], dtype=a.dtype)
+        buf[:n] = a
+        stored[name] = buf
+    return _RowBuffer(stored, n), {name: buf[:n] for name, buf in stored.items()}
+
+
+def _group_from_arrays(
+    first: FactorGroup,
+    factors: list[PlanarFactor],
+    robust: list[Any],
+    arrays: dict[str, np.ndarray],
+    layout: StateLayout,
+) -> FactorGroup:
+    """A group of ``first``'s signature with the stacked ``arrays`` (:func:`_row_arrays`)."""
+    keys = arrays["keys"]
+    packed = arrays.get("kernel")
+    return FactorGroup(
+        cls=first.cls,
+        factors=factors,
+        kinds=first.kinds,
+        params={name: arrays["param:" + name] for name in first.params},
+        keys=keys,
+        node=layout.nodes(keys),
+        sqrt_information=arrays["sqrt_information"],
+        robust=robust,
+        kernel=None if packed is None else (first.kernel[0], packed),  # type: ignore[index]
+        sig=first.sig,
+    )
+
+
+def _appended(
+    group: FactorGroup, start: int, stack: _Stack | None, layout: StateLayout
+) -> FactorGroup | None:
+    """Rows ``start:`` of ``group`` followed by ``stack``'s, as views of ``group``'s buffer.
+
+    None (the caller concatenates) unless ``group`` views the end of a buffer's written rows,
+    the new rows fit and have the same arrays, dtypes and row shapes. Bitwise the group
+    :func:`_rows_of` builds: the same values, only not copied.
+    """
+    if group.backing is None:
+        return None
+    buffer, lo, hi = group.backing
+    m = 0 if stack is None else len(stack.factors)
+    if hi != buffer.used or hi + m > buffer.capacity:
+        return None
+    if stack is not None:
+        fresh = _row_arrays(stack)
+        if fresh.keys() != buffer.arrays.keys():
+            return None
+        for name, a in fresh.items():
+            buf = buffer.arrays[name]
+            if a.dtype != buf.dtype or a.shape[1:] != buf.shape[1:]:
+                return None
+        for name, a in fresh.items():
+            buffer.arrays[name][hi : hi + m] = a
+        buffer.used = hi + m
+    views = {name: buf[lo + start : hi + m] for name, buf in buffer.arrays.items()}
+    factors = group.factors[start:]
+    if stack is None:
+        robust = group.robust[start:]
+    else:
+        factors = factors + list(stack.factors)
+        robust = group.robust[start:] + list(stack.robust)
+    out = _group_from_arrays(group, factors, robust, views, layout)
+    out.backing = (buffer, lo + start, hi + m)
+    return out
+
+
+def _tail_start(group: FactorGroup, rows: np.ndarray) -> int | None:
+    """``s`` if the ascending row indices ``rows`` are ``s, ..., N - 1`` of the group, else None."""
+    n = len(group.factors)
+    if rows.size and int(rows[-1]) == n - 1 and int(rows[0]) == n - rows.size:
+        return n - rows.size
+    return None
+
+
 def extend_groups(
     kept: Sequence[tuple[FactorGroup, np.ndarray]],
     new: Sequence[PlanarFactor],
@@ -328,6 +448,12 @@ def extend_groups(
     ``kept`` pairs groups (one per signature, as :func:`group_factors` made them) with boolean
     row masks. Bitwise the groups that :func:`group_factors` builds from those factors in that
     order, without stacking the kept factors again (the new ones are stacked and appended).
+
+    The groups' arrays are views of buffers with room to grow (:class:`_RowBuffer`): when a
+    group's kept rows are its last ones (a window drops its oldest factors) and the buffer has
+    room, the new factors' rows are written after the last written row and the new group views
+    the kept and new rows, so a step costs the new factors, not the window's; otherwise the
+    rows are gathered into a new buffer with room for about as many again (amortized growth).
     """
     parts: dict[tuple[Any, ...], list[tuple[FactorGroup | _Stack, np.ndarray | None]]] = {}
     for group, rows in kept:
@@ -342,7 +468,13 @@ def extend_groups(
         items = parts[sig]
         first = items[0][0]
         if isinstance(first, FactorGroup):
-            out.append(_rows_of(first, items, layout))
+            group = None
+            if len(items) <= 2 and (len(items) == 1 or items[1][1] is None):
+                start = _tail_start(first, items[0][1])  # type: ignore[arg-type]
+                stack = items[1][0] if len(items) == 2 else None
+                if start is not None:
+                    group = _appended(first, start, stack, layout)  # type: ignore[arg-type]
+            out.append(_rows_of(first, items, layout, buffered=True) if group is None else group)
         else:  # new factors only
             out.append(_group_of(sig, fresh[sig], first, layout))
     return out
@@ -352,10 +484,13 @@ def _rows_of(
     first: FactorGroup,
     picks: Sequence[tuple[FactorGroup | _Stack, np.ndarray | None]],
     layout: StateLayout,
+    *,
+    buffered: bool = False,
 ) -> FactorGroup:
     """The rows ``i`` of each ``(source, i)`` (same signature as ``first``) in order, as one group.
 
     A source is a group, or the :class:`_Stack` of new factors with ``i = None`` (all its rows).
+    ``buffered``: the arrays are views of a new :class:`_RowBuffer` with room to append.
     """
 
     def take(a: np.ndarray, i: np.ndarray | None) -> np.ndarray:
@@ -374,6 +509,17 @@ def _rows_of(
         robust: list[Any] = [None] * len(factors)
     else:
         robust = [r for g, i in picks for r in rows(g.robust, i)]
+    if buffered:
+        sources = [(_row_arrays(g), i) for g, i in picks]
+        names = sources[0][0].keys()
+        if all(a.keys() == names for a, _ in sources):
+            gathered = {
+                name: np.concatenate([take(a[name], i) for a, i in sources]) for name in names
+            }
+            buffer, views = _buffered(gathered, len(factors))
+            out = _group_from_arrays(first, factors, robust, views, layout)
+            out.backing = (buffer, 0, len(factors))
+            return out
     return FactorGroup(
         cls=first.cls,
         factors=factors,
