@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
@@ -28,6 +28,7 @@ from swf_gtsam.window.guard import RunawayWatch
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate, whitened_errors
 from swf_gtsam.window.map import back_substitute
+from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.state import WindowState
 
@@ -44,6 +45,9 @@ __all__ = [
     "limit_step_per_state",
     "check_system",
     "check_touched",
+    "check_window",
+    "WindowTerms",
+    "window_terms",
     "cholesky_or_raise",
     "key_of_column",
     "retract",
@@ -176,6 +180,24 @@ class KeptRows:
     x_hat: np.ndarray | None = None
 
 
+class WindowTerms(NamedTuple):
+    """What the window's system reads from the state besides the groups (fixed in a solve).
+
+    ``chart``: the policy's increments (:meth:`LinearizationPolicy.window_chart`; None:
+    GTSAM's local ones); ``prior``: the prior the window is solved with
+    (:meth:`WindowState.solve_prior`). Neither changes while :func:`optimize` iterates (the
+    estimate moves, the prior and the map do not), so it asks once.
+    """
+
+    chart: Any
+    prior: MarginalPrior | None
+
+
+def window_terms(policy: LinearizationPolicy, st: WindowState, layout: StateLayout) -> WindowTerms:
+    """The :class:`WindowTerms` of ``st`` on ``layout`` (the prior with its anchor)."""
+    return WindowTerms(policy.window_chart(st, layout), st.solve_prior())
+
+
 def window_system(
     policy: LinearizationPolicy,
     st: WindowState,
@@ -185,20 +207,24 @@ def window_system(
     x_hat: np.ndarray,
     *,
     anchor: bool = True,
+    terms: WindowTerms | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
     """Window ``H``, ``g`` (local increments), error and the Jacobian points used.
 
     ``anchor=False`` adds the anchor-free prior instead of the prior (design page section 3).
     Map landmarks are eliminated from the prior (:meth:`WindowState.solve_prior`). A policy
     with its own increments (:meth:`LinearizationPolicy.window_chart`) builds the system in them.
+    ``terms``: :func:`window_terms` of the same state and layout, if the caller has them.
     """
-    chart = policy.window_chart(st, layout)
+    if terms is None:
+        terms = window_terms(policy, st, layout)
+    chart = terms.chart
     if chart is not None:
         return chart.system(st, groups, x_hat, anchor=anchor)  # type: ignore[no-any-return]
-    x_star = policy.jacobian_points(x_hat, st.solve_prior(), layout, labels)
-    groups = policy.at_absolute_points(groups, x_hat, st.solve_prior(), layout)
+    x_star = policy.jacobian_points(x_hat, terms.prior, layout, labels)
+    groups = policy.at_absolute_points(groups, x_hat, terms.prior, layout)
     H, g, error = accumulate(groups, layout, x_hat, x_star, local=True)
-    prior = st.solve_prior(anchor=anchor)
+    prior = terms.prior if anchor else st.solve_prior(anchor=False)
     if prior is not None:
         error += prior.add_to(
             H, g, layout, x_hat, local=True, chart_at_estimate=policy.prior_chart_at_estimate
@@ -206,14 +232,26 @@ def window_system(
     return H, g, error, x_star
 
 
+#: :func:`window_error`'s default: read the prior from the state.
+_FROM_STATE: Any = object()
+
+
 def window_error(
-    st: WindowState, layout: StateLayout, groups: Sequence[FactorGroup], x_hat: np.ndarray
+    st: WindowState,
+    layout: StateLayout,
+    groups: Sequence[FactorGroup],
+    x_hat: np.ndarray,
+    prior: MarginalPrior | None = _FROM_STATE,
 ) -> float:
-    """Total error of the groups and the marginal prior at ``x_hat`` (no Jacobians)."""
+    """Total error of the groups and the marginal prior at ``x_hat`` (no Jacobians).
+
+    ``prior``: the state's :meth:`~WindowState.solve_prior`, if the caller has it.
+    """
     error = 0.0
     for group in groups:
         error += float(whitened_errors(group, x_hat).sum())
-    prior = st.solve_prior()
+    if prior is _FROM_STATE:
+        prior = st.solve_prior()
     if prior is not None and prior.keys:
         error += prior.cost_at(layout, x_hat)
     return error
@@ -266,14 +304,14 @@ def optimize(
     lam = lam_initial
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
-    chart = policy.window_chart(st, layout)  # None: GTSAM's local increments
-    H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
+    terms = window_terms(policy, st, layout)
+    chart, prior = terms  # chart None: GTSAM's local increments
+    H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat, terms=terms)
     watch = RunawayWatch(layout, groups, config.max_step) if config.runaway_guard else None
     if is_lm:
         # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
         # state that no factor and no prior touches is still named
-        check_system(layout, H, g)
-        check_touched(layout, H)
+        check_window(layout, H, g)
     dx = np.zeros(layout.size)
     x_base = x_hat
     # the stopping rules need whether a limit acted on the step
@@ -304,7 +342,7 @@ def optimize(
                 rule = "predicted_decrease"
                 break
             x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
-            new_error = window_error(st, layout, groups, x_new)
+            new_error = window_error(st, layout, groups, x_new, prior)
             if not np.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
             if not is_lm or new_error <= error or lam >= lam_max:
@@ -353,7 +391,7 @@ def optimize(
         if converged or it == max_iter - 1:
             result.converged = bool(converged)
             break
-        H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat)
+        H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat, terms=terms)
     st.estimate.update(layout.unstack(x_hat))
     if chart is not None:
         dx = chart.local_step(x_base, dx)  # getDelta: GTSAM's local increments
@@ -424,6 +462,51 @@ def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
     if not (np.isfinite(H).all() and np.isfinite(g).all()):
         bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
         raise SolverError(f"linear system is not finite at {key_of_column(layout, int(bad[0]))}")
+
+
+def check_window(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
+    """:func:`check_system` then :func:`check_touched`, in one compiled pass over ``H``.
+
+    The same errors, with the same messages, in the same order of precedence.
+    """
+    if not layout.keys:
+        return
+    bad, untouched = _faults(H, g, layout.offsets)
+    if bad >= 0:
+        raise SolverError(f"linear system is not finite at {key_of_column(layout, bad)}")
+    if untouched >= 0:
+        raise SolverError(
+            f"indeterminate system: {key_of_column(layout, int(layout.offsets[untouched]))} "
+            "is not constrained (no factor or prior touches it)"
+        )
+
+
+@compiled
+def _faults(H: np.ndarray, g: np.ndarray, offsets: np.ndarray) -> tuple[int, int]:
+    """``(row, state)``: the first row of ``H`` or entry of ``g`` that is not finite (-1: none),
+    and, when all are finite, the first state whose rows of ``H`` are all zero (-1: none)."""
+    n = H.shape[0]
+    for i in range(n):
+        if not np.isfinite(g[i]):
+            return i, -1
+        for j in range(n):
+            if not np.isfinite(H[i, j]):
+                return i, -1
+    n_states = offsets.shape[0]
+    for s in range(n_states):
+        start = offsets[s]
+        stop = offsets[s + 1] if s + 1 < n_states else n
+        touched = False
+        for i in range(start, stop):
+            for j in range(n):
+                if H[i, j] != 0.0:
+                    touched = True
+                    break
+            if touched:
+                break
+        if not touched:
+            return -1, s
+    return -1, -1
 
 
 def check_touched(layout: StateLayout, H: np.ndarray) -> None:
