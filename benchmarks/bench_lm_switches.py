@@ -42,7 +42,7 @@ Inputs = Sequence[tuple[tuple[Any, ...], dict[str, Any]]]
 VARIANTS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("off (default)", ()),
     *((name, (name,)) for name in SOLVER_SWITCHES),
-    ("all three", SOLVER_SWITCHES),
+    ("all on", SOLVER_SWITCHES),
 )
 
 

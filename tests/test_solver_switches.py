@@ -126,6 +126,11 @@ def test_switches_off_are_the_default_path_bitwise(policy: str) -> None:
     assert digest(policy, stream, **off) == base
     assert digest(policy, stream, **{name: False for name in SOLVER_SWITCHES}) == base
     for name in SOLVER_SWITCHES:
+        if name == "carry_lambda" and policy == "inv":
+            # here inv's solves end damped only at lambda_upper_bound after an all-rejected
+            # lambda search: a carried start reaches the same last trial, the same result
+            # (the switch itself: tests/test_carry_lambda.py)
+            continue
         assert digest(policy, stream, **{name: True}) != base, name
 
 

@@ -53,6 +53,7 @@ SOLVER_SWITCHES = (
     "stop_on_predicted_decrease",
     "stop_on_model_agreement",
     "skip_solve_for_odometry",
+    "carry_lambda",
 )
 
 
@@ -131,6 +132,18 @@ class SmootherConfig:
             last solve converged is not saved in a checkpoint nor kept by a copy: a loaded or
             copied smoother solves its first odometry step, so a resumed run can differ from
             an uninterrupted one at the tolerance's level.
+        carry_lambda: with LM, an update's solve starts its damping at the lambda the last
+            update's solve ended with (``UpdateResult.lambda_final``: after an accepted step
+            the reduced lambda, after GTSAM's rejected-step stop the lambda of that trial), not
+            below ``lambda_initial``, when that solve converged; otherwise at
+            ``lambda_initial``, as GTSAM's LM does in every update. With PL and OC the solve's
+            fixed point is not the error's minimum: a converged solve often ends with a lambda
+            search whose trials raise the error until the step is small enough, and the next
+            update, nearly the same system, repeats that search from ``lambda_initial``; with
+            the switch its first trial is at the lambda where the last search ended. A step
+            that needs little damping (a new observation) then starts more damped, and each
+            accepted step divides lambda by ``lambda_factor``. Not saved in a checkpoint nor
+            kept by a copy (a loaded or copied smoother starts at ``lambda_initial``).
 
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """
@@ -148,6 +161,7 @@ class SmootherConfig:
     stop_on_predicted_decrease: bool = False
     stop_on_model_agreement: bool = False
     skip_solve_for_odometry: bool = False
+    carry_lambda: bool = False
     solver: Solver = Solver.LM
     max_iterations: int = int(_DEFAULT_LM.getMaxIterations())
     relative_error_tol: float = float(_DEFAULT_LM.getRelativeErrorTol())

@@ -78,6 +78,7 @@ _KEYWORD_DEFAULTS = {
     "stop_on_predicted_decrease": False,
     "stop_on_model_agreement": False,
     "skip_solve_for_odometry": False,
+    "carry_lambda": False,
 }
 _NUMERICAL_FAILURES = (np.linalg.LinAlgError, FloatingPointError, ZeroDivisionError, OverflowError)
 
@@ -104,7 +105,8 @@ class SlidingWindowSmoother:
             touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
         max_step, anchor_free_prior, map_size, runaway_guard, stop_on_predicted_decrease,
-        stop_on_model_agreement, skip_solve_for_odometry: see :class:`SmootherConfig`.
+        stop_on_model_agreement, skip_solve_for_odometry, carry_lambda: see
+            :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
     """
 
@@ -125,6 +127,7 @@ class SlidingWindowSmoother:
         stop_on_predicted_decrease: bool = False,
         stop_on_model_agreement: bool = False,
         skip_solve_for_odometry: bool = False,
+        carry_lambda: bool = False,
         config: SmootherConfig | None = None,
     ) -> None:
         window = {
@@ -141,6 +144,7 @@ class SlidingWindowSmoother:
             "stop_on_predicted_decrease": stop_on_predicted_decrease,
             "stop_on_model_agreement": stop_on_model_agreement,
             "skip_solve_for_odometry": skip_solve_for_odometry,
+            "carry_lambda": carry_lambda,
         }
         if config is None:
             if lag is None and max_poses is None:
@@ -157,6 +161,8 @@ class SlidingWindowSmoother:
         self._diagnosis: WindowDiagnostics | None = None
         # whether the last update's solve converged (skip_solve_for_odometry's precondition)
         self._converged = False
+        # the lambda the last update's solve ended with (carry_lambda's start; None: none)
+        self._lambda_final: float | None = None
         # stacked factor parameters reused across updates (derived data, keyed by identity)
         self._groups = GroupCache()
 
@@ -252,9 +258,11 @@ class SlidingWindowSmoother:
         work = saved.begin()
         kept = None if remove else self._kept
         converged_before = self._converged
+        lambda_start = self._lambda_final if config.carry_lambda and converged_before else None
         held_out_before = set(work.held_out) if config.skip_solve_for_odometry else set()
         # derived data describes the work state from here on
         self._kept, self._diagnosis, self._converged = None, None, False
+        self._lambda_final = None
         try:
             self._state = work
             offsets = admission.admit(
@@ -270,7 +278,8 @@ class SlidingWindowSmoother:
                     work.estimate[shortcut[0]] = shortcut[1]
                     skip = True
             result, solved = solver.optimize(
-                config, policy, work, self._groups, kept, factors, skip_solve=skip
+                config, policy, work, self._groups, kept, factors, skip_solve=skip,
+                lambda_start=lambda_start,
             )
             if result.dropped_keys:
                 result, solved = self._drop_runaways(work, result, start)
@@ -300,6 +309,7 @@ class SlidingWindowSmoother:
             raise
         work.commit()
         self._converged = result.converged
+        self._lambda_final = result.lambda_final
         return result
 
     def _drop_runaways(
@@ -354,6 +364,7 @@ class SlidingWindowSmoother:
         saved.rollback()
         self._state = saved
         self._kept, self._diagnosis, self._converged = None, None, False
+        self._lambda_final = None
 
     # ------------------------------------------------------------------ estimates
 
@@ -651,5 +662,6 @@ class SlidingWindowSmoother:
         other = copy.copy(self)
         other._state = self._state.copy()
         other._kept, other._diagnosis, other._converged = None, None, False
+        other._lambda_final = None
         other._groups = GroupCache()
         return other

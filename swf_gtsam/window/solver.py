@@ -90,6 +90,10 @@ class UpdateResult:
     #: whether the solve was skipped (``SmootherConfig.skip_solve_for_odometry``,
     #: :mod:`swf_gtsam.window.odometry_shortcut`): the new pose composed from its odometry
     solve_skipped: bool = False
+    #: LM's lambda where the solve ended: the next iteration's (after an accepted step the
+    #: reduced one, after a rejected last trial that trial's); the start lambda for a skipped
+    #: solve, 0 for Gauss-Newton (``SmootherConfig.carry_lambda`` starts the next update there)
+    lambda_final: float = 0.0
 
     def getIterations(self) -> int:  # noqa: N802 - GTSAM's name
         """Gauss-Newton / LM iterations."""
@@ -266,6 +270,7 @@ def optimize(
     new: Sequence[PlanarFactor] = (),
     *,
     skip_solve: bool = False,
+    lambda_start: float | None = None,
 ) -> tuple[UpdateResult, Solved | None]:
     """Solve the window in place (estimates and ``delta`` of ``st``); also the solved window.
 
@@ -285,6 +290,8 @@ def optimize(
     ``skip_solve``: the caller established that the estimate already is the window's solution
     (:mod:`~swf_gtsam.window.odometry_shortcut`); only the error is evaluated, the estimate,
     the map landmarks and ``delta`` (zero) are not solved for.
+    ``lambda_start``: LM's first lambda if above ``config.lambda_initial``
+    (``SmootherConfig.carry_lambda``); ``result.lambda_final`` is where the solve ended.
     """
     layout = st.solve_layout()
     factors = st.solve_factors()
@@ -294,14 +301,17 @@ def optimize(
     groups = solve_groups(st, layout, factors, group_cache, kept, new)
     labels = policy.components(len(layout.keys), [g.node for g in groups])
     x_hat = layout.stack(st.estimate)
-    if skip_solve:
-        return _skipped(st, layout, groups, labels, x_hat, result)
     is_lm = config.solver is Solver.LM
     max_iter = int(config.max_iterations)
     rel_tol = float(config.relative_error_tol)
     abs_tol = float(config.absolute_error_tol)
     lam_initial = float(config.lambda_initial) if is_lm else 0.0
     lam = lam_initial
+    if is_lm and lambda_start is not None and lambda_start > lam:
+        lam = float(lambda_start)
+    if skip_solve:
+        result.lambda_final = lam
+        return _skipped(st, layout, groups, labels, x_hat, result)
     lam_factor = float(config.lambda_factor) if is_lm else 1.0
     lam_max = float(config.lambda_upper_bound) if is_lm else 0.0
     terms = window_terms(policy, st, layout)
@@ -392,6 +402,7 @@ def optimize(
             result.converged = bool(converged)
             break
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat, terms=terms)
+    result.lambda_final = lam
     st.estimate.update(layout.unstack(x_hat))
     if chart is not None:
         dx = chart.local_step(x_base, dx)  # getDelta: GTSAM's local increments
