@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from _streams import Driver, make_smoother, small_stream
 
+from swf_gtsam.errors import FactorIndexError
 from swf_gtsam.window import solver
 
 
@@ -56,15 +57,16 @@ def test_each_solve_starts_at_the_last_solves_final_lambda(policy: str) -> None:
     assert any(r.converged and r.lambda_final > lam0 for r in off_results[:-1])
 
 
-def test_a_failed_update_and_a_copy_start_at_lambda_initial() -> None:
-    """The carried lambda is derived data: a rolled-back update or a copy forgets it."""
+def test_a_failed_update_forgets_the_carried_lambda_and_a_copy_keeps_it() -> None:
+    """A rolled-back update forgets the carried lambda; a copy continues with it."""
     import copy
 
     stream = small_stream(40, seed=4)
     sm = make_smoother("oc", carry_lambda=True)
     d = Driver(stream, sm)
     d.run(30)
-    assert copy.deepcopy(sm)._lambda_final is None
-    with pytest.raises(Exception):
+    assert sm._lambda_final is not None
+    assert copy.deepcopy(sm)._lambda_final == sm._lambda_final
+    with pytest.raises(FactorIndexError):
         sm.update(None, None, None, [10**9])  # an unknown factor index: rolled back
     assert sm._lambda_final is None

@@ -93,20 +93,22 @@ def test_restored_smoother_continues_bitwise(
     a.run(CHECKPOINT_AT)
     path = a.smoother.save(tmp_path / "k.npz")
     restored = []
-    for _ in ("query-first", "update-first"):
+    names = ("query-first", "update-first", "copied")
+    for name in names:
         b = copy.copy(a)
         b.front_end = copy.deepcopy(a.front_end)
         b.results = []
-        b.smoother = SlidingWindowSmoother.load(path)
+        copied = name == "copied"
+        b.smoother = copy.deepcopy(a.smoother) if copied else SlidingWindowSmoother.load(path)
         restored.append(b)
     # the first restored smoother is asked before any update (so is the uninterrupted one),
-    # the second one updates first
+    # the second one updates first; the third is a deep copy (kept rows rebuilt as by load)
     assert _picture(restored[0].smoother) == _picture(a.smoother)
     skipped = reactivated = 0
     for _ in range(N_STEPS - CHECKPOINT_AT):
         a.run(1)
         want = (_result(a.results[-1]), _picture(a.smoother))
-        for b, name in zip(restored, ("query-first", "update-first"), strict=True):
+        for b, name in zip(restored, names, strict=True):
             b.run(1)
             assert _result(b.results[-1]) == want[0], f"{name}, step {a.k}"
             assert _picture(b.smoother) == want[1], f"{name}, step {a.k}"

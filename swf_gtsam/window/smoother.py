@@ -673,9 +673,16 @@ class SlidingWindowSmoother:
         return smoother
 
     def __deepcopy__(self, memo: dict[int, Any]) -> SlidingWindowSmoother:
+        """A copy that continues as this smoother would, bit for bit.
+
+        The state is copied; whether the last solve converged and the lambda it ended with are
+        kept, and the kept rows rebuilt from the copied state as :meth:`load` does
+        (:func:`~swf_gtsam.window.checkpoint.rebuild_kept_rows`). Caches start empty.
+        """
         other = copy.copy(self)
         other._state = self._state.copy()
-        other._kept, other._diagnosis, other._converged = None, None, False
-        other._lambda_final = None
+        other._diagnosis = None
         other._groups = GroupCache()
+        if self._kept is not None:
+            other._kept = checkpoint.rebuild_kept_rows(other._state, other._groups)
         return other
