@@ -377,7 +377,9 @@ def test_failure_during_marginalization_rolls_back_the_whole_update(
     def broken(*args: Any, **kwargs: Any) -> Any:
         raise np.linalg.LinAlgError("simulated breakdown")
 
+    # every Schur complement the fold takes (the leading one is the usual fold's)
     monkeypatch.setattr(marginalization_module, "schur_complement", broken)
+    monkeypatch.setattr(marginalization_module, "schur_complement_leading", broken)
     with pytest.raises(SolverError, match="rolled back"):
         sm.update(factors, values, stamps)  # the solve succeeded, marginalization failed
     assert full_state(sm) == before
