@@ -80,7 +80,7 @@ def add_prior_terms(
     ``A' = A``, ``g' = b + A d`` in the global error state; with ``local`` ``T^T A T`` and
     ``T^T (b + A d)`` (:func:`~swf_gtsam.window.dense.to_local`, ``T`` at the headings of ``x``).
     """
-    return _add_terms(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)[0]
+    return add_prior_terms_delta(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)[0]
 
 
 @compiled
@@ -97,23 +97,6 @@ def add_prior_terms_delta(
     local: bool,
 ) -> tuple[float, np.ndarray]:
     """:func:`add_prior_terms` and the difference ``d`` (:func:`prior_difference`) it used."""
-    return _add_terms(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)
-
-
-@compiled(inline=True)
-def _add_terms(
-    H: np.ndarray,
-    g: np.ndarray,
-    cols: np.ndarray,
-    x: np.ndarray,
-    x_lin: np.ndarray,
-    pose_offsets: np.ndarray,
-    constant: float,
-    b: np.ndarray,
-    A: np.ndarray,
-    local: bool,
-) -> tuple[float, np.ndarray]:
-    """:func:`add_prior_terms_delta`'s loop (inlined into both callers)."""
     d = prior_difference(x, x_lin, pose_offsets)
     grad = b + np.dot(A, d)
     cost = _cost(constant, b, A, d)
