@@ -68,32 +68,23 @@ def _fingerprint(policy: str, map_size: int | None, steps: int = 70, **kw: Any) 
 
 
 def _counting(monkeypatch: pytest.MonkeyPatch) -> list[bool]:
-    """Record whether each fold's rows took a fast path (``_rows_on``, else
-    ``accumulate_row_subsets_on``: one entry per fold)."""
+    """Record whether each fold's rows took a fast path (``accumulate_row_subsets_on``, its
+    lean loop for one output included: one entry per fold)."""
     taken: list[bool] = []
     plain = marginalization.accumulate_row_subsets_on
-    plain_rows = marginalization._rows_on
 
     def counted(*args: Any, **kwargs: Any) -> Any:
         out = plain(*args, **kwargs)
         taken.append(out is not None)
         return out
 
-    def counted_rows(*args: Any, **kwargs: Any) -> Any:
-        out = plain_rows(*args, **kwargs)
-        if out is not None:
-            taken.append(True)
-        return out
-
     monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", counted)
-    monkeypatch.setattr(marginalization, "_rows_on", counted_rows)
     return taken
 
 
 def _general_rows(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every fold's rows on the general path (stacked on the fold's layout)."""
     monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", lambda *a, **k: None)
-    monkeypatch.setattr(marginalization, "_rows_on", lambda *a, **k: None)
 
 
 CASES = [
@@ -158,7 +149,7 @@ def test_rows_on_the_solve_layout_are_the_rows_on_the_fold_layout(
     ``accumulate_row_subsets`` with the points stacked on the fold's layout (groups of fewer
     than 8 rows and of more, whose error is summed apart)."""
     plain = marginalization.accumulate_row_subsets_on
-    plain_rows = marginalization._rows_on
+    plain_rows = linear_system._all_rows_on
     plain_columns = StateLayout.columns_in
     checked, many, lean = [0], [0], [0]
     fold_layouts: list[StateLayout] = []
@@ -167,18 +158,13 @@ def test_rows_on_the_solve_layout_are_the_rows_on_the_fold_layout(
         fold_layouts.append(self)
         return plain_columns(self, source)
 
-    def compared_rows(picks, source, column_map, size, x_hat, x_star):  # type: ignore[no-untyped-def]
-        out = plain_rows(picks, source, column_map, size, x_hat, x_star)
-        if out is None:
-            return None
-        lean[0] += 1
-        subsets = [[True] * len(picks)]
-        return compared(picks, source, column_map, size, x_hat, x_star, subsets, local=False,
-                        out=[out])[0]  # fmt: skip
+    def counted_rows(*args: Any) -> Any:  # the lean loop, checked by compared around it
+        out = plain_rows(*args)
+        lean[0] += out is not None
+        return out
 
-    def compared(picks, source, column_map, size, x_hat, x_star, subsets, *, local, out=None):  # type: ignore[no-untyped-def]
-        if out is None:
-            out = plain(picks, source, column_map, size, x_hat, x_star, subsets, local=local)
+    def compared(picks, source, column_map, size, x_hat, x_star, subsets, *, local):  # type: ignore[no-untyped-def]
+        out = plain(picks, source, column_map, size, x_hat, x_star, subsets, local=local)
         if out is None:
             return None
         layout = fold_layouts[-1]
@@ -198,7 +184,7 @@ def test_rows_on_the_solve_layout_are_the_rows_on_the_fold_layout(
 
     monkeypatch.setattr(StateLayout, "columns_in", columns_in)
     monkeypatch.setattr(marginalization, "accumulate_row_subsets_on", compared)
-    monkeypatch.setattr(marginalization, "_rows_on", compared_rows)
+    monkeypatch.setattr(linear_system, "_all_rows_on", counted_rows)
     Driver(small_stream(70, seed=3), make_smoother(policy, map_size=None)).run()
     assert many[0] > 5 and checked[0] - many[0] > 5  # groups of 8 or more rows, and fewer
     assert lean[0] > 5  # folds whose rows took the lean loop

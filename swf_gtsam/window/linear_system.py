@@ -188,6 +188,10 @@ def accumulate_row_subsets_on(
     (:func:`_row_error`). None (take :func:`accumulate_row_subsets`) if a group is not compiled
     and Gaussian, has a degenerate geometry, or a row touches a column the map leaves out.
     """
+    if not local and len(subsets) == 1 and all(subsets[0]):  # one output of every row
+        one = _all_rows_on(picks, source, column_map, size, x_hat, x_star)
+        if one is not None:
+            return [one]
     rows = [(g, np.flatnonzero(mask)) for g, mask in picks]
     out = []
     for subset in subsets:
@@ -202,6 +206,52 @@ def accumulate_row_subsets_on(
             system = (system[0], system[1], error)
         out.append(system)
     return out
+
+
+def _all_rows_on(
+    picks: Sequence[tuple[FactorGroup, np.ndarray]],
+    source: StateLayout,
+    column_map: np.ndarray,
+    size: int,
+    x_hat: np.ndarray,
+    x_star: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """:func:`accumulate_row_subsets_on`'s system of one subset holding every row, leaner.
+
+    The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
+    columns through ``column_map``, group after group, by the same compiled accumulation
+    on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
+    ``(H, g, error)``. None (take the general loop) if a group is not compiled and Gaussian,
+    has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
+    row touching a column that ``column_map`` leaves out.
+    """
+    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    for group, mask in picks:  # every group checked before any is evaluated
+        if group.kernel is None or not group.gaussian:
+            return None
+        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
+        n = rows.size  # type: ignore[union-attr]
+        if n >= 8:
+            return None
+        first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
+        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
+    H = np.zeros((size, size))
+    g = np.zeros(size)
+    error = 0.0
+    for group, rows in chosen:
+        assert group.kernel is not None
+        code, packed = group.kernel
+        cols = column_map[group.column_block(source)[rows]]
+        if cols.min() < 0:
+            return None
+        err, bad = kernels.group_accumulate(
+            code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
+            group.pose_columns, False, cols, H, g, True,
+        )  # fmt: skip
+        if bad >= 0:
+            return None
+        error += err
+    return H, g, error
 
 
 def _row_error(group: FactorGroup, rows: np.ndarray, x_hat: np.ndarray) -> float:

@@ -25,7 +25,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from swf_gtsam.factors import kernels
 from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.gtsam_factor import is_anchoring
 from swf_gtsam.factors.prior import PriorFactor
@@ -458,15 +457,10 @@ def fold(
         # the rows linearized on the solve's layout and summed into the fold's columns: the
         # points are not restacked on the fold's layout (bitwise the same sums)
         on_solve = _OnSolve(points.layout, estimate.x, layout.columns_in(points.layout))
-        if len(masks) == 1 and all(masks[0]):  # one output of every row (the usual fold)
-            one = _rows_on(picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x,
-                           points.x)  # fmt: skip
-            systems = None if one is None else [one]
-        if systems is None:
-            systems = accumulate_row_subsets_on(
-                picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x,
-                masks, local=False,
-            )  # fmt: skip
+        systems = accumulate_row_subsets_on(
+            picks, on_solve.layout, on_solve.column_map, layout.size, estimate.x, points.x,
+            masks, local=False,
+        )  # fmt: skip
         if systems is None:
             on_solve = None
     x_hat: np.ndarray | None = None
@@ -558,52 +552,6 @@ def fold(
             )
         )
     return out
-
-
-def _rows_on(
-    picks: Sequence[tuple[FactorGroup, np.ndarray]],
-    source: StateLayout,
-    column_map: np.ndarray,
-    size: int,
-    x_hat: np.ndarray,
-    x_star: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, float] | None:
-    """``accumulate_row_subsets_on(picks, ..., [[True, ...]], local=False)[0]``, leaner.
-
-    The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
-    columns through ``column_map``, group after group, by the same compiled accumulation
-    on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
-    ``(H, g, error)``. None (take the general call) if a group is not compiled and Gaussian,
-    has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
-    row touching a column that ``column_map`` leaves out.
-    """
-    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
-    for group, mask in picks:  # every group checked before any is evaluated
-        if group.kernel is None or not group.gaussian:
-            return None
-        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
-        n = rows.size  # type: ignore[union-attr]
-        if n >= 8:
-            return None
-        first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
-        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
-    H = np.zeros((size, size))
-    g = np.zeros(size)
-    error = 0.0
-    for group, rows in chosen:
-        assert group.kernel is not None
-        code, packed = group.kernel
-        cols = column_map[group.column_block(source)[rows]]
-        if cols.min() < 0:
-            return None
-        err, bad = kernels.group_accumulate(
-            code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
-            group.pose_columns, False, cols, H, g, True,
-        )  # fmt: skip
-        if bad >= 0:
-            return None
-        error += err
-    return H, g, error
 
 
 def _excluded(group: FactorGroup, excluded: type[PlanarFactor]) -> bool:
