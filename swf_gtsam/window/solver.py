@@ -494,8 +494,11 @@ def check_window(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
 
 @compiled
 def _faults(H: np.ndarray, g: np.ndarray, offsets: np.ndarray) -> tuple[int, int]:
-    """``(row, state)``: the first row of ``H`` or entry of ``g`` that is not finite (-1: none),
-    and, when all are finite, the first state whose rows of ``H`` are all zero (-1: none)."""
+    """``(row, state)``: the first non-finite row of ``H`` or entry of ``g``, or a zero state.
+
+    ``row``: the first row of ``H`` or entry of ``g`` that is not finite (-1: none); ``state``,
+    when all are finite, the first state whose rows of ``H`` are all zero (-1: none).
+    """
     n = H.shape[0]
     for i in range(n):
         if not np.isfinite(g[i]):
