@@ -27,7 +27,8 @@ def _snapshot(group: FactorGroup) -> dict[str, np.ndarray]:
 
 
 def _same_as_snapshot(group: FactorGroup, snap: dict[str, np.ndarray]) -> bool:
-    return all(np.array_equal(a, b) for a, b in zip(_snapshot(group).values(), snap.values(), strict=True))
+    pairs = zip(_snapshot(group).values(), snap.values(), strict=True)
+    return all(np.array_equal(a, b) for a, b in pairs)
 
 
 def _assert_same(fresh: list[FactorGroup], derived: list[FactorGroup]) -> None:
