@@ -472,7 +472,20 @@ def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
     """``SolverError`` naming the first state whose rows of ``H`` or ``g`` are not finite."""
     if not (np.isfinite(H).all() and np.isfinite(g).all()):
         bad = np.flatnonzero(~np.isfinite(g) | ~np.all(np.isfinite(H), axis=1))
-        raise SolverError(f"linear system is not finite at {key_of_column(layout, int(bad[0]))}")
+        raise _not_finite(layout, int(bad[0]))
+
+
+def _not_finite(layout: StateLayout, row: int) -> SolverError:
+    """The error of :func:`check_system` and :func:`check_window` for a non-finite row."""
+    return SolverError(f"linear system is not finite at {key_of_column(layout, row)}")
+
+
+def _unconstrained(layout: StateLayout, state: int) -> SolverError:
+    """The error of :func:`check_touched` and :func:`check_window` for an untouched state."""
+    return SolverError(
+        f"indeterminate system: {key_of_column(layout, int(layout.offsets[state]))} "
+        "is not constrained (no factor or prior touches it)"
+    )
 
 
 def check_window(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
@@ -484,12 +497,9 @@ def check_window(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
         return
     bad, untouched = _faults(H, g, layout.offsets)
     if bad >= 0:
-        raise SolverError(f"linear system is not finite at {key_of_column(layout, bad)}")
+        raise _not_finite(layout, bad)
     if untouched >= 0:
-        raise SolverError(
-            f"indeterminate system: {key_of_column(layout, int(layout.offsets[untouched]))} "
-            "is not constrained (no factor or prior touches it)"
-        )
+        raise _unconstrained(layout, untouched)
 
 
 @compiled
@@ -535,10 +545,7 @@ def check_touched(layout: StateLayout, H: np.ndarray) -> None:
     touched = np.logical_or.reduceat(np.any(H != 0.0, axis=1), layout.offsets)
     untouched = np.flatnonzero(~touched)
     if untouched.size:
-        raise SolverError(
-            f"indeterminate system: {key_of_column(layout, int(layout.offsets[untouched[0]]))} "
-            "is not constrained (no factor or prior touches it)"
-        )
+        raise _unconstrained(layout, int(untouched[0]))
 
 
 def cholesky_or_raise(layout: StateLayout, H: np.ndarray) -> np.ndarray:
