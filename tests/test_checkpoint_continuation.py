@@ -164,7 +164,13 @@ def _restored(a: Driver, path: Path) -> Driver:
 def test_the_checkpoint_records_the_last_solve(shortcut_run: tuple[Driver, Path]) -> None:
     a, path = shortcut_run
     assert a.results[-1].converged and a.smoother.kept_rows is not None
-    assert _header(_arrays(path))["solve"] == {"converged": True, "kept_rows": True}
+    solve = _header(_arrays(path))["solve"]
+    assert solve == {
+        "converged": True,
+        "kept_rows": True,
+        "lambda_final": a.results[-1].lambda_final,
+    }
+    assert solve["lambda_final"] > 0
     b = _restored(a, path)
     assert b.smoother.kept_rows is not None
     b.run(1)
@@ -225,14 +231,64 @@ def test_a_bad_solve_field_is_refused_naming_it(
         SlidingWindowSmoother.load(_write(arrays, header, tmp_path / "bad.npz"))
 
 
+@pytest.mark.parametrize("value", ["1e-5", -1.0, True, float("nan"), float("inf"), [1e-5]])
+def test_a_bad_lambda_final_is_refused_naming_it(
+    shortcut_run: tuple[Driver, Path], tmp_path: Path, value: Any
+) -> None:
+    arrays = _arrays(shortcut_run[1])
+    header = _header(arrays)
+    header["solve"]["lambda_final"] = value
+    with pytest.raises(CheckpointError, match=r"'solve\.lambda_final' must be null or a finite"):
+        SlidingWindowSmoother.load(_write(arrays, header, tmp_path / "bad.npz"))
+
+
+@pytest.mark.parametrize(
+    ("policy", "map_size"), [("pl", 0), ("oc", 0), ("oc", None), ("inv", None)]
+)
+def test_a_restored_smoother_carries_its_lambda(
+    policy: str, map_size: int | None, tmp_path: Path
+) -> None:
+    """With ``carry_lambda`` the next solve starts at the lambda the last one ended with; the
+    checkpoint keeps it (format version 6), so the restored smoother continues bit for bit.
+    A version 5 file has no lambda: its first solve starts at ``lambda_initial``.
+
+    (std is left out: its solves end on an accepted step, below ``lambda_initial``, on this
+    stream, where a carried lambda does not act.)"""
+    a = Driver(_stream(False), make_smoother(policy, map_size=map_size, carry_lambda=True))
+    a.run(20)
+    lambda_initial = a.smoother.config.lambda_initial
+    # a carried lambda acts only above lambda_initial, after a converged solve: save there
+    while not (a.results[-1].converged and a.results[-1].lambda_final > lambda_initial):
+        assert a.k < N_STEPS - 30, "no solve of the stream ends above lambda_initial"
+        a.run(1)
+    path = a.smoother.save(tmp_path / "k.npz")
+    assert _header(_arrays(path))["solve"]["lambda_final"] == a.results[-1].lambda_final
+    b = _restored(a, path)
+    arrays = _arrays(path)
+    header = _header(arrays)
+    del header["solve"]["lambda_final"]
+    header["version"] = 5
+    old = _restored(a, _write(arrays, header, tmp_path / "v5.npz"))
+    assert _picture(b.smoother) == _picture(a.smoother) == _picture(old.smoother)
+    for step in range(30):
+        a.run(1)
+        b.run(1)
+        old.run(1)
+        assert _result(b.results[-1]) == _result(a.results[-1]), f"step {a.k}"
+        assert _picture(b.smoother) == _picture(a.smoother), f"step {a.k}"
+        if step == 0:  # the version 5 file's first solve started at lambda_initial
+            assert _result(old.results[-1]) != _result(a.results[-1])
+
+
 @pytest.mark.parametrize(
     "solve",
     [
         None,
         "missing",
         {"converged": True},
+        {"converged": True, "kept_rows": True},
         [True, True],
-        {"converged": True, "kept_rows": True, "extra": 1},
+        {"converged": True, "kept_rows": True, "lambda_final": 1e-5, "extra": 1},
     ],
 )
 def test_a_malformed_solve_record_is_refused(
@@ -252,7 +308,7 @@ def test_kept_rows_on_an_empty_window_are_refused(tmp_path: Path) -> None:
     path = SlidingWindowSmoother(max_poses=5).save(tmp_path / "empty.npz")
     arrays = _arrays(path)
     header = _header(arrays)
-    assert header["solve"] == {"converged": False, "kept_rows": False}
+    assert header["solve"] == {"converged": False, "kept_rows": False, "lambda_final": None}
     assert SlidingWindowSmoother.load(path).kept_rows is None
     header["solve"]["kept_rows"] = True
     with pytest.raises(CheckpointError, match=r"'solve\.kept_rows' is true"):
@@ -272,7 +328,11 @@ def test_after_a_failed_update_the_restored_smoother_also_solves(
         a.smoother.update([OdometryFactor(unknown, unknown + 1, [1.0, 0, 0], [0.1] * 3)])
     assert a.smoother.kept_rows is None
     path = a.smoother.save(tmp_path / "failed.npz")
-    assert _header(_arrays(path))["solve"] == {"converged": False, "kept_rows": False}
+    assert _header(_arrays(path))["solve"] == {
+        "converged": False,
+        "kept_rows": False,
+        "lambda_final": None,
+    }
     b = _restored(a, path)
     assert b.smoother.kept_rows is None
     assert _picture(b.smoother) == _picture(a.smoother)

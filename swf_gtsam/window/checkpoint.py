@@ -8,13 +8,13 @@ configuration (:meth:`SmootherConfig.to_dict`) and the whole
 bookkeeping). Nothing in it is executable. Factor types are written and rebuilt through a
 registry (:func:`register_factor_type`: type name -> class and constructor from parameters).
 
-Format (version :data:`FORMAT_VERSION` = 5)
+Format (version :data:`FORMAT_VERSION` = 6)
 -------------------------------------------
 
 ``header`` (``uint8``)
     UTF-8 JSON object::
 
-        {"format": "swf_gtsam.checkpoint", "version": 5, "swf_gtsam": "0.1.0",
+        {"format": "swf_gtsam.checkpoint", "version": 6, "swf_gtsam": "0.1.0",
          "config": {"lag": float | null, "max_poses": int | null, "max_landmarks": int | null,
                     "min_old_landmarks": int, "old_landmark_rule": "with_prior" | "earliest",
                     "linearization": "std" | "pl" | "oc" | "inv", "max_step": float | null,
@@ -30,7 +30,8 @@ Format (version :data:`FORMAT_VERSION` = 5)
                                "use_fixed_lambda_factor": bool}},
          "state": {"next_slot": int, "sequence": int, "has_prior": bool,
                    "has_prior_free": bool},
-         "solve": {"converged": bool, "kept_rows": bool},   # version 5 (see below)
+         "solve": {"converged": bool, "kept_rows": bool,     # version 5 (see below)
+                   "lambda_final": float | null},          # version 6
          "factors": [{"slot": int, "type": a registered type name (the package's:
                               "OdometryFactor" | "BearingFactor" | "RangeFactor"
                               | "BearingRangeFactor" | "RelativePositionFactor" | "PriorFactor"),
@@ -79,7 +80,12 @@ The last solve (``solve``, version 5; :class:`SolveRecord`)
     not know whether the last solve converged: they load as not converged (the first odometry
     step after the restore is solved in full, as before version 5) with the kept rows rebuilt
     when the window has states to solve; everything but the shortcut's first step continues bit
-    for bit.
+    for bit. ``lambda_final`` (version 6): the LM lambda the last update's solve ended with
+    (``UpdateResult.lambda_final``), where ``SmootherConfig.carry_lambda`` starts the next
+    solve; ``null`` when there is none (no update yet, a failed update). It must be ``null`` or
+    a finite number ``>= 0``, else it is refused naming ``solve.lambda_final``. Version 5 files
+    load with ``null``: with ``carry_lambda`` the first solve after the restore then starts at
+    ``lambda_initial`` (everything else continues bit for bit).
 
 Robust noise models: GTSAM's Python API has no accessor for an M-estimator's parameter, so it is
 read from the estimator's own ``serialize()`` text; the estimator is rebuilt as
@@ -143,18 +149,21 @@ __all__ = [
 #: The ``format`` field of the header.
 FORMAT = "swf_gtsam.checkpoint"
 #: The newest format version this module reads and the one it writes.
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 
 
 class SolveRecord(NamedTuple):
     """What a smoother knows about its last solve beyond its state (header field ``solve``).
 
     ``converged``: the last update's solve converged; ``kept_rows``: its active factors are
-    held as rows of that solve (:class:`~swf_gtsam.window.solver.KeptRows`).
+    held as rows of that solve (:class:`~swf_gtsam.window.solver.KeptRows`); ``lambda_final``:
+    the LM lambda that solve ended with (``SmootherConfig.carry_lambda``'s next start; None:
+    none).
     """
 
     converged: bool = False
     kept_rows: bool = False
+    lambda_final: float | None = None
 
 
 #: The record of a smoother that has not solved (or whose last update failed).
@@ -402,7 +411,11 @@ def save_checkpoint(
             "has_prior": st.prior is not None,
             "has_prior_free": st.prior_free is not None,
         },
-        "solve": {"converged": bool(solve.converged), "kept_rows": bool(solve.kept_rows)},
+        "solve": {
+            "converged": bool(solve.converged),
+            "kept_rows": bool(solve.kept_rows),
+            "lambda_final": None if solve.lambda_final is None else float(solve.lambda_final),
+        },
         "factors": factors,
     }
     text = json.dumps(header, allow_nan=False)
@@ -605,18 +618,32 @@ def _solve_record(header: Mapping[str, Any], st: WindowState) -> SolveRecord:
     """The header's ``solve`` field; files before version 5: not converged (module docstring)."""
     if header["version"] < 5:
         return SolveRecord(converged=False, kept_rows=bool(st.solve_layout().keys))
+    fields = SolveRecord._fields if header["version"] >= 6 else ("converged", "kept_rows")
     entry = header.get("solve")
-    if not isinstance(entry, dict) or set(entry) != set(SolveRecord._fields):
+    if not isinstance(entry, dict) or set(entry) != set(fields):
         raise CheckpointError(
-            f"field 'solve' must be an object with the fields {list(SolveRecord._fields)}, "
-            f"got {entry!r}"
+            f"field 'solve' must be an object with the fields {list(fields)}, got {entry!r}"
         )
-    for name in SolveRecord._fields:
+    for name in ("converged", "kept_rows"):
         if not isinstance(entry[name], bool):
             raise CheckpointError(
                 f"field 'solve.{name}' must be true or false, got {entry[name]!r}"
             )
-    record = SolveRecord(converged=entry["converged"], kept_rows=entry["kept_rows"])
+    lam = entry.get("lambda_final")
+    if lam is not None and (
+        isinstance(lam, bool)
+        or not isinstance(lam, (int, float))
+        or not math.isfinite(lam)
+        or lam < 0
+    ):
+        raise CheckpointError(
+            f"field 'solve.lambda_final' must be null or a finite number >= 0, got {lam!r}"
+        )
+    record = SolveRecord(
+        converged=entry["converged"],
+        kept_rows=entry["kept_rows"],
+        lambda_final=None if lam is None else float(lam),
+    )
     if record.kept_rows and not st.solve_layout().keys:
         raise CheckpointError(
             "field 'solve.kept_rows' is true, but the window has no state to solve"

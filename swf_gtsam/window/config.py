@@ -129,7 +129,7 @@ class SmootherConfig:
             is composed from the odometry (zero residual) and every other state keeps its
             estimate (:mod:`~swf_gtsam.window.odometry_shortcut`, which gives the argument for
             std, PL, OC and ``inv``). ``UpdateResult.solve_skipped`` says when. Whether the
-            last solve converged is saved in a checkpoint (format version 5) and kept by a
+            last solve converged is saved in a checkpoint (format version >= 5) and kept by a
             copy; a loaded older file does not know it and solves its first odometry step, so
             that run can differ from an uninterrupted one at the tolerance's level.
         carry_lambda: with LM, an update's solve starts its damping at the lambda the last
@@ -142,8 +142,8 @@ class SmootherConfig:
             update, nearly the same system, repeats that search from ``lambda_initial``; with
             the switch its first trial is at the lambda where the last search ended. A step
             that needs little damping (a new observation) then starts more damped, and each
-            accepted step divides lambda by ``lambda_factor``. Kept by a copy, not saved in a
-            checkpoint (a loaded smoother starts at ``lambda_initial``).
+            accepted step divides lambda by ``lambda_factor``. Kept by a copy and saved in a
+            checkpoint (format version 6; a loaded version 5 file starts at ``lambda_initial``).
 
     With both ``lag`` and ``max_poses`` a state leaves when either rule says so.
     """

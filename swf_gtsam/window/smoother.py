@@ -654,20 +654,23 @@ class SlidingWindowSmoother:
         See :mod:`swf_gtsam.window.checkpoint` for the format. Raises ``CheckpointError`` if a
         factor or noise model cannot be saved exactly.
         """
-        solve = checkpoint.SolveRecord(self._converged, self._kept is not None)
+        solve = checkpoint.SolveRecord(
+            self._converged, self._kept is not None, self._lambda_final
+        )
         return checkpoint.save_checkpoint(path, self.config, self._state, solve)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SlidingWindowSmoother:
         """A smoother from :meth:`save`; it continues bit-identically.
 
-        With whether the last solve converged and its kept rows (rebuilt from the state), as
-        the saved smoother had them. Raises ``CheckpointError`` for a corrupted, foreign or
-        newer-version file.
+        With whether the last solve converged, the lambda it ended with and its kept rows
+        (rebuilt from the state), as the saved smoother had them. Raises ``CheckpointError`` for
+        a corrupted, foreign or newer-version file.
         """
         config, state, solve = checkpoint.restore_checkpoint(path)
         smoother = cls.from_state(config, state)
         smoother._converged = solve.converged
+        smoother._lambda_final = solve.lambda_final
         if solve.kept_rows:
             smoother._kept = checkpoint.rebuild_kept_rows(state, smoother._groups)
         return smoother
