@@ -5,7 +5,7 @@ Run: ``PYTHONPATH=.:benchmarks python benchmarks/lm_chains.py [--data victoria-p
 
 The stream is recorded through the runner (as :mod:`profile_update`; Victoria Park's first
 half with every map landmark kept) and replayed on a fresh smoother whose solver functions are
-observed (``window_system``, ``damped``, ``window_error``; nothing they compute changes). Each
+observed (``window_system``, ``solve_damped``, ``window_error``; nothing they compute changes). Each
 update's trials are written as a pattern, one letter per linear solve: ``A`` accepted, ``R``
 rejected with an error change of at least ``relative_error_tol * error`` (LM raises lambda and
 tries again), ``r`` rejected by less (GTSAM's stop: the solve ends converged). Printed: the most
@@ -37,16 +37,17 @@ def trials(policy: str, config: WindowConfig, inputs: Any, options: dict[str, bo
     """Per update: the list of trials ``(lambda, error before, error after)``."""
     out: list[list[tuple[float, float, float]]] = []
     last: dict[str, Any] = {}
-    plain_system, plain_damped, plain_error = solver.window_system, solver.damped, solver.window_error
+    plain_system, plain_damped, plain_error = (
+        solver.window_system, solver.solve_damped, solver.window_error)  # fmt: skip
 
     def window_system(*args: Any, **kwargs: Any) -> Any:
         result = plain_system(*args, **kwargs)
         last["error"] = result[2]
         return result
 
-    def damped(H: np.ndarray, lam: float) -> np.ndarray:
+    def solve_damped(layout: Any, H: np.ndarray, lam: float, *rhs: np.ndarray) -> np.ndarray:
         last["lam"] = lam
-        return plain_damped(H, lam)
+        return plain_damped(layout, H, lam, *rhs)
 
     def window_error(*args: Any) -> float:
         e = plain_error(*args)
@@ -56,13 +57,14 @@ def trials(policy: str, config: WindowConfig, inputs: Any, options: dict[str, bo
 
     cfg = dataclasses.replace(config.smoother_config(policy), **options)
     sm = SlidingWindowSmoother(config=cfg)
-    solver.window_system, solver.damped, solver.window_error = window_system, damped, window_error
+    solver.window_system, solver.solve_damped, solver.window_error = (
+        window_system, solve_damped, window_error)  # fmt: skip
     try:
         for args, kwargs in inputs:
             out.append([])
             sm.update(*args, **kwargs)
     finally:
-        solver.window_system, solver.damped, solver.window_error = (
+        solver.window_system, solver.solve_damped, solver.window_error = (
             plain_system, plain_damped, plain_error)  # fmt: skip
     return out
 

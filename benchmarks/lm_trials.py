@@ -4,12 +4,12 @@ Run: ``PYTHONPATH=. python benchmarks/lm_trials.py [--data sim|victoria-park] [-
 [--steps N] [--option NAME ...]``.
 
 The stream is recorded through the runner (as :mod:`profile_update`) and replayed on a fresh
-smoother whose solver functions are observed (``window_system``, ``solve_step``,
-``window_error``; no change to what they compute). Per trial: the error before the step, the
-error after it, the model's predicted decrease ``-g.dx - 1/2 dx.H.dx`` (``H`` undamped) and
-whether LM kept it. Printed: solves per step, rejected trials per step, where in the solve the
-rejected trials sit (last trials of a converged solve or not), their actual and predicted
-relative error changes against the relative error tolerance. ``--option`` switches a boolean
+smoother whose solver functions are observed (``window_system``, ``solve_step`` /
+``solve_damped``, ``window_error``; no change to what they compute). Per trial: the error
+before the step, the error after it, the model's predicted decrease ``-g.dx - 1/2 dx.H.dx``
+(``H`` undamped) and whether LM kept it. Printed: solves per step, rejected trials per step,
+where in the solve the rejected trials sit (last trials of a converged solve or not), their
+actual and predicted relative error changes against the relative error tolerance. ``--option`` switches a boolean
 :class:`~swf_gtsam.window.config.SmootherConfig` field on for the replay (with a stopping
 switch on and ``max_step`` set the solver limits the step after ``solve_step``: the predicted
 decrease printed is then that of the step before the limit). A skipped solve
@@ -36,18 +36,24 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
     last: dict[str, Any] = {}
     plain_system, plain_step, plain_error = (
         solver.window_system, solver.solve_step, solver.window_error)
+    plain_damped = solver.solve_damped
 
     def window_system(*args: Any, **kwargs: Any) -> Any:
         out = plain_system(*args, **kwargs)
         last["H"], last["g"], last["error"] = out[0], out[1], out[2]
         return out
 
-    def solve_step(layout: Any, H: Any, g: Any, max_step: Any = None) -> Any:
-        dx = plain_step(layout, H, g, max_step)
+    def stepped(dx: Any) -> Any:
         Hu, gu = last["H"], last["g"]
         last["pred"] = float(-gu @ dx - 0.5 * dx @ Hu @ dx)
         last["stepped"] = True
         return dx
+
+    def solve_step(layout: Any, H: Any, g: Any, max_step: Any = None) -> Any:
+        return stepped(plain_step(layout, H, g, max_step))
+
+    def solve_damped(layout: Any, H: Any, lam: float, g: Any, neg_g: Any) -> Any:
+        return stepped(plain_damped(layout, H, lam, g, neg_g))
 
     def window_error(*args: Any) -> float:
         e = plain_error(*args)
@@ -62,6 +68,7 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
     out = []
     solver.window_system, solver.solve_step, solver.window_error = (
         window_system, solve_step, window_error)
+    solver.solve_damped = solve_damped
     try:
         for args, kwargs in inputs:
             trials.clear()
@@ -71,6 +78,7 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
     finally:
         solver.window_system, solver.solve_step, solver.window_error = (
             plain_system, plain_step, plain_error)
+        solver.solve_damped = plain_damped
     return out
 
 

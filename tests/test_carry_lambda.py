@@ -15,12 +15,12 @@ from swf_gtsam.window import solver
 def _starts(policy: str, n_steps: int, **switches: Any) -> tuple[list[float], list[Any]]:
     """Per update: the first lambda LM tried (nan: no trial), and the results."""
     first: list[float] = []
-    plain = solver.damped
+    plain = solver.solve_damped
     seen: dict[str, float] = {}
 
-    def damped(H: np.ndarray, lam: float) -> np.ndarray:
-        seen.setdefault("lam", lam)
-        return plain(H, lam)
+    def solve_damped(layout: Any, H: np.ndarray, lam: float, *rhs: np.ndarray) -> np.ndarray:
+        seen.setdefault("lam", lam)  # LM's trials: one damped solve each
+        return plain(layout, H, lam, *rhs)
 
     results: list[Any] = []
 
@@ -28,12 +28,12 @@ def _starts(policy: str, n_steps: int, **switches: Any) -> tuple[list[float], li
         first.append(seen.pop("lam", float("nan")))
         results.append(r)
 
-    solver.damped = damped  # type: ignore[assignment]
+    solver.solve_damped = solve_damped  # type: ignore[assignment]
     try:
         sm = make_smoother(policy, **switches)
         Driver(small_stream(n_steps, seed=4), sm).run(callback=record)
     finally:
-        solver.damped = plain  # type: ignore[assignment]
+        solver.solve_damped = plain  # type: ignore[assignment]
     return first, results
 
 

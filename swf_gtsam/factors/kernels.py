@@ -46,6 +46,7 @@ __all__ = [
     "group_accumulate",
     "group_blocks",
     "group_errors",
+    "errors_loop",
 ]
 
 ODOMETRY = 0
@@ -661,6 +662,15 @@ def group_accumulate(
         params, node, sqrt_info, x_hat, x_star, bool(local), True, bool(with_g), True, cols, H, g
     )
     return error, bad
+
+
+def errors_loop(kind: int) -> Any:
+    """The compiled loop of :func:`group_errors` for the type code ``kind``.
+
+    Called as ``loop(params, node, sqrt_info, x_hat)``, it returns what :func:`group_errors`
+    returns (for a caller that evaluates many groups per call and skips the lookup).
+    """
+    return _LOOPS[kind][1]
 
 
 def group_errors(

@@ -7,7 +7,15 @@ import scipy.linalg
 
 from swf_gtsam.compiled import compiled
 
-__all__ = ["cholesky_factor", "cholesky_solve", "factored_solve", "to_local", "scatter_add"]
+__all__ = [
+    "cholesky_factor",
+    "cholesky_solve",
+    "factored_solve",
+    "damped_factor",
+    "finite_factor_and_step",
+    "to_local",
+    "scatter_add",
+]
 
 
 def cholesky_factor(H: np.ndarray, *, check_finite: bool = True) -> np.ndarray:
@@ -26,6 +34,35 @@ def cholesky_factor(H: np.ndarray, *, check_finite: bool = True) -> np.ndarray:
     if info < 0:
         raise ValueError(f"illegal value in argument {-info} of dpotrf")
     return np.asarray(c)
+
+
+def damped_factor(H: np.ndarray, lam: float) -> np.ndarray | None:
+    """Upper Cholesky factor of ``H + lam I`` (``H`` square, C order); None if ``dpotrf`` fails.
+
+    The damped copy is made in Fortran order, the order ``dpotrf`` reads, and factored in
+    place: :func:`cholesky_factor` of the C-order ``H + lam I`` hands ``dpotrf`` a Fortran
+    copy of the same entries, so the factor is the same, bit for bit. Each diagonal entry
+    is ``H_ii + lam``, one addition, as ``H.copy(); diagonal += lam``.
+    """
+    n = H.shape[0]
+    work = H.T.copy()  # C order of H^T: H itself in Fortran order (``work.T``)
+    work.reshape(-1)[:: n + 1] += lam
+    c, info = scipy.linalg.lapack.dpotrf(work.T, lower=False, clean=False, overwrite_a=True)
+    if info != 0:
+        return None
+    return c  # type: ignore[no-any-return]
+
+
+@compiled
+def finite_factor_and_step(c: np.ndarray, x: np.ndarray) -> bool:
+    """Whether the diagonal of the factor ``c`` and every entry of the step ``x`` are finite."""
+    for i in range(c.shape[0]):
+        if not np.isfinite(c[i, i]):
+            return False
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    return True
 
 
 def cholesky_solve(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:

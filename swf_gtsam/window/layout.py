@@ -200,10 +200,33 @@ class StateLayout:
             out.update(zip(keys, list(x[rows, :width]), strict=True))
         return out
 
+    @functools.cached_property
+    def _dim_runs(self) -> tuple[tuple[int, int, int, tuple[int, ...]], ...]:
+        """``(dim, first column, end column, keys)`` of each run of consecutive equal-dim states."""
+        runs: list[tuple[int, int, int, tuple[int, ...]]] = []
+        bounds, keys = self._bounds, self.keys
+        start = 0
+        for i in range(1, len(keys) + 1):
+            if i == len(keys) or self.kinds[i].dim != self.kinds[start].dim:
+                dim = self.kinds[start].dim
+                runs.append((dim, bounds[start], bounds[i], keys[start:i]))
+                start = i
+        return tuple(runs)
+
     def split(self, dx: np.ndarray) -> dict[int, np.ndarray]:
-        """The states' blocks of a tangent vector ``dx`` (``size``), each its own copy."""
-        bounds = self._bounds
-        return {k: dx[bounds[i] : bounds[i + 1]].copy() for i, k in enumerate(self.keys)}
+        """The states' blocks of a tangent vector ``dx`` (``size``), none sharing memory with it.
+
+        The blocks are the rows of one copy of ``dx`` (per run of states of one dimension,
+        reshaped), so no block shares memory with ``dx`` or with another block.
+        """
+        flat = dx.copy()
+        out: dict[int, np.ndarray] = {}
+        for dim, first, end, keys in self._dim_runs:
+            if dim:
+                out.update(zip(keys, flat[first:end].reshape(-1, dim), strict=True))
+            else:
+                out.update((k, flat[first:first].copy()) for k in keys)
+        return out
 
 
 @compiled

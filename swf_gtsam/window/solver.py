@@ -9,20 +9,28 @@ increment onto the estimate (GTSAM's ``Pose2`` retraction, design page section 6
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
+import scipy.linalg
 
 from swf_gtsam import value_types
 from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, key_name
+from swf_gtsam.factors.kernels import errors_loop
 from swf_gtsam.geometry import retract_rows
 from swf_gtsam.window.config import SmootherConfig, Solver
-from swf_gtsam.window.dense import cholesky_factor, factored_solve
+from swf_gtsam.window.dense import (
+    cholesky_factor,
+    damped_factor,
+    factored_solve,
+    finite_factor_and_step,
+)
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.guard import RunawayWatch
 from swf_gtsam.window.layout import StateLayout
@@ -42,6 +50,7 @@ __all__ = [
     "window_system",
     "window_error",
     "solve_step",
+    "solve_damped",
     "limit_step_per_state",
     "check_system",
     "check_touched",
@@ -253,6 +262,16 @@ def window_error(
     """
     error = 0.0
     for group in groups:
+        kernel = group.kernel
+        if kernel is not None and group.gaussian:
+            # whitened_errors' compiled path, called directly; a degenerate geometry
+            # (bad >= 0) goes through whitened_errors, which names it
+            _, errors, bad = errors_loop(kernel[0])(
+                kernel[1], group.node, group.sqrt_information, x_hat
+            )
+            if bad < 0:
+                error += float(errors.sum())
+                continue
         error += float(whitened_errors(group, x_hat).sum())
     if prior is _FROM_STATE:
         prior = st.solve_prior()
@@ -322,6 +341,7 @@ def optimize(
         # as GTSAM's LM, damping carries a weakly anchored or gauge-free window through; a
         # state that no factor and no prior touches is still named
         check_window(layout, H, g)
+    neg_g = -g  # the right-hand side of every trial at this system
     dx = np.zeros(layout.size)
     x_base = x_hat
     # the stopping rules need whether a limit acted on the step
@@ -332,7 +352,7 @@ def optimize(
         while True:
             result.intermediate_steps += 1
             try:
-                full = solve_step(layout, damped(H, lam) if is_lm else H, g)
+                full = solve_damped(layout, H, lam, g, neg_g) if is_lm else solve_step(layout, H, g)
             except SolverError:
                 if not is_lm or lam >= lam_max:
                     raise
@@ -353,7 +373,7 @@ def optimize(
                 break
             x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
             new_error = window_error(st, layout, groups, x_new, prior)
-            if not np.isfinite(new_error):
+            if not math.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
             if not is_lm or new_error <= error or lam >= lam_max:
                 break
@@ -402,6 +422,7 @@ def optimize(
             result.converged = bool(converged)
             break
         H, g, error, _ = window_system(policy, st, layout, groups, labels, x_hat, terms=terms)
+        neg_g = -g
     result.lambda_final = lam
     st.estimate.update(layout.unstack(x_hat))
     if chart is not None:
@@ -588,6 +609,25 @@ def solve_step(
     if max_step is not None:
         dx = limit_step_per_state(layout.offsets, dx, max_step)[0]
     return dx
+
+
+def solve_damped(
+    layout: StateLayout, H: np.ndarray, lam: float, g: np.ndarray, neg_g: np.ndarray
+) -> np.ndarray:
+    """``solve_step(layout, damped(H, lam), g)``: the LM step ``-(H + lam I)^-1 g``.
+
+    ``neg_g`` is ``-g``. The damped matrix is built in the column order ``dpotrf`` works in
+    and factored in place (:func:`~swf_gtsam.window.dense.damped_factor`), so the same
+    factor and step as :func:`solve_step`'s result; when the factorization fails or the
+    factor's diagonal or the step is not finite, :func:`solve_step` itself gives the result
+    or raises its named error.
+    """
+    factor = damped_factor(H, lam)
+    if factor is not None:
+        x, info = scipy.linalg.lapack.dpotrs(factor, neg_g, lower=False)
+        if info == 0 and finite_factor_and_step(factor, x):
+            return np.asarray(x)
+    return solve_step(layout, damped(H, lam), g)
 
 
 def limit_step_per_state(
