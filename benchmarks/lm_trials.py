@@ -10,10 +10,10 @@ before the step, the error after it, the model's predicted decrease ``-g.dx - 1/
 (``H`` undamped) and whether LM kept it. Printed: solves per step, rejected trials per step,
 where in the solve the rejected trials sit (last trials of a converged solve or not), their
 actual and predicted relative error changes against the relative error tolerance.
-``--option`` switches a boolean :class:`~swf_gtsam.window.config.SmootherConfig` field on for
-the replay (with a stopping switch on and ``max_step`` set the solver limits the step after
-the solve: the predicted decrease printed is then that of the step before the limit). A skipped solve
-(``skip_solve_for_odometry``) has no trial and counts 0 solves.
+``--option`` switches a boolean :class:`~swf_gtsam.window.config.SmootherConfig` field on
+for the replay (with a stopping switch on and ``max_step`` set the solver limits the step
+after the solve: the predicted decrease printed is then that of the step before the limit).
+A skipped solve (``skip_solve_for_odometry``) has no trial and counts 0 solves.
 """
 
 from __future__ import annotations
