@@ -146,3 +146,30 @@ def test_split_equals_the_per_state_copies(seed: int) -> None:
         assert all(np.array_equal(got[j], before[j]) for j in got if j != k)
         got[k][:] = before[k]
     assert np.array_equal(dx, np.concatenate([ref[k] for k in keys]))
+
+
+@pytest.mark.parametrize("policy", ["std", "pl", "oc", "inv"])
+def test_back_substitute_from_the_solve_equals_from_the_estimate(policy: str) -> None:
+    """The map's back substitution with the window prior's difference read from the solve's
+    ``x_hat`` gives the landmarks the estimate mapping gives, bit for bit, in every update."""
+    from _streams import Driver, make_smoother, small_stream
+
+    from swf_gtsam.window import solver
+
+    plain = solver.back_substitute
+    given = []
+
+    def checked(wp, estimate, dx_w=None):  # type: ignore[no-untyped-def]
+        ours = plain(wp, estimate, dx_w)
+        reference = plain(wp, estimate)
+        assert list(ours) == list(reference)
+        assert all(ours[k].tobytes() == reference[k].tobytes() for k in ours)
+        given.append(dx_w is not None)
+        return ours
+
+    solver.back_substitute = checked  # type: ignore[assignment]
+    try:
+        Driver(small_stream(120, seed=1), make_smoother(policy, map_size=None)).run()
+    finally:
+        solver.back_substitute = plain  # type: ignore[assignment]
+    assert sum(given) > 20  # the map was kept and the solve's difference used

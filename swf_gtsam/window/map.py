@@ -153,17 +153,21 @@ def eliminate_map(prior: MarginalPrior, map_keys: Collection[int]) -> WindowPrio
 
 
 def back_substitute(
-    window_prior: WindowPrior, estimate: Mapping[int, np.ndarray]
+    window_prior: WindowPrior,
+    estimate: Mapping[int, np.ndarray],
+    dx_w: np.ndarray | None = None,
 ) -> dict[int, np.ndarray]:
     """The map landmarks' estimates that minimise the prior given the window's ``estimate``.
 
     ``x_d = x_lin_d + dx_d``, ``dx_d = -A_dd^-1 (b_d + A_dw dx_w)`` with ``dx_w`` the window
     states' ``x_hat - x_lin`` in the global additive error state (heading wrapped).
+    ``dx_w``: ``window_prior.prior.delta(estimate)``, if the caller has it.
     """
     wp = window_prior
     if not wp.map_keys:
         return {}
-    dx_w = wp.prior.delta(estimate)
+    if dx_w is None:
+        dx_w = wp.prior.delta(estimate)
     dx_d = -(wp.gain[:, -1] + wp.gain[:, :-1] @ dx_w)
     x_d = wp.source.retract_points(wp.map_keys, dx_d, estimate)
     return dict(zip(wp.map_keys, x_d.reshape(-1, 2), strict=True))  # rows: one array each

@@ -430,9 +430,23 @@ def optimize(
     st.delta = layout.split(dx)
     eliminated = st.window_elimination()
     if eliminated is not None:
-        st.estimate.update(back_substitute(eliminated, st.estimate))
+        dx_w = _prior_delta(eliminated.prior, layout, x_hat)
+        st.estimate.update(back_substitute(eliminated, st.estimate, dx_w))
     result.error = error
     return result, Solved(layout, labels, x_hat, groups)
+
+
+def _prior_delta(prior: MarginalPrior, layout: StateLayout, x_hat: np.ndarray) -> np.ndarray | None:
+    """``prior.delta(estimate)`` read from the solve's ``x_hat`` (:meth:`MarginalPrior.delta_in`).
+
+    ``x_hat`` holds the same values as the estimate it was unstacked into, so the difference
+    is the same; None when the layout lacks a state of the prior (the caller reads the
+    estimate mapping).
+    """
+    try:
+        return prior.delta_in(layout, x_hat)[1]
+    except KeyError:
+        return None
 
 
 def solve_groups(
