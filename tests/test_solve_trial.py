@@ -173,3 +173,66 @@ def test_back_substitute_from_the_solve_equals_from_the_estimate(policy: str) ->
     finally:
         solver.back_substitute = plain  # type: ignore[assignment]
     assert sum(given) > 20  # the map was kept and the solve's difference used
+
+
+def _layout_reference(layout: StateLayout) -> dict[str, object]:
+    """The layout's derived data as computed from its kinds and keys one by one."""
+    kinds, keys = layout.kinds, layout.keys
+    bounds = [0, *np.cumsum([k.dim for k in kinds]).tolist()]
+    offsets = np.array(bounds[:-1], dtype=int)
+    poses = np.flatnonzero([k is StateKind.POSE for k in kinds])
+    points = np.flatnonzero([k is StateKind.POINT for k in kinds])
+    by_width: dict[int, list[int]] = {}
+    for i, k in enumerate(kinds):
+        by_width.setdefault(k.width, []).append(i)
+    return {
+        "size": bounds[-1],
+        "starts": bounds,
+        "dims": np.array([k.dim for k in kinds], dtype=int),
+        "offsets": offsets,
+        "is_pose": np.array([k is StateKind.POSE for k in kinds]),
+        "planar": all(k.planar for k in kinds),
+        "width": max([3, *(k.width for k in kinds)]),
+        "generic_rows": np.array([i for i, k in enumerate(kinds) if not k.planar], dtype=np.int64),
+        "pose_point_columns": (
+            poses, offsets[poses][:, None] + np.arange(3),
+            points, offsets[points][:, None] + np.arange(2),
+        ),  # fmt: skip
+        "by_width": [
+            (w, np.array(rows, dtype=np.int64), [keys[i] for i in rows])
+            for w, rows in sorted(by_width.items())
+        ],
+    }
+
+
+def _same_array(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_layouts_of_the_same_kinds_share_their_derived_data(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    choices = (StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.POINT3)
+    kinds = tuple(choices[int(i)] for i in rng.integers(0, 4, size=int(rng.integers(0, 12))))
+    a = StateLayout(tuple(range(len(kinds))), kinds)
+    b = StateLayout(tuple(int(k) for k in rng.permutation(1000)[: len(kinds)]), tuple(kinds))
+    for layout in (a, b, StateLayout(b.keys, list(kinds))):  # type: ignore[arg-type]
+        ref = _layout_reference(layout)
+        assert layout.size == ref["size"]
+        assert [layout.start(i) for i in range(len(kinds) + 1)] == ref["starts"]
+        for name in ("dims", "offsets", "is_pose", "generic_rows"):
+            assert _same_array(getattr(layout, name), ref[name]), name  # type: ignore[arg-type]
+            assert not getattr(layout, name).flags.writeable
+        assert layout.planar == ref["planar"] and layout.width == ref["width"]
+        got = layout.pose_point_columns
+        assert all(_same_array(x, y) for x, y in zip(got, ref["pose_point_columns"], strict=True))
+        assert len(layout._by_width) == len(ref["by_width"])  # type: ignore[arg-type]
+        for (w, rows, ks), (w_r, rows_r, ks_r) in zip(
+            layout._by_width, ref["by_width"], strict=True  # type: ignore[arg-type]
+        ):
+            assert w == w_r and _same_array(rows, rows_r) and list(ks) == ks_r
+        x = rng.normal(size=(len(kinds), layout.width))
+        assert layout.unstack(x).keys() == set(layout.keys)
+    assert a.offsets is b.offsets  # shared, hence read-only
+    with pytest.raises(ValueError, match="read-only"):
+        a.offsets[0] = 1

@@ -23,12 +23,18 @@ class StateLayout:
     kinds: tuple[StateKind, ...]
 
     # Derived data is built on first use: a layout is made for every solve, fold and
-    # covariance, and most of them use only a part of it.
+    # covariance, and most of them use only a part of it. What depends on the kinds alone
+    # (offsets, dimensions, pose and point rows) is shared by the layouts of one kind
+    # sequence (:class:`_KindData`): a sliding window repeats a few of them.
 
     @functools.cached_property
-    def _bounds(self) -> list[int]:
+    def _kind_data(self) -> _KindData:
+        return _kind_data(self.kinds)
+
+    @functools.cached_property
+    def _bounds(self) -> tuple[int, ...]:
         """Column offsets of the states and the total size, as plain ints."""
-        return list(itertools.accumulate((k.dim for k in self.kinds), initial=0))
+        return self._kind_data.bounds
 
     @functools.cached_property
     def index(self) -> Mapping[int, int]:
@@ -37,33 +43,33 @@ class StateLayout:
 
     @functools.cached_property
     def dims(self) -> np.ndarray:
-        """Tangent dimension of each state."""
-        return np.array([k.dim for k in self.kinds], dtype=int)
+        """Tangent dimension of each state (read-only: shared by layouts of the same kinds)."""
+        return self._kind_data.dims
 
     @functools.cached_property
     def offsets(self) -> np.ndarray:
-        """First column of each state."""
-        return np.array(self._bounds[:-1], dtype=int)
+        """First column of each state (read-only: shared by layouts of the same kinds)."""
+        return self._kind_data.offsets
 
     @functools.cached_property
     def is_pose(self) -> np.ndarray:
-        """Whether each state is a ``Pose2``."""
-        return np.array([k is StateKind.POSE for k in self.kinds])
+        """Whether each state is a ``Pose2`` (read-only)."""
+        return self._kind_data.is_pose
 
     @functools.cached_property
     def planar(self) -> bool:
         """Whether every state is planar (``Pose2`` / ``Point2``): the compiled paths apply."""
-        return all(k.planar for k in self.kinds)
+        return self._kind_data.planar
 
     @functools.cached_property
     def width(self) -> int:
         """Columns of :meth:`stack`: 3, or the widest stored state (a ``Pose3``: 12)."""
-        return max([3, *(k.width for k in self.kinds)])
+        return self._kind_data.width
 
     @functools.cached_property
     def generic_rows(self) -> np.ndarray:
-        """Rows of the states that are not planar (retracted through GTSAM)."""
-        return np.array([i for i, k in enumerate(self.kinds) if not k.planar], dtype=np.int64)
+        """Rows of the states that are not planar (retracted through GTSAM; read-only)."""
+        return self._kind_data.generic_rows
 
     @functools.cached_property
     def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
@@ -89,17 +95,13 @@ class StateLayout:
             raise KeyError(int(flat[missing]))
         return rows.reshape(keys.shape)
 
-    @functools.cached_property
+    @property
     def pose_point_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)`` (planar)."""
-        poses = np.flatnonzero(self.is_pose)
-        points = np.flatnonzero([k is StateKind.POINT for k in self.kinds])
-        return (
-            poses,
-            self.offsets[poses][:, None] + np.arange(3),
-            points,
-            self.offsets[points][:, None] + np.arange(2),
-        )
+        """``(pose rows, their (N, 3) columns, point rows, their (M, 2) columns)`` (planar).
+
+        Read-only arrays, shared by the layouts of the same kinds.
+        """
+        return self._kind_data.pose_point_columns
 
     def column_indices(self, keys: Sequence[int]) -> np.ndarray:
         """The columns of the states ``keys``, one after the other."""
@@ -124,13 +126,10 @@ class StateLayout:
 
         A planar state's width is its tangent dimension; a ``Pose3`` is stored as 12.
         """
-        by_width: dict[int, list[int]] = {}
-        for i, k in enumerate(self.kinds):
-            by_width.setdefault(k.width, []).append(i)
         keys = self.keys
         return tuple(
-            (width, np.array(rows, dtype=np.int64), [keys[i] for i in rows])
-            for width, rows in sorted(by_width.items())
+            (width, rows, [keys[i] for i in row_list])
+            for width, rows, row_list in self._kind_data.by_width
         )
 
     def stack(self, states: Mapping[int, np.ndarray]) -> np.ndarray:
@@ -200,19 +199,6 @@ class StateLayout:
             out.update(zip(keys, list(x[rows, :width]), strict=True))
         return out
 
-    @functools.cached_property
-    def _dim_runs(self) -> tuple[tuple[int, int, int, tuple[int, ...]], ...]:
-        """``(dim, first column, end column, keys)`` of each run of consecutive equal-dim states."""
-        runs: list[tuple[int, int, int, tuple[int, ...]]] = []
-        bounds, keys = self._bounds, self.keys
-        start = 0
-        for i in range(1, len(keys) + 1):
-            if i == len(keys) or self.kinds[i].dim != self.kinds[start].dim:
-                dim = self.kinds[start].dim
-                runs.append((dim, bounds[start], bounds[i], keys[start:i]))
-                start = i
-        return tuple(runs)
-
     def split(self, dx: np.ndarray) -> dict[int, np.ndarray]:
         """The states' blocks of a tangent vector ``dx`` (``size``), none sharing memory with it.
 
@@ -221,12 +207,82 @@ class StateLayout:
         """
         flat = dx.copy()
         out: dict[int, np.ndarray] = {}
-        for dim, first, end, keys in self._dim_runs:
+        keys = self.keys
+        for dim, first, end, row, row_end in self._kind_data.dim_runs:
             if dim:
-                out.update(zip(keys, flat[first:end].reshape(-1, dim), strict=True))
+                out.update(zip(keys[row:row_end], flat[first:end].reshape(-1, dim), strict=True))
             else:
-                out.update((k, flat[first:first].copy()) for k in keys)
+                out.update((k, flat[first:first].copy()) for k in keys[row:row_end])
         return out
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
+class _KindData:
+    """What a layout derives from its kinds alone (see :class:`StateLayout`'s properties).
+
+    Its arrays are read-only: every layout of the same kind sequence hands out the same ones.
+    """
+
+    __slots__ = (
+        "bounds", "dims", "offsets", "is_pose", "planar", "width", "generic_rows",
+        "pose_point_columns", "by_width", "dim_runs",
+    )  # fmt: skip
+
+    def __init__(self, kinds: tuple[StateKind, ...]) -> None:
+        bounds = tuple(itertools.accumulate((k.dim for k in kinds), initial=0))
+        self.bounds = bounds
+        self.dims = _read_only(np.array([k.dim for k in kinds], dtype=int))
+        self.offsets = offsets = _read_only(np.array(bounds[:-1], dtype=int))
+        self.is_pose = _read_only(np.array([k is StateKind.POSE for k in kinds]))
+        self.planar = all(k.planar for k in kinds)
+        self.width = max([3, *(k.width for k in kinds)])
+        self.generic_rows = _read_only(
+            np.array([i for i, k in enumerate(kinds) if not k.planar], dtype=np.int64)
+        )
+        poses = np.flatnonzero(self.is_pose)
+        points = np.flatnonzero([k is StateKind.POINT for k in kinds])
+        self.pose_point_columns = (
+            _read_only(poses),
+            _read_only(offsets[poses][:, None] + np.arange(3)),
+            _read_only(points),
+            _read_only(offsets[points][:, None] + np.arange(2)),
+        )
+        by_width: dict[int, list[int]] = {}
+        for i, k in enumerate(kinds):
+            by_width.setdefault(k.width, []).append(i)
+        self.by_width = tuple(
+            (width, _read_only(np.array(rows, dtype=np.int64)), tuple(rows))
+            for width, rows in sorted(by_width.items())
+        )
+        # (dim, first column, end column, first row, end row) of each run of equal dims
+        runs: list[tuple[int, int, int, int, int]] = []
+        start = 0
+        for i in range(1, len(kinds) + 1):
+            if i == len(kinds) or kinds[i].dim != kinds[start].dim:
+                runs.append((kinds[start].dim, bounds[start], bounds[i], start, i))
+                start = i
+        self.dim_runs = tuple(runs)
+
+
+#: :class:`_KindData` per kind sequence (cleared when it holds :data:`_KIND_CACHE_SIZE`).
+_KIND_CACHE: dict[tuple[StateKind, ...], _KindData] = {}
+_KIND_CACHE_SIZE = 512
+
+
+def _kind_data(kinds: tuple[StateKind, ...]) -> _KindData:
+    """The shared :class:`_KindData` of ``kinds``."""
+    if type(kinds) is not tuple:  # a list (not a key): derived for this layout alone
+        return _KindData(tuple(kinds))
+    data = _KIND_CACHE.get(kinds)
+    if data is None:
+        if len(_KIND_CACHE) >= _KIND_CACHE_SIZE:
+            _KIND_CACHE.clear()
+        data = _KIND_CACHE[kinds] = _KindData(kinds)
+    return data
 
 
 @compiled
