@@ -119,16 +119,24 @@ def _once(build: Callable[[], Mapping[int, np.ndarray]]) -> Callable[[], Mapping
     return get
 
 
-def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], list[int]]:
+def leaving_states(
+    config: SmootherConfig, st: WindowState, layout: StateLayout | None = None
+) -> tuple[list[int], list[int]]:
     """The states that leave the window now, and the landmarks that leave.
 
     The first list: the poses (oldest first), then the other timed states (rotations, vectors,
     biases: by their timestamps only, sorted by key). A held-out landmark whose observing pose
     leaves leaves with it.
+
+    ``layout``: ``st.solve_layout()`` if known (the solve's: every active pose oldest first,
+    then the other states of the solve), read instead of scanning every state (map included).
     """
-    poses = st.poses_oldest_first()
-    map_keys = st.map_keys
-    landmarks = [k for k, kind in st.kinds.items() if k not in map_keys and kind.is_landmark]
+    if layout is None:
+        poses = st.poses_oldest_first()
+        map_keys = st.map_keys
+        landmarks = [k for k, kind in st.kinds.items() if k not in map_keys and kind.is_landmark]
+    else:
+        poses, landmarks = _poses_and_landmarks(st, layout)
     leave: set[int] = set()
     if config.lag is not None:
         leave.update(expired_by_lag(st.timestamps, config.lag))
@@ -166,6 +174,33 @@ def leaving_states(config: SmootherConfig, st: WindowState) -> tuple[list[int], 
     return leaving_poses, leaving_points
 
 
+def _poses_and_landmarks(st: WindowState, layout: StateLayout) -> tuple[list[int], list[int]]:
+    """The active poses oldest first and the landmarks outside the map, from the solve's layout.
+
+    The layout's keys are the poses oldest first, then its other states
+    (:meth:`~swf_gtsam.window.state.WindowState.solve_layout`); the landmarks outside it and
+    outside the map are the held-out ones. The landmarks come in another order than
+    :attr:`WindowState.kinds`'s (every use of them sorts or counts).
+    """
+    keys, kinds = layout.keys, layout.kinds
+    n_poses = 0
+    for kind in kinds:
+        if not kind.is_pose:
+            break
+        n_poses += 1
+    poses = list(keys[:n_poses])
+    others = zip(keys[n_poses:], kinds[n_poses:], strict=True)
+    landmarks = [k for k, kind in others if kind.is_landmark]
+    if st.held_out:
+        map_keys, all_kinds = st.map_keys, st.kinds
+        landmarks += [
+            k
+            for k in st.held_out
+            if k not in map_keys and (kind := all_kinds.get(k)) is not None and kind.is_landmark
+        ]
+    return poses, landmarks
+
+
 def marginalize(
     config: SmootherConfig,
     policy: LinearizationPolicy,
@@ -180,7 +215,9 @@ def marginalize(
     or None when they cannot be read off them. The keys that left are those marginalized for
     good; landmarks that went to the map are added to ``st.map_keys``.
     """
-    leaving_poses, leaving_points = leaving_states(config, st)
+    leaving_poses, leaving_points = leaving_states(
+        config, st, None if solved is None else solved.layout
+    )
     to_map: list[int] = []
     evicted: list[int] = []
     if config.map_size != 0:
