@@ -19,7 +19,6 @@ Two points belong to a prior and are kept apart:
 from __future__ import annotations
 
 import functools
-import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +35,7 @@ from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
     add_prior_terms_delta,
+    flat_index,
     prior_cost,
 )
 
@@ -236,19 +236,15 @@ class MarginalPrior:
         offset + 2); the last entry is a pair of arrays mapping every tangent entry to its
         state's position in :attr:`keys` and to its offset within that state.
         """
-        dims = self.dims
-        offsets = list(itertools.accumulate(dims, initial=0))[: len(dims)]
-        poses = [o for o, k in zip(offsets, self.kinds, strict=True) if k is StateKind.POSE]
+        pose = StateKind.POSE
+        codes = np.array([2 * k.dim + (k is pose) for k in self.kinds], dtype=np.int64)
+        pose_offsets, index = flat_index(codes)
         x_lin = (
             np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])
             if self.keys
             else np.zeros(0)
         )
-        sizes = np.array(dims, dtype=np.int64)
-        state = np.repeat(np.arange(len(dims), dtype=np.int64), sizes)
-        starts = np.repeat(np.array(offsets, dtype=np.int64), sizes)
-        within = np.arange(state.size, dtype=np.int64) - starts
-        return x_lin, np.array(poses, dtype=np.int64), np.stack([state, within])
+        return x_lin, pose_offsets, index
 
     @functools.cached_property
     def _compiled_flat(self) -> bool:

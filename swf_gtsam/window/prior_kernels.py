@@ -17,12 +17,44 @@ from swf_gtsam.geometry import wrap_angle_scalar
 from swf_gtsam.window.dense import scatter_add, to_local
 
 __all__ = [
+    "flat_index",
     "prior_difference",
     "prior_cost",
     "add_prior_terms",
     "add_prior_terms_delta",
     "add_prior_hessian",
 ]
+
+
+@compiled
+def flat_index(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pose offsets, element -> (state, offset in state))`` of states stacked in order.
+
+    ``codes[i] = 2 dim_i + is_pose_i`` (``dim_i``: state ``i``'s tangent dimension;
+    ``is_pose_i``: whether it is a ``Pose2``). The offsets of the ``Pose2`` states in the
+    stacked tangent vector, and a ``(2, sum dim_i)`` array whose column ``e`` is the state of
+    entry ``e`` and the entry's offset within that state.
+    """
+    n = codes.shape[0]
+    total = 0
+    n_poses = 0
+    for i in range(n):
+        total += codes[i] // 2
+        n_poses += codes[i] % 2
+    pose_offsets = np.empty(n_poses, dtype=np.int64)
+    index = np.empty((2, total), dtype=np.int64)
+    at = 0
+    p = 0
+    for i in range(n):
+        dim = codes[i] // 2
+        if codes[i] % 2:
+            pose_offsets[p] = at
+            p += 1
+        for j in range(dim):
+            index[0, at + j] = i
+            index[1, at + j] = j
+        at += dim
+    return pose_offsets, index
 
 
 @compiled(inline=True)
