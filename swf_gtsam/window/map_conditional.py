@@ -47,8 +47,8 @@ from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
     schur_complement_leading,
+    schur_complement_with_covariance,
     schur_complement_with_gain,
-    solve_dropped,
 )
 
 __all__ = ["FACTORED_MAP", "MapCovariance", "WindowPrior", "MappedPrior", "fold_map"]
@@ -493,8 +493,7 @@ def fold_map(
         stays = np.ones(n - n_m, dtype=bool)
         stays[drop] = False
         keep = np.flatnonzero(stays)  # np.setdiff1d(np.arange(n - n_m), drop)
-        Sigma_n = _symmetric(solve_dropped(A_p[np.ix_(drop, drop)], np.eye(drop.size)))
-        A_p, b_p, dc_n, sol_n = schur_complement_with_gain(A_p, b_p, keep, drop)
+        A_p, b_p, dc_n, sol_n, Sigma_n = joining_schur(A_p, b_p, keep, drop)
         dc += dc_n
         G_n, G = G[:, drop], G[:, keep]
         h = np.concatenate([h - G_n @ sol_n[:, -1], sol_n[:, -1]])
@@ -523,6 +522,20 @@ def fold_map(
     if gain_kept is None:
         gain_kept = np.column_stack([G, h])
     return MappedPrior(window, keys, point, gain_kept, P, estimates)
+
+
+def joining_schur(
+    A: np.ndarray, b: np.ndarray, keep: np.ndarray, drop: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
+    """The landmarks ``drop`` eliminated from ``f_w'``: ``(A', b', dc, [K, k], Sigma_n)``.
+
+    :func:`schur_complement_with_gain` of the ``drop`` columns and ``Sigma_n = sym(A_nn^-1)``
+    (``solve_dropped(A_nn, I)`` symmetrized), both from one factorization of ``A_nn``
+    (:func:`schur_complement_with_covariance`: the same ``dpotrf`` of the same block, the
+    pseudo-inverse when it fails; the same errors for a block that is not finite).
+    """
+    A_p, b_p, dc, sol, sigma = schur_complement_with_covariance(A, b, keep, drop)
+    return A_p, b_p, dc, sol, _symmetric(sigma)
 
 
 def checkpoint_arrays(prior: MappedPrior, name: str) -> dict[str, np.ndarray]:
