@@ -50,6 +50,7 @@ from swf_gtsam.window.marginal_prior import (
     schur_complement_with_covariance,
     schur_complement_with_gain,
 )
+from swf_gtsam.window.prior_kernels import all_finite
 
 __all__ = ["FACTORED_MAP", "MapCovariance", "WindowPrior", "MappedPrior", "fold_map"]
 
@@ -335,7 +336,7 @@ class MappedPrior(MarginalPrior):
     def is_finite(self) -> bool:
         """Whether the window's prior, the gain and the map's covariance are finite."""
         return bool(
-            self.window.is_finite() and np.isfinite(self.gain).all() and self.covariance.finite
+            self.window.is_finite() and all_finite(self.gain) and self.covariance.finite
         )
 
     def eliminated(self, requested: frozenset[int]) -> WindowPrior:

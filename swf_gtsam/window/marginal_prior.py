@@ -35,6 +35,7 @@ from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
     add_prior_terms_delta,
+    finite_terms,
     flat_index,
     prior_cost,
 )
@@ -221,7 +222,7 @@ class MarginalPrior:
 
     def is_finite(self) -> bool:
         """Whether the information and the gradient are finite (the divergence guard)."""
-        return bool(np.isfinite(self.information).all() and np.isfinite(self.gradient).all())
+        return finite_terms(self.information, self.gradient)
 
     @functools.cached_property
     def planar(self) -> bool:

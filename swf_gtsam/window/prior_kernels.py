@@ -10,6 +10,8 @@ call what :class:`~swf_gtsam.window.marginal_prior.MarginalPrior`'s numpy path d
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swf_gtsam.compiled import compiled
@@ -17,6 +19,8 @@ from swf_gtsam.geometry import wrap_angle_scalar
 from swf_gtsam.window.dense import scatter_add, to_local
 
 __all__ = [
+    "all_finite",
+    "finite_terms",
     "flat_index",
     "prior_difference",
     "prior_cost",
@@ -24,6 +28,52 @@ __all__ = [
     "add_prior_terms_delta",
     "add_prior_hessian",
 ]
+
+
+@compiled
+def _finite_matrix(M: np.ndarray) -> bool:
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if not math.isfinite(M[i, j]):
+                return False
+    return True
+
+
+@compiled
+def _finite_vector(v: np.ndarray) -> bool:
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@compiled
+def _finite_terms(A: np.ndarray, b: np.ndarray) -> bool:
+    return _finite_matrix(A) and _finite_vector(b)
+
+
+def _float(a: object, ndim: int) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == ndim
+
+
+def finite_terms(A: np.ndarray, b: np.ndarray) -> bool:
+    """``bool(np.isfinite(A).all() and np.isfinite(b).all())``: one compiled scan.
+
+    For a prior's information and gradient (a float64 matrix and vector; numpy otherwise).
+    """
+    if _float(A, 2) and _float(b, 1):
+        return bool(_finite_terms(A, b))
+    return all_finite(A) and all_finite(b)
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """``bool(np.isfinite(a).all())``: a compiled scan for a float64 vector or matrix."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64:
+        if a.ndim == 2:
+            return bool(_finite_matrix(a))
+        if a.ndim == 1:
+            return bool(_finite_vector(a))
+    return bool(np.isfinite(a).all())
 
 
 @compiled
