@@ -4,7 +4,9 @@
 index arrays come from one compiled loop over the states' codes instead of numpy's
 ``accumulate`` / ``repeat`` / ``stack``. The reference below is the numpy build it replaces:
 the same values, dtypes and shapes for every kind (``Pose3``, vectors, ... too), in random
-orders, for no state at all, and on every prior of runs with the map.
+orders, for no state at all, and on every prior of runs with the map. Likewise
+``_estimate_arrays`` (the pose and point keys by one pass instead of two scans): the replaced
+build's arrays.
 """
 
 from __future__ import annotations
@@ -100,6 +102,8 @@ def test_every_prior_of_a_run_with_the_map(policy: str) -> None:
             want_poses, want_index = _numpy_index(prior.kinds)
             _assert_same(pose_offsets, want_poses)
             _assert_same(index, want_index)
+            for a, b in zip(prior._estimate_arrays, _numpy_estimate_arrays(prior), strict=True):
+                _assert_same(a, b)
             seen.append(len(prior.keys))
 
     Driver(small_stream(60, seed=2), sm).run(callback=check)
@@ -119,3 +123,36 @@ def test_a_planted_bug_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
     _, pose_offsets, _ = _prior(kinds, 0)._flat
     with pytest.raises(AssertionError):
         _assert_same(pose_offsets, _numpy_index(kinds)[0])
+
+
+def _numpy_estimate_arrays(prior: MarginalPrior) -> tuple[np.ndarray, ...]:
+    """The replaced build of ``_estimate_arrays`` (pose and point keys by two scans)."""
+    pairs = list(zip(prior.keys, prior.kinds, strict=True))
+    poses = [k for k, kind in pairs if kind is StateKind.POSE]
+    points = [k for k, kind in pairs if kind is StateKind.POINT]
+    return (
+        np.array(poses, dtype=np.int64),
+        prior._stacked_estimates(poses).reshape(-1, 3),
+        np.array(points, dtype=np.int64),
+        prior._stacked_estimates(points).reshape(-1, 2),
+    )
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_estimate_arrays_equal_the_two_scans(seed: int) -> None:
+    rng = np.random.default_rng(50 + seed)
+    members = list(StateKind)
+    kinds = tuple(members[i] for i in rng.integers(0, len(members), size=int(rng.integers(0, 20))))
+    prior = _prior(kinds, seed)
+    prior = MarginalPrior(
+        keys=prior.keys,
+        kinds=prior.kinds,
+        information=prior.information,
+        gradient=prior.gradient,
+        expansion_point=prior.expansion_point,
+        prior_estimates={k: x + 1.0 for k, x in prior.expansion_point.items()},
+    )
+    got = prior._estimate_arrays
+    for a, b in zip(got, _numpy_estimate_arrays(prior), strict=True):
+        _assert_same(a, b)
+        assert not a.flags.writeable

@@ -316,9 +316,14 @@ class MarginalPrior:
     @functools.cached_property
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
-        pairs = list(zip(self.keys, self.kinds, strict=True))
-        poses = [k for k, kind in pairs if kind is StateKind.POSE]
-        points = [k for k, kind in pairs if kind is StateKind.POINT]
+        poses: list[int] = []
+        points: list[int] = []
+        pose, point = StateKind.POSE, StateKind.POINT
+        for k, kind in zip(self.keys, self.kinds, strict=True):
+            if kind is pose:
+                poses.append(k)
+            elif kind is point:
+                points.append(k)
         out = (
             np.array(poses, dtype=np.int64),
             self._stacked_estimates(poses).reshape(-1, 3),
