@@ -5,7 +5,8 @@ outside the map off the solve's layout and the held-out set when the solve's lay
 in, instead of sorting ``pose_order`` and scanning every state (the map's landmarks included):
 after every update of runs whose map grows, with held-out landmarks, a landmark budget, inv
 and map budgets that evict, both give the same lists (the poses in the same order; the
-landmarks as the same set, since every use of them sorts or counts).
+landmarks as the same set, since every use of them sorts or counts). ``fold_keys`` (the kept
+states in first-seen order, by one ``dict.fromkeys``) equals the filter it replaces.
 """
 
 from __future__ import annotations
@@ -113,3 +114,32 @@ def test_poses_oldest_first_prefix_stops_at_the_first_other_state() -> None:
     poses, landmarks = marginalization._poses_and_landmarks(st, layout)
     assert poses == st.poses_oldest_first() and len(poses) == 20
     assert np.all([st.kinds[k].is_landmark for k in landmarks])
+
+
+def _fold_keys_by_filter(dropped: Any, old: Any, x_m: Any) -> tuple[tuple[int, ...], ...]:
+    """The replaced build of ``fold_keys`` (a filter, then ``dict.fromkeys``)."""
+    involved = [k for f in dropped for k in f.keys]
+    if old is not None:
+        involved += old.keys
+    drop = set(x_m)
+    present = set(involved)
+    x_r = tuple(dict.fromkeys([k for k in involved if k not in drop]))
+    return tuple(k for k in x_m if k in present), x_r
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_fold_keys_equal_the_filter(seed: int) -> None:
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(seed)
+    pool = list(range(20))
+    dropped = [
+        SimpleNamespace(keys=tuple(int(k) for k in rng.choice(pool, size=int(rng.integers(1, 4)))))
+        for _ in range(int(rng.integers(0, 6)))
+    ]
+    old = None if rng.random() < 0.3 else SimpleNamespace(keys=tuple(rng.permutation(12)[:7]))
+    x_m = [int(k) for k in rng.choice(pool, size=int(rng.integers(0, 4)), replace=False)]
+    got = marginalization.fold_keys(dropped, old, x_m)  # type: ignore[arg-type]
+    want = _fold_keys_by_filter(dropped, old, x_m)
+    assert got == want
+    assert [type(k) for k in got[1]] == [type(k) for k in want[1]]

@@ -522,11 +522,9 @@ def fold(
     n_m = layout.start(len(x_m_here))
     prior_estimates = {}
     chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
+    held = {} if chain is None else chain.prior_estimates
     for k in x_r:
-        if chain is not None and k in chain.prior_estimates:
-            prior_estimates[k] = chain.prior_estimates[k]
-        else:
-            prior_estimates[k] = st.estimate[k].copy()
+        prior_estimates[k] = held[k] if k in held else st.estimate[k].copy()
     out = []
     for i, ((H, g, error), (_, old)) in enumerate(zip(systems, outputs, strict=True)):
         prior_type: type[MarginalPrior] = MarginalPrior
@@ -605,7 +603,8 @@ def fold_keys(
     involved = [k for f in dropped for k in f.keys]
     if old is not None:
         involved += old.keys
-    drop = set(x_m)
-    present = set(involved)
-    x_r = tuple(dict.fromkeys([k for k in involved if k not in drop]))
-    return tuple(k for k in x_m if k in present), x_r
+    first_seen = dict.fromkeys(involved)
+    x_m_here = tuple(k for k in x_m if k in first_seen)
+    for k in x_m_here:
+        first_seen.pop(k, None)  # the others stay in first-seen order
+    return x_m_here, tuple(first_seen)
