@@ -19,7 +19,6 @@ Two points belong to a prior and are kept apart:
 from __future__ import annotations
 
 import functools
-import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -36,6 +35,8 @@ from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
     add_prior_terms_delta,
+    finite_terms,
+    flat_index,
     prior_cost,
 )
 
@@ -221,7 +222,7 @@ class MarginalPrior:
 
     def is_finite(self) -> bool:
         """Whether the information and the gradient are finite (the divergence guard)."""
-        return bool(np.isfinite(self.information).all() and np.isfinite(self.gradient).all())
+        return finite_terms(self.information, self.gradient)
 
     @functools.cached_property
     def planar(self) -> bool:
@@ -236,19 +237,15 @@ class MarginalPrior:
         offset + 2); the last entry is a pair of arrays mapping every tangent entry to its
         state's position in :attr:`keys` and to its offset within that state.
         """
-        dims = self.dims
-        offsets = list(itertools.accumulate(dims, initial=0))[: len(dims)]
-        poses = [o for o, k in zip(offsets, self.kinds, strict=True) if k is StateKind.POSE]
+        pose = StateKind.POSE
+        codes = np.array([2 * k.dim + (k is pose) for k in self.kinds], dtype=np.int64)
+        pose_offsets, index = flat_index(codes)
         x_lin = (
             np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])
             if self.keys
             else np.zeros(0)
         )
-        sizes = np.array(dims, dtype=np.int64)
-        state = np.repeat(np.arange(len(dims), dtype=np.int64), sizes)
-        starts = np.repeat(np.array(offsets, dtype=np.int64), sizes)
-        within = np.arange(state.size, dtype=np.int64) - starts
-        return x_lin, np.array(poses, dtype=np.int64), np.stack([state, within])
+        return x_lin, pose_offsets, index
 
     @functools.cached_property
     def _compiled_flat(self) -> bool:
@@ -319,9 +316,14 @@ class MarginalPrior:
     @functools.cached_property
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
-        pairs = list(zip(self.keys, self.kinds, strict=True))
-        poses = [k for k, kind in pairs if kind is StateKind.POSE]
-        points = [k for k, kind in pairs if kind is StateKind.POINT]
+        poses: list[int] = []
+        points: list[int] = []
+        pose, point = StateKind.POSE, StateKind.POINT
+        for k, kind in zip(self.keys, self.kinds, strict=True):
+            if kind is pose:
+                poses.append(k)
+            elif kind is point:
+                points.append(k)
         out = (
             np.array(poses, dtype=np.int64),
             self._stacked_estimates(poses).reshape(-1, 3),

@@ -10,6 +10,8 @@ call what :class:`~swf_gtsam.window.marginal_prior.MarginalPrior`'s numpy path d
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from swf_gtsam.compiled import compiled
@@ -17,12 +19,92 @@ from swf_gtsam.geometry import wrap_angle_scalar
 from swf_gtsam.window.dense import scatter_add, to_local
 
 __all__ = [
+    "all_finite",
+    "finite_terms",
+    "flat_index",
     "prior_difference",
     "prior_cost",
     "add_prior_terms",
     "add_prior_terms_delta",
     "add_prior_hessian",
 ]
+
+
+@compiled
+def _finite_matrix(M: np.ndarray) -> bool:
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            if not math.isfinite(M[i, j]):
+                return False
+    return True
+
+
+@compiled
+def _finite_vector(v: np.ndarray) -> bool:
+    for i in range(v.shape[0]):
+        if not math.isfinite(v[i]):
+            return False
+    return True
+
+
+@compiled
+def _finite_terms(A: np.ndarray, b: np.ndarray) -> bool:
+    return _finite_matrix(A) and _finite_vector(b)
+
+
+def _float(a: object, ndim: int) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == ndim
+
+
+def finite_terms(A: np.ndarray, b: np.ndarray) -> bool:
+    """``bool(np.isfinite(A).all() and np.isfinite(b).all())``: one compiled scan.
+
+    For a prior's information and gradient (a float64 matrix and vector; numpy otherwise).
+    """
+    if _float(A, 2) and _float(b, 1):
+        return bool(_finite_terms(A, b))
+    return all_finite(A) and all_finite(b)
+
+
+def all_finite(a: np.ndarray) -> bool:
+    """``bool(np.isfinite(a).all())``: a compiled scan for a float64 vector or matrix."""
+    if isinstance(a, np.ndarray) and a.dtype == np.float64:
+        if a.ndim == 2:
+            return bool(_finite_matrix(a))
+        if a.ndim == 1:
+            return bool(_finite_vector(a))
+    return bool(np.isfinite(a).all())
+
+
+@compiled
+def flat_index(codes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(pose offsets, element -> (state, offset in state))`` of states stacked in order.
+
+    ``codes[i] = 2 dim_i + is_pose_i`` (``dim_i``: state ``i``'s tangent dimension;
+    ``is_pose_i``: whether it is a ``Pose2``). The offsets of the ``Pose2`` states in the
+    stacked tangent vector, and a ``(2, sum dim_i)`` array whose column ``e`` is the state of
+    entry ``e`` and the entry's offset within that state.
+    """
+    n = codes.shape[0]
+    total = 0
+    n_poses = 0
+    for i in range(n):
+        total += codes[i] // 2
+        n_poses += codes[i] % 2
+    pose_offsets = np.empty(n_poses, dtype=np.int64)
+    index = np.empty((2, total), dtype=np.int64)
+    at = 0
+    p = 0
+    for i in range(n):
+        dim = codes[i] // 2
+        if codes[i] % 2:
+            pose_offsets[p] = at
+            p += 1
+        for j in range(dim):
+            index[0, at + j] = i
+            index[1, at + j] = j
+        at += dim
+    return pose_offsets, index
 
 
 @compiled(inline=True)
