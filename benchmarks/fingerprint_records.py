@@ -8,7 +8,9 @@ For seeds 0 and 1 the simulated stream of ``STEPS`` steps is run through
 estimator, the sha256 of its records is printed: the pose estimates and covariances of every
 step, every track's estimate and covariance, the keys marginalized at each step, the final
 window and the batch MAP's final poses. Two checkouts that print the same lines gave bitwise
-the same runs (``compare_results.py`` compares only the scored means).
+the same runs (``compare_results.py`` compares only the scored means). BLAS runs on one thread
+(:func:`~swf_gtsam.experiments.parallel.single_blas_thread`), as in the studies' workers: with
+two threads `inv` with the map prints other hashes.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ import sys
 
 import numpy as np
 
+from swf_gtsam.experiments.parallel import single_blas_thread
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
 from swf_gtsam.simulation import SimulationConfig, simulate
 
@@ -50,4 +53,5 @@ def main(argv: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    with single_blas_thread():
+        main(sys.argv[1:])

@@ -407,9 +407,14 @@ def _error(exc: BaseException) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: a user mistake prints one line and returns 1; Ctrl-C returns 130."""
+    from swf_gtsam.experiments.parallel import single_blas_thread
+
     args = build_parser().parse_args(argv)
     try:
-        return int(args.func(args))
+        # every command's BLAS on one thread, as the study's workers: the results of a command
+        # do not depend on the machine's core count or on --jobs (experiments.parallel)
+        with single_blas_thread():
+            return int(args.func(args))
     except SwfError as exc:
         return _error(exc)
     except OSError as exc:  # a file-system problem met while writing (disk full, permissions)

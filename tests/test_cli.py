@@ -273,3 +273,43 @@ def test_dataset_window_landmarks_rejects_bad_counts(
         main(["dataset", "victoria-park", "--window-landmarks", bad])
     assert exit_info.value.code == 2
     assert repr(bad) in capsys.readouterr().err
+
+
+def _blas_threads(_: object = None) -> list[int]:
+    """The thread count of every BLAS library loaded in this process."""
+    from threadpoolctl import threadpool_info
+
+    return [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
+
+
+def test_runs_in_this_process_use_one_blas_thread() -> None:
+    """``jobs == 1`` runs in this process under one BLAS thread, as a worker does (with two,
+    OpenBLAS splits some sums differently and `inv` with the map moves in its last bits), and
+    the caller's thread count is back afterwards."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert _blas_threads() and set(_blas_threads()) == {2}
+        inside = list(map_unordered(_blas_threads, [0, 1], 1))
+        assert all(set(x) == {1} for x in inside)
+        assert set(_blas_threads()) == {2}
+
+
+def test_every_command_runs_with_one_blas_thread(monkeypatch: pytest.MonkeyPatch) -> None:
+    from threadpoolctl import threadpool_limits
+
+    import swf_gtsam.cli as cli
+
+    seen: list[list[int]] = []
+
+    def record(args: argparse.Namespace) -> int:
+        seen.append(_blas_threads())
+        return 0
+
+    for name in ("_simulate", "_dataset", "_longrun"):
+        monkeypatch.setattr(cli, name, record)
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert main(["simulate", "--runs", "1"]) == 0
+        assert main(["longrun", "--runs", "1", "--out", "unused"]) == 0
+        assert set(_blas_threads()) == {2}
+    assert len(seen) == 2 and all(set(x) == {1} for x in seen)

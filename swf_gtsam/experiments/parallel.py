@@ -1,7 +1,11 @@
 """Independent runs in worker processes, with BLAS pinned to one thread per worker.
 
 Workers are *spawned* (not forked) after the BLAS thread variables are set, so each child reads
-them before importing numpy; results do not depend on the number of workers.
+them before importing numpy. With ``jobs == 1`` the runs are made in this process, whose BLAS
+has already loaded with its own thread count: they run under :func:`single_blas_thread`
+(``threadpoolctl``), so results do not depend on the number of workers. (They would: with two
+BLAS threads OpenBLAS splits some products' sums differently, and `inv` with the map then
+differs in the last bits from the one-thread runs.)
 
 Each worker first runs the caller's ``warm_up`` (so that loading the compiled kernels is not
 charged to the first estimator's time), and a task reports progress with :func:`tick`, which
@@ -15,9 +19,12 @@ import multiprocessing as mp
 import os
 import queue as queue_module
 from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager
 from typing import Any, TypeVar
 
-__all__ = ["BLAS_ENV", "pin_blas_threads", "map_unordered", "tick"]
+from threadpoolctl import threadpool_limits
+
+__all__ = ["BLAS_ENV", "pin_blas_threads", "single_blas_thread", "map_unordered", "tick"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -33,6 +40,15 @@ def pin_blas_threads() -> None:
     """Set every BLAS thread variable to 1."""
     for name in BLAS_ENV:
         os.environ[name] = "1"
+
+
+def single_blas_thread() -> AbstractContextManager[Any]:
+    """A context in which every BLAS library loaded in this process uses one thread.
+
+    ``threadpoolctl.threadpool_limits(1, "blas")``: numpy's and scipy's OpenBLAS builds alike,
+    restored on exit. Entering costs about a millisecond: use it around a run, not a step.
+    """
+    return threadpool_limits(limits=1, user_api="blas")
 
 
 def tick(n: int = 1) -> None:
@@ -68,8 +84,9 @@ def map_unordered(
     if jobs == 1 or len(tasks) <= 1:
         saved_report, _report = _report, progress
         try:
-            for task in tasks:
-                yield func(task)
+            with single_blas_thread():  # as pinned as a worker (module docstring)
+                for task in tasks:
+                    yield func(task)
         finally:
             _report = saved_report
         return
