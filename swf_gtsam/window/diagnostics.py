@@ -74,6 +74,8 @@ class WindowDiagnostics:
         self._systems: dict[bool, WindowSystem] = {}
         self._covariance: tuple[StateLayout, np.ndarray] | None = None
         self._layout: StateLayout | None = None
+        #: The rows of :attr:`layout`'s states in the kept rows' layout (set with the layout).
+        self._in_solve: np.ndarray | None = None
 
     @property
     def layout(self) -> StateLayout:
@@ -97,6 +99,7 @@ class WindowDiagnostics:
                 self._layout = StateLayout(
                     tuple(solved.keys[i] for i in here), tuple(solved.kinds[i] for i in here)
                 )
+                self._in_solve = np.array(here, dtype=np.int64)
         return self._layout
 
     def system(self, *, anchor: bool) -> WindowSystem:
@@ -144,7 +147,8 @@ class WindowDiagnostics:
         layout = self.layout
         if self.policy.window_chart(st, layout) is not None:
             return None  # a policy with its own increments builds its system itself
-        in_solve = solve_layout.nodes(np.array(layout.keys, dtype=np.int64))
+        in_solve = self._in_solve  # layout.keys' rows in solve_layout, read off with them
+        assert in_solve is not None
         to_window = np.full(len(solve_layout.keys), -1, dtype=np.int64)
         to_window[in_solve] = np.arange(len(layout.keys))
         labels = None  # the constraint graph's components, for a policy that uses them
@@ -222,7 +226,7 @@ class WindowDiagnostics:
         if self.chart() is not None:
             return self.chart_covariances(wanted)
         layout, H, _, _ = self.system(anchor=True)
-        picked = layout.column_indices(wanted)
+        picked = _column_indices(layout, wanted)
         rhs = np.zeros((layout.size, picked.size))
         rhs[picked, np.arange(picked.size)] = 1.0
         return self._diagonal_blocks(inverse_columns(H, rhs)[picked], wanted)
@@ -230,24 +234,19 @@ class WindowDiagnostics:
     def _diagonal_blocks(self, cov: np.ndarray, keys: list[int]) -> dict[int, np.ndarray]:
         """The symmetrized diagonal blocks ``0.5 (B + B^T)`` of the states ``keys``.
 
-        ``cov`` is the stacked covariance of ``keys``; the blocks of one size are taken and
-        symmetrized at once.
+        ``cov`` is the stacked (square) covariance of ``keys``. It is symmetrized at once,
+        ``0.5 (C + C^T)``, whose diagonal blocks are entry for entry the blocks'
+        ``0.5 (B + B^T)``; each block is returned as a copy (C order).
         """
         kinds = self.state.kinds
-        dims = [kinds[key].dim for key in keys]
-        starts = list(itertools.accumulate(dims, initial=0))
-        by_dim: dict[int, list[int]] = {}
-        for i, dim in enumerate(dims):
-            by_dim.setdefault(dim, []).append(i)
-        blocks: list[np.ndarray | None] = [None] * len(keys)
-        for dim, which in by_dim.items():
-            span = np.arange(dim)
-            first = np.array([starts[i] for i in which], dtype=np.int64)
-            stacked = cov[first[:, None, None] + span[:, None], first[:, None, None] + span]
-            symmetric = 0.5 * (stacked + stacked.transpose(0, 2, 1))
-            for j, i in enumerate(which):
-                blocks[i] = symmetric[j]
-        return dict(zip(keys, blocks, strict=True))  # type: ignore[arg-type]
+        symmetric = 0.5 * (cov + cov.T)
+        blocks: dict[int, np.ndarray] = {}
+        start = 0
+        for key in keys:
+            stop = start + kinds[key].dim
+            blocks[key] = symmetric[start:stop, start:stop].copy()
+            start = stop
+        return blocks
 
     def chart(self) -> Any:
         """The policy's chart of the solve layout (None: GTSAM's local increments)."""
@@ -282,6 +281,20 @@ class WindowDiagnostics:
             return map_covariances(eliminated, st.estimate, keys, covariance_times, lever)
         except np.linalg.LinAlgError as exc:
             raise SolverError("map block of the prior is singular: covariance undefined") from exc
+
+
+def _column_indices(layout: StateLayout, keys: list[int]) -> np.ndarray:
+    """:meth:`StateLayout.column_indices` of ``keys`` (the same int64 array), in plain Python.
+
+    The runner asks for a dozen states per step; a range per state is cheaper there than the
+    layout's array arithmetic. ``KeyError`` names a key not in ``layout``.
+    """
+    index, start = layout.index, layout.start
+    rows = [index[k] for k in keys]
+    return np.fromiter(
+        itertools.chain.from_iterable(range(start(i), start(i + 1)) for i in rows),
+        dtype=np.int64,
+    )
 
 
 def inverse_columns(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
