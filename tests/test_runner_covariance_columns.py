@@ -1,8 +1,7 @@
 """The runner's covariance bookkeeping: the same integers and the same bits as before.
 
 ``WindowDiagnostics`` reads the window's rows in the kept rows' layout off the layout it
-builds (instead of looking the keys up again), picks the covariance's columns with plain
-ranges (:func:`_column_indices`) and symmetrizes the stacked covariance at once
+builds (instead of looking the keys up again) and symmetrizes the stacked covariance at once
 (:meth:`_diagonal_blocks`). These tests compare each with the computation it replaces.
 """
 
@@ -15,15 +14,12 @@ import numpy as np
 import pytest
 from _streams import Driver, make_smoother, small_stream
 
-from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
-from swf_gtsam.window.diagnostics import WindowDiagnostics, _column_indices
-from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.diagnostics import WindowDiagnostics
 from swf_gtsam.window.policies import policy_for
 
 POLICIES = ["std", "pl", "oc", "inv"]
 MAPS: list[dict[str, Any]] = [{}, {"map_size": None}]
-KINDS = [StateKind.POSE, StateKind.POINT, StateKind.POSE3, StateKind.DOUBLE]
 
 
 def _reference_blocks(cov: np.ndarray, keys: list[int], dims: dict[int, int]) -> dict:
@@ -35,21 +31,6 @@ def _reference_blocks(cov: np.ndarray, keys: list[int], dims: dict[int, int]) ->
         block = cov[start : start + dim, start : start + dim]
         out[key] = 0.5 * (block + block.T)
     return out
-
-
-def test_column_indices_equal_the_layouts() -> None:
-    """Same int64 array as ``StateLayout.column_indices`` (any order, repeats, none)."""
-    rng = np.random.default_rng(11)
-    for _ in range(200):
-        n = int(rng.integers(1, 25))
-        keys = tuple(int(k) for k in rng.permutation(1000)[:n])
-        layout = StateLayout(keys, tuple(KINDS[int(j)] for j in rng.integers(0, 4, size=n)))
-        wanted = [keys[int(i)] for i in rng.integers(0, n, size=int(rng.integers(0, 2 * n)))]
-        got, want = _column_indices(layout, wanted), layout.column_indices(wanted)
-        assert got.dtype == want.dtype == np.int64
-        assert got.tobytes() == want.tobytes()
-    with pytest.raises(KeyError, match="5000"):
-        _column_indices(layout, [keys[0], 5000])
 
 
 def _steps(policy: str, kw: dict[str, Any], n_steps: int = 60):  # type: ignore[no-untyped-def]

@@ -12,7 +12,6 @@ covariances are the blocks of the inverse of the full (window + prior) Hessian
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Iterable
 from typing import Any, NamedTuple
 
@@ -226,7 +225,7 @@ class WindowDiagnostics:
         if self.chart() is not None:
             return self.chart_covariances(wanted)
         layout, H, _, _ = self.system(anchor=True)
-        picked = _column_indices(layout, wanted)
+        picked = layout.column_indices(wanted)
         rhs = np.zeros((layout.size, picked.size))
         rhs[picked, np.arange(picked.size)] = 1.0
         return self._diagonal_blocks(inverse_columns(H, rhs)[picked], wanted)
@@ -281,20 +280,6 @@ class WindowDiagnostics:
             return map_covariances(eliminated, st.estimate, keys, covariance_times, lever)
         except np.linalg.LinAlgError as exc:
             raise SolverError("map block of the prior is singular: covariance undefined") from exc
-
-
-def _column_indices(layout: StateLayout, keys: list[int]) -> np.ndarray:
-    """:meth:`StateLayout.column_indices` of ``keys`` (the same int64 array), in plain Python.
-
-    The runner asks for a dozen states per step; a range per state is cheaper there than the
-    layout's array arithmetic. ``KeyError`` names a key not in ``layout``.
-    """
-    index, start = layout.index, layout.start
-    rows = [index[k] for k in keys]
-    return np.fromiter(
-        itertools.chain.from_iterable(range(start(i), start(i + 1)) for i in rows),
-        dtype=np.int64,
-    )
 
 
 def inverse_columns(H: np.ndarray, rhs: np.ndarray) -> np.ndarray:
