@@ -10,7 +10,7 @@ step, every track's estimate and covariance, the keys marginalized at each step,
 window and the batch MAP's final poses. Two checkouts that print the same lines gave bitwise
 the same runs (``compare_results.py`` compares only the scored means). BLAS runs on one thread
 (:func:`~swf_gtsam.experiments.parallel.single_blas_thread`), as in the studies' workers: with
-two threads `inv` with the map prints other hashes.
+two threads ``inv`` with the map prints other hashes.
 """
 
 from __future__ import annotations

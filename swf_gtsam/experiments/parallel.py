@@ -4,7 +4,7 @@ Workers are *spawned* (not forked) after the BLAS thread variables are set, so e
 them before importing numpy. With ``jobs == 1`` the runs are made in this process, whose BLAS
 has already loaded with its own thread count: they run under :func:`single_blas_thread`
 (``threadpoolctl``), so results do not depend on the number of workers. (They would: with two
-BLAS threads OpenBLAS splits some products' sums differently, and `inv` with the map then
+BLAS threads OpenBLAS splits some products' sums differently, and ``inv`` with the map then
 differs in the last bits from the one-thread runs.)
 
 Each worker first runs the caller's ``warm_up`` (so that loading the compiled kernels is not
