@@ -279,10 +279,19 @@ def main(argv: list[str] | None = None) -> int:
         choices=SOLVER_SWITCHES,
         help="turn a per-step solver switch of SmootherConfig on in our windows (repeatable)",
     )
+    parser.add_argument(
+        "--iterations",
+        type=int,
+        default=None,
+        help="ours: solver iterations per update at most (default: the window's); 1 does about "
+        "the work of GTSAM's incremental smoothers, one relinearization step per update",
+    )
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.iterations is not None and args.iterations < 1:
+        parser.error("--iterations must be >= 1")
     try:
         map_size = parse_map_size(args.map_size or DEFAULT_MAP_SIZE[args.data])
     except SwfError as exc:
@@ -296,6 +305,8 @@ def main(argv: list[str] | None = None) -> int:
     config = dataclasses.replace(
         bench.bench_config(map_size), solver_switches=tuple(args.solver_switch)
     )
+    if args.iterations is not None:
+        config = dataclasses.replace(config, iterations=args.iterations)
     print(f"[lockstep] recording {', '.join(ours + peers)} ...", file=sys.stderr, flush=True)
     recorded = [record_ours(stream, p, config) for p in ours]
     recorded += [record_gtsam(stream, p, config) for p in peers]

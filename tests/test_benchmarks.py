@@ -146,11 +146,12 @@ def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  
     env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
     done = subprocess.run(
         [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "40",
-         "--repeats", "2", "--ours", "oc,std", "--out", str(tmp_path)],
+         "--repeats", "2", "--ours", "oc,std", "--iterations", "3", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=600, env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "lockstep.json").read_text())
+    assert result["window"]["iterations"] == 3  # --iterations reaches our windows' config
     assert set(result["scores"]) == {"oc", "std", "gtsam_incremental_fls", "isam2"}
     assert all(s["median_s"] > 0 for s in result["scores"].values())
     labels = [label for label, _ in result["ratios"]]
