@@ -7,9 +7,9 @@ Each directory is a checkout (it holds ``swf_gtsam/`` and ``benchmarks/``). Both
 imported into this process under their own module objects; each records the runner's
 ``update`` inputs of the stream with its own code (``profile_update.record_updates``), then the
 two are replayed on ``R`` fresh smoothers each, alternating per step and round (``before``,
-``after``, ``before``, ... at every step), so that the machine's drift reaches both alike. Per step the
-smallest of the ``R`` times (``update``; the runner's covariance after it), then medians and
-the after / before ratios. The estimates after every step are compared bitwise and the largest
+``after``, ``before``, ... at every step), so that the machine's drift reaches both alike. Per
+step the smallest of the ``R`` times (``update``; the runner's covariance after it), then medians
+and the after / before ratios. The estimates after every step are compared bitwise and the largest
 difference printed.
 """
 

@@ -116,7 +116,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{int(n_trials[chain].sum())} of the {int(n_trials[odo].sum())} odometry-only trials; "
           f"no trial accepted (estimate unchanged) {int((chain & rejected_only).sum())}; "
           f"after an update that took >= {CHAIN} trials {int((chain & (prev_n >= CHAIN)).sum())}; "
-          f"ending at the previous update's last lambda {int((chain & (final_lam == prev_lam)).sum())}")
+          "ending at the previous update's last lambda "
+          f"{int((chain & (final_lam == prev_lam)).sum())}")
     q = len(out) // 10
     for label, part in (("first 10%", slice(0, q)), ("last 10%", slice(len(out) - q, None))):
         o = odo[part]
