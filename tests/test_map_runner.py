@@ -97,6 +97,37 @@ def test_an_estimator_that_raises_is_recorded_and_the_others_continue(
         run_smoother(stream, "std", MAP)  # a single run still raises
 
 
+@pytest.mark.parametrize("windows", [["std"], ["std", "oc"]])
+def test_every_window_of_a_front_end_raising_in_one_step_leaves_the_batch_running(
+    stream: Any, monkeypatch: pytest.MonkeyPatch, windows: list[str]
+) -> None:
+    # the windows share one front end; when all of them raise in the same step that group has
+    # no report left to fork for, and the batch MAP (its own front end) goes on
+    alone = run_estimators(stream, ["batch"], MAP)
+    real_make = runner.make_smoother
+
+    def make(policy: str, config: WindowConfig) -> Any:
+        sm = real_make(policy, config)
+        update = sm.update
+
+        def failing_update(*args: Any, **kw: Any) -> Any:
+            if len(sm.state.marginalized) > 40:  # the same step for every window
+                raise SolverError("made to fail")
+            return update(*args, **kw)
+
+        sm.update = failing_update  # type: ignore[method-assign]
+        return sm
+
+    monkeypatch.setattr(runner, "make_smoother", make)
+    together = run_estimators(stream, ["batch", *windows], MAP)
+    steps = {together[name].failed_at for name in windows}
+    assert len(steps) == 1 and None not in steps
+    assert all(together[name].failure == "SolverError" for name in windows)
+    assert together["batch"].failure is None
+    np.testing.assert_array_equal(together["batch"].pose_estimates, alone["batch"].pose_estimates)
+    np.testing.assert_array_equal(together["batch"].final_poses, alone["batch"].final_poses)
+
+
 def test_results_record_the_map_and_failures() -> None:
     config = ExperimentConfig(
         runs=1,

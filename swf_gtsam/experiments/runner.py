@@ -527,6 +527,8 @@ def run_estimators(
                         raise
                     _record_failure(run.record, k, exc)
                 run.record.wall_time_s += time.perf_counter() - t1 + shared_time
+            if not by_report:
+                continue  # every member raised: the group and its front end end here
             # Fork before any report is applied: every group continues from the same state.
             t0 = time.perf_counter()
             ends = [front_end] + [front_end.fork() for _ in range(len(by_report) - 1)]
