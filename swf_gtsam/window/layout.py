@@ -2,17 +2,53 @@
 
 from __future__ import annotations
 
-import functools
 import itertools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any, Generic, TypeVar, overload
 
 import numpy as np
 
 from swf_gtsam.compiled import compiled
 from swf_gtsam.factors.base import StateKind
 
-__all__ = ["StateLayout"]
+__all__ = ["StateLayout", "derived"]
+
+T = TypeVar("T")
+
+
+class derived(Generic[T]):  # noqa: N801 (a decorator, named as ``functools.cached_property``)
+    """``functools.cached_property`` without its lock: computed on first read, then kept.
+
+    The value is stored in the instance's ``__dict__`` under the attribute's name, so later
+    reads find it there and never call this descriptor (as ``cached_property`` does; frozen
+    dataclasses too). Python 3.11's ``cached_property`` takes a lock on every first read
+    (3.12 dropped it); layouts and priors are made every step and most of their derived data
+    is read once, where the lock costs about as much as the value. Two threads reading the same
+    new attribute at once may both compute it: the value is a function of the instance
+    alone, so either result is the same.
+    """
+
+    def __init__(self, func: Callable[[Any], T]) -> None:
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, instance: None, owner: type | None = None) -> derived[T]: ...
+
+    @overload
+    def __get__(self, instance: object, owner: type | None = None) -> T: ...
+
+    def __get__(self, instance: object | None, owner: type | None = None) -> T | derived[T]:
+        if instance is None:
+            return self
+        value = self.func(instance)
+        instance.__dict__[self.name] = value
+        return value
 
 
 @dataclass(frozen=True)
@@ -27,51 +63,58 @@ class StateLayout:
     # (offsets, dimensions, pose and point rows) is shared by the layouts of one kind
     # sequence (:class:`_KindData`): a sliding window repeats a few of them.
 
-    @functools.cached_property
+    @derived
     def _kind_data(self) -> _KindData:
         return _kind_data(self.kinds)
 
-    @functools.cached_property
+    @derived
     def _bounds(self) -> tuple[int, ...]:
         """Column offsets of the states and the total size, as plain ints."""
         return self._kind_data.bounds
 
-    @functools.cached_property
+    @derived
     def index(self) -> Mapping[int, int]:
         """Row of each key."""
         return {k: i for i, k in enumerate(self.keys)}
 
-    @functools.cached_property
+    @derived
     def dims(self) -> np.ndarray:
         """Tangent dimension of each state (read-only: shared by layouts of the same kinds)."""
         return self._kind_data.dims
 
-    @functools.cached_property
+    @derived
     def offsets(self) -> np.ndarray:
         """First column of each state (read-only: shared by layouts of the same kinds)."""
         return self._kind_data.offsets
 
-    @functools.cached_property
+    @derived
     def is_pose(self) -> np.ndarray:
         """Whether each state is a ``Pose2`` (read-only)."""
         return self._kind_data.is_pose
 
-    @functools.cached_property
+    @property
+    def leading_poses_and_landmarks(self) -> tuple[int, tuple[int, ...]]:
+        """``(p, rows)``: how many states before the first non-pose are poses (``is_pose``),
+        and the rows of the landmarks (``is_landmark``), ascending (shared by the layouts of
+        the same kinds)."""
+        return self._kind_data.leading_poses_and_landmarks
+
+    @derived
     def planar(self) -> bool:
         """Whether every state is planar (``Pose2`` / ``Point2``): the compiled paths apply."""
         return self._kind_data.planar
 
-    @functools.cached_property
+    @derived
     def width(self) -> int:
         """Columns of :meth:`stack`: 3, or the widest stored state (a ``Pose3``: 12)."""
         return self._kind_data.width
 
-    @functools.cached_property
+    @derived
     def generic_rows(self) -> np.ndarray:
         """Rows of the states that are not planar (retracted through GTSAM; read-only)."""
         return self._kind_data.generic_rows
 
-    @functools.cached_property
+    @derived
     def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
         """The keys in ascending order and their rows (for :meth:`nodes`)."""
         key_array = np.array(self.keys, dtype=np.int64)
@@ -120,7 +163,7 @@ class StateLayout:
         i = self.index[key]
         return slice(self._bounds[i], self._bounds[i + 1])
 
-    @functools.cached_property
+    @derived
     def _by_width(self) -> tuple[tuple[int, np.ndarray, list[int]], ...]:
         """Per stored width: ``(width, rows, keys)`` of the states stored with that many numbers.
 
@@ -229,7 +272,7 @@ class _KindData:
 
     __slots__ = (
         "bounds", "dims", "offsets", "is_pose", "planar", "width", "generic_rows",
-        "pose_point_columns", "by_width", "dim_runs",
+        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks",
     )  # fmt: skip
 
     def __init__(self, kinds: tuple[StateKind, ...]) -> None:
@@ -266,6 +309,13 @@ class _KindData:
                 runs.append((kinds[start].dim, bounds[start], bounds[i], start, i))
                 start = i
         self.dim_runs = tuple(runs)
+        leading = 0
+        for k in kinds:
+            if not k.is_pose:
+                break
+            leading += 1
+        landmarks = tuple(i for i, k in enumerate(kinds) if k.is_landmark)
+        self.leading_poses_and_landmarks = (leading, landmarks)
 
 
 #: :class:`_KindData` per kind sequence (cleared when it holds :data:`_KIND_CACHE_SIZE`).

@@ -33,7 +33,6 @@ every step, :data:`FACTORED_MAP` off); in floating point the sums run in another
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -43,7 +42,7 @@ import numpy as np
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.fold_kernels import gain_rows, map_columns, symmetrized
-from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
     schur_complement_leading,
@@ -105,7 +104,7 @@ class MapCovariance:
             return MapCovariance.of(out.matrix)
         return out
 
-    @functools.cached_property
+    @derived
     def matrix(self) -> np.ndarray:
         """``P``, ``(size, size)``."""
         n, n_0 = self.size, self.base.shape[0]
@@ -193,7 +192,7 @@ class WindowPrior:
     requested: frozenset[int]
     covariance_held: MapCovariance | None = None
 
-    @functools.cached_property
+    @derived
     def covariance(self) -> MapCovariance:
         """``A_dd^-1``, the map's covariance given the window prior's states."""
         if self.covariance_held is not None:
@@ -209,7 +208,7 @@ class WindowPrior:
         """``(2D, 2D)``: ``A_dd^-1`` as a matrix."""
         return self.covariance.matrix
 
-    @functools.cached_property
+    @derived
     def map_estimates(self) -> Mapping[int, np.ndarray]:
         """The map landmarks' prior estimates ``x_breve`` (read only), in ``map_keys`` order.
 
@@ -283,19 +282,19 @@ class MappedPrior(MarginalPrior):
         """Their kinds (map landmarks: points)."""
         return self.window.kinds + (StateKind.POINT,) * len(self.map_keys)
 
-    @functools.cached_property
+    @derived
     def planar(self) -> bool:
         """The window prior's (map landmarks are planar points)."""
         return self.window.planar
 
-    @functools.cached_property  # type: ignore[override]
+    @derived  # type: ignore[override]
     def expansion_point(self) -> dict[int, np.ndarray]:  # type: ignore[override]
         """``x_lin`` of every state."""
         out = dict(self.window.expansion_point)
         out.update({k: self.map_point[2 * i : 2 * i + 2] for i, k in enumerate(self.map_keys)})
         return out
 
-    @functools.cached_property  # type: ignore[override]
+    @derived  # type: ignore[override]
     def prior_estimates(self) -> dict[int, np.ndarray]:  # type: ignore[override]
         """``x_breve`` of every state."""
         out = dict(self.window.prior_estimates)
@@ -317,7 +316,7 @@ class MappedPrior(MarginalPrior):
         """The full prior's constant."""
         return self._full[2]
 
-    @functools.cached_property
+    @derived
     def _full(self) -> tuple[np.ndarray, np.ndarray, float]:
         """The full prior's ``(A, b, c)`` from the window's prior and the map's conditional.
 

@@ -30,7 +30,7 @@ from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
 from swf_gtsam.window.fold_kernels import dropped_rhs, symmetrized_difference
-from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
@@ -224,12 +224,12 @@ class MarginalPrior:
         """Whether the information and the gradient are finite (the divergence guard)."""
         return finite_terms(self.information, self.gradient)
 
-    @functools.cached_property
+    @derived
     def planar(self) -> bool:
         """Whether every state is planar (the paper's additive chart, compiled paths)."""
         return all(k.planar for k in self.kinds)
 
-    @functools.cached_property
+    @derived
     def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x_lin, pose offsets, element -> (state, offset in state))``.
 
@@ -247,7 +247,7 @@ class MarginalPrior:
         )
         return x_lin, pose_offsets, index
 
-    @functools.cached_property
+    @derived
     def _compiled_flat(self) -> bool:
         """Whether :meth:`cost_at` and :meth:`add_to` take the compiled loops.
 
@@ -313,7 +313,7 @@ class MarginalPrior:
 
         return self._for_layout("_estimate_rows", layout, rows)  # type: ignore[no-any-return]
 
-    @functools.cached_property
+    @derived
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
         poses: list[int] = []

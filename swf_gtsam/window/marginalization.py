@@ -161,10 +161,14 @@ def leaving_states(
                 )
             )
     leaving_poses = [k for k in poses if k in leave]
-    leaving_poses += sorted(
-        k for k in leave if k in st.kinds and not (st.kinds[k].is_pose or st.kinds[k].is_landmark)
-    )
-    leaving_points = sorted(k for k in landmarks if k in leave)
+    leaving_points: list[int] = []
+    if len(leaving_poses) < len(leave):  # else every state that leaves is one of those poses
+        leaving_poses += sorted(
+            k
+            for k in leave
+            if k in st.kinds and not (st.kinds[k].is_pose or st.kinds[k].is_landmark)
+        )
+        leaving_points = sorted(k for k in landmarks if k in leave)
     for f in st.factors.values() if st.held_out else ():
         if any(k in leave for k in f.keys):
             for k in f.keys:
@@ -182,15 +186,10 @@ def _poses_and_landmarks(st: WindowState, layout: StateLayout) -> tuple[list[int
     outside the map are the held-out ones. The landmarks come in another order than
     :attr:`WindowState.kinds`'s (every use of them sorts or counts).
     """
-    keys, kinds = layout.keys, layout.kinds
-    n_poses = 0
-    for kind in kinds:
-        if not kind.is_pose:
-            break
-        n_poses += 1
+    keys = layout.keys
+    n_poses, landmark_rows = layout.leading_poses_and_landmarks
     poses = list(keys[:n_poses])
-    others = zip(keys[n_poses:], kinds[n_poses:], strict=True)
-    landmarks = [k for k, kind in others if kind.is_landmark]
+    landmarks = [keys[i] for i in landmark_rows]
     if st.held_out:
         map_keys, all_kinds = st.map_keys, st.kinds
         landmarks += [
@@ -252,14 +251,7 @@ def marginalize(
         layout_all, labels, x_hat_all, groups = solved
     # the dropped factors as rows of the solve's groups, if they are all there (a factor
     # on a held-out landmark is not)
-    leaving = np.zeros(len(layout_all.keys), dtype=bool)
-    try:  # the usual case: every leaving state is in the solve
-        if len(drop) == 1:
-            leaving[layout_all.index[gone]] = True
-        else:
-            leaving[layout_all.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
-    except KeyError:
-        leaving[[layout_all.index[k] for k in drop if k in layout_all.index]] = True
+    leaving = _leaving_rows(layout_all, drop)
     dropped_rows = [rows_touching(g.node, leaving) for g in groups]
     from_groups = list(zip(groups, dropped_rows, strict=True))
     counts = [np.count_nonzero(m) for m in dropped_rows]
@@ -300,6 +292,21 @@ def marginalize(
     st.prior = new_prior
     st.prior_free = free_prior
     return x_m, kept
+
+
+def _leaving_rows(layout: StateLayout, drop: set[int]) -> np.ndarray:
+    """Per row of ``layout``, whether its state is in ``drop`` (states it lacks ignored)."""
+    leaving = np.zeros(len(layout.keys), dtype=bool)
+    try:  # the usual case: every leaving state is in the solve
+        if len(drop) == 1:  # the usual step: the oldest pose, the solve's first state
+            (gone,) = drop
+            keys = layout.keys
+            leaving[0 if keys and keys[0] == gone else layout.index[gone]] = True
+        else:
+            leaving[layout.nodes(np.fromiter(drop, dtype=np.int64, count=len(drop)))] = True
+    except KeyError:
+        leaving[[layout.index[k] for k in drop if k in layout.index]] = True
+    return leaving
 
 
 def _pl_points(
