@@ -300,3 +300,45 @@ def test_layout_derived_values_equal_cached_property_values() -> None:
             ]
         else:
             assert got == want
+
+
+@pytest.mark.parametrize(
+    ("policy", "kw"),
+    [("oc", {"map_size": None}), ("std", {"map_size": 4}), ("oc", {"map_size": None,
+     "anchor_free_prior": True})],
+)  # fmt: skip
+def test_the_chain_handed_to_fold_is_the_solve_prior(policy: str, kw: dict) -> None:
+    """``fold_priors`` hands ``fold`` the prior ``st.solve_prior()`` returns (the object)."""
+    plain = marginalization.fold
+    seen: list[bool] = []
+
+    def checked(st: WindowState, *args: Any, **kwargs: Any) -> Any:
+        if kwargs.get("maps") is not None:
+            assert "chain" in kwargs and kwargs["chain"] is st.solve_prior()
+            seen.append(kwargs["chain"] is not None)
+        else:
+            assert "chain" not in kwargs
+        return plain(st, *args, **kwargs)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(marginalization, "fold", checked)
+    try:
+        _run_with_held_out(make_smoother(policy, max_landmarks=4, **kw))
+    finally:
+        mp.undo()
+    assert len(seen) >= 30 and all(seen)
+
+
+def test_the_chain_comparison_catches_a_planted_bug(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The anchored prior with its map (``st.prior``) handed in: the check above fails."""
+    plain = marginalization.fold
+
+    def planted(st: WindowState, *args: Any, **kwargs: Any) -> Any:
+        if kwargs.get("maps") is not None:
+            kwargs["chain"] = st.prior
+            assert kwargs["chain"] is st.solve_prior()
+        return plain(st, *args, **kwargs)
+
+    monkeypatch.setattr(marginalization, "fold", planted)
+    with pytest.raises(AssertionError):
+        _run_with_held_out(make_smoother("oc", map_size=None, max_landmarks=4))

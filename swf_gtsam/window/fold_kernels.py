@@ -19,7 +19,9 @@ from swf_gtsam.compiled import compiled
 
 __all__ = [
     "rows_touching",
-    "dropped_rhs", "symmetrized_difference", "symmetrized", "map_columns", "gain_rows"]
+    "dropped_rhs", "symmetrized_difference", "schur_terms", "symmetrized", "map_columns",
+    "gain_rows", "gain_update",
+]
 
 
 @compiled
@@ -60,6 +62,28 @@ def symmetrized_difference(H: np.ndarray, n_m: int, X: np.ndarray) -> np.ndarray
             b = H[n_m + j, n_m + i] - X[j, i]
             out[i, j] = 0.5 * (a + b)
     return out
+
+
+@compiled
+def schur_terms(
+    H: np.ndarray, g: np.ndarray, n_m: int, X: np.ndarray, v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(0.5 (D + D^T), g[n_m:] - v)`` with ``D = H[n_m:, n_m:] - X``.
+
+    :func:`symmetrized_difference` and numpy's ``g_R - v``: the Schur complement's ``A_p``
+    and ``b_p`` for ``X = H_MR^T S``, ``v = H_MR^T s``.
+    """
+    k = H.shape[0] - n_m
+    out = np.empty((k, k))
+    for i in range(k):
+        for j in range(k):
+            a = H[n_m + i, n_m + j] - X[i, j]
+            b = H[n_m + j, n_m + i] - X[j, i]
+            out[i, j] = 0.5 * (a + b)
+    b_p = np.empty(k)
+    for i in range(k):
+        b_p[i] = g[n_m + i] - v[i]
+    return out, b_p
 
 
 @compiled
@@ -107,6 +131,26 @@ def gain_rows(G_all: np.ndarray, n_m: int, M: np.ndarray, h: np.ndarray) -> np.n
         for j in range(k):
             out[i, j] = G_all[i, n_m + j] - M[i, j]
         out[i, k] = h[i]
+    return out
+
+
+@compiled
+def gain_update(
+    G_all: np.ndarray, n_m: int, M: np.ndarray, gain: np.ndarray, v: np.ndarray, w: np.ndarray
+) -> np.ndarray:
+    """``[G_all[:, n_m:] - M, (gain[:, -1] + v) - w]``: the map's new gain at once.
+
+    numpy's ``h = gain[:, -1] + v``, ``h - w`` and :func:`gain_rows` entry by entry, for the
+    fold's ``v = G delta`` (the old gain at the fold's point), ``w = G_M s``, ``M = G_M S``.
+    """
+    rows = G_all.shape[0]
+    k = G_all.shape[1] - n_m
+    last = gain.shape[1] - 1
+    out = np.empty((rows, k + 1))
+    for i in range(rows):
+        for j in range(k):
+            out[i, j] = G_all[i, n_m + j] - M[i, j]
+        out[i, k] = (gain[i, last] + v[i]) - w[i]
     return out
 
 

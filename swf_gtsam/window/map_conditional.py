@@ -41,7 +41,7 @@ import numpy as np
 
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
-from swf_gtsam.window.fold_kernels import gain_rows, map_columns, symmetrized
+from swf_gtsam.window.fold_kernels import gain_update, map_columns, symmetrized
 from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
@@ -465,17 +465,18 @@ def fold_map(
             stacked = layout.stack(estimate) if x_hat is None else x_hat
             old_terms = old.prior.delta_in(layout, stacked)
         cols, delta = old_terms
-        h = gain[:, -1] + gain[:, :-1] @ delta
+        G_delta = gain[:, :-1] @ delta
         # G_all[:, cols] = gain[:, :-1] into zeros, and whether its leaving columns are finite
         G_all, finite_m = map_columns(gain, np.asarray(cols, dtype=np.int64), n, n_m)
-        G_m, G = G_all[:, :n_m], G_all[:, n_m:]
+        G_m = G_all[:, :n_m]
         if n_m:
             assert Sigma_m is not None
-            h = h - G_m @ sol[:, -1]
-            # [G - G_m S, h]: the gain's columns and its last column, formed at once
-            gain_kept = gain_rows(G_all, n_m, G_m @ sol[:, :-1], h)
+            # [G - G_m S, (h + G delta) - G_m s]: the new gain formed at once
+            gain_kept = gain_update(G_all, n_m, G_m @ sol[:, :-1], gain, G_delta, G_m @ sol[:, -1])
             C, finite_c = symmetrized(Sigma_m)
             P = P.plus(G_m, C, finite=finite_m and finite_c)
+        else:
+            G, h = G_all[:, n_m:], gain[:, -1] + G_delta
     else:
         keys, point, estimates = (), np.zeros(0), {}
         G, h = np.zeros((0, n - n_m)), np.zeros(0)

@@ -29,7 +29,7 @@ from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
-from swf_gtsam.window.fold_kernels import dropped_rhs, symmetrized_difference
+from swf_gtsam.window.fold_kernels import dropped_rhs, schur_terms
 from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
@@ -158,8 +158,7 @@ def schur_complement_leading(
         factor = None
     sol = _pinv_solve(H_mm, rhs) if factor is None else factored_solve(factor, rhs)
     H_mr = H[:n_m, n_m:]
-    A_p = symmetrized_difference(H, n_m, H_mr.T @ sol[:, :-1])
-    b_p = g[n_m:] - H_mr.T @ sol[:, -1]
+    A_p, b_p = schur_terms(H, g, n_m, H_mr.T @ sol[:, :-1], H_mr.T @ sol[:, -1])
     dc = -0.5 * float(g[:n_m] @ sol[:, -1])
     sigma = None
     if with_covariance:

@@ -18,6 +18,7 @@ off (the full prior, map block included, folded and eliminated every step).
 
 from __future__ import annotations
 
+import enum
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -78,6 +79,15 @@ class SolvedStates:
         if rows is None:
             rows = layout.rows_in(self.layout)
         return layout.stack(self.states()) if rows is None else layout.gather_rows(rows, self.x)
+
+
+class _Unset(enum.Enum):
+    """The type of :data:`_UNSET` (an argument not given, where None is a value)."""
+
+    UNSET = enum.auto()
+
+
+_UNSET = _Unset.UNSET
 
 
 class _OnSolve(NamedTuple):
@@ -363,6 +373,8 @@ def fold_priors(
             for old, wp in zip((old_with, old_free), maps, strict=True)
         )
     map_args: dict[str, Any] = {"to_map": frozenset(to_map), "evicted": frozenset(evicted)}
+    if maps is not None:  # st.solve_prior(), read off the elimination just made
+        map_args["chain"] = st.prior if maps[0] is None else maps[0].prior
     keys_with = fold_keys(dropped, old_with, x_m)
     chart = policy_for(config.linearization).prior_chart_at_estimate
     if frame is not None:
@@ -456,6 +468,7 @@ def fold(
     to_map: frozenset[int] = frozenset(),
     evicted: frozenset[int] = frozenset(),
     estimate: SolvedStates | None = None,
+    chain: MarginalPrior | None | _Unset = _UNSET,
 ) -> list[MarginalPrior]:
     """Schur complements of the states ``keys[0]`` onto ``keys[1]`` (paper eq. 21-23).
 
@@ -478,6 +491,8 @@ def fold(
     landmarks ``evicted`` leave it).
     ``points`` and ``estimate`` (``st.estimate``; None: read from it) may be
     :class:`SolvedStates` (stacked on the fold's layout by rows, the same values).
+    ``chain``: the prior whose ``x_breve`` the kept states take (default: ``st.prior``, with
+    ``maps`` ``st.solve_prior()``), when the caller has it.
     """
     x_m_here, x_r = keys
     kinds = st.kinds
@@ -528,7 +543,8 @@ def fold(
 
     n_m = layout.start(len(x_m_here))
     prior_estimates = {}
-    chain = st.prior if maps is None else st.solve_prior()  # the anchored chain's x_breve
+    if chain is _UNSET:  # the anchored chain's x_breve
+        chain = st.prior if maps is None else st.solve_prior()
     held = {} if chain is None else chain.prior_estimates
     for k in x_r:
         prior_estimates[k] = held[k] if k in held else st.estimate[k].copy()
