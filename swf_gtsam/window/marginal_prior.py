@@ -34,7 +34,7 @@ from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
-    add_prior_terms_delta,
+    add_prior_terms_mapped,
     finite_terms,
     flat_index,
     prior_cost,
@@ -591,14 +591,13 @@ class MarginalPrior:
             cols, x = self._in_layout(source, x_source)
         except KeyError:  # a state that ``source`` lacks
             return None
-        mapped = column_map[cols]
-        if mapped.min() < 0:
-            return None
         x_lin, pose_offsets, _ = self._flat
-        cost, delta = add_prior_terms_delta(
-            H, g, mapped, x, x_lin, pose_offsets,
+        added, cost, mapped, delta = add_prior_terms_mapped(
+            H, g, column_map, cols, x, x_lin, pose_offsets,
             self.constant, self.gradient, self.information, local,
         )  # fmt: skip
+        if not added:  # a state without a column in H (nothing added)
+            return None
         return float(cost), mapped, delta
 
     def _add_compiled(

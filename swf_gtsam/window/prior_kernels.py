@@ -191,6 +191,38 @@ def add_prior_terms_delta(
 
 
 @compiled
+def add_prior_terms_mapped(
+    H: np.ndarray,
+    g: np.ndarray,
+    column_map: np.ndarray,
+    source_cols: np.ndarray,
+    x: np.ndarray,
+    x_lin: np.ndarray,
+    pose_offsets: np.ndarray,
+    constant: float,
+    b: np.ndarray,
+    A: np.ndarray,
+    local: bool,
+) -> tuple[bool, float, np.ndarray, np.ndarray]:
+    """:func:`add_prior_terms_delta` into the columns ``column_map[source_cols]``.
+
+    ``(added, cost, cols, d)``: ``cols = column_map[source_cols]`` (numpy's gather); when one
+    of them is negative (a state without a column in ``H``) nothing is added (``added``
+    False, ``cost`` 0, ``d`` empty), else the terms are added as
+    :func:`add_prior_terms_delta` adds them into ``cols``.
+    """
+    m = source_cols.shape[0]
+    cols = np.empty(m, dtype=column_map.dtype)
+    for i in range(m):
+        cols[i] = column_map[source_cols[i]]
+    for i in range(m):
+        if cols[i] < 0:
+            return False, 0.0, cols, np.zeros(0)
+    cost, d = add_prior_terms_delta(H, g, cols, x, x_lin, pose_offsets, constant, b, A, local)
+    return True, cost, cols, d
+
+
+@compiled
 def add_prior_hessian(
     H: np.ndarray,
     cols: np.ndarray,
