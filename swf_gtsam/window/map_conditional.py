@@ -219,7 +219,9 @@ class WindowPrior:
         source = self.source
         if isinstance(source, MappedPrior):
             held = source.map_estimates
-            if source.map_keys == self.map_keys and tuple(held) == self.map_keys:
+            if source.map_keys == self.map_keys and (
+                source.estimates_in_order or tuple(held) == self.map_keys
+            ):
                 return held
             if all(k in held for k in self.map_keys):
                 return {k: held[k] for k in self.map_keys}
@@ -253,6 +255,8 @@ class MappedPrior(MarginalPrior):
         gain: np.ndarray,
         covariance: MapCovariance,
         map_estimates: Mapping[int, np.ndarray],
+        *,
+        estimates_in_order: bool = False,
     ) -> None:
         for name, value in (
             ("window", window),
@@ -261,6 +265,7 @@ class MappedPrior(MarginalPrior):
             ("gain", gain),
             ("covariance", covariance),
             ("map_estimates", map_estimates),
+            ("estimates_in_order", estimates_in_order),
         ):
             object.__setattr__(self, name, value)
 
@@ -270,6 +275,9 @@ class MappedPrior(MarginalPrior):
     gain: np.ndarray
     covariance: MapCovariance
     map_estimates: Mapping[int, np.ndarray]
+    #: Whether ``map_estimates``' keys are ``map_keys`` in that order (known to the maker;
+    #: False: not known, compared where it matters).
+    estimates_in_order: bool = False
 
     # the full prior's fields, derived (frozen: computed once)
     @property  # type: ignore[override]
@@ -522,7 +530,10 @@ def fold_map(
         return window
     if gain_kept is None:
         gain_kept = np.column_stack([G, h])
-    return MappedPrior(window, keys, point, gain_kept, P, estimates)
+    # the estimates follow the keys: the old map's (in its order, less the evicted ones),
+    # then the joining landmarks' (unless a key came twice: then their counts differ)
+    in_order = len(estimates) == len(keys)
+    return MappedPrior(window, keys, point, gain_kept, P, estimates, estimates_in_order=in_order)
 
 
 def joining_schur(
