@@ -342,3 +342,40 @@ def test_the_chain_comparison_catches_a_planted_bug(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(marginalization, "fold", planted)
     with pytest.raises(AssertionError):
         _run_with_held_out(make_smoother("oc", map_size=None, max_landmarks=4))
+
+
+def _nodes_reference(layout: StateLayout, keys: np.ndarray) -> np.ndarray:
+    """The replaced ``StateLayout.nodes`` (every input flattened to int64 and reshaped)."""
+    from swf_gtsam.window.layout import _find_keys
+
+    flat = keys.astype(np.int64, copy=False).reshape(-1)
+    rows, missing = _find_keys(*layout._sorted, flat)
+    if missing >= 0:
+        raise KeyError(int(flat[missing]))
+    return rows.reshape(keys.shape)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_nodes_equal_the_replaced_code(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    keys = tuple(int(k) for k in rng.choice(2**62, size=int(rng.integers(1, 30)), replace=False))
+    kinds = tuple(StateKind.POSE if rng.random() < 0.4 else StateKind.POINT for _ in keys)
+    layout = StateLayout(keys, kinds)
+    pool = np.array(keys, dtype=np.int64)
+    for shape in [(0,), (5,), (3, 2), (1,), (4, 1)]:
+        asked = rng.choice(pool, size=shape)
+        for dtype in (np.int64, np.uint64):
+            a = asked.astype(dtype)
+            got, want = layout.nodes(a), _nodes_reference(layout, a)
+            assert got.shape == want.shape and got.dtype == want.dtype
+            assert got.tobytes() == want.tobytes()
+        if asked.size:
+            bad = asked.copy().reshape(-1)
+            bad[int(rng.integers(0, bad.size))] = -7  # not a key: the same KeyError
+            bad = bad.reshape(shape)
+            with pytest.raises(KeyError) as got_err:
+                layout.nodes(bad)
+            with pytest.raises(KeyError) as want_err:
+                _nodes_reference(layout, bad)
+            assert got_err.value.args == want_err.value.args == (-7,)
+

@@ -132,6 +132,11 @@ class StateLayout:
 
     def nodes(self, keys: np.ndarray) -> np.ndarray:
         """Layout indices of an integer array of keys; ``KeyError`` names a key not here."""
+        if keys.ndim == 1 and keys.dtype == np.int64:  # the usual call: rows of the keys as given
+            rows, missing = _find_keys(*self._sorted, keys)
+            if missing >= 0:
+                raise KeyError(int(keys[missing]))
+            return rows
         flat = keys.astype(np.int64, copy=False).reshape(-1)
         rows, missing = _find_keys(*self._sorted, flat)
         if missing >= 0:
