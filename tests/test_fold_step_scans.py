@@ -25,13 +25,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from _streams import Driver, make_smoother, small_stream
+from _streams import make_smoother
 from test_fold_scans import _run_with_held_out
 
 from swf_gtsam.factors.base import StateKind
-from swf_gtsam.window.selection import expired_by_lag, landmarks_over_count, poses_over_count
 from swf_gtsam.window import marginalization
 from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.selection import expired_by_lag, landmarks_over_count, poses_over_count
 from swf_gtsam.window.state import WindowState
 
 
@@ -378,4 +378,3 @@ def test_nodes_equal_the_replaced_code(seed: int) -> None:
             with pytest.raises(KeyError) as want_err:
                 _nodes_reference(layout, bad)
             assert got_err.value.args == want_err.value.args == (-7,)
-

@@ -94,9 +94,12 @@ class StateLayout:
 
     @property
     def leading_poses_and_landmarks(self) -> tuple[int, tuple[int, ...]]:
-        """``(p, rows)``: how many states before the first non-pose are poses (``is_pose``),
-        and the rows of the landmarks (``is_landmark``), ascending (shared by the layouts of
-        the same kinds)."""
+        """``(p, rows)``: the leading poses' count and the landmarks' rows.
+
+        ``p``: how many states come before the first one that is not a pose (``is_pose``);
+        ``rows``: the rows of the landmarks (``is_landmark``), ascending. Shared by the layouts
+        of the same kinds.
+        """
         return self._kind_data.leading_poses_and_landmarks
 
     @derived
