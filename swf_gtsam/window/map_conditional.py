@@ -33,7 +33,6 @@ every step, :data:`FACTORED_MAP` off); in floating point the sums run in another
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -42,8 +41,8 @@ import numpy as np
 
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
-from swf_gtsam.window.fold_kernels import gain_rows, map_columns, symmetrized
-from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.fold_kernels import gain_update, map_columns, symmetrized
+from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
     schur_complement_leading,
@@ -105,7 +104,7 @@ class MapCovariance:
             return MapCovariance.of(out.matrix)
         return out
 
-    @functools.cached_property
+    @derived
     def matrix(self) -> np.ndarray:
         """``P``, ``(size, size)``."""
         n, n_0 = self.size, self.base.shape[0]
@@ -193,7 +192,7 @@ class WindowPrior:
     requested: frozenset[int]
     covariance_held: MapCovariance | None = None
 
-    @functools.cached_property
+    @derived
     def covariance(self) -> MapCovariance:
         """``A_dd^-1``, the map's covariance given the window prior's states."""
         if self.covariance_held is not None:
@@ -209,7 +208,7 @@ class WindowPrior:
         """``(2D, 2D)``: ``A_dd^-1`` as a matrix."""
         return self.covariance.matrix
 
-    @functools.cached_property
+    @derived
     def map_estimates(self) -> Mapping[int, np.ndarray]:
         """The map landmarks' prior estimates ``x_breve`` (read only), in ``map_keys`` order.
 
@@ -220,7 +219,9 @@ class WindowPrior:
         source = self.source
         if isinstance(source, MappedPrior):
             held = source.map_estimates
-            if source.map_keys == self.map_keys and tuple(held) == self.map_keys:
+            if source.map_keys == self.map_keys and (
+                source.estimates_in_order or tuple(held) == self.map_keys
+            ):
                 return held
             if all(k in held for k in self.map_keys):
                 return {k: held[k] for k in self.map_keys}
@@ -254,6 +255,8 @@ class MappedPrior(MarginalPrior):
         gain: np.ndarray,
         covariance: MapCovariance,
         map_estimates: Mapping[int, np.ndarray],
+        *,
+        estimates_in_order: bool = False,
     ) -> None:
         for name, value in (
             ("window", window),
@@ -262,6 +265,7 @@ class MappedPrior(MarginalPrior):
             ("gain", gain),
             ("covariance", covariance),
             ("map_estimates", map_estimates),
+            ("estimates_in_order", estimates_in_order),
         ):
             object.__setattr__(self, name, value)
 
@@ -271,6 +275,9 @@ class MappedPrior(MarginalPrior):
     gain: np.ndarray
     covariance: MapCovariance
     map_estimates: Mapping[int, np.ndarray]
+    #: Whether ``map_estimates``' keys are ``map_keys`` in that order (known to the maker;
+    #: False: not known, compared where it matters).
+    estimates_in_order: bool = False
 
     # the full prior's fields, derived (frozen: computed once)
     @property  # type: ignore[override]
@@ -283,19 +290,19 @@ class MappedPrior(MarginalPrior):
         """Their kinds (map landmarks: points)."""
         return self.window.kinds + (StateKind.POINT,) * len(self.map_keys)
 
-    @functools.cached_property
+    @derived
     def planar(self) -> bool:
         """The window prior's (map landmarks are planar points)."""
         return self.window.planar
 
-    @functools.cached_property  # type: ignore[override]
+    @derived  # type: ignore[override]
     def expansion_point(self) -> dict[int, np.ndarray]:  # type: ignore[override]
         """``x_lin`` of every state."""
         out = dict(self.window.expansion_point)
         out.update({k: self.map_point[2 * i : 2 * i + 2] for i, k in enumerate(self.map_keys)})
         return out
 
-    @functools.cached_property  # type: ignore[override]
+    @derived  # type: ignore[override]
     def prior_estimates(self) -> dict[int, np.ndarray]:  # type: ignore[override]
         """``x_breve`` of every state."""
         out = dict(self.window.prior_estimates)
@@ -317,7 +324,7 @@ class MappedPrior(MarginalPrior):
         """The full prior's constant."""
         return self._full[2]
 
-    @functools.cached_property
+    @derived
     def _full(self) -> tuple[np.ndarray, np.ndarray, float]:
         """The full prior's ``(A, b, c)`` from the window's prior and the map's conditional.
 
@@ -466,17 +473,18 @@ def fold_map(
             stacked = layout.stack(estimate) if x_hat is None else x_hat
             old_terms = old.prior.delta_in(layout, stacked)
         cols, delta = old_terms
-        h = gain[:, -1] + gain[:, :-1] @ delta
+        G_delta = gain[:, :-1] @ delta
         # G_all[:, cols] = gain[:, :-1] into zeros, and whether its leaving columns are finite
         G_all, finite_m = map_columns(gain, np.asarray(cols, dtype=np.int64), n, n_m)
-        G_m, G = G_all[:, :n_m], G_all[:, n_m:]
+        G_m = G_all[:, :n_m]
         if n_m:
             assert Sigma_m is not None
-            h = h - G_m @ sol[:, -1]
-            # [G - G_m S, h]: the gain's columns and its last column, formed at once
-            gain_kept = gain_rows(G_all, n_m, G_m @ sol[:, :-1], h)
+            # [G - G_m S, (h + G delta) - G_m s]: the new gain formed at once
+            gain_kept = gain_update(G_all, n_m, G_m @ sol[:, :-1], gain, G_delta, G_m @ sol[:, -1])
             C, finite_c = symmetrized(Sigma_m)
             P = P.plus(G_m, C, finite=finite_m and finite_c)
+        else:
+            G, h = G_all[:, n_m:], gain[:, -1] + G_delta
     else:
         keys, point, estimates = (), np.zeros(0), {}
         G, h = np.zeros((0, n - n_m)), np.zeros(0)
@@ -522,7 +530,10 @@ def fold_map(
         return window
     if gain_kept is None:
         gain_kept = np.column_stack([G, h])
-    return MappedPrior(window, keys, point, gain_kept, P, estimates)
+    # the estimates follow the keys: the old map's (in its order, less the evicted ones),
+    # then the joining landmarks' (unless a key came twice: then their counts differ)
+    in_order = len(estimates) == len(keys)
+    return MappedPrior(window, keys, point, gain_kept, P, estimates, estimates_in_order=in_order)
 
 
 def joining_schur(

@@ -29,12 +29,12 @@ from swf_gtsam import value_types
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
-from swf_gtsam.window.fold_kernels import dropped_rhs, symmetrized_difference
-from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.fold_kernels import dropped_rhs, schur_terms
+from swf_gtsam.window.layout import StateLayout, derived
 from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
-    add_prior_terms_delta,
+    add_prior_terms_mapped,
     finite_terms,
     flat_index,
     prior_cost,
@@ -158,8 +158,7 @@ def schur_complement_leading(
         factor = None
     sol = _pinv_solve(H_mm, rhs) if factor is None else factored_solve(factor, rhs)
     H_mr = H[:n_m, n_m:]
-    A_p = symmetrized_difference(H, n_m, H_mr.T @ sol[:, :-1])
-    b_p = g[n_m:] - H_mr.T @ sol[:, -1]
+    A_p, b_p = schur_terms(H, g, n_m, H_mr.T @ sol[:, :-1], H_mr.T @ sol[:, -1])
     dc = -0.5 * float(g[:n_m] @ sol[:, -1])
     sigma = None
     if with_covariance:
@@ -224,12 +223,12 @@ class MarginalPrior:
         """Whether the information and the gradient are finite (the divergence guard)."""
         return finite_terms(self.information, self.gradient)
 
-    @functools.cached_property
+    @derived
     def planar(self) -> bool:
         """Whether every state is planar (the paper's additive chart, compiled paths)."""
         return all(k.planar for k in self.kinds)
 
-    @functools.cached_property
+    @derived
     def _flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(x_lin, pose offsets, element -> (state, offset in state))``.
 
@@ -247,7 +246,7 @@ class MarginalPrior:
         )
         return x_lin, pose_offsets, index
 
-    @functools.cached_property
+    @derived
     def _compiled_flat(self) -> bool:
         """Whether :meth:`cost_at` and :meth:`add_to` take the compiled loops.
 
@@ -313,7 +312,7 @@ class MarginalPrior:
 
         return self._for_layout("_estimate_rows", layout, rows)  # type: ignore[no-any-return]
 
-    @functools.cached_property
+    @derived
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(pose keys, (P, 3) prior estimates, point keys, (Q, 2) prior estimates)``."""
         poses: list[int] = []
@@ -592,14 +591,13 @@ class MarginalPrior:
             cols, x = self._in_layout(source, x_source)
         except KeyError:  # a state that ``source`` lacks
             return None
-        mapped = column_map[cols]
-        if mapped.min() < 0:
-            return None
         x_lin, pose_offsets, _ = self._flat
-        cost, delta = add_prior_terms_delta(
-            H, g, mapped, x, x_lin, pose_offsets,
+        added, cost, mapped, delta = add_prior_terms_mapped(
+            H, g, column_map, cols, x, x_lin, pose_offsets,
             self.constant, self.gradient, self.information, local,
         )  # fmt: skip
+        if not added:  # a state without a column in H (nothing added)
+            return None
         return float(cost), mapped, delta
 
     def _add_compiled(
