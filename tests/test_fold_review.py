@@ -229,13 +229,20 @@ class _Recorder:
 # ------------------------------------------------------------------------------ the runs
 
 
-def _planar(policy: str, n_steps: int, seed: int = 3, held_out: bool = False, **kw: Any) -> Any:
+def _planar(
+    policy: str,
+    n_steps: int,
+    seed: int = 3,
+    held_out: bool = False,
+    stream: dict[str, Any] | None = None,
+    **kw: Any,
+) -> Any:
     def run() -> _Recorder:
         rec = _Recorder(make_smoother(policy, **kw))
         if held_out:
             _run_with_held_out(rec.sm, n_steps)
         else:
-            Driver(small_stream(n_steps, seed=seed), rec.sm).run()
+            Driver(small_stream(n_steps, seed=seed, **(stream or {})), rec.sm).run()
         return rec
 
     return run
@@ -310,6 +317,16 @@ RUNS: dict[str, Callable[[], _Recorder]] = {
     "std-mapless-landmarks3": _planar("std", 90, map_size=0, max_landmarks=3),
     "oc-lag-shortened-map": _lag_shortened("oc", map_size=None),
     "std-lag-shortened-budget3": _lag_shortened("std", map_size=3),
+    # the odometry shortcut (kept rows, solves skipped) with a budget; lambda carried over
+    "oc-shortcut-budget3": _planar(
+        "oc",
+        120,
+        seed=1,
+        stream={"field_of_view_deg": 180.0},
+        map_size=3,
+        skip_solve_for_odometry=True,
+    ),
+    "pl-carry-lambda-map": _planar("pl", 90, map_size=None, carry_lambda=True),
     "pose3-std": _pose3("std"),
     "pose3-pl": _pose3("pl"),
     "timed-chains-pl": _timed_chains,
@@ -320,6 +337,7 @@ RUNS: dict[str, Callable[[], _Recorder]] = {
 CONDITIONAL_MAP_RUNS = {
     "oc-budget3-held-out", "std-map-reactivated", "pl-budget2-landmarks3",
     "oc-anchor-free-budget4", "oc-lag-shortened-map", "std-lag-shortened-budget3",
+    "oc-shortcut-budget3", "pl-carry-lambda-map",
 }  # fmt: skip
 
 
@@ -362,6 +380,8 @@ def test_the_merged_code_equals_the_replaced_code_bitwise(name: str) -> None:
         assert sum(len(r.reactivated_keys) for r in results) > 0
     if "lag-shortened" in name:
         assert max(gone) >= 8  # the step the lag was shortened in
+    if "shortcut" in name:
+        assert any(r.solve_skipped for r in results)
     if name.startswith(("pose3", "timed")):
         assert max(gone) >= 2
 
@@ -441,21 +461,28 @@ def test_a_rejected_update_leaves_no_stale_fold_cache(policy: str, kw: dict, lat
 
 
 @pytest.mark.parametrize("at", [30, 55])
-@pytest.mark.parametrize("kw", [{"map_size": 3}, {"map_size": None}], ids=["budget3", "map"])
+@pytest.mark.parametrize(
+    ("policy", "kw"),
+    [("oc", {"map_size": 3}), ("oc", {"map_size": None}), ("std", {"map_size": 2})],
+    ids=["oc-budget3", "oc-map", "std-budget2"],
+)
 def test_a_restored_smoother_continues_bitwise_with_the_flag(
-    kw: dict, at: int, tmp_path: Path
+    policy: str, kw: dict, at: int, tmp_path: Path
 ) -> None:
-    """Saved mid-run (a budget that evicts, held-out landmarks) and loaded: the restored prior's
-    flag is False (its estimates are compared), the next fold's is True and implies the order;
-    both smoothers agree bit for bit on every later update."""
-    a = Driver(small_stream(90, seed=3), make_smoother("oc", max_landmarks=4, **kw))
+    """Saved mid-run (a budget that evicts) and loaded, and deep-copied: the restored prior's
+    flag is False (its estimates are compared), later folds' flags imply the order; the
+    restored and the copied smoother agree bit for bit with the original on every update."""
+    a = Driver(small_stream(90, seed=3), make_smoother(policy, max_landmarks=4, **kw))
     a.run(at)
     path = a.smoother.save(tmp_path / "k.npz")
-    b = copy.copy(a)
-    b.front_end = copy.deepcopy(a.front_end)
-    b.results = []
-    b.smoother = SlidingWindowSmoother.load(path)
-    restored = b.smoother.state.prior
+    others = []
+    for load in (True, False):
+        b = copy.copy(a)
+        b.front_end = copy.deepcopy(a.front_end)
+        b.results = []
+        b.smoother = SlidingWindowSmoother.load(path) if load else copy.deepcopy(a.smoother)
+        others.append(b)
+    restored = others[0].smoother.state.prior
     assert isinstance(restored, MappedPrior) and not restored.estimates_in_order
     assert restored.map_keys == a.smoother.state.prior.map_keys
     seen: list[str] = []
@@ -464,12 +491,14 @@ def test_a_restored_smoother_continues_bitwise_with_the_flag(
         for _ in range(90 - at):
             before = set(a.smoother.state.map_keys)
             a.run(1)
-            b.run(1)
-            ra, rb = a.results[-1], b.results[-1]
-            assert _fingerprint(b.smoother, rb) == _fingerprint(a.smoother, ra), a.k
+            ra = a.results[-1]
+            want = _fingerprint(a.smoother, ra)
+            for b in others:
+                b.run(1)
+                assert _fingerprint(b.smoother, b.results[-1]) == want, a.k
             evicted += len(before - set(a.smoother.state.map_keys) - set(ra.reactivated_keys))
     assert "flagged" in seen
-    if kw["map_size"] == 3:
+    if kw["map_size"] is not None:
         assert evicted > 0
 
 
