@@ -10,13 +10,17 @@ every update both smoothers must agree bit for bit (estimates, the priors' array
 conditional, every field of the update's result). The runs are the states where a cache or a
 shortcut could go stale: a map budget that evicts, held-out landmarks, re-activated map
 landmarks, several poses leaving in one step (a lag, a lag shortened mid-run), landmarks
-leaving by a budget together with poses, ``inv``, 3D values through GTSAM's factors, timed
-states that are neither poses nor landmarks, updates that are rejected (at admission, and
-after the fold, injected) and rolled back, and a checkpoint taken mid-run and restored.
+leaving by a budget together with poses, GTSAM's ``factorsToRemove``, the odometry shortcut,
+a carried lambda, ``inv``, 3D values through GTSAM's factors, timed states that are neither
+poses nor landmarks. Updates that are rejected (at admission, and after the fold, injected)
+and rolled back, and checkpoints (and deep copies) taken mid-run, continue bit for bit as the
+run that never saw them. ``StateLayout.nodes`` on strided, read-only and uint64 Symbol keys.
 
 In the merged code's runs ``estimates_in_order`` is checked to imply the order on every prior
-that ``fold_map`` makes or a checkpoint restores. Each comparison is shown to fail under a
-planted bug.
+that ``fold_map`` makes or a checkpoint restores. Planted bugs, each caught: the landmark scan
+skipped when a pose leaves too, a one-ulp error in the map's gain, the flag set over reversed
+estimates on restore, a rollback that keeps the rejected fold's prior, a ``nodes`` fast path
+that ignores strides.
 """
 
 from __future__ import annotations
@@ -215,6 +219,7 @@ class _Recorder:
         self.sm = sm
         self.prints: list[str] = []
         self.results: list[Any] = []
+        self.removed = 0  # factors removed by ``factorsToRemove`` alone
         plain = sm.update
 
         def update(*args: Any, **kwargs: Any) -> Any:
@@ -261,6 +266,29 @@ def _lag_shortened(policy: str, **kw: Any) -> Callable[[], _Recorder]:
                 rec.sm.setSmootherLag(4.0)
 
         Driver(small_stream(70, seed=2), rec.sm, window=4).run(callback=shorten)
+        return rec
+
+    return run
+
+
+def _removing(policy: str, **kw: Any) -> Callable[[], _Recorder]:
+    """GTSAM's ``factorsToRemove``: every 5th step an update that only removes the oldest
+    measurement factor (the groups, kept rows and what leaves change under the fold)."""
+
+    def run() -> _Recorder:
+        rec = _Recorder(make_smoother(policy, **kw))
+
+        def remove(k: int, _result: Any) -> None:
+            if k % 5 == 2:
+                st = rec.sm.state
+                slots = [s for s, f in st.factors.items() if len(f.keys) == 2 and any(
+                    st.kinds[key].is_landmark for key in f.keys)]  # fmt: skip
+                if slots:
+                    result = rec.sm.update(factorsToRemove=[min(slots)])
+                    assert min(slots) in result.deleted_factor_indices
+                    rec.removed += 1
+
+        Driver(small_stream(80, seed=3), rec.sm).run(callback=remove)
         return rec
 
     return run
@@ -327,6 +355,8 @@ RUNS: dict[str, Callable[[], _Recorder]] = {
         skip_solve_for_odometry=True,
     ),
     "pl-carry-lambda-map": _planar("pl", 90, map_size=None, carry_lambda=True),
+    "oc-removals-budget3": _removing("oc", map_size=3),
+    "std-removals-map": _removing("std", map_size=None),
     "pose3-std": _pose3("std"),
     "pose3-pl": _pose3("pl"),
     "timed-chains-pl": _timed_chains,
@@ -337,7 +367,7 @@ RUNS: dict[str, Callable[[], _Recorder]] = {
 CONDITIONAL_MAP_RUNS = {
     "oc-budget3-held-out", "std-map-reactivated", "pl-budget2-landmarks3",
     "oc-anchor-free-budget4", "oc-lag-shortened-map", "std-lag-shortened-budget3",
-    "oc-shortcut-budget3", "pl-carry-lambda-map",
+    "oc-shortcut-budget3", "pl-carry-lambda-map", "oc-removals-budget3", "std-removals-map",
 }  # fmt: skip
 
 
@@ -380,6 +410,8 @@ def test_the_merged_code_equals_the_replaced_code_bitwise(name: str) -> None:
         assert sum(len(r.reactivated_keys) for r in results) > 0
     if "lag-shortened" in name:
         assert max(gone) >= 8  # the step the lag was shortened in
+    if "removals" in name:
+        assert merged.removed >= 10
     if "shortcut" in name:
         assert any(r.solve_skipped for r in results)
     if name.startswith(("pose3", "timed")):
@@ -505,21 +537,36 @@ def test_a_restored_smoother_continues_bitwise_with_the_flag(
 # ------------------------------------------------------------------------------ nodes' inputs
 
 
-def test_nodes_of_strided_readonly_and_symbol_keys_equal_the_replaced_code() -> None:
-    """Int64 views with strides, read-only arrays and uint64 gtsam Symbol keys."""
+def _check_nodes(nodes: Callable[[StateLayout, np.ndarray], np.ndarray]) -> None:
     keys = tuple(int(gtsam.symbol(c, i)) for c in "xl" for i in (0, 3, 7, 2**20))
-    kinds = tuple(StateKind.POSE for _ in keys)
-    lay = StateLayout(keys, kinds)
+    lay = StateLayout(keys, tuple(StateKind.POSE for _ in keys))
     base = np.array(keys * 2, dtype=np.int64)
-    strided = base[::3]
     readonly = base.copy()
     readonly.flags.writeable = False
     symbols = np.array([gtsam.symbol("l", 7), gtsam.symbol("x", 0)], dtype=np.uint64)
-    for asked in (strided, readonly, symbols, base[::-1], base.reshape(2, -1).T[0]):
-        got, want = lay.nodes(asked), _nodes_reference(lay, asked)
+    for asked in (base[::3], readonly, symbols, base[::-1], base.reshape(2, -1).T[0]):
+        got, want = nodes(lay, asked), _nodes_reference(lay, asked)
         assert got.dtype == want.dtype and got.shape == want.shape
         assert got.tobytes() == want.tobytes()
         assert [lay.keys[i] for i in got.reshape(-1)] == [int(k) for k in asked.reshape(-1)]
+
+
+def test_nodes_of_strided_readonly_and_symbol_keys_equal_the_replaced_code() -> None:
+    """Int64 views with strides (also negative), read-only arrays and uint64 Symbol keys."""
+    _check_nodes(StateLayout.nodes)
+
+
+def test_the_nodes_check_catches_a_planted_stride_bug() -> None:
+    """A fast path that reads a view's buffer as if it were contiguous fails the check."""
+
+    def planted(lay: StateLayout, keys: np.ndarray) -> np.ndarray:
+        if keys.ndim == 1 and keys.dtype == np.int64 and keys.base is not None:
+            flat = np.asarray(keys.base).reshape(-1)[: keys.size]
+            return StateLayout.nodes(lay, np.ascontiguousarray(flat))
+        return StateLayout.nodes(lay, keys)
+
+    with pytest.raises(AssertionError):
+        _check_nodes(planted)
 
 
 # ------------------------------------------------------------------------------ planted bugs
