@@ -421,12 +421,14 @@ def test_the_merged_code_equals_the_replaced_code_bitwise(name: str) -> None:
 # ------------------------------------------------------------------------------ rejected updates
 
 
-def _rejecting_run(policy: str, fail_at: set[int], late: bool, **kw: Any) -> _Recorder:
+def _rejecting_run(
+    policy: str, fail_at: set[int], late: bool, stream: dict[str, Any] | None = None, **kw: Any
+) -> _Recorder:
     """A map run in which the updates of the steps ``fail_at`` are first rejected: at admission
     (an odometry factor on unknown keys) or, ``late``, after the fold (the divergence guard
     after marginalization raises, injected); then the same inputs are applied."""
     rec = _Recorder(make_smoother(policy, **kw))
-    driver = Driver(small_stream(90, seed=3), rec.sm)
+    driver = Driver(small_stream(90, **(stream or {"seed": 3})), rec.sm)
     plain_check = smoother_module.check_finite_state
     failing = [False]
     folds = [0]
@@ -487,6 +489,35 @@ def test_a_rejected_update_leaves_no_stale_fold_cache(policy: str, kw: dict, lat
     assert len(rejected.prints) == len(plain.prints) == 90
     assert _first_difference(rejected.prints, plain.prints) is None
     assert rejected.sm.state.map_keys
+
+
+@pytest.mark.xfail(
+    strict=True,
+    raises=AssertionError,
+    reason="SlidingWindowSmoother._abort (and update before its try) clears the kept rows, "
+    "the convergence flag and the carried lambda: after a rejected update the odometry "
+    "shortcut solves a step it would have skipped and LM starts from another lambda (found "
+    "by the fold review; smoother.py, not the fold)",
+)
+@pytest.mark.parametrize(
+    ("stream", "kw"),
+    [
+        ({"seed": 1, "field_of_view_deg": 180.0}, {"skip_solve_for_odometry": True}),
+        ({"seed": 3}, {"carry_lambda": True}),
+    ],
+    ids=["odometry-shortcut", "carry-lambda"],
+)
+def test_a_rejected_update_leaves_the_shortcut_and_the_lambda_as_before(
+    stream: dict, kw: dict
+) -> None:
+    """README: a rejected update "leaves the smoother exactly as before". With the options
+    that read the last solve (``skip_solve_for_odometry``, ``carry_lambda``) the updates after
+    one rejected at admission (an odometry factor on unknown keys) differ from the run that
+    never saw it (measured: the shortcut's run from the first rejection at update 25, 37 solves
+    skipped instead of 43; the carried lambda's at update 85)."""
+    rejected = _rejecting_run("oc", FAIL_AT, False, stream, map_size=3, **kw)
+    plain = _rejecting_run("oc", set(), False, stream, map_size=3, **kw)
+    assert _first_difference(rejected.prints, plain.prints) is None
 
 
 # ------------------------------------------------------------------------------ checkpoints
