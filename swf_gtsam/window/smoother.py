@@ -271,19 +271,23 @@ class SlidingWindowSmoother:
             slots = set(work.factors)
             start = dict(work.estimate) if config.runaway_guard else {}
             self._check_value_types(values)  # after admission's type checks (rolled back)
-            skip = False
+            shortcut = None
             if config.skip_solve_for_odometry and kept is not None and converged_before:
                 shortcut = odometry_only_pose(work, factors, values, offsets, held_out_before)
                 if shortcut is not None:
                     work.estimate[shortcut[0]] = shortcut[1]
-                    skip = True
             result, solved = solver.optimize(
-                config, policy, work, self._groups, kept, factors, skip_solve=skip,
-                lambda_start=lambda_start,
-            )
+                config, policy, work, self._groups, kept, factors,
+                skip_solve=shortcut is not None, lambda_start=lambda_start,
+            )  # fmt: skip
             if result.dropped_keys:
                 result, solved = self._drop_runaways(work, result, start)
-            check_finite_state(work, "after the solve")
+            if shortcut is None:
+                check_finite_state(work, "after the solve")
+            else:
+                # the skipped solve wrote the new pose alone; every other estimate and the
+                # priors passed the last update's checks and were not written since
+                check_finite_state(work, "after the solve", keys=(shortcut[0],), priors=False)
             in_map = set(work.map_keys)
             pending = set(work.held_out)
             gone, self._kept = marginalization.marginalize(

@@ -9,6 +9,7 @@ increment onto the estimate (GTSAM's ``Pose2`` retraction, design page section 6
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -61,6 +62,7 @@ __all__ = [
     "key_of_column",
     "retract",
     "damped",
+    "zero_delta",
 ]
 
 
@@ -497,10 +499,27 @@ def _skipped(
     last solve put them (the window did not move, and the fold that followed that solve keeps
     its stationary point: :mod:`~swf_gtsam.window.odometry_shortcut`).
     """
-    result.error = window_error(st, layout, groups, x_hat)
+    result.error = window_error(st, layout, groups, x_hat, st.solve_prior())
     result.converged, result.solve_skipped = True, True
-    st.delta = layout.split(np.zeros(layout.size))
+    st.delta = zero_delta(layout)
     return result, Solved(layout, labels, x_hat, groups)
+
+
+def zero_delta(layout: StateLayout) -> dict[int, np.ndarray]:
+    """``layout.split(np.zeros(layout.size))`` as read-only zero blocks shared per dimension.
+
+    The same values (``delta`` is only read: :meth:`getDelta` copies it into a
+    ``gtsam.VectorValues``, a checkpoint writes it), without one array per state.
+    """
+    return {k: _zeros(kind.dim) for k, kind in zip(layout.keys, layout.kinds, strict=True)}
+
+
+@functools.cache
+def _zeros(dim: int) -> np.ndarray:
+    """A read-only zero vector of ``dim`` entries."""
+    out = np.zeros(dim)
+    out.setflags(write=False)
+    return out
 
 
 def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:

@@ -9,6 +9,7 @@ The checkpoint module stores and restores a :class:`WindowState` field by field.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -193,23 +194,31 @@ class WindowState:
         return [f for f in self.factors.values() if held.isdisjoint(f.keys)]
 
 
-def check_finite_state(st: WindowState, when: str, *, estimates: bool = True) -> None:
+def check_finite_state(
+    st: WindowState,
+    when: str,
+    *,
+    estimates: bool = True,
+    keys: Sequence[int] | None = None,
+    priors: bool = True,
+) -> None:
     """Divergence guard: every estimate and the marginal prior are finite.
 
     ``estimates=False``: the priors only (the caller checked the estimates and nothing has
-    written them since: the fold only removes states).
+    written them since: the fold only removes states). ``keys``: the estimates of these keys
+    only (the caller checked the others and nothing else has written them since: a skipped
+    solve writes the new pose alone). ``priors=False``: not the priors (unchanged since the
+    caller checked them).
     """
-    if (
-        estimates
-        and st.estimate
-        and not np.isfinite(np.concatenate(list(st.estimate.values()))).all()
-    ):
-        for key, x in st.estimate.items():
-            if not np.isfinite(x).all():
-                raise SolverError(
-                    f"estimate of key {key_name(key)} is not finite {when} (diverged)"
-                )
-    for prior in (st.prior, st.prior_free):
+    if estimates:
+        values = st.estimate if keys is None else {k: st.estimate[k] for k in keys}
+        if values and not np.isfinite(np.concatenate(list(values.values()))).all():
+            for key, x in values.items():
+                if not np.isfinite(x).all():
+                    raise SolverError(
+                        f"estimate of key {key_name(key)} is not finite {when} (diverged)"
+                    )
+    for prior in (st.prior, st.prior_free) if priors else ():
         if prior is not None and not prior.is_finite():
             bad = next(
                 (k for k in prior.keys if not np.isfinite(prior.expansion_point[k]).all()),

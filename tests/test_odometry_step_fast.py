@@ -1,0 +1,181 @@
+"""The odometry-only step's fast paths (issue 22) against the computations they replace.
+
+``skip_solve_for_odometry``'s step composes the new pose (:func:`composed_pose`), writes a zero
+``delta`` (:func:`~swf_gtsam.window.solver.zero_delta`) and checks only what it wrote
+(:func:`check_finite_state` with ``keys``). Each is compared with its reference bit for bit,
+alone and in whole runs (the reference functions patched in), and the divergence guard still
+names a non-finite new pose and leaves the smoother as it was.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from typing import Any
+
+import numpy as np
+import pytest
+from _streams import Driver, hash_window_step, make_smoother, small_stream
+
+from swf_gtsam.errors import SolverError
+from swf_gtsam.factors import OdometryFactor
+from swf_gtsam.factors.base import StateKind
+from swf_gtsam.stream import Stream
+from swf_gtsam.window import odometry_shortcut, smoother, solver, state
+from swf_gtsam.window.layout import StateLayout
+from swf_gtsam.window.odometry_shortcut import composed_pose, composed_pose_reference
+
+POLICIES = ("std", "pl", "oc", "inv")
+
+
+def sparse_stream(n_steps: int = 90, seed: int = 3) -> Stream:
+    """The paper's simulation with the observations of two steps in three removed."""
+    stream = small_stream(n_steps, seed=seed)
+    steps = tuple(
+        s if s.index % 3 == 0 else dataclasses.replace(s, observations=()) for s in stream.steps
+    )
+    return dataclasses.replace(stream, steps=steps)
+
+
+# --------------------------------------------------------------------------- composed pose
+
+
+def _edge_angles() -> list[float]:
+    pi = np.pi
+    return [
+        0.0, -0.0, pi, -pi, np.nextafter(pi, 0.0), np.nextafter(-pi, -4.0),
+        np.nextafter(pi, 4.0), np.nextafter(-pi, 0.0), 3 * pi, -3 * pi, 2 * pi, 1e-300, -1e-17,
+        7.5, -7.5, 1e6,
+    ]  # fmt: skip
+
+
+def test_composed_pose_is_the_reference_bitwise() -> None:
+    """Random poses and odometry, and headings at the wrap's edges (``+-pi``, an ulp off,
+    multiples of ``pi``, signed zeros): every entry has the reference's bytes."""
+    rng = np.random.default_rng(7)
+    edges = _edge_angles()
+    cases = []
+    for _ in range(20000):
+        p = np.array([*rng.normal(scale=50.0, size=2), rng.uniform(-4.0, 4.0)])
+        u = np.array([*rng.normal(scale=1.0, size=2), rng.normal(scale=0.5)])
+        cases.append((p, u))
+    for a in edges:
+        for b in edges:
+            cases.append((np.array([1.5, -2.0, a]), np.array([0.3, 0.1, b])))
+    for p, u in cases:
+        assert composed_pose(p, u).tobytes() == composed_pose_reference(p, u).tobytes(), (p, u)
+    # the wrap's convention is kept: +pi comes back as -pi
+    assert composed_pose(np.array([0.0, 0.0, np.pi]), np.zeros(3))[2] == -np.pi
+
+
+# --------------------------------------------------------------------------- zero delta
+
+
+def test_zero_delta_is_the_split_of_zeros() -> None:
+    kinds = (StateKind.POSE, StateKind.POSE, StateKind.POINT, StateKind.POINT, StateKind.POSE)
+    layout = StateLayout((5, 1, 9, 3, 4), kinds)
+    fast = solver.zero_delta(layout)
+    ref = layout.split(np.zeros(layout.size))
+    assert list(fast) == list(ref)
+    for k in ref:
+        assert fast[k].dtype == ref[k].dtype and fast[k].shape == ref[k].shape
+        assert fast[k].tobytes() == ref[k].tobytes()
+        assert not fast[k].flags.writeable  # shared: a write would change every state's
+
+
+# --------------------------------------------------------------------------- finite check
+
+
+def test_check_finite_state_keys_names_the_bad_key() -> None:
+    st = state.WindowState()
+    st.estimate = {1: np.array([0.0, 1.0, 2.0]), 2: np.array([np.nan, 0.0]), 3: np.zeros(3)}
+    with pytest.raises(SolverError, match="estimate of key .* not finite after x"):
+        state.check_finite_state(st, "after x")
+    with pytest.raises(SolverError, match="not finite after x") as info:
+        state.check_finite_state(st, "after x", keys=(3, 2), priors=False)
+    with pytest.raises(SolverError) as full:
+        state.check_finite_state(st, "after x")
+    assert str(info.value) == str(full.value)
+    state.check_finite_state(st, "after x", keys=(1, 3), priors=False)  # 2 not asked
+
+
+def test_non_finite_composed_pose_raises_and_rolls_back(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A skipped step whose composed pose is not finite (planted: the composition returns a
+    NaN) raises the guard's named error for the new pose and leaves the smoother as it was."""
+    stream = sparse_stream(30)
+    sm = make_smoother("oc", skip_solve_for_odometry=True)
+    driver = Driver(stream, sm)
+    steps = iter(stream.steps)
+    for step in steps:
+        factors, values, stamps = driver.inputs(step)
+        driver.results.append(sm.update(factors, values, stamps))
+        if driver.results[-1].solve_skipped:
+            break
+    for step in steps:  # the next odometry-only step after a converged solve
+        factors, values, stamps = driver.inputs(step)
+        if len(factors) == 1 and type(factors[0]) is OdometryFactor:
+            break
+        driver.results.append(sm.update(factors, values, stamps))
+    assert driver.results[-1].converged
+    before = hashlib.sha256()
+    hash_window_step(before, sm, driver.results[-1])
+    n_factors, kept = len(sm.state.factors), sm.kept_rows
+    (key_new,) = values
+    nan_pose = lambda *_: np.array([np.nan, 0.0, 0.0])  # noqa: E731
+    with monkeypatch.context() as m:
+        m.setattr(odometry_shortcut, "composed_pose", nan_pose)
+        with pytest.raises(SolverError, match=r"estimate of key x\d+ is not finite after the solve"):
+            sm.update(factors, values, stamps)
+    after = hashlib.sha256()
+    hash_window_step(after, sm, driver.results[-1])
+    assert before.digest() == after.digest() and len(sm.state.factors) == n_factors
+    assert key_new not in sm.state.kinds and kept is not None
+    # the same update without the planted fault is skipped as before
+    assert sm.update(factors, values, stamps).solve_skipped is False  # after a failed update
+
+
+# --------------------------------------------------------------------------- whole runs
+
+
+def _run_digest(policy: str, stream: Stream, map_size: int | None) -> tuple[str, int]:
+    """Per-step fingerprint (estimates, prior, error, delta, result fields), solves skipped."""
+    sm = make_smoother(policy, skip_solve_for_odometry=True, map_size=map_size)
+    h = hashlib.sha256()
+    skipped = []
+
+    def step(_k: int, result: Any) -> None:
+        hash_window_step(h, sm, result)
+        for key in sorted(sm.state.delta):
+            h.update(np.int64(key).tobytes())
+            h.update(sm.state.delta[key].tobytes())
+        h.update(repr(dataclasses.astuple(result)).encode())
+        skipped.append(result.solve_skipped)
+
+    Driver(stream, sm).run(callback=step)
+    return h.hexdigest(), sum(skipped)
+
+
+def _reference_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The computations the fast paths replace."""
+    monkeypatch.setattr(odometry_shortcut, "composed_pose", composed_pose_reference)
+    monkeypatch.setattr(solver, "zero_delta", lambda layout: layout.split(np.zeros(layout.size)))
+    full_check = state.check_finite_state
+
+    def check(st: Any, when: str, *, estimates: bool = True, **_ignored: Any) -> None:
+        full_check(st, when, estimates=estimates)
+
+    monkeypatch.setattr(smoother, "check_finite_state", check)
+
+
+@pytest.mark.parametrize("map_size", [0, None])
+@pytest.mark.parametrize("policy", POLICIES)
+def test_skip_runs_equal_the_reference_paths_bitwise(
+    policy: str, map_size: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    stream = sparse_stream(75)
+    fast, skipped = _run_digest(policy, stream, map_size)
+    with monkeypatch.context() as m:
+        _reference_paths(m)
+        ref, skipped_ref = _run_digest(policy, stream, map_size)
+    assert skipped == skipped_ref and skipped > 20
+    assert fast == ref
