@@ -165,6 +165,7 @@ def _reference_paths(monkeypatch: pytest.MonkeyPatch) -> None:
         full_check(st, when, estimates=estimates)
 
     monkeypatch.setattr(smoother, "check_finite_state", check)
+    monkeypatch.setattr(state.WindowState, "solve_layout_after", lambda *_: None)
 
 
 @pytest.mark.parametrize("map_size", [0, None])
@@ -179,3 +180,57 @@ def test_skip_runs_equal_the_reference_paths_bitwise(
         ref, skipped_ref = _run_digest(policy, stream, map_size)
     assert skipped == skipped_ref and skipped > 20
     assert fast == ref
+
+
+@pytest.mark.parametrize("map_size", [0, None])
+@pytest.mark.parametrize("policy", ["oc", "inv"])
+def test_layout_and_stack_after_are_the_solve_layout_and_stack(
+    policy: str, map_size: int | None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """At every skipped step the layout read off the last solve's is the state's solve layout
+    (same keys and kinds) and the stacked estimate has the bytes of its stack."""
+    layouts: list[Any] = []
+    plain_after = state.WindowState.solve_layout_after
+    plain_stack = solver._stacked_after
+
+    def after(st: state.WindowState, previous: StateLayout, added: int) -> Any:
+        out = plain_after(st, previous, added)
+        ref = st.solve_layout()
+        assert out is not None
+        assert out[0].keys == ref.keys and out[0].kinds == ref.kinds
+        layouts.append(st)
+        return out
+
+    def stacked(layout: StateLayout, rows: list[int], x: np.ndarray, est: Any, added: Any) -> Any:
+        out = plain_stack(layout, rows, x, est, added)
+        ref = layout.stack(est)
+        assert out.shape == ref.shape and out.tobytes() == ref.tobytes()
+        return out
+
+    monkeypatch.setattr(state.WindowState, "solve_layout_after", after)
+    monkeypatch.setattr(solver, "_stacked_after", stacked)
+    _, skipped = _run_digest(policy, sparse_stream(75), map_size)
+    assert len(layouts) == skipped > 20
+
+
+def test_solve_layout_after_refuses_what_it_cannot_read_off() -> None:
+    """An older new pose, a state the earlier layout lacks, a non-pose: None."""
+    st = state.WindowState()
+    pose, point = StateKind.POSE, StateKind.POINT
+    for k, kind in ((1, pose), (2, pose), (10, point), (11, point), (3, pose)):
+        st.kinds[k] = kind
+        st.estimate[k] = np.zeros(kind.width)
+    st.pose_order = {1: (0.0, 1), 2: (1.0, 2), 3: (2.0, 3)}
+    previous = StateLayout((1, 2, 10, 11), (pose, pose, point, point))
+    layout, rows = st.solve_layout_after(previous, 3)
+    assert layout.keys == st.solve_layout().keys == (1, 2, 3, 10, 11) and rows == [0, 1, -1, 2, 3]
+    st.pose_order[3] = (0.5, 3)  # older than x2
+    assert st.solve_layout().keys == (1, 3, 2, 10, 11)
+    assert st.solve_layout_after(previous, 3) is None
+    st.pose_order[3] = (2.0, 3)
+    st.kinds[12], st.estimate[12] = point, np.zeros(2)  # in the solve, not in previous
+    assert st.solve_layout_after(previous, 3) is None
+    st.map_keys.add(12)  # a map landmark is not in the solve
+    layout, _ = st.solve_layout_after(previous, 3)
+    assert layout.keys == st.solve_layout().keys
+    assert st.solve_layout_after(previous, 10) is None  # not a pose

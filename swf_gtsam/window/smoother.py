@@ -279,6 +279,7 @@ class SlidingWindowSmoother:
             result, solved = solver.optimize(
                 config, policy, work, self._groups, kept, factors,
                 skip_solve=shortcut is not None, lambda_start=lambda_start,
+                added_pose=None if shortcut is None else shortcut[0],
             )  # fmt: skip
             if result.dropped_keys:
                 result, solved = self._drop_runaways(work, result, start)

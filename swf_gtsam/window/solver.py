@@ -291,6 +291,7 @@ def optimize(
     new: Sequence[PlanarFactor] = (),
     *,
     skip_solve: bool = False,
+    added_pose: int | None = None,
     lambda_start: float | None = None,
 ) -> tuple[UpdateResult, Solved | None]:
     """Solve the window in place (estimates and ``delta`` of ``st``); also the solved window.
@@ -310,18 +311,28 @@ def optimize(
     by the model's predicted decrease (:func:`predicted_decrease`; ``result.stop_rule``).
     ``skip_solve``: the caller established that the estimate already is the window's solution
     (:mod:`~swf_gtsam.window.odometry_shortcut`); only the error is evaluated, the estimate,
-    the map landmarks and ``delta`` (zero) are not solved for.
+    the map landmarks and ``delta`` (zero) are not solved for. ``added_pose``: with
+    ``skip_solve`` and ``kept``, the update's new pose, the only state of the solve that
+    ``kept.layout`` lacks: the layout and the stacked estimate are then read off ``kept``'s
+    (:meth:`~WindowState.solve_layout_after`; bitwise :meth:`~WindowState.solve_layout` and
+    its stack of the estimate: the last solve's ``x_hat`` is what it wrote to the estimate).
     ``lambda_start``: LM's first lambda if above ``config.lambda_initial``
     (``SmootherConfig.carry_lambda``); ``result.lambda_final`` is where the solve ended.
     """
-    layout = st.solve_layout()
+    after = None
+    if skip_solve and kept is not None and added_pose is not None:
+        after = st.solve_layout_after(kept.layout, added_pose)
+    layout = st.solve_layout() if after is None else after[0]
     factors = st.solve_factors()
     result = UpdateResult(nonlinear_variables=len(layout.keys))
     if not layout.keys:
         return result, None
     groups = solve_groups(st, layout, factors, group_cache, kept, new)
     labels = policy.components(len(layout.keys), [g.node for g in groups])
-    x_hat = layout.stack(st.estimate)
+    if after is None or kept is None or kept.x_hat is None:
+        x_hat = layout.stack(st.estimate)
+    else:
+        x_hat = _stacked_after(layout, after[1], kept.x_hat, st.estimate, added_pose)
     is_lm = config.solver is Solver.LM
     max_iter = int(config.max_iterations)
     rel_tol = float(config.relative_error_tol)
@@ -436,6 +447,28 @@ def optimize(
         st.estimate.update(back_substitute(eliminated, st.estimate, dx_w))
     result.error = error
     return result, Solved(layout, labels, x_hat, groups)
+
+
+def _stacked_after(
+    layout: StateLayout,
+    rows: list[int],
+    x_previous: np.ndarray,
+    estimate: dict[int, np.ndarray],
+    added: int | None,
+) -> np.ndarray:
+    """``layout.stack(estimate)`` from an earlier solve's stacked estimate ``x_previous``.
+
+    ``rows``: per state its row in ``x_previous`` (-1: ``added``, read from ``estimate``).
+    Bitwise the stack when the earlier solve's states still hold the estimates it stacked
+    (:meth:`StateLayout.gather_rows` copies their rows, zeros beyond each state's width).
+    """
+    new_row = rows.index(-1)
+    where = np.array(rows, dtype=np.int64)
+    where[new_row] = 0  # a placeholder row, overwritten below
+    out = layout.gather_rows(where, x_previous)
+    value = estimate[added]  # type: ignore[index]
+    out[new_row, : value.size] = value
+    return out
 
 
 def _prior_delta(prior: MarginalPrior, layout: StateLayout, x_hat: np.ndarray) -> np.ndarray | None:

@@ -158,6 +158,44 @@ class WindowState:
         keys = tuple(self.poses_oldest_first() + points)
         return StateLayout(keys, tuple(self.kinds[k] for k in keys))
 
+    def solve_layout_after(
+        self, previous: StateLayout, added: int
+    ) -> tuple[StateLayout, list[int]] | None:
+        """:meth:`solve_layout` read off an earlier solve's layout, and the rows it kept.
+
+        For a window whose solve states are those of ``previous`` still in the solve plus the
+        pose ``added`` (an odometry-only step after a solve: the fold since removed states or
+        moved them to the map, nothing else entered). The kept states keep their order (poses
+        oldest first, then the others by key) and ``added`` follows the poses. The rows: per
+        state of the result its row in ``previous`` (-1 for ``added``). None when the layout
+        cannot be read off: ``added`` is not a pose newer (``pose_order``, then key) than
+        every kept pose, or the solve holds a state neither in ``previous`` nor ``added``
+        (counted: ``|kinds| - |map| - |held out|``).
+        """
+        kinds, map_keys, held = self.kinds, self.map_keys, self.held_out
+        kind_added = kinds.get(added)
+        if kind_added is None or not kind_added.is_pose:
+            return None
+        poses: list[int] = []
+        others: list[int] = []
+        pose_rows: list[int] = []
+        other_rows: list[int] = []
+        for i, (k, kind) in enumerate(zip(previous.keys, previous.kinds, strict=True)):
+            if k in kinds and k not in map_keys and k not in held:
+                if kind.is_pose:
+                    poses.append(k)
+                    pose_rows.append(i)
+                else:
+                    others.append(k)
+                    other_rows.append(i)
+        if len(poses) + len(others) + 1 != len(kinds) - len(map_keys) - len(held):
+            return None
+        order = self.pose_order
+        if poses and (order[added], added) <= (order[poses[-1]], poses[-1]):
+            return None
+        keys = (*poses, added, *others)
+        return StateLayout(keys, tuple(kinds[k] for k in keys)), [*pose_rows, -1, *other_rows]
+
     def window_elimination(self, *, anchor: bool = True) -> WindowPrior | None:
         """The prior (``anchor=False``: its anchor-free copy) with the map block eliminated.
 
