@@ -234,3 +234,30 @@ def test_solve_layout_after_refuses_what_it_cannot_read_off() -> None:
     layout, _ = st.solve_layout_after(previous, 3)
     assert layout.keys == st.solve_layout().keys
     assert st.solve_layout_after(previous, 10) is None  # not a pose
+
+
+# --------------------------------------------------------------------------- group tails
+
+
+def _tail_reference(mask: np.ndarray) -> tuple[int, int]:
+    """What ``extend_groups`` read off a row mask before :func:`mask_tail`."""
+    rows = np.flatnonzero(mask)
+    n = mask.shape[0]
+    if rows.size and int(rows[-1]) == n - 1 and int(rows[0]) == n - rows.size:
+        return int(rows.size), n - int(rows.size)
+    return int(rows.size), -1
+
+
+def test_mask_tail_is_the_index_reference() -> None:
+    from swf_gtsam.window.groups import mask_tail
+
+    rng = np.random.default_rng(3)
+    masks = [np.zeros(0, dtype=bool), np.zeros(4, dtype=bool), np.ones(4, dtype=bool)]
+    for n in range(1, 9):
+        for s in range(n + 1):
+            tail = np.zeros(n, dtype=bool)
+            tail[s:] = True
+            masks += [tail, ~tail]
+    masks += [rng.random(rng.integers(1, 30)) < p for p in (0.2, 0.5, 0.9) for _ in range(300)]
+    for mask in masks:
+        assert tuple(mask_tail(mask)) == _tail_reference(mask), mask

@@ -430,12 +430,25 @@ def _appended(
     return out
 
 
-def _tail_start(group: FactorGroup, rows: np.ndarray) -> int | None:
-    """``s`` if the ascending row indices ``rows`` are ``s, ..., N - 1`` of the group, else None."""
-    n = len(group.factors)
-    if rows.size and int(rows[-1]) == n - 1 and int(rows[0]) == n - rows.size:
-        return n - rows.size
-    return None
+@compiled
+def mask_tail(mask: np.ndarray) -> tuple[int, int]:
+    """``(count, s)`` of a boolean row mask: how many rows it selects, and ``s`` if they are
+    rows ``s, ..., N - 1`` (-1 otherwise or when it selects none).
+
+    One pass instead of ``mask.any()`` and ``np.flatnonzero`` (whose first and last index
+    tell whether the rows are a tail).
+    """
+    n = mask.shape[0]
+    count = 0
+    first = -1
+    for i in range(n):
+        if mask[i]:
+            if first < 0:
+                first = i
+            count += 1
+    if count and first == n - count:
+        return count, first
+    return count, -1
 
 
 def extend_groups(
@@ -455,14 +468,16 @@ def extend_groups(
     the kept and new rows, so a step costs the new factors, not the window's; otherwise the
     rows are gathered into a new buffer with room for about as many again (amortized growth).
     """
-    parts: dict[tuple[Any, ...], list[tuple[FactorGroup | _Stack, np.ndarray | None]]] = {}
+    # per signature: (source, row mask or None for all rows of a stack, tail start or -1)
+    parts: dict[tuple[Any, ...], list[tuple[FactorGroup | _Stack, np.ndarray | None, int]]] = {}
     for group, rows in kept:
-        if rows.any():
-            parts.setdefault(group.signature, []).append((group, np.flatnonzero(rows)))
+        count, tail = mask_tail(rows)
+        if count:
+            parts.setdefault(group.signature, []).append((group, rows, tail))
     fresh = _by_signature(new)
     for sig, members in fresh.items():
         stack = _finish_stack(sig, members, *_stack_group(members))
-        parts.setdefault(sig, []).append((stack, None))
+        parts.setdefault(sig, []).append((stack, None, -1))
     out = []
     for sig in sorted(parts, key=_signature_order):
         items = parts[sig]
@@ -470,11 +485,14 @@ def extend_groups(
         if isinstance(first, FactorGroup):
             group = None
             if len(items) <= 2 and (len(items) == 1 or items[1][1] is None):
-                start = _tail_start(first, items[0][1])  # type: ignore[arg-type]
+                start = items[0][2]
                 stack = items[1][0] if len(items) == 2 else None
-                if start is not None:
+                if start >= 0:
                     group = _appended(first, start, stack, layout)  # type: ignore[arg-type]
-            out.append(_rows_of(first, items, layout, buffered=True) if group is None else group)
+            if group is None:
+                picks = [(g, None if m is None else np.flatnonzero(m)) for g, m, _ in items]
+                group = _rows_of(first, picks, layout, buffered=True)
+            out.append(group)
         else:  # new factors only
             out.append(_group_of(sig, fresh[sig], first, layout))
     return out

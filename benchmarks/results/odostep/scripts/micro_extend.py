@@ -40,3 +40,15 @@ def wrapped(kept, new, layout):
     return run()
 solver.extend_groups = wrapped
 s.update(*inputs[k][0], **inputs[k][1])
+
+# pieces on the kept groups of the step
+from swf_gtsam.window.groups import FactorGroup, _group_from_arrays, _row_arrays
+kept = s._kept
+g0 = kept.rows[1][0]
+lay = kept.layout
+arrays = _row_arrays(g0)
+t("FactorGroup via _group_from_arrays", lambda: _group_from_arrays(g0, g0.factors, g0.robust, arrays, lay))
+t("layout.nodes(keys)", lambda: lay.nodes(g0.keys))
+m = kept.rows[1][1]
+t("mask.any", lambda: m.any())
+t("flatnonzero", lambda: np.flatnonzero(m))
