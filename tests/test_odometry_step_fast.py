@@ -261,3 +261,27 @@ def test_mask_tail_is_the_index_reference() -> None:
     masks += [rng.random(rng.integers(1, 30)) < p for p in (0.2, 0.5, 0.9) for _ in range(300)]
     for mask in masks:
         assert tuple(mask_tail(mask)) == _tail_reference(mask), mask
+
+
+# --------------------------------------------------------------------------- map entries
+
+
+@pytest.mark.parametrize("map_size", [None, 4])
+@pytest.mark.parametrize("skip", [False, True])
+def test_map_entered_keys_are_the_map_difference(map_size: int | None, skip: bool) -> None:
+    """``map_entered_keys`` (read off the solve's layout) is, at every step, the map after the
+    update less the map before it, ascending (with a budget: landmarks also leave the map)."""
+    stream = small_stream(80, seed=2)
+    sm = make_smoother("oc", skip_solve_for_odometry=skip, map_size=map_size)
+    entered = 0
+    before: list[set[int]] = [set()]
+
+    def step(_k: int, result: Any) -> None:
+        nonlocal entered
+        now = set(sm.state.map_keys)
+        assert result.map_entered_keys == tuple(sorted(now - before[0]))
+        entered += len(result.map_entered_keys)
+        before[0] = now
+
+    Driver(stream, sm).run(callback=step)
+    assert entered > 5

@@ -289,7 +289,9 @@ class SlidingWindowSmoother:
                 # the skipped solve wrote the new pose alone; every other estimate and the
                 # priors passed the last update's checks and were not written since
                 check_finite_state(work, "after the solve", keys=(shortcut[0],), priors=False)
-            in_map = set(work.map_keys)
+            # the landmarks the fold moves to the map are in the solve (not held out); without
+            # a solve the map is compared as a whole
+            in_map = set(work.map_keys) if solved is None else None
             pending = set(work.held_out)
             gone, self._kept = marginalization.marginalize(
                 config, policy, work, solved, self._groups
@@ -301,7 +303,11 @@ class SlidingWindowSmoother:
                 result.marginal_factor_indices = (len(work.factors),)
             check_finite_state(work, "after marginalization", estimates=False)
             result.held_out_keys = tuple(sorted(work.held_out))
-            result.map_entered_keys = tuple(sorted(work.map_keys - in_map))
+            result.map_entered_keys = tuple(
+                sorted(work.map_keys - in_map)
+                if in_map is not None
+                else sorted(k for k in solved.layout.keys if k in work.map_keys)  # type: ignore[union-attr]
+            )
             result.reactivated_keys = tuple(sorted(offsets))
             result.reactivated_prior_offsets = offsets
         except _NUMERICAL_FAILURES as exc:
