@@ -124,7 +124,8 @@ def test_non_finite_composed_pose_raises_and_rolls_back(monkeypatch: pytest.Monk
     nan_pose = lambda *_: np.array([np.nan, 0.0, 0.0])  # noqa: E731
     with monkeypatch.context() as m:
         m.setattr(odometry_shortcut, "composed_pose", nan_pose)
-        with pytest.raises(SolverError, match=r"estimate of key x\d+ is not finite after the solve"):
+        named = r"estimate of key x\d+ is not finite after the solve"
+        with pytest.raises(SolverError, match=named):
             sm.update(factors, values, stamps)
     after = hashlib.sha256()
     hash_window_step(after, sm, driver.results[-1])

@@ -432,11 +432,11 @@ def _appended(
 
 @compiled
 def mask_tail(mask: np.ndarray) -> tuple[int, int]:
-    """``(count, s)`` of a boolean row mask: how many rows it selects, and ``s`` if they are
-    rows ``s, ..., N - 1`` (-1 otherwise or when it selects none).
+    """``(count, s)`` of a boolean row mask: rows selected, and the start of their tail.
 
-    One pass instead of ``mask.any()`` and ``np.flatnonzero`` (whose first and last index
-    tell whether the rows are a tail).
+    ``s`` if the selected rows are ``s, ..., N - 1``, -1 otherwise or when none is. One pass
+    instead of ``mask.any()`` and ``np.flatnonzero`` (whose first and last index tell whether
+    the rows are a tail).
     """
     n = mask.shape[0]
     count = 0
@@ -483,16 +483,16 @@ def extend_groups(
         items = parts[sig]
         first = items[0][0]
         if isinstance(first, FactorGroup):
-            group = None
+            extended: FactorGroup | None = None
             if len(items) <= 2 and (len(items) == 1 or items[1][1] is None):
                 start = items[0][2]
-                stack = items[1][0] if len(items) == 2 else None
+                appended = items[1][0] if len(items) == 2 else None
                 if start >= 0:
-                    group = _appended(first, start, stack, layout)  # type: ignore[arg-type]
-            if group is None:
+                    extended = _appended(first, start, appended, layout)  # type: ignore[arg-type]
+            if extended is None:
                 picks = [(g, None if m is None else np.flatnonzero(m)) for g, m, _ in items]
-                group = _rows_of(first, picks, layout, buffered=True)
-            out.append(group)
+                extended = _rows_of(first, picks, layout, buffered=True)
+            out.append(extended)
         else:  # new factors only
             out.append(_group_of(sig, fresh[sig], first, layout))
     return out

@@ -500,7 +500,7 @@ def solve_groups(
     """
     if kept is not None:
         new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
-        n_kept = sum(np.count_nonzero(rows) for _, rows in kept.rows)
+        n_kept = sum(int(np.count_nonzero(rows)) for _, rows in kept.rows)
         if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
             return extend_groups(kept.rows, new_solve, layout)
     return group_factors(factors, layout, group_cache)
