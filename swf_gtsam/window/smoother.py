@@ -271,20 +271,27 @@ class SlidingWindowSmoother:
             slots = set(work.factors)
             start = dict(work.estimate) if config.runaway_guard else {}
             self._check_value_types(values)  # after admission's type checks (rolled back)
-            skip = False
+            shortcut = None
             if config.skip_solve_for_odometry and kept is not None and converged_before:
                 shortcut = odometry_only_pose(work, factors, values, offsets, held_out_before)
                 if shortcut is not None:
                     work.estimate[shortcut[0]] = shortcut[1]
-                    skip = True
             result, solved = solver.optimize(
-                config, policy, work, self._groups, kept, factors, skip_solve=skip,
-                lambda_start=lambda_start,
-            )
+                config, policy, work, self._groups, kept, factors,
+                skip_solve=shortcut is not None, lambda_start=lambda_start,
+                added_pose=None if shortcut is None else shortcut[0],
+            )  # fmt: skip
             if result.dropped_keys:
                 result, solved = self._drop_runaways(work, result, start)
-            check_finite_state(work, "after the solve")
-            in_map = set(work.map_keys)
+            if shortcut is None:
+                check_finite_state(work, "after the solve")
+            else:
+                # the skipped solve wrote the new pose alone; every other estimate and the
+                # priors passed the last update's checks and were not written since
+                check_finite_state(work, "after the solve", keys=(shortcut[0],), priors=False)
+            # the landmarks the fold moves to the map are in the solve (not held out); without
+            # a solve the map is compared as a whole
+            in_map = set(work.map_keys) if solved is None else None
             pending = set(work.held_out)
             gone, self._kept = marginalization.marginalize(
                 config, policy, work, solved, self._groups
@@ -296,7 +303,11 @@ class SlidingWindowSmoother:
                 result.marginal_factor_indices = (len(work.factors),)
             check_finite_state(work, "after marginalization", estimates=False)
             result.held_out_keys = tuple(sorted(work.held_out))
-            result.map_entered_keys = tuple(sorted(work.map_keys - in_map))
+            result.map_entered_keys = tuple(
+                sorted(work.map_keys - in_map)
+                if in_map is not None
+                else sorted(k for k in solved.layout.keys if k in work.map_keys)  # type: ignore[union-attr]
+            )
             result.reactivated_keys = tuple(sorted(offsets))
             result.reactivated_prior_offsets = offsets
         except _NUMERICAL_FAILURES as exc:

@@ -9,6 +9,7 @@ The checkpoint module stores and restores a :class:`WindowState` field by field.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -157,6 +158,44 @@ class WindowState:
         keys = tuple(self.poses_oldest_first() + points)
         return StateLayout(keys, tuple(self.kinds[k] for k in keys))
 
+    def solve_layout_after(
+        self, previous: StateLayout, added: int
+    ) -> tuple[StateLayout, list[int]] | None:
+        """:meth:`solve_layout` read off an earlier solve's layout, and the rows it kept.
+
+        For a window whose solve states are those of ``previous`` still in the solve plus the
+        pose ``added`` (an odometry-only step after a solve: the fold since removed states or
+        moved them to the map, nothing else entered). The kept states keep their order (poses
+        oldest first, then the others by key) and ``added`` follows the poses. The rows: per
+        state of the result its row in ``previous`` (-1 for ``added``). None when the layout
+        cannot be read off: ``added`` is not a pose newer (``pose_order``, then key) than
+        every kept pose, or the solve holds a state neither in ``previous`` nor ``added``
+        (counted: ``|kinds| - |map| - |held out|``).
+        """
+        kinds, map_keys, held = self.kinds, self.map_keys, self.held_out
+        kind_added = kinds.get(added)
+        if kind_added is None or not kind_added.is_pose:
+            return None
+        poses: list[int] = []
+        others: list[int] = []
+        pose_rows: list[int] = []
+        other_rows: list[int] = []
+        for i, (k, kind) in enumerate(zip(previous.keys, previous.kinds, strict=True)):
+            if k in kinds and k not in map_keys and k not in held:
+                if kind.is_pose:
+                    poses.append(k)
+                    pose_rows.append(i)
+                else:
+                    others.append(k)
+                    other_rows.append(i)
+        if len(poses) + len(others) + 1 != len(kinds) - len(map_keys) - len(held):
+            return None
+        order = self.pose_order
+        if poses and (order[added], added) <= (order[poses[-1]], poses[-1]):
+            return None
+        keys = (*poses, added, *others)
+        return StateLayout(keys, tuple(kinds[k] for k in keys)), [*pose_rows, -1, *other_rows]
+
     def window_elimination(self, *, anchor: bool = True) -> WindowPrior | None:
         """The prior (``anchor=False``: its anchor-free copy) with the map block eliminated.
 
@@ -193,23 +232,31 @@ class WindowState:
         return [f for f in self.factors.values() if held.isdisjoint(f.keys)]
 
 
-def check_finite_state(st: WindowState, when: str, *, estimates: bool = True) -> None:
+def check_finite_state(
+    st: WindowState,
+    when: str,
+    *,
+    estimates: bool = True,
+    keys: Sequence[int] | None = None,
+    priors: bool = True,
+) -> None:
     """Divergence guard: every estimate and the marginal prior are finite.
 
     ``estimates=False``: the priors only (the caller checked the estimates and nothing has
-    written them since: the fold only removes states).
+    written them since: the fold only removes states). ``keys``: the estimates of these keys
+    only (the caller checked the others and nothing else has written them since: a skipped
+    solve writes the new pose alone). ``priors=False``: not the priors (unchanged since the
+    caller checked them).
     """
-    if (
-        estimates
-        and st.estimate
-        and not np.isfinite(np.concatenate(list(st.estimate.values()))).all()
-    ):
-        for key, x in st.estimate.items():
-            if not np.isfinite(x).all():
-                raise SolverError(
-                    f"estimate of key {key_name(key)} is not finite {when} (diverged)"
-                )
-    for prior in (st.prior, st.prior_free):
+    if estimates:
+        values = st.estimate if keys is None else {k: st.estimate[k] for k in keys}
+        if values and not np.isfinite(np.concatenate(list(values.values()))).all():
+            for key, x in values.items():
+                if not np.isfinite(x).all():
+                    raise SolverError(
+                        f"estimate of key {key_name(key)} is not finite {when} (diverged)"
+                    )
+    for prior in (st.prior, st.prior_free) if priors else ():
         if prior is not None and not prior.is_finite():
             bad = next(
                 (k for k in prior.keys if not np.isfinite(prior.expansion_point[k]).all()),
