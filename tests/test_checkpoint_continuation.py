@@ -315,33 +315,35 @@ def test_kept_rows_on_an_empty_window_are_refused(tmp_path: Path) -> None:
         SlidingWindowSmoother.load(_write(arrays, header, tmp_path / "bad.npz"))
 
 
-def test_after_a_failed_update_the_restored_smoother_also_solves(
+def test_after_a_failed_update_the_restored_smoother_continues_as_before_it(
     shortcut_run: tuple[Driver, Path], tmp_path: Path
 ) -> None:
-    """A failed update leaves no kept rows and no convergence: a checkpoint keeps that, so the
-    restored smoother solves its next odometry step as the saved one does."""
+    """A failed update leaves the last solve's record (kept rows, convergence, lambda) as it
+    was: a checkpoint then holds the same record as one saved before the failure, and the
+    restored smoother skips its next odometry step as the saved one does."""
     a, _ = shortcut_run
     a = _restored(a, shortcut_run[1])  # a copy to spoil
     a.smoother.update(newFactors=[])  # an update with nothing to do: still converged
+    before = a.smoother.save(tmp_path / "before.npz")
+    kept = a.smoother.kept_rows
+    assert kept is not None
     unknown = gtsam.symbol("x", 10_000)
     with pytest.raises(UnknownKeyError):
         a.smoother.update([OdometryFactor(unknown, unknown + 1, [1.0, 0, 0], [0.1] * 3)])
-    assert a.smoother.kept_rows is None
+    assert a.smoother.kept_rows is kept
     path = a.smoother.save(tmp_path / "failed.npz")
-    assert _header(_arrays(path))["solve"] == {
-        "converged": False,
-        "kept_rows": False,
-        "lambda_final": None,
-    }
+    assert _header(_arrays(path))["solve"] == _header(_arrays(before))["solve"]
+    assert _header(_arrays(path))["solve"]["converged"] is True
+    assert _header(_arrays(path))["solve"]["kept_rows"] is True
     b = _restored(a, path)
-    assert b.smoother.kept_rows is None
+    assert b.smoother.kept_rows is not None
     assert _picture(b.smoother) == _picture(a.smoother)
     for _ in range(5):
         a.run(1)
         b.run(1)
         assert _result(b.results[-1]) == _result(a.results[-1])
         assert _picture(b.smoother) == _picture(a.smoother)
-    assert not a.results[0].solve_skipped and a.results[0].iterations > 0
+    assert any(r.solve_skipped for r in a.results)
 
 
 def test_a_refused_checkpoint_leaves_the_smoother_unchanged(

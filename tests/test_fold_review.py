@@ -491,14 +491,6 @@ def test_a_rejected_update_leaves_no_stale_fold_cache(policy: str, kw: dict, lat
     assert rejected.sm.state.map_keys
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="SlidingWindowSmoother._abort (and update before its try) clears the kept rows, "
-    "the convergence flag and the carried lambda: after a rejected update the odometry "
-    "shortcut solves a step it would have skipped and LM starts from another lambda (found "
-    "by the fold review; smoother.py, not the fold)",
-)
 @pytest.mark.parametrize(
     ("stream", "kw"),
     [
@@ -510,11 +502,12 @@ def test_a_rejected_update_leaves_no_stale_fold_cache(policy: str, kw: dict, lat
 def test_a_rejected_update_leaves_the_shortcut_and_the_lambda_as_before(
     stream: dict, kw: dict
 ) -> None:
-    """README: a rejected update "leaves the smoother exactly as before". With the options
-    that read the last solve (``skip_solve_for_odometry``, ``carry_lambda``) the updates after
-    one rejected at admission (an odometry factor on unknown keys) differ from the run that
-    never saw it (measured: the shortcut's run from the first rejection at update 25, 37 solves
-    skipped instead of 43; the carried lambda's at update 85)."""
+    """README: a rejected update "leaves the smoother exactly as before", the last solve's
+    record included, which the options ``skip_solve_for_odometry`` and ``carry_lambda`` read.
+    With the record cleared on a rejection (as before the fix) the updates after one rejected
+    at admission (an odometry factor on unknown keys) differed from the run that never saw it:
+    the shortcut's run from the first rejection at update 25 (37 solves skipped instead of 43),
+    the carried lambda's at update 85."""
     rejected = _rejecting_run("oc", FAIL_AT, False, stream, map_size=3, **kw)
     plain = _rejecting_run("oc", set(), False, stream, map_size=3, **kw)
     assert _first_difference(rejected.prints, plain.prints) is None
@@ -676,9 +669,9 @@ def test_a_planted_stale_rollback_is_caught() -> None:
     run differs from the one that never saw the rejection."""
     plain_abort = SlidingWindowSmoother._abort
 
-    def planted(self: SlidingWindowSmoother, saved: Any) -> None:
+    def planted(self: SlidingWindowSmoother, saved: Any, last_solve: Any) -> None:
         folded = self._state.prior
-        plain_abort(self, saved)
+        plain_abort(self, saved, last_solve)
         saved.prior = folded
 
     mp = pytest.MonkeyPatch()

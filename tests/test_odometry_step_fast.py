@@ -130,9 +130,10 @@ def test_non_finite_composed_pose_raises_and_rolls_back(monkeypatch: pytest.Monk
     after = hashlib.sha256()
     hash_window_step(after, sm, driver.results[-1])
     assert before.digest() == after.digest() and len(sm.state.factors) == n_factors
-    assert key_new not in sm.state.kinds and kept is not None
-    # the same update without the planted fault is skipped as before
-    assert sm.update(factors, values, stamps).solve_skipped is False  # after a failed update
+    assert key_new not in sm.state.kinds and sm.kept_rows is kept is not None
+    # the failed update left the last solve's record: the same update without the planted
+    # fault is skipped, as it would have been without the failure
+    assert sm.update(factors, values, stamps).solve_skipped is True
 
 
 # --------------------------------------------------------------------------- whole runs

@@ -260,6 +260,9 @@ class SlidingWindowSmoother:
         converged_before = self._converged
         lambda_start = self._lambda_final if config.carry_lambda and converged_before else None
         held_out_before = set(work.held_out) if config.skip_solve_for_odometry else set()
+        # the last solve's record, which the odometry shortcut and carry_lambda read: a
+        # rejected update puts it back with the state
+        last_solve = (self._kept, self._converged, self._lambda_final)
         # derived data describes the work state from here on
         self._kept, self._diagnosis, self._converged = None, None, False
         self._lambda_final = None
@@ -311,12 +314,12 @@ class SlidingWindowSmoother:
             result.reactivated_keys = tuple(sorted(offsets))
             result.reactivated_prior_offsets = offsets
         except _NUMERICAL_FAILURES as exc:
-            self._abort(saved)
+            self._abort(saved, last_solve)
             raise SolverError(
                 f"numerical failure in the solve ({type(exc).__name__}: {exc}); update rolled back"
             ) from exc
         except BaseException:
-            self._abort(saved)
+            self._abort(saved, last_solve)
             raise
         work.commit()
         self._converged = result.converged
@@ -377,12 +380,18 @@ class SlidingWindowSmoother:
                 f"at the estimate); {self.config.linearization.value!r} takes them elsewhere"
             )
 
-    def _abort(self, saved: WindowState) -> None:
-        """Roll back to ``saved`` (the state before the update)."""
+    def _abort(
+        self, saved: WindowState, last_solve: tuple[KeptRows | None, bool, float | None]
+    ) -> None:
+        """Roll back to ``saved`` (the state before the update) and its solve's record.
+
+        ``last_solve``: the kept rows, the convergence and the final lambda of the last solve
+        before the update, which describe ``saved`` again.
+        """
         saved.rollback()
         self._state = saved
-        self._kept, self._diagnosis, self._converged = None, None, False
-        self._lambda_final = None
+        self._kept, self._converged, self._lambda_final = last_solve
+        self._diagnosis = None
 
     # ------------------------------------------------------------------ estimates
 
