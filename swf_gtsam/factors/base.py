@@ -203,8 +203,12 @@ class PlanarFactor(ABC):
         return self.describe()
 
     @property
-    def signature(self) -> tuple[type, int]:
-        """Factors with equal signatures are stacked and evaluated together."""
+    def signature(self) -> tuple[type, Any]:
+        """Factors with equal signatures are stacked and evaluated together.
+
+        ``(type, dim)`` for the package's types; the second entry is any comparable value
+        (generic factors add their structure to it).
+        """
         return (type(self), self.dim)
 
     @functools.cached_property

@@ -344,7 +344,7 @@ def check_factors(factors: Sequence[PlanarFactor]) -> None:
 def _all_well_formed(factors: Sequence[PlanarFactor]) -> bool:
     """Whether :func:`check_factor` passes for every factor (False: any doubt)."""
     try:
-        arrays = []
+        arrays: list[np.ndarray] = []
         for f in factors:
             R = f.noise.sqrt_information
             if R.shape != (f.dim, f.dim) or not all(map(is_key, f.keys)):
