@@ -57,8 +57,8 @@ def test_each_solve_starts_at_the_last_solves_final_lambda(policy: str) -> None:
     assert any(r.converged and r.lambda_final > lam0 for r in off_results[:-1])
 
 
-def test_a_failed_update_forgets_the_carried_lambda_and_a_copy_keeps_it() -> None:
-    """A rolled-back update forgets the carried lambda; a copy continues with it."""
+def test_a_failed_update_keeps_the_carried_lambda_and_a_copy_keeps_it() -> None:
+    """A rolled-back update leaves the carried lambda as it was; a copy continues with it."""
     import copy
 
     stream = small_stream(40, seed=4)
@@ -67,6 +67,7 @@ def test_a_failed_update_forgets_the_carried_lambda_and_a_copy_keeps_it() -> Non
     d.run(30)
     assert sm._lambda_final is not None
     assert copy.deepcopy(sm)._lambda_final == sm._lambda_final
+    carried = sm._lambda_final
     with pytest.raises(FactorIndexError):
         sm.update(None, None, None, [10**9])  # an unknown factor index: rolled back
-    assert sm._lambda_final is None
+    assert sm._lambda_final == carried
