@@ -20,10 +20,11 @@ from _streams import Driver, hash_window_step, make_smoother, small_stream
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors import OdometryFactor
 from swf_gtsam.factors.base import StateKind
+from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.stream import Stream
 from swf_gtsam.window import odometry_shortcut, smoother, solver, state
 from swf_gtsam.window.layout import StateLayout
-from swf_gtsam.window.odometry_shortcut import composed_pose, composed_pose_reference
+from swf_gtsam.window.odometry_shortcut import composed_pose
 
 POLICIES = ("std", "pl", "oc", "inv")
 
@@ -38,6 +39,16 @@ def sparse_stream(n_steps: int = 90, seed: int = 3) -> Stream:
 
 
 # --------------------------------------------------------------------------- composed pose
+
+
+def composed_pose_reference(pose_from: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``composed_pose`` by the package's ``rotation`` and ``wrap_angle`` (the definition)."""
+    p = np.asarray(pose_from, dtype=float)
+    u = np.asarray(u, dtype=float)
+    out = np.empty(3)
+    out[:2] = p[:2] + rotation(p[2]) @ u[:2]
+    out[2] = wrap_angle(p[2] + u[2])
+    return out
 
 
 def _edge_angles() -> list[float]:

@@ -55,10 +55,9 @@ import numpy as np
 
 from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.odometry import OdometryFactor
-from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.state import WindowState
 
-__all__ = ["composed_pose", "composed_pose_reference", "odometry_only_pose"]
+__all__ = ["composed_pose", "odometry_only_pose"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -66,10 +65,12 @@ _TWO_PI = 2.0 * math.pi
 def composed_pose(pose_from: np.ndarray, u: np.ndarray) -> np.ndarray:
     """``[p + C(phi) u_p, wrap(phi + u_phi)]``: the pose at which the odometry residual is 0.
 
-    Bitwise :func:`composed_pose_reference` (``rotation`` and ``wrap_angle`` of the package):
-    ``C(phi)`` from the same ``np.cos`` / ``np.sin`` of the heading and multiplied by the same
-    ``@``; the wrap ``(a + pi) mod 2 pi - pi`` (``+pi`` to ``-pi``) in Python floats, whose
-    ``%`` is numpy's (``fmod``, then ``+ 2 pi`` when the signs differ, ``+0`` for a zero).
+    Bitwise ``[p + rotation(phi) @ u_p, wrap_angle(phi + u_phi)]`` with the package's
+    :func:`~swf_gtsam.geometry.rotation` and :func:`~swf_gtsam.geometry.wrap_angle` (the
+    definition; ``tests/test_odometry_step_fast.py`` compares the two): ``C(phi)`` from the
+    same ``np.cos`` / ``np.sin`` of the heading and multiplied by the same ``@``; the wrap
+    ``(a + pi) mod 2 pi - pi`` (``+pi`` to ``-pi``) in Python floats, whose ``%`` is numpy's
+    (``fmod``, then ``+ 2 pi`` when the signs differ, ``+0`` for a zero).
     """
     p = np.asarray(pose_from, dtype=float)
     u = np.asarray(u, dtype=float)
@@ -79,16 +80,6 @@ def composed_pose(pose_from: np.ndarray, u: np.ndarray) -> np.ndarray:
     out[:2] = p[:2] + np.array(((c, -s), (s, c))) @ u[:2]
     w = (float(phi + u[2]) + math.pi) % _TWO_PI - math.pi
     out[2] = -math.pi if w >= math.pi else w
-    return out
-
-
-def composed_pose_reference(pose_from: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """:func:`composed_pose` by the package's ``rotation`` and ``wrap_angle`` (the definition)."""
-    p = np.asarray(pose_from, dtype=float)
-    u = np.asarray(u, dtype=float)
-    out = np.empty(3)
-    out[:2] = p[:2] + rotation(p[2]) @ u[:2]
-    out[2] = wrap_angle(p[2] + u[2])
     return out
 
 
