@@ -45,8 +45,8 @@ from swf_gtsam.factors.measurement import (  # noqa: E402
     BearingRangeFactor,
     RangeFactor,
 )
+from swf_gtsam.geometry import apply_odometry  # noqa: E402
 from swf_gtsam.reference_check import check_reference, reference_graph  # noqa: E402
-from swf_gtsam.simulation.motion import apply_odometry  # noqa: E402
 from swf_gtsam.stream import Stream  # noqa: E402
 
 #: LM iterations at most when checking the old reference.
