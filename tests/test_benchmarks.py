@@ -264,3 +264,12 @@ def test_lockstep_bench_passes_solver_switches_to_our_windows(tmp_path) -> None:
     result = json.loads((tmp_path / "lockstep.json").read_text())
     assert result["window"]["solver_switches"] == ["skip_solve_for_odometry"]
     assert set(result["scores"]) == {"oc"}
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in BENCHMARKS.glob("*.py")))
+def test_every_benchmark_script_loads(name: str) -> None:
+    # no test runs most of the scripts: their imports must still resolve after the package
+    # moves a name (check_reference.py imported apply_odometry from a module that no longer
+    # had it, and failed at start)
+    module = load_benchmark(name)
+    assert module.__doc__
