@@ -336,3 +336,36 @@ def test_update_names_a_factor_whose_key_was_mutated_negative(
     with pytest.raises(ValueTypeError, match=r"OdometryFactor\(x\d+, -5\): -5 is not a GTSAM key"):
         sm.update(newFactors=[odo], newTheta={X(999): gtsam.Pose2()}, timestamps={X(999): 1e6})
     assert_same_snapshot(before, snapshot(sm))
+
+
+@pytest.mark.parametrize("where", ["factor", "newTheta", "timestamps"])
+def test_a_key_in_the_upper_half_is_refused_by_name(
+    running: SlidingWindowSmoother, where: str
+) -> None:
+    # GTSAM keys run to 2^64, the window's int64 key arrays to 2^63: a symbol whose character is
+    # above 0x7f is refused up front, naming the key, and GTSAM's non-UTF-8 text of it is not
+    # needed for the message
+    sm = running
+    before = snapshot(sm)
+    newest = _newest(sm)
+    big = 2**63 + 5
+    odo_to = big if where == "factor" else X(999)
+    graph = gtsam.NonlinearFactorGraph()
+    graph.add(
+        gtsam.BetweenFactorPose2(
+            newest, odo_to, gtsam.Pose2(1.0, 0.0, 0.0), gtsam.noiseModel.Isotropic.Sigma(3, 0.1)
+        )
+    )
+    theta = gtsam.Values()
+    theta.insert(big if where == "newTheta" else odo_to, gtsam.Pose2())
+    stamps = {(big if where == "timestamps" else odo_to): 1e6}
+    with pytest.raises(ValueTypeError, match=rf"key {big} is at least 2\^63"):
+        sm.update(graph, theta, stamps)
+    assert_same_snapshot(before, snapshot(sm))
+
+
+def test_format_key_of_an_upper_half_key_is_its_integer() -> None:
+    from swf_gtsam.keys import format_key
+
+    assert format_key(2**63 + 5) == str(2**63 + 5)
+    assert format_key(X(3)) == "x3"

@@ -29,7 +29,7 @@ from swf_gtsam.errors import (
 )
 from swf_gtsam.factors.base import PlanarFactor, StateKind, key_name, state_from_value
 from swf_gtsam.factors.convert import from_gtsam
-from swf_gtsam.keys import is_key, parse_key
+from swf_gtsam.keys import MAX_KEY, is_key, parse_key
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.linear_system import accumulate, group_factors
 from swf_gtsam.window.state import WindowState
@@ -82,8 +82,11 @@ def parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
     if new_theta is None:
         return out
     if isinstance(new_theta, gtsam.Values):
-        for key in new_theta.keys():
-            out[int(key)] = read_gtsam_value(new_theta, int(key))
+        for raw in new_theta.keys():
+            key = int(raw)
+            if key >= MAX_KEY:  # a uint64 from GTSAM: only the upper half can fail
+                parse_key(key, "newTheta")
+            out[key] = read_gtsam_value(new_theta, key)
         return out
     if not isinstance(new_theta, Mapping):
         raise ValueTypeError(
