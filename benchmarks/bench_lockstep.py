@@ -150,15 +150,21 @@ def record_gtsam(stream: Stream, name: str, config: WindowConfig) -> Recorded:
 
 
 def lockstep(
-    recorded: Sequence[Recorded], repeats: int, warmup: int
+    recorded: Sequence[Recorded], repeats: int, warmup: int, block: int = 1
 ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
     """Per estimator, per step the smallest wall and CPU ``update`` time of ``repeats`` rounds.
 
-    Each round replays every estimator on a fresh instance, one step of each at a time, in an
-    order that alternates from step to step (and is reversed every other round). A warm-up
-    round over the first ``warmup`` steps runs first. The CPU time (``time.process_time``) is
-    the process's own: on a loaded machine a wall time also holds the waits for a core.
+    Each round replays every estimator on a fresh instance, ``block`` steps of each at a time
+    (each step timed alone), in an order that alternates from block to block (and is reversed
+    every other round). A warm-up round over the first ``warmup`` steps runs first. The CPU
+    time (``time.process_time``) is the process's own: on a loaded machine a wall time also
+    holds the waits for a core. With ``block = 1`` every update follows another estimator's, so
+    it starts with the other's data in the caches; a larger block times runs of an estimator's
+    own steps, as a user who runs one estimator sees them, while still alternating within
+    seconds.
     """
+    if block < 1:
+        raise ValueError(f"block must be >= 1, got {block}")
     n = len(recorded[0].steps)
     wall = {r.name: np.full(n, np.inf) for r in recorded}
     cpu = {r.name: np.full(n, np.inf) for r in recorded}
@@ -166,16 +172,17 @@ def lockstep(
         length = min(warmup, n) if rnd == 0 else n
         instances = [r.fresh() for r in recorded]
         pairs = list(zip(recorded, instances, strict=True))
-        for k in range(length):
-            order = pairs if (k + rnd) % 2 == 0 else pairs[::-1]
+        for b, start in enumerate(range(0, length, block)):
+            order = pairs if (b + rnd) % 2 == 0 else pairs[::-1]
             for rec, inst in order:
-                c0, t0 = time.process_time(), time.perf_counter()
-                rec.steps[k](inst)
-                dt, dc = time.perf_counter() - t0, time.process_time() - c0
-                if rnd > 0:
-                    wall[rec.name][k] = min(wall[rec.name][k], dt)
-                    cpu[rec.name][k] = min(cpu[rec.name][k], dc)
-                    rec.check(inst, k)
+                for k in range(start, min(start + block, length)):
+                    c0, t0 = time.process_time(), time.perf_counter()
+                    rec.steps[k](inst)
+                    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+                    if rnd > 0:
+                        wall[rec.name][k] = min(wall[rec.name][k], dt)
+                        cpu[rec.name][k] = min(cpu[rec.name][k], dc)
+                        rec.check(inst, k)
     return wall, cpu
 
 
@@ -209,8 +216,8 @@ def markdown(result: dict[str, Any]) -> str:
         f"{result['map_size']}",
         "",
         f"Per step the smallest `update` time of {result['repeats']} lockstep rounds (one process, "
-        "one update of each estimator per step, order alternating), ms: wall time, then the "
-        "process's CPU time (no waits for a core).",
+        f"{result.get('block', 1)} update(s) of each estimator at a time, order alternating), ms: "
+        "wall time, then the process's CPU time (no waits for a core).",
     ]
     for title, key in (("Wall time", "scores"), ("CPU time", "cpu_scores")):
         lines += ["", f"## {title}", ""]
@@ -286,12 +293,20 @@ def main(argv: list[str] | None = None) -> int:
         help="ours: solver iterations per update at most (default: the window's); 1 does about "
         "the work of GTSAM's incremental smoothers, one relinearization step per update",
     )
+    parser.add_argument(
+        "--block",
+        type=int,
+        default=1,
+        help="steps of one estimator before the next one's (default 1: strict alternation)",
+    )
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     if args.iterations is not None and args.iterations < 1:
         parser.error("--iterations must be >= 1")
+    if args.block < 1:
+        parser.error("--block must be >= 1")
     try:
         map_size = parse_map_size(args.map_size or DEFAULT_MAP_SIZE[args.data])
     except SwfError as exc:
@@ -311,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     recorded = [record_ours(stream, p, config) for p in ours]
     recorded += [record_gtsam(stream, p, config) for p in peers]
     print(f"[lockstep] {args.repeats} rounds ...", file=sys.stderr, flush=True)
-    wall, cpu = lockstep(recorded, args.repeats, bench.WARMUP_STEPS)
+    wall, cpu = lockstep(recorded, args.repeats, bench.WARMUP_STEPS, args.block)
     odo = odometry_only(stream)
     scores, cpu_scores = summarize(wall, odo), summarize(cpu, odo)
     result: dict[str, Any] = {
@@ -319,6 +334,7 @@ def main(argv: list[str] | None = None) -> int:
         "steps": len(stream),
         "map_size": "all" if map_size is None else map_size,
         "repeats": args.repeats,
+        "block": args.block,
         "window": config.as_dict(),
         "blas_threads": {v: os.environ.get(v) for v in bench._BLAS_ENV},
         "notes": {r.name: r.note for r in recorded if r.note},

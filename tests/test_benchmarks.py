@@ -159,6 +159,42 @@ def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  
     assert (tmp_path / "lockstep.md").read_text().startswith("# Lockstep: sim (40 steps)")
 
 
+def test_lockstep_runs_blocks_of_each_estimator_in_alternating_order() -> None:
+    bench = load_benchmark("bench_lockstep")
+    log: list[tuple[int, str, int]] = []  # (round, estimator, step)
+    made = {"a": 0, "b": 0}  # fresh instances made so far: one per round
+
+    def recorded(name: str, n: int):  # type: ignore[no-untyped-def]
+        def fresh() -> dict[str, int]:
+            made[name] += 1
+            return {"round": made[name] - 1}
+
+        steps = [lambda inst, k=k: log.append((inst["round"], name, k)) for k in range(n)]
+        return bench.Recorded(name, fresh, steps, lambda inst, k: None)
+
+    def order(block: int) -> list[tuple[int, str, int]]:
+        log.clear()
+        made.update(a=0, b=0)
+        wall, cpu = bench.lockstep([recorded("a", 7), recorded("b", 7)], 2, 3, block)
+        assert all(np.isfinite(t).all() and (t >= 0).all() for t in (*wall.values(), *cpu.values()))
+        return list(log)
+
+    one = order(1)
+    # the warm-up round (3 steps), then two rounds of 7; per step both, order alternating
+    assert [(n, k) for _, n, k in one[:6]] == [("a", 0), ("b", 0), ("b", 1), ("a", 1), ("a", 2),
+                                               ("b", 2)]
+    assert len(one) == 2 * (3 + 7 + 7)
+    three = order(3)
+    assert len(three) == len(one)
+    # round 1 (the first timed one) starts with b (reversed), blocks of 3 steps of each
+    timed = [(n, k) for r, n, k in three if r == 1]
+    assert timed == [("b", 0), ("b", 1), ("b", 2), ("a", 0), ("a", 1), ("a", 2),
+                     ("a", 3), ("a", 4), ("a", 5), ("b", 3), ("b", 4), ("b", 5),
+                     ("b", 6), ("a", 6)]
+    with pytest.raises(ValueError, match="block"):
+        bench.lockstep([recorded("a", 2)], 1, 1, 0)
+
+
 def test_study_profile_times_the_parts_of_a_run_and_restores_them() -> None:
     study = load_benchmark("profile_study")
     from swf_gtsam.window.smoother import SlidingWindowSmoother
