@@ -1,9 +1,14 @@
 """swf-gtsam: the paper's studies from the command line (a thin shell over the Python API).
 
     swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
+                       [--iterations N]
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
-                      [--map-size all|N|0]
+                      [--map-size all|N|0] [--iterations N]
     swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
+                      [--iterations N]
+
+``--iterations N`` caps the windows' solver iterations per update (default 10, the study's);
+a smaller cap moves results (benchmarks/results/README.md, issue 22).
 
 Every command checks its inputs and its output directory before it computes anything, then
 calls one API function. One error funnel: a user mistake (``SwfError``, a file-system error)
@@ -66,6 +71,7 @@ def _simulate(args: argparse.Namespace) -> int:
         hold_new_landmarks=args.hold_new_landmarks,
         runaway_guard=args.runaway_guard,
         solver_switches=tuple(args.solver_switch),
+        iterations=args.iterations,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -93,6 +99,7 @@ def _dataset_window(args: argparse.Namespace) -> Any:
         map_size=args.map_size,
         runaway_guard=args.runaway_guard,
         solver_switches=tuple(args.solver_switch),
+        iterations=args.iterations,
     )
     if args.window_poses is not None:
         window = dataclasses.replace(window, max_poses=args.window_poses)
@@ -144,7 +151,10 @@ def _longrun(args: argparse.Namespace) -> int:
         _csv(args.policies),
         simulation=SimulationConfig(n_steps=args.steps),
         window=WindowConfig(
-            solver=args.solver, map_size=args.map_size, runaway_guard=args.runaway_guard
+            solver=args.solver,
+            map_size=args.map_size,
+            runaway_guard=args.runaway_guard,
+            iterations=args.iterations,
         ),
         jobs=args.jobs,
         progress=not args.quiet,
@@ -186,6 +196,17 @@ def _landmark_cap(text: str) -> int | str | None:
         value = 0
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive count or 'none', got {text!r}")
+    return value
+
+
+def _iteration_cap(text: str) -> int:
+    """``--iterations``: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
     return value
 
 
@@ -241,6 +262,17 @@ def build_parser() -> argparse.ArgumentParser:
             help="the windows take a landmark that runs away out with its factors (its step "
             "hits the limit or its residuals fail a 0.999 chi-square gate in 3 consecutive "
             "iterations); it may re-enter as a new track",
+        )
+
+    def iterations_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--iterations",
+            type=_iteration_cap,
+            default=WindowConfig().iterations,
+            metavar="N",
+            help="the windows' solver iterations per update at most (a solve that reaches the "
+            "cap stops there, unconverged unless that iteration met the tolerances; below the "
+            "default it moves results; the batch MAP is not capped)",
         )
 
     def solver_switch_option(p: argparse.ArgumentParser) -> None:
@@ -305,6 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     map_size_option(sim, "0")
     runaway_guard_option(sim)
     solver_switch_option(sim)
+    iterations_option(sim)
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -363,6 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     map_size_option(ds, "all")
     runaway_guard_option(ds)
     solver_switch_option(ds)
+    iterations_option(ds)
     ds.set_defaults(func=_dataset)
 
     lr = _command(
@@ -395,6 +429,7 @@ def build_parser() -> argparse.ArgumentParser:
     lr.add_argument("--solver", **solver_option)
     map_size_option(lr, "0")
     runaway_guard_option(lr)
+    iterations_option(lr)
     lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser

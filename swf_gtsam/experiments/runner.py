@@ -58,6 +58,7 @@ from swf_gtsam.window.smoother import SlidingWindowSmoother
 __all__ = [
     "WindowConfig",
     "parse_solver_switches",
+    "check_iterations",
     "RunRecord",
     "pose_key",
     "landmark_key",
@@ -99,6 +100,12 @@ def parse_solver_switches(value: Sequence[str]) -> tuple[str, ...]:
     return tuple(sorted(set(value)))
 
 
+def check_iterations(value: Any) -> None:
+    """``WindowConfig.iterations``: an integer >= 1, else ``ConfigurationError`` naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ConfigurationError(f"iterations must be an integer >= 1, got {value!r}")
+
+
 @dataclass(frozen=True)
 class WindowConfig:
     """The study's window and solver settings, shared by the three policies (section 8).
@@ -112,7 +119,11 @@ class WindowConfig:
         max_landmarks: active landmarks at most (paper: 10).
         min_old_landmarks: old landmarks that stay when landmarks must go (paper: 2).
         old_landmark_rule: :class:`OldLandmarkRule` (default: with_prior).
-        iterations: solver iterations per step at most.
+        iterations: solver iterations per step at most (an integer >= 1; default 10). A cap (the
+            command line's ``--iterations``) ends a solve at the cap unconverged
+            (``UpdateResult.converged`` False unless the last iteration met the tolerances; the
+            odometry shortcut of ``skip_solve_for_odometry`` then does not apply to the next
+            update). Always in results.json (``window.iterations``).
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
         solver: :class:`Solver` (default: LM, a step is kept only if it lowers the error;
             GN is the design page's and the paper's choice; see the README for how they
@@ -153,6 +164,8 @@ class WindowConfig:
     solver_switches: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        check_iterations(self.iterations)
+        object.__setattr__(self, "iterations", int(self.iterations))  # an np.integer as int
         object.__setattr__(
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
         )
