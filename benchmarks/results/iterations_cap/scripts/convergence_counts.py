@@ -4,7 +4,7 @@ Runs the paper's simulation (seeds 0..N-1, 1000 steps) through run_smoother per 
 cap, wrapping SlidingWindowSmoother.update to read each UpdateResult. Prints per (policy, cap):
 updates, mean iterations, share of updates that ended converged, share that stopped at the
 cap unconverged.
-Usage: PYTHONPATH=/work/wt/iters python convergence_counts.py N
+Usage: PYTHONPATH=. python (from the checkout) convergence_counts.py N
 """
 import sys
 

@@ -1,6 +1,6 @@
 """Side-by-side Table I numbers of simulate studies and paired CIs against the first.
 
-Usage: python side_by_side.py LABEL=DIR [LABEL=DIR ...]
+Usage: PYTHONPATH=. python benchmarks/results/iterations_cap/scripts/side_by_side.py LABEL=DIR [LABEL=DIR ...]
 Per estimator: pose NEES mean (median), landmark NEES mean, pose position RMSE, landmark RMSE,
 diverged runs; then per window estimator the paired bootstrap 95% CI (pair_runs.paired) of
 each study minus the first, per-run pose NEES mean, landmark NEES mean, mean position error.
@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, "/work/wt/iters/benchmarks")
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # benchmarks/
 from pair_runs import paired  # noqa: E402
 
 studies = [(a.split("=", 1)[0], Path(a.split("=", 1)[1])) for a in sys.argv[1:]]
