@@ -10,27 +10,46 @@ differs in the last bits from the one-thread runs.)
 Each worker first runs the caller's ``warm_up`` (so that loading the compiled kernels is not
 charged to the first estimator's time), and a task reports progress with :func:`tick`, which
 the parent receives while it waits for results (a progress bar that moves per step, not only
-per finished run).
+per finished run). A worker sums its ticks and sends them at most every
+:data:`TICK_INTERVAL` seconds and when a task ends (so all of a task's ticks are sent before
+its result): a send is a round trip to the manager process (~80 us), which once per step
+would cost more than some steps.
+
+While the tasks run, the objects alive before them (the imported modules, the warm-up's
+caches) are frozen out of the cyclic garbage collector (``gc.freeze``): its full collections
+would otherwise walk those ~200 000 objects again in every run, and they are never garbage.
 """
 
 from __future__ import annotations
 
+import gc
 import multiprocessing as mp
 import os
 import queue as queue_module
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager
 from typing import Any, TypeVar
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["BLAS_ENV", "pin_blas_threads", "single_blas_thread", "map_unordered", "tick"]
+__all__ = [
+    "BLAS_ENV",
+    "TICK_INTERVAL",
+    "pin_blas_threads",
+    "single_blas_thread",
+    "map_unordered",
+    "tick",
+]
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 #: The thread-count variables of the BLAS builds numpy may use.
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: Seconds between a worker's sends of its summed ticks (a task's last ones go with its end).
+TICK_INTERVAL = 0.2
 
 # Where tick() reports: the parent's callback (jobs == 1) or the queue to the parent (worker).
 _report: Callable[[int], None] | None = None
@@ -57,12 +76,50 @@ def tick(n: int = 1) -> None:
         _report(n)
 
 
+class _TickSender:
+    """A worker's :func:`tick` target: sums ticks, sends the sum at most every ``interval`` s."""
+
+    def __init__(self, put: Callable[[int], Any], interval: float = TICK_INTERVAL) -> None:
+        self.put = put
+        self.interval = interval
+        self.pending = 0
+        self.last = time.perf_counter()
+
+    def __call__(self, n: int) -> None:
+        self.pending += n
+        now = time.perf_counter()
+        if now - self.last >= self.interval:
+            self.flush(now)
+
+    def flush(self, now: float | None = None) -> None:
+        """Send the ticks not sent yet (none: nothing is sent)."""
+        if self.pending:
+            self.put(self.pending)
+            self.pending = 0
+        self.last = time.perf_counter() if now is None else now
+
+
+class _FlushingTask:
+    """``func`` in a worker, its ticks not sent yet flushed before its result is returned."""
+
+    def __init__(self, func: Callable[[Any], Any]) -> None:
+        self.func = func
+
+    def __call__(self, task: Any) -> Any:
+        try:
+            return self.func(task)
+        finally:
+            if isinstance(_report, _TickSender):
+                _report.flush()
+
+
 def _init_worker(ticks: Any, warm_up: Callable[[], Any] | None) -> None:
     global _report
     pin_blas_threads()
     if warm_up is not None:
         warm_up()
-    _report = None if ticks is None else ticks.put
+    gc.freeze()  # what is alive now lives to the end (module docstring)
+    _report = None if ticks is None else _TickSender(ticks.put)
 
 
 def map_unordered(
@@ -83,12 +140,14 @@ def map_unordered(
     global _report
     if jobs == 1 or len(tasks) <= 1:
         saved_report, _report = _report, progress
+        gc.freeze()  # (module docstring); unfrozen when the tasks are done
         try:
             with single_blas_thread():  # as pinned as a worker (module docstring)
                 for task in tasks:
                     yield func(task)
         finally:
             _report = saved_report
+            gc.unfreeze()
         return
     saved = {name: os.environ.get(name) for name in BLAS_ENV}
     pin_blas_threads()  # spawned children read the environment before importing numpy
@@ -99,7 +158,7 @@ def map_unordered(
     ticks = manager.Queue() if manager is not None else None
     try:
         with ctx.Pool(jobs, initializer=_init_worker, initargs=(ticks, warm_up)) as pool:
-            results = pool.imap_unordered(func, tasks)
+            results = pool.imap_unordered(_FlushingTask(func), tasks)
             remaining = len(tasks)
             while remaining:
                 try:
