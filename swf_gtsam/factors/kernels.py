@@ -513,6 +513,9 @@ def _errors_rows(
 
 # -- one compiled loop per type and kernel, each compiled (or loaded from the cache) the first
 # time a group of that type is evaluated; arguments as ``_linearize_rows``, ``_errors_rows``.
+# ``_<type>_accumulate`` is the dense ``_linearize_rows`` (``with_h``, ``dense``) returning
+# only ``(error, bad)``: the same inlined loop, without the four empty per-factor outputs that
+# would be allocated and converted to numpy arrays on every call.
 # fmt: off
 @_jit
 def _odometry_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
@@ -547,6 +550,41 @@ def _prior_pose_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dens
 @_jit
 def _prior_point_linearize(p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
     return _linearize_rows(_prior_point_residual, _prior_point_jacobian, PRIOR_POINT, p, node, R, x_hat, x_star, local, with_h, with_g, dense, cols, H, g)  # noqa: E501
+
+
+@_jit
+def _odometry_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_odometry_residual, _odometry_jacobian, ODOMETRY, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _bearing_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _range_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RANGE, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _bearing_range_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, BEARING_RANGE, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _relative_position_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_measurement_residual, _measurement_jacobian, RELATIVE_POSITION, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _prior_pose_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_pose_residual, _prior_pose_jacobian, PRIOR_POSE, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
+
+
+@_jit
+def _prior_point_accumulate(p, node, R, x_hat, x_star, local, with_g, cols, H, g):  # type: ignore[no-untyped-def]  # noqa: E501
+    return _linearize_rows(_prior_point_residual, _prior_point_jacobian, PRIOR_POINT, p, node, R, x_hat, x_star, local, True, with_g, True, cols, H, g)[4:]  # noqa: E501
 
 
 @_jit
@@ -593,6 +631,17 @@ _LOOPS: dict[int, tuple[Any, Any]] = {
     RELATIVE_POSITION: (_relative_position_linearize, _relative_position_errors),
     PRIOR_POSE: (_prior_pose_linearize, _prior_pose_errors),
     PRIOR_POINT: (_prior_point_linearize, _prior_point_errors),
+}
+
+#: Per type code: its compiled dense accumulation (:func:`group_accumulate`).
+_ACCUMULATE: dict[int, Any] = {
+    ODOMETRY: _odometry_accumulate,
+    BEARING: _bearing_accumulate,
+    RANGE: _range_accumulate,
+    BEARING_RANGE: _bearing_range_accumulate,
+    RELATIVE_POSITION: _relative_position_accumulate,
+    PRIOR_POSE: _prior_pose_accumulate,
+    PRIOR_POINT: _prior_point_accumulate,
 }
 
 # the dense outputs' placeholders when the per-factor blocks are asked for
@@ -658,8 +707,8 @@ def group_accumulate(
     ``with_g=False``: ``H`` alone, bitwise the ``H`` of the full call (``g`` is not written,
     the error returned is 0).
     """
-    _, _, _, _, error, bad = _LOOPS[kind][0](
-        params, node, sqrt_info, x_hat, x_star, bool(local), True, bool(with_g), True, cols, H, g
+    error, bad = _ACCUMULATE[kind](
+        params, node, sqrt_info, x_hat, x_star, bool(local), bool(with_g), cols, H, g
     )
     return error, bad
 
