@@ -74,10 +74,10 @@ class BatchMap:
         for key, _, _ in new:
             if key in self.kinds:
                 raise DuplicateKeyError(f"key {key_name(key)} already has a value")
-        known = set(self.kinds) | {k for k, _, _ in new}
+        added = {k for k, _, _ in new}  # (not a copy of every known key: one per step)
         for f in factors:
             for k in f.keys:
-                if k not in known:
+                if k not in self.kinds and k not in added:
                     raise UnknownKeyError(f"{f.describe()}: key {key_name(k)} has no value")
         for key, kind, x in new:
             self.kinds[key] = kind
