@@ -4,7 +4,8 @@ Run: ``PYTHONPATH=. python benchmarks/bench_study_account.py [--runs N] [--steps
 [--repeats R]``.
 
 Runs ``montecarlo.simulate_and_score`` (the paper study's per-run task) for runs ``0..N-1``
-``R`` times in this process with ``time.process_time`` around its parts, and prints per part
+``R`` times in this process (BLAS on one thread, as in the study's workers) with
+``time.process_time`` around its parts, and prints per part
 the smallest total over the repeats in ms per step. The top-level rows (no indent) do not
 overlap and are followed by what lies outside them (``run_estimators``'s own loop, the
 forks, the records), so the rows add up to the whole task; indented rows are inside the row
@@ -26,6 +27,7 @@ from profile_study import timed  # the script's folder is first on sys.path
 from swf_gtsam import front_end
 from swf_gtsam.batch import BatchMap
 from swf_gtsam.experiments import montecarlo, runner
+from swf_gtsam.experiments.parallel import single_blas_thread
 from swf_gtsam.front_end import LandmarkFrontEnd
 from swf_gtsam.simulation import SimulationConfig
 from swf_gtsam.window import marginalization
@@ -83,8 +85,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    measure(1, 60, 1)  # compiled kernels loaded, caches warm
-    best, total = measure(args.runs, args.steps, args.repeats)
+    with single_blas_thread():  # as the study's workers: BLAS on one thread
+        measure(1, 60, 1)  # compiled kernels loaded, caches warm
+        best, total = measure(args.runs, args.steps, args.repeats)
     steps = args.runs * args.steps
     print(f"simulate_and_score, runs 0..{args.runs - 1}, {args.steps} steps, fastest of "
           f"{args.repeats}: {total:.2f} s CPU, {1e3 * total / steps:.3f} ms per step")  # fmt: skip
