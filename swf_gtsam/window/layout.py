@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -117,6 +118,24 @@ class StateLayout:
         """Rows of the states that are not planar (retracted through GTSAM; read-only)."""
         return self._kind_data.generic_rows
 
+    @property
+    def poses_lead(self) -> int | None:
+        """How many poses (``is_pose``) the layout has if they are its first states, else None.
+
+        Shared by the layouts of the same kinds.
+        """
+        data = self._kind_data
+        leading = data.leading_poses_and_landmarks[0]
+        return leading if leading == data.poses else None
+
+    @property
+    def zero_blocks(self) -> tuple[np.ndarray, ...]:
+        """Per state a read-only zero vector of its tangent dimension (:func:`zero_vector`).
+
+        Shared by the layouts of the same kinds (and per dimension).
+        """
+        return self._kind_data.zero_blocks()
+
     @derived
     def _sorted(self) -> tuple[np.ndarray, np.ndarray]:
         """The keys in ascending order and their rows (for :meth:`nodes`)."""
@@ -211,13 +230,14 @@ class StateLayout:
         state's stored entries copied, zeros beyond its width), without unstacking them.
         """
         width = self.width
+        by_width = self._kind_data.by_width  # the rows per width (the keys are not needed)
         if x.shape[1] < width:
             out = np.zeros((len(self.keys), width))
-            for w, mine, _ in self._by_width:
+            for w, mine, _ in by_width:
                 out[mine, :w] = x[rows[mine], :w]
             return out
         out = x[rows, :width]  # a new array; entries beyond a state's width are set to zero
-        for w, mine, _ in self._by_width:
+        for w, mine, _ in by_width:
             if w < width:
                 out[mine, w:] = 0.0
         return out
@@ -272,6 +292,14 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return a
 
 
+@functools.cache
+def zero_vector(dim: int) -> np.ndarray:
+    """A read-only zero vector of ``dim`` entries (one per dimension)."""
+    out = np.zeros(dim)
+    out.setflags(write=False)
+    return out
+
+
 class _KindData:
     """What a layout derives from its kinds alone (see :class:`StateLayout`'s properties).
 
@@ -280,7 +308,8 @@ class _KindData:
 
     __slots__ = (
         "bounds", "dims", "offsets", "is_pose", "planar", "width", "generic_rows",
-        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks",
+        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks", "poses",
+        "_zeros",
     )  # fmt: skip
 
     def __init__(self, kinds: tuple[StateKind, ...]) -> None:
@@ -324,6 +353,19 @@ class _KindData:
             leading += 1
         landmarks = tuple(i for i, k in enumerate(kinds) if k.is_landmark)
         self.leading_poses_and_landmarks = (leading, landmarks)
+        self.poses = sum(1 for k in kinds if k.is_pose)
+        self._zeros: tuple[np.ndarray, ...] | None = None
+
+    def zero_blocks(self) -> tuple[np.ndarray, ...]:
+        """Per state :func:`zero_vector` of its dimension (made on first use)."""
+        if self._zeros is None:
+            self._zeros = tuple(zero_vector(d) for d in self.bounds_dims())
+        return self._zeros
+
+    def bounds_dims(self) -> list[int]:
+        """Each state's tangent dimension, as plain ints (from :attr:`bounds`)."""
+        b = self.bounds
+        return [b[i + 1] - b[i] for i in range(len(b) - 1)]
 
 
 #: :class:`_KindData` per kind sequence (cleared when it holds :data:`_KIND_CACHE_SIZE`).

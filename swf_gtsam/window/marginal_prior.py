@@ -202,6 +202,32 @@ def _pinv_solve(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
 
 
+#: :func:`flat_index` per kind sequence (cleared when it holds :data:`_FLAT_CACHE_SIZE`).
+_FLAT_CACHE: dict[tuple[StateKind, ...], tuple[np.ndarray, np.ndarray]] = {}
+_FLAT_CACHE_SIZE = 512
+
+
+def _flat_index_of(kinds: Sequence[StateKind]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`flat_index` of the codes ``2 dim + is_pose2`` of ``kinds`` (read-only arrays).
+
+    The result depends on the kinds alone, so it is kept per kind sequence: a sliding
+    window's priors repeat a few of them.
+    """
+    if type(kinds) is not tuple:
+        kinds = tuple(kinds)
+    cached = _FLAT_CACHE.get(kinds)
+    if cached is None:
+        pose = StateKind.POSE
+        codes = np.array([2 * k.dim + (k is pose) for k in kinds], dtype=np.int64)
+        pose_offsets, index = flat_index(codes)
+        pose_offsets.setflags(write=False)
+        index.setflags(write=False)
+        if len(_FLAT_CACHE) >= _FLAT_CACHE_SIZE:
+            _FLAT_CACHE.clear()
+        cached = _FLAT_CACHE[kinds] = (pose_offsets, index)
+    return cached
+
+
 @dataclass(frozen=True)
 class MarginalPrior:
     """A Gaussian prior ``c + b_p^T dx + 0.5 dx^T A_p dx`` with ``dx = x - x_lin`` (global)."""
@@ -236,15 +262,23 @@ class MarginalPrior:
         offset + 2); the last entry is a pair of arrays mapping every tangent entry to its
         state's position in :attr:`keys` and to its offset within that state.
         """
-        pose = StateKind.POSE
-        codes = np.array([2 * k.dim + (k is pose) for k in self.kinds], dtype=np.int64)
-        pose_offsets, index = flat_index(codes)
-        x_lin = (
-            np.concatenate([np.asarray(self.expansion_point[k], dtype=float) for k in self.keys])
-            if self.keys
-            else np.zeros(0)
-        )
-        return x_lin, pose_offsets, index
+        pose_offsets, index = _flat_index_of(self.kinds)
+        return self._stacked_expansion_point(), pose_offsets, index
+
+    def _stacked_expansion_point(self) -> np.ndarray:
+        """The expansion point of :attr:`keys` stacked as float64 (``x_lin`` of :attr:`_flat`).
+
+        The states concatenated as they are: when that is float64 (every state float64, or
+        promoted there from other real types), its entries are the float64 conversions of the
+        states' entries, as converting each state first gives; otherwise each is converted.
+        """
+        if not self.keys:
+            return np.zeros(0)
+        point = self.expansion_point
+        x_lin = np.concatenate(list(map(point.__getitem__, self.keys)))
+        if x_lin.dtype == np.float64:
+            return x_lin
+        return np.concatenate([np.asarray(point[k], dtype=float) for k in self.keys])
 
     @derived
     def _compiled_flat(self) -> bool:

@@ -9,7 +9,6 @@ increment onto the estimate (GTSAM's ``Pose2`` retraction, design page section 6
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -544,15 +543,7 @@ def zero_delta(layout: StateLayout) -> dict[int, np.ndarray]:
     The same values (``delta`` is only read: :meth:`getDelta` copies it into a
     ``gtsam.VectorValues``, a checkpoint writes it), without one array per state.
     """
-    return {k: _zeros(kind.dim) for k, kind in zip(layout.keys, layout.kinds, strict=True)}
-
-
-@functools.cache
-def _zeros(dim: int) -> np.ndarray:
-    """A read-only zero vector of ``dim`` entries."""
-    out = np.zeros(dim)
-    out.setflags(write=False)
-    return out
+    return dict(zip(layout.keys, layout.zero_blocks, strict=True))
 
 
 def check_system(layout: StateLayout, H: np.ndarray, g: np.ndarray) -> None:
