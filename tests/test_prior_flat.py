@@ -119,6 +119,9 @@ def test_a_planted_bug_is_caught(monkeypatch: pytest.MonkeyPatch) -> None:
         return poses + 1, index
 
     monkeypatch.setattr(marginal_prior, "flat_index", late)
+    # an empty cache of index arrays (the kinds' arrays are kept per kind sequence), left
+    # behind with the planted function when the test ends
+    monkeypatch.setattr(marginal_prior, "_FLAT_CACHE", {})
     kinds = (StateKind.POINT, StateKind.POSE, StateKind.POINT)
     _, pose_offsets, _ = _prior(kinds, 0)._flat
     with pytest.raises(AssertionError):
