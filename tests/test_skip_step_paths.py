@@ -10,9 +10,6 @@
   concatenated as is when that is float64: the replaced build (codes, :func:`flat_index`,
   each state converted to float then concatenated) for every kind and for states of other
   dtypes (float32, int, bool, lists), whose conversion the fallback keeps.
-- :func:`~swf_gtsam.window.groups.extend_groups` with ``moved`` (the earlier layout's rows in
-  the new one): the kept rows' layout indices read through it are the key search's
-  (:meth:`StateLayout.nodes`), on random layouts and at every skipped step of whole runs.
 - :meth:`StateLayout.gather_rows` reads the rows per width off the kind data (not the
   layout's keys per width): the stack of the unstacked rows, for every kind.
 """
@@ -30,7 +27,6 @@ from _streams import Driver, hash_window_step, make_smoother
 from test_odometry_step_fast import sparse_stream
 
 from swf_gtsam.factors.base import StateKind
-from swf_gtsam.window import groups as groups_module
 from swf_gtsam.window import layout as layout_module
 from swf_gtsam.window import marginal_prior, solver, state
 from swf_gtsam.window.layout import StateLayout, derived
@@ -252,78 +248,6 @@ def test_flat_cache_is_per_kind_sequence_and_bounded(monkeypatch: pytest.MonkeyP
     assert b is not a and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-# --------------------------------------------------------------------------- moved nodes
-
-
-class _KeysOnly:
-    """The part of a stack of new factors that :func:`_moved_nodes` reads."""
-
-    def __init__(self, keys: np.ndarray) -> None:
-        self.keys = keys
-
-
-def test_moved_nodes_are_the_key_search_on_random_layouts() -> None:
-    rng = np.random.default_rng(31)
-    counts = {"read": 0, "missing": 0}
-    for _ in range(3000):
-        n = int(rng.integers(1, 25))
-        keys = tuple(int(k) for k in rng.choice(100_000, size=n, replace=False))
-        kinds = tuple(POSE if rng.random() < 0.6 else POINT for _ in range(n))
-        previous = StateLayout(keys, kinds)
-        stay = rng.random(n) < 0.85
-        added = [int(k) for k in rng.choice(100_000, size=int(rng.integers(0, 3))) + 200_000]
-        new_keys = [k for k, s in zip(keys, stay, strict=True) if s]
-        new_keys = list(rng.permutation(np.array(new_keys + added, dtype=np.int64)))
-        layout = StateLayout(tuple(int(k) for k in new_keys), tuple(POSE for _ in new_keys))
-        rows = [previous.index.get(k, -1) for k in layout.keys]
-        moved = solver._moved_rows(rows, n)
-        slots = int(rng.integers(1, 4))
-        n_rows = int(rng.integers(0, 12))
-        node = rng.integers(0, n, size=(n_rows, slots)).astype(np.int64)
-        stack = None
-        if added and rng.random() < 0.5:
-            stack = _KeysOnly(rng.choice(np.array(added, dtype=np.int64), size=(2, slots)))
-        got = groups_module._moved_nodes(node, moved, stack, layout)
-        group_keys = np.array(keys, dtype=np.int64)[node].reshape(node.shape)
-        if stack is not None:
-            group_keys = np.concatenate([group_keys, stack.keys])
-        try:
-            ref = layout.nodes(group_keys)
-        except KeyError:
-            assert got is None
-            counts["missing"] += 1
-            continue
-        assert got is not None
-        assert got.dtype == ref.dtype and got.shape == ref.shape and got.tobytes() == ref.tobytes()
-        assert got.flags.c_contiguous
-        counts["read"] += 1
-    assert min(counts.values()) > 300, counts
-
-
-@pytest.mark.parametrize("map_size", [0, None])
-@pytest.mark.parametrize("policy", ["oc", "inv"])
-def test_groups_on_skipped_steps_take_the_searched_nodes(
-    policy: str, map_size: int | None, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Every group :func:`extend_groups` makes with ``moved`` has the nodes a key search gives."""
-    plain = groups_module._group_from_arrays
-    checked: list[int] = []
-
-    def checking(
-        first: Any, factors: Any, robust: Any, arrays: Any, layout: Any, node: Any = None
-    ) -> Any:
-        if node is not None:
-            ref = layout.nodes(arrays["keys"])
-            assert node.dtype == ref.dtype and node.shape == ref.shape
-            assert node.tobytes() == ref.tobytes() and node.flags.c_contiguous
-            checked.append(len(factors))
-        return plain(first, factors, robust, arrays, layout, node)
-
-    monkeypatch.setattr(groups_module, "_group_from_arrays", checking)
-    _, skipped = _skip_run_digest(policy, map_size)
-    assert len(checked) > skipped > 20
-
-
 # --------------------------------------------------------------------------- gather_rows
 
 
@@ -377,13 +301,11 @@ def _skip_run_digest(policy: str, map_size: int | None) -> tuple[str, int]:
 def _replaced_paths(monkeypatch: pytest.MonkeyPatch) -> None:
     """The code these read-offs replace, patched in."""
     monkeypatch.setattr(state.WindowState, "solve_layout_after", after_reference)
-    monkeypatch.setattr(solver, "_moved_rows", lambda rows, n: None)  # every key searched
-
-    def zeros(layout: StateLayout) -> dict[int, np.ndarray]:
-        pairs = zip(layout.keys, layout.kinds, strict=True)
-        return {k: _zeros_reference(kind.dim) for k, kind in pairs}
-
-    monkeypatch.setattr(solver, "zero_delta", zeros)
+    monkeypatch.setattr(
+        solver,
+        "zero_delta",
+        lambda layout: {k: _zeros_reference(kind.dim) for k, kind in zip(layout.keys, layout.kinds)},
+    )
     flat = derived(_flat_reference)
     flat.name = "_flat"  # kept under the attribute's name, as the class's own
     monkeypatch.setattr(MarginalPrior, "_flat", flat)

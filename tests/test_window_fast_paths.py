@@ -458,9 +458,9 @@ def test_regrouping_from_the_last_solve_is_bitwise_a_fresh_grouping(policy: str)
     extended = {"n": 0}
     real = solver_module.extend_groups
 
-    def counting(*args, **kwargs):  # type: ignore[no-untyped-def]
+    def counting(*args):  # type: ignore[no-untyped-def]
         extended["n"] += 1
-        return real(*args, **kwargs)
+        return real(*args)
 
     solver_module.extend_groups = counting  # type: ignore[assignment]
     try:

@@ -374,12 +374,8 @@ def _group_from_arrays(
     robust: list[Any],
     arrays: dict[str, np.ndarray],
     layout: StateLayout,
-    node: np.ndarray | None = None,
 ) -> FactorGroup:
-    """A group of ``first``'s signature with the stacked ``arrays`` (:func:`_row_arrays`).
-
-    ``node``: ``layout.nodes(arrays["keys"])`` if the caller has it.
-    """
+    """A group of ``first``'s signature with the stacked ``arrays`` (:func:`_row_arrays`)."""
     keys = arrays["keys"]
     packed = arrays.get("kernel")
     return FactorGroup(
@@ -388,7 +384,7 @@ def _group_from_arrays(
         kinds=first.kinds,
         params={name: arrays["param:" + name] for name in first.params},
         keys=keys,
-        node=layout.nodes(keys) if node is None else node,
+        node=layout.nodes(keys),
         sqrt_information=arrays["sqrt_information"],
         robust=robust,
         kernel=None if packed is None else (first.kernel[0], packed),  # type: ignore[index]
@@ -397,18 +393,13 @@ def _group_from_arrays(
 
 
 def _appended(
-    group: FactorGroup,
-    start: int,
-    stack: _Stack | None,
-    layout: StateLayout,
-    moved: np.ndarray | None = None,
+    group: FactorGroup, start: int, stack: _Stack | None, layout: StateLayout
 ) -> FactorGroup | None:
     """Rows ``start:`` of ``group`` followed by ``stack``'s, as views of ``group``'s buffer.
 
     None (the caller concatenates) unless ``group`` views the end of a buffer's written rows,
     the new rows fit and have the same arrays, dtypes and row shapes. Bitwise the group
-    :func:`_rows_of` builds: the same values, only not copied. ``moved``: as in
-    :func:`extend_groups`.
+    :func:`_rows_of` builds: the same values, only not copied.
     """
     if group.backing is None:
         return None
@@ -434,28 +425,9 @@ def _appended(
     else:
         factors = factors + list(stack.factors)
         robust = group.robust[start:] + list(stack.robust)
-    node = None if moved is None else _moved_nodes(group.node[start:], moved, stack, layout)
-    out = _group_from_arrays(group, factors, robust, views, layout, node)
+    out = _group_from_arrays(group, factors, robust, views, layout)
     out.backing = (buffer, lo + start, hi + m)
     return out
-
-
-def _moved_nodes(
-    node: np.ndarray, moved: np.ndarray, stack: _Stack | None, layout: StateLayout
-) -> np.ndarray | None:
-    """``layout.nodes`` of kept rows whose ``node`` are rows of another layout, and of ``stack``.
-
-    ``moved[i]``: the row in ``layout`` of that layout's state ``i`` (-1: not in ``layout``).
-    The kept rows' indices are read through ``moved`` (the same states, so the same rows as a
-    search of their keys), the new rows' searched; None if a kept row's state is not in
-    ``layout`` (the caller searches every key, which names it).
-    """
-    rows = moved[node]
-    if rows.size and rows.min() < 0:
-        return None
-    if stack is None:
-        return rows
-    return np.concatenate([rows, layout.nodes(stack.keys)])
 
 
 @compiled
@@ -483,8 +455,6 @@ def extend_groups(
     kept: Sequence[tuple[FactorGroup, np.ndarray]],
     new: Sequence[PlanarFactor],
     layout: StateLayout,
-    *,
-    moved: np.ndarray | None = None,
 ) -> list[FactorGroup]:
     """:func:`group_factors` of the ``kept`` rows of earlier groups followed by ``new``.
 
@@ -497,10 +467,6 @@ def extend_groups(
     room, the new factors' rows are written after the last written row and the new group views
     the kept and new rows, so a step costs the new factors, not the window's; otherwise the
     rows are gathered into a new buffer with room for about as many again (amortized growth).
-
-    ``moved``: per row of the layout the ``kept`` groups were built on, the row of its state
-    in ``layout`` (-1: not there), if the caller knows it; the appended groups' kept rows then
-    take their layout indices through it (:func:`_moved_nodes`) instead of a key search.
     """
     # per signature: (source, row mask or None for all rows of a stack, tail start or -1)
     parts: dict[tuple[Any, ...], list[tuple[FactorGroup | _Stack, np.ndarray | None, int]]] = {}
@@ -522,7 +488,7 @@ def extend_groups(
                 start = items[0][2]
                 appended = items[1][0] if len(items) == 2 else None
                 if start >= 0:
-                    extended = _appended(first, start, appended, layout, moved)  # type: ignore[arg-type]
+                    extended = _appended(first, start, appended, layout)  # type: ignore[arg-type]
             if extended is None:
                 picks = [(g, None if m is None else np.flatnonzero(m)) for g, m, _ in items]
                 extended = _rows_of(first, picks, layout, buffered=True)

@@ -326,8 +326,7 @@ def optimize(
     result = UpdateResult(nonlinear_variables=len(layout.keys))
     if not layout.keys:
         return result, None
-    moved = None if after is None or kept is None else _moved_rows(after[1], len(kept.layout.keys))
-    groups = solve_groups(st, layout, factors, group_cache, kept, new, moved=moved)
+    groups = solve_groups(st, layout, factors, group_cache, kept, new)
     labels = policy.components(len(layout.keys), [g.node for g in groups])
     if after is None or kept is None or kept.x_hat is None:
         x_hat = layout.stack(st.estimate)
@@ -449,19 +448,6 @@ def optimize(
     return result, Solved(layout, labels, x_hat, groups)
 
 
-def _moved_rows(rows: list[int], n_previous: int) -> np.ndarray:
-    """Per row of the earlier layout, its state's row in the layout ``rows`` describes (or -1).
-
-    ``rows``: per state of the new layout its row in the earlier one (-1: not there), as
-    :meth:`~WindowState.solve_layout_after` returns them.
-    """
-    where = np.array(rows, dtype=np.int64)
-    here = where >= 0
-    moved = np.full(n_previous, -1, dtype=np.int64)
-    moved[where[here]] = np.flatnonzero(here)
-    return moved
-
-
 def _stacked_after(
     layout: StateLayout,
     rows: list[int],
@@ -504,22 +490,18 @@ def solve_groups(
     group_cache: GroupCache | None,
     kept: KeptRows | None,
     new: Sequence[PlanarFactor],
-    *,
-    moved: np.ndarray | None = None,
 ) -> list[FactorGroup]:
     """The solve's factor groups: ``kept`` extended by ``new`` when they are the solve's factors.
 
     ``kept`` (the factors before this update, as rows of the last solve's groups) is used when
     the solve's factors are exactly those followed by the new ones (no landmark left the
     held-out set); otherwise the factors are grouped anew (:func:`group_factors`).
-    ``moved``: per row of ``kept.layout`` its state's row in ``layout`` (-1: not there), if
-    known (:func:`~swf_gtsam.window.groups.extend_groups`).
     """
     if kept is not None:
         new_solve = [f for f in new if st.held_out.isdisjoint(f.keys)]
         n_kept = sum(int(np.count_nonzero(rows)) for _, rows in kept.rows)
         if len(factors) == n_kept + len(new_solve) and factors[n_kept:] == new_solve:
-            return extend_groups(kept.rows, new_solve, layout, moved=moved)
+            return extend_groups(kept.rows, new_solve, layout)
     return group_factors(factors, layout, group_cache)
 
 
