@@ -301,11 +301,12 @@ def _skip_run_digest(policy: str, map_size: int | None) -> tuple[str, int]:
 def _replaced_paths(monkeypatch: pytest.MonkeyPatch) -> None:
     """The code these read-offs replace, patched in."""
     monkeypatch.setattr(state.WindowState, "solve_layout_after", after_reference)
-    monkeypatch.setattr(
-        solver,
-        "zero_delta",
-        lambda layout: {k: _zeros_reference(kind.dim) for k, kind in zip(layout.keys, layout.kinds)},
-    )
+
+    def zeros(layout: StateLayout) -> dict[int, np.ndarray]:
+        pairs = zip(layout.keys, layout.kinds, strict=True)
+        return {k: _zeros_reference(kind.dim) for k, kind in pairs}
+
+    monkeypatch.setattr(solver, "zero_delta", zeros)
     flat = derived(_flat_reference)
     flat.name = "_flat"  # kept under the attribute's name, as the class's own
     monkeypatch.setattr(MarginalPrior, "_flat", flat)
