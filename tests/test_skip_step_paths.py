@@ -1,9 +1,9 @@
 """The skipped odometry step's read-offs (issue 22) against the code they replace, bit for bit.
 
-- :meth:`WindowState.solve_layout_after` by set operations and slices of the earlier layout:
-  the row-by-row scan it replaces (kept below as the reference) on random windows: states
-  that left, moved to the map or are held out, an added pose older or newer than the kept
-  ones, layouts whose poses do not come first, keys twice.
+- :meth:`WindowState.solve_layout_after`, a row-by-row scan of the earlier layout: the rule as
+  written below (the reference) on random windows: states that left, moved to the map or are
+  held out, an added pose older or newer than the kept ones, layouts whose poses do not come
+  first, keys twice.
 - :func:`~swf_gtsam.window.solver.zero_delta` from the layout's shared zero blocks: the
   replaced dict of one cached zero vector per state's dimension, for every kind.
 - ``MarginalPrior._flat``: the index arrays kept per kind sequence and the expansion point
@@ -43,7 +43,7 @@ POSE, POINT = StateKind.POSE, StateKind.POINT
 def after_reference(
     st: state.WindowState, previous: StateLayout, added: int
 ) -> tuple[StateLayout, list[int]] | None:
-    """``solve_layout_after`` as it was: a scan of ``previous`` row by row."""
+    """``solve_layout_after``'s rule: a scan of ``previous`` row by row."""
     kinds, map_keys, held = st.kinds, st.map_keys, st.held_out
     kind_added = kinds.get(added)
     if kind_added is None or not kind_added.is_pose:
@@ -133,7 +133,7 @@ def _same(got: Any, ref: Any) -> None:
 
 def test_solve_layout_after_is_the_scan_on_random_windows() -> None:
     rng = np.random.default_rng(22)
-    outcomes = {"none": 0, "layout": 0, "gone": 0, "scan": 0}
+    outcomes = {"none": 0, "layout": 0, "gone": 0, "unusual": 0}
     for _ in range(6000):
         st, previous, added = _random_window(rng)
         ref = after_reference(st, previous, added)
@@ -141,17 +141,13 @@ def test_solve_layout_after_is_the_scan_on_random_windows() -> None:
         outcomes["none" if ref is None else "layout"] += 1
         if ref is not None and len(ref[0].keys) <= len(previous.keys):
             outcomes["gone"] += 1
-        if previous.poses_lead is None or len(set(previous.keys)) != len(previous.keys):
-            outcomes["scan"] += 1
+        first_other = next(
+            (i for i, kind in enumerate(previous.kinds) if not kind.is_pose), len(previous.kinds)
+        )
+        poses_first = not any(kind.is_pose for kind in previous.kinds[first_other:])
+        if not poses_first or len(set(previous.keys)) != len(previous.keys):
+            outcomes["unusual"] += 1
     assert min(outcomes.values()) > 200, outcomes
-
-
-def test_poses_lead() -> None:
-    assert StateLayout((1, 2, 3), (POSE, POSE, POINT)).poses_lead == 2
-    assert StateLayout((1, 2, 3), (POSE, POINT, POSE)).poses_lead is None
-    assert StateLayout((), ()).poses_lead == 0
-    assert StateLayout((1, 2), (StateKind.POSE3, StateKind.NAVSTATE)).poses_lead == 2
-    assert StateLayout((1, 2), (StateKind.ROT2, POSE)).poses_lead is None
 
 
 # --------------------------------------------------------------------------- zero delta

@@ -119,16 +119,6 @@ class StateLayout:
         return self._kind_data.generic_rows
 
     @property
-    def poses_lead(self) -> int | None:
-        """How many poses (``is_pose``) the layout has if they are its first states, else None.
-
-        Shared by the layouts of the same kinds.
-        """
-        data = self._kind_data
-        leading = data.leading_poses_and_landmarks[0]
-        return leading if leading == data.poses else None
-
-    @property
     def zero_blocks(self) -> tuple[np.ndarray, ...]:
         """Per state a read-only zero vector of its tangent dimension (:func:`zero_vector`).
 
@@ -308,8 +298,7 @@ class _KindData:
 
     __slots__ = (
         "bounds", "dims", "offsets", "is_pose", "planar", "width", "generic_rows",
-        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks", "poses",
-        "_zeros",
+        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks", "_zeros",
     )  # fmt: skip
 
     def __init__(self, kinds: tuple[StateKind, ...]) -> None:
@@ -353,19 +342,13 @@ class _KindData:
             leading += 1
         landmarks = tuple(i for i, k in enumerate(kinds) if k.is_landmark)
         self.leading_poses_and_landmarks = (leading, landmarks)
-        self.poses = sum(1 for k in kinds if k.is_pose)
         self._zeros: tuple[np.ndarray, ...] | None = None
 
     def zero_blocks(self) -> tuple[np.ndarray, ...]:
         """Per state :func:`zero_vector` of its dimension (made on first use)."""
         if self._zeros is None:
-            self._zeros = tuple(zero_vector(d) for d in self.bounds_dims())
+            self._zeros = tuple(zero_vector(int(d)) for d in self.dims)
         return self._zeros
-
-    def bounds_dims(self) -> list[int]:
-        """Each state's tangent dimension, as plain ints (from :attr:`bounds`)."""
-        b = self.bounds
-        return [b[i + 1] - b[i] for i in range(len(b) - 1)]
 
 
 #: :class:`_KindData` per kind sequence (cleared when it holds :data:`_KIND_CACHE_SIZE`).

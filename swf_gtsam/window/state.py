@@ -9,7 +9,6 @@ The checkpoint module stores and restores a :class:`WindowState` field by field.
 
 from __future__ import annotations
 
-import bisect
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -164,9 +163,6 @@ class WindowState:
     ) -> tuple[StateLayout, list[int]] | None:
         """:meth:`solve_layout` read off an earlier solve's layout, and the rows it kept.
 
-        (By set operations on ``previous``'s keys and slices of it; a ``previous`` whose poses
-        do not all come first, or with a key twice, is scanned row by row: the same result.)
-
         For a window whose solve states are those of ``previous`` still in the solve plus the
         pose ``added`` (an odometry-only step after a solve: the fold since removed states or
         moved them to the map, nothing else entered). The kept states keep their order (poses
@@ -180,44 +176,6 @@ class WindowState:
         kind_added = kinds.get(added)
         if kind_added is None or not kind_added.is_pose:
             return None
-        n_poses = previous.poses_lead
-        if n_poses is None:
-            return self._solve_layout_after_scan(previous, added)
-        keys = previous.keys
-        present = set(keys)
-        if len(present) != len(keys):  # a key twice: row by row
-            return self._solve_layout_after_scan(previous, added)
-        # the states of ``previous`` no longer in the solve (set operations on its keys), their
-        # rows, and the rows between them, in order
-        gone = present.difference(kinds)
-        gone |= present & map_keys
-        if held:
-            gone |= present & held
-        cut = sorted(map(keys.index, gone))
-        rows: list[int] = []
-        start = 0
-        for c in cut:
-            rows += range(start, c)
-            start = c + 1
-        rows += range(start, len(keys))
-        if len(rows) + 1 != len(kinds) - len(map_keys) - len(held):
-            return None
-        kept = list(map(keys.__getitem__, rows))
-        n_kept_poses = n_poses - bisect.bisect_left(cut, n_poses)
-        order = self.pose_order
-        if n_kept_poses:
-            newest = kept[n_kept_poses - 1]
-            if (order[added], added) <= (order[newest], newest):
-                return None
-        new_keys = (*kept[:n_kept_poses], added, *kept[n_kept_poses:])
-        layout = StateLayout(new_keys, tuple(map(kinds.__getitem__, new_keys)))
-        return layout, [*rows[:n_kept_poses], -1, *rows[n_kept_poses:]]
-
-    def _solve_layout_after_scan(
-        self, previous: StateLayout, added: int
-    ) -> tuple[StateLayout, list[int]] | None:
-        """:meth:`solve_layout_after` by a scan of ``previous`` (its poses not all first)."""
-        kinds, map_keys, held = self.kinds, self.map_keys, self.held_out
         poses: list[int] = []
         others: list[int] = []
         pose_rows: list[int] = []
