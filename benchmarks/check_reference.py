@@ -1,10 +1,11 @@
 """Check the batch MAP reference against GTSAM's Levenberg-Marquardt, and print the numbers.
 
 Run (from a checkout, so that its package is imported):
-``PYTHONPATH=. python benchmarks/check_reference.py --data victoria-park|sim [--old]``.
+``PYTHONPATH=. python benchmarks/check_reference.py
+--data victoria-park|victoria-park-full|utias|sim [--old]``.
 
-The stream is the benchmark's (:func:`bench_isam2.load_stream`: Victoria Park's first half, or
-the paper's simulation with seed 0, 1000 steps). Printed:
+The stream is the benchmark's (:func:`bench_isam2.load_stream`: Victoria Park's first half or
+all of it, UTIAS, or the paper's simulation with seed 0, 1000 steps). Printed:
 
 1. the reference as the ``dataset`` command and the benchmark build it
    (:func:`~swf_gtsam.experiments.reference.batch_reference`) and its check
@@ -158,7 +159,11 @@ def _distance(a: BatchMap, b: BatchMap) -> float:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", choices=("sim", "victoria-park"), default="victoria-park")
+    parser.add_argument(
+        "--data",
+        choices=("sim", "victoria-park", "victoria-park-full", "utias"),
+        default="victoria-park",
+    )
     parser.add_argument("--steps", type=int, default=None, help="use the first N steps")
     parser.add_argument("--old", action="store_true", help="also the old benchmark reference")
     args = parser.parse_args(argv)
