@@ -40,10 +40,11 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.experiments import runner
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
 from swf_gtsam.geometry import rotation, wrap_angle
-from swf_gtsam.metrics import nees, pose_error_local
+from swf_gtsam.metrics import landmark_error, nees, pose_error_local
 from swf_gtsam.simulation import SimulationConfig, simulate
 from swf_gtsam.window import marginalization
 from swf_gtsam.window.dense import scatter_add
@@ -51,6 +52,7 @@ from swf_gtsam.window.invariant import (
     InvariantPrior,
     Levers,
     chart_difference,
+    prior_minimizer,
     transform_system,
 )
 from swf_gtsam.window.layout import StateLayout
@@ -97,6 +99,106 @@ def chart_D(cols: Any, eps: np.ndarray) -> Levers:
     return Levers(heading, E_h)
 
 
+def procrustes(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The rotation ``R`` and centroids ``ca``, ``cb`` of the rigid motion ``(a - ca) R^T + cb``
+    that best maps the rows of ``a`` onto those of ``b`` (least squares, Kabsch; no reflection)."""
+    ca, cb = a.mean(axis=0), b.mean(axis=0)
+    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
+    R = (U @ Vt).T
+    if np.linalg.det(R) < 0:
+        U[:, -1] *= -1
+        R = (U @ Vt).T
+    return R, ca, cb
+
+
+def fit_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """The angle of :func:`procrustes`'s rotation from ``a`` onto ``b``."""
+    R = procrustes(a, b)[0]
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def fold_shift(old: InvariantPrior, x: np.ndarray) -> np.ndarray:
+    """``s = (I - D^-1)(mu - eps_1)`` at the flat estimate ``x`` (the prior's columns).
+
+    ``eps_1 = eps^(x)`` (:meth:`InvariantPrior._delta_flat`), ``mu`` the prior's minimizer,
+    ``D^-1 = C(+dtheta)`` per position block (:func:`position_turns`). The solver's increment
+    to the prior's minimizer is ``D^-1 (mu - eps_1)`` to first order; the policy's ``D = I``
+    puts it at ``mu - eps_1``, ``s`` further (:func:`minimizer_shift`).
+    """
+    cols = old.columns
+    eps_1 = old._delta_flat(x)
+    mu = prior_minimizer(old.information, old.gradient, cols)
+    D_inv = position_turns(cols, rotation(eps_1[cols.pose + 2]))
+    return (mu - eps_1) - D_inv @ (mu - eps_1)
+
+
+def minimizer_shift(
+    old: InvariantPrior, layout: StateLayout, x_hat: np.ndarray
+) -> dict[str, float]:
+    """What re-expanding the old prior with ``D = I`` does to its minimizer at this fold.
+
+    The lmnees derivation (``benchmarks/results/README.md``, "inv's landmark NEES with the
+    map"): with ``eps_1`` the prior's turned residual ``eps^`` at the fold's estimate, ``mu``
+    its minimizer (:func:`prior_minimizer`) and ``D`` its exact chart Jacobian (``C(-dtheta)``
+    per position block, the pose's own heading moved since the expansion point, the anchor's
+    for a landmark), the minimizer of ``Q(eps_1 + e)`` is that of ``Q(eps_1 + D e)`` moved by
+    ``s = (I - D^-1)(mu - eps_1)`` per position block (zero on headings). ``shift_max`` is the
+    largest ``|s_i|``; ``shift_angle`` the angle of the rotation that best maps the prior's
+    positions ``p_i`` at the fold's estimate onto ``p_i + s_i`` (:func:`fit_angle`): the turn
+    the shift gives the prior's states, to compare with the change of the gauge turn.
+    """
+    if not old.keys or old.anchor is None:
+        return {}
+    _, x = old._in_layout(layout, x_hat)
+    cols = old.columns
+    s = fold_shift(old, x)
+    pos = np.concatenate([cols.pose, cols.point])[:, None] + np.arange(2)
+    p, d = x[pos], s[pos]
+    return {
+        "shift_max": float(np.hypot(d[:, 0], d[:, 1]).max()),
+        "shift_angle": fit_angle(p, p + d) if len(p) > 1 else 0.0,
+    }
+
+
+def track_scores(records: dict[str, Any], truth: Any, name: str) -> dict[str, Any]:
+    """``name``'s landmark tracks scored as the study scores them, against the batch MAP's.
+
+    Per track (each landmark's last window or the map at the end) the NEES ``e^T P^-1 e``
+    (``landmark_nees``: their mean, the study's ``landmark_nees_mean``); the batch MAP's mean
+    over its tracks; and the rigid motion that best maps ``name``'s track estimates onto the
+    batch MAP's (``final_angle``, :func:`procrustes`) with the NEES of the moved estimates
+    under ``name``'s own covariances (``landmark_nees_aligned``: the shape without the gauge).
+    """
+    rec, b = records[name], records["batch"]
+    batch = {lid: est for (lid, _), (est, _) in b.tracks.items()}
+    rows = [
+        (lid, np.asarray(est, float), np.asarray(cov, float))
+        for (lid, _), (est, cov) in rec.tracks.items()
+    ]
+    own = [float(nees(landmark_error(est, truth[lid]), cov)) for lid, est, cov in rows]
+    b_nees = [
+        float(nees(landmark_error(est, truth[lid]), cov))
+        for (lid, _), (est, cov) in b.tracks.items()
+    ]
+    w = np.array([est for _, est, _ in rows])
+    ref = np.array([batch[lid] for lid, _, _ in rows], dtype=float)
+    R, cw, cb = procrustes(w, ref)
+    moved = (w - cw) @ R.T + cb
+    aligned = [
+        float(nees(landmark_error(m, truth[lid]), cov))
+        for (lid, _, cov), m in zip(rows, moved, strict=True)
+    ]
+    return {
+        "landmark_nees": float(np.mean(own)),
+        "landmark_tracks": len(own),
+        "batch_landmark_nees": float(np.mean(b_nees)),
+        "final_angle": float(np.arctan2(R[1, 0], R[0, 0])),
+        "landmark_nees_aligned": float(np.mean(aligned)),
+        "landmark_offset_rms": float(np.sqrt(np.mean(np.sum((w - ref) ** 2, axis=1)))),
+        "landmark_offset_rms_aligned": float(np.sqrt(np.mean(np.sum((moved - ref) ** 2, axis=1)))),
+    }
+
+
 def rigid_fit(window: dict[int, np.ndarray], batch: dict[int, np.ndarray], latest: int) -> dict:
     """The rigid motion that best maps a window's states onto the batch MAP's (Procrustes).
 
@@ -108,12 +210,7 @@ def rigid_fit(window: dict[int, np.ndarray], batch: dict[int, np.ndarray], lates
     keys = sorted(set(window) & set(batch))
     a = np.array([np.asarray(window[k], dtype=float)[:2] for k in keys])
     b = np.array([np.asarray(batch[k], dtype=float)[:2] for k in keys])
-    ca, cb = a.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((a - ca).T @ (b - cb))
-    R = (U @ Vt).T
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = (U @ Vt).T
+    R, ca, cb = procrustes(a, b)
     aligned = (a - ca) @ R.T + cb
     p = np.asarray(window[latest], dtype=float)[:2]
     return {
@@ -301,14 +398,19 @@ def main() -> None:  # noqa: C901 - a script's one loop
 
     def traced_fold(H, g, old, layout, x_hat, frame):  # type: ignore[no-untyped-def]
         if isinstance(old, InvariantPrior) and not folds:
-            folds.append(prior_residual(old, layout, x_hat))
+            folds.append(
+                {**prior_residual(old, layout, x_hat), **minimizer_shift(old, layout, x_hat)}
+            )
         return fold_system(H, g, old, layout, x_hat, frame)
 
     marginalization.fold_system = traced_fold  # type: ignore[assignment]
     runner._WindowRun.step = traced  # type: ignore[method-assign]
     runner.BatchRun.step = traced_batch  # type: ignore[method-assign]
     t0 = time.perf_counter()
-    records = run_estimators(stream, names, config, record_failures=False)
+    # the batch MAP's last solve to convergence, as the study does (its tracks are scored)
+    records = run_estimators(
+        stream, names, config, record_failures=False, final_iterations=CONVERGE_ITERATIONS
+    )
     wall = time.perf_counter() - t0
     series: dict[str, list[float]] = {}
     errors: dict[str, list[list[float]]] = {}
@@ -342,6 +444,20 @@ def main() -> None:  # noqa: C901 - a script's one loop
                 }
             )
     print(f"seed {args.seed}, {args.steps} steps, map {args.map_size}, wall {wall:.0f} s")
+    scores = {
+        name: {
+            "pose_nees_mean": float(np.nanmean(series[name])),
+            **(track_scores(records, stream.true_landmarks, name) if name != "batch" else {}),
+        }
+        for name in names
+    }
+    for name in names[1:]:
+        sc = scores[name]
+        print(
+            f"  {name:5s} landmark NEES {sc['landmark_nees']:.4f} ({sc['landmark_tracks']} tracks;"
+            f" batch MAP {sc['batch_landmark_nees']:.4f}), after the rigid fit onto the batch MAP's"
+            f" tracks {sc['landmark_nees_aligned']:.4f} (angle {1e3 * sc['final_angle']:+.2f} mrad)"
+        )
     for name in names:
         s = np.array(series[name])
         print(f"  {name:5s} pose NEES mean {np.nanmean(s):7.2f} median {np.nanmedian(s):6.2f}")
@@ -408,6 +524,7 @@ def main() -> None:  # noqa: C901 - a script's one loop
             json.dump(
                 {
                     "args": vars(args),
+                    "scores": scores,
                     "nees": series,
                     "errors_local": errors,
                     "inv": {str(k): r for k, r in inv_rows.items()},
