@@ -53,6 +53,7 @@ from swf_gtsam.window.invariant import (
     Levers,
     chart_difference,
     prior_minimizer,
+    rigid_nullspace,
     transform_system,
 )
 from swf_gtsam.window.layout import StateLayout
@@ -145,7 +146,8 @@ def minimizer_shift(
     ``s = (I - D^-1)(mu - eps_1)`` per position block (zero on headings). ``shift_max`` is the
     largest ``|s_i|``; ``shift_angle`` the angle of the rotation that best maps the prior's
     positions ``p_i`` at the fold's estimate onto ``p_i + s_i`` (:func:`fit_angle`): the turn
-    the shift gives the prior's states, to compare with the change of the gauge turn.
+    the shift gives the prior's states, to compare with the change of the gauge turn;
+    ``shift_gauge`` the rotation part of :func:`gauge_part` (the turn it gives the solution).
     """
     if not old.keys or old.anchor is None:
         return {}
@@ -157,7 +159,20 @@ def minimizer_shift(
     return {
         "shift_max": float(np.hypot(d[:, 0], d[:, 1]).max()),
         "shift_angle": fit_angle(p, p + d) if len(p) > 1 else 0.0,
+        "shift_gauge": float(gauge_part(old.information, s, cols)[2]),
     }
+
+
+def gauge_part(information: np.ndarray, s: np.ndarray, cols: Any) -> np.ndarray:
+    """``w = (N^T A N)^-1 N^T A s``: the rigid motion (x, y, rotation about the centre) that
+    ``s`` is worth in the prior's information, ``N = N_inv`` (:func:`rigid_nullspace`).
+
+    Relative factors carry no gauge information (``N^T g_data = 0``), so at the window's optimum
+    ``N^T A (e - e_mu) = 0``: moving the prior's minimizer by ``s`` moves the solution by a
+    ``Delta`` with ``N^T A Delta = N^T A s``; ``w`` is that ``Delta`` if it is a rigid motion.
+    """
+    N = rigid_nullspace(cols)
+    return np.linalg.solve(N.T @ information @ N, N.T @ information @ s)
 
 
 def track_scores(records: dict[str, Any], truth: Any, name: str) -> dict[str, Any]:

@@ -126,3 +126,21 @@ def test_track_scores_finds_the_turn_and_removes_it() -> None:
     assert abs(out["final_angle"] + 0.01) < 1e-12
     assert out["landmark_offset_rms_aligned"] < 1e-12 < out["landmark_offset_rms"]
     assert out["landmark_tracks"] == 6
+
+
+def test_gauge_part_of_a_rigid_motion_and_of_a_shape_change() -> None:
+    """``s = N w`` gives ``w`` back under any information; an ``s`` with ``N^T A s = 0`` gives 0."""
+    from swf_gtsam.window.invariant import rigid_nullspace
+
+    rng = np.random.default_rng(6)
+    prior, _, _ = _prior(rng)
+    cols = prior.columns
+    N = rigid_nullspace(cols)
+    M = rng.normal(size=(cols.size, cols.size))
+    A = M @ M.T + np.eye(cols.size)
+    w = np.array([0.1, -0.2, 0.03])
+    np.testing.assert_allclose(diagnose.gauge_part(A, N @ w, cols), w, atol=1e-12)
+    v = rng.normal(size=cols.size)
+    shape = v - N @ np.linalg.solve(N.T @ A @ N, N.T @ A @ v)  # A-orthogonal to N
+    assert np.abs(diagnose.gauge_part(A, shape, cols)).max() < 1e-12
+    assert np.abs(diagnose.gauge_part(A, v, cols)).max() > 1e-3
