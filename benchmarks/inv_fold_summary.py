@@ -8,7 +8,8 @@
 (:func:`seed_row`): inv's landmark and pose NEES, the landmark NEES after the rigid fit of its
 tracks onto the batch MAP's and the fit's angle (``final_angle``, window onto batch), the largest
 fold residual of the run (pose position ``rho``, landmark ``delta``, heading) and in the first
-loop closure (the ``--closure`` steps from the first re-activated map landmark ``k1``) and after
+loop closure (the ``--closure`` steps from ``k1``, the first map landmark re-activated from
+step :data:`CLOSURE_FROM` on) and after
 it, and the gauge turn (the rigid-fit angle of all states onto the batch MAP's, every batch
 re-solve) before ``k1``, at the closure's end and at the end. Prints:
 
@@ -84,12 +85,22 @@ def angle_at(run: dict[str, Any], k: int) -> float:
     return float(run["gauge"][i]) if i >= 0 else 0.0
 
 
-def seed_row(run: dict[str, Any], closure: int) -> dict[str, float]:
-    """Per-seed numbers (module docstring); ``k1`` the first step with a re-activated landmark."""
+#: The first loop closure is the first re-activation at or after this step: the path's lap is
+#: 201 steps (radius 16 m, 0.5 m a step) and the landmarks seen from the start come back in
+#: sensing range (10 m) from about step 170; earlier re-activations (a landmark out of the
+#: window for a few steps, seen again from nearby) close no loop.
+CLOSURE_FROM = 170
+
+
+def seed_row(
+    run: dict[str, Any], closure: int, closure_from: int = CLOSURE_FROM
+) -> dict[str, float]:
+    """Per-seed numbers (module docstring); ``k1`` the first step at or after ``closure_from``
+    with a re-activated map landmark (the first loop closure)."""
     f = run["folds"]
     sc = run["scores"]
     end = int(f["step"].max()) + 1
-    k1 = run["reactivated"][0] if run["reactivated"] else end
+    k1 = next((k for k in run["reactivated"] if k >= closure_from), end)
     out: dict[str, float] = {
         "seed": run["seed"],
         "k1": k1,

@@ -31,7 +31,7 @@ def _run() -> dict:
         },
         "gauge_step": gauge_step,
         "gauge": gauge,
-        "reactivated": [40, 41, 60],
+        "reactivated": [10, 40, 41, 60],  # 10: before the lap closes
         "scores": {
             "landmark_nees": 3.0,
             "landmark_nees_aligned": 2.0,
@@ -45,7 +45,7 @@ def _run() -> dict:
 
 def test_seed_row_splits_the_run_at_the_first_closure() -> None:
     """Residual maxima in and after the closure window; the gauge before, at its end, final."""
-    row = summary.seed_row(_run(), closure=20)
+    row = summary.seed_row(_run(), closure=20, closure_from=30)
     assert row["k1"] == 40
     assert row["rho_max"] == 2.0 and row["rho_max_closure"] == 2.0
     assert row["rho_max_after"] == 0.7  # step 90 (steps 60-99 outside the closure)
