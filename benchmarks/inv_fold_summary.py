@@ -110,6 +110,8 @@ def seed_row(
         "pose_nees": sc["pose_nees_mean"],
         "batch_pose_nees": run["batch_pose_nees"],
         "final_angle": sc["final_angle"],
+        "lm_offset_rms": sc["landmark_offset_rms"],
+        "lm_offset_rms_aligned": sc["landmark_offset_rms_aligned"],
     }
     for name in RESIDUALS:
         out[name] = float(f[name].max())
@@ -255,6 +257,8 @@ def main() -> None:  # noqa: C901 - a report's one sequence
         ("lm_nees", "landmark NEES"),
         ("lm_nees_aligned", "landmark NEES after the rigid fit"),
         ("pose_nees", "pose NEES"),
+        ("lm_offset_rms", "landmark RMS offset from the batch MAP (m)"),
+        ("lm_offset_rms_aligned", "the same after the rigid fit (m)"),
     ):
         print(_fmt_paired(label, paired(col(r10, key), col(r1, key))))
     fa10, fa1 = np.abs(col(r10, "final_angle")), np.abs(col(r1, "final_angle"))
@@ -268,6 +272,13 @@ def main() -> None:  # noqa: C901 - a report's one sequence
     print(
         f"  Spearman {rho:+.3f} (p {p:.2g}, bootstrap CI [{lo:+.3f}, {hi:+.3f}]); Pearson "
         f"{fit.rvalue:+.3f}; slope {fit.slope:.4g} per rad (R^2 {fit.rvalue**2:.3f})"
+    )
+    d_off = col(r1, "lm_offset_rms") - col(r10, "lm_offset_rms")
+    rho, p, lo, hi = spearman_ci(d_off, dn)
+    fit = scipy.stats.linregress(d_off, dn)
+    print(
+        f"  against the change of the landmarks' RMS offset from the batch MAP's: Spearman "
+        f"{rho:+.3f} (p {p:.2g}, [{lo:+.3f}, {hi:+.3f}]); Pearson {fit.rvalue:+.3f}"
     )
     dal = col(r1, "lm_nees_aligned") - col(r10, "lm_nees_aligned")
     print(
@@ -288,6 +299,7 @@ def main() -> None:  # noqa: C901 - a report's one sequence
             rho, p, lo, hi = spearman_ci(col(rows, key), excess)
             cells.append(f"{key} {rho:+.3f} [{lo:+.2f}, {hi:+.2f}] (p {p:.2g})")
         for key, x in (
+            ("landmark RMS offset from the batch MAP", col(rows, "lm_offset_rms")),
             ("|final angle|", np.abs(col(rows, "final_angle"))),
             ("max |gauge turn|", col(rows, "gauge_max_abs")),
         ):

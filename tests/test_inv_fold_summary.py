@@ -38,6 +38,8 @@ def _run() -> dict:
             "batch_landmark_nees": 1.9,
             "pose_nees_mean": 3.1,
             "final_angle": -0.006,
+            "landmark_offset_rms": 0.3,
+            "landmark_offset_rms_aligned": 0.03,
         },
         "batch_pose_nees": 2.9,
     }
