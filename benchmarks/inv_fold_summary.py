@@ -326,6 +326,20 @@ def main() -> None:  # noqa: C901 - a report's one sequence
             f" {np.nanmedian(col(rows, 'variation_closure_share')):.2f} |"
             f" {np.median(col(rows, 'variation_total')) * 1e3:.1f} mrad |"
         )
+    marks = (150, 199, 249, 299, 399, 499, 599, 799, 999)
+    print("  median |gauge turn| (mrad) at steps " + ", ".join(map(str, marks)) + "; step of the"
+          " largest |gauge turn| (median, quartiles) and its median offset from k1")  # fmt: skip
+    for runs, rows, label in ((runs10, r10, "default"), (runs1, r1, "--iterations 1")):
+        at_marks = np.array([[angle_at(runs[s], k) for k in marks] for s in seeds])
+        k_max = np.array(
+            [runs[s]["gauge_step"][np.argmax(np.abs(runs[s]["gauge"]))] for s in seeds]
+        )
+        print(
+            f"  {label}: "
+            + " ".join(f"{v:.2f}" for v in np.median(np.abs(at_marks), axis=0) * 1e3)
+            + f"; largest at step {np.median(k_max):.0f} ({np.percentile(k_max, 25):.0f}-"
+            f"{np.percentile(k_max, 75):.0f}), {np.median(k_max - col(rows, 'k1')):+.0f} from k1"
+        )
     for rows, label in ((r10, "default"), (r1, "--iterations 1")):
         before, at, final = (col(rows, k) for k in ("gauge_before", "gauge_closure", "gauge_final"))
         r_c = scipy.stats.spearmanr(np.abs(at - before), np.abs(final))
