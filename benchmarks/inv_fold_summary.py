@@ -290,6 +290,22 @@ def main() -> None:  # noqa: C901 - a report's one sequence
         rr = scipy.stats.spearmanr(d_res, dn)
         print(f"  landmark-NEES change against the change of {key}: Spearman {rr[0]:+.3f} "
               f"(p {rr[1]:.2g})")  # fmt: skip
+    for key in ("rho_max_closure", "delta_max_closure", "heading_max_closure"):
+        d_res = col(r1, key) - col(r10, key)
+        rr = scipy.stats.spearmanr(d_res, da)
+        print(f"  |final angle| change against the change of {key}: Spearman {rr[0]:+.3f} "
+              f"(p {rr[1]:.2g})")  # fmt: skip
+    for rows, label in ((r10, "default"), (r1, "--iterations 1")):
+        turn = np.abs(col(rows, "gauge_closure") - col(rows, "gauge_before"))
+        cells = []
+        for key in ("rho_max_closure", "delta_max_closure", "heading_max_closure"):
+            rr = scipy.stats.spearmanr(col(rows, key), turn)
+            rf = scipy.stats.spearmanr(col(rows, key), np.abs(col(rows, "final_angle")))
+            cells.append(f"{key} {rr[0]:+.3f} (p {rr[1]:.2g}) / {rf[0]:+.3f} (p {rf[1]:.2g})")
+        print(
+            f"  {label}: Spearman of the turn across the closure / |final angle| with "
+            + "; ".join(cells)
+        )
 
     print("\n(c) default: landmark-NEES excess over the batch MAP against")
     for rows, label in ((r10, "default"), (r1, "--iterations 1")):
@@ -378,8 +394,11 @@ def main() -> None:  # noqa: C901 - a report's one sequence
         )
         cp, cm = np.array(closure_P), np.array(closure_M)
         fit = scipy.stats.linregress(cp, cm)
+        sr = scipy.stats.spearmanr(cp, cm)
         print(
-            f"    summed over the closure window, per seed: Pearson {fit.rvalue:+.3f}, slope "
+            f"    summed over the closure window, per seed: Pearson {fit.rvalue:+.3f}, Spearman "
+            f"{sr[0]:+.3f} (p {sr[1]:.2g}), same sign {int(np.sum(np.sign(cp) == np.sign(cm)))}"
+            f" of {len(cp)}, slope "
             f"{fit.slope:+.3g}; median |predicted| {np.median(np.abs(cp)) * 1e3:.2f} mrad, "
             f"|measured| {np.median(np.abs(cm)) * 1e3:.2f} mrad"
         )
