@@ -1,14 +1,16 @@
 """swf-gtsam: the paper's studies from the command line (a thin shell over the Python API).
 
     swf-gtsam simulate --runs 50 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
-                       [--iterations N]
+                       [--iterations N] [--max-update-step X]
     swf-gtsam dataset victoria-park|utias --out DIR [--half] [--policies std,pl,oc]
-                      [--map-size all|N|0] [--iterations N]
+                      [--map-size all|N|0] [--iterations N] [--max-update-step X]
     swf-gtsam longrun --runs 1000 --seed 0 --jobs 2 --out DIR [--map-size 0|N|all]
-                      [--iterations N]
+                      [--iterations N] [--max-update-step X]
 
 ``--iterations N`` caps the windows' solver iterations per update (default 10, the study's);
-a smaller cap moves results (benchmarks/results/README.md, issue 22).
+a smaller cap moves results (benchmarks/results/README.md, issue 22). ``--max-update-step X``
+caps one update's total change of any position (m) / heading (rad) in the windows (default:
+none; ``SmootherConfig.max_update_step``).
 
 Every command checks its inputs and its output directory before it computes anything, then
 calls one API function. One error funnel: a user mistake (``SwfError``, a file-system error)
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -72,6 +75,7 @@ def _simulate(args: argparse.Namespace) -> int:
         runaway_guard=args.runaway_guard,
         solver_switches=tuple(args.solver_switch),
         iterations=args.iterations,
+        max_update_step=args.max_update_step,
     )
     config = ExperimentConfig(
         runs=args.runs,
@@ -100,6 +104,7 @@ def _dataset_window(args: argparse.Namespace) -> Any:
         runaway_guard=args.runaway_guard,
         solver_switches=tuple(args.solver_switch),
         iterations=args.iterations,
+        max_update_step=args.max_update_step,
     )
     if args.window_poses is not None:
         window = dataclasses.replace(window, max_poses=args.window_poses)
@@ -155,6 +160,7 @@ def _longrun(args: argparse.Namespace) -> int:
             map_size=args.map_size,
             runaway_guard=args.runaway_guard,
             iterations=args.iterations,
+            max_update_step=args.max_update_step,
         ),
         jobs=args.jobs,
         progress=not args.quiet,
@@ -207,6 +213,17 @@ def _iteration_cap(text: str) -> int:
         value = 0
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def _update_cap(text: str) -> float:
+    """``--max-update-step``: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = 0.0
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
     return value
 
 
@@ -275,6 +292,17 @@ def build_parser() -> argparse.ArgumentParser:
             "default it moves results; the batch MAP is not capped)",
         )
 
+    def update_cap_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--max-update-step",
+            type=_update_cap,
+            default=WindowConfig().max_update_step,
+            metavar="X",
+            help="the windows' total change of any position (m) / heading (rad) in one update "
+            "at most (a step that would pass it is scaled down and ends the update, "
+            "unconverged; the next update continues; default: no cap)",
+        )
+
     def solver_switch_option(p: argparse.ArgumentParser) -> None:
         from swf_gtsam.window.config import SOLVER_SWITCHES
 
@@ -338,6 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     runaway_guard_option(sim)
     solver_switch_option(sim)
     iterations_option(sim)
+    update_cap_option(sim)
     sim.add_argument("--quiet", action="store_true", help=quiet_help)
     sim.set_defaults(func=_simulate)
 
@@ -397,6 +426,7 @@ def build_parser() -> argparse.ArgumentParser:
     runaway_guard_option(ds)
     solver_switch_option(ds)
     iterations_option(ds)
+    update_cap_option(ds)
     ds.set_defaults(func=_dataset)
 
     lr = _command(
@@ -430,6 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
     map_size_option(lr, "0")
     runaway_guard_option(lr)
     iterations_option(lr)
+    update_cap_option(lr)
     lr.add_argument("--quiet", action="store_true", help=quiet_help)
     lr.set_defaults(func=_longrun)
     return parser

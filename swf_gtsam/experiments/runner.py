@@ -50,7 +50,13 @@ from swf_gtsam.factors import (
 from swf_gtsam.front_end import FrontEndStep, LandmarkFrontEnd
 from swf_gtsam.geometry import apply_odometry
 from swf_gtsam.stream import Observation, Stream
-from swf_gtsam.window.config import SOLVER_SWITCHES, SmootherConfig, Solver, parse_solver
+from swf_gtsam.window.config import (
+    SOLVER_SWITCHES,
+    SmootherConfig,
+    Solver,
+    is_nonnegative_number,
+    parse_solver,
+)
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 from swf_gtsam.window.smoother import SlidingWindowSmoother
@@ -125,6 +131,9 @@ class WindowConfig:
             odometry shortcut of ``skip_solve_for_odometry`` then does not apply to the next
             update). Always in results.json (``window.iterations``).
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
+        max_update_step: limit of one update's total change (m / rad; default None: none;
+            :attr:`SmootherConfig.max_update_step <swf_gtsam.window.config.SmootherConfig>`).
+            Recorded in results.json only when set.
         solver: :class:`Solver` (default: LM, a step is kept only if it lowers the error;
             GN is the design page's and the paper's choice; see the README for how they
             compare).
@@ -155,6 +164,7 @@ class WindowConfig:
     old_landmark_rule: OldLandmarkRule = OldLandmarkRule.WITH_PRIOR
     iterations: int = 10
     max_step: float | None = 1.0
+    max_update_step: float | None = None
     solver: Solver = Solver.LM
     batch_every: int = 25
     batch_iterations: int = 20
@@ -166,6 +176,11 @@ class WindowConfig:
     def __post_init__(self) -> None:
         check_iterations(self.iterations)
         object.__setattr__(self, "iterations", int(self.iterations))  # an np.integer as int
+        cap = self.max_update_step
+        if cap is not None:
+            if not (is_nonnegative_number(cap) and cap > 0):
+                raise ConfigurationError(f"max_update_step must be finite and > 0, got {cap!r}")
+            object.__setattr__(self, "max_update_step", float(cap))
         object.__setattr__(
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
         )
@@ -187,6 +202,7 @@ class WindowConfig:
             old_landmark_rule=self.old_landmark_rule,
             linearization=parse_linearization(policy),
             max_step=self.max_step,
+            max_update_step=self.max_update_step,
             solver=self.solver,
             max_iterations=self.iterations,
             relative_error_tol=1e-6,
@@ -213,6 +229,8 @@ class WindowConfig:
             name: value.value if isinstance(value, Enum) else value
             for name, value in self.__dict__.items()
         }
+        if self.max_update_step is None:  # results.json as before the cap existed
+            del out["max_update_step"]
         if not self.solver_switches:  # results.json as before the switches existed
             del out["solver_switches"]
         else:

@@ -95,6 +95,16 @@ class SmootherConfig:
             heading more than ``max_step`` rad; per state: a state over it is scaled down
             alone, the others keep their full steps (:func:`~swf_gtsam.window.solver.
             limit_step_per_state`).
+        max_update_step: if set, no position moves more than this (m), and no heading more
+            than this (rad), over one update's iterations: the additive change ``x - x_0`` of
+            the solve's states from where the update started (headings wrapped; design page
+            section 10: limits act on the additive change, also in ``inv``'s chart). A trial
+            step that would take a state beyond it is scaled down as a whole (a trust region
+            in the max norm of the accumulated change; the step's direction is kept), and once
+            such a step is accepted the solve ends there unconverged (``UpdateResult.stop_rule``
+            ``"max_update_step"``); the next update continues from it
+            (:func:`~swf_gtsam.window.solver.cap_update_step`). Map landmarks outside the solve
+            follow by back-substitution, uncapped. Off (None) by default.
         max_iterations, relative_error_tol, absolute_error_tol, error_tol: as GTSAM's
             ``NonlinearOptimizerParams`` (``error_tol`` is carried, not used).
         lambda_initial, lambda_factor, lambda_upper_bound: LM's damping schedule;
@@ -155,6 +165,7 @@ class SmootherConfig:
     old_landmark_rule: OldLandmarkRule = OldLandmarkRule.WITH_PRIOR
     linearization: Linearization = Linearization.OC
     max_step: float | None = None
+    max_update_step: float | None = None
     anchor_free_prior: bool = False
     map_size: int | None = 0
     runaway_guard: bool = False
@@ -194,6 +205,9 @@ class SmootherConfig:
         max_step = self.max_step
         if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
             raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
+        cap = self.max_update_step
+        if cap is not None and not (is_nonnegative_number(cap) and cap > 0):
+            raise ConfigurationError(f"max_update_step must be finite and > 0, got {cap!r}")
         if not isinstance(self.anchor_free_prior, bool | np.bool_):
             raise ConfigurationError(
                 f"anchor_free_prior must be True or False, got {self.anchor_free_prior!r}"
@@ -216,6 +230,7 @@ class SmootherConfig:
             "linearization": linearization,
             "anchor_free_prior": bool(self.anchor_free_prior),
             "map_size": parse_map_size(self.map_size),
+            "max_update_step": None if cap is None else float(cap),
             "runaway_guard": bool(self.runaway_guard),
             **{name: bool(getattr(self, name)) for name in SOLVER_SWITCHES},
             "solver": parse_solver(self.solver),
@@ -289,6 +304,8 @@ class SmootherConfig:
                 diagonal_damping=bool(self.diagonal_damping),
                 use_fixed_lambda_factor=bool(self.use_fixed_lambda_factor),
             )
+        # written only when set: headers of files without the cap stay as they were
+        cap = {} if self.max_update_step is None else {"max_update_step": self.max_update_step}
         return {
             "lag": self.lag,
             "max_poses": self.max_poses,
@@ -297,6 +314,7 @@ class SmootherConfig:
             "old_landmark_rule": self.old_landmark_rule.value,
             "linearization": self.linearization.value,
             "max_step": None if self.max_step is None else float(self.max_step),
+            **cap,
             "anchor_free_prior": self.anchor_free_prior,
             "map_size": self.map_size,
             "runaway_guard": self.runaway_guard,
@@ -313,7 +331,8 @@ class SmootherConfig:
         (versions 1 and 2 had no map): then it is 0. ``runaway_guard`` may be missing (files
         written before the guard existed): then it is False; so are the per-step switches
         (``stop_on_predicted_decrease``, ``stop_on_model_agreement``,
-        ``skip_solve_for_odometry``) of files written before them.
+        ``skip_solve_for_odometry``) of files written before them; ``max_update_step``
+        is written only when set (missing: None).
         """
         p = data["params"]
         lm: dict[str, Any] = {}
@@ -339,6 +358,7 @@ class SmootherConfig:
             old_landmark_rule=data["old_landmark_rule"],
             linearization=data["linearization"],
             max_step=data["max_step"],
+            max_update_step=data.get("max_update_step"),
             anchor_free_prior=data.get("anchor_free_prior", True),
             map_size=data.get("map_size", 0),
             runaway_guard=data.get("runaway_guard", False),

@@ -23,7 +23,7 @@ from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, key_name
 from swf_gtsam.factors.kernels import errors_loop
-from swf_gtsam.geometry import retract_rows
+from swf_gtsam.geometry import retract_rows, wrap_angle
 from swf_gtsam.window.config import SmootherConfig, Solver
 from swf_gtsam.window.dense import (
     cholesky_factor,
@@ -52,6 +52,8 @@ __all__ = [
     "solve_step",
     "solve_damped",
     "limit_step_per_state",
+    "cap_update_step",
+    "update_change",
     "check_system",
     "check_touched",
     "check_window",
@@ -95,7 +97,8 @@ class UpdateResult:
     converged: bool = False
     #: the stopping rule that ended the solve early: ``"predicted_decrease"``
     #: (``SmootherConfig.stop_on_predicted_decrease``), ``"model_agreement"``
-    #: (``SmootherConfig.stop_on_model_agreement``) or ``""`` (none)
+    #: (``SmootherConfig.stop_on_model_agreement``), ``"max_update_step"`` (the update's change
+    #: reached ``SmootherConfig.max_update_step``; unconverged) or ``""`` (none)
     stop_rule: str = ""
     #: whether the solve was skipped (``SmootherConfig.skip_solve_for_odometry``,
     #: :mod:`swf_gtsam.window.odometry_shortcut`): the new pose composed from its odometry
@@ -317,6 +320,8 @@ def optimize(
     its stack of the estimate: the last solve's ``x_hat`` is what it wrote to the estimate).
     ``lambda_start``: LM's first lambda if above ``config.lambda_initial``
     (``SmootherConfig.carry_lambda``); ``result.lambda_final`` is where the solve ended.
+    ``config.max_update_step`` bounds the solve's total change from its start
+    (:func:`cap_update_step`); the solve ends after the first accepted step it shortened.
     """
     after = None
     if skip_solve and kept is not None and added_pose is not None:
@@ -355,7 +360,9 @@ def optimize(
         check_window(layout, H, g)
     neg_g = -g  # the right-hand side of every trial at this system
     dx = np.zeros(layout.size)
-    x_base = x_hat
+    x_base = x_start = x_hat
+    cap = config.max_update_step
+    move = (lambda x, d: retract(layout, x, d)) if chart is None else chart.retract
     # the stopping rules need whether a limit acted on the step
     by_prediction = config.stop_on_predicted_decrease or config.stop_on_model_agreement
     for it in range(max_iter):
@@ -377,13 +384,20 @@ def optimize(
                 dx = limit_step_per_state(layout.offsets, full, config.max_step)[0]
             else:
                 dx = chart.limit_step(x_hat, full, config.max_step)
+            moved = None  # the capped step's retraction, if the cap was checked
+            capped = False
+            if cap is not None:
+                dx, moved, capped = cap_update_step(layout, x_start, x_hat, dx, cap, move)
             limited = dx is not full
             x_base = x_hat
             predicted = predicted_decrease(H, g, dx) if by_prediction else 0.0
             if config.stop_on_predicted_decrease and predicted <= rel_tol * error:
                 rule = "predicted_decrease"
                 break
-            x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
+            if moved is not None:
+                x_new = moved
+            else:
+                x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
             new_error = window_error(st, layout, groups, x_new, prior)
             if not math.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
@@ -412,6 +426,11 @@ def optimize(
                 result.dropped_keys = watch.runaways()
                 error = new_error
                 break
+        if capped:
+            # the update's change reached max_update_step: the next update continues
+            error = new_error
+            result.stop_rule = "max_update_step"
+            break
         decrease = error - new_error
         if (
             config.stop_on_model_agreement
@@ -730,6 +749,58 @@ def _limited_rows(
             for j in range(start, stop):
                 out[j] = dx[j] * scale
     return out
+
+
+def update_change(layout: StateLayout, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+    """The additive change ``x_to - x_from`` of the planar states, flat.
+
+    Pose rows give ``(dx, dy, dtheta)`` (``dtheta`` wrapped to ``(-pi, pi]``), point rows
+    ``(dx, dy)``; states of other kinds are left out. Positions in m, headings in rad.
+    """
+    poses, _, points, _ = layout.pose_point_columns
+    d_pose = x_to[poses, :3] - x_from[poses, :3]
+    d_pose[:, 2] = wrap_angle(d_pose[:, 2])
+    return np.concatenate((d_pose.ravel(), (x_to[points, :2] - x_from[points, :2]).ravel()))
+
+
+def cap_update_step(
+    layout: StateLayout,
+    x_start: np.ndarray,
+    x_hat: np.ndarray,
+    dx: np.ndarray,
+    cap: float,
+    move: Any,
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """``(s dx, move(x_hat, s dx), s < 1)``: the step scaled to keep the update within ``cap``.
+
+    ``x_start``: the estimate the update started from, ``x_hat`` the current one (within the
+    cap), ``move(x, dx)`` the solve's retraction. With ``t = x_hat - x_start`` and
+    ``d = move(x_hat, dx) - x_hat`` (additive, :func:`update_change`), ``s = 1`` if
+    ``max |t + d| <= cap``; else the largest ``s`` with ``|t_j + s d_j| <= cap`` for every
+    entry, ``s_j = (sign(d_j) cap - t_j) / d_j`` over the entries beyond it. The retraction is
+    not linear in ``s`` (a heading step turns a pose's translation increment), so the scaled
+    step is checked on ``move``'s result and ``s`` recomputed from the change it made, a few
+    times; if that fails the step is zero. One ``s`` for the whole step: its direction (a
+    descent direction of the model) is kept, unlike a per-state limit.
+    """
+    x_new = move(x_hat, dx)
+    t = update_change(layout, x_start, x_hat)
+    s = 1.0
+    for _ in range(8):
+        if np.max(np.abs(update_change(layout, x_start, x_new)), initial=0.0) <= cap:
+            return (dx, x_new, False) if s == 1.0 else (s * dx, x_new, True)
+        if s <= 0.0:
+            break
+        d = update_change(layout, x_hat, x_new) / s  # the change per unit of s, at s
+        over = np.abs(t + s * d) > cap
+        if not over.any():  # a heading change wrapped differently: halve
+            s *= 0.5
+        else:
+            bound = (np.copysign(cap, d[over]) - t[over]) / d[over]
+            s = max(0.0, min(s * (1.0 - 1e-9), float(np.min(bound))))
+        x_new = move(x_hat, s * dx)
+    zero = np.zeros_like(dx)
+    return zero, move(x_hat, zero), True
 
 
 def key_of_column(layout: StateLayout, col: int) -> str:
