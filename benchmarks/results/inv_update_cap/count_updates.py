@@ -48,9 +48,12 @@ code = main(sys.argv[2:])
 out = {}
 for policy, c in counts.items():
     n = c["updates"]
-    out[policy] = {**c, "mean_iterations": c["iterations"] / n,
-                   "unconverged_fraction": c["unconverged"] / n,
-                   "update_cap_fraction": c["stopped_by_update_cap"] / n}
+    out[policy] = {
+        **c,
+        "mean_iterations": c["iterations"] / n,
+        "unconverged_fraction": c["unconverged"] / n,
+        "update_cap_fraction": c["stopped_by_update_cap"] / n,
+    }
 with open(sys.argv[1], "w") as f:
     json.dump(out, f, indent=1)
 print(json.dumps(out, indent=1))

@@ -33,16 +33,24 @@ def main(option_dir: str, default_dir: str, name: str = "inv") -> None:
     seeds = sorted(set(option) & set(default))
     print(f"{name}, {len(seeds)} seeds ({seeds[0]}-{seeds[-1]})")
     b = np.array([option[s]["batch"]["landmark_nees_mean"] for s in seeds])
-    for metric in ("landmark_nees_mean", "pose_nees_mean", "position_error_mean",
-                   "position_error_max"):
+    for metric in (
+        "landmark_nees_mean",
+        "pose_nees_mean",
+        "position_error_mean",
+        "position_error_max",
+    ):
         c = np.array([option[s][name][metric] for s in seeds])
         d = np.array([default[s][name][metric] for s in seeds])
         lo, hi = ci(c - d)
-        print(f"{metric}: default {d.mean():.3f}, option {c.mean():.3f}; paired "
-              f"difference {np.mean(c - d):+.3f} [{lo:+.3f}, {hi:+.3f}]")
+        print(
+            f"{metric}: default {d.mean():.3f}, option {c.mean():.3f}; paired "
+            f"difference {np.mean(c - d):+.3f} [{lo:+.3f}, {hi:+.3f}]"
+        )
         if metric == "landmark_nees_mean":
-            print(f"  ratio to the batch MAP ({b.mean():.3f}): default {d.mean() / b.mean():.3f}, "
-                  f"option {c.mean() / b.mean():.3f}")
+            print(
+                f"  ratio to the batch MAP ({b.mean():.3f}): default {d.mean() / b.mean():.3f}, "
+                f"option {c.mean() / b.mean():.3f}"
+            )
         if metric == "position_error_max":
             print(f"  runs above 15 m: default {int((d > 15).sum())}, option {int((c > 15).sum())}")
     bp = np.array([option[s]["batch"]["pose_nees_mean"] for s in seeds])
