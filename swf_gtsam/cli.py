@@ -10,7 +10,8 @@
 ``--iterations N`` caps the windows' solver iterations per update (default 10, the study's);
 a smaller cap moves results (benchmarks/results/README.md, issue 22). ``--max-update-step X``
 caps one update's total change of any position (m) / heading (rad) in the windows (default:
-none; ``SmootherConfig.max_update_step``).
+the policy's, 0.5 for inv and none for std / PL / OC; ``inf``: none;
+``SmootherConfig.max_update_step``).
 
 Every command checks its inputs and its output directory before it computes anything, then
 calls one API function. One error funnel: a user mistake (``SwfError``, a file-system error)
@@ -21,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -217,13 +217,13 @@ def _iteration_cap(text: str) -> int:
 
 
 def _update_cap(text: str) -> float:
-    """``--max-update-step``: a finite number > 0."""
+    """``--max-update-step``: a number > 0, or ``inf`` (no cap)."""
     try:
         value = float(text)
     except ValueError:
         value = 0.0
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    if not value > 0:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"expected a number > 0 or inf, got {text!r}")
     return value
 
 
@@ -300,7 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
             metavar="X",
             help="the windows' total change of any position (m) / heading (rad) in one update "
             "at most (a step that would pass it is scaled down and ends the update, "
-            "unconverged; the next update continues; default: no cap)",
+            "unconverged; the next update continues; default: the policy's, 0.5 for inv and "
+            "none for std, pl, oc; inf: no cap)",
         )
 
     def solver_switch_option(p: argparse.ArgumentParser) -> None:

@@ -26,10 +26,12 @@ from swf_gtsam.errors import ConfigurationError
 from swf_gtsam.experiments import long_runs, real_data
 from swf_gtsam.experiments.runner import WindowConfig, run_smoother
 from swf_gtsam.window import SlidingWindowSmoother, solver
-from swf_gtsam.window.config import SmootherConfig
+from swf_gtsam.window.config import INV_MAX_UPDATE_STEP, SmootherConfig
 
 COMMANDS = (["simulate"], ["dataset", "victoria-park"], ["longrun"])
-BAD = [0, 0.0, -0.5, math.inf, math.nan, True, "0.5"]
+BAD = [0, 0.0, -0.5, -math.inf, math.nan, True, "0.5"]
+#: no cap for any policy (the baseline of the tests of the cap itself: inv has one by default)
+NO_CAP = math.inf
 
 # --------------------------------------------------------------------------- the option
 
@@ -63,10 +65,11 @@ def test_option_parses_and_defaults_to_none(command: list[str]) -> None:
     parser = build_parser()
     assert parser.parse_args(command).max_update_step is None
     assert parser.parse_args([*command, "--max-update-step", "0.25"]).max_update_step == 0.25
+    assert parser.parse_args([*command, "--max-update-step", "inf"]).max_update_step == math.inf
 
 
 @pytest.mark.parametrize("command", COMMANDS)
-@pytest.mark.parametrize("bad", ["0", "-1", "inf", "nan", "half", ""])
+@pytest.mark.parametrize("bad", ["0", "-1", "0.0", "nan", "half", ""])
 def test_bad_values_are_an_argparse_error(
     capsys: pytest.CaptureFixture[str], command: list[str], bad: str
 ) -> None:
@@ -178,7 +181,7 @@ def test_the_cap_binds_and_bounds_every_update(
 ) -> None:
     cap = 0.05
     stream = small_stream(150, seed=3)
-    run_smoother(stream, policy, WindowConfig(map_size=map_size))
+    run_smoother(stream, policy, WindowConfig(map_size=map_size, max_update_step=NO_CAP))
     default_worst = max(w for w, _ in solves)
     assert default_worst > 2 * cap  # without the cap some update moves a state further
     assert not any(r.stop_rule == "max_update_step" for _, r in solves)
@@ -197,7 +200,7 @@ def test_updates_under_the_cap_are_bitwise_the_default(
     solves: list[tuple[float, Any]], policy: str, map_size: int | None
 ) -> None:
     stream = small_stream(150, seed=3)
-    default = run_smoother(stream, policy, WindowConfig(map_size=map_size))
+    default = run_smoother(stream, policy, WindowConfig(map_size=map_size, max_update_step=NO_CAP))
     default_worst = [w for w, _ in solves]
     solves.clear()
     # a cap no update reaches: the whole run is the default's, bit for bit
@@ -223,7 +226,7 @@ def test_cap_ends_the_update_and_the_next_one_continues(
     """With the same data the capped window gets to the default's estimate a few updates
     later: the correction is spread, not lost."""
     stream = small_stream(150, seed=3)
-    default = run_smoother(stream, "inv", WindowConfig(map_size=None))
+    default = run_smoother(stream, "inv", WindowConfig(map_size=None, max_update_step=NO_CAP))
     solves.clear()
     capped = run_smoother(stream, "inv", WindowConfig(map_size=None, max_update_step=0.1))
     bound = [i for i, (_, r) in enumerate(solves) if r.stop_rule == "max_update_step"]
@@ -236,3 +239,44 @@ def test_cap_ends_the_update_and_the_next_one_continues(
 def test_smoother_class_takes_the_cap_through_its_config() -> None:
     cfg = SmootherConfig(max_poses=5, linearization="inv", max_update_step=0.5)
     assert SlidingWindowSmoother(config=cfg).config.max_update_step == 0.5
+
+
+# --------------------------------------------------------------------------- inv's default
+
+
+def test_the_policy_default_cap() -> None:
+    def cap(policy: str, value: float | None = None) -> float | None:
+        return SmootherConfig(
+            max_poses=5, linearization=policy, max_update_step=value
+        ).update_step_cap
+
+    assert cap("inv") == INV_MAX_UPDATE_STEP == 0.5
+    for policy in ("std", "pl", "oc"):
+        assert cap(policy) is None
+        assert cap(policy, 0.3) == 0.3
+    assert cap("inv", 0.3) == 0.3
+    assert cap("inv", math.inf) is None and cap("oc", math.inf) is None
+    # a given value is what the config keeps and writes; the policy's default is not written
+    assert "max_update_step" not in SmootherConfig(max_poses=5, linearization="inv").to_dict()
+    assert WindowConfig(max_update_step=math.inf).as_dict()["max_update_step"] == math.inf
+
+
+def test_inv_default_is_the_cap_and_the_others_have_none(
+    solves: list[tuple[float, Any]],
+) -> None:
+    stream = small_stream(150, seed=3)
+    inv = run_smoother(stream, "inv", WindowConfig(map_size=None))
+    assert any(r.stop_rule == "max_update_step" for _, r in solves)  # it binds on this stream
+    assert max(w for w, _ in solves) <= INV_MAX_UPDATE_STEP
+    explicit = run_smoother(
+        stream, "inv", WindowConfig(map_size=None, max_update_step=INV_MAX_UPDATE_STEP)
+    )
+    np.testing.assert_array_equal(inv.pose_estimates, explicit.pose_estimates)
+    np.testing.assert_array_equal(inv.pose_covariances, explicit.pose_covariances)
+    uncapped = run_smoother(stream, "inv", WindowConfig(map_size=None, max_update_step=NO_CAP))
+    assert not np.array_equal(inv.pose_estimates, uncapped.pose_estimates)
+    solves.clear()
+    oc = run_smoother(stream, "oc", WindowConfig(map_size=None))
+    assert not any(r.stop_rule for _, r in solves)
+    oc_inf = run_smoother(stream, "oc", WindowConfig(map_size=None, max_update_step=NO_CAP))
+    np.testing.assert_array_equal(oc.pose_estimates, oc_inf.pose_estimates)

@@ -54,7 +54,7 @@ from swf_gtsam.window.config import (
     SOLVER_SWITCHES,
     SmootherConfig,
     Solver,
-    is_nonnegative_number,
+    is_update_cap,
     parse_solver,
 )
 from swf_gtsam.window.policies import Linearization, parse_linearization
@@ -131,7 +131,8 @@ class WindowConfig:
             odometry shortcut of ``skip_solve_for_odometry`` then does not apply to the next
             update). Always in results.json (``window.iterations``).
         max_step: step limit per iteration (m / rad): no position moves more than 1 m.
-        max_update_step: limit of one update's total change (m / rad; default None: none;
+        max_update_step: limit of one update's total change (m / rad; default None: the
+            policy's, 0.5 for ``inv`` and none for std / PL / OC; ``math.inf``: none;
             :attr:`SmootherConfig.max_update_step <swf_gtsam.window.config.SmootherConfig>`).
             Recorded in results.json only when set.
         solver: :class:`Solver` (default: LM, a step is kept only if it lowers the error;
@@ -178,8 +179,10 @@ class WindowConfig:
         object.__setattr__(self, "iterations", int(self.iterations))  # an np.integer as int
         cap = self.max_update_step
         if cap is not None:
-            if not (is_nonnegative_number(cap) and cap > 0):
-                raise ConfigurationError(f"max_update_step must be finite and > 0, got {cap!r}")
+            if not is_update_cap(cap):
+                raise ConfigurationError(
+                    f"max_update_step must be > 0 (inf: no cap), got {cap!r}"
+                )
             object.__setattr__(self, "max_update_step", float(cap))
         object.__setattr__(
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)

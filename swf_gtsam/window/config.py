@@ -24,7 +24,7 @@ from swf_gtsam.window.map import parse_map_size
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
 
-__all__ = ["Solver", "parse_solver", "SmootherConfig", "SOLVER_SWITCHES"]
+__all__ = ["Solver", "parse_solver", "SmootherConfig", "SOLVER_SWITCHES", "INV_MAX_UPDATE_STEP"]
 
 GtsamParams = gtsam.GaussNewtonParams | gtsam.LevenbergMarquardtParams
 
@@ -47,6 +47,14 @@ def parse_solver(value: Solver | str) -> Solver:
 
 
 _DEFAULT_LM = gtsam.LevenbergMarquardtParams()
+
+#: ``inv``'s cap on one update's change of any position (m) / heading (rad) when
+#: ``SmootherConfig.max_update_step`` is None. Chosen on simulated seeds 50-69 with the map
+#: kept, by a rule written down before the last candidates finished (0.25 / 0.5 / 1.0: landmark
+#: NEES 1.13 / 1.11 / 1.21 x the batch MAP's, 11% / 4.5% / 1.1% of the updates capped), then
+#: measured on the other seeds (``benchmarks/results/README.md``, "inv with a per-update
+#: correction cap").
+INV_MAX_UPDATE_STEP = 0.5
 
 #: The per-step work switches of :class:`SmootherConfig` (booleans, off by default).
 SOLVER_SWITCHES = (
@@ -104,7 +112,9 @@ class SmootherConfig:
             such a step is accepted the solve ends there unconverged (``UpdateResult.stop_rule``
             ``"max_update_step"``); the next update continues from it
             (:func:`~swf_gtsam.window.solver.cap_update_step`). Map landmarks outside the solve
-            follow by back-substitution, uncapped. Off (None) by default.
+            follow by back-substitution, uncapped. None (the default) takes the policy's cap
+            (:attr:`update_step_cap`): :data:`INV_MAX_UPDATE_STEP` for ``inv``, none for std /
+            PL / OC; ``math.inf`` is no cap for any policy.
         max_iterations, relative_error_tol, absolute_error_tol, error_tol: as GTSAM's
             ``NonlinearOptimizerParams`` (``error_tol`` is carried, not used).
         lambda_initial, lambda_factor, lambda_upper_bound: LM's damping schedule;
@@ -206,8 +216,8 @@ class SmootherConfig:
         if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
             raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
         cap = self.max_update_step
-        if cap is not None and not (is_nonnegative_number(cap) and cap > 0):
-            raise ConfigurationError(f"max_update_step must be finite and > 0, got {cap!r}")
+        if cap is not None and not (is_update_cap(cap)):
+            raise ConfigurationError(f"max_update_step must be > 0 (inf: no cap), got {cap!r}")
         if not isinstance(self.anchor_free_prior, bool | np.bool_):
             raise ConfigurationError(
                 f"anchor_free_prior must be True or False, got {self.anchor_free_prior!r}"
@@ -238,6 +248,20 @@ class SmootherConfig:
         }
         for name, value in normal.items():
             object.__setattr__(self, name, value)
+
+    @property
+    def update_step_cap(self) -> float | None:
+        """The cap on one update's change the solver applies (None: none).
+
+        ``max_update_step`` if given (``math.inf``: none), else the policy's:
+        :data:`INV_MAX_UPDATE_STEP` for ``inv``, whose prior is re-expanded at each fold with
+        the identity for its chart Jacobian (design page section 10), an approximation whose
+        error grows with the correction the fold absorbs; none for std / PL / OC, the paper's.
+        """
+        cap = self.max_update_step
+        if cap is None:
+            return INV_MAX_UPDATE_STEP if self.linearization is Linearization.INV else None
+        return None if np.isinf(cap) else cap
 
     # -- GTSAM's optimizer parameters ------------------------------------------------------
 
@@ -393,6 +417,13 @@ def _solver_fields(params: Any) -> dict[str, Any]:
     else:
         out["solver"] = Solver.GN
     return out
+
+
+def is_update_cap(x: Any) -> bool:
+    """A real number > 0, ``inf`` included (``max_update_step``; not a bool, not NaN)."""
+    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
+        return False
+    return bool(x > 0.0)
 
 
 def is_nonnegative_number(x: Any) -> bool:

@@ -98,7 +98,7 @@ class UpdateResult:
     #: the stopping rule that ended the solve early: ``"predicted_decrease"``
     #: (``SmootherConfig.stop_on_predicted_decrease``), ``"model_agreement"``
     #: (``SmootherConfig.stop_on_model_agreement``), ``"max_update_step"`` (the update's change
-    #: reached ``SmootherConfig.max_update_step``; unconverged) or ``""`` (none)
+    #: reached ``SmootherConfig.update_step_cap``; unconverged) or ``""`` (none)
     stop_rule: str = ""
     #: whether the solve was skipped (``SmootherConfig.skip_solve_for_odometry``,
     #: :mod:`swf_gtsam.window.odometry_shortcut`): the new pose composed from its odometry
@@ -320,8 +320,9 @@ def optimize(
     its stack of the estimate: the last solve's ``x_hat`` is what it wrote to the estimate).
     ``lambda_start``: LM's first lambda if above ``config.lambda_initial``
     (``SmootherConfig.carry_lambda``); ``result.lambda_final`` is where the solve ended.
-    ``config.max_update_step`` bounds the solve's total change from its start
-    (:func:`cap_update_step`); the solve ends after the first accepted step it shortened.
+    ``config.update_step_cap`` (``max_update_step``, else the policy's cap: ``inv``'s 0.5)
+    bounds the solve's total change from its start (:func:`cap_update_step`); the solve ends
+    after the first accepted step it shortened.
     """
     after = None
     if skip_solve and kept is not None and added_pose is not None:
@@ -361,7 +362,7 @@ def optimize(
     neg_g = -g  # the right-hand side of every trial at this system
     dx = np.zeros(layout.size)
     x_base = x_start = x_hat
-    cap = config.max_update_step
+    cap = config.update_step_cap
     move = (lambda x, d: retract(layout, x, d)) if chart is None else chart.retract
     # the stopping rules need whether a limit acted on the step
     by_prediction = config.stop_on_predicted_decrease or config.stop_on_model_agreement
