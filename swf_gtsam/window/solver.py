@@ -785,13 +785,15 @@ def cap_update_step(
     descent direction of the model) is kept, unlike a per-state limit.
     """
     x_new = move(x_hat, dx)
-    t = update_change(layout, x_start, x_hat)
+    t = None  # the change so far, needed only once the step is over the cap
     s = 1.0
     for _ in range(8):
         if np.max(np.abs(update_change(layout, x_start, x_new)), initial=0.0) <= cap:
             return (dx, x_new, False) if s == 1.0 else (s * dx, x_new, True)
         if s <= 0.0:
             break
+        if t is None:
+            t = update_change(layout, x_start, x_hat)
         d = update_change(layout, x_hat, x_new) / s  # the change per unit of s, at s
         over = np.abs(t + s * d) > cap
         if not over.any():  # a heading change wrapped differently: halve
