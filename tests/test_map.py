@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -194,16 +195,22 @@ def test_the_map_changes_no_other_estimate_until_a_map_landmark_is_seen_again(po
 
 
 def _loop(
-    map_size: int | None, policy: str = "std", steps: int = 27
+    map_size: int | None,
+    policy: str = "std",
+    steps: int = 27,
+    max_update_step: float | None = None,
 ) -> tuple[SlidingWindowSmoother, dict[str, Any]]:
     """A scripted loop: a landmark seen at the start, lost, and seen again two laps later.
 
     The robot drives a circle of 12 poses per lap (true turn 30 degrees a step) and its
     odometry overstates every turn by 0.03 rad, so dead reckoning drifts; landmark ``A`` near
     the start is seen at steps 0-2 and again at steps 24-26. Time-lag window of 3 s; ``A`` is
-    stamped when seen at 0-2 (and when it needs a new value).
+    stamped when seen at 0-2 (and when it needs a new value). ``max_update_step``: the
+    smoother's (None: the policy's; inv caps an update's change at 0.5).
     """
-    sm = SlidingWindowSmoother(3.0, linearization=policy, map_size=map_size)
+    sm = SlidingWindowSmoother(
+        3.0, linearization=policy, map_size=map_size, max_update_step=max_update_step
+    )
     a = L(0)
     true_a = np.array([5.0, 3.0])
     turn = np.pi / 6
@@ -256,8 +263,9 @@ def _loop(
 
 @pytest.mark.parametrize("policy", WITH_INV)
 def test_a_loop_closure_reactivates_the_same_key_and_lowers_the_error(policy: str) -> None:
-    mapped, with_map = _loop(None, policy)
-    plain, without = _loop(0, policy)
+    # uncapped (inv's default cap spreads the closure over updates: the next test)
+    mapped, with_map = _loop(None, policy, max_update_step=math.inf)
+    plain, without = _loop(0, policy, max_update_step=math.inf)
     a = L(0)
     went = [k for k, r in with_map["results"].items() if a in r.map_entered_keys]
     back = [k for k, r in with_map["results"].items() if a in r.reactivated_keys]
@@ -277,6 +285,19 @@ def test_a_loop_closure_reactivates_the_same_key_and_lowers_the_error(policy: st
     estimate, breve = with_map["before_closure"]
     offset = with_map["results"][24].reactivated_prior_offsets[a]
     assert offset == pytest.approx(float(np.linalg.norm(estimate - breve)), rel=0, abs=1e-12)
+
+
+def test_inv_spreads_the_closure_over_capped_updates() -> None:
+    """inv's default cap (0.5 m / rad per update): the closing updates end at the cap, and the
+    newest pose's error falls at each of them, below the run without the map."""
+    _, with_map = _loop(None, "inv")
+    _, without = _loop(0, "inv")
+    assert [with_map["results"][k].stop_rule for k in (24, 25, 26)] == ["max_update_step"] * 3
+    errors = [with_map["errors"][k] for k in (23, 24, 25, 26)]
+    assert all(b < a for a, b in zip(errors, errors[1:], strict=False))
+    assert all(with_map["errors"][k] < without["errors"][k] for k in (24, 25, 26))
+    _, uncapped = _loop(None, "inv", max_update_step=math.inf)
+    assert uncapped["errors"][24] < with_map["errors"][24]  # the cap slows the closure
 
 
 def test_map_landmark_errors_leave_the_smoother_unchanged() -> None:

@@ -197,7 +197,7 @@ def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(
     sm = make_smoother(policy, skip_solve_for_odometry=True, map_size=map_size)
     tol = sm.config.relative_error_tol
     driver = Driver(stream, sm)
-    odometry_steps = skipped = 0
+    odometry_steps = skipped = after_unconverged = after_cap = 0
     gaps: list[float] = []
     moves: list[float] = []
     for step in stream.steps:
@@ -207,6 +207,9 @@ def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(
         result = sm.update(factors, values, stamps)
         _report(driver, result)
         odometry_steps += odometry_only
+        if odometry_only and not driver.results[-2].converged:
+            after_unconverged += 1
+            after_cap += driver.results[-2].stop_rule == "max_update_step"
         assert result.solve_skipped == (odometry_only and driver.results[-2].converged), step.index
         if not result.solve_skipped:
             assert result.intermediate_steps > 0
@@ -234,7 +237,11 @@ def test_skipped_odometry_steps_are_the_full_solve_within_tolerance(
         f"{policy} map_size={map_size}: {skipped} of {odometry_steps} odometry steps skipped; "
         f"relative error gap max {max(gaps):.3g}; largest estimate change {max(moves):.3g}"
     )
-    assert odometry_steps > 40 and skipped >= odometry_steps - 2
+    # the odometry steps not skipped followed an unconverged solve: at most 2, besides those
+    # after an update that inv's update cap ended (std / PL / OC have no cap by default)
+    assert odometry_steps > 40 and skipped == odometry_steps - after_unconverged
+    assert after_unconverged - after_cap <= 2
+    assert after_cap == 0 or policy == "inv"
 
 
 def test_skip_follows_only_a_converged_solve() -> None:

@@ -72,6 +72,7 @@ _KEYWORD_DEFAULTS = {
     "old_landmark_rule": "with_prior",
     "linearization": "oc",
     "max_step": None,
+    "max_update_step": None,
     "anchor_free_prior": False,
     "map_size": 0,
     "runaway_guard": False,
@@ -104,8 +105,9 @@ class SlidingWindowSmoother:
             weakly anchored or gauge-free window through, as GTSAM's; a state that no factor
             touches raises ``SolverError`` (an under-determined new landmark is held out).
         max_poses, max_landmarks, min_old_landmarks, old_landmark_rule, linearization,
-        max_step, anchor_free_prior, map_size, runaway_guard, stop_on_predicted_decrease,
-        stop_on_model_agreement, skip_solve_for_odometry, carry_lambda: see
+        max_step, max_update_step, anchor_free_prior, map_size, runaway_guard,
+        stop_on_predicted_decrease, stop_on_model_agreement, skip_solve_for_odometry,
+        carry_lambda: see
             :class:`SmootherConfig`.
         config: the whole configuration instead of the arguments above.
     """
@@ -121,6 +123,7 @@ class SlidingWindowSmoother:
         old_landmark_rule: OldLandmarkRule | str = "with_prior",
         linearization: Linearization | str = "oc",
         max_step: float | None = None,
+        max_update_step: float | None = None,
         anchor_free_prior: bool = False,
         map_size: int | None = 0,
         runaway_guard: bool = False,
@@ -138,6 +141,7 @@ class SlidingWindowSmoother:
             "old_landmark_rule": old_landmark_rule,
             "linearization": linearization,
             "max_step": max_step,
+            "max_update_step": max_update_step,
             "anchor_free_prior": anchor_free_prior,
             "map_size": map_size,
             "runaway_guard": runaway_guard,
