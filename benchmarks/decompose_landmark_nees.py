@@ -48,7 +48,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from diagnose_inv import position_turns
+from diagnose_inv import position_turns, procrustes
 
 from swf_gtsam.batch import CONVERGE_ITERATIONS
 from swf_gtsam.experiments.runner import WindowConfig, run_estimators
@@ -178,12 +178,7 @@ def decompose_seed(seed: int, names: list[str], config: WindowConfig, steps: int
 
 def rigid_fit(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, float]:
     """Rows ``w`` moved by the rigid motion that best maps them onto ``b``; its angle."""
-    cw, cb = w.mean(axis=0), b.mean(axis=0)
-    U, _, Vt = np.linalg.svd((w - cw).T @ (b - cb))
-    R = (U @ Vt).T
-    if np.linalg.det(R) < 0:
-        U[:, -1] *= -1
-        R = (U @ Vt).T
+    R, cw, cb = procrustes(w, b)
     return (w - cw) @ R.T + cb, float(np.arctan2(R[1, 0], R[0, 0]))
 
 
