@@ -280,3 +280,33 @@ def test_inv_default_is_the_cap_and_the_others_have_none(
     assert not any(r.stop_rule for _, r in solves)
     oc_inf = run_smoother(stream, "oc", WindowConfig(map_size=None, max_update_step=NO_CAP))
     np.testing.assert_array_equal(oc.pose_estimates, oc_inf.pose_estimates)
+
+
+# --------------------------------------------------------------------------- the compiled test
+
+
+def test_largest_change_is_the_change_vectors_max_bit_for_bit() -> None:
+    from swf_gtsam.factors import StateKind
+    from swf_gtsam.window.layout import StateLayout
+
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        n_poses, n_points = int(rng.integers(0, 6)), int(rng.integers(0, 6))
+        kinds = [StateKind.POSE] * n_poses + [StateKind.POINT] * n_points
+        rng.shuffle(kinds)  # type: ignore[arg-type]
+        layout = StateLayout(tuple(range(len(kinds))), tuple(kinds))
+        a = rng.normal(scale=3.0, size=(len(kinds), 3))
+        b = a + rng.normal(scale=0.5, size=a.shape)
+        poses = layout.pose_point_columns[0]
+        if poses.size and trial % 3 == 0:  # headings across +-pi, differences near +-pi
+            a[poses, 2] = np.pi - 1e-12
+            b[poses, 2] = -np.pi + rng.uniform(-1e-9, 1e-9, size=poses.size)
+        if trial % 50 == 1 and len(kinds):
+            b[0, 0] = np.nan
+        points = layout.pose_point_columns[2]
+        expected = np.max(np.abs(solver.update_change(layout, a, b)), initial=0.0)
+        got = solver._largest_change(a, b, poses, points)
+        if np.isnan(expected):
+            assert np.isnan(got)
+        else:
+            assert got == expected, trial

@@ -23,7 +23,7 @@ from swf_gtsam.compiled import compiled
 from swf_gtsam.errors import SolverError
 from swf_gtsam.factors.base import PlanarFactor, key_name
 from swf_gtsam.factors.kernels import errors_loop
-from swf_gtsam.geometry import retract_rows, wrap_angle
+from swf_gtsam.geometry import retract_rows, wrap_angle, wrap_angle_scalar
 from swf_gtsam.window.config import SmootherConfig, Solver
 from swf_gtsam.window.dense import (
     cholesky_factor,
@@ -764,6 +764,35 @@ def update_change(layout: StateLayout, x_from: np.ndarray, x_to: np.ndarray) -> 
     return np.concatenate((d_pose.ravel(), (x_to[points, :2] - x_from[points, :2]).ravel()))
 
 
+@compiled
+def _largest_change(
+    x_from: np.ndarray, x_to: np.ndarray, poses: np.ndarray, points: np.ndarray
+) -> float:
+    """``max |update_change(x_from, x_to)|`` (0 without states; NaN if an entry is NaN).
+
+    The same differences and the same wrap (:func:`~swf_gtsam.geometry.wrap_angle_scalar`,
+    bit for bit :func:`~swf_gtsam.geometry.wrap_angle`) in one compiled loop: the test every
+    trial of a capped solve makes, without the change vector.
+    """
+    worst = 0.0
+    for i in poses:
+        for j in range(3):
+            d = x_to[i, j] - x_from[i, j]
+            if j == 2:
+                d = wrap_angle_scalar(d)
+            d = abs(d)
+            if np.isnan(d):
+                return np.nan
+            worst = max(worst, d)
+    for i in points:
+        for j in range(2):
+            d = abs(x_to[i, j] - x_from[i, j])
+            if np.isnan(d):
+                return np.nan
+            worst = max(worst, d)
+    return worst
+
+
 def cap_update_step(
     layout: StateLayout,
     x_start: np.ndarray,
@@ -787,8 +816,9 @@ def cap_update_step(
     x_new = move(x_hat, dx)
     t = None  # the change so far, needed only once the step is over the cap
     s = 1.0
+    poses, _, points, _ = layout.pose_point_columns
     for _ in range(8):
-        if np.max(np.abs(update_change(layout, x_start, x_new)), initial=0.0) <= cap:
+        if _largest_change(x_start, x_new, poses, points) <= cap:
             return (dx, x_new, False) if s == 1.0 else (s * dx, x_new, True)
         if s <= 0.0:
             break
