@@ -258,7 +258,25 @@ def test_the_policy_default_cap() -> None:
     assert cap("inv", math.inf) is None and cap("oc", math.inf) is None
     # a given value is what the config keeps and writes; the policy's default is not written
     assert "max_update_step" not in SmootherConfig(max_poses=5, linearization="inv").to_dict()
-    assert WindowConfig(max_update_step=math.inf).as_dict()["max_update_step"] == math.inf
+    # JSON has no infinity: "no cap" is written as "inf" and read back as inf
+    assert WindowConfig(max_update_step=math.inf).as_dict()["max_update_step"] == "inf"
+    off = SmootherConfig(max_poses=5, linearization="inv", max_update_step=math.inf)
+    assert off.to_dict()["max_update_step"] == "inf"
+    assert SmootherConfig.from_dict(off.to_dict()) == off
+
+
+def test_a_checkpoint_keeps_no_cap(tmp_path: Path) -> None:
+    sm = SlidingWindowSmoother(max_poses=5, linearization="inv", max_update_step=math.inf)
+    loaded = SlidingWindowSmoother.load(sm.save(tmp_path / "c.json"))
+    assert loaded.config == sm.config
+    assert loaded.config.max_update_step == math.inf and loaded.config.update_step_cap is None
+    capped = SlidingWindowSmoother(max_poses=5, linearization="inv", max_update_step=0.25)
+    assert SlidingWindowSmoother.load(capped.save(tmp_path / "d.json")).config == capped.config
+
+
+def test_simulate_records_no_cap_as_inf(tmp_path: Path) -> None:
+    out = _simulate(tmp_path / "inf", "--max-update-step", "inf")
+    assert out["config"]["window"]["max_update_step"] == "inf"
 
 
 def test_inv_default_is_the_cap_and_the_others_have_none(

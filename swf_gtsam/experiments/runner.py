@@ -54,6 +54,7 @@ from swf_gtsam.window.config import (
     SOLVER_SWITCHES,
     SmootherConfig,
     Solver,
+    cap_to_json,
     is_update_cap,
     parse_solver,
 )
@@ -234,6 +235,8 @@ class WindowConfig:
         }
         if self.max_update_step is None:  # results.json as before the cap existed
             del out["max_update_step"]
+        else:
+            out["max_update_step"] = cap_to_json(self.max_update_step)
         if not self.solver_switches:  # results.json as before the switches existed
             del out["solver_switches"]
         else:

@@ -329,7 +329,9 @@ class SmootherConfig:
                 use_fixed_lambda_factor=bool(self.use_fixed_lambda_factor),
             )
         # written only when set: headers of files without the cap stay as they were
-        cap = {} if self.max_update_step is None else {"max_update_step": self.max_update_step}
+        cap: dict[str, Any] = {}
+        if self.max_update_step is not None:
+            cap["max_update_step"] = cap_to_json(self.max_update_step)
         return {
             "lag": self.lag,
             "max_poses": self.max_poses,
@@ -382,7 +384,7 @@ class SmootherConfig:
             old_landmark_rule=data["old_landmark_rule"],
             linearization=data["linearization"],
             max_step=data["max_step"],
-            max_update_step=data.get("max_update_step"),
+            max_update_step=cap_from_json(data.get("max_update_step")),
             anchor_free_prior=data.get("anchor_free_prior", True),
             map_size=data.get("map_size", 0),
             runaway_guard=data.get("runaway_guard", False),
@@ -417,6 +419,16 @@ def _solver_fields(params: Any) -> dict[str, Any]:
     else:
         out["solver"] = Solver.GN
     return out
+
+
+def cap_to_json(cap: float) -> float | str:
+    """``max_update_step`` for a JSON file: ``"inf"`` for no cap (JSON has no infinity)."""
+    return "inf" if np.isinf(cap) else float(cap)
+
+
+def cap_from_json(value: Any) -> Any:
+    """:func:`cap_to_json`'s inverse (None, a number, or ``"inf"``)."""
+    return float("inf") if value == "inf" else value
 
 
 def is_update_cap(x: Any) -> bool:
