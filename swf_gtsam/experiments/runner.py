@@ -55,8 +55,8 @@ from swf_gtsam.window.config import (
     SmootherConfig,
     Solver,
     cap_to_json,
-    is_update_cap,
     parse_solver,
+    parse_update_cap,
 )
 from swf_gtsam.window.policies import Linearization, parse_linearization
 from swf_gtsam.window.selection import OldLandmarkRule, parse_old_landmark_rule
@@ -178,13 +178,7 @@ class WindowConfig:
     def __post_init__(self) -> None:
         check_iterations(self.iterations)
         object.__setattr__(self, "iterations", int(self.iterations))  # an np.integer as int
-        cap = self.max_update_step
-        if cap is not None:
-            if not is_update_cap(cap):
-                raise ConfigurationError(
-                    f"max_update_step must be > 0 (inf: no cap), got {cap!r}"
-                )
-            object.__setattr__(self, "max_update_step", float(cap))
+        object.__setattr__(self, "max_update_step", parse_update_cap(self.max_update_step))
         object.__setattr__(
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
         )

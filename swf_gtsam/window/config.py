@@ -215,9 +215,7 @@ class SmootherConfig:
         max_step = self.max_step
         if max_step is not None and not (np.isfinite(max_step) and max_step > 0):
             raise ConfigurationError(f"max_step must be finite and > 0, got {max_step!r}")
-        cap = self.max_update_step
-        if cap is not None and not (is_update_cap(cap)):
-            raise ConfigurationError(f"max_update_step must be > 0 (inf: no cap), got {cap!r}")
+        cap = parse_update_cap(self.max_update_step)
         if not isinstance(self.anchor_free_prior, bool | np.bool_):
             raise ConfigurationError(
                 f"anchor_free_prior must be True or False, got {self.anchor_free_prior!r}"
@@ -240,7 +238,7 @@ class SmootherConfig:
             "linearization": linearization,
             "anchor_free_prior": bool(self.anchor_free_prior),
             "map_size": parse_map_size(self.map_size),
-            "max_update_step": None if cap is None else float(cap),
+            "max_update_step": cap,
             "runaway_guard": bool(self.runaway_guard),
             **{name: bool(getattr(self, name)) for name in SOLVER_SWITCHES},
             "solver": parse_solver(self.solver),
@@ -431,11 +429,19 @@ def cap_from_json(value: Any) -> Any:
     return float("inf") if value == "inf" else value
 
 
-def is_update_cap(x: Any) -> bool:
-    """A real number > 0, ``inf`` included (``max_update_step``; not a bool, not NaN)."""
-    if isinstance(x, bool) or not isinstance(x, int | float | np.integer | np.floating):
-        return False
-    return bool(x > 0.0)
+def parse_update_cap(value: Any) -> float | None:
+    """``max_update_step`` as a float (None stays None); ``ConfigurationError`` naming it.
+
+    A real number > 0, ``inf`` included (no cap); not a bool, not NaN.
+    """
+    if value is None:
+        return None
+    number = not isinstance(value, bool) and isinstance(
+        value, int | float | np.integer | np.floating
+    )
+    if not (number and value > 0.0):
+        raise ConfigurationError(f"max_update_step must be > 0 (inf: no cap), got {value!r}")
+    return float(value)
 
 
 def is_nonnegative_number(x: Any) -> bool:

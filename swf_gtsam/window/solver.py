@@ -395,10 +395,7 @@ def optimize(
             if config.stop_on_predicted_decrease and predicted <= rel_tol * error:
                 rule = "predicted_decrease"
                 break
-            if moved is not None:
-                x_new = moved
-            else:
-                x_new = retract(layout, x_hat, dx) if chart is None else chart.retract(x_hat, dx)
+            x_new = moved if moved is not None else move(x_hat, dx)
             new_error = window_error(st, layout, groups, x_new, prior)
             if not math.isfinite(new_error):
                 raise SolverError(f"error became non-finite after a step; {_worst_key(layout, dx)}")
@@ -755,7 +752,7 @@ def _limited_rows(
 def update_change(layout: StateLayout, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
     """The additive change ``x_to - x_from`` of the planar states, flat.
 
-    Pose rows give ``(dx, dy, dtheta)`` (``dtheta`` wrapped to ``(-pi, pi]``), point rows
+    Pose rows give ``(dx, dy, dtheta)`` (``dtheta`` wrapped to ``[-pi, pi)``), point rows
     ``(dx, dy)``; states of other kinds are left out. Positions in m, headings in rad.
     """
     poses, _, points, _ = layout.pose_point_columns
