@@ -1,0 +1,579 @@
+"""The arithmetic floor of our update against ``gtsam.IncrementalFixedLagSmoother``'s step.
+
+Run: ``PYTHONPATH=. python benchmarks/step_floor.py [--data sim,victoria-park] [--steps N]
+[--repeats R] [--floor-repeats F] [--iterations 10,1] [--block 1,50] [--out DIR]``.
+
+Issue 22's simulation target (OC's per-step median <= iFLS's) asks whether any bitwise-neutral
+work on the update's overhead can get there. This script bounds that from below: the
+*arithmetic floor* of an update is the time of its irreducible numerical calls, each timed as
+a bare call on the inputs it had in the update, and the rest of the update is Python / numpy
+overhead that a bitwise-neutral change could at best remove.
+
+**What is counted** (per update, at that update's sizes). One replay of the recorded updates
+(:func:`bench_lockstep.record_ours`: the runner's inputs, replayed bitwise) runs with wrappers
+that copy the inputs of these calls and let the call through unchanged:
+
+- ``factor``: every LAPACK ``dpotrf`` of the window's damped system (``n x n``);
+- ``triangular solves``: every ``dpotrs`` (the two triangular solves of a damped step);
+- ``linearize``: every compiled linearization kernel (:mod:`swf_gtsam.factors.kernels`'
+  ``_bearing_accumulate``, ``_odometry_accumulate``, ..., their per-factor ``_linearize``
+  twins), the prior's compiled terms (``add_prior_terms*``) and OC's Jacobian points;
+- ``errors``: every compiled error kernel (``_bearing_errors``, ...) and the prior's cost;
+- ``step``: the retraction (``retract_rows``) and the per-state step limit;
+- ``fold``: the fold's Schur complement (:func:`schur_complement_leading`,
+  ``schur_complement_with_gain`` / ``_with_covariance`` of the map's elimination and fold,
+  each one bare call: its LAPACK, BLAS products and element loops) and the map's compiled
+  gain loops (``gain_update``, ``symmetrized``, ``map_columns``). The map's small BLAS
+  products outside these (``G_m @ S``, the back-substitution's ``G dx_w``) are not counted.
+
+Every other compiled call (finiteness checks, key lookups, index builders) is timed the same
+way and reported apart (``checks``), outside the floor. After each update every captured call
+is run ``F`` times on fresh copies of its inputs (copied outside the timer), the smallest time
+counts (hot caches: a lower bound of the call's cost in the update), and the calls' times are
+summed per update.
+
+**Accepted and rejected work.** Each call is also filed under the part of the LM solve it
+belongs to: a system build (``window_system``), a trial (``solve_damped`` to its
+``window_error``), or outside the iterations (admission, the map's back-substitution, the
+fold). A trial is accepted when its error does not exceed the system's (``new_error <=
+error``, the solver's test); a build is accepted when a trial of it is. Rejected work is the
+rejected trials plus the builds whose every trial was rejected (the last build of a solve that
+converges on a rejected step): what GTSAM's LM stopping semantics cost beyond the accepted
+Gauss-Newton-like steps. iFLS makes one Gauss-Newton step per update.
+
+**Beside it**, in the same process: the full ``update`` of the same smoother(s) and iFLS's
+(``gtsam_incremental_fls`` on the simulation, ``gtsam_incremental_fls_keep`` on Victoria Park)
+in :func:`bench_lockstep.lockstep` (per step the smallest of ``R`` rounds; ``--block``: steps of
+one estimator before the next one's), wall and CPU time. Each ``--iterations`` value is its own
+smoother (``WindowConfig.iterations``; 10 is the default). BLAS runs on one thread. A sanity
+line times a bare ``dpotrf`` at ``n = 80`` against ``scipy.linalg.cholesky`` and
+``numpy.linalg.cholesky``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import bench_isam2 as bench
+import bench_lockstep as lock
+import numba
+import numpy as np
+import scipy.linalg
+import scipy.linalg.lapack as lapack
+
+from swf_gtsam.experiments.parallel import single_blas_thread
+from swf_gtsam.factors import kernels
+from swf_gtsam.window import marginal_prior as mp
+from swf_gtsam.window import marginalization, solver
+from swf_gtsam.window.map import parse_map_size
+
+#: Floor categories, in table order; ``checks`` is timed but not part of the floor.
+FLOOR = ("factor", "triangular solves", "linearize", "errors", "step", "fold")
+CATEGORIES = (*FLOOR, "checks")
+#: Work classes of the LM solve.
+CLASSES = ("accepted", "rejected", "outside")
+
+#: Compiled functions by name (numba dispatchers found in the package's modules): category.
+COMPILED_CATEGORY = {
+    "add_prior_terms": "linearize",
+    "add_prior_terms_delta": "linearize",
+    "add_prior_terms_mapped": "linearize",
+    "add_prior_hessian": "linearize",
+    "_jacobian_points": "linearize",
+    "prior_cost": "errors",
+    "retract_rows": "step",
+    "_limited_rows": "step",
+    "gain_update": "fold",
+    "symmetrized": "fold",
+    "map_columns": "fold",
+    "gain_rows": "fold",
+    "schur_terms": "fold",
+    "dropped_rhs": "fold",
+    "symmetrized_difference": "fold",
+}
+#: The Schur complements, each timed as one bare call (the calls inside it are not captured).
+SCHUR_UNITS = (
+    mp.schur_complement_leading,
+    mp.schur_complement_with_gain,
+    mp.schur_complement_with_covariance,
+    mp.schur_complement,
+)
+
+
+def _copy(a: Any) -> Any:
+    """A fresh copy of an array argument with the same memory order and write flag."""
+    if not isinstance(a, np.ndarray):
+        return a
+    if a.ndim and not (a.flags.c_contiguous or a.flags.f_contiguous):
+        # a strided view stays one: the compiled kernels are specialized by memory layout
+        out = np.empty((*a.shape, 2), dtype=a.dtype)[..., 0]
+        out[...] = a
+    else:
+        out = np.array(a, copy=True, order="F" if a.flags.f_contiguous and a.ndim > 1 else "C")
+    if not a.flags.writeable:
+        out.setflags(write=False)
+    return out
+
+
+@dataclasses.dataclass
+class Call:
+    """One captured call: its category, the solve segment it ran in, the function, inputs."""
+
+    category: str
+    segment: int
+    fn: Callable[..., Any]
+    args: tuple[Any, ...]
+    kwargs: dict[str, Any]
+
+    def fastest(self, repeats: int) -> float:
+        """The smallest time (s) of ``repeats`` bare calls, each on fresh copies of the inputs."""
+        best = np.inf
+        clock = time.perf_counter
+        for _ in range(repeats):
+            args = tuple(_copy(a) for a in self.args)
+            kwargs = {k: _copy(v) for k, v in self.kwargs.items()}
+            t0 = clock()
+            self.fn(*args, **kwargs)
+            best = min(best, clock() - t0)
+        return best
+
+
+class Capture:
+    """Wrappers that record the numerical calls of one update and the LM segment of each.
+
+    Segments: 0 is outside the iterations; each ``window_system`` and each ``solve_damped``
+    opens a new one (a build or a trial). ``kind[s]`` is ``"build"`` / ``"trial"``;
+    ``accepted[s]`` whether a trial's error did not exceed its system's.
+    """
+
+    def __init__(self) -> None:
+        self.calls: list[Call] = []
+        self.segment = 0
+        self.kind: dict[int, str] = {0: "outside"}
+        self.accepted: dict[int, bool] = {}
+        self.error = np.inf
+        self._depth = 0  # > 0 inside a Schur unit: its inner calls are not captured
+        #: (holder, attribute, plain value, wrapper)
+        self._patches: list[tuple[Any, str, Any, Any]] = []
+
+    def reset(self) -> None:
+        """Forget the last update's calls (before the next update)."""
+        self.calls, self.segment = [], 0
+        self.kind, self.accepted, self.error = {0: "outside"}, {}, np.inf
+
+    # -- installing
+    def _set(self, holder: Any, name: str, value: Any) -> None:
+        self._patches.append((holder, name, getattr(holder, name), value))
+        setattr(holder, name, value)
+
+    @contextmanager
+    def suspended(self) -> Iterator[None]:
+        """The plain functions back in place (for timing the captured calls bare)."""
+        for holder, name, plain, _ in reversed(self._patches):
+            setattr(holder, name, plain)
+        try:
+            yield
+        finally:
+            for holder, name, _, wrapper in self._patches:
+                setattr(holder, name, wrapper)
+
+    def __enter__(self) -> Capture:
+        self._set(lapack, "dpotrf", self._recording("factor", lapack.dpotrf))
+        self._set(lapack, "dpotrs", self._recording("triangular solves", lapack.dpotrs))
+        units = {id(f): self._recording("fold", f, unit=True) for f in SCHUR_UNITS}
+        wrapped: dict[int, Any] = {}
+        for name, module in list(sys.modules.items()):
+            if not name.startswith("swf_gtsam") or module is None:
+                continue
+            for attr, value in list(vars(module).items()):
+                if id(value) in units:
+                    self._set(module, attr, units[id(value)])
+                elif isinstance(value, numba.core.registry.CPUDispatcher):
+                    if id(value) not in wrapped:
+                        category = COMPILED_CATEGORY.get(value.__name__, "checks")
+                        wrapped[id(value)] = self._recording(category, value)
+                    self._set(module, attr, wrapped[id(value)])
+        self._set(kernels, "_ACCUMULATE", {
+            k: self._recording("linearize", f) for k, f in kernels._ACCUMULATE.items()
+        })  # fmt: skip
+        self._set(kernels, "_LOOPS", {
+            k: (self._recording("linearize", lin), self._recording("errors", err))
+            for k, (lin, err) in kernels._LOOPS.items()
+        })  # fmt: skip
+        self._set(solver, "window_system", self._marking_build(solver.window_system))
+        self._set(solver, "solve_damped", self._marking_trial(solver.solve_damped))
+        self._set(solver, "window_error", self._judging(solver.window_error))
+        self._set(solver, "optimize", self._outside_after(solver.optimize))
+        self._set(marginalization, "marginalize", self._outside(marginalization.marginalize))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for holder, name, plain, _ in reversed(self._patches):
+            setattr(holder, name, plain)
+        self._patches.clear()
+
+    # -- wrappers
+    def _recording(self, category: str, fn: Any, unit: bool = False) -> Callable[..., Any]:
+        def recorded(*args: Any, **kwargs: Any) -> Any:
+            if self._depth:
+                return fn(*args, **kwargs)
+            self.calls.append(
+                Call(category, self.segment, fn, tuple(map(_copy, args)),
+                     {k: _copy(v) for k, v in kwargs.items()})
+            )  # fmt: skip
+            if not unit:
+                return fn(*args, **kwargs)
+            self._depth += 1
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self._depth -= 1
+
+        return recorded
+
+    def _open(self, kind: str) -> None:
+        self.segment = len(self.kind)
+        self.kind[self.segment] = kind
+
+    def _marking_build(self, fn: Any) -> Callable[..., Any]:
+        def build(*args: Any, **kwargs: Any) -> Any:
+            self._open("build")
+            out = fn(*args, **kwargs)
+            self.error = out[2]
+            return out
+
+        return build
+
+    def _marking_trial(self, fn: Any) -> Callable[..., Any]:
+        def trial(*args: Any, **kwargs: Any) -> Any:
+            self._open("trial")
+            return fn(*args, **kwargs)
+
+        return trial
+
+    def _judging(self, fn: Any) -> Callable[..., Any]:
+        def error(*args: Any, **kwargs: Any) -> Any:
+            out = fn(*args, **kwargs)
+            if self.kind.get(self.segment) == "trial":
+                ok = bool(out <= self.error)
+                self.accepted[self.segment] = ok
+                if ok:
+                    self.error = out
+            return out
+
+        return error
+
+    def _outside_after(self, fn: Any) -> Callable[..., Any]:
+        def optimize(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.segment = 0
+
+        return optimize
+
+    def _outside(self, fn: Any) -> Callable[..., Any]:
+        def outside(*args: Any, **kwargs: Any) -> Any:
+            self.segment = 0
+            return fn(*args, **kwargs)
+
+        return outside
+
+    # -- classification
+    def segment_classes(self) -> dict[int, str]:
+        """Per segment: ``accepted``, ``rejected`` or ``outside`` (module docstring)."""
+        out = {0: "outside"}
+        build = None
+        builds: dict[int, bool] = {}
+        for s in sorted(self.kind)[1:]:
+            if self.kind[s] == "build":
+                build = s
+                builds[s] = False
+            else:
+                ok = self.accepted.get(s, False)
+                out[s] = "accepted" if ok else "rejected"
+                if ok and build is not None:
+                    builds[build] = True
+        for s, ok in builds.items():
+            out[s] = "accepted" if ok else "rejected"
+        return out
+
+
+def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
+    """Per update the floor's times (s) by category and class, counts, system sizes.
+
+    The replay runs on a fresh instance with :class:`Capture` installed and must reproduce the
+    recorded run (``rec.check``); after each update its captured calls are timed bare.
+    """
+    n = len(rec.steps)
+    times = {(c, k): np.zeros(n) for c in CATEGORIES for k in CLASSES}
+    counts = {c: np.zeros(n, dtype=int) for c in CATEGORIES}
+    builds, trials, rejected = np.zeros(n, int), np.zeros(n, int), np.zeros(n, int)
+    size = np.zeros(n, int)
+    inst = rec.fresh()
+    with Capture() as cap:
+        for k, step in enumerate(rec.steps):
+            cap.reset()
+            step(inst)
+            classes = cap.segment_classes()
+            with cap.suspended():  # bare calls: no wrapper inside a timed call
+                for call in cap.calls:
+                    times[call.category, classes[call.segment]][k] += call.fastest(repeats)
+                    counts[call.category][k] += 1
+                    if call.category == "factor" and classes[call.segment] != "outside":
+                        size[k] = max(size[k], np.shape(call.args[0])[0])
+            builds[k] = sum(v == "build" for v in cap.kind.values())
+            trials[k] = sum(v == "trial" for v in cap.kind.values())
+            rejected[k] = sum(not v for v in cap.accepted.values())
+            cap.reset()
+            rec.check(inst, k)
+    return {
+        "times": times,
+        "counts": counts,
+        "builds": builds,
+        "trials": trials,
+        "rejected_trials": rejected,
+        "size": size,
+    }
+
+
+def dpotrf_sanity(n: int = 80, repeats: int = 300) -> dict[str, float]:
+    """Smallest times (s) of a bare ``dpotrf`` and two library Cholesky calls at ``n x n``."""
+    rng = np.random.default_rng(0)
+    J = rng.standard_normal((3 * n, n))
+    H = J.T @ J + n * np.eye(n)
+    work = np.asfortranarray(H)
+    out = {}
+    calls: dict[str, Callable[[], Any]] = {
+        "lapack.dpotrf (bare, in place)": lambda: lapack.dpotrf(
+            w, lower=False, clean=False, overwrite_a=True
+        ),
+        "lapack.dpotrf (copying)": lambda: lapack.dpotrf(H, lower=False, clean=False),
+        "scipy.linalg.cholesky": lambda: scipy.linalg.cholesky(H, check_finite=False),
+        "numpy.linalg.cholesky": lambda: np.linalg.cholesky(H),
+    }
+    for name, fn in calls.items():
+        best = np.inf
+        for _ in range(repeats):
+            w = work.copy(order="F")  # noqa: F841 - read by the in-place call
+            t0 = time.perf_counter()
+            fn()
+            best = min(best, time.perf_counter() - t0)
+        out[name] = best
+    factor = lapack.dpotrf(work.copy(order="F"), lower=False, clean=True, overwrite_a=True)[0]
+    if not np.allclose(np.triu(factor), scipy.linalg.cholesky(H)):
+        raise RuntimeError("sanity: the bare dpotrf does not factor H")
+    return out
+
+
+def measure(
+    data: str,
+    steps: int | None,
+    iterations: list[int],
+    repeats: int,
+    floor_repeats: int,
+    blocks: list[int],
+) -> dict[str, Any]:
+    """The floor of each iteration cap's smoother and the lockstep beside iFLS, one stream."""
+    map_size = parse_map_size(lock.DEFAULT_MAP_SIZE[data])
+    peer = lock.DEFAULT_PEERS[data][0]
+    stream = bench.load_stream(data, steps)
+    base = bench.bench_config(map_size)
+    ours = []
+    for it in iterations:
+        config = dataclasses.replace(base, iterations=it)
+        print(f"[floor] {data}: recording oc at {it} iteration(s) ...", file=sys.stderr,
+              flush=True)  # fmt: skip
+        rec = lock.record_ours(stream, "oc", config)
+        rec.name = f"oc, iterations {it}"
+        ours.append(rec)
+    print(f"[floor] {data}: recording {peer} ...", file=sys.stderr, flush=True)
+    peer_rec = lock.record_gtsam(stream, peer, base)
+    floors = {}
+    for rec in ours:
+        print(f"[floor] {data}: floor of {rec.name} ...", file=sys.stderr, flush=True)
+        lock.lockstep([rec], 0, bench.WARMUP_STEPS)  # warm-up: compiled kernels, caches
+        floors[rec.name] = floor_replay(rec, floor_repeats)
+    lockstep = {}
+    for block in blocks:
+        print(f"[floor] {data}: lockstep, block {block} ...", file=sys.stderr, flush=True)
+        wall, cpu = lock.lockstep([*ours, peer_rec], repeats, bench.WARMUP_STEPS, block)
+        lockstep[block] = {"wall": wall, "cpu": cpu}
+    return {
+        "data": data,
+        "steps": len(stream),
+        "map_size": "all" if map_size is None else map_size,
+        "peer": peer,
+        "peer_note": peer_rec.note,
+        "ours": [r.name for r in ours],
+        "floors": floors,
+        "lockstep": lockstep,
+    }
+
+
+def summary(result: dict[str, Any]) -> dict[str, Any]:
+    """Per-step medians (s), means of the parts and the ratios (see :func:`markdown`)."""
+    peer = result["peer"]
+    out: dict[str, Any] = {"rows": [], "parts": []}
+    for name in result["ours"]:
+        fl = result["floors"][name]
+        t = fl["times"]
+        floor = sum(t[c, k] for c in FLOOR for k in CLASSES)
+        by_class = {k: sum(t[c, k] for c in FLOOR) for k in CLASSES}
+        checks = sum(t["checks", k] for k in CLASSES)
+        for block, ls in result["lockstep"].items():
+            for clock in ("cpu", "wall"):
+                full, ifls = ls[clock][name], ls[clock][peer]
+                med_floor, med_full, med_ifls = map(float, map(np.median, (floor, full, ifls)))
+                out["rows"].append({
+                    "ours": name,
+                    "block": block,
+                    "clock": clock,
+                    "floor_s": med_floor,
+                    "accepted_s": float(np.median(by_class["accepted"])),
+                    "rejected_s": float(np.median(by_class["rejected"])),
+                    "outside_s": float(np.median(by_class["outside"])),
+                    "full_s": med_full,
+                    "ifls_s": med_ifls,
+                    "floor_over_ifls": med_floor / med_ifls,
+                    "full_over_ifls": med_full / med_ifls,
+                    "above_floor": 1.0 - med_floor / med_full,
+                    "above_floor_per_step_median": float(np.median(1.0 - floor / full)),
+                    # the overhead (full - floor) that would give full = iFLS, against today's
+                    "overhead_fall_needed": 1.0 - (med_ifls - med_floor) / (med_full - med_floor),
+                })  # fmt: skip
+        out["parts"].append({
+            "ours": name,
+            "mean_ms": {
+                c: {k: 1e3 * float(np.mean(t[c, k])) for k in CLASSES} for c in CATEGORIES
+            },
+            "calls_per_update": {c: float(np.mean(fl["counts"][c])) for c in CATEGORIES},
+            "builds": float(np.mean(fl["builds"])),
+            "trials": float(np.mean(fl["trials"])),
+            "rejected_trials": float(np.mean(fl["rejected_trials"])),
+            "median_n": float(np.median(fl["size"][fl["size"] > 0])),
+            "floor_mean_ms": 1e3 * float(np.mean(floor)),
+            "checks_mean_ms": 1e3 * float(np.mean(checks)),
+            "rejected_share_of_floor": float(np.sum(by_class["rejected"]) / np.sum(floor)),
+        })  # fmt: skip
+    return out
+
+
+def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]) -> str:
+    """The tables of one stream."""
+    lines = [
+        f"## {result['data']} ({result['steps']} steps), map size {result['map_size']}, "
+        f"peer {result['peer']}" + (f" ({result['peer_note']})" if result["peer_note"] else ""),
+        "",
+        "Per-step medians, ms (floor: bare calls, smallest of the floor repeats, summed per "
+        "update; full update and iFLS: smallest of the lockstep rounds). `above floor` = 1 - "
+        "floor / full (medians); `overhead fall` = how much of today's overhead (full - floor) "
+        "would have to go for full = iFLS.",
+        "",
+        "| ours | block | clock | floor | accepted | rejected | outside | full update | iFLS "
+        "| floor / iFLS | full / iFLS | above floor | overhead fall needed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in s["rows"]:
+        lines.append(
+            f"| {r['ours']} | {r['block']} | {r['clock']} | {1e3 * r['floor_s']:.3f} | "
+            f"{1e3 * r['accepted_s']:.3f} | {1e3 * r['rejected_s']:.3f} | "
+            f"{1e3 * r['outside_s']:.3f} | {1e3 * r['full_s']:.3f} | {1e3 * r['ifls_s']:.3f} | "
+            f"{r['floor_over_ifls']:.2f} | {r['full_over_ifls']:.2f} | "
+            f"{100 * r['above_floor']:.0f}% | {100 * r['overhead_fall_needed']:.0f}% |"
+        )
+    for p in s["parts"]:
+        lines += [
+            "",
+            f"{p['ours']}: per update {p['builds']:.2f} system builds, {p['trials']:.2f} LM "
+            f"trials ({p['rejected_trials']:.2f} rejected); damped system n median "
+            f"{p['median_n']:.0f}; floor mean {p['floor_mean_ms']:.3f} ms, of it rejected work "
+            f"{100 * p['rejected_share_of_floor']:.0f}%; other compiled calls (checks, lookups; "
+            f"not in the floor) {p['checks_mean_ms']:.3f} ms.",
+            "",
+            "| part (mean ms per update) | calls | accepted | rejected | outside | total |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c in CATEGORIES:
+            m = p["mean_ms"][c]
+            label = c if c in FLOOR else f"{c} (not in the floor)"
+            lines.append(
+                f"| {label} | {p['calls_per_update'][c]:.2f} | {m['accepted']:.4f} | "
+                f"{m['rejected']:.4f} | {m['outside']:.4f} | {sum(m.values()):.4f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _ints(text: str, flag: str, parser: argparse.ArgumentParser) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",") if v]
+    except ValueError:
+        parser.error(f"{flag}: integers separated by commas, got {text!r}")
+    if not values or min(values) < 1:
+        parser.error(f"{flag}: integers >= 1, got {text!r}")
+    return values
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default="sim,victoria-park",
+                        help="comma-separated: sim, victoria-park")  # fmt: skip
+    parser.add_argument("--steps", type=int, default=None, help="the first N steps")
+    parser.add_argument("--repeats", type=int, default=3, help="lockstep rounds")
+    parser.add_argument("--floor-repeats", type=int, default=5, help="bare calls per call")
+    parser.add_argument("--iterations", default="10,1", help="our iteration caps")
+    parser.add_argument("--block", default="1,50", help="lockstep block sizes")
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args(argv)
+    datas = [d for d in args.data.split(",") if d]
+    for d in datas:
+        if d not in lock.DEFAULT_PEERS:
+            parser.error(f"--data: unknown stream {d!r}")
+    if args.repeats < 1 or args.floor_repeats < 1:
+        parser.error("--repeats and --floor-repeats must be >= 1")
+    if args.steps is not None and args.steps < 1:
+        parser.error("--steps must be >= 1")
+    iterations = _ints(args.iterations, "--iterations", parser)
+    blocks = _ints(args.block, "--block", parser)
+    t0 = time.perf_counter()
+    with single_blas_thread():
+        sanity = dpotrf_sanity()
+        texts, dumps = [], []
+        for d in datas:
+            result = measure(d, args.steps, iterations, args.repeats, args.floor_repeats, blocks)
+            s = summary(result)
+            texts.append(markdown(result, s, sanity))
+            dumps.append({k: result[k] for k in ("data", "steps", "map_size", "peer",
+                                                 "peer_note", "ours")} | s)  # fmt: skip
+    head = [
+        "# The arithmetic floor of a step (issue 22)",
+        "",
+        f"Command: `step_floor.py {' '.join(argv if argv is not None else sys.argv[1:])}`; "
+        f"{args.repeats} lockstep rounds, {args.floor_repeats} bare calls per captured call; "
+        f"BLAS on one thread; run time {time.perf_counter() - t0:.0f} s.",
+        "",
+        "Sanity, smallest of 300 calls at n = 80 (us): "
+        + "; ".join(f"{k} {1e6 * v:.1f}" for k, v in sanity.items())
+        + ".",
+        "",
+    ]
+    text = "\n".join(head) + "\n" + "\n".join(texts)
+    print(text)
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "step_floor.md").write_text(text)
+        payload = {"sanity_s": sanity, "streams": dumps}
+        (args.out / "step_floor.json").write_text(json.dumps(payload, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
