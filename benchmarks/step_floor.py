@@ -123,22 +123,44 @@ def _copy(a: Any) -> Any:
     return out
 
 
+def _rows_none(args: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A kernel's arguments with no factor rows (``params``, ``node``, ``R`` sliced to 0)."""
+    return (*(a[:0] for a in args[:3]), *args[3:])
+
+
+def _order_one(args: tuple[Any, ...]) -> tuple[Any, ...]:
+    """A LAPACK call's arguments at order 1 (the leading 1 x 1 block, the first rhs row)."""
+    a = np.asfortranarray(args[0][:1, :1])
+    return (a, *(b[:1] for b in args[1:2]), *args[2:])
+
+
 @dataclasses.dataclass
 class Call:
-    """One captured call: its category, the solve segment it ran in, the function, inputs."""
+    """One captured call: its category, the solve segment it ran in, the function, inputs.
+
+    ``entry``: how to shrink the inputs to a call that does (almost) no arithmetic, whose
+    time is the call's fixed cost (dispatch, argument unboxing); None: not estimated.
+    """
 
     category: str
     segment: int
     fn: Callable[..., Any]
     args: tuple[Any, ...]
     kwargs: dict[str, Any]
+    entry: Callable[[tuple[Any, ...]], tuple[Any, ...]] | None = None
 
-    def fastest(self, repeats: int) -> float:
-        """The smallest time (s) of ``repeats`` bare calls, each on fresh copies of the inputs."""
+    def fastest(self, repeats: int, empty: bool = False) -> float:
+        """The smallest time (s) of ``repeats`` bare calls, each on fresh copies of the inputs.
+
+        ``empty``: the call shrunk by ``entry`` (its fixed cost).
+        """
         best = np.inf
         clock = time.perf_counter
         for _ in range(repeats):
             args = tuple(_copy(a) for a in self.args)
+            if empty:
+                assert self.entry is not None
+                args = self.entry(args)
             kwargs = {k: _copy(v) for k, v in self.kwargs.items()}
             t0 = clock()
             self.fn(*args, **kwargs)
@@ -186,8 +208,9 @@ class Capture:
                 setattr(holder, name, wrapper)
 
     def __enter__(self) -> Capture:
-        self._set(lapack, "dpotrf", self._recording("factor", lapack.dpotrf))
-        self._set(lapack, "dpotrs", self._recording("triangular solves", lapack.dpotrs))
+        self._set(lapack, "dpotrf", self._recording("factor", lapack.dpotrf, entry=_order_one))
+        self._set(lapack, "dpotrs",
+                  self._recording("triangular solves", lapack.dpotrs, entry=_order_one))
         units = {id(f): self._recording("fold", f, unit=True) for f in SCHUR_UNITS}
         wrapped: dict[int, Any] = {}
         for name, module in list(sys.modules.items()):
@@ -202,10 +225,14 @@ class Capture:
                         wrapped[id(value)] = self._recording(category, value)
                     self._set(module, attr, wrapped[id(value)])
         self._set(kernels, "_ACCUMULATE", {
-            k: self._recording("linearize", f) for k, f in kernels._ACCUMULATE.items()
+            k: self._recording("linearize", f, entry=_rows_none)
+            for k, f in kernels._ACCUMULATE.items()
         })  # fmt: skip
         self._set(kernels, "_LOOPS", {
-            k: (self._recording("linearize", lin), self._recording("errors", err))
+            k: (
+                self._recording("linearize", lin, entry=_rows_none),
+                self._recording("errors", err, entry=_rows_none),
+            )
             for k, (lin, err) in kernels._LOOPS.items()
         })  # fmt: skip
         self._set(solver, "window_system", self._marking_build(solver.window_system))
@@ -221,13 +248,19 @@ class Capture:
         self._patches.clear()
 
     # -- wrappers
-    def _recording(self, category: str, fn: Any, unit: bool = False) -> Callable[..., Any]:
+    def _recording(
+        self,
+        category: str,
+        fn: Any,
+        unit: bool = False,
+        entry: Callable[[tuple[Any, ...]], tuple[Any, ...]] | None = None,
+    ) -> Callable[..., Any]:
         def recorded(*args: Any, **kwargs: Any) -> Any:
             if self._depth:
                 return fn(*args, **kwargs)
             self.calls.append(
                 Call(category, self.segment, fn, tuple(map(_copy, args)),
-                     {k: _copy(v) for k, v in kwargs.items()})
+                     {k: _copy(v) for k, v in kwargs.items()}, entry)
             )  # fmt: skip
             if not unit:
                 return fn(*args, **kwargs)
@@ -316,6 +349,7 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
     n = len(rec.steps)
     times = {(c, k): np.zeros(n) for c in CATEGORIES for k in CLASSES}
     counts = {c: np.zeros(n, dtype=int) for c in CATEGORIES}
+    entry = {c: np.zeros(n) for c in CATEGORIES}
     builds, trials, rejected = np.zeros(n, int), np.zeros(n, int), np.zeros(n, int)
     size = np.zeros(n, int)
     inst = rec.fresh()
@@ -328,6 +362,8 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
                 for call in cap.calls:
                     times[call.category, classes[call.segment]][k] += call.fastest(repeats)
                     counts[call.category][k] += 1
+                    if call.entry is not None:
+                        entry[call.category][k] += call.fastest(repeats, empty=True)
                     if call.category == "factor" and classes[call.segment] != "outside":
                         size[k] = max(size[k], np.shape(call.args[0])[0])
             builds[k] = sum(v == "build" for v in cap.kind.values())
@@ -338,6 +374,7 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
     return {
         "times": times,
         "counts": counts,
+        "entry": entry,
         "builds": builds,
         "trials": trials,
         "rejected_trials": rejected,
@@ -429,6 +466,7 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
         floor = sum(t[c, k] for c in FLOOR for k in CLASSES)
         by_class = {k: sum(t[c, k] for c in FLOOR) for k in CLASSES}
         checks = sum(t["checks", k] for k in CLASSES)
+        arithmetic = floor - sum(fl["entry"][c] for c in FLOOR)  # less the calls' fixed costs
         for block, ls in result["lockstep"].items():
             for clock in ("cpu", "wall"):
                 full, ifls = ls[clock][name], ls[clock][peer]
@@ -438,6 +476,7 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
                     "block": block,
                     "clock": clock,
                     "floor_s": med_floor,
+                    "arithmetic_s": float(np.median(arithmetic)),
                     "accepted_s": float(np.median(by_class["accepted"])),
                     "rejected_s": float(np.median(by_class["rejected"])),
                     "outside_s": float(np.median(by_class["outside"])),
@@ -456,6 +495,7 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
                 c: {k: 1e3 * float(np.mean(t[c, k])) for k in CLASSES} for c in CATEGORIES
             },
             "calls_per_update": {c: float(np.mean(fl["counts"][c])) for c in CATEGORIES},
+            "entry_mean_ms": {c: 1e3 * float(np.mean(fl["entry"][c])) for c in CATEGORIES},
             "builds": float(np.mean(fl["builds"])),
             "trials": float(np.mean(fl["trials"])),
             "rejected_trials": float(np.mean(fl["rejected_trials"])),
@@ -474,17 +514,20 @@ def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]
         f"peer {result['peer']}" + (f" ({result['peer_note']})" if result["peer_note"] else ""),
         "",
         "Per-step medians, ms (floor: bare calls, smallest of the floor repeats, summed per "
-        "update; full update and iFLS: smallest of the lockstep rounds). `above floor` = 1 - "
-        "floor / full (medians); `overhead fall` = how much of today's overhead (full - floor) "
-        "would have to go for full = iFLS.",
+        "update; full update and iFLS: smallest of the lockstep rounds; accepted / rejected / "
+        "outside: the floor's parts, each its own median). `arithmetic`: the floor less the "
+        "fixed cost of its kernel and LAPACK calls (each call timed again with no rows / at "
+        "order 1). `above floor` = 1 - floor / full (medians); `overhead fall` = how much of "
+        "today's overhead (full - floor) would have to go for full = iFLS.",
         "",
-        "| ours | block | clock | floor | accepted | rejected | outside | full update | iFLS "
-        "| floor / iFLS | full / iFLS | above floor | overhead fall needed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| ours | block | clock | floor | arithmetic | accepted | rejected | outside "
+        "| full update | iFLS | floor / iFLS | full / iFLS | above floor | overhead fall needed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in s["rows"]:
         lines.append(
             f"| {r['ours']} | {r['block']} | {r['clock']} | {1e3 * r['floor_s']:.3f} | "
+            f"{1e3 * r['arithmetic_s']:.3f} | "
             f"{1e3 * r['accepted_s']:.3f} | {1e3 * r['rejected_s']:.3f} | "
             f"{1e3 * r['outside_s']:.3f} | {1e3 * r['full_s']:.3f} | {1e3 * r['ifls_s']:.3f} | "
             f"{r['floor_over_ifls']:.2f} | {r['full_over_ifls']:.2f} | "
@@ -499,15 +542,17 @@ def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]
             f"{100 * p['rejected_share_of_floor']:.0f}%; other compiled calls (checks, lookups; "
             f"not in the floor) {p['checks_mean_ms']:.3f} ms.",
             "",
-            "| part (mean ms per update) | calls | accepted | rejected | outside | total |",
-            "|---|---|---|---|---|---|",
+            "| part (mean ms per update) | calls | accepted | rejected | outside | total "
+            "| of it fixed call cost |",
+            "|---|---|---|---|---|---|---|",
         ]
         for c in CATEGORIES:
             m = p["mean_ms"][c]
             label = c if c in FLOOR else f"{c} (not in the floor)"
             lines.append(
                 f"| {label} | {p['calls_per_update'][c]:.2f} | {m['accepted']:.4f} | "
-                f"{m['rejected']:.4f} | {m['outside']:.4f} | {sum(m.values()):.4f} |"
+                f"{m['rejected']:.4f} | {m['outside']:.4f} | {sum(m.values()):.4f} | "
+                f"{p['entry_mean_ms'][c]:.4f} |"
             )
     return "\n".join(lines) + "\n"
 
