@@ -176,8 +176,12 @@ class Capture:
     ``accepted[s]`` whether a trial's error did not exceed its system's.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, copying: bool = True) -> None:
+        #: True: record each call with copies of its inputs (``calls``); False: only time it
+        #: where it runs, in the update (``timed``: category, segment, seconds)
+        self.copying = copying
         self.calls: list[Call] = []
+        self.timed: list[tuple[str, int, float]] = []
         self.segment = 0
         self.kind: dict[int, str] = {0: "outside"}
         self.accepted: dict[int, bool] = {}
@@ -188,7 +192,7 @@ class Capture:
 
     def reset(self) -> None:
         """Forget the last update's calls (before the next update)."""
-        self.calls, self.segment = [], 0
+        self.calls, self.timed, self.segment = [], [], 0
         self.kind, self.accepted, self.error = {0: "outside"}, {}, np.inf
 
     # -- installing
@@ -255,9 +259,20 @@ class Capture:
         unit: bool = False,
         entry: Callable[[tuple[Any, ...]], tuple[Any, ...]] | None = None,
     ) -> Callable[..., Any]:
+        clock = time.perf_counter
+
         def recorded(*args: Any, **kwargs: Any) -> Any:
             if self._depth:
                 return fn(*args, **kwargs)
+            if not self.copying:  # timed where it runs; the calls inside it pass through
+                segment = self.segment
+                self._depth += 1
+                t0 = clock()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    self.timed.append((category, segment, clock() - t0))
+                    self._depth -= 1
             self.calls.append(
                 Call(category, self.segment, fn, tuple(map(_copy, args)),
                      {k: _copy(v) for k, v in kwargs.items()}, entry)
@@ -382,6 +397,27 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
     }
 
 
+def in_situ_replay(rec: lock.Recorded) -> dict[tuple[str, str], np.ndarray]:
+    """Per update the time (s) the floor's calls took where they ran, by category and class.
+
+    The same calls as :func:`floor_replay`, each timed once inside the update (its inputs as
+    the update left them in the caches; a timer of ``perf_counter`` around each call).
+    """
+    n = len(rec.steps)
+    times = {(c, k): np.zeros(n) for c in CATEGORIES for k in CLASSES}
+    inst = rec.fresh()
+    with Capture(copying=False) as cap:
+        for k, step in enumerate(rec.steps):
+            cap.reset()
+            step(inst)
+            classes = cap.segment_classes()
+            for category, segment, dt in cap.timed:
+                times[category, classes[segment]][k] += dt
+            cap.reset()
+            rec.check(inst, k)
+    return times
+
+
 def dpotrf_sanity(n: int = 80, repeats: int = 300) -> dict[str, float]:
     """Smallest times (s) of a bare ``dpotrf`` and two library Cholesky calls at ``n x n``."""
     rng = np.random.default_rng(0)
@@ -439,6 +475,7 @@ def measure(
         print(f"[floor] {data}: floor of {rec.name} ...", file=sys.stderr, flush=True)
         lock.lockstep([rec], 0, bench.WARMUP_STEPS)  # warm-up: compiled kernels, caches
         floors[rec.name] = floor_replay(rec, floor_repeats)
+        floors[rec.name]["in_situ"] = in_situ_replay(rec)
     lockstep = {}
     for block in blocks:
         print(f"[floor] {data}: lockstep, block {block} ...", file=sys.stderr, flush=True)
@@ -467,6 +504,8 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
         by_class = {k: sum(t[c, k] for c in FLOOR) for k in CLASSES}
         checks = sum(t["checks", k] for k in CLASSES)
         arithmetic = floor - sum(fl["entry"][c] for c in FLOOR)  # less the calls' fixed costs
+        in_situ = sum(fl["in_situ"][c, k] for c in FLOOR for k in CLASSES)
+        nothing_taken = (fl["trials"] > 0) & (fl["rejected_trials"] == fl["trials"])
         for block, ls in result["lockstep"].items():
             for clock in ("cpu", "wall"):
                 full, ifls = ls[clock][name], ls[clock][peer]
@@ -477,6 +516,7 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
                     "clock": clock,
                     "floor_s": med_floor,
                     "arithmetic_s": float(np.median(arithmetic)),
+                    "in_situ_s": float(np.median(in_situ)),
                     "accepted_s": float(np.median(by_class["accepted"])),
                     "rejected_s": float(np.median(by_class["rejected"])),
                     "outside_s": float(np.median(by_class["outside"])),
@@ -503,6 +543,12 @@ def summary(result: dict[str, Any]) -> dict[str, Any]:
             "floor_mean_ms": 1e3 * float(np.mean(floor)),
             "checks_mean_ms": 1e3 * float(np.mean(checks)),
             "rejected_share_of_floor": float(np.sum(by_class["rejected"]) / np.sum(floor)),
+            # updates that start at their optimum: every trial rejected, no step taken
+            "all_rejected_updates": int(np.sum(nothing_taken)),
+            "all_rejected_share_of_rejected": float(
+                np.sum(by_class["rejected"][nothing_taken]) / max(np.sum(by_class["rejected"]),
+                                                                  1e-300)
+            ),
         })  # fmt: skip
     return out
 
@@ -517,17 +563,18 @@ def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]
         "update; full update and iFLS: smallest of the lockstep rounds; accepted / rejected / "
         "outside: the floor's parts, each its own median). `arithmetic`: the floor less the "
         "fixed cost of its kernel and LAPACK calls (each call timed again with no rows / at "
-        "order 1). `above floor` = 1 - floor / full (medians); `overhead fall` = how much of "
+        "order 1). `in situ`: the same calls timed once each where they ran, in an update. "
+        "`above floor` = 1 - floor / full (medians); `overhead fall` = how much of "
         "today's overhead (full - floor) would have to go for full = iFLS.",
         "",
-        "| ours | block | clock | floor | arithmetic | accepted | rejected | outside "
+        "| ours | block | clock | floor | arithmetic | in situ | accepted | rejected | outside "
         "| full update | iFLS | floor / iFLS | full / iFLS | above floor | overhead fall needed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in s["rows"]:
         lines.append(
             f"| {r['ours']} | {r['block']} | {r['clock']} | {1e3 * r['floor_s']:.3f} | "
-            f"{1e3 * r['arithmetic_s']:.3f} | "
+            f"{1e3 * r['arithmetic_s']:.3f} | {1e3 * r['in_situ_s']:.3f} | "
             f"{1e3 * r['accepted_s']:.3f} | {1e3 * r['rejected_s']:.3f} | "
             f"{1e3 * r['outside_s']:.3f} | {1e3 * r['full_s']:.3f} | {1e3 * r['ifls_s']:.3f} | "
             f"{r['floor_over_ifls']:.2f} | {r['full_over_ifls']:.2f} | "
@@ -539,8 +586,10 @@ def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]
             f"{p['ours']}: per update {p['builds']:.2f} system builds, {p['trials']:.2f} LM "
             f"trials ({p['rejected_trials']:.2f} rejected); damped system n median "
             f"{p['median_n']:.0f}; floor mean {p['floor_mean_ms']:.3f} ms, of it rejected work "
-            f"{100 * p['rejected_share_of_floor']:.0f}%; other compiled calls (checks, lookups; "
-            f"not in the floor) {p['checks_mean_ms']:.3f} ms.",
+            f"{100 * p['rejected_share_of_floor']:.0f}% ({p['all_rejected_updates']} updates "
+            "rejected every trial, i.e. took no step; they hold "
+            f"{100 * p['all_rejected_share_of_rejected']:.0f}% of the rejected work); other "
+            f"compiled calls (checks, lookups; not in the floor) {p['checks_mean_ms']:.3f} ms.",
             "",
             "| part (mean ms per update) | calls | accepted | rejected | outside | total "
             "| of it fixed call cost |",
