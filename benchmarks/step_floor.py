@@ -30,7 +30,10 @@ Every other compiled call (finiteness checks, key lookups, index builders) is ti
 way and reported apart (``checks``), outside the floor. After each update every captured call
 is run ``F`` times on fresh copies of its inputs (copied outside the timer), the smallest time
 counts (hot caches: a lower bound of the call's cost in the update), and the calls' times are
-summed per update.
+summed per update. Each kernel and LAPACK call is also timed shrunk (the kernel with no factor
+rows, LAPACK at order 1): its fixed cost (dispatch, argument unboxing); the floor less these is
+``arithmetic``. A second replay times the same calls once each where they run, inside the
+update (``in situ``: their inputs as the update left them in the caches).
 
 **Accepted and rejected work.** Each call is also filed under the part of the LM solve it
 belongs to: a system build (``window_system``), a trial (``solve_damped`` to its
@@ -43,10 +46,12 @@ Gauss-Newton-like steps. iFLS makes one Gauss-Newton step per update.
 
 **Beside it**, in the same process: the full ``update`` of the same smoother(s) and iFLS's
 (``gtsam_incremental_fls`` on the simulation, ``gtsam_incremental_fls_keep`` on Victoria Park)
-in :func:`bench_lockstep.lockstep` (per step the smallest of ``R`` rounds; ``--block``: steps of
-one estimator before the next one's), wall and CPU time. Each ``--iterations`` value is its own
-smoother (``WindowConfig.iterations``; 10 is the default). BLAS runs on one thread. A sanity
-line times a bare ``dpotrf`` at ``n = 80`` against ``scipy.linalg.cholesky`` and
+in :func:`bench_lockstep.lockstep` (``--block``: steps of one estimator before the next one's),
+wall and CPU time. ``R`` rounds, each one lockstep round per block size and then the floor and
+in-situ replays, so that all of them see the machine within seconds of each other; per step
+the smallest of the rounds counts. Each ``--iterations`` value is its own smoother
+(``WindowConfig.iterations``; 10 is the default). BLAS runs on one thread. A sanity line times
+a bare ``dpotrf`` at ``n = 80`` against ``scipy.linalg.cholesky`` and
 ``numpy.linalg.cholesky``.
 """
 
@@ -243,6 +248,7 @@ class Capture:
         self._set(solver, "solve_damped", self._marking_trial(solver.solve_damped))
         self._set(solver, "window_error", self._judging(solver.window_error))
         self._set(solver, "optimize", self._outside_after(solver.optimize))
+        self._set(solver, "back_substitute", self._outside(solver.back_substitute))
         self._set(marginalization, "marginalize", self._outside(marginalization.marginalize))
         return self
 
@@ -447,6 +453,16 @@ def dpotrf_sanity(n: int = 80, repeats: int = 300) -> dict[str, float]:
     return out
 
 
+def _smallest(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    """Two floor replays of the same run: per step the smaller times; the counts must agree."""
+    for key in ("builds", "trials", "rejected_trials", "size"):
+        if not np.array_equal(a[key], b[key]):
+            raise RuntimeError(f"floor replays disagree on {key}")
+    for key in ("times", "entry", "in_situ"):
+        a[key] = {k: np.minimum(v, b[key][k]) for k, v in a[key].items()}
+    return a
+
+
 def measure(
     data: str,
     steps: int | None,
@@ -470,17 +486,27 @@ def measure(
         ours.append(rec)
     print(f"[floor] {data}: recording {peer} ...", file=sys.stderr, flush=True)
     peer_rec = lock.record_gtsam(stream, peer, base)
-    floors = {}
-    for rec in ours:
-        print(f"[floor] {data}: floor of {rec.name} ...", file=sys.stderr, flush=True)
-        lock.lockstep([rec], 0, bench.WARMUP_STEPS)  # warm-up: compiled kernels, caches
-        floors[rec.name] = floor_replay(rec, floor_repeats)
-        floors[rec.name]["in_situ"] = in_situ_replay(rec)
-    lockstep = {}
-    for block in blocks:
-        print(f"[floor] {data}: lockstep, block {block} ...", file=sys.stderr, flush=True)
-        wall, cpu = lock.lockstep([*ours, peer_rec], repeats, bench.WARMUP_STEPS, block)
-        lockstep[block] = {"wall": wall, "cpu": cpu}
+    for rec in ours:  # warm-up: compiled kernels, caches
+        lock.lockstep([rec], 0, bench.WARMUP_STEPS)
+    floors: dict[str, dict[str, Any]] = {}
+    lockstep: dict[int, dict[str, dict[str, np.ndarray]]] = {}
+    # round after round: the lockstep of each block size, then the floor and in-situ replays,
+    # so that all of them see the machine within seconds of each other; per step the smallest
+    for rnd in range(repeats):
+        for block in blocks:
+            print(f"[floor] {data}: round {rnd + 1}/{repeats}, lockstep, block {block} ...",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            wall, cpu = lock.lockstep([*ours, peer_rec], 1, bench.WARMUP_STEPS, block)
+            for clock, times in (("wall", wall), ("cpu", cpu)):
+                kept = lockstep.setdefault(block, {}).setdefault(clock, times)
+                for name in kept:
+                    kept[name] = np.minimum(kept[name], times[name])
+        for rec in ours:
+            print(f"[floor] {data}: round {rnd + 1}/{repeats}, floor of {rec.name} ...",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            fl = floor_replay(rec, floor_repeats)
+            fl["in_situ"] = in_situ_replay(rec)
+            floors[rec.name] = fl if rec.name not in floors else _smallest(floors[rec.name], fl)
     return {
         "data": data,
         "steps": len(stream),
@@ -559,8 +585,8 @@ def markdown(result: dict[str, Any], s: dict[str, Any], sanity: dict[str, float]
         f"## {result['data']} ({result['steps']} steps), map size {result['map_size']}, "
         f"peer {result['peer']}" + (f" ({result['peer_note']})" if result["peer_note"] else ""),
         "",
-        "Per-step medians, ms (floor: bare calls, smallest of the floor repeats, summed per "
-        "update; full update and iFLS: smallest of the lockstep rounds; accepted / rejected / "
+        "Per-step medians, ms (floor: bare calls, smallest of the bare calls and rounds, summed "
+        "per update; full update and iFLS: smallest of the lockstep rounds; accepted / rejected / "
         "outside: the floor's parts, each its own median). `arithmetic`: the floor less the "
         "fixed cost of its kernel and LAPACK calls (each call timed again with no rows / at "
         "order 1). `in situ`: the same calls timed once each where they ran, in an update. "
@@ -621,8 +647,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", default="sim,victoria-park",
                         help="comma-separated: sim, victoria-park")  # fmt: skip
     parser.add_argument("--steps", type=int, default=None, help="the first N steps")
-    parser.add_argument("--repeats", type=int, default=3, help="lockstep rounds")
-    parser.add_argument("--floor-repeats", type=int, default=5, help="bare calls per call")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds (each: the lockstep, the floor and in-situ replays)")
+    parser.add_argument("--floor-repeats", type=int, default=3,
+                        help="bare calls per captured call and round")  # fmt: skip
     parser.add_argument("--iterations", default="10,1", help="our iteration caps")
     parser.add_argument("--block", default="1,50", help="lockstep block sizes")
     parser.add_argument("--out", type=Path, default=None)
@@ -651,7 +679,8 @@ def main(argv: list[str] | None = None) -> int:
         "# The arithmetic floor of a step (issue 22)",
         "",
         f"Command: `step_floor.py {' '.join(argv if argv is not None else sys.argv[1:])}`; "
-        f"{args.repeats} lockstep rounds, {args.floor_repeats} bare calls per captured call; "
+        f"{args.repeats} rounds (lockstep, floor and in-situ replays alternated), "
+        f"{args.floor_repeats} bare calls per captured call and round; "
         f"BLAS on one thread; run time {time.perf_counter() - t0:.0f} s.",
         "",
         "Sanity, smallest of 300 calls at n = 80 (us): "
