@@ -424,6 +424,11 @@ def in_situ_replay(rec: lock.Recorded) -> dict[tuple[str, str], np.ndarray]:
     return times
 
 
+def _sanity() -> dict[str, float]:
+    """:func:`dpotrf_sanity` at ``n = 80`` and at the paper window's ``n = 83``, one dict."""
+    return {f"{k}, n = {n}": v for n in (80, 83) for k, v in dpotrf_sanity(n).items()}
+
+
 def dpotrf_sanity(n: int = 80, repeats: int = 300) -> dict[str, float]:
     """Smallest times (s) of a bare ``dpotrf`` and two library Cholesky calls at ``n x n``."""
     rng = np.random.default_rng(0)
@@ -667,10 +672,14 @@ def main(argv: list[str] | None = None) -> int:
     blocks = _ints(args.block, "--block", parser)
     t0 = time.perf_counter()
     with single_blas_thread():
-        sanity = dpotrf_sanity()
+        # at the start and after each stream (smallest of all): a 300-call burst lasts a few
+        # milliseconds and may fall on a busy moment of the shared machine
+        sanity = _sanity()
         texts, dumps = [], []
         for d in datas:
             result = measure(d, args.steps, iterations, args.repeats, args.floor_repeats, blocks)
+            sanity = {k: min(v, w) for (k, v), w in zip(sanity.items(), _sanity().values(),
+                                                         strict=True)}  # fmt: skip
             s = summary(result)
             texts.append(markdown(result, s, sanity))
             dumps.append({k: result[k] for k in ("data", "steps", "map_size", "peer",
@@ -683,7 +692,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.floor_repeats} bare calls per captured call and round; "
         f"BLAS on one thread; run time {time.perf_counter() - t0:.0f} s.",
         "",
-        "Sanity, smallest of 300 calls at n = 80 (us): "
+        "Sanity, smallest of 300 calls (at the start and after each stream), us: "
         + "; ".join(f"{k} {1e6 * v:.1f}" for k, v in sanity.items())
         + ".",
         "",
