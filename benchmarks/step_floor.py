@@ -361,41 +361,67 @@ class Capture:
         return out
 
 
+#: A call's code: ``CATEGORIES`` index times ``len(CLASSES)`` plus its ``CLASSES`` index.
+_CODES = {(c, k): i * len(CLASSES) + j for i, c in enumerate(CATEGORIES)
+          for j, k in enumerate(CLASSES)}  # fmt: skip
+
+#: Per step, per captured call in order: its code, its time and its fixed cost (s; NaN: none).
+PerCall = list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def _totals(per_call: PerCall) -> tuple[dict[tuple[str, str], np.ndarray], dict[str, np.ndarray]]:
+    """Per step the calls' times summed by category and class, and their fixed costs by category."""
+    n, m = len(per_call), len(_CODES)
+    summed, fixed = np.zeros((m, n)), np.zeros((m, n))
+    for k, (codes, t, e) in enumerate(per_call):
+        summed[:, k] = np.bincount(codes, t, minlength=m)
+        fixed[:, k] = np.bincount(codes, np.nan_to_num(e), minlength=m)
+    times = {key: summed[code] for key, code in _CODES.items()}
+    entry = {c: sum(fixed[_CODES[c, k]] for k in CLASSES) for c in CATEGORIES}
+    return times, entry
+
+
 def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
     """Per update the floor's times (s) by category and class, counts, system sizes.
 
     The replay runs on a fresh instance with :class:`Capture` installed and must reproduce the
-    recorded run (``rec.check``); after each update its captured calls are timed bare.
+    recorded run (``rec.check``); after each update its captured calls are timed bare
+    (``per_call``: each call's smallest time, the same calls in the same order in every
+    replay of the run).
     """
     n = len(rec.steps)
-    times = {(c, k): np.zeros(n) for c in CATEGORIES for k in CLASSES}
     counts = {c: np.zeros(n, dtype=int) for c in CATEGORIES}
-    entry = {c: np.zeros(n) for c in CATEGORIES}
     builds, trials, rejected = np.zeros(n, int), np.zeros(n, int), np.zeros(n, int)
     size = np.zeros(n, int)
+    per_call: PerCall = []
     inst = rec.fresh()
     with Capture() as cap:
         for k, step in enumerate(rec.steps):
             cap.reset()
             step(inst)
             classes = cap.segment_classes()
+            codes = np.array([_CODES[c.category, classes[c.segment]] for c in cap.calls], int)
+            t, e = np.zeros(len(cap.calls)), np.full(len(cap.calls), np.nan)
             with cap.suspended():  # bare calls: no wrapper inside a timed call
-                for call in cap.calls:
-                    times[call.category, classes[call.segment]][k] += call.fastest(repeats)
+                for i, call in enumerate(cap.calls):
+                    t[i] = call.fastest(repeats)
                     counts[call.category][k] += 1
                     if call.entry is not None:
-                        entry[call.category][k] += call.fastest(repeats, empty=True)
+                        e[i] = call.fastest(repeats, empty=True)
                     if call.category == "factor" and classes[call.segment] != "outside":
                         size[k] = max(size[k], np.shape(call.args[0])[0])
+            per_call.append((codes, t, e))
             builds[k] = sum(v == "build" for v in cap.kind.values())
             trials[k] = sum(v == "trial" for v in cap.kind.values())
             rejected[k] = sum(not v for v in cap.accepted.values())
             cap.reset()
             rec.check(inst, k)
+    times, entry = _totals(per_call)
     return {
         "times": times,
         "counts": counts,
         "entry": entry,
+        "per_call": per_call,
         "builds": builds,
         "trials": trials,
         "rejected_trials": rejected,
@@ -403,25 +429,25 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
     }
 
 
-def in_situ_replay(rec: lock.Recorded) -> dict[tuple[str, str], np.ndarray]:
-    """Per update the time (s) the floor's calls took where they ran, by category and class.
+def in_situ_replay(rec: lock.Recorded) -> PerCall:
+    """Per update the time (s) of each of the floor's calls where it ran (``PerCall``).
 
     The same calls as :func:`floor_replay`, each timed once inside the update (its inputs as
     the update left them in the caches; a timer of ``perf_counter`` around each call).
     """
-    n = len(rec.steps)
-    times = {(c, k): np.zeros(n) for c in CATEGORIES for k in CLASSES}
+    out: PerCall = []
     inst = rec.fresh()
     with Capture(copying=False) as cap:
         for k, step in enumerate(rec.steps):
             cap.reset()
             step(inst)
             classes = cap.segment_classes()
-            for category, segment, dt in cap.timed:
-                times[category, classes[segment]][k] += dt
+            codes = np.array([_CODES[c, classes[s]] for c, s, _ in cap.timed], dtype=int)
+            t = np.array([dt for *_, dt in cap.timed])
+            out.append((codes, t, np.full(t.size, np.nan)))
             cap.reset()
             rec.check(inst, k)
-    return times
+    return out
 
 
 def _sanity() -> dict[str, float]:
@@ -459,12 +485,19 @@ def dpotrf_sanity(n: int = 80, repeats: int = 300) -> dict[str, float]:
 
 
 def _smallest(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """Two floor replays of the same run: per step the smaller times; the counts must agree."""
+    """Two floor replays of the same run: per call the smaller time; the calls must agree."""
     for key in ("builds", "trials", "rejected_trials", "size"):
         if not np.array_equal(a[key], b[key]):
             raise RuntimeError(f"floor replays disagree on {key}")
-    for key in ("times", "entry", "in_situ"):
-        a[key] = {k: np.minimum(v, b[key][k]) for k, v in a[key].items()}
+    for key in ("per_call", "in_situ_calls"):
+        merged = []
+        for (codes, t, e), (codes_b, t_b, e_b) in zip(a[key], b[key], strict=True):
+            if not np.array_equal(codes, codes_b):
+                raise RuntimeError(f"floor replays disagree on the calls ({key})")
+            merged.append((codes, np.minimum(t, t_b), np.fmin(e, e_b)))
+        a[key] = merged
+    a["times"], a["entry"] = _totals(a["per_call"])
+    a["in_situ"] = _totals(a["in_situ_calls"])[0]
     return a
 
 
@@ -510,7 +543,8 @@ def measure(
             print(f"[floor] {data}: round {rnd + 1}/{repeats}, floor of {rec.name} ...",
                   file=sys.stderr, flush=True)  # fmt: skip
             fl = floor_replay(rec, floor_repeats)
-            fl["in_situ"] = in_situ_replay(rec)
+            fl["in_situ_calls"] = in_situ_replay(rec)
+            fl["in_situ"] = _totals(fl["in_situ_calls"])[0]
             floors[rec.name] = fl if rec.name not in floors else _smallest(floors[rec.name], fl)
     return {
         "data": data,
