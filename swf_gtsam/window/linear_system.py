@@ -221,18 +221,19 @@ def _all_rows_on(
     The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
     columns through ``column_map``, group after group, by the same compiled accumulation
     on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
-    ``(H, g, error)``. None (take the general loop) if a group is not compiled and Gaussian,
-    has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
-    row touching a column that ``column_map`` leaves out.
+    ``(H, g, error)``. With a group of 8 rows or more the error is, as there, every group's
+    :func:`_row_error` summed group after group. None (take the general loop) if a group is not
+    compiled and Gaussian, has a degenerate geometry, or a row touching a column that
+    ``column_map`` leaves out.
     """
     chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    many = False  # a group of 8 rows or more: the errors summed by np.sum (_row_error)
     for group, mask in picks:  # every group checked before any is evaluated
         if group.kernel is None or not group.gaussian:
             return None
         rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
         n = rows.size  # type: ignore[union-attr]
-        if n >= 8:
-            return None
+        many = many or n >= 8
         first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
         chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
     H = np.zeros((size, size))
@@ -251,10 +252,14 @@ def _all_rows_on(
         if bad >= 0:
             return None
         error += err
+    if many:
+        error = 0.0
+        for group, rows in chosen:
+            error += _row_error(group, rows, x_hat)
     return H, g, error
 
 
-def _row_error(group: FactorGroup, rows: np.ndarray, x_hat: np.ndarray) -> float:
+def _row_error(group: FactorGroup, rows: np.ndarray | slice, x_hat: np.ndarray) -> float:
     """The error of the rows ``rows`` of a compiled Gaussian group, summed by ``np.sum``.
 
     Bitwise the error :meth:`~swf_gtsam.window.backends.CompiledBackend.row_blocks` reports
