@@ -221,10 +221,12 @@ def _all_rows_on(
     The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
     columns through ``column_map``, group after group, by the same compiled accumulation
     on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
-    ``(H, g, error)``. With a group of 8 rows or more the error is, as there, every group's
-    :func:`_row_error` summed group after group. None (take the general loop) if a group is not
-    compiled and Gaussian, has a degenerate geometry, or a row touching a column that
-    ``column_map`` leaves out.
+    ``(H, g, error)``. With a group of 8 rows or more the error is, as there, the groups'
+    errors summed group after group, each the ``np.sum`` of its rows' errors: for a group of
+    8 rows or more :func:`_row_error`, for a smaller one the compiled accumulation's own sum
+    (in row order, which is ``np.sum``'s below 8 terms, of the same per-row errors). None
+    (take the general loop) if a group is not compiled and Gaussian, has a degenerate
+    geometry, or a row touching a column that ``column_map`` leaves out.
     """
     chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
     many = False  # a group of 8 rows or more: the errors summed by np.sum (_row_error)
@@ -239,6 +241,7 @@ def _all_rows_on(
     H = np.zeros((size, size))
     g = np.zeros(size)
     error = 0.0
+    errors = []
     for group, rows in chosen:
         assert group.kernel is not None
         code, packed = group.kernel
@@ -252,10 +255,12 @@ def _all_rows_on(
         if bad >= 0:
             return None
         error += err
-    if many:
+        errors.append(err)
+    if many:  # every group's error as np.sum of its rows' errors, summed group after group
         error = 0.0
-        for group, rows in chosen:
-            error += _row_error(group, rows, x_hat)
+        for (group, rows), err in zip(chosen, errors, strict=True):
+            n = rows.stop - rows.start if isinstance(rows, slice) else rows.size
+            error += _row_error(group, rows, x_hat) if n >= 8 else err
     return H, g, error
 
 

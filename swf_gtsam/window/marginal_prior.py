@@ -202,6 +202,10 @@ def _pinv_solve(H_mm: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.pinv(H_mm, rcond=1e-12, hermitian=True) @ rhs
 
 
+#: No layout rows (read only): :meth:`MarginalPrior.other_estimates_in` of a planar prior.
+_NO_ROWS = np.zeros(0, dtype=np.int64)
+_NO_ROWS.setflags(write=False)
+
 #: :func:`flat_index` per kind sequence (cleared when it holds :data:`_FLAT_CACHE_SIZE`).
 _FLAT_CACHE: dict[tuple[StateKind, ...], tuple[np.ndarray, np.ndarray]] = {}
 _FLAT_CACHE_SIZE = 512
@@ -301,16 +305,35 @@ class MarginalPrior:
         """The layout's columns of every tangent entry, and the entries read from ``x_hat``.
 
         ``x_hat`` is the layout's ``(n, 3)`` stacked estimate (:meth:`StateLayout.stack`); the
-        values are those of the estimate mapping it was stacked from.
+        values are those of the estimate mapping it was stacked from: ``x_hat[nodes, within]``,
+        read by the flat positions ``nodes * width + within`` when ``x_hat`` is a C-ordered
+        ``(n, width)`` array (the same entries copied), kept with the rows for the last layout.
         """
-
-        def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            state, within = self._flat[2]
-            nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
-            return layout.offsets[nodes] + within, nodes, within
-
-        cols, nodes, within = self._for_layout("_layout_rows", layout, rows)
+        cached = self.__dict__.get("_layout_rows")
+        if cached is None or cached[0] is not layout:
+            cached = (layout, *self._layout_rows_of(layout))
+            self.__dict__["_layout_rows"] = cached
+        _, cols, nodes, within, flat = cached
+        if flat is not None and x_hat.ndim == 2 and x_hat.shape[1] == flat[0]:
+            if x_hat.flags.c_contiguous:
+                return cols, x_hat.take(flat[1])
         return cols, x_hat[nodes, within]
+
+    def _layout_rows_of(
+        self, layout: StateLayout
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, np.ndarray] | None]:
+        """``(columns, nodes, within, (width, flat positions) or None)`` of :meth:`_in_layout`.
+
+        The flat positions index a C-ordered ``(n, width)`` array, ``width`` the layout's
+        stacked width; None if an entry would not lie inside its row there.
+        """
+        state, within = self._flat[2]
+        nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
+        width = layout.width
+        flat = None
+        if within.size == 0 or (int(within.min()) >= 0 and int(within.max()) < width):
+            flat = (width, nodes * width + within)
+        return layout.offsets[nodes] + within, nodes, within, flat
 
     def _for_layout(self, name: str, layout: StateLayout, build: Callable[[], Any]) -> Any:
         """``build()`` for ``layout``, kept for the last layout asked.
@@ -332,6 +355,9 @@ class MarginalPrior:
         The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
         (kept for the last layout).
         """
+        cached = self.__dict__.get("_estimate_rows")
+        if cached is not None and cached[0] is layout:  # every iteration of an update
+            return cached[1]  # type: ignore[no-any-return]
 
         def held(keys: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             here = np.fromiter((k in layout.index for k in keys.tolist()), bool, keys.size)
@@ -384,7 +410,7 @@ class MarginalPrior:
         stored ``x_breve`` (:meth:`estimates_in` has the planar ones); empty for a planar prior.
         """
         if self.planar:
-            return np.zeros(0, dtype=np.int64), []
+            return _NO_ROWS, []
         pairs = [
             (k, kind)
             for k, kind in zip(self.keys, self.kinds, strict=True)
