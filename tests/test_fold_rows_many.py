@@ -17,7 +17,7 @@ import pytest
 from _streams import Driver, make_smoother, small_stream
 
 from swf_gtsam.factors import kernels
-from swf_gtsam.window import linear_system, marginalization
+from swf_gtsam.window import fold_kernels, linear_system, marginalization
 from swf_gtsam.window.backends import COMPILED
 
 
@@ -140,3 +140,50 @@ def test_planted_sequential_error_is_caught(
             want = _general_loop(chosen, source, column_map, size, x_hat, x_star)
             differs = differs or not _same(got, want)
     assert differs
+
+
+def _numpy_mapped_columns(block: np.ndarray, rows: np.ndarray, column_map: np.ndarray) -> tuple:
+    """The replaced numpy code: two gathers and ``min() >= 0``."""
+    cols = column_map[block[rows]]
+    return cols, bool(cols.min() >= 0)
+
+
+def _random_blocks(seed: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(400):
+        n_cols = int(rng.integers(1, 40))
+        column_map = rng.permutation(n_cols + 5)[:n_cols].astype(np.int64) - 2
+        if rng.random() < 0.5:
+            column_map = np.abs(column_map)  # every column inside
+        n, d = int(rng.integers(1, 16)), int(rng.choice([2, 3, 5, 6]))
+        block = rng.integers(0, n_cols, size=(n, d)).astype(np.int64)
+        rows = np.flatnonzero(rng.random(n) < 0.6)
+        if rows.size == 0:
+            rows = np.array([int(rng.integers(n))], dtype=np.int64)
+        out.append((block, rows, column_map))
+    return out
+
+
+def test_mapped_columns_equals_numpy() -> None:
+    """Random blocks, row selections and column maps (some with columns left out, -1 and
+    other negatives): the same columns, dtype and inside flag; strided blocks too."""
+    outside = inside = 0
+    for block, rows, column_map in _random_blocks(0):
+        for b in (block, np.asfortranarray(block)):
+            got, ok = fold_kernels.mapped_columns(b, rows, column_map)
+            want, want_ok = _numpy_mapped_columns(b, rows, column_map)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes() and ok == want_ok
+            outside += not ok
+            inside += ok
+    assert outside > 50 and inside > 50
+
+
+def test_mapped_columns_planted_bug_is_caught() -> None:
+    """A check that lets column 0 count as left out (``c <= 0``) differs from numpy's."""
+
+    def planted(block: np.ndarray, rows: np.ndarray, column_map: np.ndarray) -> tuple:
+        cols = column_map[block[rows]]
+        return cols, bool(cols.min() > 0)
+
+    assert any(planted(*case)[1] != _numpy_mapped_columns(*case)[1] for case in _random_blocks(1))

@@ -19,8 +19,14 @@ from swf_gtsam.compiled import compiled
 
 __all__ = [
     "rows_touching",
-    "dropped_rhs", "symmetrized_difference", "schur_terms", "symmetrized", "map_columns",
-    "gain_rows", "gain_update",
+    "mapped_columns",
+    "dropped_rhs",
+    "symmetrized_difference",
+    "schur_terms",
+    "symmetrized",
+    "map_columns",
+    "gain_rows",
+    "gain_update",
 ]
 
 
@@ -167,3 +173,26 @@ def rows_touching(node: np.ndarray, leaving: np.ndarray) -> np.ndarray:
                 out[i] = True
                 break
     return out
+
+
+@compiled
+def mapped_columns(
+    block: np.ndarray, rows: np.ndarray, column_map: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """``(column_map[block[rows]], inside)``: the rows' columns mapped, and whether all are >= 0.
+
+    ``block``: a group's ``(N, D)`` layout columns (:meth:`FactorGroup.column_block`);
+    ``rows``: the rows taken; ``column_map``: each layout column's column elsewhere, -1 for
+    none (:meth:`StateLayout.columns_in`). numpy's two gathers and ``min() >= 0`` (an empty
+    selection counts as inside).
+    """
+    n, d = rows.shape[0], block.shape[1]
+    out = np.empty((n, d), dtype=np.int64)
+    inside = True
+    for i in range(n):
+        for j in range(d):
+            c = column_map[block[rows[i], j]]
+            out[i, j] = c
+            if c < 0:
+                inside = False
+    return out, inside

@@ -21,6 +21,7 @@ import scipy.sparse
 
 from swf_gtsam.factors import kernels
 from swf_gtsam.window.backends import COMPILED, REFERENCE, GroupBlocks, evaluate_whitened
+from swf_gtsam.window.fold_kernels import mapped_columns
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.sparse import SparsePattern
@@ -228,25 +229,26 @@ def _all_rows_on(
     (take the general loop) if a group is not compiled and Gaussian, has a degenerate
     geometry, or a row touching a column that ``column_map`` leaves out.
     """
-    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    chosen: list[tuple[FactorGroup, np.ndarray | slice, np.ndarray]] = []
     many = False  # a group of 8 rows or more: the errors summed by np.sum (_row_error)
     for group, mask in picks:  # every group checked before any is evaluated
         if group.kernel is None or not group.gaussian:
             return None
-        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
-        n = rows.size  # type: ignore[union-attr]
+        index = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
+        n = index.size
         many = many or n >= 8
-        first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
-        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
+        first, last = int(index[0]), int(index[-1])
+        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else index, index))
     H = np.zeros((size, size))
     g = np.zeros(size)
     error = 0.0
     errors = []
-    for group, rows in chosen:
+    for group, rows, index in chosen:
         assert group.kernel is not None
         code, packed = group.kernel
-        cols = column_map[group.column_block(source)[rows]]
-        if cols.min() < 0:
+        # column_map[column_block[index]], and whether none is -1 (a column left out)
+        cols, inside = mapped_columns(group.column_block(source), index, column_map)
+        if not inside:
             return None
         err, bad = kernels.group_accumulate(
             code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
@@ -258,9 +260,8 @@ def _all_rows_on(
         errors.append(err)
     if many:  # every group's error as np.sum of its rows' errors, summed group after group
         error = 0.0
-        for (group, rows), err in zip(chosen, errors, strict=True):
-            n = rows.stop - rows.start if isinstance(rows, slice) else rows.size
-            error += _row_error(group, rows, x_hat) if n >= 8 else err
+        for (group, rows, index), err in zip(chosen, errors, strict=True):
+            error += _row_error(group, rows, x_hat) if index.size >= 8 else err
     return H, g, error
 
 

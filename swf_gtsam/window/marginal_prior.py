@@ -325,13 +325,14 @@ class MarginalPrior:
         """``(columns, nodes, within, (width, flat positions) or None)`` of :meth:`_in_layout`.
 
         The flat positions index a C-ordered ``(n, width)`` array, ``width`` the layout's
-        stacked width; None if an entry would not lie inside its row there.
+        stacked width (at least 3); None if an entry would not lie inside its row there (a
+        state of more than 3 tangent entries; a planar state's offsets are 0, 1, 2 at most).
         """
         state, within = self._flat[2]
         nodes = layout.nodes(np.array(self.keys, dtype=np.int64))[state]
         width = layout.width
         flat = None
-        if within.size == 0 or (int(within.min()) >= 0 and int(within.max()) < width):
+        if self.planar or within.size == 0 or int(within.max()) < width:
             flat = (width, nodes * width + within)
         return layout.offsets[nodes] + within, nodes, within, flat
 
