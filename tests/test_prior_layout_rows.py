@@ -209,3 +209,65 @@ def test_planted_bugs_are_caught(plant: str, monkeypatch: pytest.MonkeyPatch) ->
             except IndexError:
                 differs = True
     assert differs
+
+
+def test_estimates_in_planted_stale_rows_are_caught(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rows returned for whatever layout was asked last (the identity test dropped): the
+    comparison with the replaced rows fails on a second layout."""
+    plain = MarginalPrior.estimates_in
+
+    def stale(self: MarginalPrior, layout: StateLayout) -> Any:
+        cached = self.__dict__.get("_estimate_rows")
+        if cached is not None:
+            return cached[1]
+        return plain(self, layout)
+
+    monkeypatch.setattr(MarginalPrior, "estimates_in", stale)
+    differs = False
+    for prior, layout in _random_cases(7, 100):
+        prior.estimates_in(layout)
+        kind_of = dict(zip(layout.keys, layout.kinds, strict=True))
+        other_keys = (-1, *layout.keys)  # every row one further down
+        other = StateLayout(other_keys, (POINT, *(kind_of[k] for k in layout.keys)))
+        got, want = prior.estimates_in(other), _reference_estimates_in(prior, other)
+        differs = differs or not _same(got, want)
+    assert differs
+
+
+def _reference_other_estimates_in(prior: MarginalPrior, layout: StateLayout) -> tuple:
+    """The replaced ``other_estimates_in`` (a new empty row array for a planar prior)."""
+    if prior.planar:
+        return np.zeros(0, dtype=np.int64), []
+    pairs = [
+        (k, kind)
+        for k, kind in zip(prior.keys, prior.kinds, strict=True)
+        if not kind.planar and k in layout.index
+    ]
+    rows = np.array([layout.index[k] for k, _ in pairs], dtype=np.int64)
+    return rows, [np.asarray(prior.prior_estimates[k], dtype=float) for k, _ in pairs]
+
+
+def test_other_estimates_in_equals_the_replaced_code() -> None:
+    """Planar priors: the same empty int64 rows (now one shared read-only array, which no
+    caller writes) and no estimates; a prior with a ``Pose3``: the same rows and estimates."""
+    for prior, layout in _random_cases(8, 50):
+        (rows, others), (want_rows, want_others) = (
+            prior.other_estimates_in(layout),
+            _reference_other_estimates_in(prior, layout),
+        )
+        assert rows.dtype == want_rows.dtype and rows.shape == want_rows.shape == (0,)
+        assert not rows.flags.writeable and others == want_others == []
+    pose3 = StateKind.POSE3
+    prior = MarginalPrior(
+        keys=(4, 2),
+        kinds=(pose3, POINT),
+        information=np.eye(8),
+        gradient=np.zeros(8),
+        expansion_point={4: np.arange(12.0), 2: np.zeros(2)},
+        prior_estimates={4: np.arange(12.0) + 1.0, 2: np.ones(2)},
+    )
+    layout = StateLayout((2, 4), (POINT, pose3))
+    rows, others = prior.other_estimates_in(layout)
+    want_rows, want_others = _reference_other_estimates_in(prior, layout)
+    assert rows.tobytes() == want_rows.tobytes() and rows.dtype == want_rows.dtype
+    assert len(others) == len(want_others) == 1 and others[0].tobytes() == want_others[0].tobytes()
