@@ -1,4 +1,4 @@
-"""_dropped_slots against the full scan on captured fold states (thread time, in a loop)."""
+"""_dropped_slots (the tried early-stopping scan, foldsim/dropped/dropped_slots.diff: apply it to run this) against the full scan on captured fold states (thread time, in a loop)."""
 import os, sys, time, copy
 sys.path.insert(0, "/work/wt/foldsim/benchmarks")
 import numpy as np
