@@ -21,6 +21,7 @@ import scipy.sparse
 
 from swf_gtsam.factors import kernels
 from swf_gtsam.window.backends import COMPILED, REFERENCE, GroupBlocks, evaluate_whitened
+from swf_gtsam.window.fold_kernels import mapped_columns
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.sparse import SparsePattern
@@ -221,28 +222,33 @@ def _all_rows_on(
     The rows ``mask`` of each group, linearized on ``source`` and summed into ``size``
     columns through ``column_map``, group after group, by the same compiled accumulation
     on the same rows (a run of consecutive rows passed as a view, not gathered): bitwise its
-    ``(H, g, error)``. None (take the general loop) if a group is not compiled and Gaussian,
-    has 8 rows or more (its error is summed by ``np.sum`` there), a degenerate geometry, or a
-    row touching a column that ``column_map`` leaves out.
+    ``(H, g, error)``. With a group of 8 rows or more the error is, as there, the groups'
+    errors summed group after group, each the ``np.sum`` of its rows' errors: for a group of
+    8 rows or more :func:`_row_error`, for a smaller one the compiled accumulation's own sum
+    (in row order, which is ``np.sum``'s below 8 terms, of the same per-row errors). None
+    (take the general loop) if a group is not compiled and Gaussian, has a degenerate
+    geometry, or a row touching a column that ``column_map`` leaves out.
     """
-    chosen: list[tuple[FactorGroup, np.ndarray | slice]] = []
+    chosen: list[tuple[FactorGroup, np.ndarray | slice, np.ndarray]] = []
+    many = False  # a group of 8 rows or more: the errors summed by np.sum (_row_error)
     for group, mask in picks:  # every group checked before any is evaluated
         if group.kernel is None or not group.gaussian:
             return None
-        rows: np.ndarray | slice = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
-        n = rows.size  # type: ignore[union-attr]
-        if n >= 8:
-            return None
-        first, last = int(rows[0]), int(rows[-1])  # type: ignore[index]
-        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else rows))
+        index = mask.nonzero()[0]  # np.flatnonzero of a 1-D mask
+        n = index.size
+        many = many or n >= 8
+        first, last = int(index[0]), int(index[-1])
+        chosen.append((group, slice(first, last + 1) if last - first + 1 == n else index, index))
     H = np.zeros((size, size))
     g = np.zeros(size)
     error = 0.0
-    for group, rows in chosen:
+    errors = []
+    for group, rows, index in chosen:
         assert group.kernel is not None
         code, packed = group.kernel
-        cols = column_map[group.column_block(source)[rows]]
-        if cols.min() < 0:
+        # column_map[column_block[index]], and whether none is -1 (a column left out)
+        cols, inside = mapped_columns(group.column_block(source), index, column_map)
+        if not inside:
             return None
         err, bad = kernels.group_accumulate(
             code, packed[rows], group.node[rows], group.sqrt_information[rows], x_hat, x_star,
@@ -251,10 +257,15 @@ def _all_rows_on(
         if bad >= 0:
             return None
         error += err
+        errors.append(err)
+    if many:  # every group's error as np.sum of its rows' errors, summed group after group
+        error = 0.0
+        for (group, rows, index), err in zip(chosen, errors, strict=True):
+            error += _row_error(group, rows, x_hat) if index.size >= 8 else err
     return H, g, error
 
 
-def _row_error(group: FactorGroup, rows: np.ndarray, x_hat: np.ndarray) -> float:
+def _row_error(group: FactorGroup, rows: np.ndarray | slice, x_hat: np.ndarray) -> float:
     """The error of the rows ``rows`` of a compiled Gaussian group, summed by ``np.sum``.
 
     Bitwise the error :meth:`~swf_gtsam.window.backends.CompiledBackend.row_blocks` reports
