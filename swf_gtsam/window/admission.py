@@ -345,16 +345,27 @@ def check_factors(factors: Sequence[PlanarFactor]) -> None:
 
 
 def _all_well_formed(factors: Sequence[PlanarFactor]) -> bool:
-    """Whether :func:`check_factor` passes for every factor (False: any doubt)."""
+    """Whether :func:`check_factor` passes for every factor (False: any doubt).
+
+    Every noise is ``dim x dim``, every key an ``int`` in ``[0, MAX_KEY)`` (anything else:
+    :func:`is_key`), and the parameters and noise entries, flattened by one concatenation
+    (``axis=None``), are finite.
+    """
     try:
-        arrays: list[np.ndarray] = []
+        arrays: list[Any] = []
+        keys: list[Any] = []
+        add_arrays, add_array, add_keys = arrays.extend, arrays.append, keys.extend
         for f in factors:
             R = f.noise.sqrt_information
-            if R.shape != (f.dim, f.dim) or not all(map(is_key, f.keys)):
+            if R.shape != (f.dim, f.dim):
                 return False
-            arrays.extend(np.ravel(value) for value in f.parameters().values())
-            arrays.append(np.ravel(R))
-        return bool(np.isfinite(np.concatenate(arrays)).all())
+            add_arrays(f.parameters().values())
+            add_array(R)
+            add_keys(f.keys)
+        for key in keys:
+            if (type(key) is not int or not 0 <= key < MAX_KEY) and not is_key(key):
+                return False
+        return bool(np.isfinite(np.concatenate(arrays, axis=None)).all())
     except Exception:  # noqa: BLE001 - the one-by-one checks decide and name the error
         return False
 
