@@ -9,6 +9,7 @@ rows in a :class:`~swf_gtsam.window.layout.StateLayout`. :class:`GroupCache` and
 from __future__ import annotations
 
 import functools
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -224,9 +225,7 @@ class GroupCache:
     """
 
     def __init__(self) -> None:
-        self._stacks: dict[
-            tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor], _Stack]
-        ] = {}
+        self._stacks: dict[tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor], _Stack]] = {}
 
     def clear(self) -> None:
         """Forget everything."""
@@ -269,6 +268,7 @@ class GroupCache:
         return stack
 
 
+@functools.cache
 def _signature_order(sig: tuple[Any, ...]) -> tuple[str, str, int, tuple[str, ...]]:
     cls, dim, kinds = sig
     return (cls.__module__, cls.__qualname__, dim, tuple(k.value for k in kinds))
@@ -490,11 +490,68 @@ def extend_groups(
                 if start >= 0:
                     extended = _appended(first, start, appended, layout)  # type: ignore[arg-type]
             if extended is None:
+                extended = _gathered(first, [(g, m) for g, m, _ in items], layout)
+            if extended is None:
                 picks = [(g, None if m is None else np.flatnonzero(m)) for g, m, _ in items]
                 extended = _rows_of(first, picks, layout, buffered=True)
             out.append(extended)
         else:  # new factors only
             out.append(_group_of(sig, fresh[sig], first, layout))
+    return out
+
+
+def _gathered(
+    first: FactorGroup,
+    picks: Sequence[tuple[FactorGroup | _Stack, np.ndarray | None]],
+    layout: StateLayout,
+) -> FactorGroup | None:
+    """:func:`_rows_of` ``(first, picks, layout, buffered=True)`` with row masks, not indices.
+
+    ``picks`` pairs each source with a boolean row mask (None: all its rows). The selected
+    rows are copied straight into a new :class:`_RowBuffer` (``np.compress`` into its rows,
+    then each next source's rows after them) instead of being taken, concatenated and copied
+    again: the same values in the same rows. None (the caller gathers as before) when the
+    sources' arrays differ in names, dtypes or row shapes (a concatenation would promote
+    them).
+    """
+    sources = [(_row_arrays(g), m) for g, m in picks]
+    names = sources[0][0].keys()
+    for arrays, _ in sources[1:]:
+        if arrays.keys() != names:
+            return None
+    counts = [len(g.factors) if m is None else int(np.count_nonzero(m)) for g, m in picks]
+    n = sum(counts)
+    capacity = 2 * n + 16  # as _buffered: room for about as many rows again
+    stored = {}
+    for name in names:
+        head = sources[0][0][name]
+        dtype, row = head.dtype, head.shape[1:]
+        for arrays, _ in sources[1:]:
+            if arrays[name].dtype != dtype or arrays[name].shape[1:] != row:
+                return None
+        buf = np.empty((capacity,) + row, dtype=dtype)
+        at = 0
+        for (arrays, mask), count in zip(sources, counts, strict=True):
+            if mask is None:
+                buf[at : at + count] = arrays[name]
+            else:
+                arrays[name].compress(mask, axis=0, out=buf[at : at + count])
+            at += count
+        stored[name] = buf
+    masks = [None if m is None else m.tolist() for _, m in picks]
+    factors: list[PlanarFactor] = []
+    for (g, _), mask in zip(picks, masks, strict=True):
+        factors.extend(g.factors if mask is None else itertools.compress(g.factors, mask))
+    if all(g.gaussian for g, _ in picks):
+        robust: list[Any] = [None] * n
+    else:
+        robust = []
+        for (g, _), mask in zip(picks, masks, strict=True):
+            robust.extend(g.robust if mask is None else itertools.compress(g.robust, mask))
+    out = _group_from_arrays(
+        first, factors, robust, {name: buf[:n] for name, buf in stored.items()}, layout
+    )
+    out.backing = (_RowBuffer(stored, n), 0, n)
     return out
 
 
@@ -553,4 +610,3 @@ def _rows_of(
         kernel=kernel,
         sig=first.sig,
     )
-
