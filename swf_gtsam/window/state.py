@@ -139,11 +139,14 @@ class WindowState:
         Read from ``pose_order``, which holds every active pose (admission writes it with the
         pose's kind, :meth:`leave` removes it), so that the map's landmarks are not scanned.
         """
-        kinds, order = self.kinds, self.pose_order
-        return sorted(
-            (k for k in order if (kind := kinds.get(k)) is not None and kind.is_pose),
-            key=lambda k: (order[k], k),
-        )
+        kinds = self.kinds
+        # sorted as ``(order[k], k)`` pairs: the same comparisons as a key function, no calls
+        ranked = [
+            (at, k) for k, at in self.pose_order.items() if (kind := kinds.get(k)) is not None
+            and kind.is_pose
+        ]  # fmt: skip
+        ranked.sort()
+        return [k for _, k in ranked]
 
     def solve_layout(self) -> StateLayout:
         """The states of the solve: poses oldest first, then the others (landmarks) by key.
@@ -155,8 +158,8 @@ class WindowState:
         points = sorted(
             k for k in kinds.keys() - self.map_keys - self.held_out if not kinds[k].is_pose
         )
-        keys = tuple(self.poses_oldest_first() + points)
-        return StateLayout(keys, tuple(self.kinds[k] for k in keys))
+        keys = (*self.poses_oldest_first(), *points)
+        return StateLayout(keys, tuple(map(kinds.__getitem__, keys)))
 
     def solve_layout_after(
         self, previous: StateLayout, added: int
