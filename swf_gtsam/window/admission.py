@@ -9,6 +9,7 @@ new track; a factor on a map landmark re-activates it (:func:`reactivate`, desig
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -192,9 +193,13 @@ def admit(
                 f"timestamp for key {key_name(key)}, a map landmark that no factor of this "
                 "update re-activates"
             )
+    kind_of = st.kinds.get  # a key of ``values`` is not in ``kinds`` (checked above)
+    seen: list[int] = []  # the landmark keys of the factors, in order (``last_seen``)
     for f in factors:
         for key, kind in zip(f.keys, f.state_kinds, strict=True):
-            have = values[key][0] if key in values else st.kinds.get(key)
+            have = kind_of(key)
+            if have is None and (value := values.get(key)) is not None:
+                have = value[0]
             if have is None:
                 if key in st.marginalized:
                     raise MarginalizedKeyError(
@@ -211,6 +216,8 @@ def admit(
                     f"{f.describe()}: key {key_name(key)} is a {have.value}, the factor "
                     f"expects a {kind.value}"
                 )
+            if kind.is_landmark:
+                seen.append(key)
     # -- all checks passed: apply
     for slot in remove:
         del st.factors[int(slot)]
@@ -236,12 +243,10 @@ def admit(
             st.timestamps[key] = t
             if st.kinds[key].is_pose:
                 st.pose_order[key] = (t, st.pose_order[key][1])
-    for f in factors:
-        st.factors[st.next_slot] = f
-        st.next_slot += 1
-        for key, kind in zip(f.keys, f.state_kinds, strict=True):
-            if kind.is_landmark:
-                st.last_seen[key] = seq
+    slot = st.next_slot
+    st.factors.update(zip(range(slot, slot + len(factors)), factors, strict=True))
+    st.next_slot = slot + len(factors)
+    st.last_seen.update(dict.fromkeys(seen, seq))
     offsets = reactivate(st, reactivated, factors) if reactivated else {}
     update_held_out(st)
     return offsets
@@ -292,9 +297,13 @@ def update_held_out(st: WindowState) -> None:
         return
     in_prior = set(st.prior.keys) if st.prior is not None else set()
     held = st.held_out
-    touching = [f for f in st.factors.values() if not held.isdisjoint(f.keys)]
-    keys = tuple(dict.fromkeys(k for f in touching for k in f.keys))
-    layout = StateLayout(keys, tuple(st.kinds[k] for k in keys))
+    if len(held) == 1:  # the usual case: a tuple's ``in`` is the cheaper test
+        (one,) = held
+        touching = [f for f in st.factors.values() if one in f.keys]
+    else:
+        touching = [f for f in st.factors.values() if not held.isdisjoint(f.keys)]
+    keys = tuple(dict.fromkeys(itertools.chain.from_iterable([f.keys for f in touching])))
+    layout = StateLayout(keys, tuple(map(st.kinds.__getitem__, keys)))
     x = layout.stack(st.estimate)
     groups = group_factors(touching, layout)
     for g in groups:  # fresh groups (no cache): made Gaussian in place
