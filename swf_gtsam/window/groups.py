@@ -507,35 +507,37 @@ def _gathered(
 ) -> FactorGroup | None:
     """:func:`_rows_of` ``(first, picks, layout, buffered=True)`` with row masks, not indices.
 
-    ``picks`` pairs each source with a boolean row mask (None: all its rows). The selected
-    rows are copied straight into a new :class:`_RowBuffer` (``np.compress`` into its rows,
-    then each next source's rows after them) instead of being taken, concatenated and copied
-    again: the same values in the same rows. None (the caller gathers as before) when the
-    sources' arrays differ in names, dtypes or row shapes (a concatenation would promote
-    them).
+    ``picks`` pairs each source with a row mask (None: all its rows). The selected rows are
+    copied straight into a new :class:`_RowBuffer` (``take`` into its rows, then each next
+    source's rows after them) instead of being taken, concatenated and copied again: the
+    same values in the same rows. None (the caller gathers as before) when the sources'
+    arrays differ in names, dtypes or row shapes (a concatenation would promote them) or a
+    mask's length is not its source's row count.
     """
-    sources = [(_row_arrays(g), m) for g, m in picks]
+    sources = [(_row_arrays(g), None if m is None else np.flatnonzero(m)) for g, m in picks]
     names = sources[0][0].keys()
-    for arrays, _ in sources[1:]:
-        if arrays.keys() != names:
+    for (arrays, _), (g, m) in zip(sources, picks, strict=True):
+        if arrays.keys() != names or (m is not None and m.shape != (len(g.factors),)):
             return None
-    counts = [len(g.factors) if m is None else int(np.count_nonzero(m)) for g, m in picks]
+    sizes = [len(g.factors) for g, _ in picks]
+    counts = [size if i is None else len(i) for size, (_, i) in zip(sizes, sources, strict=True)]
     n = sum(counts)
     capacity = 2 * n + 16  # as _buffered: room for about as many rows again
     stored = {}
     for name in names:
         head = sources[0][0][name]
         dtype, row = head.dtype, head.shape[1:]
-        for arrays, _ in sources[1:]:
-            if arrays[name].dtype != dtype or arrays[name].shape[1:] != row:
+        for (arrays, _), size in zip(sources, sizes, strict=True):
+            a = arrays[name]
+            if a.dtype != dtype or a.shape != (size, *row):
                 return None
         buf = np.empty((capacity,) + row, dtype=dtype)
         at = 0
-        for (arrays, mask), count in zip(sources, counts, strict=True):
-            if mask is None:
+        for (arrays, rows), count in zip(sources, counts, strict=True):
+            if rows is None:
                 buf[at : at + count] = arrays[name]
-            else:
-                arrays[name].compress(mask, axis=0, out=buf[at : at + count])
+            else:  # the rows are in range (a mask's nonzeros): "clip" moves none of them
+                arrays[name].take(rows, axis=0, out=buf[at : at + count], mode="clip")
             at += count
         stored[name] = buf
     masks = [None if m is None else m.tolist() for _, m in picks]
