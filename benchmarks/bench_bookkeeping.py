@@ -23,11 +23,13 @@ import numpy as np
 from profile_update import load, record_updates
 from test_admit_reference import reference_admit, reference_update_held_out
 from test_groups_gather import reference_extend_groups
+from test_layout_stack import reference_stack, reference_unstack
 from test_solve_layout_sort import reference_solve_layout
 from test_well_formed import reference_all_well_formed
 
 from swf_gtsam.experiments.runner import WindowConfig
 from swf_gtsam.window import admission, solver
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 from swf_gtsam.window.state import WindowState
 
@@ -132,6 +134,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     def held_prep(st: WindowState) -> WindowState:
         return st.copy()
 
+    stacks = [(st.solve_layout(), st.estimate) for st in cap["layout"]]
+    unstacks = [(layout, layout.stack(est)) for layout, est in stacks]
+
+    def fresh_layout(c: Any) -> Any:  # a new layout of the same keys: its own derived data
+        return (StateLayout(c[0].keys, c[0].kinds), c[1])
+
+    def stack_old(c: Any) -> Any:
+        return reference_stack(c[0], c[1])
+
+    def stack_new(c: Any) -> Any:
+        return c[0].stack(c[1])
+
+    def unstack_old(c: Any) -> Any:
+        return reference_unstack(c[0], c[1])
+
+    def unstack_new(c: Any) -> Any:
+        return c[0].unstack(c[1])
+
     rows = [
         ("extend_groups", cap["extend"], extend_old, extend_new, lambda c: (_restore(c[3]), c)[1]),
         ("_all_well_formed", cap["factors"], reference_all_well_formed,
@@ -141,6 +161,8 @@ def main(argv: Sequence[str] | None = None) -> int:
          admission.update_held_out, held_prep),
         ("solve_layout", cap["layout"], reference_solve_layout, WindowState.solve_layout,
          lambda c: c),
+        ("StateLayout.stack (solve layout)", stacks, stack_old, stack_new, fresh_layout),
+        ("StateLayout.unstack (solve layout)", unstacks, unstack_old, unstack_new, fresh_layout),
     ]  # fmt: skip
     print(f"{args.data} {args.policy}, {args.steps} steps, {args.rounds} rounds; per call the "
           "smallest thread time (us), replaced vs new alternating")  # fmt: skip

@@ -198,9 +198,11 @@ class StateLayout:
         ``(n, 3)`` for a planar window (points with a zero third column).
         """
         out = np.zeros((len(self.keys), self.width))
-        for width, rows, keys in self._by_width:
-            # one copy per stored width instead of one per state
-            out[rows, :width] = np.concatenate([states[k] for k in keys]).reshape(-1, width)
+        runs = self._kind_data.width_runs
+        for (width, rows, keys), run in zip(self._by_width, runs, strict=True):
+            # one copy per stored width instead of one per state; rows in one run by a slice
+            block = np.concatenate([states[k] for k in keys]).reshape(-1, width)
+            out[rows if run is None else run, :width] = block
         return out
 
     def rows_in(self, source: StateLayout) -> np.ndarray | None:
@@ -256,8 +258,11 @@ class StateLayout:
         Each is a row of a new array (none shares memory with ``x``).
         """
         out: dict[int, np.ndarray] = {}
-        for width, rows, keys in self._by_width:
-            out.update(zip(keys, list(x[rows, :width]), strict=True))
+        runs = self._kind_data.width_runs
+        for (width, rows, keys), run in zip(self._by_width, runs, strict=True):
+            # a run of rows is sliced and copied: the same new array as the indexed rows
+            block = x[rows, :width] if run is None else x[run, :width].copy()
+            out.update(zip(keys, list(block), strict=True))
         return out
 
     def split(self, dx: np.ndarray) -> dict[int, np.ndarray]:
@@ -298,7 +303,8 @@ class _KindData:
 
     __slots__ = (
         "bounds", "dims", "offsets", "is_pose", "planar", "width", "generic_rows",
-        "pose_point_columns", "by_width", "dim_runs", "leading_poses_and_landmarks", "_zeros",
+        "pose_point_columns", "by_width", "width_runs", "dim_runs", "leading_poses_and_landmarks",
+        "_zeros",
     )  # fmt: skip
 
     def __init__(self, kinds: tuple[StateKind, ...]) -> None:
@@ -326,6 +332,11 @@ class _KindData:
         self.by_width = tuple(
             (width, _read_only(np.array(rows, dtype=np.int64)), tuple(rows))
             for width, rows in sorted(by_width.items())
+        )
+        # per entry of ``by_width``: its rows as a slice when they are consecutive, else None
+        self.width_runs = tuple(
+            slice(rows[0], rows[-1] + 1) if rows[-1] - rows[0] + 1 == len(rows) else None
+            for _, _, rows in self.by_width
         )
         # (dim, first column, end column, first row, end row) of each run of equal dims
         runs: list[tuple[int, int, int, int, int]] = []
