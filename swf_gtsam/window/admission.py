@@ -77,6 +77,10 @@ def parse_factors(new_factors: Any) -> list[PlanarFactor]:
     return out
 
 
+#: Value types of 2 or 3 numbers that are not a ``Pose2`` / ``Point2`` (:func:`parse_values`).
+_NOT_BY_SIZE = (gtsam.Pose3, gtsam.Rot2, gtsam.Rot3)
+
+
 def parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
     """``newTheta`` (a ``gtsam.Values`` or a mapping) as key -> (kind, vector)."""
     out: dict[int, tuple[StateKind, np.ndarray]] = {}
@@ -96,15 +100,11 @@ def parse_values(new_theta: Any) -> dict[int, tuple[StateKind, np.ndarray]]:
         )
     for raw_key, value in new_theta.items():
         key = parse_key(raw_key, "newTheta")
-        if isinstance(value, gtsam.Pose3 | gtsam.Rot2 | gtsam.Rot3) or np.size(value) not in (2, 3):
+        if isinstance(value, _NOT_BY_SIZE) or (size := np.size(value)) not in (2, 3):
             out[key] = value_types.from_gtsam_value(value, key)
             continue
         # as before the generic types: a 3-vector in a mapping is a Pose2 [x, y, phi]
-        kind = (
-            StateKind.POSE
-            if isinstance(value, gtsam.Pose2) or np.size(value) == 3
-            else (StateKind.POINT)
-        )
+        kind = StateKind.POSE if size == 3 or isinstance(value, gtsam.Pose2) else StateKind.POINT
         out[key] = (kind, state_from_value(value, kind, key))
     return out
 
