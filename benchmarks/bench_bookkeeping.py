@@ -28,7 +28,7 @@ from test_solve_layout_sort import reference_solve_layout
 from test_well_formed import reference_all_well_formed
 
 from swf_gtsam.experiments.runner import WindowConfig
-from swf_gtsam.window import admission, solver
+from swf_gtsam.window import admission, groups, solver
 from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 from swf_gtsam.window.state import WindowState
@@ -134,6 +134,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     def held_prep(st: WindowState) -> WindowState:
         return st.copy()
 
+    def key_prep(factors: list[Any]) -> list[Any]:  # each factor's first read of its key
+        for f in factors:
+            f.__dict__.pop("group_key", None)
+        return factors
+
+    def by_signature_old(factors: list[Any]) -> Any:
+        by_sig: dict[Any, list[Any]] = {}
+        for f in factors:
+            by_sig.setdefault(f.group_key, []).append(f)
+        return by_sig
+
     stacks = [(st.solve_layout(), st.estimate) for st in cap["layout"]]
     unstacks = [(layout, layout.stack(est)) for layout, est in stacks]
 
@@ -161,6 +172,8 @@ def main(argv: Sequence[str] | None = None) -> int:
          admission.update_held_out, held_prep),
         ("solve_layout", cap["layout"], reference_solve_layout, WindowState.solve_layout,
          lambda c: c),
+        ("_by_signature (new factors, first key read)", [c[1] for c in cap["extend"]],
+         by_signature_old, groups._by_signature, key_prep),
         ("StateLayout.stack (solve layout)", stacks, stack_old, stack_new, fresh_layout),
         ("StateLayout.unstack (solve layout)", unstacks, unstack_old, unstack_new, fresh_layout),
     ]  # fmt: skip
