@@ -558,14 +558,17 @@ def _gathered(
     n = sum(counts)
     capacity = 2 * n + 16  # as _buffered: room for about as many rows again
     stored = {}
+    first_arrays, rest = sources[0][0], list(zip(sources[1:], sizes[1:], strict=True))
     for name in names:
-        head = sources[0][0][name]
+        head = first_arrays[name]
+        if head.shape[0] != sizes[0]:
+            return None
         dtype, row = head.dtype, head.shape[1:]
-        for (arrays, _), size in zip(sources, sizes, strict=True):
+        for (arrays, _), size in rest:
             a = arrays[name]
             if a.dtype != dtype or a.shape != (size, *row):
                 return None
-        buf = np.empty((capacity,) + row, dtype=dtype)
+        buf = np.empty((capacity, *row), dtype=dtype)
         at = 0
         for (arrays, rows), count in zip(sources, counts, strict=True):
             if rows is None:
