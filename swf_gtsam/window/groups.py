@@ -9,6 +9,8 @@ rows in a :class:`~swf_gtsam.window.layout.StateLayout`. :class:`GroupCache` and
 from __future__ import annotations
 
 import functools
+import inspect
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -224,9 +226,7 @@ class GroupCache:
     """
 
     def __init__(self) -> None:
-        self._stacks: dict[
-            tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor], _Stack]
-        ] = {}
+        self._stacks: dict[tuple[Any, ...], tuple[dict[int, int], list[PlanarFactor], _Stack]] = {}
 
     def clear(self) -> None:
         """Forget everything."""
@@ -269,6 +269,7 @@ class GroupCache:
         return stack
 
 
+@functools.cache
 def _signature_order(sig: tuple[Any, ...]) -> tuple[str, str, int, tuple[str, ...]]:
     cls, dim, kinds = sig
     return (cls.__module__, cls.__qualname__, dim, tuple(k.value for k in kinds))
@@ -301,8 +302,41 @@ def _by_signature(factors: Sequence[PlanarFactor]) -> dict[tuple[Any, ...], list
     """The factors by stacking key (``PlanarFactor.group_key``), in order within each."""
     by_sig: dict[tuple[Any, ...], list[PlanarFactor]] = {}
     for f in factors:
-        by_sig.setdefault(f.group_key, []).append(f)
+        by_sig.setdefault(group_key(f), []).append(f)
     return by_sig
+
+
+def group_key(f: PlanarFactor) -> tuple[Any, ...]:
+    """``f.group_key``, kept where ``functools.cached_property`` keeps it (``f.__dict__``).
+
+    A factor's first read of its cached key takes ``cached_property``'s lock in Python 3.11
+    (3.12 dropped it), which costs about as much as the key; every factor is grouped once
+    when it arrives. When the factor's class holds the package's cached property, its function
+    is called and the value stored as the property stores it (the value is a function of the
+    factor alone, see :class:`~swf_gtsam.window.layout.derived`); otherwise (a class that
+    defines the key otherwise) the attribute is read.
+    """
+    compute = _GROUP_KEY_FUNC.get(type(f), _UNKNOWN)
+    if compute is _UNKNOWN:
+        prop = inspect.getattr_static(type(f), "group_key", None)
+        compute = (
+            prop.func
+            if isinstance(prop, functools.cached_property) and prop.attrname == "group_key"
+            else None
+        )
+        _GROUP_KEY_FUNC[type(f)] = compute
+    store = getattr(f, "__dict__", None)
+    if compute is None or store is None:
+        return f.group_key
+    key = store.get("group_key")
+    if key is None:
+        key = store["group_key"] = compute(f)
+    return key  # type: ignore[no-any-return]
+
+
+#: Per factor class, the function of its cached ``group_key`` (None: read the attribute).
+_GROUP_KEY_FUNC: dict[type, Any] = {}
+_UNKNOWN = object()
 
 
 def _group_of(
@@ -490,11 +524,73 @@ def extend_groups(
                 if start >= 0:
                     extended = _appended(first, start, appended, layout)  # type: ignore[arg-type]
             if extended is None:
+                extended = _gathered(first, [(g, m) for g, m, _ in items], layout)
+            if extended is None:
                 picks = [(g, None if m is None else np.flatnonzero(m)) for g, m, _ in items]
                 extended = _rows_of(first, picks, layout, buffered=True)
             out.append(extended)
         else:  # new factors only
             out.append(_group_of(sig, fresh[sig], first, layout))
+    return out
+
+
+def _gathered(
+    first: FactorGroup,
+    picks: Sequence[tuple[FactorGroup | _Stack, np.ndarray | None]],
+    layout: StateLayout,
+) -> FactorGroup | None:
+    """:func:`_rows_of` ``(first, picks, layout, buffered=True)`` with row masks, not indices.
+
+    ``picks`` pairs each source with a row mask (None: all its rows). The selected rows are
+    copied straight into a new :class:`_RowBuffer` (``take`` into its rows, then each next
+    source's rows after them) instead of being taken, concatenated and copied again: the
+    same values in the same rows. None (the caller gathers as before) when the sources'
+    arrays differ in names, dtypes or row shapes (a concatenation would promote them) or a
+    mask's length is not its source's row count.
+    """
+    sources = [(_row_arrays(g), None if m is None else np.flatnonzero(m)) for g, m in picks]
+    names = sources[0][0].keys()
+    for (arrays, _), (g, m) in zip(sources, picks, strict=True):
+        if arrays.keys() != names or (m is not None and m.shape != (len(g.factors),)):
+            return None
+    sizes = [len(g.factors) for g, _ in picks]
+    counts = [size if i is None else len(i) for size, (_, i) in zip(sizes, sources, strict=True)]
+    n = sum(counts)
+    capacity = 2 * n + 16  # as _buffered: room for about as many rows again
+    stored = {}
+    first_arrays, rest = sources[0][0], list(zip(sources[1:], sizes[1:], strict=True))
+    for name in names:
+        head = first_arrays[name]
+        if head.shape[0] != sizes[0]:
+            return None
+        dtype, row = head.dtype, head.shape[1:]
+        for (arrays, _), size in rest:
+            a = arrays[name]
+            if a.dtype != dtype or a.shape != (size, *row):
+                return None
+        buf = np.empty((capacity, *row), dtype=dtype)
+        at = 0
+        for (arrays, rows), count in zip(sources, counts, strict=True):
+            if rows is None:
+                buf[at : at + count] = arrays[name]
+            else:  # the rows are in range (a mask's nonzeros): "clip" moves none of them
+                arrays[name].take(rows, axis=0, out=buf[at : at + count], mode="clip")
+            at += count
+        stored[name] = buf
+    masks = [None if m is None else m.tolist() for _, m in picks]
+    factors: list[PlanarFactor] = []
+    for (g, _), mask in zip(picks, masks, strict=True):
+        factors.extend(g.factors if mask is None else itertools.compress(g.factors, mask))
+    if all(g.gaussian for g, _ in picks):
+        robust: list[Any] = [None] * n
+    else:
+        robust = []
+        for (g, _), mask in zip(picks, masks, strict=True):
+            robust.extend(g.robust if mask is None else itertools.compress(g.robust, mask))
+    out = _group_from_arrays(
+        first, factors, robust, {name: buf[:n] for name, buf in stored.items()}, layout
+    )
+    out.backing = (_RowBuffer(stored, n), 0, n)
     return out
 
 
@@ -553,4 +649,3 @@ def _rows_of(
         kernel=kernel,
         sig=first.sig,
     )
-
