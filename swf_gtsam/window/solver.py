@@ -16,7 +16,6 @@ from typing import Any, NamedTuple
 
 import gtsam
 import numpy as np
-import scipy.linalg
 
 from swf_gtsam import value_types
 from swf_gtsam.compiled import compiled
@@ -25,12 +24,7 @@ from swf_gtsam.factors.base import PlanarFactor, key_name
 from swf_gtsam.factors.kernels import errors_loop
 from swf_gtsam.geometry import retract_rows, wrap_angle, wrap_angle_scalar
 from swf_gtsam.window.config import SmootherConfig, Solver
-from swf_gtsam.window.dense import (
-    cholesky_factor,
-    damped_factor,
-    factored_solve,
-    finite_factor_and_step,
-)
+from swf_gtsam.window.dense import cholesky_factor, factored_solve
 from swf_gtsam.window.groups import FactorGroup, GroupCache, extend_groups, group_factors
 from swf_gtsam.window.guard import RunawayWatch
 from swf_gtsam.window.layout import StateLayout
@@ -39,6 +33,7 @@ from swf_gtsam.window.map import back_substitute
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.policies import LinearizationPolicy
 from swf_gtsam.window.state import WindowState
+from swf_gtsam.window.trial_kernel import damped_step
 
 __all__ = [
     "UpdateResult",
@@ -690,17 +685,16 @@ def solve_damped(
 ) -> np.ndarray:
     """``solve_step(layout, damped(H, lam), g)``: the LM step ``-(H + lam I)^-1 g``.
 
-    ``neg_g`` is ``-g``. The damped matrix is built in the column order ``dpotrf`` works in
-    and factored in place (:func:`~swf_gtsam.window.dense.damped_factor`), so the same
-    factor and step as :func:`solve_step`'s result; when the factorization fails or the
-    factor's diagonal or the step is not finite, :func:`solve_step` itself gives the result
-    or raises its named error.
+    ``neg_g`` is ``-g``. One compiled call builds the damped matrix in the column order
+    ``dpotrf`` works in and runs ``dpotrf`` and ``dpotrs``
+    (:func:`~swf_gtsam.window.trial_kernel.damped_step`), so the same factor and step as
+    :func:`solve_step`'s result; when the factorization fails or the factor's diagonal or
+    the step is not finite, :func:`solve_step` itself gives the result or raises its named
+    error.
     """
-    factor = damped_factor(H, lam)
-    if factor is not None:
-        x, info = scipy.linalg.lapack.dpotrs(factor, neg_g, lower=False)
-        if info == 0 and finite_factor_and_step(factor, x):
-            return np.asarray(x)
+    x, ok = damped_step(H, lam, neg_g)
+    if ok:
+        return x
     return solve_step(layout, damped(H, lam), g)
 
 
