@@ -15,6 +15,9 @@ that copy the inputs of these calls and let the call through unchanged:
 
 - ``factor``: every LAPACK ``dpotrf`` of the window's damped system (``n x n``);
 - ``triangular solves``: every ``dpotrs`` (the two triangular solves of a damped step);
+  the compiled LM trial (:mod:`swf_gtsam.window.trial_kernel`'s ``_damped_step``: damped
+  copy, ``dpotrf`` and ``dpotrs`` in one call) is filed whole under ``factor``, so where it
+  runs ``triangular solves`` holds only the fallback path's ``dpotrs``;
 - ``linearize``: every compiled linearization kernel (:mod:`swf_gtsam.factors.kernels`'
   ``_bearing_accumulate``, ``_odometry_accumulate``, ..., their per-factor ``_linearize``
   twins), the prior's compiled terms (``add_prior_terms*``) and OC's Jacobian points;
@@ -103,6 +106,7 @@ COMPILED_CATEGORY = {
     "schur_terms": "fold",
     "dropped_rhs": "fold",
     "symmetrized_difference": "fold",
+    "_damped_step": "factor",
 }
 #: The Schur complements, each timed as one bare call (the calls inside it are not captured).
 SCHUR_UNITS = (
@@ -131,6 +135,16 @@ def _copy(a: Any) -> Any:
 def _rows_none(args: tuple[Any, ...]) -> tuple[Any, ...]:
     """A kernel's arguments with no factor rows (``params``, ``node``, ``R`` sliced to 0)."""
     return (*(a[:0] for a in args[:3]), *args[3:])
+
+
+def _trial_order_one(args: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The compiled trial's arguments at order 1 (``H``'s leading 1 x 1 block, one rhs row)."""
+    potrf, potrs, H, lam, neg_g = args
+    return (potrf, potrs, H[:1, :1], lam, neg_g[:1])
+
+
+#: Compiled calls timed shrunk for their fixed cost, by name (the others: not estimated).
+COMPILED_ENTRY = {"_damped_step": _trial_order_one}
 
 
 def _order_one(args: tuple[Any, ...]) -> tuple[Any, ...]:
@@ -231,7 +245,8 @@ class Capture:
                 elif isinstance(value, numba.core.registry.CPUDispatcher):
                     if id(value) not in wrapped:
                         category = COMPILED_CATEGORY.get(value.__name__, "checks")
-                        wrapped[id(value)] = self._recording(category, value)
+                        entry = COMPILED_ENTRY.get(value.__name__)
+                        wrapped[id(value)] = self._recording(category, value, entry=entry)
                     self._set(module, attr, wrapped[id(value)])
         self._set(kernels, "_ACCUMULATE", {
             k: self._recording("linearize", f, entry=_rows_none)
@@ -409,7 +424,8 @@ def floor_replay(rec: lock.Recorded, repeats: int) -> dict[str, Any]:
                     if call.entry is not None:
                         e[i] = call.fastest(repeats, empty=True)
                     if call.category == "factor" and classes[call.segment] != "outside":
-                        size[k] = max(size[k], np.shape(call.args[0])[0])
+                        matrix = next(a for a in call.args if np.ndim(a) == 2)  # H
+                        size[k] = max(size[k], np.shape(matrix)[0])
             per_call.append((codes, t, e))
             builds[k] = sum(v == "build" for v in cap.kind.values())
             trials[k] = sum(v == "trial" for v in cap.kind.values())
