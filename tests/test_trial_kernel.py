@@ -99,3 +99,16 @@ def test_damped_step_accepts_non_contiguous_inputs() -> None:
     x, ok = damped_step(Hf, 1e-3, neg_g)
     expected = _reference(H, 1e-3, np.ascontiguousarray(neg_g))
     assert ok and expected is not None and x.tobytes() == expected.tobytes()
+
+
+def test_damped_step_reads_only_the_upper_triangle() -> None:
+    """As ``dpotrf`` ("U") on the Fortran copy: ``H``'s strict lower triangle is not read."""
+    rng = np.random.default_rng(8)
+    H = _spd(rng, 30)
+    neg_g = rng.normal(size=30)
+    bad = H.copy()
+    bad[np.tril_indices(30, -1)] = np.nan
+    clean, ok = damped_step(H, 1e-5, neg_g)
+    x, ok_bad = damped_step(bad, 1e-5, neg_g)
+    assert ok and ok_bad and x.tobytes() == clean.tobytes()
+    assert _check(bad, 1e-5, neg_g)
