@@ -98,7 +98,9 @@ def main(steps: int = 200, policy: str = "oc") -> dict[str, float]:
     records = {}
     original = runner.make_smoother
     makers: dict[str, type[CpuTimed]] = {
-        "compiled": CpuTimed, "custom": ThroughGtsam, "native": ThroughNative
+        "compiled": CpuTimed,
+        "custom": ThroughGtsam,
+        "native": ThroughNative,
     }
     cpu: dict[str, list[float]] = {}
     for name, parent in makers.items():

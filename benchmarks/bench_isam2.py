@@ -341,9 +341,14 @@ def run_gtsam(
             poses.pop(k - config.max_poses - 1, None)
         latest[k] = poses[k]
     wall = time.perf_counter() - start
-    return {"step_times": times, "cpu_times": cpu, "latest": latest, "wall_s": wall,
-            "tracks": len(tracks), "landmarks": len({gtsam.Symbol(t).index() % TRACK_STRIDE
-                                                     for t in tracks})}
+    return {
+        "step_times": times,
+        "cpu_times": cpu,
+        "latest": latest,
+        "wall_s": wall,
+        "tracks": len(tracks),
+        "landmarks": len({gtsam.Symbol(t).index() % TRACK_STRIDE for t in tracks}),
+    }
 
 
 class StepError(RuntimeError):
@@ -491,8 +496,10 @@ def lockstep_child(
                     first[p] = rec.pose_estimates
                 elif not np.array_equal(first[p], rec.pose_estimates, equal_nan=True):
                     return {"error": f"{p}: estimates differ between lockstep rounds"}
-        return {"step_times": {p: np.min(np.stack(v), axis=0) for p, v in times.items()},
-                "error": None}
+        return {
+            "step_times": {p: np.min(np.stack(v), axis=0) for p, v in times.items()},
+            "error": None,
+        }
     except Exception:  # noqa: BLE001 - reported in bench.md, the rest of the benchmark stands
         return {"error": traceback.format_exc()}
 
@@ -520,12 +527,14 @@ def _record_segments(
     def recording(plain: Callable[..., Any]) -> Callable[..., Any]:
         def update(self: Any, *args: Any, **kwargs: Any) -> Any:
             k = len(inputs)
-            starts.update({name: copy.deepcopy(self) for name, seg in segments.items()
-                           if k == seg.start})
+            starts.update(
+                {name: copy.deepcopy(self) for name, seg in segments.items() if k == seg.start}
+            )
             inputs.append((args, kwargs))
             result = plain(self, *args, **kwargs)
-            ends.update({name: _end_state(self) for name, seg in segments.items()
-                         if k == seg.stop - 1})
+            ends.update(
+                {name: _end_state(self) for name, seg in segments.items() if k == seg.stop - 1}
+            )
             return result
 
         return update
@@ -558,7 +567,7 @@ def replay_child(
             inputs, starts, ends = _record_segments(stream, policy, config, segments)
             times: dict[str, list[np.ndarray]] = {name: [] for name in segments}
             for r in range(rounds):
-                for name in (("first", "last") if r % 2 == 0 else ("last", "first")):
+                for name in ("first", "last") if r % 2 == 0 else ("last", "first"):
                     smoother = copy.deepcopy(starts[name])
                     t = np.zeros(len(segments[name]))
                     for i, k in enumerate(segments[name]):
@@ -600,8 +609,11 @@ def lockstep_scores(step_times: Mapping[str, np.ndarray]) -> dict[str, dict[str,
 def replay_ratios(segments: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str]]:
     """Last / first 10% per-step medians of the interleaved replays (:func:`replay_child`)."""
     return [
-        (f"replay: {p} last10 / first10", _ratio(s["last10_median_s"], s["first10_median_s"]),
-         "<= 1.2")
+        (
+            f"replay: {p} last10 / first10",
+            _ratio(s["last10_median_s"], s["first10_median_s"]),
+            "<= 1.2",
+        )
         for p, s in segments.items()
     ]
 
@@ -616,8 +628,13 @@ def lockstep_ratios(scores: Mapping[str, Mapping[str, float]]) -> list[tuple[str
     if "inv" in med:
         out.append(("lockstep: inv / std", _ratio(med["inv"], med["std"]), "<= 1.5"))
     for p, s in scores.items():
-        out.append((f"lockstep: {p} last10 / first10",
-                    _ratio(s["last10_median_s"], s["first10_median_s"]), "<= 1.2"))
+        out.append(
+            (
+                f"lockstep: {p} last10 / first10",
+                _ratio(s["last10_median_s"], s["first10_median_s"]),
+                "<= 1.2",
+            )
+        )
     return out
 
 
@@ -691,8 +708,9 @@ def score(out: Mapping[str, Any], reference: np.ndarray) -> Scores:
         step_max_s=float(np.max(t)),
         total_s=float(np.sum(t)),
         peak_mem_mb=float(out["peak_mem_mb"]),
-        position_rmse=float(np.sqrt(np.mean(np.sum(err[ok] ** 2, axis=1)))) if ok.any() else
-        float("nan"),
+        position_rmse=float(np.sqrt(np.mean(np.sum(err[ok] ** 2, axis=1))))
+        if ok.any()
+        else float("nan"),
         **extra,
     )
 
@@ -787,40 +805,69 @@ def ratios(est: Mapping[str, Mapping[str, float]]) -> list[tuple[str, float, str
         return float(est[name][field]) if name in est else float("nan")
 
     out = [
-        ("oc / gtsam_batch_fls", _ratio(get("oc", "step_median_s"),
-                                        get("gtsam_batch_fls", "step_median_s")), "<= 3"),
+        (
+            "oc / gtsam_batch_fls",
+            _ratio(get("oc", "step_median_s"), get("gtsam_batch_fls", "step_median_s")),
+            "<= 3",
+        ),
         ("oc / std", _ratio(get("oc", "step_median_s"), get("std", "step_median_s")), "<= 1.10"),
         ("inv / std", _ratio(get("inv", "step_median_s"), get("std", "step_median_s")), "<= 1.5"),
-        ("oc / gtsam_batch_fls_keep", _ratio(get("oc", "step_median_s"),
-                                             get("gtsam_batch_fls_keep", "step_median_s")),
-         "(reported)"),
+        (
+            "oc / gtsam_batch_fls_keep",
+            _ratio(get("oc", "step_median_s"), get("gtsam_batch_fls_keep", "step_median_s")),
+            "(reported)",
+        ),
     ]
-    for name in ("std", "pl", "oc", "isam2", "gtsam_batch_fls", "gtsam_incremental_fls",
-                 "gtsam_batch_fls_keep", "gtsam_incremental_fls_keep"):
+    for name in (
+        "std",
+        "pl",
+        "oc",
+        "isam2",
+        "gtsam_batch_fls",
+        "gtsam_incremental_fls",
+        "gtsam_batch_fls_keep",
+        "gtsam_incremental_fls_keep",
+    ):
         target = "<= 1.2" if name in ("std", "pl", "oc") else "(growth, reported)"
         out.append(
-            (f"{name} last10 / first10", _ratio(get(name, "last10_median_s"),
-                                                get(name, "first10_median_s")), target)
+            (
+                f"{name} last10 / first10",
+                _ratio(get(name, "last10_median_s"), get(name, "first10_median_s")),
+                target,
+            )
         )
     for name in ("std", "pl", "oc"):
         out.append(
-            (f"{name} last10 / first10 per solver iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
-             _ratio(get(name, "last10_median_s_per_iteration"),
-                    get(name, "first10_median_s_per_iteration")), "(cost per iteration)")
+            (
+                f"{name} last10 / first10 per solver iteration (iterations {get(name, 'first10_iterations_mean'):.1f} -> {get(name, 'last10_iterations_mean'):.1f})",  # noqa: E501
+                _ratio(
+                    get(name, "last10_median_s_per_iteration"),
+                    get(name, "first10_median_s_per_iteration"),
+                ),
+                "(cost per iteration)",
+            )
         )
     # CPU time of the process per update (time.process_time): far less sensitive than wall
     # time to other jobs sharing the cores
     out += [
-        ("CPU: oc / gtsam_batch_fls", _ratio(get("oc", "cpu_step_median_s"),
-                                             get("gtsam_batch_fls", "cpu_step_median_s")),
-         "<= 3"),
-        ("CPU: oc / std", _ratio(get("oc", "cpu_step_median_s"), get("std", "cpu_step_median_s")),
-         "<= 1.10"),
+        (
+            "CPU: oc / gtsam_batch_fls",
+            _ratio(get("oc", "cpu_step_median_s"), get("gtsam_batch_fls", "cpu_step_median_s")),
+            "<= 3",
+        ),
+        (
+            "CPU: oc / std",
+            _ratio(get("oc", "cpu_step_median_s"), get("std", "cpu_step_median_s")),
+            "<= 1.10",
+        ),
     ]
     for name in ("std", "pl", "oc"):
         out.append(
-            (f"CPU: {name} last10 / first10", _ratio(get(name, "cpu_last10_median_s"),
-                                                     get(name, "cpu_first10_median_s")), "<= 1.2")
+            (
+                f"CPU: {name} last10 / first10",
+                _ratio(get(name, "cpu_last10_median_s"), get(name, "cpu_first10_median_s")),
+                "<= 1.2",
+            )
         )
     return out
 
@@ -834,9 +881,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--steps", type=int, default=None, help="use the first N steps")
-    parser.add_argument(
-        "--estimators", default=",".join(ESTIMATORS), help="comma-separated subset"
-    )
+    parser.add_argument("--estimators", default=",".join(ESTIMATORS), help="comma-separated subset")
     parser.add_argument(
         "--repeats",
         type=int,
@@ -892,8 +937,11 @@ def main(argv: list[str] | None = None) -> int:
     lockstep: dict[str, Any] = {}
     replays: dict[str, Any] = {}
     if all(p in names for p in LOCKSTEP):
-        print(f"[bench] lockstep {'/'.join(LOCKSTEP)} x {args.repeats} ...", file=sys.stderr,
-              flush=True)
+        print(
+            f"[bench] lockstep {'/'.join(LOCKSTEP)} x {args.repeats} ...",
+            file=sys.stderr,
+            flush=True,
+        )
         with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
             side = pool.submit(
                 lockstep_child, args.data, args.steps, args.repeats, map_size
@@ -902,8 +950,11 @@ def main(argv: list[str] | None = None) -> int:
             errors["lockstep"] = side["error"]
         else:
             lockstep = lockstep_scores(side["step_times"])
-        print(f"[bench] replays of the first and last 10% x {args.repeats} ...",
-              file=sys.stderr, flush=True)
+        print(
+            f"[bench] replays of the first and last 10% x {args.repeats} ...",
+            file=sys.stderr,
+            flush=True,
+        )
         with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
             replay = pool.submit(
                 replay_child, args.data, args.steps, args.repeats, map_size
@@ -918,9 +969,7 @@ def main(argv: list[str] | None = None) -> int:
         reference, ref_name = outputs["batch"]["trajectory"], "batch"
     else:
         reference, ref_name = np.full((len(stream), 3), np.nan), "none"
-    estimators = {
-        n: score(o, reference).__dict__ for n, o in outputs.items() if not o["error"]
-    }
+    estimators = {n: score(o, reference).__dict__ for n, o in outputs.items() if not o["error"]}
     result: dict[str, Any] = {
         "data": args.data,
         "steps": len(stream),
@@ -929,10 +978,12 @@ def main(argv: list[str] | None = None) -> int:
         "map_size": map_size,
         "repeats": args.repeats,
         "reference": ref_name,
-        "reference_check": outputs["batch"].get("reference_check") if "batch" not in errors
+        "reference_check": outputs["batch"].get("reference_check")
+        if "batch" not in errors
         else None,
         "reference_final_iterations": outputs["batch"].get("final_iterations")
-        if "batch" not in errors else None,
+        if "batch" not in errors
+        else None,
         "estimators": {n: estimators[n] for n in ESTIMATORS if n in estimators},
         "wall_s": {n: float(o["wall_s"]) for n, o in outputs.items() if not o["error"]},
         "notes": {n: o["note"] for n, o in outputs.items() if o.get("note")},

@@ -83,7 +83,7 @@ def measure(
     best = {name: np.full(n, np.inf) for name, _ in VARIANTS}
     results: dict[str, list[Any]] = {}
     for r in range(repeats):
-        order = VARIANTS[r % len(VARIANTS):] + VARIANTS[: r % len(VARIANTS)]
+        order = VARIANTS[r % len(VARIANTS) :] + VARIANTS[: r % len(VARIANTS)]
         for name, switches in order:
             t, res = replay(policy, config, inputs, switches, clock=timer)
             best[name] = np.minimum(best[name], t)
@@ -133,6 +133,7 @@ def measure(
 
 def markdown(result: dict[str, Any]) -> str:
     """The printed tables."""
+
     def ms(v: float | None) -> str:
         return "-" if v is None else f"{v:.3f}"
 

@@ -212,8 +212,7 @@ def summarize(times: dict[str, np.ndarray], odo: np.ndarray) -> dict[str, dict[s
 def markdown(result: dict[str, Any]) -> str:
     """The wall and CPU tables and the ratios of ours to each peer."""
     lines = [
-        f"# Lockstep: {result['data']} ({result['steps']} steps), map size "
-        f"{result['map_size']}",
+        f"# Lockstep: {result['data']} ({result['steps']} steps), map size {result['map_size']}",
         "",
         f"Per step the smallest `update` time of {result['repeats']} lockstep rounds (one process, "
         f"{result.get('block', 1)} update(s) of each estimator at a time, order alternating), ms: "
@@ -249,8 +248,9 @@ def _table(
     return lines
 
 
-def ratios(scores: dict[str, dict[str, float]], ours: Sequence[str], peers: Sequence[str]
-           ) -> list[tuple[str, float]]:
+def ratios(
+    scores: dict[str, dict[str, float]], ours: Sequence[str], peers: Sequence[str]
+) -> list[tuple[str, float]]:
     """Ours / each peer (all steps and odometry-only steps), ours / the first of ours, growth.
 
     With several of ours (e.g. ``--ours std,inv``) each later one is also divided by the first
@@ -263,9 +263,12 @@ def ratios(scores: dict[str, dict[str, float]], ours: Sequence[str], peers: Sequ
         for p in peers:
             out.append((f"{o} / {p}", scores[o]["median_s"] / scores[p]["median_s"]))
             if scores[o]["odometry_only_steps"]:
-                out.append((f"{o} / {p}, odometry-only steps",
-                            scores[o]["odometry_only_median_s"]
-                            / scores[p]["odometry_only_median_s"]))
+                out.append(
+                    (
+                        f"{o} / {p}, odometry-only steps",
+                        scores[o]["odometry_only_median_s"] / scores[p]["odometry_only_median_s"],
+                    )
+                )
     for name, v in scores.items():
         out.append((f"{name} last10 / first10", v["last10_median_s"] / v["first10_median_s"]))
     return out

@@ -117,14 +117,20 @@ def dead_reckoning(batch: BatchMap, stream: Stream) -> gtsam.Values:
 def print_check(label: str, batch: BatchMap, max_iterations: int = 100) -> None:
     t0 = time.perf_counter()
     check = check_reference(batch, max_iterations=max_iterations)
-    print(f"{label}: GTSAM LM (as_gtsam factors, at most {max_iterations} iterations) from it: "
-          f"passed={check.passed}")
-    print(f"  largest position change {check.max_position_change_m:.3e} m, "
-          f"largest heading change {check.max_heading_change_rad:.3e} rad")
-    print(f"  cost {check.cost:.10g} -> {check.gtsam_cost:.10g}, relative decrease "
-          f"{check.relative_cost_decrease:.3e}; largest gradient component at the reference "
-          f"{check.gradient_max:.3e}; LM iterations {check.iterations}; "
-          f"{check.states} states, {check.factors} factors ({time.perf_counter() - t0:.1f} s)")
+    print(
+        f"{label}: GTSAM LM (as_gtsam factors, at most {max_iterations} iterations) from it: "
+        f"passed={check.passed}"
+    )
+    print(
+        f"  largest position change {check.max_position_change_m:.3e} m, "
+        f"largest heading change {check.max_heading_change_rad:.3e} rad"
+    )
+    print(
+        f"  cost {check.cost:.10g} -> {check.gtsam_cost:.10g}, relative decrease "
+        f"{check.relative_cost_decrease:.3e}; largest gradient component at the reference "
+        f"{check.gradient_max:.3e}; LM iterations {check.iterations}; "
+        f"{check.states} states, {check.factors} factors ({time.perf_counter() - t0:.1f} s)"
+    )
 
 
 def old_reference(stream: Stream, config: WindowConfig, reference: BatchMap) -> None:
@@ -137,10 +143,12 @@ def old_reference(stream: Stream, config: WindowConfig, reference: BatchMap) -> 
     """
     once = dataclasses.replace(config, batch_every=len(stream))
     _, old = batch_reference(stream, once, final_iterations=None)
-    print(f"\nold benchmark reference (one solve from dead reckoning, at most "
-          f"{config.batch_iterations} Gauss-Newton iterations of <= {config.max_step} m): cost "
-          f"{old.error():.6g}, converged {old.converged}, largest position change to the "
-          f"converged reference {_distance(old, reference):.3f} m")
+    print(
+        f"\nold benchmark reference (one solve from dead reckoning, at most "
+        f"{config.batch_iterations} Gauss-Newton iterations of <= {config.max_step} m): cost "
+        f"{old.error():.6g}, converged {old.converged}, largest position change to the "
+        f"converged reference {_distance(old, reference):.3f} m"
+    )
     # LM through Python callbacks from a cost 1e4 times the minimum is slow (minutes per ten
     # iterations on Victoria Park); a few iterations show whether the check fails
     print_check("old reference", old, max_iterations=OLD_CHECK_ITERATIONS)
@@ -149,8 +157,10 @@ def old_reference(stream: Stream, config: WindowConfig, reference: BatchMap) -> 
         print(f"  Gauss-Newton continued from it: converged in {more} more iterations")
     except SolverError as exc:
         print(f"  Gauss-Newton continued from it: {exc}")
-    print(f"  -> cost {old.error():.6g}, largest position change to the converged reference "
-          f"{_distance(old, reference):.3f} m")
+    print(
+        f"  -> cost {old.error():.6g}, largest position change to the converged reference "
+        f"{_distance(old, reference):.3f} m"
+    )
 
 
 def _distance(a: BatchMap, b: BatchMap) -> float:
@@ -169,25 +179,33 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     stream = load_stream(args.data, args.steps)
     config = bench_config()
-    print(f"data {args.data} ({stream.name}), {len(stream)} steps; batch re-solved every "
-          f"{config.batch_every} steps ({config.batch_iterations} Gauss-Newton iterations at "
-          f"most, steps <= {config.max_step} m), then solved to convergence")
+    print(
+        f"data {args.data} ({stream.name}), {len(stream)} steps; batch re-solved every "
+        f"{config.batch_every} steps ({config.batch_iterations} Gauss-Newton iterations at "
+        f"most, steps <= {config.max_step} m), then solved to convergence"
+    )
     t0 = time.perf_counter()
     record, batch = batch_reference(stream, config)
-    print(f"reference: final solve {record.final_iterations} iterations, converged "
-          f"{batch.converged}, cost {batch.error():.10g} ({time.perf_counter() - t0:.1f} s)")
+    print(
+        f"reference: final solve {record.final_iterations} iterations, converged "
+        f"{batch.converged}, cost {batch.error():.10g} ({time.perf_counter() - t0:.1f} s)"
+    )
     print_check("reference", batch)
 
     graph = gtsam.NonlinearFactorGraph()
     for factor in batch.factors:
         graph.add(native_factor(factor))
     _, at_reference = reference_graph(batch)
-    for label, start in (("the reference", at_reference),
-                         ("dead reckoning", dead_reckoning(batch, stream))):
+    for label, start in (
+        ("the reference", at_reference),
+        ("dead reckoning", dead_reckoning(batch, stream)),
+    ):
         solved, iterations = lm(graph, start)
-        print(f"native GTSAM factors, LM from {label}: cost {graph.error(start):.6g} -> "
-              f"{graph.error(solved):.10g} in {iterations} iterations; largest position "
-              f"change to the reference {largest_position_change(batch, solved):.3e} m")
+        print(
+            f"native GTSAM factors, LM from {label}: cost {graph.error(start):.6g} -> "
+            f"{graph.error(solved):.10g} in {iterations} iterations; largest position "
+            f"change to the reference {largest_position_change(batch, solved):.3e} m"
+        )
     if args.old:
         old_reference(stream, config, batch)
     return 0

@@ -142,7 +142,8 @@ def main() -> None:  # noqa: C901 - a script's one loop
         if folds:
             row.update(folds[0])
         moved = [
-            np.hypot(*(sm.calculateEstimateVector(key) - x)) for key, x in map_before.items()
+            np.hypot(*(sm.calculateEstimateVector(key) - x))
+            for key, x in map_before.items()
             if key in set(sm.map_keys())
         ]
         row["map_moved_mean"] = float(np.mean(moved)) if moved else 0.0
@@ -248,8 +249,7 @@ def main() -> None:  # noqa: C901 - a script's one loop
             )
         if "map_rmse" in rows[names[-1]][k]:
             extra += " map rmse " + " ".join(
-                f"{nm} {rows[nm][k]['map_rmse']:.2f}/{rows[nm][k].get('map_n', 0)}"
-                for nm in names
+                f"{nm} {rows[nm][k]['map_rmse']:.2f}/{rows[nm][k].get('map_n', 0)}" for nm in names
             )
         print(f"  {k:5d}  " + "   ".join(parts) + "  " + " ".join(re) + extra)
     if args.out:

@@ -100,9 +100,7 @@ def main() -> None:
     for field in ("mu_theta", "turn_difference", "lever"):
         v = np.array([r[field] for r in rows])
         q = np.quantile(v, [0.5, 0.9, 0.99])
-        print(
-            f"  {field:16s} median {q[0]:.3g}  p90 {q[1]:.3g}  p99 {q[2]:.3g}  max {v.max():.3g}"
-        )
+        print(f"  {field:16s} median {q[0]:.3g}  p90 {q[1]:.3g}  p99 {q[2]:.3g}  max {v.max():.3g}")
 
 
 if __name__ == "__main__":

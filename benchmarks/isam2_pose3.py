@@ -47,9 +47,7 @@ import numpy as np
 from swf_gtsam.simulation.pose3 import Pose3Stream, pose3_stream
 from swf_gtsam.window.smoother import SlidingWindowSmoother
 
-ENGINES = (
-    "std", "pl", "oc", "gtsam_batch_fls", "gtsam_incremental_fls", "isam2", "isam2_iterated"
-)
+ENGINES = ("std", "pl", "oc", "gtsam_batch_fls", "gtsam_incremental_fls", "isam2", "isam2_iterated")
 
 
 class _Isam2:

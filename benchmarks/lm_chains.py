@@ -102,8 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     pats = [pattern(t, rel_tol) for t in out]
     n_trials = np.array([len(t) for t in out])
     final_lam = np.array([t[-1][0] if t else np.nan for t in out])
-    print(f"## {args.data} {args.policy} options {args.option or 'none'}: {len(out)} updates, "
-          f"{int(odo.sum())} odometry-only")
+    print(
+        f"## {args.data} {args.policy} options {args.option or 'none'}: {len(out)} updates, "
+        f"{int(odo.sum())} odometry-only"
+    )
     for label, mask in (("odometry-only", odo), ("other", ~odo)):
         counts = collections.Counter(p for p, m in zip(pats, mask, strict=True) if m)
         top = ", ".join(f"{p or '-'} {c}" for p, c in counts.most_common(args.top))
@@ -112,17 +114,21 @@ def main(argv: list[str] | None = None) -> int:
     rejected_only = np.array([set(p) <= {"R", "r"} for p in pats])
     prev_n = np.concatenate([[0], n_trials[:-1]])
     prev_lam = np.concatenate([[np.nan], final_lam[:-1]])
-    print(f"odometry-only chains (>= {CHAIN} trials): {int(chain.sum())} updates, "
-          f"{int(n_trials[chain].sum())} of the {int(n_trials[odo].sum())} odometry-only trials; "
-          f"no trial accepted (estimate unchanged) {int((chain & rejected_only).sum())}; "
-          f"after an update that took >= {CHAIN} trials {int((chain & (prev_n >= CHAIN)).sum())}; "
-          "ending at the previous update's last lambda "
-          f"{int((chain & (final_lam == prev_lam)).sum())}")
+    print(
+        f"odometry-only chains (>= {CHAIN} trials): {int(chain.sum())} updates, "
+        f"{int(n_trials[chain].sum())} of the {int(n_trials[odo].sum())} odometry-only trials; "
+        f"no trial accepted (estimate unchanged) {int((chain & rejected_only).sum())}; "
+        f"after an update that took >= {CHAIN} trials {int((chain & (prev_n >= CHAIN)).sum())}; "
+        "ending at the previous update's last lambda "
+        f"{int((chain & (final_lam == prev_lam)).sum())}"
+    )
     q = len(out) // 10
     for label, part in (("first 10%", slice(0, q)), ("last 10%", slice(len(out) - q, None))):
         o = odo[part]
-        print(f"{label}: solves per odometry-only update {n_trials[part][o].mean():.3f}, "
-              f"chains {chain[part][o].mean():.1%}")
+        print(
+            f"{label}: solves per odometry-only update {n_trials[part][o].mean():.3f}, "
+            f"chains {chain[part][o].mean():.1%}"
+        )
     return 0
 
 

@@ -35,7 +35,10 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
     trials: list[list[float]] = []
     last: dict[str, Any] = {}
     plain_system, plain_step, plain_error = (
-        solver.window_system, solver.solve_step, solver.window_error)
+        solver.window_system,
+        solver.solve_step,
+        solver.window_error,
+    )
     plain_damped = solver.solve_damped
 
     def window_system(*args: Any, **kwargs: Any) -> Any:
@@ -67,7 +70,10 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
     sm = SlidingWindowSmoother(config=cfg)
     out = []
     solver.window_system, solver.solve_step, solver.window_error = (
-        window_system, solve_step, window_error)
+        window_system,
+        solve_step,
+        window_error,
+    )
     solver.solve_damped = solve_damped
     try:
         for args, kwargs in inputs:
@@ -77,7 +83,10 @@ def trace(policy: str, config: WindowConfig, inputs: Any, options: dict[str, boo
             out.append((res, [list(t) for t in trials]))
     finally:
         solver.window_system, solver.solve_step, solver.window_error = (
-            plain_system, plain_step, plain_error)
+            plain_system,
+            plain_step,
+            plain_error,
+        )
         solver.solve_damped = plain_damped
     return out
 
@@ -139,8 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         print(summary(out, odo, rel_tol))
         for k in range(min(args.dump, len(out))):
             res, trials = out[k + len(out) // 2]
-            print(k + len(out) // 2, "odo" if odo[k + len(out) // 2] else "   ",
-                  " ".join(f"[{e0:.6g}->{e1:.6g} pred {p:.2g}]" for e0, e1, p in trials))
+            print(
+                k + len(out) // 2,
+                "odo" if odo[k + len(out) // 2] else "   ",
+                " ".join(f"[{e0:.6g}->{e1:.6g} pred {p:.2g}]" for e0, e1, p in trials),
+            )
     return 0
 
 

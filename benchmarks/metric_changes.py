@@ -58,8 +58,9 @@ def changes(before: Path, after: Path) -> tuple[list[tuple[float, str]], list[tu
         for est in sorted(set(ra) & set(rb)):
             for f in RUN_FIELDS:
                 if f in ra[est] and f in rb[est] and ra[est][f] != rb[est][f]:
-                    runs.append(_row(f"{path.stem} {est} {f}", float(ra[est][f]),
-                                     float(rb[est][f])))
+                    runs.append(
+                        _row(f"{path.stem} {est} {f}", float(ra[est][f]), float(rb[est][f]))
+                    )
     return sorted(study, key=lambda r: -r[0]), sorted(runs, key=lambda r: -r[0])
 
 

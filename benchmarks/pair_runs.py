@@ -55,8 +55,10 @@ def main(argv: list[str]) -> int:
     print(f"| {name_a} - {name_b} | runs | mean | 95% CI |")
     print("|---|---|---|---|")
     for field, row in table.items():
-        print(f"| {field} | {row['runs']} | {row['mean_diff']:.4g} "
-              f"| [{row['lo']:.4g}, {row['hi']:.4g}] |")
+        print(
+            f"| {field} | {row['runs']} | {row['mean_diff']:.4g} "
+            f"| [{row['lo']:.4g}, {row['hi']:.4g}] |"
+        )
     return 0
 
 

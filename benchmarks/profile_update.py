@@ -162,19 +162,26 @@ TIMED: tuple[tuple[str, str, str, str], ...] = (
     ("    solve_damped", "swf_gtsam.window.solver", "", "solve_damped"),
     ("    retract", "swf_gtsam.window.solver", "", "retract"),
     ("    window_error", "swf_gtsam.window.solver", "", "window_error"),
-    ("    window_elimination (map)", "swf_gtsam.window.state", "WindowState",
-     "window_elimination"),
+    ("    window_elimination (map)", "swf_gtsam.window.state", "WindowState", "window_elimination"),
     ("      eliminate_map", "swf_gtsam.window.state", "", "eliminate_map"),
     ("    back_substitute (map)", "swf_gtsam.window.solver", "", "back_substitute"),
     ("  check_finite_state", "swf_gtsam.window.smoother", "", "check_finite_state"),
     ("  marginalize", "swf_gtsam.window.marginalization", "", "marginalize"),
     ("    leaving_states", "swf_gtsam.window.marginalization", "", "leaving_states"),
     ("    fold_priors", "swf_gtsam.window.marginalization", "", "fold_priors"),
-    ("      accumulate_row_subsets", "swf_gtsam.window.marginalization", "",
-     "accumulate_row_subsets"),
+    (
+        "      accumulate_row_subsets",
+        "swf_gtsam.window.marginalization",
+        "",
+        "accumulate_row_subsets",
+    ),
     ("      schur_complement", "swf_gtsam.window.marginalization", "", "schur_complement"),
-    ("runner covariance (outside update)", "swf_gtsam.window.smoother",
-     "SlidingWindowSmoother", "marginal_covariances"),
+    (
+        "runner covariance (outside update)",
+        "swf_gtsam.window.smoother",
+        "SlidingWindowSmoother",
+        "marginal_covariances",
+    ),
 )
 
 
@@ -317,8 +324,13 @@ def profile_stream(data: str, policy: str, steps: int | None, top: int) -> str:
     ]
     for label, ms, calls in phase_table(stats, n):
         lines.append(f"| `{label}` | {ms:.3f} | {calls} |")
-    lines += ["", f"Largest own times (ms per step, top {top}):", "",
-              "| function | ms / step | calls |", "|---|---|---|"]
+    lines += [
+        "",
+        f"Largest own times (ms per step, top {top}):",
+        "",
+        "| function | ms / step | calls |",
+        "|---|---|---|",
+    ]
     for label, ms, calls in top_functions(stats, n, top):
         lines.append(f"| `{label}` | {ms:.4f} | {calls} |")
     return "\n".join(lines) + "\n"

@@ -48,8 +48,10 @@ def main(argv: list[str] | None = None) -> int:
                 err = np.linalg.norm(est[:, :2] - truth[:, :2], axis=1)
                 capped = its >= config.iterations
                 late = np.arange(len(its)) >= 0.8 * len(its)
-                row = rows.setdefault((solver, policy), {"its": [], "cap": [], "late": [],
-                                                         "worst": [], "diverged": []})
+                row = rows.setdefault(
+                    (solver, policy),
+                    {"its": [], "cap": [], "late": [], "worst": [], "diverged": []},
+                )
                 row["its"].append(its.mean())
                 row["cap"].append(capped.mean())
                 row["late"].append(capped[late].sum() / max(capped.sum(), 1))
@@ -59,8 +61,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"seed {seed} done ({time.perf_counter() - start:.0f} s)", flush=True)
     print()
     print(f"{args.seeds} seeds x {args.steps} steps, at most 10 iterations per step")
-    print("| solver | policy | iterations/step | steps at the cap | of those in the last 20% "
-          "| worst error, median (m) | diverged seeds |")
+    print(
+        "| solver | policy | iterations/step | steps at the cap | of those in the last 20% "
+        "| worst error, median (m) | diverged seeds |"
+    )
     print("|---|---|---|---|---|---|---|")
     for (solver, policy), row in rows.items():
         print(

@@ -232,8 +232,9 @@ class Capture:
 
     def __enter__(self) -> Capture:
         self._set(lapack, "dpotrf", self._recording("factor", lapack.dpotrf, entry=_order_one))
-        self._set(lapack, "dpotrs",
-                  self._recording("triangular solves", lapack.dpotrs, entry=_order_one))
+        self._set(
+            lapack, "dpotrs", self._recording("triangular solves", lapack.dpotrs, entry=_order_one)
+        )
         units = {id(f): self._recording("fold", f, unit=True) for f in SCHUR_UNITS}
         wrapped: dict[int, Any] = {}
         for name, module in list(sys.modules.items()):
@@ -702,8 +703,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--data", default="sim,victoria-park",
                         help="comma-separated: sim, victoria-park")  # fmt: skip
     parser.add_argument("--steps", type=int, default=None, help="the first N steps")
-    parser.add_argument("--repeats", type=int, default=3,
-                        help="rounds (each: the lockstep, the floor and in-situ replays)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="rounds (each: the lockstep, the floor and in-situ replays)",
+    )
     parser.add_argument("--floor-repeats", type=int, default=3,
                         help="bare calls per captured call and round")  # fmt: skip
     parser.add_argument("--iterations", default="10,1", help="our iteration caps")

@@ -47,12 +47,16 @@ def main(argv: list[str]) -> int:
         print("no run_<i>.json found")
         return 1
     print(f"{len(seeds)} runs, seeds {seeds[0]}..{seeds[-1]}\n")
-    print("| estimator | pose NEES (mean of runs) | landmark NEES (median of runs) "
-          "| latest-pose position error, mean (m) | runs above 15 m |")
+    print(
+        "| estimator | pose NEES (mean of runs) | landmark NEES (median of runs) "
+        "| latest-pose position error, mean (m) | runs above 15 m |"
+    )
     print("|---|---|---|---|---|")
     for name, row in table.items():
-        print(f"| {name} | {row['pose_nees_mean']:.2f} | {row['landmark_nees_median_of_runs']:.2f} "
-              f"| {row['position_error_mean_m']:.2f} | {row['runs_above_15m']} |")
+        print(
+            f"| {name} | {row['pose_nees_mean']:.2f} | {row['landmark_nees_median_of_runs']:.2f} "
+            f"| {row['position_error_mean_m']:.2f} | {row['runs_above_15m']} |"
+        )
     return 0
 
 

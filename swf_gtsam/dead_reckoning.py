@@ -57,9 +57,7 @@ def inverse_D_pose(u: ArrayLike) -> FloatArray:
     """``d u^-1 / du`` (3x3)."""
     u = np.asarray(u, dtype=float)
     c, s = math.cos(u[2]), math.sin(u[2])
-    return np.array(
-        [[-c, -s, s * u[0] - c * u[1]], [s, -c, c * u[0] + s * u[1]], [0.0, 0.0, -1.0]]
-    )
+    return np.array([[-c, -s, s * u[0] - c * u[1]], [s, -c, c * u[0] + s * u[1]], [0.0, 0.0, -1.0]])
 
 
 def poses_in_newest_frame(

@@ -175,8 +175,6 @@ def pose_local_coordinates(pose: np.ndarray, other: np.ndarray) -> np.ndarray:
     pose = np.asarray(pose, dtype=float)
     other = np.asarray(other, dtype=float)
     theta = wrap_angle(other[..., 2] - pose[..., 2])
-    t = np.einsum(
-        "...ji,...j->...i", rotation(pose[..., 2]), other[..., :2] - pose[..., :2]
-    )
+    t = np.einsum("...ji,...j->...i", rotation(pose[..., 2]), other[..., :2] - pose[..., :2])
     v_xy = np.linalg.solve(_se2_v_matrix(theta), t[..., None])[..., 0]
     return np.concatenate([v_xy, theta[..., None]], axis=-1)

@@ -167,8 +167,15 @@ def _draw_series(ax: Axes, x: np.ndarray, y: np.ndarray, name: str, label: str) 
     if keep.sum() < _SAMPLED_FRACTION * y.size:
         every = float(np.median(np.diff(x[keep]))) if keep.sum() > 1 else 0.0
         text = f"{label} (scored every {every:g} steps)" if every else label
-        ax.plot(x[keep], y[keep], linestyle="none", marker=marker, markersize=3.5,
-                color=color, label=text)
+        ax.plot(
+            x[keep],
+            y[keep],
+            linestyle="none",
+            marker=marker,
+            markersize=3.5,
+            color=color,
+            label=text,
+        )
     else:
         ax.plot(x[keep], y[keep], linestyle=line, color=color, label=label, linewidth=1.2)
 
@@ -187,8 +194,14 @@ def _note_coinciding(ax: Axes, series_by_estimator: Mapping[str, ArrayLike]) -> 
         f"{estimator_label(a)} and {estimator_label(b)} coincide (within {100 * rel:.1g}%)"
         for a, b, rel in pairs
     )
-    ax.annotate(text, xy=(0.01, 0.01), xycoords="axes fraction", fontsize="x-small",
-                color="0.25", va="bottom")
+    ax.annotate(
+        text,
+        xy=(0.01, 0.01),
+        xycoords="axes fraction",
+        fontsize="x-small",
+        color="0.25",
+        va="bottom",
+    )
 
 
 def _plot_lines(
@@ -260,9 +273,18 @@ def plot_covariance_ellipses(
         values, vectors = np.linalg.eigh(0.5 * (c + c.T))
         width, height = 2.0 * ELLIPSE_SCALE_95 * np.sqrt(np.clip(values[::-1], 0.0, None))
         angle = float(np.degrees(np.arctan2(vectors[1, 1], vectors[0, 1])))
-        ax.add_patch(Ellipse((m[0], m[1]), width, height, angle=angle, fill=False,
-                             edgecolor=color, linewidth=0.8,
-                             label=label if i == 0 else None))
+        ax.add_patch(
+            Ellipse(
+                (m[0], m[1]),
+                width,
+                height,
+                angle=angle,
+                fill=False,
+                edgecolor=color,
+                linewidth=0.8,
+                label=label if i == 0 else None,
+            )
+        )
     return ax
 
 
@@ -285,13 +307,26 @@ def plot_trajectories(
         ax.scatter(lm[:, 0], lm[:, 1], s=14, marker="+", color="0.45", label="landmarks")
     if reference is not None:
         ref = np.asarray(reference, dtype=float)
-        ax.plot(ref[:, 0], ref[:, 1], color="0.55", linestyle="-", linewidth=2.5, alpha=0.6,
-                label=reference_label)
+        ax.plot(
+            ref[:, 0],
+            ref[:, 1],
+            color="0.55",
+            linestyle="-",
+            linewidth=2.5,
+            alpha=0.6,
+            label=reference_label,
+        )
     for name, traj in trajectories.items():
         t = np.asarray(traj, dtype=float)
         line, _ = estimator_style(name)
-        ax.plot(t[:, 0], t[:, 1], color=estimator_color(name), linestyle=line,
-                label=estimator_label(name), linewidth=1.0)
+        ax.plot(
+            t[:, 0],
+            t[:, 1],
+            color=estimator_color(name),
+            linestyle=line,
+            label=estimator_label(name),
+            linewidth=1.0,
+        )
     for name, (mu, cov) in (ellipses or {}).items():
         plot_covariance_ellipses(ax, mu, cov, color=estimator_color(name))
     ax.set_xlabel("x (m)")
@@ -325,8 +360,14 @@ def plot_step_times(
         t = np.asarray(values, dtype=float).reshape(-1)
         x = np.arange(t.size) if steps is None else _series(steps, t.size, f"steps of {name}")
         line, _ = estimator_style(name)
-        ax.plot(x, t, color=estimator_color(name), linestyle=line, label=estimator_label(name),
-                linewidth=0.8)
+        ax.plot(
+            x,
+            t,
+            color=estimator_color(name),
+            linestyle=line,
+            label=estimator_label(name),
+            linewidth=0.8,
+        )
     if log_scale:
         ax.set_yscale("log")
     ax.set_xlabel("time step")
@@ -397,8 +438,9 @@ def save_fig1(
     band = "95% bounds of the mean" + (f" over {n_runs} runs" if n_runs else "")
 
     fig, ax = _new_figure()
-    plot_nees_series(ax, steps, nees_series, bounds=None if bounds is None else tuple(bounds),
-                     bounds_label=band)
+    plot_nees_series(
+        ax, steps, nees_series, bounds=None if bounds is None else tuple(bounds), bounds_label=band
+    )
     ax.set_title("Latest robot pose: average NEES", fontsize="small")
     paths = [_save(fig, out / "fig1_nees.png", title)]
 
@@ -449,14 +491,20 @@ def save_fig2(
         fig, (ax, zoom) = _new_figure(11.0, 5.6, cols=2)
     else:
         fig, ax = _new_figure(6.4, 6.0)
-    plot_trajectories(ax, trajectories, reference, results.get("landmarks"),
-                      reference_label=ref_label)
+    plot_trajectories(
+        ax, trajectories, reference, results.get("landmarks"), reference_label=ref_label
+    )
     if ellipses:
-        plot_trajectories(zoom, trajectories, reference, results.get("landmarks"),
-                          reference_label=ref_label, ellipses=ellipses)
+        plot_trajectories(
+            zoom,
+            trajectories,
+            reference,
+            results.get("landmarks"),
+            reference_label=ref_label,
+            ellipses=ellipses,
+        )
         _zoom_to(zoom, ellipses)
-        zoom.set_title("final window: 95% ellipses of its poses and landmarks",
-                       fontsize="small")
+        zoom.set_title("final window: 95% ellipses of its poses and landmarks", fontsize="small")
         ax.set_title("whole run", fontsize="small")
     paths = [_save(fig, out / "fig2_traj.png", title)]
 
@@ -484,8 +532,13 @@ def save_fig2(
     if nees_series:
         note = results.get("nees_note")
         fig, ax = _new_figure(6.4, 4.6 if note else 4.0)
-        plot_nees_series(ax, steps, nees_series, bounds=chi2_bounds(3, 1),
-                         bounds_label="95% bounds of one sample")
+        plot_nees_series(
+            ax,
+            steps,
+            nees_series,
+            bounds=chi2_bounds(3, 1),
+            bounds_label="95% bounds of one sample",
+        )
         heading = "Latest robot pose: NEES (one run)"
         ax.set_title(heading + (f"\n{note}" if note else ""), fontsize="small")
         paths.append(_save(fig, out / "fig2_nees.png", title))

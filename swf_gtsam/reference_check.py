@@ -130,6 +130,5 @@ def check_reference(
         iterations=int(optimizer.iterations()),
         states=len(batch.kinds),
         factors=len(batch.factors),
-        passed=position_change <= max_position_change_m
-        and relative <= max_relative_cost_decrease,
+        passed=position_change <= max_position_change_m and relative <= max_relative_cost_decrease,
     )

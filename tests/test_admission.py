@@ -48,10 +48,12 @@ def test_compose_and_inverse_jacobians(phi: float) -> None:
     a = np.array([*rng.normal(size=2) * 5, phi])
     b = np.array([*rng.normal(size=2) * 3, -phi / 2])
     composed_D_a, composed_D_b = compose_D(a, b)
-    np.testing.assert_allclose(composed_D_a, numerical_jacobian(lambda x: compose(x, b), a),
-                               atol=1e-8)
-    np.testing.assert_allclose(composed_D_b, numerical_jacobian(lambda x: compose(a, x), b),
-                               atol=1e-8)
+    np.testing.assert_allclose(
+        composed_D_a, numerical_jacobian(lambda x: compose(x, b), a), atol=1e-8
+    )
+    np.testing.assert_allclose(
+        composed_D_b, numerical_jacobian(lambda x: compose(a, x), b), atol=1e-8
+    )
     np.testing.assert_allclose(inverse_D_pose(a), numerical_jacobian(inverse, a), atol=1e-8)
     np.testing.assert_allclose(compose(a, inverse(a)), np.zeros(3), atol=1e-12)
 
@@ -80,11 +82,12 @@ def test_relative_poses_and_their_covariance() -> None:
     g = numerical_jacobian(chain, flat)
     q = np.zeros((3 * m, 3 * m))
     for j, c in enumerate(covariances):
-        q[3 * j:3 * j + 3, 3 * j:3 * j + 3] = c
+        q[3 * j : 3 * j + 3, 3 * j : 3 * j + 3] = c
     full = g @ q @ g.T
     for j in range(m + 1):
-        np.testing.assert_allclose(cov[j], full[3 * j:3 * j + 3, 3 * j:3 * j + 3],
-                                   rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(
+            cov[j], full[3 * j : 3 * j + 3, 3 * j : 3 * j + 3], rtol=1e-6, atol=1e-12
+        )
     assert np.all(cov[m] == 0) and np.all(poses[m] == 0)
 
 
@@ -117,17 +120,24 @@ def test_admission_covariance_equals_gtsam_marginal() -> None:
     landmark = np.array([0.5, 5.0])
     bearings = _bearings(poses, landmark) + np.array([0.02, -0.03, 0.01, 0.0])
     variances = np.array([1.0, 2.0, 1.0, 0.5]) * SIGMA_B**2
-    admitted = admit_bearings(poses, bearings, variances, settings=InitializationSettings(
-        gauss_newton_steps=30))
+    admitted = admit_bearings(
+        poses, bearings, variances, settings=InitializationSettings(gauss_newton_steps=30)
+    )
     assert admitted is not None and admitted.covariance is not None
     graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
     lkey = gtsam.symbol("l", 0)
     for i, (pose, b, var) in enumerate(zip(poses, bearings, variances, strict=True)):
         key = gtsam.symbol("x", i)
-        graph.add(gtsam.PriorFactorPose2(key, gtsam.Pose2(*pose),
-                                         gtsam.noiseModel.Isotropic.Sigma(3, 1e-9)))
-        graph.add(gtsam.BearingFactor2D(key, lkey, gtsam.Rot2(b),
-                                        gtsam.noiseModel.Isotropic.Sigma(1, math.sqrt(var))))
+        graph.add(
+            gtsam.PriorFactorPose2(
+                key, gtsam.Pose2(*pose), gtsam.noiseModel.Isotropic.Sigma(3, 1e-9)
+            )
+        )
+        graph.add(
+            gtsam.BearingFactor2D(
+                key, lkey, gtsam.Rot2(b), gtsam.noiseModel.Isotropic.Sigma(1, math.sqrt(var))
+            )
+        )
         values.insert(key, gtsam.Pose2(*pose))
     values.insert(lkey, gtsam.Point2(*admitted.position))
     result = gtsam.GaussNewtonOptimizer(graph, values).optimize()
@@ -139,8 +149,9 @@ def test_admission_covariance_equals_gtsam_marginal() -> None:
 
 
 def test_chi_square_gate_refuses_inconsistent_bearings() -> None:
-    poses = np.array([[-6.0, 0.0, 0.0], [-3.0, 0.0, 0.0], [0.0, 0.0, 0.0], [3.0, 0.0, 0.0],
-                      [6.0, 0.0, 0.0]])
+    poses = np.array(
+        [[-6.0, 0.0, 0.0], [-3.0, 0.0, 0.0], [0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [6.0, 0.0, 0.0]]
+    )
     landmark = np.array([0.0, 5.0])
     variances = np.full(5, SIGMA_B**2)
     bearings = _bearings(poses, landmark)
@@ -188,8 +199,9 @@ def test_admission_input_validation() -> None:
         InitializationSettings(confidence=1.0)
 
 
-def _straight_stream(n: int, step: float, landmark: np.ndarray, seen_at: dict[int, float],
-                     start_x: float) -> Stream:
+def _straight_stream(
+    n: int, step: float, landmark: np.ndarray, seen_at: dict[int, float], start_x: float
+) -> Stream:
     """Noise-free drive along +x; landmark 0 seen at the steps of ``seen_at`` with the given
     bearing perturbation (rad) added to the exact bearing; sigma 10 degrees stated."""
     q = np.diag([1e-4, 1e-6, 1e-4])
@@ -200,20 +212,23 @@ def _straight_stream(n: int, step: float, landmark: np.ndarray, seen_at: dict[in
         if k in seen_at:
             d = landmark - pose[:2]
             b = math.atan2(d[1], d[0]) + seen_at[k]
-            obs = (Observation(0, MeasurementKind.BEARING, np.array([b]),
-                               np.array([[SIGMA_B**2]])),)
+            obs = (
+                Observation(0, MeasurementKind.BEARING, np.array([b]), np.array([[SIGMA_B**2]])),
+            )
         odometry = None if k == 0 else Odometry(np.array([step, 0.0, 0.0]), q)
         steps.append(Step(k, float(k), odometry, obs, pose))
-    return Stream("scripted", tuple(steps), np.array([start_x, 0.0, 0.0]), np.full(3, 1e-3),
-                  {0: landmark})
+    return Stream(
+        "scripted", tuple(steps), np.array([start_x, 0.0, 0.0]), np.full(3, 1e-3), {0: landmark}
+    )
 
 
 def test_scripted_poor_geometry_waits_then_enters() -> None:
     """The geometric rule would admit at step 20 (79 degrees of parallax); the admission test
     holds the landmark out until the ray from step 24 fixes its depth."""
     landmark = np.array([0.0, 2.0])
-    stream = _straight_stream(28, 0.5, landmark, {0: 0.0, 1: 0.0, 2: 0.0, 20: 0.0, 24: 0.0},
-                              start_x=-10.0)
+    stream = _straight_stream(
+        28, 0.5, landmark, {0: 0.0, 1: 0.0, 2: 0.0, 20: 0.0, 24: 0.0}, start_x=-10.0
+    )
     front_end = LandmarkFrontEnd(window=30)
     entries = {}
     for step in stream:
@@ -324,8 +339,9 @@ def test_one_far_landmark_does_not_shrink_the_other_states_steps() -> None:
     limited = solve_step(layout, H, g, 1.0)
     np.testing.assert_array_equal(limited[[0, 1, 2, 5, 6]], full[[0, 1, 2, 5, 6]])
     np.testing.assert_allclose(np.max(np.abs(limited[3:5])), 1.0)
-    np.testing.assert_allclose(limited[3:5] / np.linalg.norm(limited[3:5]),
-                               full[3:5] / np.linalg.norm(full[3:5]))
+    np.testing.assert_allclose(
+        limited[3:5] / np.linalg.norm(limited[3:5]), full[3:5] / np.linalg.norm(full[3:5])
+    )
 
 
 def test_batch_step_limit_is_per_state() -> None:
@@ -344,9 +360,11 @@ def test_batch_step_limit_is_per_state() -> None:
     for key, pose in ((x0, poses[0]), (x1, poses[1])):
         d = truth_l - pose[:2]
         factors.append(BearingFactor(key, lm, [math.atan2(d[1], d[0])], np.array([[1e-4]])))
-    start = [(x0, StateKind.POSE, poses[0] + [0.0, 0.0, 0.0]),
-             (x1, StateKind.POSE, poses[1] + [0.05, -0.03, 0.01]),
-             (lm, StateKind.POINT, truth_l + [28.0, 28.0])]
+    start = [
+        (x0, StateKind.POSE, poses[0] + [0.0, 0.0, 0.0]),
+        (x1, StateKind.POSE, poses[1] + [0.05, -0.03, 0.01]),
+        (lm, StateKind.POINT, truth_l + [28.0, 28.0]),
+    ]
 
     def one_iteration(max_step: float | None) -> dict[int, np.ndarray]:
         batch = BatchMap(max_iterations=1, max_step=max_step)
@@ -373,8 +391,9 @@ def test_runner_holds_new_landmarks_instead_of_marginalizing_seen_ones() -> None
     seen_marginalized = {}
     for hold in (False, True):
         # a cap of 6 (paper: 10) binds often within 120 steps
-        config = WindowConfig(max_landmarks=6, old_landmark_rule="earliest",
-                              hold_new_landmarks=hold, batch_every=40)
+        config = WindowConfig(
+            max_landmarks=6, old_landmark_rule="earliest", hold_new_landmarks=hold, batch_every=40
+        )
         records = run_estimators(stream, ["batch", "std"], config)
         count = 0
         for step, keys in zip(stream, records["std"].marginalized, strict=True):

@@ -25,8 +25,9 @@ def test_switch_bench_replays_every_variant() -> None:
 
 def test_lm_trials_counts_trials_and_skips(capsys: pytest.CaptureFixture[str]) -> None:
     trials = load_benchmark("lm_trials")
-    assert trials.main(["--data", "sim", "--steps", "40", "--option",
-                        "skip_solve_for_odometry"]) == 0
+    assert (
+        trials.main(["--data", "sim", "--steps", "40", "--option", "skip_solve_for_odometry"]) == 0
+    )
     out = capsys.readouterr().out
     assert "options none" in out and "solves skipped 0;" in out
     assert "'skip_solve_for_odometry': True" in out

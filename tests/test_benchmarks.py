@@ -38,9 +38,24 @@ def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyp
     # checkout's package (the script's folder, not the current one, is first on sys.path)
     env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
     done = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_isam2.py"), "--data", "sim", "--steps", "30",
-         "--repeats", "1", "--estimators", "oc,batch", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600, env=env,
+        [
+            sys.executable,
+            str(BENCHMARKS / "bench_isam2.py"),
+            "--data",
+            "sim",
+            "--steps",
+            "30",
+            "--repeats",
+            "1",
+            "--estimators",
+            "oc,batch",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "bench.json").read_text())
@@ -145,9 +160,26 @@ def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  
     # raises if a replay does not reproduce its recorded run
     env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
     done = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "40",
-         "--repeats", "2", "--ours", "oc,std", "--iterations", "3", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600, env=env,
+        [
+            sys.executable,
+            str(BENCHMARKS / "bench_lockstep.py"),
+            "--data",
+            "sim",
+            "--steps",
+            "40",
+            "--repeats",
+            "2",
+            "--ours",
+            "oc,std",
+            "--iterations",
+            "3",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "lockstep.json").read_text())
@@ -181,16 +213,35 @@ def test_lockstep_runs_blocks_of_each_estimator_in_alternating_order() -> None:
 
     one = order(1)
     # the warm-up round (3 steps), then two rounds of 7; per step both, order alternating
-    assert [(n, k) for _, n, k in one[:6]] == [("a", 0), ("b", 0), ("b", 1), ("a", 1), ("a", 2),
-                                               ("b", 2)]
+    assert [(n, k) for _, n, k in one[:6]] == [
+        ("a", 0),
+        ("b", 0),
+        ("b", 1),
+        ("a", 1),
+        ("a", 2),
+        ("b", 2),
+    ]
     assert len(one) == 2 * (3 + 7 + 7)
     three = order(3)
     assert len(three) == len(one)
     # round 1 (the first timed one) starts with b (reversed), blocks of 3 steps of each
     timed = [(n, k) for r, n, k in three if r == 1]
-    assert timed == [("b", 0), ("b", 1), ("b", 2), ("a", 0), ("a", 1), ("a", 2),
-                     ("a", 3), ("a", 4), ("a", 5), ("b", 3), ("b", 4), ("b", 5),
-                     ("b", 6), ("a", 6)]
+    assert timed == [
+        ("b", 0),
+        ("b", 1),
+        ("b", 2),
+        ("a", 0),
+        ("a", 1),
+        ("a", 2),
+        ("a", 3),
+        ("a", 4),
+        ("a", 5),
+        ("b", 3),
+        ("b", 4),
+        ("b", 5),
+        ("b", 6),
+        ("a", 6),
+    ]
     with pytest.raises(ValueError, match="block"):
         bench.lockstep([recorded("a", 2)], 1, 1, 0)
 
@@ -283,7 +334,10 @@ def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-
     fingerprint.main(["30", "0", "batch,oc"])
     assert capsys.readouterr().out == first
     assert [line.split()[:2] for line in first.splitlines()] == [
-        ["0", "batch"], ["0", "oc"], ["1", "batch"], ["1", "oc"]
+        ["0", "batch"],
+        ["0", "oc"],
+        ["1", "batch"],
+        ["1", "oc"],
     ]
 
 
@@ -291,10 +345,28 @@ def test_lockstep_bench_passes_solver_switches_to_our_windows(tmp_path) -> None:
     # a switch given on the command line reaches our windows' config and the written record
     env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
     done = subprocess.run(
-        [sys.executable, str(BENCHMARKS / "bench_lockstep.py"), "--data", "sim", "--steps", "20",
-         "--repeats", "1", "--ours", "oc", "--peers", ",",
-         "--solver-switch", "skip_solve_for_odometry", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600, env=env,
+        [
+            sys.executable,
+            str(BENCHMARKS / "bench_lockstep.py"),
+            "--data",
+            "sim",
+            "--steps",
+            "20",
+            "--repeats",
+            "1",
+            "--ours",
+            "oc",
+            "--peers",
+            ",",
+            "--solver-switch",
+            "skip_solve_for_odometry",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
     )
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "lockstep.json").read_text())

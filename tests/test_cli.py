@@ -221,8 +221,9 @@ def test_keys_print_the_gtsam_way() -> None:
     x0, l12 = gtsam.symbol("x", 0), gtsam.symbol("l", 12)
     assert format_key(x0) == "x0" and format_key(l12) == "l12" and format_key(7) == "7"
     assert format_keys([x0, l12]) == "(x0, l12)"
-    text = repr(UpdateResult(iterations=2, error=0.5, marginalized_keys=(x0,),
-                             held_out_keys=(l12,)))
+    text = repr(
+        UpdateResult(iterations=2, error=0.5, marginalized_keys=(x0,), held_out_keys=(l12,))
+    )
     assert "marginalized_keys=(x0)" in text and "held_out_keys=(l12)" in text
     assert str(x0) not in text
     assert str(UpdateResult()) == repr(UpdateResult())

@@ -51,8 +51,14 @@ def test_gtsam_params_round_trip(params: gtsam.NonlinearOptimizerParams) -> None
     for getter in ("getMaxIterations", "getRelativeErrorTol", "getAbsoluteErrorTol", "getErrorTol"):
         assert getattr(back, getter)() == getattr(params, getter)()
     if isinstance(params, gtsam.LevenbergMarquardtParams):
-        for getter in ("getlambdaInitial", "getlambdaFactor", "getlambdaUpperBound",
-                       "getlambdaLowerBound", "getDiagonalDamping", "getUseFixedLambdaFactor"):
+        for getter in (
+            "getlambdaInitial",
+            "getlambdaFactor",
+            "getlambdaUpperBound",
+            "getlambdaLowerBound",
+            "getDiagonalDamping",
+            "getUseFixedLambdaFactor",
+        ):
             assert getattr(back, getter)() == getattr(params, getter)()
     # the plain data survives JSON exactly
     data = json.loads(json.dumps(config.to_dict(), allow_nan=False))

@@ -230,6 +230,7 @@ def test_each_run_is_written_as_it_ends(study: ExperimentConfig, tmp_path) -> No
     for name, entry in first["estimators"].items():
         assert entry["pose_nees_mean"] > 0 and entry["landmark_tracks"] > 0, name
     # the runs' time-averaged NEES are the per-run values the study's mean is made of
-    means = [json.loads((runs_dir / f).read_text())["estimators"]["oc"]["pose_nees_mean"]
-             for f in files]
+    means = [
+        json.loads((runs_dir / f).read_text())["estimators"]["oc"]["pose_nees_mean"] for f in files
+    ]
     assert np.isclose(np.median(means), results["estimators"]["oc"]["pose_nees_median"])

@@ -78,7 +78,7 @@ def test_map_columns_and_gain_rows_are_numpys() -> None:
     rng = np.random.default_rng(3)
     for n_m in (0, 1, 3):
         rows, n = 14, 9
-        cols = rng.permutation(n)[: 6].astype(np.int64)
+        cols = rng.permutation(n)[:6].astype(np.int64)
         gain = rng.normal(size=(rows, cols.size + 1))
         G_all, finite = fk.map_columns(gain, cols, n, n_m)
         want = np.zeros((rows, n))

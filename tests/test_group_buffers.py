@@ -81,9 +81,7 @@ def test_a_sliding_window_of_extended_groups_is_the_grouping_of_its_factors() ->
         survivors = [f for g, rows in kept for f, r in zip(g.factors, rows, strict=True) if r]
         before = {id(g): g.backing for g in groups}
         groups = extend_groups(kept, new, layout)
-        appended += sum(
-            1 for g in groups if g.backing is not None and before.get(id(g)) is None
-        )
+        appended += sum(1 for g in groups if g.backing is not None and before.get(id(g)) is None)
         _assert_same(group_factors(survivors + new, layout), groups)
         factors = survivors + new
         for g in groups:

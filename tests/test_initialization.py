@@ -293,12 +293,15 @@ def test_front_end_enters_at_first_admissible_step(stream: Stream) -> None:
             span = list(range(max(0, k - 19), k + 1))
             odometry = [stream.steps[i].odometry for i in span[1:]]
             poses, cov = poses_in_newest_frame(
-                [o.u for o in odometry], [o.Q for o in odometry]  # type: ignore[union-attr]
+                [o.u for o in odometry],
+                [o.Q for o in odometry],  # type: ignore[union-attr]
             )
             rows = [span.index(i) for i, _ in window]
             np.testing.assert_allclose(
-                poses[rows], _relative_by_global_chain(stream, k, [i for i, _ in window]),
-                rtol=0, atol=1e-9,
+                poses[rows],
+                _relative_by_global_chain(stream, k, [i for i, _ in window]),
+                rtol=0,
+                atol=1e-9,
             )
             admitted = admit_landmark(
                 poses[rows], [o for _, o in window], pose_covariances=cov[rows]

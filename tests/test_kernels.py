@@ -69,8 +69,9 @@ def _factors(rng: np.random.Generator, robust: bool = False) -> list[PlanarFacto
     if robust:
         huber = gtsam.noiseModel.mEstimator.Huber.Create(0.5)
         model = gtsam.noiseModel.Robust.Create(huber, gtsam.noiseModel.Isotropic.Sigma(2, 0.3))
-        out += [BearingRangeFactor(k, N_POSES + k % N_POINTS, [0.3, 2.0], model)
-                for k in range(N_POSES)]
+        out += [
+            BearingRangeFactor(k, N_POSES + k % N_POINTS, [0.3, 2.0], model) for k in range(N_POSES)
+        ]
     return out
 
 
@@ -90,15 +91,25 @@ def test_kernel_blocks_equal_the_vectorized_evaluation(seed: int, local: bool) -
     x_hat, x_star = _states(rng)
     groups = group_factors(_factors(rng), layout)
     assert {g.cls for g in groups} == {
-        OdometryFactor, BearingFactor, RangeFactor, BearingRangeFactor,
-        RelativePositionFactor, PriorFactor,
+        OdometryFactor,
+        BearingFactor,
+        RangeFactor,
+        BearingRangeFactor,
+        RelativePositionFactor,
+        PriorFactor,
     }
     for group in groups:
         assert group.kernel is not None
         code, packed = group.kernel
         e, g, h, err, bad = kernels.group_blocks(
-            code, packed, group.node, group.sqrt_information, x_hat, x_star,
-            group.pose_columns, local,
+            code,
+            packed,
+            group.node,
+            group.sqrt_information,
+            x_hat,
+            x_star,
+            group.pose_columns,
+            local,
         )
         assert bad == -1
         jac, e_ref, err_ref = _reference(group, x_hat, x_star, local)

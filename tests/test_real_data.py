@@ -29,8 +29,14 @@ SLICE = UTIAS_SLICE
 UTIAS_STEPS = 100  # 50 s at 2 Hz
 VP_STEPS = 150
 ESTIMATORS = ("batch", "std", "pl", "oc")
-COMMON_KEYS = ("pose_position_rmse", "position_error_series", "step_median_s",
-               "position_error_mean", "wall_time_s", "landmark_rmse")
+COMMON_KEYS = (
+    "pose_position_rmse",
+    "position_error_series",
+    "step_median_s",
+    "position_error_mean",
+    "wall_time_s",
+    "landmark_rmse",
+)
 UTIAS_KEYS = ("pose_nees", "pose_nees_median", "landmark_rmse", "landmark_nees")
 
 
@@ -112,9 +118,7 @@ def test_victoria_park_batch_is_reference(
         assert "pose_nees" not in e  # no truth, no NEES
 
 
-def test_outputs_written(
-    tmp_path: Path, victoria: tuple[dict[str, Any], DatasetRecords]
-) -> None:
+def test_outputs_written(tmp_path: Path, victoria: tuple[dict[str, Any], DatasetRecords]) -> None:
     results, records = victoria
     paths = write_dataset_outputs(results, records, tmp_path / "vp")
     names = {p.name for p in paths}
@@ -142,8 +146,21 @@ def test_bad_arguments() -> None:
 
 def test_cli_writes_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "cli"
-    code = main(["dataset", "utias", "--out", str(out), "--data-file", str(SLICE),
-                 "--max-steps", "40", "--policies", "oc", "--quiet"])
+    code = main(
+        [
+            "dataset",
+            "utias",
+            "--out",
+            str(out),
+            "--data-file",
+            str(SLICE),
+            "--max-steps",
+            "40",
+            "--policies",
+            "oc",
+            "--quiet",
+        ]
+    )
     assert code == 0
     for name in ("results.json", "fig2_traj.png", "fig2_error.png"):
         assert (out / name).is_file()
@@ -155,8 +172,17 @@ def test_cli_writes_files(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_cli_error_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["dataset", "utias", "--out", str(tmp_path), "--data-file",
-                 str(tmp_path / "missing.mat"), "--quiet"])
+    code = main(
+        [
+            "dataset",
+            "utias",
+            "--out",
+            str(tmp_path),
+            "--data-file",
+            str(tmp_path / "missing.mat"),
+            "--quiet",
+        ]
+    )
     assert code == 1
     assert "missing.mat" in capsys.readouterr().err
 

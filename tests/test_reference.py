@@ -99,8 +99,9 @@ def test_converge_raises_when_the_cap_is_reached(sim_reference: tuple[object, Ba
 
 def test_utias_slice_reference_passes_the_gtsam_check() -> None:
     stream = load_dataset("utias", data_file=SLICE, max_steps=100)
-    _, batch = batch_reference(stream, default_window("utias"),
-                               final_iterations=REFERENCE_ITERATIONS)
+    _, batch = batch_reference(
+        stream, default_window("utias"), final_iterations=REFERENCE_ITERATIONS
+    )
     assert batch.converged
     assert any(kind is StateKind.POINT for kind in batch.kinds.values())
     # the laser's offset from the robot centre is in the factors GTSAM evaluates (as_gtsam)

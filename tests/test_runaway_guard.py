@@ -237,11 +237,13 @@ def test_prior_without_a_landmark_is_its_marginal() -> None:
     assert out.kinds == (StateKind.POSE, StateKind.POSE, StateKind.POINT)
     keep = np.r_[0:3, 5:10]
     cov = np.linalg.inv(prior.information)
-    np.testing.assert_allclose(np.linalg.inv(out.information), cov[np.ix_(keep, keep)],
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        np.linalg.inv(out.information), cov[np.ix_(keep, keep)], rtol=1e-9, atol=1e-12
+    )
     x_min = -np.linalg.solve(prior.information, prior.gradient)
-    np.testing.assert_allclose(-np.linalg.solve(out.information, out.gradient), x_min[keep],
-                               rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        -np.linalg.solve(out.information, out.gradient), x_min[keep], rtol=1e-9, atol=1e-12
+    )
 
     def quadratic(A: np.ndarray, b: np.ndarray, c: float, x: np.ndarray) -> float:
         return float(c + b @ x + 0.5 * x @ A @ x)
@@ -387,8 +389,17 @@ def test_runner_forks_the_front_end_when_only_one_window_drops(
     assert std.dropped and {lid for _, lid in std.dropped} == {35} and oc.dropped == []
     assert (35, 1) in std.tracks and (35, 1) not in oc.tracks
     scores = {
-        name: RunScores(r.pose_estimates, r.pose_covariances, r.pose_estimates[:, :2], [], [],
-                        0.0, 0.0, r.marginalized, dropped=r.dropped)
+        name: RunScores(
+            r.pose_estimates,
+            r.pose_covariances,
+            r.pose_estimates[:, :2],
+            [],
+            [],
+            0.0,
+            0.0,
+            r.marginalized,
+            dropped=r.dropped,
+        )
         for name, r in records.items()
     }
     assert not windows_identical([scores], ["std", "oc"])
@@ -421,11 +432,21 @@ def test_study_outputs_say_the_guard_was_on_and_how_often_it_fired(tmp_path: Any
     assert std["runaway_drops"] == 0 and std["runs_with_runaway_drops"] == 0
     assert "runaway_drops" not in results["estimators"]["batch"]
     write_simulation_outputs(results, tmp_path)
-    assert "Runaway guard on; landmarks dropped: std 0 (0 runs)." in (
-        tmp_path / "table1.md"
-    ).read_text()
-    dropped = RunScores(np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, 2)), [], [], 0.0,
-                        0.0, [()], dropped=[(0, 7), (0, 9)])
+    assert (
+        "Runaway guard on; landmarks dropped: std 0 (0 runs)."
+        in (tmp_path / "table1.md").read_text()
+    )
+    dropped = RunScores(
+        np.zeros((1, 3)),
+        np.eye(3)[None],
+        np.zeros((1, 2)),
+        [],
+        [],
+        0.0,
+        0.0,
+        [()],
+        dropped=[(0, 7), (0, 9)],
+    )
     summary = run_summary(config, 0, {"std": dropped}, {})
     assert summary["estimators"]["std"]["runaway_drops"] == 2
     off = dataclasses.replace(config, window=WindowConfig(batch_every=30))
@@ -435,9 +456,7 @@ def test_study_outputs_say_the_guard_was_on_and_how_often_it_fired(tmp_path: Any
     assert "Runaway guard" not in (tmp_path / "off" / "table1.md").read_text()
 
 
-def test_longrun_counts_the_guards_drops(
-    tmp_path: Any, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_longrun_counts_the_guards_drops(tmp_path: Any, monkeypatch: pytest.MonkeyPatch) -> None:
     """A long run with the guard on records each policy's drops and the summary adds them up:
     std drops the landmark it was given a bad first value for (as in the runner test above),
     oc, given the good value, drops none."""

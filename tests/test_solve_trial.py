@@ -195,8 +195,10 @@ def _layout_reference(layout: StateLayout) -> dict[str, object]:
         "width": max([3, *(k.width for k in kinds)]),
         "generic_rows": np.array([i for i, k in enumerate(kinds) if not k.planar], dtype=np.int64),
         "pose_point_columns": (
-            poses, offsets[poses][:, None] + np.arange(3),
-            points, offsets[points][:, None] + np.arange(2),
+            poses,
+            offsets[poses][:, None] + np.arange(3),
+            points,
+            offsets[points][:, None] + np.arange(2),
         ),  # fmt: skip
         "by_width": [
             (w, np.array(rows, dtype=np.int64), [keys[i] for i in rows])
@@ -228,7 +230,9 @@ def test_layouts_of_the_same_kinds_share_their_derived_data(seed: int) -> None:
         assert all(_same_array(x, y) for x, y in zip(got, ref["pose_point_columns"], strict=True))
         assert len(layout._by_width) == len(ref["by_width"])  # type: ignore[arg-type]
         for (w, rows, ks), (w_r, rows_r, ks_r) in zip(
-            layout._by_width, ref["by_width"], strict=True  # type: ignore[arg-type]
+            layout._by_width,
+            ref["by_width"],
+            strict=True,  # type: ignore[arg-type]
         ):
             assert w == w_r and _same_array(rows, rows_r) and list(ks) == ks_r
         x = rng.normal(size=(len(kinds), layout.width))

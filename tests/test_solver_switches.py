@@ -290,8 +290,15 @@ def test_cli_solver_switch_option() -> None:
 
     parser = build_parser()
     args = parser.parse_args(
-        ["simulate", "--runs", "1", "--solver-switch", "skip_solve_for_odometry",
-         "--solver-switch", "stop_on_model_agreement"]
+        [
+            "simulate",
+            "--runs",
+            "1",
+            "--solver-switch",
+            "skip_solve_for_odometry",
+            "--solver-switch",
+            "stop_on_model_agreement",
+        ]
     )
     assert args.solver_switch == ["skip_solve_for_odometry", "stop_on_model_agreement"]
     assert parser.parse_args(["simulate", "--runs", "1"]).solver_switch == []

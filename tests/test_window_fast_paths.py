@@ -270,7 +270,10 @@ def test_extended_groups_are_the_grouping_of_kept_rows_and_new_factors() -> None
     derived = extend_groups(kept, new, sub_layout)
     _assert_same_groups(group_factors(survivors + new, sub_layout), derived)
     assert {g.cls for g in derived} == {
-        OdometryFactor, BearingRangeFactor, BearingFactor, RangeFactor
+        OdometryFactor,
+        BearingRangeFactor,
+        BearingFactor,
+        RangeFactor,
     }
 
 
@@ -512,10 +515,16 @@ def test_compiled_column_blocks_match_the_slot_columns() -> None:
     layout = StateLayout(keys, kinds)
     poses, points = keys[:9], keys[9:]
     factors: list = [PriorFactor(poses[3], [0.0, 0.0, 0.1], [0.1, 0.1, 0.01])]
-    factors += [OdometryFactor(a, b, rng.normal(size=3), [0.1, 0.1, 0.02])
-                for a, b in zip(poses[:-1], poses[1:], strict=True)]
-    factors += [BearingRangeFactor(poses[int(rng.integers(9))], points[int(rng.integers(6))],
-                                   [0.2, 3.0], [0.05, 0.2]) for _ in range(30)]
+    factors += [
+        OdometryFactor(a, b, rng.normal(size=3), [0.1, 0.1, 0.02])
+        for a, b in zip(poses[:-1], poses[1:], strict=True)
+    ]
+    factors += [
+        BearingRangeFactor(
+            poses[int(rng.integers(9))], points[int(rng.integers(6))], [0.2, 3.0], [0.05, 0.2]
+        )
+        for _ in range(30)
+    ]
     for group in group_factors(factors, layout):
         cols = np.concatenate(group.columns(layout), axis=1)
         assert np.array_equal(group.column_block(layout), cols)
@@ -539,18 +548,27 @@ def test_prior_estimates_in_a_layout_with_all_or_some_of_its_states() -> None:
     prior = MarginalPrior(keys, kinds, np.eye(m), np.zeros(m), breve, breve)
 
     def expected(layout: StateLayout) -> tuple:
-        held = [(layout.index[k], k, kind) for k, kind in zip(keys, kinds, strict=True)
-                if k in layout.index]
+        held = [
+            (layout.index[k], k, kind)
+            for k, kind in zip(keys, kinds, strict=True)
+            if k in layout.index
+        ]
         poses = [(i, k) for i, k, kind in held if kind is StateKind.POSE]
         points = [(i, k) for i, k, kind in held if kind is StateKind.POINT]
-        return ([i for i, _ in poses], [breve[k].tolist() for _, k in poses],
-                [i for i, _ in points], [breve[k].tolist() for _, k in points])
+        return (
+            [i for i, _ in poses],
+            [breve[k].tolist() for _, k in poses],
+            [i for i, _ in points],
+            [breve[k].tolist() for _, k in points],
+        )
 
     everything = (99, 3, 40, 25, 12, 7)
     partial = (12, 99, 25, 40)  # 7 and 3 are not in this one
     for layout_keys in (everything, partial, everything):
-        layout = StateLayout(layout_keys, tuple(
-            StateKind.POSE if k in (40, 12, 99) else StateKind.POINT for k in layout_keys))
+        layout = StateLayout(
+            layout_keys,
+            tuple(StateKind.POSE if k in (40, 12, 99) else StateKind.POINT for k in layout_keys),
+        )
         pose_rows, pose_x, point_rows, point_x = prior.estimates_in(layout)
         assert pose_x.shape[1] == 3 and point_x.shape[1] == 2
         got = (pose_rows.tolist(), pose_x.tolist(), point_rows.tolist(), point_x.tolist())
@@ -576,14 +594,10 @@ def test_compiled_prior_terms_are_bitwise_the_numpy_ones(local: bool) -> None:
     prior = MarginalPrior(keys, kinds, a @ a.T, rng.normal(size=m), x_lin, x_lin, constant=0.7)
     assert prior._compiled_flat
     layout_keys = (1, 3, 5, 7, 9, 40, 41, 42)
-    layout_kinds = tuple(
-        StateKind.POSE if k < 10 else StateKind.POINT for k in layout_keys
-    )
+    layout_kinds = tuple(StateKind.POSE if k < 10 else StateKind.POINT for k in layout_keys)
     layout = StateLayout(layout_keys, layout_kinds)
     for trial in range(20):
-        est = {
-            k: rng.normal(size=3) if k < 10 else rng.normal(size=2) for k in layout_keys
-        }
+        est = {k: rng.normal(size=3) if k < 10 else rng.normal(size=2) for k in layout_keys}
         for k in keys:
             est[k] = x_lin[k] + rng.normal(scale=0.5, size=x_lin[k].shape)
             if est[k].size == 3 and trial % 2:

@@ -191,9 +191,7 @@ def run_monte_carlo(
     total = config.runs * config.simulation.n_steps
     desc = f"{config.runs} runs x {config.simulation.n_steps} steps"
     with progress_bar(total, desc, "step", enabled=progress) as advance:
-        for item in map_unordered(
-            _task, tasks, jobs, warm_up=worker_warm_up, progress=advance
-        ):
+        for item in map_unordered(_task, tasks, jobs, warm_up=worker_warm_up, progress=advance):
             results.append(item)
             if runs_dir is not None:
                 write_json(run_summary(config, *item), Path(runs_dir) / f"run_{item[0]:05d}.json")

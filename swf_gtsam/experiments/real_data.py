@@ -115,8 +115,12 @@ KNOWN_POLICIES = (*POLICIES, "inv")
 #: Gauss-Newton iterations at most for the final batch solve (the reference).
 REFERENCE_ITERATIONS = CONVERGE_ITERATIONS
 
-_ALIASES = {"victoria-park": "victoria-park", "victoria_park": "victoria-park",
-            "victoriapark": "victoria-park", "utias": "utias"}
+_ALIASES = {
+    "victoria-park": "victoria-park",
+    "victoria_park": "victoria-park",
+    "victoriapark": "victoria-park",
+    "utias": "utias",
+}
 
 
 @dataclass
@@ -212,9 +216,15 @@ def _finite_stats(x: np.ndarray) -> dict[str, Any]:
     good = v[np.isfinite(v)]
     if good.size == 0:
         nan = float("nan")
-        return {"pose_position_rmse": nan, "position_error_mean": nan,
-                "position_error_median": nan, "position_error_max": nan,
-                "position_error_final": nan, "n_scored_steps": 0, "diverged_runs": 0}
+        return {
+            "pose_position_rmse": nan,
+            "position_error_mean": nan,
+            "position_error_median": nan,
+            "position_error_max": nan,
+            "position_error_final": nan,
+            "n_scored_steps": 0,
+            "diverged_runs": 0,
+        }
     return {
         "pose_position_rmse": float(np.sqrt(np.mean(good**2))),
         "position_error_mean": float(np.mean(good)),
@@ -260,8 +270,11 @@ def _score_against_batch(
         else:
             est = record.pose_estimates
         err = np.linalg.norm(est[:, :2] - reference[:, :2], axis=1)
-        lm = [landmark_error(e, ref_landmarks[lid]) for (lid, _), (e, _) in record.tracks.items()
-              if lid in ref_landmarks]
+        lm = [
+            landmark_error(e, ref_landmarks[lid])
+            for (lid, _), (e, _) in record.tracks.items()
+            if lid in ref_landmarks
+        ]
         lm_rmse = float(np.sqrt(np.mean([d @ d for d in lm]))) if lm else float("nan")
         entry = _finite_stats(err)
         entry.update(
@@ -298,8 +311,11 @@ def _score_against_truth(
         dp = np.where(scored, dp, np.nan)
         q = np.where(scored, q, np.nan)
         heading = np.where(scored, e_local[:, 2], np.nan)
-        tracks = [(landmark_error(e, true_landmarks[lid]), c)
-                  for (lid, _), (e, c) in record.tracks.items() if lid in true_landmarks]
+        tracks = [
+            (landmark_error(e, true_landmarks[lid]), c)
+            for (lid, _), (e, c) in record.tracks.items()
+            if lid in true_landmarks
+        ]
         lms = summarize_landmark_tracks(tracks)
         entry = _finite_stats(dp)
         good_q = q[np.isfinite(q)]
@@ -354,8 +370,11 @@ def run_dataset_with_records(
     )
     n = len(stream)
     if progress:
-        print(f"{canonical}: loaded {stream.metadata.get('source', data_file)} "
-              f"({n} steps)", file=sys.stderr, flush=True)
+        print(
+            f"{canonical}: loaded {stream.metadata.get('source', data_file)} ({n} steps)",
+            file=sys.stderr,
+            flush=True,
+        )
     if warm_up_first:
         with announce(WARM_UP_MESSAGE, enabled=progress):
             warm_up(config, ["batch", *chosen], measurement_kinds(stream))
@@ -437,10 +456,14 @@ def _window_note(name: str, explicit: bool) -> str:
     if explicit:
         return "given by the caller"
     if name == "utias":
-        return ("20 poses, no landmark cap: 17 landmarks; a 20-pose window at 2 Hz sees a median "
-                "of 12 distinct ones, so a cap of 10 would push out landmarks still observed")
-    return ("WindowConfig() (20 poses, 10 landmarks): a 20-pose window sees at most 9 distinct "
-            "landmarks, so the cap only removes landmarks no window pose observes")
+        return (
+            "20 poses, no landmark cap: 17 landmarks; a 20-pose window at 2 Hz sees a median "
+            "of 12 distinct ones, so a cap of 10 would push out landmarks still observed"
+        )
+    return (
+        "WindowConfig() (20 poses, 10 landmarks): a 20-pose window sees at most 9 distinct "
+        "landmarks, so the cap only removes landmarks no window pose observes"
+    )
 
 
 def run_dataset(
@@ -477,8 +500,15 @@ def run_dataset(
         the module docstring.
     """
     results, _ = run_dataset_with_records(
-        name, half=half, policies=policies, data_file=data_file, max_steps=max_steps,
-        subsample=subsample, window=window, progress=progress, warm_up_first=warm_up_first,
+        name,
+        half=half,
+        policies=policies,
+        data_file=data_file,
+        max_steps=max_steps,
+        subsample=subsample,
+        window=window,
+        progress=progress,
+        warm_up_first=warm_up_first,
     )
     return results
 
@@ -501,8 +531,10 @@ def dataset_title(results: Mapping[str, Any]) -> str:
     name = results["dataset"]
     part = " (first half)" if cfg.get("half") else ""
     rate = f" at {cfg['rate_hz']:g} Hz" if cfg.get("rate_hz") else ""
-    return (f"{_TITLES.get(name, name)}{part}: {Path(cfg['data_file']).name}, "
-            f"{cfg['n_steps']} steps{rate}, one run")
+    return (
+        f"{_TITLES.get(name, name)}{part}: {Path(cfg['data_file']).name}, "
+        f"{cfg['n_steps']} steps{rate}, one run"
+    )
 
 
 def final_window_ellipses(
@@ -569,14 +601,20 @@ def summary_lines(results: Mapping[str, Any]) -> list[str]:
     """What ``swf-gtsam dataset`` prints: one line per estimator."""
     ref = results["reference"]
     cfg = results["config"]
-    lines = [f"{results['dataset']}: {cfg['n_steps']} steps of {cfg['data_file']}, "
-             f"reference {ref}, identical windows {results['identical_windows']}"]
+    lines = [
+        f"{results['dataset']}: {cfg['n_steps']} steps of {cfg['data_file']}, "
+        f"reference {ref}, identical windows {results['identical_windows']}"
+    ]
     for name, e in results["estimators"].items():
-        text = (f"  {name:5s} mean pos err {e['position_error_mean']:.3f} m, "
-                f"RMSE {e['pose_position_rmse']:.3f} m, step {1e3 * e['step_median_s']:.1f} ms")
+        text = (
+            f"  {name:5s} mean pos err {e['position_error_mean']:.3f} m, "
+            f"RMSE {e['pose_position_rmse']:.3f} m, step {1e3 * e['step_median_s']:.1f} ms"
+        )
         if "pose_nees" in e:
-            text += (f", pose NEES {e['pose_nees']:.2f} (median {e['pose_nees_median']:.2f}), "
-                     f"landmark RMSE {e['landmark_rmse']:.3f} m NEES {e['landmark_nees']:.2f}")
+            text += (
+                f", pose NEES {e['pose_nees']:.2f} (median {e['pose_nees_median']:.2f}), "
+                f"landmark RMSE {e['landmark_rmse']:.3f} m NEES {e['landmark_nees']:.2f}"
+            )
         if e.get("is_reference"):
             text += " (the reference)"
         lines.append(text)

@@ -183,9 +183,7 @@ class WindowConfig:
             self, "old_landmark_rule", parse_old_landmark_rule(self.old_landmark_rule)
         )
         object.__setattr__(self, "solver", parse_solver(self.solver))
-        object.__setattr__(
-            self, "solver_switches", parse_solver_switches(self.solver_switches)
-        )
+        object.__setattr__(self, "solver_switches", parse_solver_switches(self.solver_switches))
 
     def smoother_config(self, policy: Linearization | str) -> SmootherConfig:
         """The window smoother's config of ``policy`` with these settings.
@@ -535,8 +533,10 @@ def run_estimators(
     groups: list[tuple[LandmarkFrontEnd, list[_Run]]]
     if config.hold_new_landmarks and windows and batches:
         # the windows' front end holds landmarks out for room that the batch MAP never needs
-        groups = [(config.front_end(), windows),
-                  (config.front_end(window_estimators=False), batches)]
+        groups = [
+            (config.front_end(), windows),
+            (config.front_end(window_estimators=False), batches),
+        ]
     else:
         groups = [(config.front_end(window_estimators=bool(windows)), runs)]
     for k, step in enumerate(stream.steps):

@@ -267,9 +267,7 @@ class PlanarFactor(ABC):
         params = {k: v[None] for k, v in self.parameters().items()}
         hat = [np.asarray(s, dtype=float)[None] for s in states_hat]
         star = (
-            None
-            if states_star is None
-            else [np.asarray(s, dtype=float)[None] for s in states_star]
+            None if states_star is None else [np.asarray(s, dtype=float)[None] for s in states_star]
         )
         r, jac = self.evaluate(params, hat, star, np.array([self.keys]))
         return r[0], None if jac is None else [j[0] for j in jac]

@@ -442,8 +442,22 @@ def _linearize_rows(
     error = 0.0
     for i in range(n_f):
         ok = _whitened(
-            residual, jacobian, kind, params, i, node, sqrt_info, x_hat, x_star, local, same,
-            r, jac, h_D, e, jw,
+            residual,
+            jacobian,
+            kind,
+            params,
+            i,
+            node,
+            sqrt_info,
+            x_hat,
+            x_star,
+            local,
+            same,
+            r,
+            jac,
+            h_D,
+            e,
+            jw,
         )
         if not ok:
             return e_out, g_out, h_out, err, error, i
@@ -680,8 +694,18 @@ def group_blocks(
         the first factor whose sensor and landmark coincide, or -1.
     """
     e, g, h, err, _, bad = _LOOPS[kind][0](
-        params, node, sqrt_info, x_hat, x_star, bool(local), bool(with_h), True, False,
-        _NO_COLS, _NO_H, _NO_G,
+        params,
+        node,
+        sqrt_info,
+        x_hat,
+        x_star,
+        bool(local),
+        bool(with_h),
+        True,
+        False,
+        _NO_COLS,
+        _NO_H,
+        _NO_G,
     )
     return e, g, h, err, bad
 

@@ -140,9 +140,7 @@ class MeasurementFactor(PlanarFactor):
         n = pose.shape[0]
         p_rel_D_pose = np.empty((n, 2, 3))
         p_rel_D_pose[:, :, :2] = -c_t
-        p_rel_D_pose[:, :, 2] = -np.einsum(
-            "nij,jk,nk->ni", c_t, J, landmark_s - pose_s[:, :2]
-        )
+        p_rel_D_pose[:, :, 2] = -np.einsum("nij,jk,nk->ni", c_t, J, landmark_s - pose_s[:, :2])
         error_D_pose = np.einsum("nij,njk->nik", h_D_p_rel, p_rel_D_pose)
         error_D_landmark = np.einsum("nij,njk->nik", h_D_p_rel, c_t)
         return r, [error_D_pose, error_D_landmark]

@@ -31,9 +31,7 @@ from swf_gtsam.noise import covariance_noise
 __all__ = ["OdometryFactor", "odometry_residual", "unicycle_increment"]
 
 
-def odometry_residual(
-    pose_from: np.ndarray, pose_to: np.ndarray, u: np.ndarray
-) -> np.ndarray:
+def odometry_residual(pose_from: np.ndarray, pose_to: np.ndarray, u: np.ndarray) -> np.ndarray:
     """``[C(phi_from)^T (p_to - p_from) - u_p, wrap(phi_to - phi_from - u_phi)]``, vectorized."""
     r_p = np.einsum("nji,nj->ni", rotation(pose_from[:, 2]), pose_to[:, :2] - pose_from[:, :2])
     r_p -= u[:, :2]

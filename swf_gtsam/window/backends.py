@@ -109,7 +109,6 @@ def evaluate_whitened(
     return e, jw, errors
 
 
-
 class ReferenceBackend:
     """numpy evaluation through the factor type's vectorized ``evaluate`` (every type)."""
 
@@ -240,7 +239,10 @@ class CompiledBackend:
             node, sqrt_info, cols = group.node, group.sqrt_information, group.column_block(layout)
             if rows is not None:
                 packed, node, sqrt_info, cols = (
-                    packed[rows], node[rows], sqrt_info[rows], cols[rows]
+                    packed[rows],
+                    node[rows],
+                    sqrt_info[rows],
+                    cols[rows],
                 )
             if column_map is not None:
                 cols = column_map[cols]

@@ -342,9 +342,7 @@ class MappedPrior(MarginalPrior):
 
     def is_finite(self) -> bool:
         """Whether the window's prior, the gain and the map's covariance are finite."""
-        return bool(
-            self.window.is_finite() and all_finite(self.gain) and self.covariance.finite
-        )
+        return bool(self.window.is_finite() and all_finite(self.gain) and self.covariance.finite)
 
     def eliminated(self, requested: frozenset[int]) -> WindowPrior:
         """The prior with the map landmarks ``requested`` eliminated (the others re-activated).

@@ -280,8 +280,16 @@ def marginalize(
     # absolute generic factors at PL's points under OC / inv (policy.at_absolute_points)
     absolute = _pl_points(policy, st, layout_all, x_hat_all, dropped)
     new_prior, free_prior = fold_priors(
-        config, st, dropped, x_m, points, from_groups, frame, absolute_points=absolute,
-        to_map=to_map, evicted=evicted,
+        config,
+        st,
+        dropped,
+        x_m,
+        points,
+        from_groups,
+        frame,
+        absolute_points=absolute,
+        to_map=to_map,
+        evicted=evicted,
         estimate=SolvedStates(layout_all, x_hat_all, lambda: st.estimate),
     )
     kept = None
@@ -556,11 +564,14 @@ def fold(
         if frame is not None:
             H, g, old_cost = fold_system(H, g, old, layout, stacked(), frame)
             error += old_cost
-            prior_type, extra = InvariantPrior, {
-                "anchor": frame.anchor,
-                "centre": frame.centre,
-                "departed": frame.departed,
-            }
+            prior_type, extra = (
+                InvariantPrior,
+                {
+                    "anchor": frame.anchor,
+                    "centre": frame.centre,
+                    "departed": frame.departed,
+                },
+            )
         elif old is not None:
             cost = None
             if on_solve is not None and maps is None:

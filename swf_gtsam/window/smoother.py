@@ -355,6 +355,7 @@ class SlidingWindowSmoother:
         result.intermediate_steps += steps
         result.dropped_keys = tuple(sorted(dropped))
         return result, solved
+
     def _check_value_types(self, values: Mapping[int, tuple[StateKind, np.ndarray]]) -> None:
         """``ConfigurationError`` for a value type the configuration cannot hold.
 
@@ -678,9 +679,7 @@ class SlidingWindowSmoother:
         See :mod:`swf_gtsam.window.checkpoint` for the format. Raises ``CheckpointError`` if a
         factor or noise model cannot be saved exactly.
         """
-        solve = checkpoint.SolveRecord(
-            self._converged, self._kept is not None, self._lambda_final
-        )
+        solve = checkpoint.SolveRecord(self._converged, self._kept is not None, self._lambda_final)
         return checkpoint.save_checkpoint(path, self.config, self._state, solve)
 
     @classmethod

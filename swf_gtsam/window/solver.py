@@ -127,9 +127,7 @@ class UpdateResult:
         """The fields, keys written the GTSAM way (``x0``, ``l12``)."""
         from swf_gtsam.keys import format_keys
 
-        dropped = (
-            f", dropped_keys={format_keys(self.dropped_keys)}" if self.dropped_keys else ""
-        )
+        dropped = f", dropped_keys={format_keys(self.dropped_keys)}" if self.dropped_keys else ""
         return (
             f"UpdateResult(iterations={self.iterations}, error={self.error:.6g}, "
             f"nonlinear_variables={self.nonlinear_variables}, "
