@@ -17,6 +17,21 @@ from swf_gtsam.experiments.runner import WindowConfig
 STEPS_KEEP = 250
 
 
+def run_script(script: str, args: str, out: object) -> None:
+    """Run ``benchmarks/script`` with the words of ``args`` and ``--out out`` as documented:
+    the script itself, with this checkout's package (the script's folder, not the current
+    one, is first on ``sys.path``)."""
+    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
+    done = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), *args.split(), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+
+
 @pytest.fixture(scope="module")
 def bench():  # type: ignore[no-untyped-def]
     return load_benchmark("bench_isam2")
@@ -34,30 +49,10 @@ def test_bench_estimators_run_in_process(bench, name: str) -> None:  # type: ign
 
 
 def test_bench_main_writes_its_files(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    # as documented: the script itself (its estimators run in spawned subprocesses), with this
-    # checkout's package (the script's folder, not the current one, is first on sys.path)
-    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(BENCHMARKS / "bench_isam2.py"),
-            "--data",
-            "sim",
-            "--steps",
-            "30",
-            "--repeats",
-            "1",
-            "--estimators",
-            "oc,batch",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
+    # its estimators run in spawned subprocesses
+    run_script(
+        "bench_isam2.py", "--data sim --steps 30 --repeats 1 --estimators oc,batch", tmp_path
     )
-    assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "bench.json").read_text())
     assert set(result["estimators"]) == {"oc", "batch"}
     assert result["estimators"]["oc"]["step_median_s"] > 0
@@ -158,30 +153,11 @@ def test_bench_gtsam_backend_pose3_row_runs(capsys) -> None:  # type: ignore[no-
 def test_lockstep_bench_replays_ours_and_gtsam_side_by_side(tmp_path) -> None:  # type: ignore[no-untyped-def]
     # the script itself: it records every estimator's run, then replays them in lockstep and
     # raises if a replay does not reproduce its recorded run
-    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(BENCHMARKS / "bench_lockstep.py"),
-            "--data",
-            "sim",
-            "--steps",
-            "40",
-            "--repeats",
-            "2",
-            "--ours",
-            "oc,std",
-            "--iterations",
-            "3",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
+    run_script(
+        "bench_lockstep.py",
+        "--data sim --steps 40 --repeats 2 --ours oc,std --iterations 3",
+        tmp_path,
     )
-    assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "lockstep.json").read_text())
     assert result["window"]["iterations"] == 3  # --iterations reaches our windows' config
     assert set(result["scores"]) == {"oc", "std", "gtsam_incremental_fls", "isam2"}
@@ -343,32 +319,12 @@ def test_record_fingerprints_repeat_exactly(capsys) -> None:  # type: ignore[no-
 
 def test_lockstep_bench_passes_solver_switches_to_our_windows(tmp_path) -> None:  # type: ignore[no-untyped-def]
     # a switch given on the command line reaches our windows' config and the written record
-    env = dict(os.environ, PYTHONPATH=str(BENCHMARKS.parent))
-    done = subprocess.run(
-        [
-            sys.executable,
-            str(BENCHMARKS / "bench_lockstep.py"),
-            "--data",
-            "sim",
-            "--steps",
-            "20",
-            "--repeats",
-            "1",
-            "--ours",
-            "oc",
-            "--peers",
-            ",",
-            "--solver-switch",
-            "skip_solve_for_odometry",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        env=env,
+    switch = "--solver-switch skip_solve_for_odometry"
+    run_script(
+        "bench_lockstep.py",
+        f"--data sim --steps 20 --repeats 1 --ours oc --peers , {switch}",
+        tmp_path,
     )
-    assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "lockstep.json").read_text())
     assert result["window"]["solver_switches"] == ["skip_solve_for_odometry"]
     assert set(result["scores"]) == {"oc"}
