@@ -303,9 +303,17 @@ def test_the_inputs_take_every_path() -> None:
 
 
 def test_earlier_groups_keep_their_values() -> None:
+    # each step's groups are copied when they are made, and compared after the whole run:
+    # a later extension that wrote into an earlier group's (shared) buffer rows is caught
     history = []
-    for groups in _windows(G.extend_groups, seed=5):
-        history += [(g, {n: a.copy() for n, a in _arrays(g).items()}) for g in groups]
+
+    def snapshotting(kept, new, layout):  # type: ignore[no-untyped-def]
+        out = G.extend_groups(kept, new, layout)
+        history.extend((g, {n: a.copy() for n, a in _arrays(g).items()}) for g in out)
+        return out
+
+    _windows(snapshotting, seed=5)
+    assert history
     for g, snap in history:
         now = _arrays(g)
         assert all(np.array_equal(now[n], a) for n, a in snap.items())

@@ -183,8 +183,8 @@ def mapped_columns(
 
     ``block``: a group's ``(N, D)`` layout columns (:meth:`FactorGroup.column_block`);
     ``rows``: the rows taken; ``column_map``: each layout column's column elsewhere, -1 for
-    none (:meth:`StateLayout.columns_in`). numpy's two gathers and ``min() >= 0`` (an empty
-    selection counts as inside).
+    none (:meth:`StateLayout.columns_in`). ``out`` equals ``column_map[block[rows]]`` and
+    ``inside`` its ``min() >= 0`` (an empty selection counts as inside).
     """
     n, d = rows.shape[0], block.shape[1]
     out = np.empty((n, d), dtype=np.int64)

@@ -24,14 +24,39 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy
 from llvmlite import ir
 from numba.core import types
 from numba.extending import get_cython_function_address, intrinsic
 
 from swf_gtsam.compiled import compiled
 
-__all__ = ["damped_step"]
+__all__ = ["LAPACK_INT32", "damped_step", "lapack_takes_int32"]
 
+
+def lapack_takes_int32() -> bool:
+    """Whether scipy's ``cython_lapack`` takes 32-bit integers, as :func:`_damped_step` passes.
+
+    Read from SciPy's build record (``scipy.show_config(mode="dicts")``): True only when
+    its LAPACK says ``has ilp64: False`` and no dependency records an ILP64 interface. An
+    ILP64 build (``cython_lapack`` taking ``int64``) or a missing record gives False, and
+    :func:`damped_step` then leaves every solve to the checked scipy path.
+    """
+    try:
+        deps = scipy.show_config(mode="dicts")["Build Dependencies"]
+        lapack = deps["lapack"]
+    except Exception:  # noqa: BLE001 - no build record: do not guess the integer size
+        return False
+    for dep in deps.values():
+        if isinstance(dep, dict):
+            for name, value in dep.items():
+                if "ilp64" in str(name) and str(value).lower() == "true":
+                    return False
+    return str(lapack.get("has ilp64", "")).lower() == "false"
+
+
+#: Whether the compiled solve may run here (:func:`lapack_takes_int32`).
+LAPACK_INT32 = lapack_takes_int32()
 _DPOTRF = get_cython_function_address("scipy.linalg.cython_lapack", "dpotrf")
 _DPOTRS = get_cython_function_address("scipy.linalg.cython_lapack", "dpotrs")
 _UPPER = 85  # ord("U"): LAPACK's uplo for the upper triangle
@@ -104,7 +129,19 @@ def _damped_step(
 def damped_step(H: np.ndarray, lam: float, neg_g: np.ndarray) -> tuple[np.ndarray, bool]:
     """``((H + lam I)^-1 neg_g, ok)``; ``ok`` False when the factorization or step failed.
 
-    ``H`` square float64, ``neg_g`` float64 of its size; neither is written. With ``ok``
-    False, ``x`` is not the step (the caller solves again on the checked path).
+    ``H`` square float64 of order n >= 1, ``neg_g`` float64 of shape ``(n,)``; neither is
+    written. Other inputs (another dtype or shape, n = 0), or a SciPy whose LAPACK does not
+    take 32-bit integers (:data:`LAPACK_INT32`), are not passed to LAPACK: ``ok`` is False
+    and the caller's checked path solves (or names the fault) as before. With ``ok`` False,
+    ``x`` is not the step.
     """
+    if not (
+        LAPACK_INT32
+        and H.dtype == np.float64
+        and neg_g.dtype == np.float64
+        and H.ndim == 2
+        and neg_g.ndim == 1
+        and 0 < H.shape[0] == H.shape[1] == neg_g.shape[0]
+    ):
+        return neg_g, False
     return _damped_step(_DPOTRF, _DPOTRS, H, float(lam), neg_g)  # type: ignore[no-any-return]
