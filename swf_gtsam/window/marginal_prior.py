@@ -309,11 +309,7 @@ class MarginalPrior:
         read by the flat positions ``nodes * width + within`` when ``x_hat`` is a C-ordered
         ``(n, width)`` array (the same entries copied), kept with the rows for the last layout.
         """
-        cached = self.__dict__.get("_layout_rows")
-        if cached is None or cached[0] is not layout:
-            cached = (layout, *self._layout_rows_of(layout))
-            self.__dict__["_layout_rows"] = cached
-        _, cols, nodes, within, flat = cached
+        cols, nodes, within, flat = self._for_layout("_layout_rows", layout, self._layout_rows_of)
         if flat is not None and x_hat.ndim == 2 and x_hat.shape[1] == flat[0]:
             if x_hat.flags.c_contiguous:
                 return cols, x_hat.take(flat[1])
@@ -336,15 +332,17 @@ class MarginalPrior:
             flat = (width, nodes * width + within)
         return layout.offsets[nodes] + within, nodes, within, flat
 
-    def _for_layout(self, name: str, layout: StateLayout, build: Callable[[], Any]) -> Any:
-        """``build()`` for ``layout``, kept for the last layout asked.
+    def _for_layout(
+        self, name: str, layout: StateLayout, build: Callable[[StateLayout], Any]
+    ) -> Any:
+        """``build(layout)``, kept for the last layout asked.
 
         Derived data on a frozen dataclass: every iteration of an update asks with the same
         layout, so its rows are looked up once per update.
         """
         cached = self.__dict__.get(name)
         if cached is None or cached[0] is not layout:
-            cached = (layout, build())
+            cached = (layout, build(layout))
             self.__dict__[name] = cached
         return cached[1]
 
@@ -356,22 +354,22 @@ class MarginalPrior:
         The layout rows of the prior's states that ``layout`` holds and their ``x_breve``
         (kept for the last layout).
         """
-        cached = self.__dict__.get("_estimate_rows")
-        if cached is not None and cached[0] is layout:  # every iteration of an update
-            return cached[1]  # type: ignore[no-any-return]
+        return self._for_layout("_estimate_rows", layout, self._estimate_rows_of)  # type: ignore[no-any-return]
+
+    def _estimate_rows_of(
+        self, layout: StateLayout
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`estimates_in` for ``layout``, not kept."""
 
         def held(keys: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             here = np.fromiter((k in layout.index for k in keys.tolist()), bool, keys.size)
             return layout.nodes(keys[here]), x[here]
 
-        def rows() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-            pose_keys, pose_x, point_keys, point_x = self._estimate_arrays
-            try:  # the usual case: the layout holds every state of the prior
-                return layout.nodes(pose_keys), pose_x, layout.nodes(point_keys), point_x
-            except KeyError:
-                return (*held(pose_keys, pose_x), *held(point_keys, point_x))
-
-        return self._for_layout("_estimate_rows", layout, rows)  # type: ignore[no-any-return]
+        pose_keys, pose_x, point_keys, point_x = self._estimate_arrays
+        try:  # the usual case: the layout holds every state of the prior
+            return layout.nodes(pose_keys), pose_x, layout.nodes(point_keys), point_x
+        except KeyError:
+            return (*held(pose_keys, pose_x), *held(point_keys, point_x))
 
     @derived
     def _estimate_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
