@@ -46,6 +46,7 @@ from test_fold_step_scans import (
 )
 
 from swf_gtsam import SlidingWindowSmoother
+from swf_gtsam.derived import derived
 from swf_gtsam.errors import NonFiniteError, UnknownKeyError
 from swf_gtsam.factors import OdometryFactor
 from swf_gtsam.factors.base import StateKind
@@ -53,7 +54,7 @@ from swf_gtsam.simulation.pose3 import pose3_stream
 from swf_gtsam.window import fold_kernels as fk
 from swf_gtsam.window import map_conditional, marginal_prior, marginalization
 from swf_gtsam.window import smoother as smoother_module
-from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.map_conditional import MapCovariance, MappedPrior, WindowPrior
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.prior_kernels import add_prior_terms_delta

@@ -8,7 +8,7 @@
   building the layout's key index: the same mask as the index lookup, on every fold.
 - ``StateLayout.leading_poses_and_landmarks`` (the solve layout's leading poses and its
   landmark rows, derived once per kind sequence) equals the loop over the kinds it replaces.
-- ``layout.derived`` (``functools.cached_property`` without the lock) computes once, keeps
+- ``derived`` (``functools.cached_property`` without the lock) computes once, keeps
   the value in the instance's ``__dict__`` and gives the same values as ``cached_property``.
 
 Each comparison is shown to fail under a planted bug.
@@ -28,9 +28,10 @@ import pytest
 from _streams import make_smoother
 from test_fold_scans import _run_with_held_out
 
+from swf_gtsam.derived import derived
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window import marginalization
-from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.selection import expired_by_lag, landmarks_over_count, poses_over_count
 from swf_gtsam.window.state import WindowState
 

@@ -1,12 +1,13 @@
-"""``groups.group_key`` against the attribute it reads (``PlanarFactor.group_key``).
+"""``PlanarFactor.group_key`` (a :class:`~swf_gtsam.derived.derived` attribute) against its
+definition.
 
-The window groups each new factor by its stacking key; ``group_key`` computes a factor's
-cached key without ``cached_property``'s lock and stores it where the property stores it.
-For every factor type (the package's, a wrapped GTSAM factor whose key changes when its kinds
-are bound or its relativity is set, subclasses that define the key otherwise), read first by
-either way and again after the key is dropped, both must give the same key, and the grouping
-of random factor lists must be the reference's (``f.group_key``). A planted bug (the class's
-own definition ignored) must be caught.
+The window groups each new factor by its stacking key, computed once per factor and kept in
+its ``__dict__``. For every factor type (the package's, a wrapped GTSAM factor whose key
+changes when its kinds are bound or its relativity is set, subclasses that define the key
+otherwise), read once or twice and again after the key is dropped, the key must be its
+definition's (``(*signature, state_kinds)``, or the subclass's), and the grouping of random
+factor lists must be the definition's. A planted bug (the class's own definition ignored)
+must be caught.
 """
 
 from __future__ import annotations
@@ -27,7 +28,6 @@ from swf_gtsam.factors import (
 )
 from swf_gtsam.factors.base import PlanarFactor, StateKind
 from swf_gtsam.factors.gtsam_factor import GtsamFactor
-from swf_gtsam.window import groups as G
 
 
 class _OwnKey(BearingFactor):
@@ -56,6 +56,15 @@ def planted_group_key(f: PlanarFactor) -> tuple[Any, ...]:
     if "group_key" not in store:
         store["group_key"] = vars(PlanarFactor)["group_key"].func(f)
     return store["group_key"]  # type: ignore[no-any-return]
+
+
+def _definition(f: PlanarFactor) -> tuple[Any, ...]:
+    """The stacking key as each class defines it, computed afresh."""
+    if isinstance(f, _OwnKey):
+        return (_OwnKey, "own", f.state_kinds)
+    if isinstance(f, _OtherCached):
+        return (_OtherCached, "other", f.state_kinds)
+    return (*f.signature, f.state_kinds)
 
 
 def _generic(rng: np.random.Generator) -> GtsamFactor:
@@ -97,30 +106,30 @@ def _mismatches(key: Callable[[PlanarFactor], Any], n: int) -> int:
         size = int(order.integers(1, 8))
         mine = [_factor(rng_a) for _ in range(size)]
         theirs = [_factor(rng_b) for _ in range(size)]
-        for f in mine[: int(order.integers(size + 1))]:  # some read the reference way first
-            _ = f.group_key
-        bad += _grouping(key, mine) != _grouping(lambda f: f.group_key, theirs)
+        for f in mine[: int(order.integers(size + 1))]:  # some read once before
+            _ = key(f)
+        bad += _grouping(key, mine) != _grouping(_definition, theirs)
         for f, g in zip(mine, theirs, strict=True):  # a wrapped factor's key changes
             if isinstance(f, GtsamFactor) and isinstance(g, GtsamFactor):
                 f.bind((StateKind.POSE3,))
                 g.bind((StateKind.POSE3,))
-                bad += key(f) != g.group_key
+                bad += key(f) != _definition(g)
                 f.set_relative(not bool(f.relative), "declared")
                 g.set_relative(not bool(g.relative), "declared")
-                bad += key(f) != g.group_key
+                bad += key(f) != _definition(g)
     return bad
 
 
-def test_group_key_as_the_attribute() -> None:
-    assert _mismatches(G.group_key, 3000) == 0
+def test_group_key_is_its_definition() -> None:
+    assert _mismatches(lambda f: f.group_key, 3000) == 0
 
 
-def test_stored_where_the_property_stores_it() -> None:
+def test_stored_in_the_factor_and_read_from_there() -> None:
     f = BearingFactor(1, 2, [0.1], [0.05])
-    key = G.group_key(f)
+    key = f.group_key
     assert f.__dict__["group_key"] is key and f.group_key is key
     g = _OwnKey(1, 2, [0.1], [0.05])
-    assert G.group_key(g) == (_OwnKey, "own", g.state_kinds) and "group_key" not in g.__dict__
+    assert g.group_key == (_OwnKey, "own", g.state_kinds) and "group_key" not in g.__dict__
 
 
 def test_planted_bug_is_caught() -> None:

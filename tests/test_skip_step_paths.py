@@ -26,10 +26,11 @@ import pytest
 from _streams import Driver, hash_window_step, make_smoother
 from test_odometry_step_fast import sparse_stream
 
+from swf_gtsam.derived import derived
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window import layout as layout_module
 from swf_gtsam.window import marginal_prior, solver, state
-from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import MarginalPrior
 from swf_gtsam.window.prior_kernels import flat_index
 

@@ -15,7 +15,6 @@ A factor has two faces:
 
 from __future__ import annotations
 
-import functools
 import weakref
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -25,6 +24,7 @@ from typing import Any
 import gtsam
 import numpy as np
 
+from swf_gtsam.derived import derived
 from swf_gtsam.errors import NonFiniteError, UnknownKeyError, ValueTypeError
 from swf_gtsam.geometry import global_D_local
 from swf_gtsam.keys import format_key, parse_key
@@ -211,7 +211,7 @@ class PlanarFactor(ABC):
         """
         return (type(self), self.dim)
 
-    @functools.cached_property
+    @derived
     def group_key(self) -> tuple[Any, ...]:
         """``(*signature, state_kinds)``: the stacking key (computed once; both are fixed)."""
         return (*self.signature, self.state_kinds)

@@ -9,7 +9,6 @@ rows in a :class:`~swf_gtsam.window.layout.StateLayout`. :class:`GroupCache` and
 from __future__ import annotations
 
 import functools
-import inspect
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -302,41 +301,8 @@ def _by_signature(factors: Sequence[PlanarFactor]) -> dict[tuple[Any, ...], list
     """The factors by stacking key (``PlanarFactor.group_key``), in order within each."""
     by_sig: dict[tuple[Any, ...], list[PlanarFactor]] = {}
     for f in factors:
-        by_sig.setdefault(group_key(f), []).append(f)
+        by_sig.setdefault(f.group_key, []).append(f)
     return by_sig
-
-
-def group_key(f: PlanarFactor) -> tuple[Any, ...]:
-    """``f.group_key``, kept where ``functools.cached_property`` keeps it (``f.__dict__``).
-
-    A factor's first read of its cached key takes ``cached_property``'s lock in Python 3.11
-    (3.12 dropped it), which costs about as much as the key; every factor is grouped once
-    when it arrives. When the factor's class holds the package's cached property, its function
-    is called and the value stored as the property stores it (the value is a function of the
-    factor alone, see :class:`~swf_gtsam.window.layout.derived`); otherwise (a class that
-    defines the key otherwise) the attribute is read.
-    """
-    compute = _GROUP_KEY_FUNC.get(type(f), _UNKNOWN)
-    if compute is _UNKNOWN:
-        prop = inspect.getattr_static(type(f), "group_key", None)
-        compute = (
-            prop.func
-            if isinstance(prop, functools.cached_property) and prop.attrname == "group_key"
-            else None
-        )
-        _GROUP_KEY_FUNC[type(f)] = compute
-    store = getattr(f, "__dict__", None)
-    if compute is None or store is None:
-        return f.group_key
-    key = store.get("group_key")
-    if key is None:
-        key = store["group_key"] = compute(f)
-    return key  # type: ignore[no-any-return]
-
-
-#: Per factor class, the function of its cached ``group_key`` (None: read the attribute).
-_GROUP_KEY_FUNC: dict[type, Any] = {}
-_UNKNOWN = object()
 
 
 def _group_of(

@@ -39,10 +39,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swf_gtsam.derived import derived
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.window.dense import cholesky_solve
 from swf_gtsam.window.fold_kernels import gain_update, map_columns, symmetrized
-from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.marginal_prior import (
     MarginalPrior,
     schur_complement_leading,

@@ -26,11 +26,12 @@ from typing import Any
 import numpy as np
 
 from swf_gtsam import value_types
+from swf_gtsam.derived import derived
 from swf_gtsam.factors.base import StateKind
 from swf_gtsam.geometry import rotation, wrap_angle
 from swf_gtsam.window.dense import cholesky_factor, factored_solve, scatter_add, to_local
 from swf_gtsam.window.fold_kernels import dropped_rhs, schur_terms
-from swf_gtsam.window.layout import StateLayout, derived
+from swf_gtsam.window.layout import StateLayout
 from swf_gtsam.window.prior_kernels import (
     add_prior_hessian,
     add_prior_terms,
